@@ -1,0 +1,146 @@
+"""The ``dbn3d`` command line: a thin shell over the library.
+
+Every command parses its arguments and calls public functions; errors a user can cause
+(bad files, bad arguments) print one line ``dbn3d: error: ...`` and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import Counter, defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .errors import Dbn3dError
+
+EXIT_USAGE = 2
+
+
+# ----------------------------------------------------------------------------- info
+def _describe_file(path: Path) -> list[str]:
+    from .io import read_cloud
+    from .io.pcd import read_pcd_header
+
+    suffix = path.suffix.lower()
+    fmt = {".pcd": "PCD", ".ply": "PLY"}.get(suffix, "Washington RGB-D images")
+    if suffix == ".pcd":
+        header = read_pcd_header(path)
+        fmt = "PCD (no header: Washington layout)" if header is None else (
+            f"PCD v{header.version or '?'} DATA {header.data}, {header.width}x{header.height}"
+        )
+    cloud_all = read_cloud(path, keep_invalid=True)
+    n_invalid = int((~cloud_all.finite_mask()).sum())
+    cloud = cloud_all.select(cloud_all.finite_mask()) if n_invalid else cloud_all
+    lo, hi = cloud.bounds()
+    lines = [
+        f"{path}",
+        f"  format:   {fmt}",
+        f"  points:   {len(cloud)}" + (f" ({n_invalid} invalid dropped)" if n_invalid else " (no invalid points)"),
+        f"  fields:   {' '.join(cloud.fields())}",
+        f"  colour:   {'yes' if cloud.has_color else 'no'}",
+    ]
+    if len(cloud):
+        ext = hi - lo
+        lines.append(
+            "  bounds:   min (" + ", ".join(f"{v:.4f}" for v in lo) + ")  max ("
+            + ", ".join(f"{v:.4f}" for v in hi) + ")  extent (" + ", ".join(f"{v:.4f}" for v in ext) + ") m"
+        )
+    return lines
+
+
+def _describe_dataset(root: Path, every: int) -> list[str]:
+    from .datasets.washington import scan
+
+    views = scan(root, every=every)
+    if not views:
+        return [f"{root}: no Washington views found"]
+    table: dict[str, dict[str, Counter]] = defaultdict(lambda: defaultdict(Counter))
+    for v in views:
+        table[v.category][v.instance][v.kind] += 1
+    kinds = sorted({v.kind for v in views})
+    head = f"{'category':<14} {'instances':>9} " + " ".join(f"{k + ' views':>11}" for k in kinds)
+    lines = [f"{root}: {len(views)} views, {len(table)} categories", head, "-" * len(head)]
+    for cat in sorted(table):
+        inst = table[cat]
+        counts = [sum(c[k] for c in inst.values()) for k in kinds]
+        lines.append(f"{cat:<14} {len(inst):>9} " + " ".join(f"{n:>11}" for n in counts))
+    return lines
+
+
+def cmd_info(args) -> int:
+    for raw in args.paths:
+        path = Path(raw)
+        lines = _describe_dataset(path, args.every) if path.is_dir() else _describe_file(path)
+        print("\n".join(lines))
+    return 0
+
+
+# -------------------------------------------------------------------------- convert
+def cmd_convert(args) -> int:
+    from .io import read_cloud, write_cloud
+
+    cloud = read_cloud(args.input, keep_invalid=args.keep_invalid)
+    write_cloud(args.output, cloud, data=args.data)
+    print(f"wrote {args.output}: {len(cloud)} points ({' '.join(cloud.fields())})")
+    return 0
+
+
+# ----------------------------------------------------------------------------- demo
+def cmd_demo(args) -> int:
+    from .demo import run_demo
+
+    return run_demo(out=Path(args.out))
+
+
+# ---------------------------------------------------------------------------- parser
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dbn3d",
+        description="3D object recognition from RGB-D point clouds (SIFT + SHOT/CSHOT + DBN).",
+    )
+    parser.add_argument("--version", action="version", version=f"dbn3d {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    p = sub.add_parser("info", help="describe clouds (PCD, PLY, Washington views) or a dataset folder",
+                       description="Points, fields, bounds, colour and invalid points of each cloud; "
+                                   "for a dataset folder, a table of categories x instances x views.")
+    p.add_argument("paths", nargs="+", metavar="PATH")
+    p.add_argument("--every", type=int, default=1, help="for a dataset: keep every N-th frame (default 1)")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("convert", help="convert between PCD variants and PLY, or a Washington view to PCD",
+                       description="Read IN (.pcd, .ply, or any file of a Washington crop / full-frame view) "
+                                   "and write OUT (.pcd or .ply), atomically.")
+    p.add_argument("input", metavar="IN")
+    p.add_argument("output", metavar="OUT")
+    p.add_argument("--data", choices=("binary", "ascii", "binary_compressed"), default="binary",
+                   help="PCD data encoding (PLY: binary or ascii); default binary")
+    p.add_argument("--keep-invalid", action="store_true", help="keep non-finite points (organised clouds)")
+    p.set_defaults(func=cmd_convert)
+
+    p = sub.add_parser("demo", help="run the main job on the embedded default data and print a report")
+    p.add_argument("--out", default="demo-out", help="output folder (default demo-out)")
+    p.set_defaults(func=cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (Dbn3dError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"dbn3d: error: {msg}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("dbn3d: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

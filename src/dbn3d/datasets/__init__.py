@@ -1,0 +1,1 @@
+"""Datasets: the Washington RGB-D Object Dataset layouts (and the synthetic generator)."""

@@ -1,0 +1,154 @@
+"""RGB-D images (Kinect v1, Washington RGB-D Object Dataset) to point clouds.
+
+The Washington release puts its segmented clouds in its own axes: ``y`` forward (depth),
+``x`` right, ``z`` up, with ``y = depth_mm / 1000``, ``x = (u - cx) * y / f`` and
+``z = (cy - v) * y / f`` for the 0-based pixel (u, v) of the 640x480 frame, f = 570.3 px,
+(cx, cy) = (320, 240). dbn3d uses exactly these axes for every RGB-D view, so a view read
+from its crop images and from the PCD release gives the same points.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..cloud import PointCloud
+from ..errors import CloudFormatError
+
+__all__ = ["KINECT_FOCAL", "KINECT_CENTER", "read_image", "read_loc", "depth_to_cloud", "rgbd_to_cloud"]
+
+KINECT_FOCAL = 570.3
+KINECT_CENTER = (320.0, 240.0)
+FRAME_SIZE = (640, 480)
+
+
+def read_image(path: str | os.PathLike, kind: str) -> np.ndarray:
+    """Read a PNG as an array: ``kind`` is ``"rgb"`` (H, W, 3) uint8, ``"depth"`` (H, W) uint16 mm,
+    or ``"mask"`` (H, W) bool.
+
+    Raises
+    ------
+    CloudFormatError
+        If the file is missing, not an image, or not of the expected kind.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as im:
+            im.load()
+            mode = im.mode
+            if kind == "rgb":
+                arr = np.asarray(im.convert("RGB"))
+            elif kind == "depth":
+                if mode not in ("I;16", "I;16B", "I;16L", "I", "L"):
+                    raise CloudFormatError(path, f"depth image must be 16-bit greyscale, got mode {mode}")
+                arr = np.asarray(im).astype(np.uint16)
+            elif kind == "mask":
+                arr = np.asarray(im.convert("L")) > 0
+            else:
+                raise ValueError(f"read_image: unknown kind {kind!r}")
+    except FileNotFoundError:
+        raise CloudFormatError(path, "file not found") from None
+    except (UnidentifiedImageError, OSError, SyntaxError) as exc:
+        raise CloudFormatError(path, f"not a readable image: {exc}") from None
+    except Image.DecompressionBombError as exc:
+        raise CloudFormatError(path, f"image too large: {exc}") from None
+    return arr
+
+
+def read_loc(path: str | os.PathLike) -> tuple[int, int]:
+    """Read a Washington ``_loc.txt``: the 1-based ``col,row`` of the crop in the frame."""
+    try:
+        text = Path(path).read_text(encoding="ascii").strip()
+    except FileNotFoundError:
+        raise CloudFormatError(path, "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CloudFormatError(path, f"cannot read: {exc}") from None
+    parts = text.replace(",", " ").split()
+    try:
+        col, row = (int(float(p)) for p in parts)
+    except ValueError:
+        raise CloudFormatError(path, f"expected 'col,row', got {text[:40]!r}") from None
+    return col, row
+
+
+def depth_to_cloud(
+    depth_mm: np.ndarray,
+    rgb: np.ndarray | None = None,
+    mask: np.ndarray | None = None,
+    *,
+    offset: tuple[int, int] = (0, 0),
+    focal: float = KINECT_FOCAL,
+    center: tuple[float, float] = KINECT_CENTER,
+) -> PointCloud:
+    """Back-project a depth image to a cloud in the Washington axes.
+
+    Parameters
+    ----------
+    depth_mm : ndarray of shape (H, W), integer
+        Depth in millimetres, 0 = no reading (dropped).
+    rgb : ndarray of shape (H, W, 3), uint8, optional
+    mask : ndarray of shape (H, W), bool, optional
+        Object mask; pixels outside are dropped.
+    offset : (int, int)
+        0-based frame column and row of pixel (0, 0) of the images (a crop's position).
+    focal, center : float, (float, float)
+        Pinhole intrinsics in pixels.
+
+    Returns
+    -------
+    PointCloud
+        ``xyz`` in metres (y forward, x right, z up), ``rgb`` and ``pixels`` (frame pixels).
+    """
+    depth = np.asarray(depth_mm)
+    valid = depth > 0
+    if mask is not None:
+        valid &= mask
+    rows, cols = np.nonzero(valid)
+    u = cols.astype(np.int64) + offset[0]
+    v = rows.astype(np.int64) + offset[1]
+    # y rounded to float32 first, as the release's own writer did (y = 0.766 -> 0.76599997)
+    y = (depth[rows, cols].astype(np.float64) / 1000.0).astype(np.float32).astype(np.float64)
+    xyz = np.empty((len(u), 3), dtype=np.float32)
+    xyz[:, 0] = (u - center[0]) * y / focal
+    xyz[:, 1] = y
+    xyz[:, 2] = (center[1] - v) * y / focal
+    colors = None if rgb is None else rgb[rows, cols]
+    return PointCloud(xyz, rgb=colors, pixels=np.stack([u, v], axis=1).astype(np.int32))
+
+
+def rgbd_to_cloud(
+    rgb_path: str | os.PathLike | None,
+    depth_path: str | os.PathLike,
+    mask_path: str | os.PathLike | None = None,
+    loc_path: str | os.PathLike | None = None,
+) -> PointCloud:
+    """Read a Washington view's images (crop or full frame) into the object's cloud.
+
+    ``loc_path`` (``_loc.txt``) places a crop in the frame; leave it None for full frames.
+
+    Raises
+    ------
+    CloudFormatError
+        If a file is unreadable or the images differ in size (naming both files).
+    """
+    depth = read_image(depth_path, "depth")
+    rgb = None if rgb_path is None else read_image(rgb_path, "rgb")
+    mask = None if mask_path is None else read_image(mask_path, "mask")
+    for other, other_path in ((rgb, rgb_path), (mask, mask_path)):
+        if other is not None and other.shape[:2] != depth.shape:
+            raise CloudFormatError(
+                other_path,
+                f"image is {other.shape[1]}x{other.shape[0]} but depth image {depth_path} is "
+                f"{depth.shape[1]}x{depth.shape[0]}",
+            )
+    offset = (0, 0)
+    if loc_path is not None:
+        col, row = read_loc(loc_path)
+        offset = (col - 1, row - 1)
+        w, h = FRAME_SIZE
+        if not (0 <= offset[0] < w and 0 <= offset[1] < h):
+            raise CloudFormatError(loc_path, f"crop position {col},{row} lies outside the 640x480 frame")
+    return depth_to_cloud(depth, rgb, mask, offset=offset)
