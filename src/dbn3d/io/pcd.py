@@ -250,6 +250,11 @@ def _decode_compressed(raw: bytes, header: PcdHeader, path) -> dict[str, np.ndar
         raise CloudFormatError(
             path, f"truncated binary_compressed data: {compressed_size} bytes declared, {body.shape[0]} present"
         )
+    if uncompressed_size > 140 * compressed_size + 64:
+        # LZF expands at most ~132-fold (2 bytes -> 264): refuse before allocating
+        raise CloudFormatError(
+            path, f"bad LZF block: {compressed_size} bytes cannot expand to {uncompressed_size}"
+        )
     if needed == 0:
         data = np.empty(0, dtype=np.uint8)
     else:
@@ -283,48 +288,53 @@ def _columns_to_cloud(columns: dict[str, np.ndarray], header: PcdHeader, path, k
     for axis in ("x", "y", "z"):
         if axis not in columns or columns[axis].ndim != 1:
             raise CloudFormatError(path, f"no scalar {axis!r} field (fields: {' '.join(header.fields)})")
-    used = {"x", "y", "z"}
     n = header.points
-    xyz = np.empty((n, 3), dtype=np.float32)
+    finite = np.isfinite(columns["x"]) & np.isfinite(columns["y"]) & np.isfinite(columns["z"])
+    dense = bool(finite.all())
+    # Gather the kept points once, field by field (cheaper than building and then selecting).
+    keep = None if (dense or keep_invalid) else np.flatnonzero(finite)
+
+    def take(values: np.ndarray) -> np.ndarray:
+        return values if keep is None else values[keep]
+
+    xyz = np.empty((n if keep is None else len(keep), 3), dtype=np.float32)
     for i, axis in enumerate("xyz"):
-        xyz[:, i] = columns[axis]
+        xyz[:, i] = take(columns[axis])
+    used = {"x", "y", "z"}
     kwargs: dict = {}
     for name in ("rgb", "rgba"):
         if name in columns and columns[name].ndim == 1 and columns[name].dtype.itemsize == 4:
-            kwargs["rgb"] = _unpack_rgb(columns[name])
+            kwargs["rgb"] = _unpack_rgb(take(columns[name]))
             used.add(name)
             break
     else:
         if all(c in columns for c in "rgb"):
-            kwargs["rgb"] = np.stack([np.clip(columns[c], 0, 255) for c in "rgb"], axis=1).astype(np.uint8)
+            kwargs["rgb"] = np.stack([np.clip(take(columns[c]), 0, 255) for c in "rgb"], axis=1).astype(np.uint8)
             used.update("rgb")
     if all(f"normal_{a}" in columns for a in "xyz"):
-        kwargs["normals"] = np.stack([columns[f"normal_{a}"] for a in "xyz"], axis=1)
+        kwargs["normals"] = np.stack([take(columns[f"normal_{a}"]) for a in "xyz"], axis=1)
         used.update(f"normal_{a}" for a in "xyz")
     if "curvature" in columns:
-        kwargs["curvature"] = columns["curvature"]
+        kwargs["curvature"] = take(columns["curvature"])
         used.add("curvature")
     if "intensity" in columns:
-        kwargs["intensity"] = columns["intensity"]
+        kwargs["intensity"] = take(columns["intensity"])
         used.add("intensity")
     if "imX" in columns and "imY" in columns:
-        px = np.stack([columns["imX"], columns["imY"]], axis=1).astype(np.float64)
+        px = np.stack([take(columns["imX"]), take(columns["imY"])], axis=1).astype(np.float64)
         if not np.isfinite(px).all():
             raise CloudFormatError(path, "imX/imY hold non-finite values")
         kwargs["pixels"] = np.rint(px).astype(np.int32)
         used.update(("imX", "imY"))
     elif header.height > 1:
         # An organised cloud is an image: each point's pixel is its place in the grid.
-        idx = np.arange(n, dtype=np.int64)
-        kwargs["pixels"] = np.stack([idx % header.width, idx // header.width], axis=1).astype(np.int32)
-    extra = {k: np.ascontiguousarray(v) for k, v in columns.items() if k not in used and not k.startswith("_")}
-    finite = np.isfinite(xyz).all(axis=1)
-    shape = (header.height, header.width)
-    if keep_invalid or finite.all():
-        return PointCloud(xyz, **kwargs, extra=extra, dense=bool(finite.all()), shape=shape,
-                          viewpoint=header.viewpoint)
-    cloud = PointCloud(xyz, **kwargs, extra=extra, dense=False, shape=shape, viewpoint=header.viewpoint)
-    return cloud.select(finite)
+        idx = np.arange(n, dtype=np.int32) if keep is None else keep.astype(np.int32)
+        kwargs["pixels"] = np.stack([idx % header.width, idx // header.width], axis=1)
+    extra = {k: np.ascontiguousarray(take(v)) for k, v in columns.items()
+             if k not in used and not k.startswith("_")}
+    shape = (header.height, header.width) if keep is None else None
+    return PointCloud(xyz, **kwargs, extra=extra, dense=dense or keep is not None, shape=shape,
+                      viewpoint=header.viewpoint)
 
 
 def _read_headerless(raw: bytes, path, keep_invalid: bool) -> PointCloud:

@@ -1,0 +1,66 @@
+"""The command line: output a user reads, exit code 2 and one line on bad input."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import PCL, WASHINGTON
+
+from dbn3d import read_cloud
+from dbn3d.cli import main
+
+
+def test_info_on_files_reports_points_fields_colour_and_invalid(capsys):
+    assert main(["info", str(PCL / "milk_cartoon_all_small_clorox.pcd"), str(PCL / "bun0.pcd")]) == 0
+    out = capsys.readouterr().out
+    assert "points:   241407 (65793 invalid dropped)" in out  # 307200 - 241407
+    assert "DATA binary_compressed, 640x480" in out
+    assert "fields:   xyz normals curvature" in out
+    assert "colour:   no" in out and "colour:   yes" in out
+
+
+def test_info_on_dataset_root_tabulates_categories(capsys):
+    assert main(["info", str(WASHINGTON)]) == 0
+    out = capsys.readouterr().out
+    assert "6 categories" in out
+    bowl = next(line for line in out.splitlines() if line.startswith("bowl "))
+    assert bowl.split() == ["bowl", "2", "3", "3", "1"]  # 2 instances; crop, full, pcd views
+
+
+def test_convert_crop_set_to_pcd_and_pcd_to_ply(tmp_path, capsys):
+    crop = WASHINGTON / "rgbd-dataset" / "cell_phone" / "cell_phone_1" / "cell_phone_1_1_1_depthcrop.png"
+    out = tmp_path / "phone.pcd"
+    assert main(["convert", str(crop), str(out), "--data", "ascii"]) == 0
+    ply = tmp_path / "phone.ply"
+    assert main(["convert", str(out), str(ply)]) == 0
+    a, b = read_cloud(crop), read_cloud(ply)
+    np.testing.assert_array_equal(a.xyz, b.xyz)
+    np.testing.assert_array_equal(a.rgb, b.rgb)
+
+
+@pytest.mark.parametrize("args", [["info", "missing.pcd"], ["convert", "missing.pcd", "out.pcd"],
+                                  ["info", "cloud.xyz"]])
+def test_bad_input_prints_one_line_and_exits_2(tmp_path, monkeypatch, capsys, args):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "cloud.xyz").write_text("1 2 3\n")
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("dbn3d: error: ")
+    assert not (tmp_path / "out.pcd").exists()
+
+
+def test_convert_of_malformed_file_leaves_no_output(tmp_path, capsys):
+    bad = tmp_path / "bad.pcd"
+    bad.write_text("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1 2\n")
+    assert main(["convert", str(bad), str(tmp_path / "out.pcd")]) == 2
+    assert "bad.pcd" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.pcd"]
+
+
+def test_console_script_help_and_version():
+    out = subprocess.run([sys.executable, "-m", "dbn3d.cli", "--version"], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.startswith("dbn3d ")
+    for cmd in ("info", "convert", "demo"):
+        res = subprocess.run([sys.executable, "-m", "dbn3d.cli", cmd, "--help"], capture_output=True, text=True)
+        assert res.returncode == 0 and "usage: dbn3d " + cmd in res.stdout

@@ -1,0 +1,98 @@
+"""Washington RGB-D readers, checked against the dataset's own PCD release."""
+
+import numpy as np
+import pytest
+from conftest import WASHINGTON
+
+from dbn3d import CloudFormatError, read_cloud
+from dbn3d.datasets.washington import load_view, parse_view_name, read_trials, scan
+
+CROP = WASHINGTON / "rgbd-dataset"
+
+
+def _by_pixel(cloud):
+    return cloud.pixels[:, 1].astype(np.int64) * 640 + cloud.pixels[:, 0]
+
+
+def test_crop_and_pcd_of_cell_phone_1_1_1_agree():
+    views = {v.kind: v for v in scan(WASHINGTON) if v.name == "cell_phone_1_1_1"}
+    crop, pcd = load_view(views["crop"]), load_view(views["pcd"])
+    common, ic, ip = np.intersect1d(_by_pixel(crop), _by_pixel(pcd), return_indices=True)
+    assert len(common) > 0.85 * min(len(crop), len(pcd))  # the two segmentations differ slightly
+    assert np.abs(crop.xyz[ic] - pcd.xyz[ip]).max() < 1e-5
+    np.testing.assert_array_equal(crop.rgb[ic], pcd.rgb[ip])
+
+
+def test_crop_and_full_frame_of_bowl_give_the_same_cloud():
+    views = {v.kind: v for v in scan(WASHINGTON) if v.name == "bowl_1_1_1"}
+    crop, full = load_view(views["crop"]), load_view(views["full"])
+    order_c, order_f = np.argsort(_by_pixel(crop)), np.argsort(_by_pixel(full))
+    np.testing.assert_array_equal(crop.pixels[order_c], full.pixels[order_f])
+    np.testing.assert_array_equal(crop.xyz[order_c], full.xyz[order_f])
+    np.testing.assert_array_equal(crop.rgb[order_c], full.rgb[order_f])
+
+
+def test_crop_cloud_uses_the_release_axes_and_drops_zero_depth():
+    from dbn3d.io.rgbd import read_image, read_loc
+
+    stem = CROP / "cell_phone" / "cell_phone_1" / "cell_phone_1_1_1"
+    depth = read_image(f"{stem}_depthcrop.png", "depth")
+    mask = read_image(f"{stem}_maskcrop.png", "mask")
+    col, row = read_loc(f"{stem}_loc.txt")
+    cloud = read_cloud(f"{stem}_crop.png")
+    assert len(cloud) == int(((depth > 0) & mask).sum())
+    u, v = cloud.pixels[0]
+    d = depth[v - (row - 1), u - (col - 1)] / 1000.0
+    np.testing.assert_allclose(cloud.xyz[0], [(u - 320) * d / 570.3, d, (240 - v) * d / 570.3], atol=1e-6)
+
+
+def test_scan_finds_every_release_and_subsamples_frames():
+    views = scan(WASHINGTON)
+    kinds = {(v.name, v.kind) for v in views}
+    assert ("bowl_1_1_2", "crop") in kinds and ("bowl_1_1_2", "full") in kinds
+    assert ("notebook_1_1_1", "pcd") in kinds and ("calculator_1_4_214", "pcd") in kinds
+    crop = [v for v in views if v.kind == "crop"]
+    assert all("loc" in v.paths for v in crop)
+    assert len(crop) == 7  # bowl_1 x3, cell_phone_1 x3, food_box_1 x1
+    every5 = scan(WASHINGTON, every=5)
+    assert {v.frame for v in every5} == {1}  # frames 1, 6, 11 ...; 214 is 1 + 5*42.6 -> dropped
+    calc = [v for v in views if v.instance == "calculator_1"][0]
+    assert (calc.category, calc.video, calc.frame) == ("calculator", 4, 214)
+
+
+def test_parse_view_name_handles_underscored_categories():
+    assert parse_view_name("cell_phone_1_2_33") == ("cell_phone", "cell_phone_1", 2, 33)
+    assert parse_view_name("food_box_12_4_1") == ("food_box", "food_box_12", 4, 1)
+    with pytest.raises(ValueError):
+        parse_view_name("cell_phone_1")
+
+
+def test_read_trials_gives_one_held_out_instance_per_category():
+    trials = read_trials(WASHINGTON / "trials")
+    assert len(trials) == 10
+    first = (WASHINGTON / "trials" / "trial_1.txt").read_text().split()
+    assert list(trials[0].values()) == first
+    assert trials[0]["cell_phone"] == "cell_phone_2"
+    assert all(len(t) == 51 for t in trials)
+
+
+def test_image_pair_of_different_sizes_raises(tmp_path):
+    from PIL import Image
+
+    folder = tmp_path / "apple" / "apple_1"
+    folder.mkdir(parents=True)
+    Image.fromarray(np.zeros((10, 12, 3), np.uint8)).save(folder / "apple_1_1_1_crop.png")
+    Image.fromarray(np.full((11, 12), 800, np.uint16)).save(folder / "apple_1_1_1_depthcrop.png")
+    (folder / "apple_1_1_1_loc.txt").write_text("100,100")
+    (view,) = scan(tmp_path)
+    with pytest.raises(CloudFormatError, match="apple_1_1_1_crop.png: image is 12x10 but depth image"):
+        load_view(view)
+
+
+def test_corrupt_image_raises_cloud_format_error(tmp_path):
+    folder = tmp_path / "apple" / "apple_1"
+    folder.mkdir(parents=True)
+    (folder / "apple_1_1_1_depthcrop.png").write_bytes(b"\x89PNG not really")
+    (view,) = scan(tmp_path)
+    with pytest.raises(CloudFormatError, match="not a readable image"):
+        load_view(view)
