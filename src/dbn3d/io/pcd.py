@@ -175,19 +175,26 @@ def _decode_ascii(raw: bytes, header: PcdHeader, path) -> dict[str, np.ndarray]:
         line = header.header_lines + raw[header.data_offset:header.data_offset + exc.start].count(b"\n") + 1
         raise CloudFormatError(path, f"non-ASCII byte in the data on line {line}") from None
     n_cols = sum(header.counts)
-    tokens = text.split()
     expected = header.points * n_cols
-    if len(tokens) != expected:
-        rows = len([ln for ln in text.splitlines() if ln.strip()])
-        raise CloudFormatError(
-            path,
-            f"POINTS {header.points} with {n_cols} values each disagrees with the data:"
-            f" {len(tokens)} values on {rows} lines",
-        )
     try:
-        table = np.array(tokens, dtype=np.float64).reshape(header.points, n_cols)
+        # C-speed parser; anything it cannot read falls through to the diagnosing path
+        values = np.fromstring(text, dtype=np.float64, sep=" ")
     except ValueError:
-        _raise_bad_token(text, header, path)
+        values = None
+    if values is None or values.shape[0] != expected:
+        tokens = text.split()
+        if len(tokens) != expected:
+            rows = len([ln for ln in text.splitlines() if ln.strip()])
+            raise CloudFormatError(
+                path,
+                f"POINTS {header.points} with {n_cols} values each disagrees with the data:"
+                f" {len(tokens)} values on {rows} lines",
+            )
+        try:
+            values = np.array(tokens, dtype=np.float64)
+        except ValueError:
+            _raise_bad_token(text, header, path)
+    table = values.reshape(header.points, n_cols)
     columns = {}
     col = 0
     for name, dt, c in zip(_unique_names(header.fields), header.dtypes, header.counts, strict=True):
