@@ -1,0 +1,46 @@
+"""Argument checks shared by the public algorithm functions."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .cloud import PointCloud
+
+
+def check_radius(value, name: str) -> float:
+    """A positive finite radius in metres, or ValueError naming the argument."""
+    try:
+        r = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a positive number (metres), got {value!r}") from None
+    if not (r > 0 and math.isfinite(r)):
+        raise ValueError(f"{name} must be a positive number (metres), got {value!r}")
+    return r
+
+
+def surface_points(cloud, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """(xyz float32 (N, 3), finite mask (N,)) of a PointCloud argument."""
+    if not isinstance(cloud, PointCloud):
+        raise ValueError(f"{where}: expected a dbn3d.PointCloud, got {type(cloud).__name__}")
+    return cloud.xyz, cloud.finite_mask()
+
+
+def keypoint_array(keypoints, where: str) -> np.ndarray:
+    """Keypoint positions as a contiguous float32 (K, 3) array (first 3 columns of (K, >=3))."""
+    if isinstance(keypoints, PointCloud):
+        arr = keypoints.xyz
+    else:
+        arr = np.asarray(keypoints)
+        if arr.dtype.kind not in "iuf":
+            raise ValueError(f"{where}: keypoints must be numeric, got dtype {arr.dtype}")
+        if arr.size == 0:
+            return np.empty((0, 3), dtype=np.float32)
+        if arr.ndim != 2 or arr.shape[1] < 3:
+            raise ValueError(f"{where}: keypoints must have shape (K, 3), got {arr.shape}")
+        arr = arr[:, :3]
+    arr = np.ascontiguousarray(arr, dtype=np.float32)
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{where}: keypoints must be finite")
+    return arr

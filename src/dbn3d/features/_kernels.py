@@ -1,0 +1,406 @@
+"""Numba kernels of :mod:`dbn3d.features` (SHOT frames and descriptors).
+
+Each kernel walks the shared :class:`~dbn3d.search.RadiusSearch` grid in place, one keypoint
+per loop iteration (``prange``), with per-chunk scratch buffers: no neighbour list is stored.
+Arithmetic follows PCL 1.13 (``features/impl/shot_lrf.hpp``, ``features/impl/shot.hpp``)
+operation by operation where the precision matters: float32 dot products summed as Eigen's
+SSE reduction does, float64 for the bin coordinates.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+from .._linalg import eigh3
+from ..search import query_cell, row_range, sqdist
+
+_CHUNK = 16
+NAN = np.float32(np.nan)
+
+PST_RAD_45 = 0.78539816339744830961566084581988
+PST_RAD_90 = 1.5707963267948966192313216916398
+PST_RAD_135 = 2.3561944901923449288469825374596
+PST_RAD_PI_7_8 = 2.7488935718910690836548129603691
+N_SECTORS = 32  # 8 azimuth x 2 elevation x 2 radial
+MAX_ANGULAR_SECTORS = 32
+N_SHAPE_BINS = 10
+N_COLOR_BINS = 30
+
+
+@nb.njit(cache=True, inline="always")
+def dot3f(ax, ay, az, bx, by, bz):
+    """float32 dot product summed as Eigen's 4-wide reduction: (x*x' + z*z') + y*y'."""
+    return nb.float32(nb.float32(nb.float32(ax * bx) + nb.float32(az * bz)) + nb.float32(ay * by))
+
+
+# ----------------------------------------------------------------------------- LRF
+@nb.njit(cache=True, parallel=True)
+def lrf_kernel(kps, radius, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims, frames):
+    """SHOT local reference frames (PCL ``SHOTLocalReferenceFrameEstimation::getLocalRF``).
+
+    ``frames[k]`` rows are the x, y, z axes; NaN where fewer than 5 neighbours differ
+    from the keypoint.
+    """
+    n = kps.shape[0]
+    n_chunks = (n + _CHUNK - 1) // _CHUNK
+    for c in nb.prange(n_chunks):
+        a = np.empty((3, 3))
+        w = np.empty(3)
+        v = np.empty((3, 3))
+        for k in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
+            qx, qy, qz = kps[k, 0], kps[k, 1], kps[k, 2]
+            cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
+            c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+            total = 0.0
+            valid = 0
+            for iz in range(cz - ring, cz + ring + 1):
+                for iy in range(cy - ring, cy + ring + 1):
+                    s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
+                    for j in range(s, e):
+                        px, py, pz = pts[j, 0], pts[j, 1], pts[j, 2]
+                        d2 = sqdist(px, py, pz, qx, qy, qz)
+                        if d2 >= r2 or (px == qx and py == qy and pz == qz):
+                            continue
+                        dx = np.float64(nb.float32(px - qx))
+                        dy = np.float64(nb.float32(py - qy))
+                        dz = np.float64(nb.float32(pz - qz))
+                        wgt = radius - math.sqrt(np.float64(d2))
+                        c00 += wgt * dx * dx
+                        c01 += wgt * dx * dy
+                        c02 += wgt * dx * dz
+                        c11 += wgt * dy * dy
+                        c12 += wgt * dy * dz
+                        c22 += wgt * dz * dz
+                        total += wgt
+                        valid += 1
+            if valid < 5:
+                for r in range(3):
+                    for col in range(3):
+                        frames[k, r, col] = NAN
+                continue
+            a[0, 0] = c00 / total
+            a[0, 1] = a[1, 0] = c01 / total
+            a[0, 2] = a[2, 0] = c02 / total
+            a[1, 1] = c11 / total
+            a[1, 2] = a[2, 1] = c12 / total
+            a[2, 2] = c22 / total
+            eigh3(a, w, v)
+            if not (math.isfinite(w[0]) and math.isfinite(w[1]) and math.isfinite(w[2])):
+                for r in range(3):
+                    for col in range(3):
+                        frames[k, r, col] = NAN
+                continue
+            x0, x1, x2 = v[0, 2], v[1, 2], v[2, 2]  # largest eigenvalue: x axis
+            z0, z1, z2 = v[0, 0], v[1, 0], v[2, 0]  # smallest: z axis (normal)
+            plus_x = 0
+            plus_z = 0
+            for iz in range(cz - ring, cz + ring + 1):
+                for iy in range(cy - ring, cy + ring + 1):
+                    s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
+                    for j in range(s, e):
+                        px, py, pz = pts[j, 0], pts[j, 1], pts[j, 2]
+                        d2 = sqdist(px, py, pz, qx, qy, qz)
+                        if d2 >= r2 or (px == qx and py == qy and pz == qz):
+                            continue
+                        dx = np.float64(nb.float32(px - qx))
+                        dy = np.float64(nb.float32(py - qy))
+                        dz = np.float64(nb.float32(pz - qz))
+                        if dx * x0 + dy * x1 + dz * x2 >= 0:
+                            plus_x += 1
+                        if dx * z0 + dy * z1 + dz * z2 >= 0:
+                            plus_z += 1
+            plus_x = 2 * plus_x - valid
+            plus_z = 2 * plus_z - valid
+            if plus_x == 0 or plus_z == 0:
+                # PCL's tie-break looks at the 5 neighbours around the median distance
+                vij = np.empty((valid, 3))
+                dist = np.empty(valid, dtype=np.float32)
+                m = 0
+                for iz in range(cz - ring, cz + ring + 1):
+                    for iy in range(cy - ring, cy + ring + 1):
+                        s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
+                        for j in range(s, e):
+                            px, py, pz = pts[j, 0], pts[j, 1], pts[j, 2]
+                            d2 = sqdist(px, py, pz, qx, qy, qz)
+                            if d2 >= r2 or (px == qx and py == qy and pz == qz):
+                                continue
+                            vij[m, 0] = np.float64(nb.float32(px - qx))
+                            vij[m, 1] = np.float64(nb.float32(py - qy))
+                            vij[m, 2] = np.float64(nb.float32(pz - qz))
+                            dist[m] = d2
+                            m += 1
+                srt = np.argsort(dist, kind="mergesort")
+                med = valid // 2
+                if plus_x == 0:
+                    for t in range(-2, 3):
+                        row = srt[med - t]
+                        if vij[row, 0] * x0 + vij[row, 1] * x1 + vij[row, 2] * x2 > 0:
+                            plus_x += 1
+                    if plus_x < 3:
+                        x0, x1, x2 = -x0, -x1, -x2
+                if plus_z == 0:
+                    for t in range(-2, 3):
+                        row = srt[med - t]
+                        if vij[row, 0] * z0 + vij[row, 1] * z1 + vij[row, 2] * z2 > 0:
+                            plus_z += 1
+                    if plus_z < 3:
+                        z0, z1, z2 = -z0, -z1, -z2
+            if plus_x < 0:
+                x0, x1, x2 = -x0, -x1, -x2
+            if plus_z < 0:
+                z0, z1, z2 = -z0, -z1, -z2
+            fx0, fx1, fx2 = nb.float32(x0), nb.float32(x1), nb.float32(x2)
+            fz0, fz1, fz2 = nb.float32(z0), nb.float32(z1), nb.float32(z2)
+            frames[k, 0, 0], frames[k, 0, 1], frames[k, 0, 2] = fx0, fx1, fx2
+            frames[k, 2, 0], frames[k, 2, 1], frames[k, 2, 2] = fz0, fz1, fz2
+            # y = z x x, in float32
+            frames[k, 1, 0] = nb.float32(nb.float32(fz1 * fx2) - nb.float32(fz2 * fx1))
+            frames[k, 1, 1] = nb.float32(nb.float32(fz2 * fx0) - nb.float32(fz0 * fx2))
+            frames[k, 1, 2] = nb.float32(nb.float32(fz0 * fx1) - nb.float32(fz1 * fx0))
+
+
+# ------------------------------------------------------------------------ colour
+@nb.njit(cache=True, inline="always")
+def rgb_to_lab(r, g, b, srgb_lut, xyz_lut):
+    """PCL's ``SHOTColorEstimation::RGB2CIELAB`` (float32 tables, D65), normalised L, a, b."""
+    fr = srgb_lut[r]
+    fg = srgb_lut[g]
+    fb = srgb_lut[b]
+    x = nb.float32(nb.float32(nb.float32(fr * nb.float32(0.412453)) + nb.float32(fg * nb.float32(0.357580)))
+                   + nb.float32(fb * nb.float32(0.180423)))
+    y = nb.float32(nb.float32(nb.float32(fr * nb.float32(0.212671)) + nb.float32(fg * nb.float32(0.715160)))
+                   + nb.float32(fb * nb.float32(0.072169)))
+    z = nb.float32(nb.float32(nb.float32(fr * nb.float32(0.019334)) + nb.float32(fg * nb.float32(0.119193)))
+                   + nb.float32(fb * nb.float32(0.950227)))
+    vx = nb.float32(x / nb.float32(0.95047))
+    vy = y
+    vz = nb.float32(z / nb.float32(1.08883))
+    # the table has 4001 entries: entry 4000 stands for what PCL reads past its 4000 (see shot.py)
+    vx = xyz_lut[min(int(nb.float32(vx * nb.float32(4000.0))), 4000)]
+    vy = xyz_lut[min(int(nb.float32(vy * nb.float32(4000.0))), 4000)]
+    vz = xyz_lut[min(int(nb.float32(vz * nb.float32(4000.0))), 4000)]
+    L = nb.float32(nb.float32(nb.float32(116.0) * vy) - nb.float32(16.0))
+    if L > 100:
+        L = nb.float32(100.0)
+    A = nb.float32(nb.float32(500.0) * nb.float32(vx - vy))
+    if A > 120:
+        A = nb.float32(120.0)
+    elif A < -120:
+        A = nb.float32(-120.0)
+    B = nb.float32(nb.float32(200.0) * nb.float32(vy - vz))
+    if B > 120:
+        B = nb.float32(120.0)
+    elif B < -120:
+        B = nb.float32(-120.0)
+    return (nb.float32(L / nb.float32(100.0)), nb.float32(A / nb.float32(120.0)),
+            nb.float32(B / nb.float32(120.0)))
+
+
+# --------------------------------------------------------------------------- SHOT
+@nb.njit(cache=True, inline="always")
+def _volume(x, y, z, distance, radius1_2):
+    """PCL's spatial volume index (0..31) of a neighbour in the frame (x, y, z)."""
+    bit4 = 1 if (y > 0 or (y == 0.0 and x < 0)) else 0
+    if x > 0 or (x == 0.0 and y > 0):
+        bit3 = 1 - bit4
+    else:
+        bit3 = bit4
+    desc_index = ((bit4 << 3) + (bit3 << 2)) << 1
+    if x * y > 0 or x == 0.0:
+        desc_index += 0 if abs(x) >= abs(y) else 4
+    else:
+        desc_index += 4 if abs(x) > abs(y) else 0
+    desc_index += 1 if z > 0 else 0
+    desc_index += 2 if distance > radius1_2 else 0
+    return desc_index
+
+
+@nb.njit(cache=True, parallel=True)
+def shot_kernel(kps, kp_rgb, radius, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims,
+                normals, rgb, frames, srgb_lut, xyz_lut, use_color, out):
+    """SHOT (352) or SHOT-colour (1344) of each keypoint; see PCL ``interpolateSingleChannel`` /
+    ``interpolateDoubleChannel``. ``normals`` and ``rgb`` are in sorted-point order."""
+    n = kps.shape[0]
+    radius1_2 = radius / 2
+    radius1_4 = radius / 4
+    radius3_4 = (radius * 3) / 4
+    nbs = N_SHAPE_BINS
+    nbc = N_COLOR_BINS
+    stride = N_SECTORS * (nbs + 1)
+    length = out.shape[1]
+    n_chunks = (n + _CHUNK - 1) // _CHUNK
+    for c in nb.prange(n_chunks):
+        for k in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
+            row = out[k]
+            fx0, fx1, fx2 = frames[k, 0, 0], frames[k, 0, 1], frames[k, 0, 2]
+            fy0, fy1, fy2 = frames[k, 1, 0], frames[k, 1, 1], frames[k, 1, 2]
+            fz0, fz1, fz2 = frames[k, 2, 0], frames[k, 2, 1], frames[k, 2, 2]
+            qx, qy, qz = kps[k, 0], kps[k, 1], kps[k, 2]
+            cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
+            if not (math.isfinite(fx0) and math.isfinite(fy0) and math.isfinite(fz0)):
+                row[:] = NAN
+                continue
+            # PCL gives NaN when the neighbourhood holds fewer than 5 points
+            count = 0
+            for iz in range(cz - ring, cz + ring + 1):
+                for iy in range(cy - ring, cy + ring + 1):
+                    s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
+                    for j in range(s, e):
+                        if sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz) < r2:
+                            count += 1
+            if count < 5:
+                row[:] = NAN
+                continue
+            row[:] = 0
+            l_ref = a_ref = b_ref = nb.float32(0.0)
+            if use_color:
+                l_ref, a_ref, b_ref = rgb_to_lab(kp_rgb[k, 0], kp_rgb[k, 1], kp_rgb[k, 2], srgb_lut, xyz_lut)
+            for iz in range(cz - ring, cz + ring + 1):
+                for iy in range(cy - ring, cy + ring + 1):
+                    s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
+                    for j in range(s, e):
+                        px, py, pz = pts[j, 0], pts[j, 1], pts[j, 2]
+                        d2 = sqdist(px, py, pz, qx, qy, qz)
+                        if d2 >= r2:
+                            continue
+                        nx, ny, nz = normals[j, 0], normals[j, 1], normals[j, 2]
+                        if not (math.isfinite(nx) and math.isfinite(ny) and math.isfinite(nz)):
+                            continue
+                        distance = math.sqrt(np.float64(d2))
+                        if abs(distance) < 1e-15:
+                            continue
+                        cos_desc = np.float64(dot3f(nx, ny, nz, fz0, fz1, fz2))
+                        if cos_desc > 1.0:
+                            cos_desc = 1.0
+                        if cos_desc < -1.0:
+                            cos_desc = -1.0
+                        bin_shape = ((1.0 + cos_desc) * nbs) / 2
+                        dx = nb.float32(px - qx)
+                        dy = nb.float32(py - qy)
+                        dz = nb.float32(pz - qz)
+                        x = np.float64(dot3f(dx, dy, dz, fx0, fx1, fx2))
+                        y = np.float64(dot3f(dx, dy, dz, fy0, fy1, fy2))
+                        z = np.float64(dot3f(dx, dy, dz, fz0, fz1, fz2))
+                        if abs(y) < 1e-30:
+                            y = 0.0
+                        if abs(x) < 1e-30:
+                            x = 0.0
+                        if abs(z) < 1e-30:
+                            z = 0.0
+                        desc_index = _volume(x, y, z, distance, radius1_2)
+                        step_s = int(math.floor(bin_shape + 0.5))
+                        vol_s = desc_index * (nbs + 1)
+                        bin_shape -= step_s
+                        w_s = 1.0 - abs(bin_shape)
+                        if bin_shape > 0:
+                            row[vol_s + ((step_s + 1) % nbs)] += nb.float32(bin_shape)
+                        else:
+                            row[vol_s + ((step_s - 1 + nbs) % nbs)] -= nb.float32(bin_shape)
+                        step_c = 0
+                        vol_c = 0
+                        w_c = 0.0
+                        if use_color:
+                            lum, ca, cb = rgb_to_lab(rgb[j, 0], rgb[j, 1], rgb[j, 2], srgb_lut, xyz_lut)
+                            cdist32 = nb.float32(nb.float32(abs(nb.float32(l_ref - lum))
+                                                            + nb.float32(nb.float32(abs(nb.float32(a_ref - ca))
+                                                                                    + abs(nb.float32(b_ref - cb)))
+                                                                         / nb.float32(2.0)))
+                                                 / nb.float32(3.0))
+                            cdist = np.float64(cdist32)
+                            if cdist > 1.0:
+                                cdist = 1.0
+                            if cdist < 0.0:
+                                cdist = 0.0
+                            bin_color = cdist * nbc
+                            step_c = int(math.floor(bin_color + 0.5))
+                            vol_c = stride + desc_index * (nbc + 1)
+                            bin_color -= step_c
+                            w_c = 1.0 - abs(bin_color)
+                            if bin_color > 0:
+                                row[vol_c + ((step_c + 1) % nbc)] += nb.float32(bin_color)
+                            else:
+                                row[vol_c + ((step_c - 1 + nbc) % nbc)] -= nb.float32(bin_color)
+                        # radial interpolation (adjacent shells)
+                        if distance > radius1_2:
+                            rd = (distance - radius3_4) / radius1_2
+                            if distance > radius3_4:
+                                w_s += 1 - rd
+                                w_c += 1 - rd
+                            else:
+                                w_s += 1 + rd
+                                w_c += 1 + rd
+                                row[(desc_index - 2) * (nbs + 1) + step_s] -= nb.float32(rd)
+                                if use_color:
+                                    row[stride + (desc_index - 2) * (nbc + 1) + step_c] -= nb.float32(rd)
+                        else:
+                            rd = (distance - radius1_4) / radius1_2
+                            if distance < radius1_4:
+                                w_s += 1 + rd
+                                w_c += 1 + rd
+                            else:
+                                w_s += 1 - rd
+                                w_c += 1 - rd
+                                row[(desc_index + 2) * (nbs + 1) + step_s] += nb.float32(rd)
+                                if use_color:
+                                    row[stride + (desc_index + 2) * (nbc + 1) + step_c] += nb.float32(rd)
+                        # elevation interpolation (adjacent vertical volumes)
+                        inc_cos = z / distance
+                        if inc_cos < -1.0:
+                            inc_cos = -1.0
+                        if inc_cos > 1.0:
+                            inc_cos = 1.0
+                        inclination = math.acos(inc_cos)
+                        if inclination > PST_RAD_90 or (abs(inclination - PST_RAD_90) < 1e-30 and z <= 0):
+                            idist = (inclination - PST_RAD_135) / PST_RAD_90
+                            if inclination > PST_RAD_135:
+                                w_s += 1 - idist
+                                w_c += 1 - idist
+                            else:
+                                w_s += 1 + idist
+                                w_c += 1 + idist
+                                row[(desc_index + 1) * (nbs + 1) + step_s] -= nb.float32(idist)
+                                if use_color:
+                                    row[stride + (desc_index + 1) * (nbc + 1) + step_c] -= nb.float32(idist)
+                        else:
+                            idist = (inclination - PST_RAD_45) / PST_RAD_90
+                            if inclination < PST_RAD_45:
+                                w_s += 1 + idist
+                                w_c += 1 + idist
+                            else:
+                                w_s += 1 - idist
+                                w_c += 1 - idist
+                                row[(desc_index - 1) * (nbs + 1) + step_s] += nb.float32(idist)
+                                if use_color:
+                                    row[stride + (desc_index - 1) * (nbc + 1) + step_c] += nb.float32(idist)
+                        # azimuth interpolation (adjacent horizontal volumes)
+                        if y != 0.0 or x != 0.0:
+                            azimuth = math.atan2(y, x)
+                            sel = desc_index >> 2
+                            adist = (azimuth - (-PST_RAD_PI_7_8 + PST_RAD_45 * sel)) / PST_RAD_45
+                            adist = max(-0.5, min(adist, 0.5))
+                            if adist > 0:
+                                w_s += 1 - adist
+                                w_c += 1 - adist
+                                interp = (desc_index + 4) % MAX_ANGULAR_SECTORS
+                                row[interp * (nbs + 1) + step_s] += nb.float32(adist)
+                                if use_color:
+                                    row[stride + interp * (nbc + 1) + step_c] += nb.float32(adist)
+                            else:
+                                interp = (desc_index - 4 + MAX_ANGULAR_SECTORS) % MAX_ANGULAR_SECTORS
+                                w_s += 1 + adist
+                                w_c += 1 + adist
+                                row[interp * (nbs + 1) + step_s] -= nb.float32(adist)
+                                if use_color:
+                                    row[stride + interp * (nbc + 1) + step_c] -= nb.float32(adist)
+                        row[vol_s + step_s] += nb.float32(w_s)
+                        if use_color:
+                            row[vol_c + step_c] += nb.float32(w_c)
+            acc = 0.0
+            for d in range(length):
+                acc += np.float64(nb.float32(row[d] * row[d]))  # float product, double sum
+            norm = nb.float32(math.sqrt(acc))
+            for d in range(length):
+                row[d] = row[d] / norm

@@ -1,0 +1,208 @@
+"""One radius neighbour search, shared by normals, reference frames, descriptors and keypoints.
+
+:class:`RadiusSearch` buckets the points of a cloud in a uniform grid (cells a little larger
+than the largest radius it will serve, points sorted by cell). Numba kernels walk it in place
+(:func:`row_range` gives the sorted-point range of one row of cells), so no neighbour list is
+ever stored: memory stays O(N).
+
+Radius semantics are those of PCL's ``pcl::search::KdTree`` (FLANN): a point is a neighbour of
+``q`` when its squared distance, computed in float32 as ``((dx*dx) + dy*dy) + dz*dz``, is
+*strictly* below ``float32(radius * radius)`` (FLANN's ``RadiusResultSet::addPoint``). The
+query point itself is a neighbour when it belongs to the searched cloud.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+__all__ = ["RadiusSearch", "radius_search", "squared_radius"]
+
+# cells are this much larger than the radius, so float rounding in the cell index can never
+# push a neighbour closer than the radius two cells away
+_CELL_MARGIN = 1.0 + 1e-6
+
+
+def squared_radius(radius: float) -> np.float32:
+    """PCL's threshold: ``static_cast<float>(radius * radius)`` with the product in double."""
+    return np.float32(float(radius) * float(radius))
+
+
+class RadiusSearch:
+    """A uniform grid over a point set for exact radius queries.
+
+    Parameters
+    ----------
+    points : ndarray of shape (n_points, 3)
+        Finite positions in metres (float32).
+    max_radius : float
+        The largest radius the structure will be queried with (metres); queries with a larger
+        radius are still exact, only slower.
+
+    Attributes
+    ----------
+    points_sorted : ndarray of shape (n_points, 3), float32
+        The points in cell order.
+    order : ndarray of shape (n_points,), int64
+        ``points_sorted[i] == points[order[i]]``.
+    cell_keys, cell_start : ndarray of int64
+        The occupied cells' linear keys (ascending) and the first sorted point of each
+        (``cell_start[-1] == n_points``).
+    origin, cell, dims
+        Grid origin (3,), cell edge (metres) and number of cells per axis (3,).
+    """
+
+    def __init__(self, points: np.ndarray, max_radius: float):
+        pts = np.ascontiguousarray(points, dtype=np.float32)
+        if pts.ndim != 2 or pts.shape[1] != 3:
+            raise ValueError(f"RadiusSearch: points must have shape (N, 3), got {pts.shape}")
+        if not (max_radius > 0 and math.isfinite(max_radius)):
+            raise ValueError(f"RadiusSearch: max_radius must be a positive number, got {max_radius}")
+        if len(pts) and not np.isfinite(pts).all():
+            raise ValueError("RadiusSearch: points must be finite")
+        self.max_radius = float(max_radius)
+        self.cell = float(max_radius) * _CELL_MARGIN
+        n = len(pts)
+        self.origin = pts.min(axis=0).astype(np.float64) if n else np.zeros(3)
+        ijk = np.floor((pts.astype(np.float64) - self.origin) / self.cell).astype(np.int64)
+        self.dims = (ijk.max(axis=0) + 1) if n else np.ones(3, dtype=np.int64)
+        if float(self.dims[0]) * float(self.dims[1]) * float(self.dims[2]) > 2.0**62:
+            raise ValueError("RadiusSearch: radius too small for the extent of the cloud")
+        keys = ijk[:, 0] + self.dims[0] * (ijk[:, 1] + self.dims[1] * ijk[:, 2])
+        self.order = np.argsort(keys, kind="stable").astype(np.int64)
+        sorted_keys = keys[self.order]
+        first = np.ones(n, dtype=bool)
+        first[1:] = sorted_keys[1:] != sorted_keys[:-1]
+        starts = np.flatnonzero(first)
+        self.cell_keys = np.ascontiguousarray(sorted_keys[starts])
+        self.cell_start = np.append(starts, n).astype(np.int64)
+        self.points_sorted = np.ascontiguousarray(pts[self.order])
+        self.n_points = n
+
+    def grid(self):
+        """The arrays a kernel needs, in the order the kernels take them."""
+        return (self.points_sorted, self.order, self.cell_keys, self.cell_start,
+                self.origin, np.float64(self.cell), self.dims.astype(np.int64))
+
+    def query(self, queries: np.ndarray, radius: float, *, sort: bool = True):
+        """All neighbours of each query within ``radius``.
+
+        Returns
+        -------
+        offsets : ndarray of shape (n_queries + 1,), int64
+            Neighbours of query ``i`` are ``indices[offsets[i]:offsets[i + 1]]``.
+        indices : ndarray of int64
+            Indices into the original ``points``.
+        sqr_distances : ndarray of float32
+            Squared distances, ascending per query when ``sort`` (as PCL's sorted search).
+        """
+        q = np.ascontiguousarray(queries, dtype=np.float32).reshape(-1, 3)
+        r2 = squared_radius(radius)
+        ring = _ring(radius, self.cell)
+        counts = _count_kernel(q, r2, ring, *self.grid())
+        offsets = np.zeros(len(q) + 1, dtype=np.int64)
+        np.cumsum(counts, out=offsets[1:])
+        indices = np.empty(offsets[-1], dtype=np.int64)
+        dists = np.empty(offsets[-1], dtype=np.float32)
+        _fill_kernel(q, r2, ring, *self.grid(), offsets, indices, dists, sort)
+        return offsets, indices, dists
+
+
+def _ring(radius: float, cell: float) -> int:
+    return max(1, int(math.ceil(float(radius) * _CELL_MARGIN / cell - 1e-9)))
+
+
+def radius_search(points: np.ndarray, queries: np.ndarray, radius: float, *, sort: bool = True):
+    """Neighbours of ``queries`` among ``points`` within ``radius`` (see :meth:`RadiusSearch.query`)."""
+    return RadiusSearch(points, radius).query(queries, radius, sort=sort)
+
+
+# ------------------------------------------------------------------------- kernels
+@nb.njit(cache=True, inline="always")
+def sqdist(ax, ay, az, bx, by, bz):
+    """Squared distance in float32, summed in FLANN's order."""
+    dx = nb.float32(ax - bx)
+    dy = nb.float32(ay - by)
+    dz = nb.float32(az - bz)
+    return nb.float32(nb.float32(nb.float32(dx * dx) + nb.float32(dy * dy)) + nb.float32(dz * dz))
+
+
+@nb.njit(cache=True, inline="always")
+def _lower_bound(keys, value):
+    lo = 0
+    hi = keys.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if keys[mid] < value:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@nb.njit(cache=True, inline="always")
+def query_cell(qx, qy, qz, origin, cell):
+    """Integer cell coordinates of a query point (may lie outside the grid)."""
+    cx = np.int64(math.floor((np.float64(qx) - origin[0]) / cell))
+    cy = np.int64(math.floor((np.float64(qy) - origin[1]) / cell))
+    cz = np.int64(math.floor((np.float64(qz) - origin[2]) / cell))
+    return cx, cy, cz
+
+
+@nb.njit(cache=True, inline="always")
+def row_range(cell_keys, cell_start, dims, cx, iy, iz, ring):
+    """Sorted-point range [start, end) of the cells (cx-ring..cx+ring, iy, iz)."""
+    if iy < 0 or iy >= dims[1] or iz < 0 or iz >= dims[2]:
+        return 0, 0
+    x0 = max(cx - ring, 0)
+    x1 = min(cx + ring, dims[0] - 1)
+    if x0 > x1:
+        return 0, 0
+    base = dims[0] * (iy + dims[1] * iz)
+    a = _lower_bound(cell_keys, base + x0)
+    b = _lower_bound(cell_keys, base + x1 + 1)
+    return cell_start[a], cell_start[b]
+
+
+@nb.njit(cache=True, parallel=True)
+def _count_kernel(q, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims):
+    n = q.shape[0]
+    counts = np.zeros(n, dtype=np.int64)
+    for i in nb.prange(n):
+        qx, qy, qz = q[i, 0], q[i, 1], q[i, 2]
+        cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
+        c = 0
+        for iz in range(cz - ring, cz + ring + 1):
+            for iy in range(cy - ring, cy + ring + 1):
+                s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
+                for j in range(s, e):
+                    if sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz) < r2:
+                        c += 1
+        counts[i] = c
+    return counts
+
+
+@nb.njit(cache=True, parallel=True)
+def _fill_kernel(q, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims,
+                 offsets, indices, dists, sort):
+    n = q.shape[0]
+    for i in nb.prange(n):
+        qx, qy, qz = q[i, 0], q[i, 1], q[i, 2]
+        cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
+        k = offsets[i]
+        for iz in range(cz - ring, cz + ring + 1):
+            for iy in range(cy - ring, cy + ring + 1):
+                s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
+                for j in range(s, e):
+                    d2 = sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz)
+                    if d2 < r2:
+                        indices[k] = order[j]
+                        dists[k] = d2
+                        k += 1
+        if sort:
+            a, b = offsets[i], offsets[i + 1]
+            perm = np.argsort(dists[a:b], kind="mergesort")
+            indices[a:b] = indices[a:b][perm]
+            dists[a:b] = dists[a:b][perm]
