@@ -1,16 +1,8 @@
 """Run every benchmark and print their tables (``make bench``)."""
 
-from __future__ import annotations
-
-import importlib
-import sys
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).parent))
-
-BENCHMARKS = ["bench_io"]
+from dbn3d.bench import BENCHMARKS
 
 if __name__ == "__main__":
-    for name in BENCHMARKS:
-        importlib.import_module(name).main([])
+    for name, fn in BENCHMARKS.items():
+        print(fn())
         print()

@@ -10,7 +10,10 @@ from importlib.metadata import PackageNotFoundError, version
 
 from .cloud import PointCloud
 from .errors import CloudFormatError, Dbn3dError, Dbn3dWarning
+from .features import CSHOT_LENGTH, SHOT_LENGTH, cshot, shot, shot_lrf
 from .io import read_cloud, write_cloud
+from .normals import estimate_normals
+from .search import RadiusSearch
 
 try:
     __version__ = version("dbn3d")
@@ -19,5 +22,6 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree
 
 __all__ = [
     "PointCloud", "CloudFormatError", "Dbn3dError", "Dbn3dWarning", "read_cloud", "write_cloud",
+    "estimate_normals", "shot_lrf", "shot", "cshot", "SHOT_LENGTH", "CSHOT_LENGTH", "RadiusSearch",
     "__version__",
 ]

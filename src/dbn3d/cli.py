@@ -95,6 +95,20 @@ def cmd_demo(args) -> int:
     return run_demo(out=Path(args.out))
 
 
+# ---------------------------------------------------------------------------- bench
+def cmd_bench(args) -> int:
+    from .bench import BENCHMARKS
+
+    names = list(BENCHMARKS) if args.which == "all" else [args.which]
+    for name in names:
+        kwargs = {"data": Path(args.data)}
+        if args.repeats:
+            kwargs["repeats"] = args.repeats
+        print(BENCHMARKS[name](**kwargs))
+        print()
+    return 0
+
+
 # ---------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
@@ -121,6 +135,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="PCD data encoding (PLY: binary or ascii); default binary")
     p.add_argument("--keep-invalid", action="store_true", help="keep non-finite points (organised clouds)")
     p.set_defaults(func=cmd_convert)
+
+    p = sub.add_parser("bench", help="benchmarks side by side with PCL (pclref), as ratios",
+                       description="Time dbn3d and PCL (shared/tools/pclref, if built) on the same data in one run.")
+    p.add_argument("which", nargs="?", default="all", choices=["all", "io", "shot"])
+    p.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "tests" / "data"),
+                   help="folder with pcl/ and pclref/ test data (default: the source checkout's tests/data)")
+    p.add_argument("--repeats", type=int, default=0, help="runs per measurement (median); default per benchmark")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("demo", help="run the main job on the embedded default data and print a report")
     p.add_argument("--out", default="demo-out", help="output folder (default demo-out)")

@@ -199,6 +199,13 @@ def rgb_to_lab(r, g, b, srgb_lut, xyz_lut):
             nb.float32(B / nb.float32(120.0)))
 
 
+@nb.njit(cache=True, parallel=True)
+def lab_kernel(rgb, srgb_lut, xyz_lut, out):
+    """Normalised CIELab of every colour, once per point (the descriptor looks them up)."""
+    for i in nb.prange(rgb.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = rgb_to_lab(rgb[i, 0], rgb[i, 1], rgb[i, 2], srgb_lut, xyz_lut)
+
+
 # --------------------------------------------------------------------------- SHOT
 @nb.njit(cache=True, inline="always")
 def _volume(x, y, z, distance, radius1_2):
@@ -219,10 +226,11 @@ def _volume(x, y, z, distance, radius1_2):
 
 
 @nb.njit(cache=True, parallel=True)
-def shot_kernel(kps, kp_rgb, radius, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims,
-                normals, rgb, frames, srgb_lut, xyz_lut, use_color, out):
+def shot_kernel(kps, kp_lab, radius, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims,
+                normals, lab, frames, use_color, out):
     """SHOT (352) or SHOT-colour (1344) of each keypoint; see PCL ``interpolateSingleChannel`` /
-    ``interpolateDoubleChannel``. ``normals`` and ``rgb`` are in sorted-point order."""
+    ``interpolateDoubleChannel``. ``normals`` and ``lab`` (from :func:`lab_kernel`) are in
+    sorted-point order; ``kp_lab`` holds the keypoints' own colours."""
     n = kps.shape[0]
     radius1_2 = radius / 2
     radius1_4 = radius / 4
@@ -257,7 +265,7 @@ def shot_kernel(kps, kp_rgb, radius, r2, ring, pts, order, cell_keys, cell_start
             row[:] = 0
             l_ref = a_ref = b_ref = nb.float32(0.0)
             if use_color:
-                l_ref, a_ref, b_ref = rgb_to_lab(kp_rgb[k, 0], kp_rgb[k, 1], kp_rgb[k, 2], srgb_lut, xyz_lut)
+                l_ref, a_ref, b_ref = kp_lab[k, 0], kp_lab[k, 1], kp_lab[k, 2]
             for iz in range(cz - ring, cz + ring + 1):
                 for iy in range(cy - ring, cy + ring + 1):
                     s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
@@ -303,7 +311,7 @@ def shot_kernel(kps, kp_rgb, radius, r2, ring, pts, order, cell_keys, cell_start
                         vol_c = 0
                         w_c = 0.0
                         if use_color:
-                            lum, ca, cb = rgb_to_lab(rgb[j, 0], rgb[j, 1], rgb[j, 2], srgb_lut, xyz_lut)
+                            lum, ca, cb = lab[j, 0], lab[j, 1], lab[j, 2]
                             cdist32 = nb.float32(nb.float32(abs(nb.float32(l_ref - lum))
                                                             + nb.float32(nb.float32(abs(nb.float32(a_ref - ca))
                                                                                     + abs(nb.float32(b_ref - cb)))

@@ -26,7 +26,7 @@ from .._validation import check_radius, keypoint_array
 from ..cloud import PointCloud
 from ..normals import estimate_normals
 from ..search import RadiusSearch, _ring, squared_radius
-from ._kernels import shot_kernel
+from ._kernels import lab_kernel, shot_kernel
 from .lrf import _surface_search, shot_lrf
 
 __all__ = ["shot", "cshot", "SHOT_LENGTH", "CSHOT_LENGTH", "color_tables"]
@@ -73,6 +73,14 @@ def _prepare(surface, keypoints, radius, normals, lrf, search, where):
     return radius, kps, normals, lrf
 
 
+def _lab(rgb: np.ndarray, white: str) -> np.ndarray:
+    """PCL's normalised CIELab (L/100, a/120, b/120) of colours (n, 3) uint8, float32 (n, 3)."""
+    out = np.empty((len(rgb), 3), dtype=np.float32)
+    if len(rgb):
+        lab_kernel(np.ascontiguousarray(rgb, dtype=np.uint8), *_TABLES[white], out)
+    return out
+
+
 def _describe(surface, kps, radius, normals, lrf, search, kp_rgb, length, where, white="pcl"):
     out = np.full((len(kps), length), np.nan, dtype=np.float32)
     if len(kps) == 0 or len(surface) == 0:
@@ -85,11 +93,13 @@ def _describe(surface, kps, radius, normals, lrf, search, kp_rgb, length, where,
     idx = np.flatnonzero(finite)[search.order]  # surface index of each sorted point
     normals_sorted = np.ascontiguousarray(normals[idx])
     use_color = length == CSHOT_LENGTH
-    rgb_sorted = np.ascontiguousarray(surface.rgb[idx]) if use_color else np.zeros((1, 3), np.uint8)
-    if kp_rgb is None:
-        kp_rgb = np.zeros((len(kps), 3), np.uint8)
-    shot_kernel(kps, kp_rgb, radius, squared_radius(radius), _ring(radius, search.cell), *search.grid(),
-                normals_sorted, rgb_sorted, lrf, *_TABLES[white], use_color, out)
+    if use_color:
+        lab_sorted = _lab(np.ascontiguousarray(surface.rgb[idx]), white)
+        kp_lab = _lab(kp_rgb, white)
+    else:
+        lab_sorted = kp_lab = np.zeros((1, 3), np.float32)
+    shot_kernel(kps, kp_lab, radius, squared_radius(radius), _ring(radius, search.cell), *search.grid(),
+                normals_sorted, lab_sorted, lrf, use_color, out)
     return out
 
 

@@ -1,0 +1,159 @@
+"""Benchmarks side by side with PCL (through shared/tools/pclref), reported as ratios.
+
+Used by ``benchmarks/*.py``, ``make bench`` and ``dbn3d bench``. PCL's numbers come from
+pclref's ``timings.json`` in the same run; where pclref is not built, only dbn3d's times are
+printed. Times are medians of several runs; ratios below 1 mean dbn3d is faster.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+SOURCE_ROOT = Path(__file__).resolve().parents[2]
+DEFAULT_DATA = SOURCE_ROOT / "tests" / "data"
+
+
+def pclref_binary() -> str | None:
+    """The pclref executable: $DBN3D_PCLREF, ~/.cache/pclref/pclref, or pclref on PATH."""
+    for candidate in (os.environ.get("DBN3D_PCLREF"), str(Path.home() / ".cache/pclref/pclref"),
+                      shutil.which("pclref")):
+        if candidate and Path(candidate).is_file() and os.access(candidate, os.X_OK):
+            return candidate
+    return None
+
+
+def run_pclref(cloud: Path, *args: str) -> dict:
+    """Run pclref once on ``cloud`` and return its timings.json."""
+    binary = pclref_binary()
+    if binary is None:
+        raise RuntimeError("pclref is not built (see shared/tools/pclref/README.md)")
+    with tempfile.TemporaryDirectory() as out:
+        subprocess.run([binary, str(cloud), "-o", out, "--no-descriptor-csv", *args], check=True,
+                       capture_output=True)
+        return json.loads((Path(out) / "timings.json").read_text())
+
+
+def median_ms(fn, repeats: int = 5, warmup: int = 1) -> float:
+    """Median wall time of ``fn()`` in milliseconds."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append((time.perf_counter() - start) * 1e3)
+    return statistics.median(times)
+
+
+def markdown_table(rows: list[dict], columns: list[str]) -> str:
+    head = "| " + " | ".join(columns) + " |"
+    sep = "|" + "|".join("---" for _ in columns) + "|"
+    return "\n".join([head, sep] + ["| " + " | ".join(str(r.get(c, "")) for c in columns) + " |" for r in rows])
+
+
+# ----------------------------------------------------------------------------- SHOT
+def bench_shot(data: Path = DEFAULT_DATA, repeats: int = 3, threads=(1, 2)) -> str:
+    """SHOT and CSHOT on milk_color: all points at r = 0.02 and 0.05, SIFT keypoints at 0.05.
+
+    Both sides are timed from given normals (radius 0.01) to descriptors, frames included
+    (PCL's SHOTEstimation computes its frames inside ``compute()``; so does dbn3d here).
+    """
+    import numba
+
+    from . import cshot, estimate_normals, read_cloud, shot, shot_lrf
+    from .search import RadiusSearch
+
+    path = Path(data) / "pcl" / "milk_color.pcd"
+    cloud = read_cloud(path)
+    normals = estimate_normals(cloud, 0.01)[0]
+    sift_ref = np.load(Path(data) / "pclref" / "milk_color_r0.05_sift.npz")
+    sift_kps = sift_ref["keypoints"][:, :3].astype(np.float32)
+    sift_rgb = cloud.rgb[sift_ref["keypoints"][:, 4].astype(int)]
+    have_pcl = pclref_binary() is not None
+    configs = [("all 13,704 points", 0.02, cloud.xyz, cloud.rgb, ["--all-points"]),
+               ("all 13,704 points", 0.05, cloud.xyz, cloud.rgb, ["--all-points"]),
+               ("72 SIFT keypoints", 0.05, sift_kps, sift_rgb, [])]
+    rows = []
+    for n_threads in threads:
+        numba.set_num_threads(n_threads)
+        for label, radius, kps, kp_rgb, pcl_args in configs:
+
+            def run_shot(radius=radius, kps=kps):
+                search = RadiusSearch(cloud.xyz, radius)
+                shot(cloud, kps, radius, normals=normals, lrf=shot_lrf(cloud, kps, radius, search=search), search=search)
+
+            def run_cshot(radius=radius, kps=kps, kp_rgb=kp_rgb):
+                search = RadiusSearch(cloud.xyz, radius)
+                cshot(cloud, kps, radius, normals=normals, lrf=shot_lrf(cloud, kps, radius, search=search),
+                      keypoint_rgb=kp_rgb, search=search)
+
+            ours = {"SHOT": median_ms(run_shot, repeats), "CSHOT": median_ms(run_cshot, repeats)}
+            pcl = {}
+            if have_pcl:
+                runs = [run_pclref(path, "--normal-radius", "0.01", "--support-radius", str(radius),
+                                   "--threads", str(n_threads), *pcl_args) for _ in range(repeats)]
+                pcl = {"SHOT": statistics.median(r["shot_ms"] for r in runs),
+                       "CSHOT": statistics.median(r["cshot_ms"] for r in runs)}
+            for desc in ("SHOT", "CSHOT"):
+                row = {"descriptor": desc, "keypoints": label, "radius": radius, "threads": n_threads,
+                       "dbn3d ms": f"{ours[desc]:.0f}"}
+                if pcl:
+                    row.update({"PCL ms": f"{pcl[desc]:.0f}", "dbn3d / PCL": f"{ours[desc] / pcl[desc]:.2f}"})
+                rows.append(row)
+    cols = ["descriptor", "keypoints", "radius", "threads", "dbn3d ms"] + (["PCL ms", "dbn3d / PCL"] if have_pcl else [])
+    text = f"### SHOT / CSHOT vs PCL 1.13 (milk_color.pcd, median of {repeats})\n\n" + markdown_table(rows, cols)
+    text += "\n\n" + compile_times()
+    return text
+
+
+def compile_times() -> str:
+    """First-call cost in a fresh process: with an empty numba cache (compile) and with the cache."""
+    code = ("import time, numpy as np; t=time.perf_counter(); import dbn3d; "
+            "c=dbn3d.PointCloud(np.random.default_rng(0).random((500,3)), rgb=np.zeros((500,3),np.uint8)); "
+            "n=dbn3d.estimate_normals(c,0.2)[0]; dbn3d.shot(c,c.xyz[:5],0.3,normals=n); "
+            "dbn3d.cshot(c,c.xyz[:5],0.3,normals=n); print(time.perf_counter()-t)")
+    out = []
+    with tempfile.TemporaryDirectory() as cache:
+        for label in ("empty cache (compile)", "warm cache"):
+            env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+            res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+            out.append(f"{label}: {float(res.stdout.strip()):.1f} s")
+    return "First call of normals + SHOT + CSHOT in a new process (import included): " + "; ".join(out)
+
+
+# ------------------------------------------------------------------------------- IO
+def bench_io(data: Path = DEFAULT_DATA, repeats: int = 7) -> str:
+    """read_cloud against PCL's loadPCDFile + fromPCLPointCloud2 (pclref's load_ms)."""
+    from . import read_cloud
+
+    files = [
+        ("milk_cartoon_all_small_clorox.pcd (640x480, binary_compressed)", Path(data) / "pcl" / "milk_cartoon_all_small_clorox.pcd"),
+        ("food_bag_1_1_1.pcd (16,953 pts, ascii, Washington)", Path(data) / "washington" / "rgbd-dataset_pcd_ascii" / "food_bag_1_1_1.pcd"),
+        ("notebook_1_1_1.pcd (13,941 pts, ascii, Washington)", Path(data) / "washington" / "rgbd-dataset_pcd_ascii" / "notebook_1_1_1.pcd"),
+        ("cturtle.pcd (167,198 pts, binary_compressed)", Path(data) / "pcl" / "cturtle.pcd"),
+    ]
+    have_pcl = pclref_binary() is not None
+    rows = []
+    for label, path in files:
+        ours = median_ms(lambda p=path: read_cloud(p), repeats)
+        row = {"file": label, "dbn3d ms": f"{ours:.1f}"}
+        if have_pcl:
+            pcl = statistics.median(run_pclref(path, "--keypoints-only", "--sift-min-scale", "1")["load_ms"]
+                                    for _ in range(repeats))
+            row.update({"PCL ms": f"{pcl:.1f}", "dbn3d / PCL": f"{ours / pcl:.2f}"})
+        rows.append(row)
+    cols = ["file", "dbn3d ms"] + (["PCL ms", "dbn3d / PCL"] if have_pcl else [])
+    return f"### read_cloud vs PCL loadPCDFile (median of {repeats})\n\n" + markdown_table(rows, cols)
+
+
+BENCHMARKS = {"io": bench_io, "shot": bench_shot}
