@@ -156,4 +156,39 @@ def bench_io(data: Path = DEFAULT_DATA, repeats: int = 7) -> str:
     return f"### read_cloud vs PCL loadPCDFile (median of {repeats})\n\n" + markdown_table(rows, cols)
 
 
-BENCHMARKS = {"io": bench_io, "shot": bench_shot}
+# ----------------------------------------------------------------------------- SIFT
+def bench_sift(data: Path = DEFAULT_DATA, repeats: int = 5, threads=(1, 2)) -> str:
+    """sift_keypoints against PCL's SIFTKeypoint (single-threaded in PCL) on the same clouds."""
+    import numba
+
+    from . import read_cloud, sift_keypoints
+
+    cases = [
+        ("milk_color.pcd (13,704 pts, rgb)", Path(data) / "pcl" / "milk_color.pcd", (0.005, 6, 4, 0.005)),
+        ("cturtle.pcd (167,198 pts, intensity)", Path(data) / "pcl" / "cturtle.pcd", (0.02, 5, 3, 0.03)),
+        ("food_bag_1_1_1.pcd (16,953 pts, Washington)",
+         Path(data) / "washington" / "rgbd-dataset_pcd_ascii" / "food_bag_1_1_1.pcd", (0.003, 4, 3, 0.005)),
+    ]
+    have_pcl = pclref_binary() is not None
+    rows = []
+    for label, path, (scale, octaves, scales, contrast) in cases:
+        cloud = read_cloud(path)
+        pcl = None
+        if have_pcl:
+            pcl = statistics.median(
+                run_pclref(path, "--keypoints-only", "--sift-min-scale", str(scale), "--sift-octaves", str(octaves),
+                           "--sift-scales", str(scales), "--sift-min-contrast", str(contrast))["keypoints_ms"]
+                for _ in range(repeats))
+        for n_threads in threads:
+            numba.set_num_threads(n_threads)
+            ours = median_ms(lambda c=cloud, p=(scale, octaves, scales, contrast): sift_keypoints(
+                c, min_scale=p[0], n_octaves=p[1], n_scales_per_octave=p[2], min_contrast=p[3]), repeats)
+            row = {"cloud": label, "threads": n_threads, "dbn3d ms": f"{ours:.0f}"}
+            if pcl:
+                row.update({"PCL ms (1 thread)": f"{pcl:.0f}", "dbn3d / PCL": f"{ours / pcl:.2f}"})
+            rows.append(row)
+    cols = ["cloud", "threads", "dbn3d ms"] + (["PCL ms (1 thread)", "dbn3d / PCL"] if have_pcl else [])
+    return f"### SIFT keypoints vs PCL 1.13 SIFTKeypoint (median of {repeats})\n\n" + markdown_table(rows, cols)
+
+
+BENCHMARKS = {"io": bench_io, "sift": bench_sift, "shot": bench_shot}

@@ -206,3 +206,68 @@ def _fill_kernel(q, r2, ring, pts, order, cell_keys, cell_start, origin, cell, d
             perm = np.argsort(dists[a:b], kind="mergesort")
             indices[a:b] = indices[a:b][perm]
             dists[a:b] = dists[a:b][perm]
+
+
+@nb.njit(cache=True, nogil=True)
+def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, buf_d, buf_j, out_idx, out_d2):
+    """k nearest of query i using the given buffers; returns 0, or the capacity it needs."""
+    qx, qy, qz = q[i, 0], q[i, 1], q[i, 2]
+    cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
+    max_ring = max(dims[0], max(dims[1], dims[2]))
+    cap = buf_d.shape[0]
+    ring = 1
+    while True:
+        m = 0
+        for iz in range(cz - ring, cz + ring + 1):
+            for iy in range(cy - ring, cy + ring + 1):
+                s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
+                for j in range(s, e):
+                    if m < cap:
+                        buf_d[m] = sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz)
+                        buf_j[m] = j
+                    m += 1
+        if m > cap:
+            return m
+        done = ring >= max_ring
+        if m >= kk:
+            srt = np.argsort(buf_d[:m], kind="mergesort")
+            reach = ring * cell
+            if np.float64(buf_d[srt[kk - 1]]) <= reach * reach or done:
+                for t in range(kk):
+                    out_idx[i, t] = order[buf_j[srt[t]]]
+                    out_d2[i, t] = buf_d[srt[t]]
+                return 0
+        elif done:
+            return 0
+        ring += 1
+
+
+@nb.njit(cache=True, parallel=True)
+def knn_kernel(q, k, pts, order, cell_keys, cell_start, origin, cell, dims, out_idx, out_d2):
+    """The ``k`` nearest points of each query (ties by grid order), growing a cube of cells
+    until the k-th distance lies inside it. ``out_idx`` holds original indices."""
+    n = q.shape[0]
+    kk = min(k, pts.shape[0])
+    n_chunks = (n + 63) // 64
+    for c in nb.prange(n_chunks):
+        buf_d = np.empty(1024, dtype=np.float32)
+        buf_j = np.empty(1024, dtype=np.int64)
+        for i in range(c * 64, min(n, (c + 1) * 64)):
+            need = _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims,
+                            buf_d, buf_j, out_idx, out_d2)
+            while need > 0:  # a dense spot: retry with room enough (rare)
+                need = _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims,
+                                np.empty(need, dtype=np.float32), np.empty(need, dtype=np.int64),
+                                out_idx, out_d2)
+
+
+def knn(search: RadiusSearch, queries: np.ndarray, k: int):
+    """(indices (n, k) int64, squared distances (n, k) float32) of the k nearest points,
+    ascending (PCL ``nearestKSearch``); k is capped at the number of points."""
+    q = np.ascontiguousarray(queries, dtype=np.float32).reshape(-1, 3)
+    kk = min(int(k), search.n_points)
+    idx = np.empty((len(q), kk), dtype=np.int64)
+    d2 = np.empty((len(q), kk), dtype=np.float32)
+    if len(q) and kk:
+        knn_kernel(q, kk, *search.grid(), idx, d2)
+    return idx, d2

@@ -1,0 +1,241 @@
+"""Point-cloud filters with PCL semantics: voxel grid, NaN removal, crop box, outlier removal,
+and tabletop object segmentation.
+
+Sources: PCL 1.13 ``filters/impl/voxel_grid.hpp`` (voxel indexing, output order, centroids
+through ``CentroidPoint``), ``statistical_outlier_removal.hpp``, ``radius_outlier_removal.hpp``,
+``sample_consensus`` (plane RANSAC) and ``segmentation/extract_clusters.hpp``.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+
+from ._validation import check_radius
+from .cloud import PointCloud
+from .errors import Dbn3dWarning
+from .search import RadiusSearch
+
+__all__ = ["voxel_grid", "remove_nan", "crop_box", "statistical_outlier_removal",
+           "radius_outlier_removal", "segment_object", "fit_plane_ransac", "euclidean_clusters"]
+
+
+def _check_cloud(cloud, where):
+    if not isinstance(cloud, PointCloud):
+        raise ValueError(f"{where}: expected a dbn3d.PointCloud, got {type(cloud).__name__}")
+
+
+def remove_nan(cloud: PointCloud) -> PointCloud:
+    """Drop the points whose x, y or z is not finite (``pcl::removeNaNFromPointCloud``)."""
+    _check_cloud(cloud, "remove_nan")
+    mask = cloud.finite_mask()
+    return cloud if mask.all() and cloud.dense else cloud.select(mask)
+
+
+def voxel_grid(cloud: PointCloud, leaf: float) -> PointCloud:
+    """Down-sample to one point per occupied voxel: the centroid of the points in it.
+
+    PCL ``VoxelGrid`` semantics: voxel (i, j, k) = floor(p * (1 / leaf)) in float32, output in
+    increasing voxel index ``i + j * nx + k * nx * ny``; x, y, z, intensity and curvature are
+    averaged, colour channels averaged and truncated to integers, normals summed and normalised.
+
+    Parameters
+    ----------
+    cloud : PointCloud
+        Non-finite points are ignored.
+    leaf : float
+        Voxel edge in metres.
+
+    Returns
+    -------
+    PointCloud
+        Without pixel coordinates (a voxel has no single pixel). If the grid would overflow
+        PCL's 32-bit voxel index, PCL's behaviour is kept: a warning and the cloud unchanged.
+    """
+    _check_cloud(cloud, "voxel_grid")
+    leaf = check_radius(leaf, "leaf")
+    cloud = remove_nan(cloud)
+    n = len(cloud)
+    if n == 0:
+        return cloud
+    inv = np.float32(1.0) / np.float32(leaf)
+    scaled = cloud.xyz * inv
+    min_b = np.floor(scaled.min(axis=0)).astype(np.int64)
+    max_b = np.floor(scaled.max(axis=0)).astype(np.int64)
+    div = max_b - min_b + 1
+    extent = (cloud.xyz.max(axis=0) - cloud.xyz.min(axis=0)) * inv
+    if float(np.prod(extent.astype(np.float64).astype(np.int64) + 1)) > np.iinfo(np.int32).max:
+        warnings.warn(f"voxel_grid: leaf {leaf} is too small for this cloud (voxel index would "
+                      "overflow, as PCL reports); returning the cloud unchanged", Dbn3dWarning, stacklevel=2)
+        return cloud
+    ijk = (np.floor(scaled) - min_b.astype(np.float32)).astype(np.int64)
+    idx = ijk[:, 0] + ijk[:, 1] * div[0] + ijk[:, 2] * (div[0] * div[1])
+    order = np.argsort(idx, kind="stable")
+    sorted_idx = idx[order]
+    starts = np.flatnonzero(np.r_[True, sorted_idx[1:] != sorted_idx[:-1]])
+    counts = np.diff(np.r_[starts, n]).astype(np.float32)
+
+    def mean(values):
+        sums = np.add.reduceat(values[order].astype(np.float32), starts, axis=0)
+        return (sums / (counts if sums.ndim == 1 else counts[:, None])).astype(np.float32)
+
+    kwargs = {}
+    if cloud.rgb is not None:
+        kwargs["rgb"] = np.floor(mean(cloud.rgb)).astype(np.uint8)  # static_cast truncation
+    if cloud.intensity is not None:
+        kwargs["intensity"] = mean(cloud.intensity)
+    if cloud.curvature is not None:
+        kwargs["curvature"] = mean(cloud.curvature)
+    if cloud.normals is not None:
+        sums = np.add.reduceat(cloud.normals[order], starts, axis=0)
+        norm = np.linalg.norm(sums, axis=1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            kwargs["normals"] = np.where(norm > 0, sums / norm, 0.0).astype(np.float32)
+    return PointCloud(mean(cloud.xyz), **kwargs, viewpoint=cloud.viewpoint)
+
+
+def crop_box(cloud: PointCloud, min_point, max_point, *, negative: bool = False) -> PointCloud:
+    """Keep the points inside the axis-aligned box [min_point, max_point] (PCL ``CropBox``)."""
+    _check_cloud(cloud, "crop_box")
+    lo = np.asarray(min_point, dtype=np.float32).reshape(3)
+    hi = np.asarray(max_point, dtype=np.float32).reshape(3)
+    if not (lo <= hi).all():
+        raise ValueError(f"crop_box: min_point {lo.tolist()} must be <= max_point {hi.tolist()}")
+    inside = ((cloud.xyz >= lo) & (cloud.xyz <= hi)).all(axis=1)
+    return cloud.select(~inside & cloud.finite_mask() if negative else inside)
+
+
+def _neighbour_counts(xyz: np.ndarray, radius: float) -> np.ndarray:
+    search = RadiusSearch(xyz, radius)
+    offsets, _, _ = search.query(xyz, radius, sort=False)
+    return np.diff(offsets) - 1  # the point itself is not its own neighbour
+
+
+def radius_outlier_removal(cloud: PointCloud, radius: float, min_neighbours: int) -> PointCloud:
+    """Keep points with at least ``min_neighbours`` other points within ``radius`` (PCL
+    ``RadiusOutlierRemoval``)."""
+    _check_cloud(cloud, "radius_outlier_removal")
+    radius = check_radius(radius, "radius")
+    if int(min_neighbours) < 0:
+        raise ValueError(f"radius_outlier_removal: min_neighbours must be >= 0, got {min_neighbours}")
+    cloud = remove_nan(cloud)
+    if len(cloud) == 0:
+        return cloud
+    return cloud.select(_neighbour_counts(cloud.xyz, radius) >= int(min_neighbours))
+
+
+def statistical_outlier_removal(cloud: PointCloud, k: int, std_ratio: float) -> PointCloud:
+    """Drop points whose mean distance to their ``k`` nearest neighbours exceeds the global mean
+    by more than ``std_ratio`` standard deviations (PCL ``StatisticalOutlierRemoval``)."""
+    from scipy.spatial import cKDTree
+
+    _check_cloud(cloud, "statistical_outlier_removal")
+    if int(k) < 1:
+        raise ValueError(f"statistical_outlier_removal: k must be >= 1, got {k}")
+    cloud = remove_nan(cloud)
+    if len(cloud) <= 1:
+        return cloud
+    kk = min(int(k) + 1, len(cloud))  # PCL asks for k + 1 neighbours: the first is the point itself
+    dist, _ = cKDTree(cloud.xyz).query(cloud.xyz, k=kk)
+    mean_d = dist[:, 1:].mean(axis=1)
+    mu = mean_d.mean()
+    sigma = mean_d.std(ddof=1)  # PCL's sample standard deviation
+    return cloud.select(mean_d <= mu + float(std_ratio) * sigma)
+
+
+def fit_plane_ransac(xyz: np.ndarray, threshold: float, *, iterations: int = 500, seed: int = 0):
+    """RANSAC plane: (normal (3,), d, inlier mask) with ``normal . p + d = 0``."""
+    rng = np.random.default_rng(seed)
+    pts = np.asarray(xyz, dtype=np.float64)
+    n = len(pts)
+    if n < 3:
+        raise ValueError("fit_plane_ransac: need at least 3 points")
+    best_count, best = -1, None
+    triples = rng.integers(0, n, size=(iterations, 3))
+    for a, b, c in triples:  # iterations, not points: each test is vectorised over the cloud
+        normal = np.cross(pts[b] - pts[a], pts[c] - pts[a])
+        norm = np.linalg.norm(normal)
+        if norm < 1e-12:
+            continue
+        normal /= norm
+        d = -normal @ pts[a]
+        count = int((np.abs(pts @ normal + d) < threshold).sum())
+        if count > best_count:
+            best_count, best = count, (normal, d)
+    if best is None:
+        raise ValueError("fit_plane_ransac: the points are degenerate (collinear)")
+    normal, d = best
+    inliers = np.abs(pts @ normal + d) < threshold
+    # refine on the inliers (least squares), as PCL's optimizeModelCoefficients
+    centre = pts[inliers].mean(axis=0)
+    _, _, vt = np.linalg.svd(pts[inliers] - centre, full_matrices=False)
+    normal = vt[-1]
+    d = -normal @ centre
+    return normal, float(d), np.abs(pts @ normal + d) < threshold
+
+
+def euclidean_clusters(xyz: np.ndarray, tolerance: float, *, min_size: int = 1) -> np.ndarray:
+    """Label connected components of points closer than ``tolerance`` (PCL
+    ``EuclideanClusterExtraction``); labels are sorted by cluster size, -1 for small clusters."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    pts = np.ascontiguousarray(xyz, dtype=np.float32)
+    if len(pts) == 0:
+        return np.empty(0, dtype=np.int64)
+    offsets, indices, _ = RadiusSearch(pts, tolerance).query(pts, tolerance, sort=False)
+    rows = np.repeat(np.arange(len(pts)), np.diff(offsets))
+    graph = csr_matrix((np.ones(len(indices), dtype=np.int8), (rows, indices)), shape=(len(pts), len(pts)))
+    _, labels = connected_components(graph, directed=False)
+    sizes = np.bincount(labels)
+    rank = np.argsort(-sizes, kind="stable")
+    relabel = np.empty_like(rank)
+    relabel[rank] = np.arange(len(rank))
+    out = relabel[labels]
+    out[sizes[labels] < min_size] = -1
+    return out
+
+
+def segment_object(cloud: PointCloud, *, plane_threshold: float = 0.01, cluster_tolerance: float = 0.02,
+                   min_cluster_size: int = 100, max_depth: float | None = 3.0, seed: int = 0,
+                   image_center: tuple[float, float] = (320.0, 240.0)) -> PointCloud:
+    """Turn a raw tabletop capture into the object's cloud.
+
+    Removes the dominant plane (RANSAC with ``seed``, inliers within ``plane_threshold``
+    metres), keeps the points on the camera's side of it, clusters the rest (Euclidean,
+    ``cluster_tolerance``) and returns the cluster nearest the image centre (by pixel coordinates
+    when the cloud has them, else by its angle to the optical axis).
+
+    Raises
+    ------
+    ValueError
+        If no cluster of at least ``min_cluster_size`` points remains.
+    """
+    _check_cloud(cloud, "segment_object")
+    check_radius(plane_threshold, "plane_threshold")
+    check_radius(cluster_tolerance, "cluster_tolerance")
+    cloud = remove_nan(cloud)
+    if max_depth is not None:
+        cloud = cloud.select(np.linalg.norm(cloud.xyz, axis=1) <= max_depth)
+    if len(cloud) < 3:
+        raise ValueError("segment_object: the cloud has fewer than 3 valid points")
+    normal, d, inliers = fit_plane_ransac(cloud.xyz, plane_threshold, seed=seed)
+    origin_side = np.sign(d)  # the camera (origin) lies on this side of the plane
+    height = (cloud.xyz.astype(np.float64) @ normal + d) * origin_side
+    above = cloud.select(~inliers & (height > 0))
+    labels = euclidean_clusters(above.xyz, cluster_tolerance, min_size=min_cluster_size)
+    if len(labels) == 0 or labels.max() < 0:
+        raise ValueError(f"segment_object: no cluster of {min_cluster_size} points above the plane")
+    best, best_score = None, np.inf
+    for label in range(labels.max() + 1):
+        part = labels == label
+        if above.pixels is not None:
+            centre = above.pixels[part].mean(axis=0)
+            score = float(np.hypot(centre[0] - image_center[0], centre[1] - image_center[1]))
+        else:
+            c = above.xyz[part].mean(axis=0)
+            score = float(np.arccos(abs(c[2]) / max(np.linalg.norm(c), 1e-12)))
+        if score < best_score:
+            best, best_score = part, score
+    return above.select(best)
