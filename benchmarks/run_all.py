@@ -3,6 +3,6 @@
 from dbn3d.bench import BENCHMARKS
 
 if __name__ == "__main__":
-    for name, fn in BENCHMARKS.items():
+    for fn in BENCHMARKS.values():
         print(fn())
         print()

@@ -5,8 +5,8 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import PCL, WASHINGTON
 
+from conftest import PCL, WASHINGTON
 from dbn3d import read_cloud
 from dbn3d.cli import main
 

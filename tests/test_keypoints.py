@@ -1,14 +1,20 @@
 """SIFT keypoints and the voxel grid against PCL 1.13 (pclref fixtures), and the simpler detectors."""
 
-import json
 import warnings
 
 import numpy as np
 import pytest
-from conftest import PCL, PCLREF, WASHINGTON
 from scipy.spatial import cKDTree
 
-from dbn3d import Dbn3dWarning, PointCloud, read_cloud, sift_keypoints, uniform_keypoints, voxel_keypoints
+from conftest import PCL, PCLREF, WASHINGTON
+from dbn3d import (
+    Dbn3dWarning,
+    PointCloud,
+    read_cloud,
+    sift_keypoints,
+    uniform_keypoints,
+    voxel_keypoints,
+)
 from dbn3d.filters import voxel_grid
 
 SIFT_CASES = {
@@ -99,3 +105,29 @@ def test_uniform_keypoints_are_cloud_points_one_per_voxel():
     assert dist.max() == 0.0
     voxels = np.unique(np.floor(kps / np.float32(0.01)).astype(np.int64), axis=0)
     assert len(voxels) == len(kps) == len(voxel_keypoints(cloud, 0.01))
+
+
+def test_segment_object_finds_the_milk_carton_in_the_real_scene():
+    """PCL's recognition test scene; milk.pcd is the carton model cut from it."""
+    from dbn3d.filters import segment_object
+
+    scene = read_cloud(PCL / "milk_cartoon_all_small_clorox.pcd")
+    milk = read_cloud(PCL / "milk.pcd")
+    carton = segment_object(scene, seed=0)
+    near_model, _ = cKDTree(carton.xyz).query(milk.xyz)
+    near_segment, _ = cKDTree(milk.xyz).query(carton.xyz)
+    assert (near_model < 0.005).mean() > 0.95  # the carton is found ...
+    assert (near_segment < 0.005).mean() > 0.95  # ... and nothing else: no table, no bottle
+
+
+def test_outlier_filters_remove_isolated_points():
+    from dbn3d.filters import crop_box, radius_outlier_removal, statistical_outlier_removal
+
+    cloud = read_cloud(PCL / "milk.pcd")
+    far = PointCloud(np.vstack([cloud.xyz, [[1.0, 1.0, 1.0], [-1.0, 2.0, 0.5]]]))
+    assert len(radius_outlier_removal(far, 0.01, 3)) == len(cloud)
+    sor = statistical_outlier_removal(far, 20, 2.0)
+    assert len(sor) <= len(cloud) and not (sor.xyz == np.float32(1.0)).all(axis=1).any()
+    lo, hi = cloud.bounds()
+    assert len(crop_box(far, lo, hi)) == len(cloud)
+    assert len(crop_box(far, lo, hi, negative=True)) == 2

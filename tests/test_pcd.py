@@ -7,8 +7,8 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import PCL, PCLREF, WASHINGTON, header_value
 
+from conftest import PCL, PCLREF, WASHINGTON, header_value
 from dbn3d import CloudFormatError, Dbn3dWarning, PointCloud, read_cloud, write_cloud
 from dbn3d.io.pcd import read_pcd_header
 

@@ -1,10 +1,10 @@
 """Property test: mutated and truncated real PCD files never crash the reader or hang."""
 
 import numpy as np
-from conftest import PCL, WASHINGTON
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from conftest import PCL, WASHINGTON
 from dbn3d import CloudFormatError, PointCloud, read_cloud, write_cloud
 
 ASCII = (WASHINGTON / "rgbd-dataset_pcd_ascii" / "cell_phone_1_1_1.pcd").read_bytes()

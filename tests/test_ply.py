@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
-from conftest import PCL
 
+from conftest import PCL
 from dbn3d import CloudFormatError, read_cloud, write_cloud
 
 

@@ -8,9 +8,9 @@ import json
 
 import numpy as np
 import pytest
-from conftest import PCL, PCLREF, WASHINGTON
 
 import dbn3d
+from conftest import PCL, PCLREF, WASHINGTON
 from dbn3d import PointCloud, cshot, estimate_normals, read_cloud, shot, shot_lrf
 
 FIXTURES = {

@@ -2,8 +2,8 @@
 
 import numpy as np
 import pytest
-from conftest import WASHINGTON
 
+from conftest import WASHINGTON
 from dbn3d import CloudFormatError, read_cloud
 from dbn3d.datasets.washington import load_view, parse_view_name, read_trials, scan
 

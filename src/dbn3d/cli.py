@@ -11,8 +11,6 @@ import sys
 from collections import Counter, defaultdict
 from pathlib import Path
 
-import numpy as np
-
 from . import __version__
 from .errors import Dbn3dError
 

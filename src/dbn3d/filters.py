@@ -152,15 +152,18 @@ def fit_plane_ransac(xyz: np.ndarray, threshold: float, *, iterations: int = 500
     if n < 3:
         raise ValueError("fit_plane_ransac: need at least 3 points")
     best_count, best = -1, None
+    # hypotheses are scored on a fixed random subset (the consensus of 20k points ranks planes
+    # as the whole cloud would); the winner is then refined on all its inliers
+    subset = pts[rng.choice(n, size=min(n, 20000), replace=False)]
     triples = rng.integers(0, n, size=(iterations, 3))
-    for a, b, c in triples:  # iterations, not points: each test is vectorised over the cloud
+    for a, b, c in triples:  # iterations, not points: each test is vectorised over the subset
         normal = np.cross(pts[b] - pts[a], pts[c] - pts[a])
         norm = np.linalg.norm(normal)
         if norm < 1e-12:
             continue
         normal /= norm
         d = -normal @ pts[a]
-        count = int((np.abs(pts @ normal + d) < threshold).sum())
+        count = int((np.abs(subset @ normal + d) < threshold).sum())
         if count > best_count:
             best_count, best = count, (normal, d)
     if best is None:
@@ -177,18 +180,17 @@ def fit_plane_ransac(xyz: np.ndarray, threshold: float, *, iterations: int = 500
 
 def euclidean_clusters(xyz: np.ndarray, tolerance: float, *, min_size: int = 1) -> np.ndarray:
     """Label connected components of points closer than ``tolerance`` (PCL
-    ``EuclideanClusterExtraction``); labels are sorted by cluster size, -1 for small clusters."""
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import connected_components
+    ``EuclideanClusterExtraction``); label 0 is the largest cluster, -1 marks clusters smaller
+    than ``min_size``."""
+    from .search import _ring, components_kernel, squared_radius
 
     pts = np.ascontiguousarray(xyz, dtype=np.float32)
     if len(pts) == 0:
         return np.empty(0, dtype=np.int64)
-    offsets, indices, _ = RadiusSearch(pts, tolerance).query(pts, tolerance, sort=False)
-    rows = np.repeat(np.arange(len(pts)), np.diff(offsets))
-    graph = csr_matrix((np.ones(len(indices), dtype=np.int8), (rows, indices)), shape=(len(pts), len(pts)))
-    _, labels = connected_components(graph, directed=False)
-    sizes = np.bincount(labels)
+    search = RadiusSearch(pts, tolerance)
+    roots = np.empty(len(pts), dtype=np.int64)
+    components_kernel(squared_radius(tolerance), _ring(tolerance, search.cell), *search.grid(), roots)
+    _, labels, sizes = np.unique(roots, return_inverse=True, return_counts=True)
     rank = np.argsort(-sizes, kind="stable")
     relabel = np.empty_like(rank)
     relabel[rank] = np.arange(len(rank))

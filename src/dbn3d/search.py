@@ -271,3 +271,32 @@ def knn(search: RadiusSearch, queries: np.ndarray, k: int):
     if len(q) and kk:
         knn_kernel(q, kk, *search.grid(), idx, d2)
     return idx, d2
+
+
+@nb.njit(cache=True)
+def _find(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@nb.njit(cache=True)
+def components_kernel(r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims, labels):
+    """Connected components of the 'closer than the radius' graph (union-find over the grid)."""
+    n = pts.shape[0]
+    parent = np.arange(n)
+    for i in range(n):
+        qx, qy, qz = pts[i, 0], pts[i, 1], pts[i, 2]
+        cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
+        for iz in range(cz - ring, cz + ring + 1):
+            for iy in range(cy - ring, cy + ring + 1):
+                s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
+                for j in range(s, e):
+                    if j > i and sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz) < r2:
+                        a = _find(parent, i)
+                        b = _find(parent, j)
+                        if a != b:
+                            parent[max(a, b)] = min(a, b)
+    for i in range(n):
+        labels[order[i]] = _find(parent, i)
