@@ -12,6 +12,7 @@ from .cloud import PointCloud
 from .errors import CloudFormatError, Dbn3dError, Dbn3dWarning
 from .features import CSHOT_LENGTH, SHOT_LENGTH, cshot, shot, shot_lrf
 from .io import read_cloud, write_cloud
+from .learn import RBM, DBNClassifier, ModelFormatError
 from .keypoints import sift_keypoints, uniform_keypoints, voxel_keypoints
 from .normals import estimate_normals
 from .search import RadiusSearch
@@ -25,5 +26,6 @@ __all__ = [
     "PointCloud", "CloudFormatError", "Dbn3dError", "Dbn3dWarning", "read_cloud", "write_cloud",
     "estimate_normals", "shot_lrf", "shot", "cshot", "SHOT_LENGTH", "CSHOT_LENGTH", "RadiusSearch",
     "sift_keypoints", "uniform_keypoints", "voxel_keypoints",
+    "RBM", "DBNClassifier", "ModelFormatError",
     "__version__",
 ]

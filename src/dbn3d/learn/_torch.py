@@ -1,0 +1,92 @@
+"""Torch helpers shared by the estimators: device choice, seeding, batches from arrays or memmaps."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+
+def resolve_device(device: str) -> torch.device:
+    """``"auto"``: CUDA when present, else CPU; otherwise the named device."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        return torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"device must be 'auto', 'cpu' or 'cuda[:N]', got {device!r}") from None
+
+
+def make_generator(random_state, device: torch.device) -> tuple[np.random.Generator, torch.Generator]:
+    """NumPy and torch generators drawn from ``random_state`` (None, int or Generator)."""
+    if isinstance(random_state, np.random.Generator):
+        rng = random_state
+    elif isinstance(random_state, np.random.RandomState):
+        rng = np.random.default_rng(random_state.randint(0, 2**31 - 1))
+    else:
+        rng = np.random.default_rng(random_state)
+    gen = torch.Generator(device=device)
+    gen.manual_seed(int(rng.integers(0, 2**63 - 1)))
+    return rng, gen
+
+
+class Batches:
+    """Minibatches of rows of X (ndarray or memmap, never loaded whole) as float32 tensors.
+
+    ``transform`` (optional) maps a float32 numpy block before it is moved to the device
+    (the estimators' standardisation).
+    """
+
+    def __init__(self, X, device, transform=None, in_memory_limit: int = 1 << 30):
+        self.X = X
+        self.device = device
+        self.transform = transform
+        self.n = X.shape[0]
+        self._tensor = None
+        if not isinstance(X, np.memmap) and X.nbytes <= in_memory_limit:
+            block = np.asarray(X, dtype=np.float32)
+            if transform is not None:
+                block = transform(block)
+            self._tensor = torch.from_numpy(np.ascontiguousarray(block, dtype=np.float32)).to(device)
+
+    def take(self, idx: np.ndarray) -> torch.Tensor:
+        if self._tensor is not None:
+            return self._tensor[torch.from_numpy(idx).to(self.device)]
+        order = np.argsort(idx)  # sorted reads are sequential on disk
+        block = np.asarray(self.X[idx[order]], dtype=np.float32)
+        block = block[np.argsort(order)]
+        if self.transform is not None:
+            block = self.transform(block)
+        return torch.from_numpy(np.ascontiguousarray(block, dtype=np.float32)).to(self.device)
+
+    def epoch(self, batch_size: int, rng: np.random.Generator, replacement: bool = False):
+        """Index arrays of one epoch: a shuffle, or n/batch draws with replacement (gdbn)."""
+        n_batches = max(1, int(np.ceil(self.n / batch_size)))
+        if replacement:
+            for _ in range(n_batches):
+                yield rng.integers(0, self.n, size=min(batch_size, self.n))
+        else:
+            perm = rng.permutation(self.n)
+            for b in range(n_batches):
+                yield perm[b * batch_size:(b + 1) * batch_size]
+
+    def chunks(self, size: int = 4096):
+        for start in range(0, self.n, size):
+            yield self.take(np.arange(start, min(self.n, start + size)))
+
+
+def streaming_moments(X, chunk: int = 65536) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-feature mean, std, min and max of X in one chunked pass (float64 sums)."""
+    n, d = X.shape
+    total = np.zeros(d)
+    total_sq = np.zeros(d)
+    lo = np.full(d, np.inf)
+    hi = np.full(d, -np.inf)
+    for start in range(0, n, chunk):
+        block = np.asarray(X[start:start + chunk], dtype=np.float64)
+        total += block.sum(axis=0)
+        total_sq += (block * block).sum(axis=0)
+        lo = np.minimum(lo, block.min(axis=0))
+        hi = np.maximum(hi, block.max(axis=0))
+    mean = total / n
+    var = np.maximum(total_sq / n - mean * mean, 0.0)
+    return mean, np.sqrt(var), lo, hi

@@ -1,0 +1,666 @@
+"""Deep Belief Network classifier: stacked RBMs, greedy pre-training, fine-tuning (PyTorch).
+
+The network is pre-trained layer by layer, each RBM on the hidden activities of the one below
+(Hinton, Osindero and Teh 2006), then refined as a whole:
+
+* ``fine_tune="backprop"``: the RBM weights initialise a feed-forward network with a softmax
+  output, trained by minibatch SGD (Nesterov momentum, L2 on the weights, the learning rate
+  multiplied by ``learning_rate_decay`` after every epoch) — what nolearn.dbn / gdbn ran;
+* ``fine_tune="up-down"``: the contrastive wake-sleep ("up-down") algorithm of Hinton et al.
+  (2006): the lower layers get untied recognition and generative weights, the top RBM is joined
+  to softmax label units, and each minibatch does a wake pass, CD at the top, a sleep pass and
+  the generative / top / recognition updates; classes are read off the top RBM's free energy;
+* ``fine_tune="none"``: the pre-trained stack is frozen and only a softmax layer is trained.
+
+References
+----------
+Hinton, G. E., Osindero, S. and Teh, Y.-W. (2006). A fast learning algorithm for deep belief
+nets. Neural Computation 18(7).
+Nair, V. and Hinton, G. E. (2010). Rectified linear units improve restricted Boltzmann machines.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from sklearn.base import BaseEstimator, ClassifierMixin
+from sklearn.utils.multiclass import check_classification_targets
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from ..errors import Dbn3dError
+from ..io._atomic import atomic_path
+from ._torch import Batches, make_generator, resolve_device, streaming_moments
+from .rbm import RBM
+
+__all__ = ["DBNClassifier", "ModelFormatError"]
+
+FORMAT = "dbn3d-dbn"
+FORMAT_VERSION = "1"
+
+
+class ModelFormatError(Dbn3dError, ValueError):
+    """A saved model file is truncated, tampered with, or not a dbn3d model."""
+
+
+class DBNClassifier(ClassifierMixin, BaseEstimator):
+    """Deep Belief Network classifier with the scikit-learn estimator API.
+
+    Parameters
+    ----------
+    hidden_layer_sizes : tuple of int, default=(600, 600)
+    learning_rate : float, default=0.3
+        Fine-tuning learning rate (backprop / softmax layer).
+    learning_rate_decay : float, default=0.9
+        Factor applied to the learning rate after every fine-tuning epoch.
+    epochs : int, default=50
+        Fine-tuning epochs.
+    pretrain_epochs : int, default=50
+        Epochs of CD-1 per RBM; 0 skips pre-training.
+    pretrain_learning_rate : float or "auto", default="auto"
+        Learning rate of pre-training (and of the up-down updates); "auto": 0.1 for Bernoulli
+        visible units, 0.01 for Gaussian ones (which diverge above about 0.02 on standardised data).
+    momentum : float, default=0.9
+    nesterov : bool, default=True
+    l2 : float, default=1e-4
+        Weight decay (weights only, not biases).
+    batch_size : int, default=64
+    activation : {"sigmoid", "relu"}, default="sigmoid"
+        Hidden units: Bernoulli/logistic, or noisy rectified linear (pre-training) / ReLU.
+    visible : {"gaussian", "bernoulli"}, default="gaussian"
+        The first RBM's visible units.
+    fine_tune : {"backprop", "up-down", "none"}, default="backprop"
+    standardize : bool, default=True
+        Gaussian visible: z-score the inputs; Bernoulli visible: scale them to [0, 1].
+    init_scale : float, default=0.01
+        Standard deviation of the initial weights of layers that are not pre-trained.
+    minibatches : {"shuffle", "replacement"}, default="shuffle"
+        Each epoch visits a permutation, or draws n / batch_size minibatches with replacement (gdbn).
+    device : str, default="auto"
+    random_state : int, Generator or None
+    verbose : int, default=0
+        1: one line per epoch (epoch, loss, training error, learning rate, seconds) and a
+        progress bar, as nolearn printed; 0: silent.
+
+    Attributes
+    ----------
+    classes_ : ndarray of shape (n_classes,)
+    n_features_in_ : int
+    coefs_ : list of ndarray
+        Weights of the hidden layers and of the output layer, (n_in, n_out) each.
+    intercepts_ : list of ndarray
+    history_ : list of dict
+        Per fine-tuning epoch: epoch, loss, train_error, learning_rate, seconds.
+    pretrain_history_ : list of dict
+        Per RBM epoch: layer, epoch, reconstruction_error, seconds.
+
+    Examples
+    --------
+    >>> from sklearn.datasets import load_digits
+    >>> from dbn3d import DBNClassifier
+    >>> X, y = load_digits(return_X_y=True)
+    >>> clf = DBNClassifier((64,), epochs=3, pretrain_epochs=1, random_state=0).fit(X, y)
+    >>> clf.predict(X[:3]).shape
+    (3,)
+    """
+
+    def __init__(self, hidden_layer_sizes=(600, 600), *, learning_rate=0.3, learning_rate_decay=0.9, epochs=50,
+                 pretrain_epochs=50, pretrain_learning_rate="auto", momentum=0.9, nesterov=True, l2=1e-4,
+                 batch_size=64, activation="sigmoid", visible="gaussian", fine_tune="backprop", standardize=True,
+                 init_scale=0.01, minibatches="shuffle", device="auto", random_state=None, verbose=0):
+        self.hidden_layer_sizes = hidden_layer_sizes
+        self.learning_rate = learning_rate
+        self.learning_rate_decay = learning_rate_decay
+        self.epochs = epochs
+        self.pretrain_epochs = pretrain_epochs
+        self.pretrain_learning_rate = pretrain_learning_rate
+        self.momentum = momentum
+        self.nesterov = nesterov
+        self.l2 = l2
+        self.batch_size = batch_size
+        self.activation = activation
+        self.visible = visible
+        self.fine_tune = fine_tune
+        self.standardize = standardize
+        self.init_scale = init_scale
+        self.minibatches = minibatches
+        self.device = device
+        self.random_state = random_state
+        self.verbose = verbose
+
+    # ------------------------------------------------------------------ presets
+    @classmethod
+    def paper(cls, **overrides) -> DBNClassifier:
+        """The paper's Table 1: two hidden layers of 600, learning rate 0.3, decay 0.9, 50 epochs,
+        verbose 1, with greedy pre-training (50 epochs per RBM) as its text describes.
+
+        Table 1 does not name the visible units: SHOT/CSHOT values lie in [0, 1], so the first RBM
+        has Bernoulli visible units on inputs scaled to [0, 1], pre-trained at rate 0.1 (the usual
+        binary-RBM recipe); with Gaussian units and the fast decay the sigmoid stack under-fits.
+        """
+        params = dict(hidden_layer_sizes=(600, 600), learning_rate=0.3, learning_rate_decay=0.9, epochs=50,
+                      pretrain_epochs=50, activation="sigmoid", visible="bernoulli", fine_tune="backprop",
+                      verbose=1)
+        return cls(**{**params, **overrides})
+
+    @classmethod
+    def nolearn(cls, **overrides) -> DBNClassifier:
+        """What nolearn 0.6's ``DBN([n, 600, 600, k], learn_rates=0.3, learn_rate_decays=0.9,
+        epochs=50, verbose=1)`` ran: no pre-training, ReLU hidden units, N(0, 0.05^2) weights,
+        Nesterov momentum 0.9, L2 1e-4, minibatches of 64 drawn with replacement, and the inputs
+        as given (nolearn did not rescale them: give it values in [0, 1], as SHOT's are)."""
+        params = dict(hidden_layer_sizes=(600, 600), learning_rate=0.3, learning_rate_decay=0.9, epochs=50,
+                      pretrain_epochs=0, activation="relu", init_scale=0.05, momentum=0.9, nesterov=True,
+                      l2=1e-4, batch_size=64, minibatches="replacement", fine_tune="backprop", standardize=False,
+                      verbose=1)
+        return cls(**{**params, **overrides})
+
+    # --------------------------------------------------------------- validation
+    def _check_params(self):
+        sizes = self.hidden_layer_sizes
+        if isinstance(sizes, int | np.integer):
+            sizes = (int(sizes),)
+        sizes = tuple(int(s) for s in sizes)
+        if not sizes or min(sizes) < 1:
+            raise ValueError(f"hidden_layer_sizes must hold positive integers, got {self.hidden_layer_sizes!r}")
+        choices = {"activation": ("sigmoid", "relu"), "visible": ("gaussian", "bernoulli"),
+                   "fine_tune": ("backprop", "up-down", "none"), "minibatches": ("shuffle", "replacement")}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
+        for name in ("epochs", "pretrain_epochs"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if int(self.batch_size) < 1:
+            raise ValueError(f"batch_size must be >= 1, got {self.batch_size!r}")
+        if not self.learning_rate > 0:
+            raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
+        if self.fine_tune == "up-down" and self.activation != "sigmoid":
+            raise ValueError("fine_tune='up-down' needs activation='sigmoid' (binary stochastic units)")
+        return sizes
+
+    def _validate_xy(self, X, y, reset):
+        X, y = validate_data(self, X, y, reset=reset, dtype=[np.float32, np.float64], ensure_min_samples=1)
+        check_classification_targets(y)
+        return X, y
+
+    # ------------------------------------------------------------ input scaling
+    def _fit_scaling(self, X):
+        d = X.shape[1]
+        self.input_offset_ = np.zeros(d, np.float32)
+        self.input_scale_ = np.ones(d, np.float32)
+        if self.standardize:
+            mean, std, lo, hi = streaming_moments(X)
+            if self.visible == "gaussian":
+                self.input_offset_, spread = mean, std
+            else:
+                self.input_offset_, spread = lo, hi - lo
+            self.input_scale_ = np.where(spread > 1e-8, spread, 1.0).astype(np.float32)
+            self.input_offset_ = self.input_offset_.astype(np.float32)
+
+    def _scale(self, block: np.ndarray) -> np.ndarray:
+        out = (block - self.input_offset_) / self.input_scale_
+        return np.clip(out, 0.0, 1.0) if self.visible == "bernoulli" else out
+
+    # ---------------------------------------------------------------- training
+    def _setup(self, X, y, sizes):
+        self._device = resolve_device(self.device)
+        self._rng, self._gen = make_generator(self.random_state, self._device)
+        self.classes_, y_idx = np.unique(y, return_inverse=True)
+        if len(self.classes_) < 2:
+            raise ValueError(f"DBNClassifier needs samples of at least 2 classes, got 1 class ({self.classes_[0]!r})")
+        self._fit_scaling(X)
+        self._batches = Batches(X, self._device, self._scale)
+        self._y = torch.from_numpy(y_idx.astype(np.int64)).to(self._device)
+        self.history_ = []
+        self.pretrain_history_ = []
+        return y_idx
+
+    def _random_layer(self, n_in, n_out):
+        w = torch.randn(n_in, n_out, generator=self._gen, device=self._device) * float(self.init_scale)
+        return w, torch.zeros(n_out, device=self._device)
+
+    def _pretrain_lr(self) -> float:
+        if self.pretrain_learning_rate == "auto":
+            return 0.1 if self.visible == "bernoulli" else 0.01
+        return float(self.pretrain_learning_rate)
+
+    def _pretrain(self, sizes, labels_on_top=False):
+        """Greedy layer-wise RBMs; returns (weights, hidden biases, visible biases) per layer."""
+        layers = []
+        lr = self._pretrain_lr()
+        n_in = self.n_features_in_
+        data = self._batches
+        for i, n_out in enumerate(sizes):
+            top_with_labels = labels_on_top and i == len(sizes) - 1
+            visible = self.visible if i == 0 else ("gaussian" if self.activation == "relu" else "bernoulli")
+            rbm = RBM(n_out, visible=visible, hidden="relu" if self.activation == "relu" else "bernoulli",
+                      learning_rate=lr, momentum=0.5, l2=self.l2,
+                      batch_size=self.batch_size, epochs=self.pretrain_epochs, device=str(self._device))
+            rbm.visible = visible
+            rbm._check_params()
+            # the estimator's state is set up by hand: inputs stream from the layer below
+            rbm.n_features_in_ = n_in + (len(self.classes_) if top_with_labels else 0)
+            rbm._device, rbm._rng, rbm._gen = self._device, self._rng, self._gen
+            rbm.mean_ = np.zeros(rbm.n_features_in_, np.float32)
+            rbm.scale_ = np.ones(rbm.n_features_in_, np.float32)
+            rbm._W = torch.randn(rbm.n_features_in_, n_out, generator=self._gen, device=self._device) * 0.01
+            rbm._b = torch.zeros(rbm.n_features_in_, device=self._device)
+            rbm._c = torch.zeros(n_out, device=self._device)
+            rbm._vel = [torch.zeros_like(t) for t in (rbm._W, rbm._b, rbm._c)]
+            rbm._chain = None
+            below = layers[:]
+            with torch.no_grad():
+                for epoch in range(int(self.pretrain_epochs)):
+                    start = time.perf_counter()
+                    errors = []
+                    for idx in data.epoch(int(self.batch_size), self._rng):
+                        v = self._up(data.take(idx), below)
+                        if top_with_labels:
+                            v = torch.cat([v, self._one_hot(self._y[torch.from_numpy(idx).to(self._device)])], 1)
+                        errors.append(rbm._cd_step(v, lr))
+                    self.pretrain_history_.append({"layer": i, "epoch": epoch + 1,
+                                                   "reconstruction_error": float(np.mean(errors)),
+                                                   "seconds": time.perf_counter() - start})
+                    if self.verbose:
+                        print(f"[DBN] pre-training layer {i + 1}/{len(sizes)} epoch {epoch + 1}/"
+                              f"{self.pretrain_epochs}: reconstruction error {np.mean(errors):.4f}")
+            layers.append((rbm._W.clone(), rbm._c.clone(), rbm._b.clone()))
+            n_in = n_out
+        return layers
+
+    def _act(self, x):
+        return torch.sigmoid(x) if self.activation == "sigmoid" else torch.relu(x)
+
+    def _up(self, v, layers):
+        for w, c, _ in layers:
+            v = self._act(v @ w + c)
+        return v
+
+    def _one_hot(self, idx):
+        return torch.nn.functional.one_hot(idx, len(self.classes_)).to(torch.float32)
+
+    def _build_network(self, sizes, pretrained):
+        self._weights, self._biases = [], []
+        n_in = self.n_features_in_
+        for i, n_out in enumerate(sizes):
+            if pretrained is not None:
+                w, c, _ = pretrained[i]
+            else:
+                w, c = self._random_layer(n_in, n_out)
+            self._weights.append(w.clone().requires_grad_(True))
+            self._biases.append(c.clone().requires_grad_(True))
+            n_in = n_out
+        w, c = self._random_layer(n_in, len(self.classes_))
+        self._weights.append(w.requires_grad_(True))
+        self._biases.append(c.requires_grad_(True))
+
+    def _logits(self, v):
+        for w, c in zip(self._weights[:-1], self._biases[:-1], strict=True):
+            v = self._act(v @ w + c)
+        return v @ self._weights[-1] + self._biases[-1]
+
+    def _make_optimizer(self):
+        frozen = self.fine_tune == "none"
+        weights = self._weights[-1:] if frozen else self._weights
+        biases = self._biases[-1:] if frozen else self._biases
+        if frozen:
+            for t in self._weights[:-1] + self._biases[:-1]:
+                t.requires_grad_(False)
+        return torch.optim.SGD([{"params": weights, "weight_decay": float(self.l2)},
+                                {"params": biases, "weight_decay": 0.0}],
+                               lr=float(self.learning_rate), momentum=float(self.momentum),
+                               nesterov=bool(self.nesterov) and self.momentum > 0)
+
+    def _train_epochs(self, n_epochs, batches, y, optimizer, lr0, epoch0=0):
+        lr = lr0
+        replacement = self.minibatches == "replacement"
+        progress = _progress(n_epochs, self.verbose)
+        for epoch in range(n_epochs):
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            start = time.perf_counter()
+            total, wrong, seen = 0.0, 0, 0
+            for idx in batches.epoch(int(self.batch_size), self._rng, replacement=replacement):
+                v = batches.take(idx)
+                target = y[torch.from_numpy(idx).to(self._device)]
+                logits = self._logits(v)
+                loss = torch.nn.functional.cross_entropy(logits, target)
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                optimizer.step()
+                total += float(loss.detach()) * len(idx)
+                wrong += int((logits.argmax(1) != target).sum())
+                seen += len(idx)
+            record = {"epoch": epoch0 + epoch + 1, "loss": total / seen, "train_error": wrong / seen,
+                      "learning_rate": lr, "seconds": time.perf_counter() - start}
+            self.history_.append(record)
+            if self.verbose:
+                progress.update(1)
+                progress.write(f"Epoch {record['epoch']}: loss {record['loss']:.6f}, err {record['train_error']:.4f}, "
+                               f"(lr {lr:.6g}) {record['seconds']:.2f}s", file=sys.stdout)
+            lr *= float(self.learning_rate_decay)
+        progress.close()
+        return lr
+
+    # ---------------------------------------------------------------- up-down
+    def _up_down(self, sizes, layers):
+        """Contrastive wake-sleep fine-tuning (Hinton, Osindero and Teh 2006, appendix B)."""
+        lower = layers[:-1]
+        rec = [[w.clone(), c.clone()] for w, c, _ in lower]  # recognition: up
+        gen = [[w.T.clone(), b.clone()] for w, _, b in lower]  # generative: down (untied copies)
+        w_top, c_top, b_top = (t.clone() for t in layers[-1])
+        n_pen = w_top.shape[0] - len(self.classes_)
+        lr = self._pretrain_lr()
+        gaussian_visible = self.visible == "gaussian"
+
+        def sample(p):
+            return (torch.rand(p.shape, generator=self._gen, device=p.device) < p).to(p.dtype)
+
+        progress = _progress(int(self.epochs), self.verbose)
+        with torch.no_grad():
+            for epoch in range(int(self.epochs)):
+                start = time.perf_counter()
+                for idx in self._batches.epoch(int(self.batch_size), self._rng):
+                    v = self._batches.take(idx)
+                    labels = self._one_hot(self._y[torch.from_numpy(idx).to(self._device)])
+                    n = v.shape[0]
+                    wake = [v]
+                    for w, c in rec:
+                        wake.append(sample(torch.sigmoid(wake[-1] @ w + c)))
+                    pen = wake[-1]
+                    pos_in = torch.cat([pen, labels], 1)
+                    top_pos = torch.sigmoid(pos_in @ w_top + c_top)
+                    top = sample(top_pos)
+                    neg_in = pos_in
+                    for _ in range(1):  # CD-1 at the top
+                        x = top @ w_top.T + b_top
+                        neg_pen = sample(torch.sigmoid(x[:, :n_pen]))
+                        neg_lab = torch.softmax(x[:, n_pen:], dim=1)
+                        neg_in = torch.cat([neg_pen, neg_lab], 1)
+                        top_neg = torch.sigmoid(neg_in @ w_top + c_top)
+                        top = sample(top_neg)
+                    sleep = [neg_in[:, :n_pen]]
+                    for i in range(len(gen) - 1, -1, -1):
+                        w, b = gen[i]
+                        x = sleep[0] @ w + b
+                        if i == 0:
+                            sleep.insert(0, x if gaussian_visible else torch.sigmoid(x))
+                        else:
+                            sleep.insert(0, sample(torch.sigmoid(x)))
+                    for i, (w, b) in enumerate(gen):  # generative: predict each wake layer from above
+                        x = wake[i + 1] @ w + b
+                        pred = x if (i == 0 and gaussian_visible) else torch.sigmoid(x)
+                        w.add_(wake[i + 1].T @ (wake[i] - pred), alpha=lr / n)
+                        b.add_((wake[i] - pred).mean(0), alpha=lr)
+                    w_top.add_(pos_in.T @ top_pos - neg_in.T @ top_neg, alpha=lr / n)
+                    w_top.add_(w_top, alpha=-lr * float(self.l2))
+                    b_top.add_((pos_in - neg_in).mean(0), alpha=lr)
+                    c_top.add_((top_pos - top_neg).mean(0), alpha=lr)
+                    for i, (w, c) in enumerate(rec):  # recognition: predict each sleep layer from below
+                        pred = torch.sigmoid(sleep[i] @ w + c)
+                        w.add_(sleep[i].T @ (sleep[i + 1] - pred), alpha=lr / n)
+                        c.add_((sleep[i + 1] - pred).mean(0), alpha=lr)
+                self._ud = (rec, w_top, c_top, b_top, n_pen)
+                proba = self._up_down_proba(self._batches, train=True)
+                err = float((proba.argmax(1) != self._y.cpu().numpy()).mean())
+                record = {"epoch": epoch + 1, "loss": float(-np.log(np.maximum(
+                    proba[np.arange(len(proba)), self._y.cpu().numpy()], 1e-12)).mean()),
+                          "train_error": err, "learning_rate": lr, "seconds": time.perf_counter() - start}
+                self.history_.append(record)
+                if self.verbose:
+                    progress.update(1)
+                    progress.write(f"Epoch {epoch + 1}: loss {record['loss']:.6f}, err {err:.4f}, "
+                                   f"(lr {lr:.6g}) {record['seconds']:.2f}s", file=sys.stdout)
+        progress.close()
+        self._ud = (rec, w_top, c_top, b_top, n_pen)
+
+    def _up_down_proba(self, batches, train=False):
+        rec, w_top, c_top, b_top, n_pen = self._ud
+        out = []
+        w_pen, w_lab = w_top[:n_pen], w_top[n_pen:]
+        for v in batches.chunks():
+            for w, c in rec:
+                v = torch.sigmoid(v @ w + c)
+            base = v @ w_pen + c_top
+            # -F(pen, label) up to a constant: b_label + sum_j softplus(base_j + W_label,j)
+            neg_free = b_top[n_pen:] + torch.nn.functional.softplus(base.unsqueeze(1) + w_lab.unsqueeze(0)).sum(2)
+            out.append(torch.softmax(neg_free, dim=1).cpu().numpy())
+        return np.concatenate(out)
+
+    # ------------------------------------------------------------------ public
+    def fit(self, X, y):
+        """Pre-train (unless ``pretrain_epochs == 0``) and fine-tune on X (n_samples, n_features).
+
+        X may be a NumPy memmap: minibatches are then read from it, never the whole array.
+        """
+        sizes = self._check_params()
+        X, y = self._validate_xy(X, y, reset=True)
+        self._setup(X, y, sizes)
+        up_down = self.fine_tune == "up-down"
+        pretrained = self._pretrain(sizes, labels_on_top=up_down) if self.pretrain_epochs > 0 else None
+        if up_down:
+            if pretrained is None:
+                raise ValueError("fine_tune='up-down' needs pre-training (pretrain_epochs >= 1)")
+            self._up_down(sizes, pretrained)
+            self._export_up_down()
+        else:
+            self._build_network(sizes, pretrained)
+            self._optimizer = self._make_optimizer()
+            self._lr = self._train_epochs(int(self.epochs), self._batches, self._y, self._optimizer,
+                                          float(self.learning_rate))
+            self._export()
+        self._batches = None
+        return self
+
+    def partial_fit(self, X, y, classes=None):
+        """One epoch of backprop fine-tuning on (X, y); the first call fixes ``classes``
+        (required then) and the input scaling, and starts from random weights."""
+        sizes = self._check_params()
+        first = not hasattr(self, "classes_")
+        X, y = self._validate_xy(X, y, reset=first)
+        if first:
+            if classes is None:
+                raise ValueError("classes must be passed on the first call to partial_fit")
+            classes = np.unique(np.asarray(classes))
+            if len(classes) < 2:
+                raise ValueError("classes must hold at least 2 classes")
+            self._device = resolve_device(self.device)
+            self._rng, self._gen = make_generator(self.random_state, self._device)
+            self.classes_ = classes
+            self._fit_scaling(X)
+            self.history_, self.pretrain_history_ = [], []
+            self._build_network(sizes, None)
+            self._optimizer = self._make_optimizer()
+            self._lr = float(self.learning_rate)
+        else:
+            self._restore()
+            if classes is not None and not np.array_equal(np.unique(np.asarray(classes)), self.classes_):
+                raise ValueError(f"classes {classes!r} differ from those of the first call {self.classes_!r}")
+        unseen = np.setdiff1d(np.unique(y), self.classes_)
+        if len(unseen):
+            raise ValueError(f"y holds labels not in classes_: {unseen.tolist()!r}")
+        batches = Batches(X, self._device, self._scale)
+        y_idx = torch.from_numpy(np.searchsorted(self.classes_, y).astype(np.int64)).to(self._device)
+        self._lr = self._train_epochs(1, batches, y_idx, self._optimizer, self._lr, epoch0=len(self.history_))
+        self._export()
+        return self
+
+    def _export(self):
+        self.coefs_ = [w.detach().cpu().numpy().copy() for w in self._weights]
+        self.intercepts_ = [c.detach().cpu().numpy().copy() for c in self._biases]
+        self._restored_from = self.coefs_  # the tensors are live: predict changes no attribute
+
+    def _export_up_down(self):
+        rec, w_top, c_top, b_top, n_pen = self._ud
+        self.coefs_ = [w.cpu().numpy().copy() for w, _ in rec] + [w_top.cpu().numpy().copy()]
+        self.intercepts_ = [c.cpu().numpy().copy() for _, c in rec] + [c_top.cpu().numpy().copy()]
+        self.label_bias_ = b_top[n_pen:].cpu().numpy().copy()
+        self._restored_from = self.coefs_
+
+    def _restore(self):
+        """Tensors from the public attributes (after clone, unpickle or load)."""
+        if getattr(self, "_restored_from", None) is self.coefs_:
+            return
+        self._device = resolve_device(self.device)
+        if not hasattr(self, "_rng"):
+            self._rng, self._gen = make_generator(self.random_state, self._device)
+        to = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).to(self._device)  # noqa: E731
+        if self.fine_tune == "up-down":
+            rec = [[to(w), to(c)] for w, c in zip(self.coefs_[:-1], self.intercepts_[:-1], strict=True)]
+            n_pen = self.coefs_[-1].shape[0] - len(self.classes_)
+            b_top = torch.cat([torch.zeros(n_pen, device=self._device), to(self.label_bias_)])
+            self._ud = (rec, to(self.coefs_[-1]), to(self.intercepts_[-1]), b_top, n_pen)
+        else:
+            self._weights = [to(w).requires_grad_(True) for w in self.coefs_]
+            self._biases = [to(c).requires_grad_(True) for c in self.intercepts_]
+            self._optimizer = self._make_optimizer()
+            self._lr = float(self.learning_rate) * float(self.learning_rate_decay) ** len(getattr(self, "history_", []))
+        self._restored_from = self.coefs_
+
+    def predict_proba(self, X):
+        """Class probabilities, shape (n_samples, n_classes), columns in ``classes_`` order."""
+        check_is_fitted(self, "coefs_")
+        X = validate_data(self, X, reset=False, dtype=[np.float32, np.float64])
+        self._restore()
+        batches = Batches(X, self._device, self._scale)
+        if self.fine_tune == "up-down":
+            return self._up_down_proba(batches)
+        with torch.no_grad():
+            parts = [torch.softmax(self._logits(chunk), dim=1).cpu().numpy() for chunk in batches.chunks()]
+        return np.concatenate(parts) if parts else np.empty((0, len(self.classes_)), np.float32)
+
+    def predict_log_proba(self, X):
+        """Log of :meth:`predict_proba`."""
+        with np.errstate(divide="ignore"):
+            return np.log(self.predict_proba(X))
+
+    def predict(self, X):
+        """The most probable class of each sample."""
+        proba = self.predict_proba(X)  # checks that fit ran
+        return self.classes_[np.argmax(proba, axis=1)]
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.non_deterministic = self.random_state is None
+        return tags
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        for key in ("_weights", "_biases", "_optimizer", "_gen", "_device", "_ud", "_batches", "_y",
+                    "_restored_from", "_rng"):
+            state.pop(key, None)
+        return state
+
+    # ------------------------------------------------------------- save / load
+    def save(self, path) -> None:
+        """Write the fitted model to one ``.safetensors`` file, atomically.
+
+        Tensors: the layers' weights and biases, the input scaling. Metadata (JSON): the
+        parameters, the classes and a SHA-256 of the tensor data. No pickle is involved.
+        """
+        from safetensors.numpy import save_file
+
+        check_is_fitted(self, "coefs_")
+        tensors = {"input_offset": self.input_offset_, "input_scale": self.input_scale_}
+        for i, (w, c) in enumerate(zip(self.coefs_, self.intercepts_, strict=True)):
+            tensors[f"layer{i}.weight"] = np.ascontiguousarray(w, np.float32)
+            tensors[f"layer{i}.bias"] = np.ascontiguousarray(c, np.float32)
+        if self.fine_tune == "up-down":
+            tensors["label_bias"] = np.ascontiguousarray(self.label_bias_, np.float32)
+        params = self.get_params()
+        params["hidden_layer_sizes"] = list(np.atleast_1d(params["hidden_layer_sizes"]).astype(int).tolist())
+        if not isinstance(params["random_state"], int | type(None)):
+            params["random_state"] = None
+        classes = self.classes_
+        meta = {
+            "format": FORMAT, "format_version": FORMAT_VERSION,
+            "params": json.dumps(params),
+            "classes": json.dumps(classes.tolist()), "classes_dtype": classes.dtype.str,
+            "n_features_in": str(self.n_features_in_), "n_layers": str(len(self.coefs_)),
+            "history": json.dumps(getattr(self, "history_", [])),
+            "sha256": _digest(tensors),
+        }
+        with atomic_path(path) as tmp:
+            save_file(tensors, os.fspath(tmp), metadata=meta)
+
+    @classmethod
+    def load(cls, path) -> DBNClassifier:
+        """Read a model written by :meth:`save`. Never executes code from the file.
+
+        Raises
+        ------
+        ModelFormatError
+            If the file is missing, truncated, tampered with or of another format/version.
+        """
+        from safetensors import safe_open
+
+        path = Path(path)
+        try:
+            with safe_open(os.fspath(path), framework="numpy") as fh:
+                meta = fh.metadata() or {}
+                tensors = {key: fh.get_tensor(key) for key in fh.keys()}
+        except FileNotFoundError:
+            raise ModelFormatError(f"{path}: no such model file") from None
+        except Exception as exc:  # safetensors raises its own error types for bad headers
+            raise ModelFormatError(f"{path}: not a readable model file ({exc})") from None
+        if meta.get("format") != FORMAT:
+            raise ModelFormatError(f"{path}: not a dbn3d DBN model (format {meta.get('format')!r})")
+        if meta.get("format_version") != FORMAT_VERSION:
+            raise ModelFormatError(f"{path}: model format version {meta.get('format_version')!r}, "
+                                   f"this dbn3d reads {FORMAT_VERSION}")
+        if meta.get("sha256") != _digest(tensors):
+            raise ModelFormatError(f"{path}: the weights do not match their checksum (file modified or corrupt)")
+        try:
+            params = json.loads(meta["params"])
+            params["hidden_layer_sizes"] = tuple(params["hidden_layer_sizes"])
+            model = cls(**params)
+            model.classes_ = np.array(json.loads(meta["classes"]), dtype=np.dtype(meta["classes_dtype"]))
+            model.n_features_in_ = int(meta["n_features_in"])
+            n_layers = int(meta["n_layers"])
+            model.coefs_ = [tensors[f"layer{i}.weight"] for i in range(n_layers)]
+            model.intercepts_ = [tensors[f"layer{i}.bias"] for i in range(n_layers)]
+            model.input_offset_ = tensors["input_offset"]
+            model.input_scale_ = tensors["input_scale"]
+            if model.fine_tune == "up-down":
+                model.label_bias_ = tensors["label_bias"]
+            model.history_ = json.loads(meta.get("history", "[]"))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelFormatError(f"{path}: model file is missing a part ({exc})") from None
+        return model
+
+
+def _digest(tensors: dict) -> str:
+    h = hashlib.sha256()
+    for key in sorted(tensors):
+        arr = np.ascontiguousarray(tensors[key])
+        h.update(key.encode())
+        h.update(arr.dtype.str.encode())
+        h.update(str(arr.shape).encode())
+        h.update(arr.tobytes())
+    return h.hexdigest()
+
+
+class _NoProgress:
+    def update(self, n):
+        pass
+
+    def write(self, text, file=None):
+        print(text, file=file or sys.stdout)
+
+    def close(self):
+        pass
+
+
+def _progress(total, verbose):
+    if not verbose:
+        return _NoProgress()
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc="fine-tuning", unit="epoch", file=sys.stderr, leave=False)

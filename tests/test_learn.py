@@ -1,0 +1,253 @@
+"""RBM mathematics (against brute-force enumeration), the DBN's estimator contract, save/load,
+and accuracy on real data (scikit-learn's handwritten digits) beside the usual baselines."""
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+import torch
+from sklearn.base import clone
+from sklearn.datasets import load_digits
+from sklearn.model_selection import GridSearchCV, train_test_split
+from sklearn.pipeline import Pipeline
+from sklearn.preprocessing import FunctionTransformer
+
+from dbn3d import RBM, DBNClassifier, ModelFormatError
+
+
+def _tiny_rbm(visible="bernoulli", seed=0):
+    rng = np.random.default_rng(seed)
+    X = (rng.random((8, 4)) > 0.5).astype(np.float32)
+    rbm = RBM(3, visible=visible, epochs=0, random_state=seed, device="cpu").fit(X)
+    rbm._W = torch.from_numpy(rng.normal(0, 1, (4, 3)).astype(np.float32))
+    rbm._b = torch.from_numpy(rng.normal(0, 1, 4).astype(np.float32))
+    rbm._c = torch.from_numpy(rng.normal(0, 1, 3).astype(np.float32))
+    rbm._sync()
+    return rbm, rbm.components_.T.astype(np.float64), rbm.intercept_visible_.astype(np.float64), \
+        rbm.intercept_hidden_.astype(np.float64)
+
+
+def _energy(v, h, W, b, c, visible):
+    visible_term = 0.5 * ((v - b) ** 2).sum() if visible == "gaussian" else -(b @ v)
+    return visible_term - c @ h - v @ W @ h
+
+
+HIDDEN_STATES = np.array(list(itertools.product([0, 1], repeat=3)), dtype=np.float64)
+VISIBLE_STATES = np.array(list(itertools.product([0, 1], repeat=4)), dtype=np.float64)
+
+
+@pytest.mark.parametrize("visible", ["bernoulli", "gaussian"])
+def test_free_energy_equals_brute_force_sum_over_hidden_states(visible):
+    rbm, W, b, c = _tiny_rbm(visible)
+    V = VISIBLE_STATES if visible == "bernoulli" else np.random.default_rng(1).normal(size=(10, 4))
+    expected = [-np.log(sum(np.exp(-_energy(v, h, W, b, c, visible)) for h in HIDDEN_STATES)) for v in V]
+    # Gaussian RBMs standardise their input: feed it in already standardised units
+    rbm.mean_[:] = 0
+    rbm.scale_[:] = 1
+    np.testing.assert_allclose(rbm.free_energy(V.astype(np.float32)), expected, rtol=1e-5, atol=1e-5)
+
+
+def test_hidden_conditionals_equal_brute_force_marginals():
+    rbm, W, b, c = _tiny_rbm()
+    for v in VISIBLE_STATES:
+        weights = np.array([np.exp(-_energy(v, h, W, b, c, "bernoulli")) for h in HIDDEN_STATES])
+        marginal = (weights[:, None] * HIDDEN_STATES).sum(0) / weights.sum()
+        np.testing.assert_allclose(rbm.transform(v[None].astype(np.float32))[0], marginal, rtol=1e-5)
+
+
+def test_cd_update_points_along_the_exact_likelihood_gradient():
+    rbm, W, b, c = _tiny_rbm(seed=3)
+    data = VISIBLE_STATES[[1, 6, 9, 14]]
+    # exact gradient of the mean log-likelihood: E_data[v p(h|v)] - E_model[v h]
+    p_h = 1 / (1 + np.exp(-(data @ W + c)))
+    joint = np.array([[np.exp(-_energy(v, h, W, b, c, "bernoulli")) for h in HIDDEN_STATES] for v in VISIBLE_STATES])
+    joint /= joint.sum()
+    model = np.einsum("vh,vi,hj->ij", joint, VISIBLE_STATES, HIDDEN_STATES)
+    exact = data.T @ p_h / len(data) - model
+    rbm.momentum, rbm.l2 = 0.0, 0.0
+    rbm._vel = [torch.zeros_like(t) for t in (rbm._W, rbm._b, rbm._c)]
+    before = rbm._W.clone()
+    batch = torch.from_numpy(np.repeat(data, 2000, axis=0).astype(np.float32))
+    rbm._cd_step(batch, 1.0)
+    step = (rbm._W - before).numpy().astype(np.float64)
+    cosine = (step * exact).sum() / np.linalg.norm(step) / np.linalg.norm(exact)
+    assert cosine > 0.7
+
+
+def test_rbm_training_lowers_reconstruction_error_on_real_digits():
+    X = load_digits().data / 16
+    rbm = RBM(64, epochs=10, learning_rate=0.05, random_state=0)
+    before = RBM(64, epochs=0, random_state=0).fit(X).reconstruction_error(X)
+    after = rbm.fit(X).reconstruction_error(X)
+    assert after < 0.5 * before
+    assert rbm.transform(X).shape == (len(X), 64)
+    assert np.isfinite(RBM(16, hidden="relu", visible="gaussian", epochs=2, random_state=0).fit(X).score_samples(X)).all()
+
+
+def test_up_down_fine_tuning_learns_a_toy_problem():
+    rng = np.random.default_rng(0)
+    prototypes = (rng.random((3, 20)) > 0.5).astype(np.float32)
+    y = rng.integers(0, 3, 600)
+    X = np.abs(prototypes[y] - (rng.random((600, 20)) < 0.1))  # 10% of the bits flipped
+    clf = DBNClassifier((32, 32), visible="bernoulli", fine_tune="up-down", epochs=30, pretrain_epochs=20,
+                        batch_size=32, random_state=0).fit(X[:400], y[:400])
+    assert clf.score(X[400:], y[400:]) >= 0.9
+    assert clf.history_[-1]["train_error"] <= clf.history_[0]["train_error"]
+
+
+@pytest.fixture(scope="module")
+def digits():
+    X, y = load_digits(return_X_y=True)
+    # scaled to [0, 1], as nolearn's users scaled their inputs (SHOT values already are)
+    return train_test_split(X / 16.0, y, test_size=0.25, stratify=y, random_state=0)
+
+
+@pytest.mark.slow
+def test_paper_and_nolearn_presets_reach_97_percent_on_digits_beside_baselines(digits, record_property):
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.neural_network import BernoulliRBM, MLPClassifier
+
+    Xtr, Xte, ytr, yte = digits
+    scores = {
+        "DBNClassifier.paper()": DBNClassifier.paper(verbose=0, random_state=0).fit(Xtr, ytr).score(Xte, yte),
+        "DBNClassifier.nolearn()": DBNClassifier.nolearn(verbose=0, random_state=0).fit(Xtr, ytr).score(Xte, yte),
+        "MLPClassifier((600, 600))": MLPClassifier((600, 600), random_state=0, max_iter=300).fit(Xtr, ytr).score(Xte, yte),
+        "BernoulliRBM + LogisticRegression": Pipeline([
+            ("rbm", BernoulliRBM(n_components=256, learning_rate=0.05, n_iter=30, random_state=0)),
+            ("lr", LogisticRegression(max_iter=2000))]).fit(Xtr, ytr).score(Xte, yte),
+    }
+    print("\ndigits test accuracy: " + json.dumps(scores))
+    record_property("digits_accuracy", json.dumps(scores))
+    assert scores["DBNClassifier.paper()"] >= 0.97
+    assert scores["DBNClassifier.nolearn()"] >= 0.97
+    assert min(scores.values()) > 0.9  # the baselines were trained properly too
+
+
+def test_save_load_round_trip_is_bit_exact(tmp_path, digits):
+    Xtr, Xte, ytr, _ = digits
+    labels = np.array(["zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine"])
+    clf = DBNClassifier((32,), epochs=3, pretrain_epochs=2, random_state=0).fit(Xtr, labels[ytr])
+    path = tmp_path / "model.safetensors"
+    clf.save(path)
+    back = DBNClassifier.load(path)
+    np.testing.assert_array_equal(back.predict_proba(Xte), clf.predict_proba(Xte))
+    np.testing.assert_array_equal(back.classes_, clf.classes_)
+    assert back.get_params() == clf.get_params()
+    ud = DBNClassifier((16, 16), visible="bernoulli", fine_tune="up-down", epochs=2, pretrain_epochs=2,
+                       random_state=0).fit(Xtr, ytr)
+    ud.save(tmp_path / "ud.safetensors")
+    np.testing.assert_array_equal(DBNClassifier.load(tmp_path / "ud.safetensors").predict_proba(Xte),
+                                  ud.predict_proba(Xte))
+
+
+def test_tampered_truncated_or_foreign_model_files_raise(tmp_path, digits):
+    Xtr, _, ytr, _ = digits
+    path = tmp_path / "m.safetensors"
+    DBNClassifier((8,), epochs=1, pretrain_epochs=0, random_state=0).fit(Xtr, ytr).save(path)
+    raw = bytearray(path.read_bytes())
+    tampered = tmp_path / "tampered.safetensors"
+    raw[-5] ^= 0xFF
+    tampered.write_bytes(bytes(raw))
+    with pytest.raises(ModelFormatError, match="checksum"):
+        DBNClassifier.load(tampered)
+    truncated = tmp_path / "truncated.safetensors"
+    truncated.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(ModelFormatError, match="not a readable model"):
+        DBNClassifier.load(truncated)
+    with pytest.raises(ModelFormatError, match="no such model"):
+        DBNClassifier.load(tmp_path / "absent.safetensors")
+    pickle_like = tmp_path / "evil.safetensors"
+    pickle_like.write_bytes(b"\x80\x04\x95" + b"\x00" * 64)
+    with pytest.raises(ModelFormatError):
+        DBNClassifier.load(pickle_like)
+
+
+def test_fit_streams_from_a_memmap_with_the_same_result(tmp_path, digits):
+    Xtr, Xte, ytr, _ = digits
+    mm = np.lib.format.open_memmap(tmp_path / "X.npy", mode="w+", dtype=np.float32, shape=Xtr.shape)
+    mm[:] = Xtr
+    mm.flush()
+    mm = np.load(tmp_path / "X.npy", mmap_mode="r")
+    params = dict(hidden_layer_sizes=(32,), epochs=3, pretrain_epochs=2, random_state=0)
+    from_array = DBNClassifier(**params).fit(Xtr.astype(np.float32), ytr)
+    from_memmap = DBNClassifier(**params).fit(mm, ytr)
+    np.testing.assert_allclose(from_memmap.predict_proba(Xte), from_array.predict_proba(Xte), atol=1e-6)
+
+
+def test_partial_fit_learns_incrementally_and_rejects_unseen_labels(digits):
+    Xtr, Xte, ytr, yte = digits
+    clf = DBNClassifier((64,), learning_rate=0.3, learning_rate_decay=1.0, random_state=0)
+    for start in range(0, len(Xtr), 300):
+        clf.partial_fit(Xtr[start:start + 300], ytr[start:start + 300], classes=np.arange(10))
+    first = clf.score(Xte, yte)
+    for _ in range(5):
+        clf.partial_fit(Xtr, ytr)
+    assert clf.score(Xte, yte) >= first and clf.score(Xte, yte) > 0.85
+    with pytest.raises(ValueError, match="labels not in classes_"):
+        clf.partial_fit(Xtr[:5], np.full(5, 42))
+    with pytest.raises(ValueError, match="classes must be passed"):
+        DBNClassifier((4,)).partial_fit(Xtr[:5], ytr[:5])
+
+
+@pytest.mark.parametrize("X, y, message", [
+    (np.full((10, 3), np.nan), np.arange(10) % 2, "NaN"),
+    (np.full((10, 3), np.inf), np.arange(10) % 2, "infinity"),
+    (np.zeros((10, 3)), np.zeros(10), "at least 2 classes"),
+    (np.zeros((10,)), np.arange(10) % 2, "2D array"),
+    (np.zeros((0, 3)), np.zeros(0), "0 sample"),
+    (np.zeros((10, 3)), np.arange(9) % 2, "inconsistent numbers of samples"),
+])
+def test_bad_input_raises_value_error(X, y, message):
+    with pytest.raises(ValueError, match=message):
+        DBNClassifier((4,), epochs=1, pretrain_epochs=0).fit(X, y)
+
+
+def test_wrong_feature_count_at_predict_raises(digits):
+    Xtr, _, ytr, _ = digits
+    clf = DBNClassifier((4,), epochs=1, pretrain_epochs=0).fit(Xtr, ytr)
+    with pytest.raises(ValueError, match="features"):
+        clf.predict(Xtr[:, :10])
+
+
+def test_verbose_prints_one_line_per_epoch_and_silent_prints_nothing(digits, capsys):
+    Xtr, _, ytr, _ = digits
+    DBNClassifier((8,), epochs=3, pretrain_epochs=0, verbose=1, random_state=0).fit(Xtr, ytr)
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("Epoch ")]  # stdout, as nolearn
+    assert len(lines) == 3 and "loss" in lines[0] and "err" in lines[0] and "lr" in lines[0]
+    DBNClassifier((8,), epochs=3, pretrain_epochs=1, verbose=0, random_state=0).fit(Xtr, ytr)
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err == ""
+
+
+def test_seeded_fits_are_reproducible_on_cpu(digits):
+    Xtr, Xte, ytr, _ = digits
+    a = DBNClassifier((16,), epochs=2, pretrain_epochs=2, random_state=7, device="cpu").fit(Xtr, ytr)
+    b = DBNClassifier((16,), epochs=2, pretrain_epochs=2, random_state=7, device="cpu").fit(Xtr, ytr)
+    np.testing.assert_array_equal(a.predict_proba(Xte), b.predict_proba(Xte))
+
+
+def test_works_in_pipeline_grid_search_and_clone(digits):
+    Xtr, Xte, ytr, yte = digits
+    pipe = Pipeline([("scale", FunctionTransformer()), ("dbn", DBNClassifier((32,), epochs=15, pretrain_epochs=1,
+                                                                           random_state=0))])
+    search = GridSearchCV(pipe, {"dbn__learning_rate": [0.1, 0.3]}, cv=2).fit(Xtr[:400], ytr[:400])
+    assert search.best_estimator_.score(Xte, yte) > 0.5
+    cloned = clone(DBNClassifier.paper())
+    assert cloned.get_params() == DBNClassifier.paper().get_params() and not hasattr(cloned, "classes_")
+
+
+# checks that do not apply, with the reason
+EXPECTED_FAILED_CHECKS = {
+    "check_sample_weight_equivalence_on_dense_data": "no sample_weight support",
+}
+
+
+@pytest.mark.slow
+def test_passes_scikit_learn_check_estimator():
+    from sklearn.utils.estimator_checks import check_estimator
+
+    small = DBNClassifier((16,), epochs=20, pretrain_epochs=1, random_state=0, device="cpu")
+    results = check_estimator(small, on_fail=None, expected_failed_checks=EXPECTED_FAILED_CHECKS)
+    failures = [(r["check_name"], str(r["exception"])[:200]) for r in results if r["status"] == "failed"]
+    assert failures == []
