@@ -12,8 +12,8 @@ from .cloud import PointCloud
 from .errors import CloudFormatError, Dbn3dError, Dbn3dWarning
 from .features import CSHOT_LENGTH, SHOT_LENGTH, cshot, shot, shot_lrf
 from .io import read_cloud, write_cloud
-from .learn import RBM, DBNClassifier, ModelFormatError
 from .keypoints import sift_keypoints, uniform_keypoints, voxel_keypoints
+from .learn import RBM, DBNClassifier, ModelFormatError
 from .normals import estimate_normals
 from .search import RadiusSearch
 

@@ -191,4 +191,64 @@ def bench_sift(data: Path = DEFAULT_DATA, repeats: int = 5, threads=(1, 2)) -> s
     return f"### SIFT keypoints vs PCL 1.13 SIFTKeypoint (median of {repeats})\n\n" + markdown_table(rows, cols)
 
 
-BENCHMARKS = {"io": bench_io, "sift": bench_sift, "shot": bench_shot}
+# ------------------------------------------------------------------------------ DBN
+def _matmul_gflops(m, k, n, repeats=20) -> float:
+    """The machine's float32 matmul rate (torch, all threads) at one shape, GFLOP/s."""
+    import torch
+
+    a, b = torch.randn(m, k), torch.randn(k, n)
+    ms = median_ms(lambda: a @ b, repeats, warmup=3)
+    return 2 * m * k * n / (ms * 1e-3) / 1e9
+
+
+def bench_dbn(data: Path = DEFAULT_DATA, repeats: int = 3) -> str:
+    """(a) RBM CD-1 throughput 1344 -> 600 vs scikit-learn's BernoulliRBM, (b) GFLOP/s vs the
+    matmul rate at the same shapes, (c) fine-tuning throughput vs MLPClassifier (600, 600)."""
+    import torch
+    from sklearn.neural_network import BernoulliRBM, MLPClassifier
+
+    from .learn import RBM, DBNClassifier
+
+    rng = np.random.default_rng(0)
+    n, d, h = 8192, 1344, 600
+    X = rng.random((n, d), dtype=np.float32)
+    y = rng.integers(0, 10, n)
+    rows = []
+    for batch in (64, 256):
+        ours = RBM(h, batch_size=batch, epochs=1, learning_rate=0.01, random_state=0, device="cpu")
+        t_ours = median_ms(lambda o=ours: o.fit(X), repeats)
+        theirs = BernoulliRBM(n_components=h, batch_size=batch, n_iter=1, learning_rate=0.01, random_state=0)
+        t_theirs = median_ms(lambda t=theirs: t.fit(X), repeats)
+        # one CD-1 step: v0 W, h W^T, v1 W, and the gradient [v0; v1]^T [h0; -h1] = 4 products
+        flops = n * (3 * 2 * d * h) + n * 2 * 2 * d * h
+        peak = np.mean([_matmul_gflops(batch, d, h), _matmul_gflops(batch, h, d), _matmul_gflops(d, 2 * batch, h)])
+        rows.append({"stage": f"RBM pre-training, CD-1, batch {batch}", "dbn3d samples/s": f"{n / t_ours * 1e3:,.0f}",
+                     "scikit-learn samples/s": f"{n / t_theirs * 1e3:,.0f}", "speed-up": f"{t_theirs / t_ours:.2f}",
+                     "dbn3d GFLOP/s": f"{flops / (t_ours * 1e-3) / 1e9:.0f}", "matmul GFLOP/s": f"{peak:.0f}",
+                     "of matmul rate": f"{flops / (t_ours * 1e-3) / 1e9 / peak:.0%}"})
+    for batch in (64, 256):
+        ours = DBNClassifier((600, 600), epochs=1, pretrain_epochs=0, batch_size=batch, random_state=0,
+                             device="cpu", standardize=False)
+        t_ours = median_ms(lambda o=ours: o.fit(X, y), repeats)
+        mlp = MLPClassifier((600, 600), solver="sgd", batch_size=batch, max_iter=1, learning_rate_init=0.01,
+                            momentum=0.9, nesterovs_momentum=True, random_state=0)
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # one epoch: sklearn warns that it did not converge
+            t_mlp = median_ms(lambda m=mlp: m.fit(X, y), repeats)
+        # forward (3 products) + backward (2 per layer, the input layer's input gradient skipped)
+        fwd = 2 * (d * 600 + 600 * 600 + 600 * 10)
+        flops = n * (fwd * 3 - 2 * d * 600)
+        peak = np.mean([_matmul_gflops(batch, d, 600), _matmul_gflops(batch, 600, 600), _matmul_gflops(d, batch, 600)])
+        rows.append({"stage": f"fine-tuning (600, 600), batch {batch}", "dbn3d samples/s": f"{n / t_ours * 1e3:,.0f}",
+                     "scikit-learn samples/s": f"{n / t_mlp * 1e3:,.0f}", "speed-up": f"{t_mlp / t_ours:.2f}",
+                     "dbn3d GFLOP/s": f"{flops / (t_ours * 1e-3) / 1e9:.0f}", "matmul GFLOP/s": f"{peak:.0f}",
+                     "of matmul rate": f"{flops / (t_ours * 1e-3) / 1e9 / peak:.0%}"})
+    cols = ["stage", "dbn3d samples/s", "scikit-learn samples/s", "speed-up", "dbn3d GFLOP/s", "matmul GFLOP/s",
+            "of matmul rate"]
+    return (f"### DBN training vs scikit-learn (1344 inputs, 8,192 samples, float32, {torch.get_num_threads()} threads,"
+            f" median of {repeats})\n\n" + markdown_table(rows, cols))
+
+
+BENCHMARKS = {"io": bench_io, "sift": bench_sift, "shot": bench_shot, "dbn": bench_dbn}

@@ -316,7 +316,8 @@ class DBNClassifier(ClassifierMixin, BaseEstimator):
         return torch.optim.SGD([{"params": weights, "weight_decay": float(self.l2)},
                                 {"params": biases, "weight_decay": 0.0}],
                                lr=float(self.learning_rate), momentum=float(self.momentum),
-                               nesterov=bool(self.nesterov) and self.momentum > 0)
+                               nesterov=bool(self.nesterov) and self.momentum > 0,
+                               fused=self._device.type in ("cpu", "cuda"))
 
     def _train_epochs(self, n_epochs, batches, y, optimizer, lr0, epoch0=0):
         lr = lr0

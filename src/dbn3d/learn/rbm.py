@@ -181,14 +181,20 @@ class RBM(TransformerMixin, BaseEstimator):
         if self.persistent:
             self._chain = hk
         n = v0.shape[0]
-        # one matrix product for both phases: [v0; vk]^T [h0; -hk]
-        grad_w = torch.cat([v0, vk]).T @ torch.cat([h0_mean, -hk_mean]) / n
-        grad_w -= self.l2 * self._W
-        grads = (grad_w, (v0 - vk).mean(dim=0), (h0_mean - hk_mean).mean(dim=0))
-        for param, vel, grad in zip((self._W, self._b, self._c), self._vel, grads, strict=True):
-            vel.mul_(self.momentum).add_(grad, alpha=lr)
-            param.add_(vel)
-        return float(((v0 - self._mean_visibles(h0)) ** 2).sum(dim=1).mean())
+        vel_w, vel_b, vel_c = self._vel
+        # weights: vel = momentum * vel + lr/n * [v0; vk]^T [h0; -hk] - lr * l2 * W, the first two
+        # terms in one GEMM (beta folds the momentum in), then W += vel
+        torch.addmm(vel_w, torch.cat([v0, vk]).T, torch.cat([h0_mean, -hk_mean]), beta=self.momentum,
+                    alpha=lr / n, out=vel_w)
+        if self.l2:
+            vel_w.add_(self._W, alpha=-lr * self.l2)
+        self._W.add_(vel_w)
+        vel_b.mul_(self.momentum).add_((v0 - vk).mean(dim=0), alpha=lr)
+        vel_c.mul_(self.momentum).add_((h0_mean - hk_mean).mean(dim=0), alpha=lr)
+        self._b.add_(vel_b)
+        self._c.add_(vel_c)
+        # reconstruction error of this step's own negative phase (no extra matrix product)
+        return float(((v0 - vk) ** 2).sum(dim=1).mean())
 
     def _sync(self):
         self.components_ = self._W.T.detach().cpu().numpy().copy()
@@ -259,7 +265,8 @@ class RBM(TransformerMixin, BaseEstimator):
         return -self.free_energy(X)
 
     def reconstruction_error(self, X) -> float:
-        """Mean squared error of the mean-field reconstruction v -> E[h|v] -> E[v|h] (per sample)."""
+        """Mean squared error of the mean-field reconstruction v -> E[h|v] -> E[v|h] (summed over
+        features, averaged over samples)."""
         errs = self._apply(X, lambda v: ((v - self._mean_visibles(self._mean_hiddens(v))) ** 2).sum(dim=1))
         return float(np.mean(errs))
 
