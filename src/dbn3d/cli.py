@@ -86,6 +86,32 @@ def cmd_convert(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------- generate
+def cmd_generate(args) -> int:
+    from .datasets.synthetic import generate
+
+    record = generate(args.out, categories=args.categories, instances=args.instances, frames=args.frames,
+                      seed=args.seed, style=args.style, workers=args.workers, overwrite=args.overwrite,
+                      progress=not args.quiet)
+    n = len(record["categories"]) * record["instances"] * len(record["videos"]) * record["frames"]
+    print(f"{args.out}: {n} views ({len(record['categories'])} categories x {record['instances']} instances x "
+          f"{len(record['videos'])} videos x {record['frames']} frames), style {record['style']}, seed "
+          f"{record['seed']}; overview in {Path(args.out) / 'overview.png'}")
+    return 0
+
+
+# ----------------------------------------------------------------------------- show
+def cmd_show(args) -> int:
+    from .render import load_keypoints, render_cloud
+    from .io import read_cloud
+
+    cloud = read_cloud(args.path)
+    keypoints = load_keypoints(args.keypoints) if args.keypoints else None
+    render_cloud(cloud, args.output, color=args.color, keypoints=keypoints, title=Path(args.path).name)
+    print(f"wrote {args.output}")
+    return 0
+
+
 # ----------------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
     from .demo import run_demo
@@ -133,6 +159,32 @@ def build_parser() -> argparse.ArgumentParser:
                    help="PCD data encoding (PLY: binary or ascii); default binary")
     p.add_argument("--keep-invalid", action="store_true", help="keep non-finite points (organised clouds)")
     p.set_defaults(func=cmd_convert)
+
+    from .datasets.synthetic import CATEGORIES
+
+    p = sub.add_parser("generate", help="generate a synthetic Washington-style RGB-D dataset",
+                       description="Render textured object families on a turntable through a Kinect-v1 sensor "
+                                   "model and write the cropped and PCD releases of the Washington dataset.")
+    p.add_argument("out", metavar="OUT")
+    p.add_argument("--categories", nargs="+", default=list(CATEGORIES), metavar="CATEGORY",
+                   help="default: the paper's 10 categories")
+    p.add_argument("--instances", type=int, default=3, help="instances per category (default 3)")
+    p.add_argument("--frames", type=int, default=24, help="frames per video, spread over 360 degrees (default 24)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--style", choices=["washington", "shifted"], default="washington")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: 2 or the CPU count)")
+    p.add_argument("--overwrite", action="store_true", help="replace a dataset with other parameters")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_generate)
+
+    p = sub.add_parser("show", help="render a cloud or a Washington view as a PNG picture",
+                       description="Render a cloud from its camera (by its pixel coordinates, or projected with "
+                                   "the Kinect intrinsics), coloured by RGB or depth, optionally with keypoints.")
+    p.add_argument("path", metavar="PATH")
+    p.add_argument("-o", "--output", required=True, metavar="PICTURE.png")
+    p.add_argument("--color", choices=["rgb", "depth"], default="rgb")
+    p.add_argument("--keypoints", metavar="FILE", help="keypoints to overlay: .npy, .csv/.txt (x y z ...) or .pcd")
+    p.set_defaults(func=cmd_show)
 
     p = sub.add_parser("bench", help="benchmarks side by side with PCL (pclref), as ratios",
                        description="Time dbn3d and PCL (shared/tools/pclref, if built) on the same data in one run.")

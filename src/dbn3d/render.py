@@ -1,0 +1,98 @@
+"""Pictures of clouds: a cloud seen from its camera, coloured by RGB or depth, with keypoints."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from .cloud import PointCloud
+from .io._atomic import atomic_write_bytes
+from .io.rgbd import KINECT_CENTER, KINECT_FOCAL
+
+__all__ = ["project", "render_cloud", "load_keypoints"]
+
+
+def _axes(xyz: np.ndarray) -> str:
+    """'washington' (y forward, z up) or 'camera' (z forward, y down), from where the points lie."""
+    med = np.median(xyz, axis=0)
+    return "washington" if med[1] > abs(med[2]) and med[1] > 0 else "camera"
+
+
+def project(xyz: np.ndarray, axes: str) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel coordinates (n, 2) and depth (n,) of points with the Kinect intrinsics."""
+    f, (cx, cy) = KINECT_FOCAL, KINECT_CENTER
+    if axes == "washington":
+        depth = xyz[:, 1]
+        return np.c_[cx + xyz[:, 0] * f / depth, cy - xyz[:, 2] * f / depth], depth
+    depth = xyz[:, 2]
+    return np.c_[cx + xyz[:, 0] * f / depth, cy + xyz[:, 1] * f / depth], depth
+
+
+def load_keypoints(path) -> np.ndarray:
+    """Keypoint positions (k, 3) from .npy, .csv/.txt (first three columns) or a cloud file."""
+    p = Path(path)
+    if p.suffix == ".npy":
+        arr = np.load(p, allow_pickle=False)
+    elif p.suffix in (".csv", ".txt"):
+        text = p.read_text().splitlines()
+        skip = 1 if text and any(c.isalpha() for c in text[0]) else 0
+        arr = np.loadtxt(p, delimiter="," if "," in text[skip] else None, skiprows=skip, ndmin=2)
+    else:
+        from .io import read_cloud
+
+        arr = read_cloud(p).xyz
+    return np.asarray(arr, dtype=np.float32)[:, :3]
+
+
+def render_cloud(cloud: PointCloud, output, *, color: str = "rgb", keypoints=None, title: str | None = None,
+                 size: int = 480) -> Path:
+    """Write a PNG of ``cloud`` seen from its camera (z-buffered splats), keypoints as red rings."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cloud = cloud.select(cloud.finite_mask()) if not cloud.dense else cloud
+    if len(cloud) == 0:
+        raise ValueError("render_cloud: the cloud has no valid points")
+    axes = _axes(cloud.xyz)
+    px, depth = project(cloud.xyz, axes)
+    if cloud.pixels is not None:
+        px = cloud.pixels.astype(float)
+    lo, hi = px.min(axis=0) - 5, px.max(axis=0) + 5
+    scale = size / max(hi - lo)
+    w, h = (np.ceil((hi - lo) * scale)).astype(int) + 1
+    ij = ((px - lo) * scale).astype(int)
+    radius = max(1, int(np.ceil(scale / 2)))
+    zbuf = np.full((h, w), np.inf)
+    image = np.ones((h, w, 3))
+    if color == "rgb" and cloud.has_color:
+        values = cloud.rgb / 255.0
+    else:
+        d = (depth - depth.min()) / max(np.ptp(depth), 1e-9)
+        values = plt.get_cmap("viridis")(1 - d)[:, :3]
+    order = np.argsort(-depth)  # far first, near points overwrite
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            x = np.clip(ij[order, 0] + dx, 0, w - 1)
+            y = np.clip(ij[order, 1] + dy, 0, h - 1)
+            closer = depth[order] <= zbuf[y, x]
+            zbuf[y[closer], x[closer]] = depth[order][closer]
+            image[y[closer], x[closer]] = values[order][closer]
+    fig, ax = plt.subplots(figsize=(w / 100 + 0.2, h / 100 + 0.5), dpi=100)
+    ax.imshow(image, interpolation="nearest")
+    if keypoints is not None and len(keypoints):
+        kpx, _ = project(np.asarray(keypoints, np.float32)[:, :3], axes)
+        k = (kpx - lo) * scale
+        ax.scatter(k[:, 0], k[:, 1], s=40, facecolors="none", edgecolors="red", linewidths=1.2)
+    ax.set_title(f"{title or ''}  {len(cloud)} points" + (f", {len(keypoints)} keypoints" if keypoints is not None else ""),
+                 fontsize=8)
+    ax.axis("off")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic_write_bytes(output, buf.getvalue())
+    return Path(output)

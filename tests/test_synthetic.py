@@ -1,0 +1,148 @@
+"""The synthetic Washington-style dataset: files the readers load unchanged, determinism,
+resumption, styles, bad input, and realism measured against the real Washington views."""
+
+import hashlib
+import json
+import sys
+
+import numpy as np
+import pytest
+from conftest import WASHINGTON
+
+from dbn3d.cli import main
+from dbn3d.datasets.synthetic import CATEGORIES, GeneratorError, generate
+from dbn3d.datasets.washington import load_view, scan
+from dbn3d.normals import estimate_normals
+
+
+def _digest(root):
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*")):
+        if p.is_file() and p.name != "overview.png":
+            h.update(p.relative_to(root).as_posix().encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    root = tmp_path_factory.mktemp("syn") / "data"
+    generate(root, instances=2, frames=3, seed=3, workers=2, progress=False)
+    return root
+
+
+def test_generated_views_load_through_the_washington_readers(small):
+    views = scan(small)
+    assert len(views) == 10 * 2 * 3 * 3 * 2  # categories x instances x videos x frames x (crop, pcd)
+    assert {v.video for v in views} == {1, 2, 4}
+    record = json.loads((small / "dataset.json").read_text())
+    assert record["seed"] == 3 and record["categories"] == list(CATEGORIES)
+    assert (small / "overview.png").stat().st_size > 1000
+    for v in views[::17]:
+        cloud = load_view(v)
+        assert len(cloud) > 100 and cloud.has_color and cloud.pixels is not None
+
+
+def test_crop_and_pcd_of_a_generated_view_agree(small):
+    views = {v.kind: v for v in scan(small) if v.name == "coffee_mug_1_2_2"}
+    crop, pcd = load_view(views["crop"]), load_view(views["pcd"])
+    np.testing.assert_array_equal(crop.pixels, pcd.pixels)
+    np.testing.assert_allclose(crop.xyz, pcd.xyz, atol=1e-6)
+    np.testing.assert_array_equal(crop.rgb, pcd.rgb)
+
+
+def test_same_seed_gives_byte_identical_files_and_resumes_after_a_kill(small, tmp_path):
+    again = tmp_path / "again"
+    generate(again, instances=2, frames=3, seed=3, workers=1, progress=False)
+    assert _digest(again) == _digest(small)
+    # a run killed half-way leaves complete views and maybe orphan image files; it resumes
+    pcds = sorted(again.rglob("*.pcd"))
+    for pcd in pcds[::3]:
+        pcd.unlink()
+    # the view being written when the run died: its images are there (one garbled), its PCD not
+    pcds[0].with_name(pcds[0].name.replace(".pcd", "_crop.png")).write_bytes(b"partial")
+    pcds[3].with_name(pcds[3].name.replace(".pcd", "_depthcrop.png")).unlink()
+    generate(again, instances=2, frames=3, seed=3, workers=2, progress=False)
+    assert _digest(again) == _digest(small)
+
+
+def test_other_seed_and_shifted_style_differ(small, tmp_path):
+    shifted = tmp_path / "shifted"
+    generate(shifted, categories=["apple"], instances=1, frames=1, seed=3, style="shifted", progress=False)
+    a = load_view([v for v in scan(small, kinds=("pcd",)) if v.name == "apple_1_2_1"][0])
+    b = load_view([v for v in scan(shifted, kinds=("pcd",)) if v.name == "apple_1_2_1"][0])
+    assert np.abs(a.rgb.astype(int).mean(0) - b.rgb.astype(int).mean(0)).max() > 5  # re-drawn colours
+    assert json.loads((shifted / "dataset.json").read_text())["sensor"]["noise_scale"] > 0.45
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"categories": ["banana"]}, "unknown category banana"),
+    ({"instances": 0}, "--instances must be at least 1"),
+    ({"frames": -2}, "--frames must be at least 1"),
+    ({"style": "fancy"}, "--style must be one of"),
+])
+def test_bad_arguments_raise_and_write_nothing(tmp_path, kwargs, message):
+    with pytest.raises(GeneratorError, match=message):
+        generate(tmp_path / "out", progress=False, **kwargs)
+    assert not (tmp_path / "out").exists()
+
+
+def test_folder_with_another_dataset_is_refused_unless_overwrite(small, tmp_path, capsys):
+    assert main(["generate", str(small), "--instances", "1", "--frames", "1", "--quiet"]) == 2
+    assert "holds another dataset" in capsys.readouterr().err
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "thesis.txt").write_text("precious")
+    assert main(["generate", str(other), "--quiet"]) == 2
+    assert (other / "thesis.txt").read_text() == "precious"
+    replaced = tmp_path / "replaced"
+    generate(replaced, categories=["marker"], instances=1, frames=1, progress=False)
+    generate(replaced, categories=["bowl"], instances=1, frames=1, overwrite=True, progress=False)
+    assert {v.category for v in scan(replaced)} == {"bowl"}
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="permissions")
+def test_unwritable_folder_gives_one_line(tmp_path, capsys):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        import os
+
+        if os.geteuid() == 0:
+            pytest.skip("root can write anywhere")
+        assert main(["generate", str(locked / "data"), "--quiet"]) == 2
+    finally:
+        locked.chmod(0o700)
+
+
+def _stats(cloud):
+    y = cloud.xyz[:, 1]
+    cloud = cloud.select(np.abs(y - np.median(y)) < 0.15)  # drop stray background pixels of real masks
+    lo, hi = np.percentile(cloud.xyz, 2, axis=0), np.percentile(cloud.xyz, 98, axis=0)
+    _, curvature = estimate_normals(cloud, 0.01)
+    return len(cloud), hi - lo, np.percentile(cloud.xyz[:, 1], [2, 98]), np.nanpercentile(curvature, 25)
+
+
+REAL_VIEWS = ["bowl_1_1_1:crop", "bowl_2_1_1:pcd", "calculator_1_4_214:pcd", "cell_phone_1_1_1:pcd",
+              "food_bag_1_1_1:pcd", "food_box_1_1_1:crop", "notebook_1_1_1:pcd"]
+
+
+@pytest.mark.parametrize("view_id", REAL_VIEWS)
+def test_synthetic_views_resemble_the_real_ones(small, view_id):
+    """Same category, same elevation (video), every synthetic instance and frame of that video:
+    point count 0.5-2x, extents 0.6-1.6x (per axis, the extent along the view sorted), depth
+    0.6-0.9 m, flat-part noise (25th percentile of the 1 cm surface variation) within 0.33-3x."""
+    real = {v.view_id: v for v in scan(WASHINGTON)}[view_id]
+    n_real, ext_real, _, noise_real = _stats(load_view(real))
+    synthetic = [v for v in scan(small, kinds=("pcd",)) if v.category == real.category and v.video == real.video]
+    stats = [_stats(load_view(v)) for v in synthetic]
+    n_syn = np.median([s[0] for s in stats])
+    ext_syn = np.median([np.sort(s[1]) for s in stats], axis=0)
+    noise_syn = np.median([s[3] for s in stats])
+    assert 0.5 <= n_syn / n_real <= 2.0
+    ratio = ext_syn / np.sort(ext_real)
+    assert (ratio >= 0.6).all() and (ratio <= 1.6).all(), ratio
+    for s in stats:
+        assert 0.6 <= s[2][0] and s[2][1] <= 0.9
+    assert 1 / 3 <= noise_syn / noise_real <= 3
