@@ -11,6 +11,8 @@ import sys
 from collections import Counter, defaultdict
 from pathlib import Path
 
+import numpy as np
+
 from . import __version__
 from .errors import Dbn3dError
 
@@ -112,6 +114,126 @@ def cmd_show(args) -> int:
     return 0
 
 
+# -------------------------------------------------------------------------- extract
+def _keypoint_params(args):
+    if args.keypoints == "sift":
+        from .pipeline import DEFAULT_SIFT
+
+        return {**DEFAULT_SIFT, **({"min_scale": args.sift_min_scale} if args.sift_min_scale else {})}
+    return {"leaf": args.leaf}
+
+
+def cmd_extract(args) -> int:
+    from .store import extract
+
+    store = extract(args.root, args.output, descriptor=args.descriptor, keypoints=args.keypoints,
+                    support_radius=args.support_radius, normal_radius=args.normal_radius,
+                    keypoint_params=_keypoint_params(args), every=args.every, workers=args.workers,
+                    scheduler=args.scheduler, half=args.half, strict=args.strict, progress=not args.quiet,
+                    limit=args.limit)
+    rows = store.descriptors.shape[0]
+    empty = sum(1 for v in store.views if v.count == 0)
+    rate = f"{store.n_extracted / store.extraction_seconds:.2f} views/s" if store.n_extracted else "nothing new"
+    print(f"{args.output}: {len(store)} views, {rows} descriptors ({store.features['descriptor']}), "
+          f"{empty} views without descriptor; {rate}")
+    failures = store.failures()
+    if failures:
+        print(f"{len(failures)} unreadable view(s):")
+        for f in failures:
+            print(f"  {f['view']}: {f['reason']}")
+    return 0
+
+
+# ---------------------------------------------------------------------------- train
+def _classifier_from_args(args):
+    from .learn import DBNClassifier
+
+    preset = DBNClassifier.paper if args.preset == "paper" else DBNClassifier.nolearn
+    overrides = {"verbose": 0 if args.quiet else 1, "random_state": args.seed}
+    if args.hidden:
+        overrides["hidden_layer_sizes"] = tuple(args.hidden)
+    if args.epochs is not None:
+        overrides["epochs"] = args.epochs
+    if args.pretrain_epochs is not None and args.preset == "paper":
+        overrides["pretrain_epochs"] = args.pretrain_epochs
+    return preset(**overrides)
+
+
+def cmd_train(args) -> int:
+    from .pipeline import Recognizer
+    from .protocols import make_splits
+    from .store import FeatureStore
+
+    store = FeatureStore(args.store)
+    f = store.features
+    labels = store.labels(args.task)
+    if args.split == "all":
+        train, test = np.arange(len(store)), np.array([], dtype=int)
+    else:
+        split = make_splits(args.split, store.views, seed=args.seed)[0]
+        train, test = split.train, split.test
+    recognizer = Recognizer(keypoints=f["keypoints"], descriptor=f["descriptor"], support_radius=f["support_radius"],
+                            normal_radius=f["normal_radius"], keypoint_params=f["keypoint_params"],
+                            aggregate=args.aggregate if f["aggregate"] != "global" else "global",
+                            preprocess=f["preprocess"], classifier=_classifier_from_args(args),
+                            max_descriptors_per_view=args.max_descriptors_per_view, random_state=args.seed)
+    recognizer.fit_descriptors(store.per_view(train), labels[train])
+    recognizer.save(args.output)
+    line = f"{args.output}: {len(recognizer.classes_)} classes ({args.task}), trained on {len(train)} views " \
+           f"({recognizer.n_descriptors_fit_} descriptors, {recognizer.n_unknown_fit_} views without any)"
+    if len(test):
+        predicted = recognizer.labels_from_proba(recognizer.proba_from_descriptors(store.per_view(test)))
+        line += f"; {args.split} test accuracy {np.mean(predicted == labels[test]):.4f} on {len(test)} views"
+    print(line)
+    return 0
+
+
+# -------------------------------------------------------------------------- predict
+def cmd_predict(args) -> int:
+    import json
+    import time
+
+    from .io import read_cloud
+    from .pipeline import Recognizer
+
+    model = Recognizer.load(args.model)
+    results, failed = [], 0
+    for path in args.files:
+        t0 = time.perf_counter()
+        try:
+            cloud = read_cloud(path)
+        except (Dbn3dError, ValueError) as exc:
+            failed += 1
+            results.append({"file": path, "error": str(exc).splitlines()[0]})
+            continue
+        t_read = time.perf_counter() - t0
+        desc = model.describe(cloud)
+        t = time.perf_counter()
+        proba = model.proba_from_descriptors([desc.descriptors])[0]
+        t_classify = time.perf_counter() - t
+        entry = {"file": path, "points": desc.n_points, "keypoints": desc.n_keypoints, "descriptors":
+                 len(desc.descriptors), "seconds": {"read": t_read, **desc.seconds, "classifier": t_classify}}
+        if np.isnan(proba).any():
+            entry.update({"label": "unknown", "confidence": None, "top3": []})
+        else:
+            order = np.argsort(-proba)[:3]
+            entry.update({"label": str(model.classes_[order[0]]), "confidence": float(proba[order[0]]),
+                          "top3": [[str(model.classes_[i]), float(proba[i])] for i in order]})
+        results.append(entry)
+    if args.json:
+        print(json.dumps(results, indent=1))
+    else:
+        print(f"{'file':<40} {'label':<16} {'conf':>6}  top-3")
+        for r in results:
+            if "error" in r:
+                print(f"{Path(r['file']).name:<40} error: {r['error']}")
+                continue
+            conf = "" if r["confidence"] is None else f"{r['confidence']:.3f}"
+            top3 = ", ".join(f"{c} {p:.2f}" for c, p in r["top3"])
+            print(f"{Path(r['file']).name:<40} {r['label']:<16} {conf:>6}  {top3}")
+    return 2 if failed else 0
+
+
 # ----------------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
     from .demo import run_demo
@@ -185,6 +307,48 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--color", choices=["rgb", "depth"], default="rgb")
     p.add_argument("--keypoints", metavar="FILE", help="keypoints to overlay: .npy, .csv/.txt (x y z ...) or .pcd")
     p.set_defaults(func=cmd_show)
+
+    p = sub.add_parser("extract", help="keypoints + descriptors of every view of a dataset into a feature store",
+                       description="Resumable: finished views are kept; a run started again skips them.")
+    p.add_argument("root", metavar="ROOT")
+    p.add_argument("-o", "--output", required=True, metavar="STORE")
+    p.add_argument("--descriptor", choices=["shot", "cshot"], default="cshot")
+    p.add_argument("--keypoints", choices=["sift", "uniform", "voxel"], default="sift")
+    p.add_argument("--support-radius", type=float, default=0.03, help="metres (default 0.03)")
+    p.add_argument("--normal-radius", type=float, default=0.01, help="metres (default 0.01)")
+    p.add_argument("--sift-min-scale", type=float, default=None, help="metres (default 0.003)")
+    p.add_argument("--leaf", type=float, default=0.01, help="uniform / voxel keypoint leaf, metres")
+    p.add_argument("--every", type=int, default=1, help="keep frames 1, 1+N, ... (the protocols use 5)")
+    p.add_argument("--workers", type=int, default=1, help="local processes (a Dask LocalCluster when > 1)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="a Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--half", action="store_true", help="store descriptors as float16")
+    p.add_argument("--strict", action="store_true", help="stop at the first unreadable view")
+    p.add_argument("--limit", type=int, default=None, help="only the first N views (for trials)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_extract)
+
+    p = sub.add_parser("train", help="train a Recognizer from a feature store",
+                       description="No re-extraction: the descriptors come from the store.")
+    p.add_argument("store", metavar="STORE")
+    p.add_argument("-o", "--output", required=True, metavar="MODEL")
+    p.add_argument("--task", choices=["instance", "category"], default="category")
+    p.add_argument("--split", default="all", help="all, or a protocol whose train part is used: paper-instance, "
+                   "paper-category, lai-instance, lai-acf, lai-category (its test accuracy is printed)")
+    p.add_argument("--preset", choices=["paper", "nolearn"], default="paper")
+    p.add_argument("--hidden", type=int, nargs="+", default=None, help="hidden layer sizes (default 600 600)")
+    p.add_argument("--epochs", type=int, default=None)
+    p.add_argument("--pretrain-epochs", type=int, default=None)
+    p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba")
+    p.add_argument("--max-descriptors-per-view", type=int, default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("predict", help="label, confidence and top-3 of clouds (PCD, PLY, Washington crops)")
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("files", nargs="+", metavar="FILE")
+    p.add_argument("--json", action="store_true", help="JSON output with per-stage times")
+    p.set_defaults(func=cmd_predict)
 
     p = sub.add_parser("bench", help="benchmarks side by side with PCL (pclref), as ratios",
                        description="Time dbn3d and PCL (shared/tools/pclref, if built) on the same data in one run.")

@@ -1,0 +1,132 @@
+"""Evaluation protocols: functions from a dataset's views to train / test view indices.
+
+Each takes the view records (anything with ``category``, ``instance``, ``video``, ``frame``) and
+returns a list of :class:`Split` (one for single-split protocols, one per trial otherwise), so
+every protocol is testable without training.
+
+* ``paper-instance``: one instance per category (10 classes), its views split at random
+  (the paper's instance recognition, its classes of about 200 test views each);
+* ``paper-category``: three instances per category, views split at random, label = category;
+* ``lai-instance``: every instance, leave-sequence-out: train videos 1 and 4, test video 2
+  (Lai et al. 2011);
+* ``lai-acf``: alternating contiguous frames: each video cut into 3 chunks of frames, 2 of an
+  object's 9 chunks held out, repeated over ``n_trials`` seeded draws;
+* ``lai-category``: leave-one-instance-out: in each trial one instance per category is held
+  out (the official trials where given, seeded random ones otherwise), label = category.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Split", "PROTOCOLS", "make_splits", "task_of"]
+
+
+@dataclass
+class Split:
+    train: np.ndarray
+    test: np.ndarray
+    task: str  # "instance" or "category"
+    name: str = ""
+
+
+def _by(views, key):
+    groups = defaultdict(list)
+    for i, v in enumerate(views):
+        groups[key(v)].append(i)
+    return groups
+
+
+def _instance_number(instance: str) -> int:
+    return int(instance.rsplit("_", 1)[1])
+
+
+def _random_split(indices, test_fraction, rng):
+    idx = np.array(sorted(indices))
+    perm = rng.permutation(len(idx))
+    n_test = int(round(len(idx) * test_fraction))
+    return idx[perm[n_test:]], idx[perm[:n_test]]
+
+
+def paper_instance(views, *, seed=0, test_fraction=0.5, **_):
+    rng = np.random.default_rng(seed)
+    by_cat = _by(views, lambda v: v.category)
+    chosen = {cat: min({views[i].instance for i in idx}, key=_instance_number) for cat, idx in by_cat.items()}
+    train, test = [], []
+    for cat, instance in sorted(chosen.items()):
+        tr, te = _random_split([i for i in by_cat[cat] if views[i].instance == instance], test_fraction, rng)
+        train.append(tr)
+        test.append(te)
+    return [Split(np.sort(np.concatenate(train)), np.sort(np.concatenate(test)), "instance", "paper-instance")]
+
+
+def paper_category(views, *, seed=0, test_fraction=0.5, instances_per_category=3, **_):
+    rng = np.random.default_rng(seed)
+    by_cat = _by(views, lambda v: v.category)
+    train, test = [], []
+    for cat in sorted(by_cat):
+        names = sorted({views[i].instance for i in by_cat[cat]}, key=_instance_number)[:instances_per_category]
+        tr, te = _random_split([i for i in by_cat[cat] if views[i].instance in names], test_fraction, rng)
+        train.append(tr)
+        test.append(te)
+    return [Split(np.sort(np.concatenate(train)), np.sort(np.concatenate(test)), "category", "paper-category")]
+
+
+def lai_instance(views, **_):
+    train = [i for i, v in enumerate(views) if v.video in (1, 4)]
+    test = [i for i, v in enumerate(views) if v.video == 2]
+    return [Split(np.array(train), np.array(test), "instance", "lai-instance")]
+
+
+def lai_acf(views, *, seed=0, n_trials=3, **_):
+    rng = np.random.default_rng(seed)
+    chunk_of = {}
+    for (_instance, _video), idx in _by(views, lambda v: (v.instance, v.video)).items():
+        frames = sorted(idx, key=lambda i: views[i].frame)
+        for k, i in enumerate(frames):
+            chunk_of[i] = (views[i].video, min(2, 3 * k // max(len(frames), 1)))
+    splits = []
+    for t in range(n_trials):
+        held = {}
+        for instance in sorted({v.instance for v in views}):
+            chunks = sorted({chunk_of[i] for i, v in enumerate(views) if v.instance == instance})
+            pick = rng.choice(len(chunks), size=min(2, len(chunks)), replace=False)
+            held[instance] = {chunks[p] for p in pick}
+        test = np.array([i for i, v in enumerate(views) if chunk_of[i] in held[v.instance]])
+        train = np.array([i for i, v in enumerate(views) if chunk_of[i] not in held[v.instance]])
+        splits.append(Split(train, test, "instance", f"lai-acf trial {t + 1}"))
+    return splits
+
+
+def lai_category(views, *, seed=0, n_trials=10, trials=None, **_):
+    """``trials``: list of {category: held-out instance} (read_trials); else seeded random ones."""
+    categories = sorted({v.category for v in views})
+    instances = {c: sorted({v.instance for v in views if v.category == c}, key=_instance_number) for c in categories}
+    if trials is None:
+        rng = np.random.default_rng(seed)
+        trials = [{c: instances[c][rng.integers(len(instances[c]))] for c in categories} for _ in range(n_trials)]
+    splits = []
+    for t, trial in enumerate(trials):
+        held = {trial[c] for c in categories if c in trial}
+        test = np.array([i for i, v in enumerate(views) if v.instance in held])
+        train = np.array([i for i, v in enumerate(views) if v.instance not in held and v.category in trial])
+        splits.append(Split(train, test, "category", f"lai-category trial {t + 1}"))
+    return splits
+
+
+PROTOCOLS = {"paper-instance": paper_instance, "paper-category": paper_category, "lai-instance": lai_instance,
+             "lai-acf": lai_acf, "lai-category": lai_category}
+
+
+def make_splits(protocol: str, views, **options) -> list[Split]:
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown protocol {protocol!r}; choose from {', '.join(PROTOCOLS)} (or cross-style)")
+    return PROTOCOLS[protocol](views, **options)
+
+
+def task_of(protocol: str) -> str:
+    return {"paper-instance": "instance", "paper-category": "category", "lai-instance": "instance",
+            "lai-acf": "instance", "lai-category": "category", "cross-style": "category"}[protocol]

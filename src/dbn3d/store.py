@@ -1,0 +1,298 @@
+"""The feature store: descriptors of every view of a dataset, on disk, resumable, streamable.
+
+Layout of a store folder::
+
+    meta.json          feature parameters, dbn3d version, state ("extracting" / "complete")
+    parts/<view>.npz   one finished view: descriptors (n, D) and its counts, written atomically
+    descriptors.npy    all rows, float32 or float16 (memory-mappable: training reads it lazily)
+    views.csv          per view: name, category, instance, video, frame, kind, points, keypoints,
+                       nan_rows, offset, count (rows offset:offset+count of descriptors.npy)
+    failures.csv       files that could not be read, with the reason
+    .lock              present while a run owns the store
+
+A killed run leaves only complete parts (each is renamed into place when done); running again
+skips them, and consolidation rebuilds ``descriptors.npy`` and ``views.csv`` in the dataset's
+view order, so the store is identical to an uninterrupted run's.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .datasets.washington import View, load_view, scan
+from .errors import Dbn3dError
+from .io._atomic import atomic_path, atomic_write_bytes, atomic_write_text
+from .pipeline import PipelineFormatError, describe
+
+__all__ = ["extract", "FeatureStore", "StoreLockedError", "STORE_VERSION"]
+
+STORE_VERSION = 1
+KIND_PREFERENCE = ("pcd", "crop", "full")
+VIEW_FIELDS = ["name", "category", "instance", "video", "frame", "kind", "points", "keypoints", "nan_rows",
+               "offset", "count"]
+
+
+class StoreLockedError(Dbn3dError):
+    """Another run is writing this feature store."""
+
+
+def _part_name(view: View) -> str:
+    return f"{view.name}.npz"
+
+
+def pick_views(views: list[View], kinds=KIND_PREFERENCE) -> list[View]:
+    """One view per name: the first available release in ``kinds`` order."""
+    best: dict[str, View] = {}
+    rank = {k: i for i, k in enumerate(kinds)}
+    for v in views:
+        if v.kind not in rank:
+            continue
+        if v.name not in best or rank[v.kind] < rank[best[v.name].kind]:
+            best[v.name] = v
+    return sorted(best.values())
+
+
+class _Lock:
+    def __init__(self, folder: Path):
+        self.path = folder / ".lock"
+
+    def __enter__(self):
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+                os.write(fd, str(os.getpid()).encode())
+                os.close(fd)
+                return self
+            except FileExistsError:
+                try:
+                    pid = int(self.path.read_text().strip() or 0)
+                    os.kill(pid, 0)
+                except (ValueError, ProcessLookupError, FileNotFoundError):
+                    self.path.unlink(missing_ok=True)  # a stale lock of a killed run
+                    continue
+                except PermissionError:
+                    pass
+                raise StoreLockedError(f"{self.path.parent}: another extraction (pid {pid}) is writing this store; "
+                                       "wait for it or remove .lock if it is gone") from None
+        raise StoreLockedError(f"{self.path.parent}: cannot take the store lock")
+
+    def __exit__(self, *exc):
+        self.path.unlink(missing_ok=True)
+
+
+def _describe_view(view: View, params: dict, half: bool):
+    """Worker: one view's descriptors as the bytes of its part file, or (None, reason)."""
+    try:
+        import numba
+
+        numba.set_num_threads(1)
+        d = describe(load_view(view), **params)
+    except (Dbn3dError, ValueError, OSError) as exc:
+        return view, None, str(exc).splitlines()[0]
+    data = d.descriptors.astype(np.float16 if half else np.float32)
+    buf = io.BytesIO()
+    np.savez(buf, descriptors=data, counts=np.array([d.n_points, d.n_keypoints, d.n_nan], np.int64))
+    return view, buf.getvalue(), None
+
+
+def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius=0.03, normal_radius=0.01,
+            keypoint_params=None, aggregate="local", preprocess=None, every=1, kinds=KIND_PREFERENCE,
+            workers=1, scheduler=None, half=False, strict=False, progress=True, limit=None) -> FeatureStore:
+    """Compute the descriptors of every view under ``root`` into the store folder ``store``.
+
+    Parameters are the feature parameters of :class:`~dbn3d.pipeline.Recognizer`, plus:
+    every (frame subsampling), kinds (release preference), workers (local processes; > 1 starts a
+    Dask ``LocalCluster``), scheduler (address of a running Dask scheduler, e.g.
+    ``tcp://host:8786``), half (float16 rows), strict (stop at the first unreadable file).
+
+    Returns
+    -------
+    FeatureStore
+    """
+    store = Path(store)
+    params = {"descriptor": descriptor, "keypoints": keypoints, "support_radius": float(support_radius),
+              "normal_radius": float(normal_radius), "keypoint_params": keypoint_params,
+              "aggregate": "global" if aggregate == "global" else "mean_log_proba", "preprocess": preprocess}
+    meta = {"format": "dbn3d-feature-store", "version": STORE_VERSION, "features": params,
+            "dtype": "float16" if half else "float32", "root": str(Path(root).resolve()), "every": int(every),
+            "kinds": list(kinds)}
+    views = pick_views(scan(root, every=every), kinds)
+    if limit:
+        views = views[: int(limit)]
+    if not views:
+        raise PipelineFormatError(f"{root}: no Washington views found")
+    store.mkdir(parents=True, exist_ok=True)
+    with _Lock(store):
+        meta_path = store / "meta.json"
+        if meta_path.exists():
+            old = json.loads(meta_path.read_text())
+            old_core = {k: old.get(k) for k in ("format", "version", "features", "dtype", "every", "kinds")}
+            new_core = {k: json.loads(json.dumps(meta))[k] for k in old_core}
+            if old_core != new_core:
+                raise PipelineFormatError(f"{store}: holds features with other parameters; use another folder")
+        atomic_write_text(meta_path, json.dumps({**meta, "state": "extracting"}, indent=1) + "\n")
+        parts = store / "parts"
+        parts.mkdir(exist_ok=True)
+        todo = [v for v in views if not (parts / _part_name(v)).exists()]
+        failures = []
+        start = time.perf_counter()
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(views), initial=len(views) - len(todo), unit="view", desc="extracting",
+                   disable=not progress, smoothing=0.05)
+        for view, data, error in _run(todo, params, half, workers, scheduler):
+            if data is None:
+                failures.append((view, error))
+                if strict:
+                    bar.close()
+                    raise PipelineFormatError(f"{view.paths}: {error}")
+            else:
+                atomic_write_bytes(parts / _part_name(view), data)
+            bar.update(1)
+        bar.close()
+        elapsed = time.perf_counter() - start
+        result = _consolidate(store, views, failures, meta, half)
+        result.extraction_seconds = elapsed
+        result.n_extracted = len(todo)
+        return result
+
+
+def _run(todo, params, half, workers, scheduler):
+    """Yield (view, part bytes, error) for every view: in process, on a local Dask cluster, or remote."""
+    if scheduler is None and int(workers) <= 1:
+        for view in todo:
+            yield _describe_view(view, params, half)
+        return
+    from distributed import Client, LocalCluster, as_completed
+
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        futures = [client.submit(_describe_view, view, params, half, pure=False) for view in todo]
+        for future in as_completed(futures):
+            yield future.result()
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _consolidate(store: Path, views: list[View], failures, meta, half) -> FeatureStore:
+    parts = store / "parts"
+    dtype = np.float16 if half else np.float32
+    rows, offset = [], 0
+    failed = {v.name: reason for v, reason in failures}
+    blocks = []
+    for view in views:
+        path = parts / _part_name(view)
+        if not path.exists():
+            continue
+        with np.load(path) as part:
+            d, counts = part["descriptors"], part["counts"]
+        blocks.append((d, view, counts))
+        offset += len(d)
+    width = max((b[0].shape[1] for b in blocks), default=0)
+    with atomic_path(store / "descriptors.npy") as tmp:
+        out = np.lib.format.open_memmap(tmp, mode="w+", dtype=dtype, shape=(offset, width))
+        pos = 0
+        for d, view, counts in blocks:
+            out[pos:pos + len(d)] = d
+            rows.append([view.name, view.category, view.instance, view.video, view.frame, view.kind,
+                         int(counts[0]), int(counts[1]), int(counts[2]), pos, len(d)])
+            pos += len(d)
+        out.flush()
+        del out
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(VIEW_FIELDS)
+    writer.writerows(rows)
+    atomic_write_text(store / "views.csv", buf.getvalue())
+    fbuf = io.StringIO()
+    fw = csv.writer(fbuf, lineterminator="\n")
+    fw.writerow(["view", "files", "reason"])
+    for view, reason in failures:
+        fw.writerow([view.name, " ".join(str(p) for p in view.paths.values()), reason])
+    atomic_write_text(store / "failures.csv", fbuf.getvalue())
+    atomic_write_text(store / "meta.json", json.dumps({**meta, "state": "complete", "n_views": len(rows),
+                                                       "n_rows": pos, "n_failed": len(failed)}, indent=1) + "\n")
+    return FeatureStore(store)
+
+
+@dataclass
+class ViewRecord:
+    name: str
+    category: str
+    instance: str
+    video: int
+    frame: int
+    kind: str
+    points: int
+    keypoints: int
+    nan_rows: int
+    offset: int
+    count: int
+
+
+class FeatureStore:
+    """A read-only view of a complete feature store (descriptors memory-mapped)."""
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        meta_path = self.folder / "meta.json"
+        if not meta_path.exists():
+            raise PipelineFormatError(f"{self.folder}: not a dbn3d feature store (meta.json is missing)")
+        self.meta = json.loads(meta_path.read_text())
+        if self.meta.get("format") != "dbn3d-feature-store":
+            raise PipelineFormatError(f"{meta_path}: not a dbn3d feature store")
+        if self.meta.get("version") != STORE_VERSION:
+            raise PipelineFormatError(f"{meta_path}: feature store version {self.meta.get('version')!r}, "
+                                      f"this dbn3d reads {STORE_VERSION}")
+        if self.meta.get("state") != "complete":
+            raise PipelineFormatError(f"{self.folder}: the extraction did not finish; run dbn3d extract again")
+        for part in ("descriptors.npy", "views.csv"):
+            if not (self.folder / part).exists():
+                raise PipelineFormatError(f"{self.folder}: {part} is missing")
+        self.descriptors = np.load(self.folder / "descriptors.npy", mmap_mode="r")
+        with open(self.folder / "views.csv", newline="") as fh:
+            reader = csv.DictReader(fh)
+            self.views = [ViewRecord(r["name"], r["category"], r["instance"], int(r["video"]), int(r["frame"]),
+                                     r["kind"], int(r["points"]), int(r["keypoints"]), int(r["nan_rows"]),
+                                     int(r["offset"]), int(r["count"])) for r in reader]
+        self.features = self.meta["features"]
+        self.extraction_seconds = None
+        self.n_extracted = None
+
+    def __len__(self):
+        return len(self.views)
+
+    def view_descriptors(self, index: int) -> np.ndarray:
+        v = self.views[index]
+        return np.asarray(self.descriptors[v.offset:v.offset + v.count], dtype=np.float32)
+
+    def per_view(self, indices) -> list[np.ndarray]:
+        return [self.view_descriptors(i) for i in indices]
+
+    def labels(self, task: str) -> np.ndarray:
+        if task not in ("instance", "category"):
+            raise ValueError(f"task must be 'instance' or 'category', got {task!r}")
+        return np.array([getattr(v, task) for v in self.views])
+
+    def failures(self) -> list[dict]:
+        path = self.folder / "failures.csv"
+        if not path.exists():
+            return []
+        with open(path, newline="") as fh:
+            return list(csv.DictReader(fh))
