@@ -1,0 +1,161 @@
+"""The recognition pipeline: Recognizer, the feature store (resume after SIGKILL, locking, Dask),
+and the train / predict commands, on a small generated dataset."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from conftest import WASHINGTON
+
+from dbn3d import DBNClassifier, PointCloud, read_cloud
+from dbn3d.cli import main
+from dbn3d.datasets.synthetic import generate
+from dbn3d.datasets.washington import load_view, scan
+from dbn3d.pipeline import UNKNOWN, PipelineFormatError, Recognizer
+from dbn3d.store import FeatureStore, StoreLockedError, _Lock, extract
+
+CATS = ["bowl", "calculator", "coffee_mug", "marker"]
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pipe") / "data"
+    generate(root, categories=CATS, instances=2, frames=4, seed=1, workers=2, progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def store(dataset, tmp_path_factory):
+    return extract(dataset, tmp_path_factory.mktemp("store") / "s", progress=False)
+
+
+def _small_dbn():
+    return DBNClassifier((64,), epochs=15, pretrain_epochs=3, random_state=0, verbose=0)
+
+
+def test_store_indexes_every_view_with_its_counts(store, dataset):
+    assert len(store) == len(CATS) * 2 * 3 * 4
+    assert store.descriptors.dtype == np.float32 and store.descriptors.shape[1] == 1344
+    first = store.views[0]
+    assert (first.category, first.video, first.frame, first.kind) == ("bowl", 1, 1, "pcd")
+    assert sum(v.count for v in store.views) == store.descriptors.shape[0]
+    assert all(v.count == v.keypoints - v.nan_rows for v in store.views)
+    assert store.meta["features"]["descriptor"] == "cshot" and store.meta["state"] == "complete"
+
+
+def test_killed_extraction_resumes_to_an_identical_store(dataset, store, tmp_path):
+    target = tmp_path / "killed"
+    code = ("from dbn3d.store import extract; "
+            f"extract({str(dataset)!r}, {str(target)!r}, progress=False)")
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    parts = target / "parts"
+    deadline = time.time() + 120
+    while time.time() < deadline and (not parts.exists() or len(list(parts.glob("*.npz"))) < 10):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    done = len(list(parts.glob("*.npz")))
+    assert 0 < done < len(store)
+    with pytest.raises(PipelineFormatError, match="did not finish"):
+        FeatureStore(target)
+    resumed = extract(dataset, target, progress=False)  # the dead run's lock is stale: taken over
+    assert resumed.n_extracted == len(store) - done
+    for name in ("descriptors.npy", "views.csv"):
+        assert (target / name).read_bytes() == (store.folder / name).read_bytes()
+
+
+def test_a_second_run_on_a_locked_store_refuses(dataset, tmp_path):
+    target = tmp_path / "locked"
+    target.mkdir()
+    with _Lock(target), pytest.raises(StoreLockedError, match="another extraction"):
+        extract(dataset, target, progress=False)
+
+
+def test_store_with_other_parameters_is_refused(dataset, store):
+    with pytest.raises(PipelineFormatError, match="other parameters"):
+        extract(dataset, store.folder, descriptor="shot", progress=False)
+
+
+def test_dask_local_cluster_gives_the_same_store(dataset, store, tmp_path):
+    parallel = extract(dataset, tmp_path / "dask", workers=2, progress=False)
+    assert (parallel.folder / "descriptors.npy").read_bytes() == (store.folder / "descriptors.npy").read_bytes()
+
+
+def test_unreadable_views_are_listed_and_do_not_stop_the_run(dataset, tmp_path, capsys):
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(dataset / "marker", broken / "marker")
+    victim = sorted((broken / "marker").rglob("*.pcd"))[0]
+    victim.write_text("VERSION 0.7\nFIELDS x y z\n")
+    assert main(["extract", str(broken), "-o", str(tmp_path / "s"), "--quiet"]) == 0
+    out = capsys.readouterr().out
+    assert "1 unreadable view(s)" in out and victim.stem in out
+    assert main(["extract", str(broken), "-o", str(tmp_path / "s2"), "--quiet", "--strict"]) == 2
+
+
+def test_recognizer_fits_predicts_and_reports_unknown_views(dataset, store):
+    views = [v for v in scan(dataset, kinds=("pcd",))]
+    clouds = [load_view(v) for v in views[::3]]
+    labels = [v.category for v in views[::3]]
+    rec = Recognizer(classifier=_small_dbn(), random_state=0).fit(clouds, labels)
+    assert rec.score(clouds, labels) > 0.8
+    tiny = PointCloud(np.zeros((5, 3)) + [0, 0.8, 0], rgb=np.zeros((5, 3), np.uint8))
+    assert rec.predict([tiny])[0] == UNKNOWN
+    assert np.isnan(rec.predict_proba([tiny])).all()
+
+
+def test_global_aggregate_describes_each_view_once(dataset):
+    cloud = load_view(scan(dataset, kinds=("pcd",))[0])
+    d = Recognizer(aggregate="global").describe(cloud)
+    assert d.descriptors.shape == (1, 1344) and d.n_keypoints == 1
+
+
+def test_train_save_load_predict_from_the_store(store, tmp_path, dataset, capsys):
+    model = tmp_path / "model"
+    assert main(["train", str(store.folder), "-o", str(model), "--task", "category", "--split", "lai-instance",
+                 "--hidden", "64", "--epochs", "15", "--pretrain-epochs", "3", "--quiet"]) == 0
+    line = capsys.readouterr().out
+    accuracy = float(line.split("test accuracy ")[1].split()[0])
+    assert accuracy > 0.7
+    rec = Recognizer.load(model)
+    files = [str(p) for p in sorted(dataset.rglob("*_2_1.pcd"))]
+    assert main(["predict", str(model), *files, "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)
+    assert [r["label"] for r in results] == list(rec.predict([read_cloud(f) for f in files]))
+    assert all(len(r["top3"]) == 3 and 0 <= r["confidence"] <= 1 for r in results)
+    assert set(results[0]["seconds"]) >= {"read", "normals", "keypoints", "descriptors", "classifier"}
+    crop = WASHINGTON / "rgbd-dataset" / "bowl" / "bowl_1" / "bowl_1_1_1_crop.png"
+    assert main(["predict", str(model), str(crop)]) == 0  # a real Washington crop set is accepted
+
+
+def test_model_or_store_with_missing_parts_raise_clear_errors(store, tmp_path):
+    with pytest.raises(PipelineFormatError, match="recognizer.json is missing"):
+        Recognizer.load(tmp_path)
+    with pytest.raises(PipelineFormatError, match="meta.json is missing"):
+        FeatureStore(tmp_path)
+    model = tmp_path / "m"
+    picks = list(range(0, len(store), 6))
+    Recognizer(classifier=_small_dbn()).fit_descriptors(store.per_view(picks), store.labels("category")[picks]).save(model)
+    config = json.loads((model / "recognizer.json").read_text())
+    config["version"] = 99
+    (model / "recognizer.json").write_text(json.dumps(config))
+    with pytest.raises(PipelineFormatError, match="version 99"):
+        Recognizer.load(model)
+    assert main(["predict", str(model), "x.pcd"]) == 2
+
+
+def test_extraction_uses_every_core_without_recompiling(tmp_path):
+    """The numba kernels are cached on disk: a fresh process pays no compilation."""
+    code = ("import time, numpy as np, dbn3d; c = dbn3d.read_cloud(%r); t = time.perf_counter(); "
+            "from dbn3d.pipeline import describe; describe(c); print(time.perf_counter() - t)"
+            % str(WASHINGTON / "rgbd-dataset_pcd_ascii" / "food_bag_1_1_1.pcd"))
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # fills the cache
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
+                         env={**os.environ})
+    assert float(out.stdout.strip()) < 10.0  # compiling normals + SIFT + CSHOT takes far longer
