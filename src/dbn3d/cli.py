@@ -238,7 +238,42 @@ def cmd_predict(args) -> int:
 def cmd_demo(args) -> int:
     from .demo import run_demo
 
-    return run_demo(out=Path(args.out))
+    return run_demo(out=Path(args.out), quick=args.quick, workers=args.workers, seed=args.seed)
+
+
+# ------------------------------------------------------------------------- evaluate
+def cmd_evaluate(args) -> int:
+    import shlex
+
+    from .evaluate import MODELS, evaluate_cross, evaluate_protocol, write_report
+    from .store import FeatureStore
+
+    store = FeatureStore(args.store)
+    models = args.models or list(MODELS)
+    trials = None
+    if args.trials:
+        from .datasets.washington import read_trials
+
+        trials = read_trials(args.trials)
+    results = []
+    for protocol in args.protocol:
+        for model in models:
+            if protocol == "cross-style":
+                if not args.test_store:
+                    raise ValueError("--protocol cross-style needs --test-store STORE")
+                results.append(evaluate_cross(store, FeatureStore(args.test_store), model, seed=args.seed,
+                                              max_descriptors_per_view=args.max_descriptors_per_view))
+            else:
+                results.append(evaluate_protocol(store, protocol, model, seed=args.seed, trials=trials,
+                                                 n_trials=args.n_trials,
+                                                 max_descriptors_per_view=args.max_descriptors_per_view))
+            s = results[-1].summary()
+            print(f"{protocol:<16} {s['descriptor']:<6} {model:<20} {100 * s['accuracy']:.1f}%"
+                  + (f" ± {100 * s['std']:.1f}" if s["std"] is not None else ""))
+    report = write_report(results, args.output, command="dbn3d " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
+                          parameters=vars(args) | {"func": None})
+    print(f"report: {report}")
+    return 0
 
 
 # ---------------------------------------------------------------------------- bench
@@ -358,8 +393,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=0, help="runs per measurement (median); default per benchmark")
     p.set_defaults(func=cmd_bench)
 
+    p = sub.add_parser("evaluate", help="protocols x models on a feature store, with a report",
+                       description="Train and test each model under each protocol on stored features.")
+    p.add_argument("store", metavar="STORE")
+    p.add_argument("--protocol", nargs="+", required=True,
+                   choices=["paper-instance", "paper-category", "lai-instance", "lai-acf", "lai-category", "cross-style"])
+    p.add_argument("-o", "--output", required=True, metavar="REPORT")
+    p.add_argument("--models", nargs="+", default=None, help="default: every model (dbn-paper, dbn-nolearn, "
+                   "dbn-no-pretraining, linear-svm, rbf-svm, random-forest, knn)")
+    p.add_argument("--test-store", default=None, help="for cross-style: the store to test on")
+    p.add_argument("--trials", default=None, help="folder of trial_*.txt (the official lai-category trials)")
+    p.add_argument("--n-trials", type=int, default=3, help="seeded trials when --trials is not given")
+    p.add_argument("--max-descriptors-per-view", type=int, default=8)
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_evaluate)
+
     p = sub.add_parser("demo", help="run the main job on the embedded default data and print a report")
     p.add_argument("--out", default="demo-out", help="output folder (default demo-out)")
+    p.add_argument("--quick", action="store_true", help="a small dataset and small models (about 2 minutes)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_demo)
     return parser
 

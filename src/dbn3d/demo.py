@@ -1,37 +1,84 @@
-"""``dbn3d demo``: the main job on the embedded default data, ending in a report."""
+"""``dbn3d demo``: the main job on the embedded default data, ending in a report.
+
+Generates the default synthetic dataset (and a ``shifted``-style one for cross-style testing)
+if absent, extracts SHOT and CSHOT at every 3rd frame, runs ``paper-instance``,
+``paper-category``, ``lai-instance``, ``lai-category`` (3 seeded trials) and ``cross-style`` with
+the DBN and the baselines, writes the report and prints the headline table. ``quick`` runs the
+same pipeline on a small dataset with small models (about two minutes; ``make test`` runs it).
+"""
 
 from __future__ import annotations
 
+import shlex
+import sys
+import time
 from pathlib import Path
 
-from .io import read_cloud, write_cloud
+from .datasets.synthetic import generate
+from .evaluate import evaluate_cross, evaluate_protocol, write_report
+from .store import extract
 
-_SAMPLE = Path(__file__).resolve().parents[2] / "tests" / "data" / "washington"
+FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors_per_view": 6,
+        "models": {"cshot": ["dbn-paper", "dbn-nolearn", "dbn-no-pretraining", "linear-svm", "rbf-svm",
+                             "random-forest", "knn"],
+                   "shot": ["dbn-paper", "linear-svm", "rbf-svm", "knn"]}}
+QUICK = {"instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors_per_view": 6,
+         "models": {"cshot": ["dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]}}
+PROTOCOLS = ("paper-instance", "paper-category", "lai-instance", "lai-category")
 
 
-def run_demo(out: Path) -> int:
-    """Run what exists of the pipeline on the bundled Washington sample and report it."""
-    from .datasets.washington import load_view, scan
-
-    out.mkdir(parents=True, exist_ok=True)
-    if not _SAMPLE.is_dir():
-        print("dbn3d demo: the bundled sample (tests/data/washington) is not present in this install;"
-              " run it from a source checkout (make demo).")
-        return 0
-    views = scan(_SAMPLE)
-    lines = ["# dbn3d demo report", "", f"Washington sample: {len(views)} views", "",
-             "| view | release | points | colour | extent x y z (m) |", "|---|---|---|---|---|"]
-    for view in views:
-        cloud = load_view(view)
-        lo, hi = cloud.bounds()
-        ext = " ".join(f"{v:.3f}" for v in hi - lo)
-        lines.append(f"| {view.name} | {view.kind} | {len(cloud)} | {'yes' if cloud.has_color else 'no'} | {ext} |")
-        if view.kind != "pcd":
-            target = out / "clouds" / f"{view.name}_{view.kind}.pcd"
-            write_cloud(target, cloud, data="binary_compressed")
-            assert len(read_cloud(target)) == len(cloud)
-    report = out / "report.md"
-    report.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    print(f"\nread {len(views)} real views, wrote their clouds to {out / 'clouds'} and the report to {report}")
+def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) -> int:
+    cfg = QUICK if quick else FULL
+    out = Path(out)
+    timings = {}
+    t = time.perf_counter()
+    data, shifted = out / "data", out / "data-shifted"
+    generate(data, instances=cfg["instances"], frames=cfg["frames"], seed=seed, workers=workers, progress=not quick)
+    generate(shifted, instances=cfg["instances"], frames=cfg["shifted_frames"], seed=seed + 1, style="shifted",
+             workers=workers, progress=not quick)
+    timings["generate datasets"] = time.perf_counter() - t
+    stores = {}
+    for descriptor in ("cshot", "shot"):
+        t = time.perf_counter()
+        stores[descriptor] = extract(data, out / "features" / descriptor, descriptor=descriptor, every=cfg["every"],
+                                     workers=workers, progress=not quick)
+        stores[descriptor + "-shifted"] = extract(shifted, out / "features" / f"{descriptor}-shifted",
+                                                  descriptor=descriptor, every=cfg["every"], workers=workers,
+                                                  progress=not quick)
+        timings[f"extract {descriptor.upper()}"] = time.perf_counter() - t
+    results = []
+    for descriptor in ("cshot", "shot"):
+        for model in cfg["models"][descriptor]:
+            t = time.perf_counter()
+            for protocol in PROTOCOLS:
+                results.append(evaluate_protocol(stores[descriptor], protocol, model, seed=seed, quick=quick,
+                                                 max_descriptors_per_view=cfg["max_descriptors_per_view"],
+                                                 n_trials=3))
+            results.append(evaluate_cross(stores[descriptor], stores[descriptor + "-shifted"], model, seed=seed,
+                                          quick=quick, max_descriptors_per_view=cfg["max_descriptors_per_view"]))
+            timings[f"train + test {model} on {descriptor.upper()}"] = time.perf_counter() - t
+            if not quick:
+                print(f"  {descriptor} {model}: {timings[f'train + test {model} on {descriptor.upper()}']:.0f} s",
+                      file=sys.stderr)
+    n_views = len(stores["cshot"])
+    note = (f"Data: the generated Washington-style dataset ({n_views} views used: 10 categories x "
+            f"{cfg['instances']} instances x 3 videos x {cfg['frames'] // cfg['every']} frames), and for cross-style "
+            f"a 'shifted' one ({len(stores['cshot-shifted'])} views). These are synthetic views: compare with the "
+            "published figures only as a check of the pipeline, not of the method on real objects.")
+    report = write_report(results, out / "report", command="dbn3d demo " + " ".join(shlex.quote(a) for a in sys.argv[2:]),
+                          timings=timings, parameters={**{k: v for k, v in cfg.items() if k != "models"},
+                                                       "models": cfg["models"], "seed": seed, "workers": workers},
+                          data_note=note)
+    print(_headline(results))
+    print("\n" + " | ".join(f"{k}: {v:.0f} s" for k, v in timings.items()))
+    print(f"\nreport: {report} (and report.html, metrics.json, figures/)")
     return 0
+
+
+def _headline(results) -> str:
+    lines = [f"{'protocol':<16} {'descriptor':<10} {'model':<20} {'accuracy':>9}"]
+    for r in results:
+        s = r.summary()
+        std = f" ± {100 * s['std']:.1f}" if s["std"] is not None else ""
+        lines.append(f"{s['protocol']:<16} {s['descriptor']:<10} {s['model']:<20} {100 * s['accuracy']:>8.1f}%{std}")
+    return "\n".join(lines)
