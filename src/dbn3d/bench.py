@@ -251,4 +251,56 @@ def bench_dbn(data: Path = DEFAULT_DATA, repeats: int = 3) -> str:
             f" median of {repeats})\n\n" + markdown_table(rows, cols))
 
 
-BENCHMARKS = {"io": bench_io, "sift": bench_sift, "shot": bench_shot, "dbn": bench_dbn}
+# -------------------------------------------------------------------------- predict
+def bench_predict(data: Path = DEFAULT_DATA, repeats: int = 5) -> str:
+    """End-to-end prediction latency per view (normals, SIFT, CSHOT, DBN 600-600 + aggregation) on
+    real Washington views, beside PCL's time for the same normals + SIFT + CSHOT (pclref, 1 thread)."""
+    import torch
+
+    from . import read_cloud
+    from .learn import DBNClassifier
+    from .pipeline import DEFAULT_SIFT, Recognizer
+
+    rng = np.random.default_rng(0)
+    clf = DBNClassifier.paper(verbose=0, epochs=1, pretrain_epochs=0, random_state=0)
+    clf.fit(rng.random((640, 1344), dtype=np.float32), np.arange(640) % 10)  # timing only: the size matters
+    model = Recognizer(classifier=clf)
+    model.classifier_, model.classes_ = clf, clf.classes_
+    folder = Path(data) / "washington" / "rgbd-dataset_pcd_ascii"
+    have_pcl = pclref_binary() is not None
+    rows = []
+    for name in ("cell_phone_1_1_1", "calculator_1_4_214", "bowl_2_1_1", "notebook_1_1_1", "food_bag_1_1_1"):
+        path = folder / f"{name}.pcd"
+        cloud = read_cloud(path)
+        stages = {k: [] for k in ("normals", "keypoints", "descriptors", "classifier", "total")}
+        for i in range(repeats + 1):
+            t0 = time.perf_counter()
+            desc = model.describe(cloud)
+            t = time.perf_counter()
+            model.proba_from_descriptors([desc.descriptors])
+            t_cls = time.perf_counter() - t
+            if i == 0:
+                continue  # warm-up (first call: cache load, torch start-up)
+            for k in ("normals", "keypoints", "descriptors"):
+                stages[k].append(desc.seconds[k] * 1e3)
+            stages["classifier"].append(t_cls * 1e3)
+            stages["total"].append((time.perf_counter() - t0) * 1e3)
+        med = {k: statistics.median(v) for k, v in stages.items()}
+        row = {"view": f"{name} ({len(cloud):,} pts, {desc.n_keypoints} kp)",
+               **{f"{k} ms": f"{v:.1f}" for k, v in med.items()}}
+        if have_pcl:
+            runs = [run_pclref(path, "--normal-radius", "0.01", "--support-radius", "0.03",
+                               "--sift-min-scale", str(DEFAULT_SIFT["min_scale"]),
+                               "--sift-octaves", str(DEFAULT_SIFT["n_octaves"]),
+                               "--sift-scales", str(DEFAULT_SIFT["n_scales_per_octave"]),
+                               "--sift-min-contrast", str(DEFAULT_SIFT["min_contrast"])) for _ in range(repeats)]
+            pcl = statistics.median(r["normals_ms"] + r["keypoints_ms"] + r["cshot_ms"] for r in runs)
+            row.update({"PCL features ms": f"{pcl:.1f}", "dbn3d total / PCL": f"{med['total'] / pcl:.2f}"})
+        rows.append(row)
+    cols = ["view", "normals ms", "keypoints ms", "descriptors ms", "classifier ms", "total ms"]
+    cols += ["PCL features ms", "dbn3d total / PCL"] if have_pcl else []
+    return (f"### End-to-end prediction per view (CSHOT r=0.03, DBN 600-600, {torch.get_num_threads()} threads; "
+            f"median of {repeats}) vs PCL normals + SIFT + CSHOT (1 thread)\n\n" + markdown_table(rows, cols))
+
+
+BENCHMARKS = {"io": bench_io, "sift": bench_sift, "shot": bench_shot, "dbn": bench_dbn, "predict": bench_predict}

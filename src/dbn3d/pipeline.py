@@ -82,7 +82,8 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     n_points = len(cloud)
     if n_points < MIN_POINTS:
         return Description(np.empty((0, length), np.float32), n_points, 0, 0, {"total": time.perf_counter() - t0})
-    search = RadiusSearch(cloud.xyz, max(normal_radius, support_radius))
+    # one grid for normals and descriptors: cells of the smaller radius, rings reach the larger
+    search = RadiusSearch(cloud.xyz, min(normal_radius, support_radius))
     t = time.perf_counter()
     normals = cloud.normals if cloud.normals is not None else estimate_normals(cloud, normal_radius, search=search)[0]
     seconds["normals"] = time.perf_counter() - t
