@@ -21,7 +21,7 @@ from .store import extract
 FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors_per_view": 6,
         "models": {"cshot": ["dbn-paper", "dbn-nolearn", "dbn-no-pretraining", "linear-svm", "rbf-svm",
                              "random-forest", "knn"],
-                   "shot": ["dbn-paper", "linear-svm", "rbf-svm", "knn"]}}
+                   "shot": ["dbn-paper", "linear-svm", "knn"]}}
 QUICK = {"instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors_per_view": 6,
          "models": {"cshot": ["dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]}}
 PROTOCOLS = ("paper-instance", "paper-category", "lai-instance", "lai-category")

@@ -78,8 +78,10 @@ class DBNClassifier(ClassifierMixin, BaseEstimator):
     fine_tune : {"backprop", "up-down", "none"}, default="backprop"
     standardize : bool, default=True
         Gaussian visible: z-score the inputs; Bernoulli visible: scale them to [0, 1].
-    init_scale : float, default=0.01
-        Standard deviation of the initial weights of layers that are not pre-trained.
+    init_scale : float or "glorot", default="glorot"
+        Standard deviation of the initial weights of layers that are not pre-trained;
+        "glorot": sqrt(2 / (n_in + n_out)) per layer (Glorot and Bengio 2010), without which a
+        sigmoid stack of this depth does not train from scratch under the paper's schedule.
     minibatches : {"shuffle", "replacement"}, default="shuffle"
         Each epoch visits a permutation, or draws n / batch_size minibatches with replacement (gdbn).
     device : str, default="auto"
@@ -113,7 +115,7 @@ class DBNClassifier(ClassifierMixin, BaseEstimator):
     def __init__(self, hidden_layer_sizes=(600, 600), *, learning_rate=0.3, learning_rate_decay=0.9, epochs=50,
                  pretrain_epochs=50, pretrain_learning_rate="auto", momentum=0.9, nesterov=True, l2=1e-4,
                  batch_size=64, activation="sigmoid", visible="gaussian", fine_tune="backprop", standardize=True,
-                 init_scale=0.01, minibatches="shuffle", device="auto", random_state=None, verbose=0):
+                 init_scale="glorot", minibatches="shuffle", device="auto", random_state=None, verbose=0):
         self.hidden_layer_sizes = hidden_layer_sizes
         self.learning_rate = learning_rate
         self.learning_rate_decay = learning_rate_decay
@@ -223,7 +225,8 @@ class DBNClassifier(ClassifierMixin, BaseEstimator):
         return y_idx
 
     def _random_layer(self, n_in, n_out):
-        w = torch.randn(n_in, n_out, generator=self._gen, device=self._device) * float(self.init_scale)
+        scale = np.sqrt(2.0 / (n_in + n_out)) if self.init_scale == "glorot" else float(self.init_scale)
+        w = torch.randn(n_in, n_out, generator=self._gen, device=self._device) * float(scale)
         return w, torch.zeros(n_out, device=self._device)
 
     def _pretrain_lr(self) -> float:
