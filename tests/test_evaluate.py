@@ -5,8 +5,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from conftest import WASHINGTON
 
+from conftest import WASHINGTON
 from dbn3d.datasets.washington import read_trials
 from dbn3d.evaluate import PUBLISHED, Result, class_table, wilson_interval, write_report
 from dbn3d.protocols import make_splits

@@ -10,8 +10,8 @@ import time
 
 import numpy as np
 import pytest
-from conftest import WASHINGTON
 
+from conftest import WASHINGTON
 from dbn3d import DBNClassifier, PointCloud, read_cloud
 from dbn3d.cli import main
 from dbn3d.datasets.synthetic import generate

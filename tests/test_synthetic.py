@@ -7,8 +7,8 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import WASHINGTON
 
+from conftest import WASHINGTON
 from dbn3d.cli import main
 from dbn3d.datasets.synthetic import CATEGORIES, GeneratorError, generate
 from dbn3d.datasets.washington import load_view, scan

@@ -104,8 +104,8 @@ def cmd_generate(args) -> int:
 
 # ----------------------------------------------------------------------------- show
 def cmd_show(args) -> int:
-    from .render import load_keypoints, render_cloud
     from .io import read_cloud
+    from .render import load_keypoints, render_cloud
 
     cloud = read_cloud(args.path)
     keypoints = load_keypoints(args.keypoints) if args.keypoints else None

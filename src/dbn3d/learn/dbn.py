@@ -224,8 +224,12 @@ class DBNClassifier(ClassifierMixin, BaseEstimator):
         self.pretrain_history_ = []
         return y_idx
 
-    def _random_layer(self, n_in, n_out):
-        scale = np.sqrt(2.0 / (n_in + n_out)) if self.init_scale == "glorot" else float(self.init_scale)
+    def _random_layer(self, n_in, n_out, pretrained_below=False):
+        if self.init_scale == "glorot":
+            # the label layer of a pre-trained stack starts small, as in Hinton et al. (2006)
+            scale = 0.01 if pretrained_below else np.sqrt(2.0 / (n_in + n_out))
+        else:
+            scale = float(self.init_scale)
         w = torch.randn(n_in, n_out, generator=self._gen, device=self._device) * float(scale)
         return w, torch.zeros(n_out, device=self._device)
 
@@ -300,7 +304,7 @@ class DBNClassifier(ClassifierMixin, BaseEstimator):
             self._weights.append(w.clone().requires_grad_(True))
             self._biases.append(c.clone().requires_grad_(True))
             n_in = n_out
-        w, c = self._random_layer(n_in, len(self.classes_))
+        w, c = self._random_layer(n_in, len(self.classes_), pretrained_below=pretrained is not None)
         self._weights.append(w.requires_grad_(True))
         self._biases.append(c.requires_grad_(True))
 
