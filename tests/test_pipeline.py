@@ -150,11 +150,11 @@ def test_model_or_store_with_missing_parts_raise_clear_errors(store, tmp_path):
     assert main(["predict", str(model), "x.pcd"]) == 2
 
 
-def test_extraction_uses_every_core_without_recompiling(tmp_path):
+def test_numba_kernels_are_cached_across_processes(tmp_path):
     """The numba kernels are cached on disk: a fresh process pays no compilation."""
-    code = ("import time, numpy as np, dbn3d; c = dbn3d.read_cloud(%r); t = time.perf_counter(); "
-            "from dbn3d.pipeline import describe; describe(c); print(time.perf_counter() - t)"
-            % str(WASHINGTON / "rgbd-dataset_pcd_ascii" / "food_bag_1_1_1.pcd"))
+    path = str(WASHINGTON / "rgbd-dataset_pcd_ascii" / "food_bag_1_1_1.pcd")
+    code = (f"import time, numpy as np, dbn3d; c = dbn3d.read_cloud({path!r}); t = time.perf_counter(); "
+            "from dbn3d.pipeline import describe; describe(c); print(time.perf_counter() - t)")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # fills the cache
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
                          env={**os.environ})

@@ -170,14 +170,14 @@ def _panel_albedo(size, body, panels):
 def _keys(size, region, grid, key_height, rng):
     """Raised keys: a grid of small boxes on the top face over ``region`` (fractions x0 x1 y0 y1)."""
     x0, x1, y0, y1 = region
-    w, l, h = size
+    w, length, h = size
     keys = []
     for i in range(grid[0]):
         for j in range(grid[1]):
             cx = -w / 2 + w * (x0 + (x1 - x0) * (i + 0.5) / grid[0])
-            cy = -l / 2 + l * (y0 + (y1 - y0) * (j + 0.5) / grid[1])
+            cy = -length / 2 + length * (y0 + (y1 - y0) * (j + 0.5) / grid[1])
             kw = 0.64 * w * (x1 - x0) / grid[0]
-            kl = 0.64 * l * (y1 - y0) / grid[1]
+            kl = 0.64 * length * (y1 - y0) / grid[1]
             key = trimesh.creation.box(extents=(kw, kl, key_height))
             key.apply_translation([cx, cy, h / 2 + key_height / 2])
             keys.append(key)
@@ -231,13 +231,13 @@ def food_box(rng, crng):
 
 
 def food_bag(rng, crng):
-    w, l, h = rng.uniform(0.16, 0.24), rng.uniform(0.1, 0.15), rng.uniform(0.05, 0.09)
+    w, length, h = rng.uniform(0.16, 0.24), rng.uniform(0.1, 0.15), rng.uniform(0.05, 0.09)
     sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
     v = sphere.vertices
     e = rng.uniform(0.35, 0.55)  # superellipsoid exponent: pillow-like, flat sides, crimped edges
     v = np.sign(v) * np.abs(v) ** e
     crinkle = 1 + 0.03 * np.sin(25 * v[:, 0] + rng.uniform(0, 6)) * np.sin(19 * v[:, 1])
-    sphere.vertices = v * np.array([w / 2, l / 2, h / 2]) * crinkle[:, None]
+    sphere.vertices = v * np.array([w / 2, length / 2, h / 2]) * crinkle[:, None]
     mesh, part = _combine([sphere])
     base = _jitter_color(crng, crng.uniform(0.1, 0.9, 3), 0.0)
     print_colour = _jitter_color(crng, crng.uniform(0.1, 0.9, 3), 0.0)
@@ -248,7 +248,7 @@ def food_bag(rng, crng):
         t = (_pattern(p, freq, phase) > 0.6)[:, None]
         return np.where(t, print_colour, base)
 
-    return Shape(mesh, part, albedo, {"size": (w, l, h)})
+    return Shape(mesh, part, albedo, {"size": (w, length, h)})
 
 
 def marker(rng, crng):
