@@ -241,7 +241,7 @@ def _bars_png(summaries) -> bytes:
 
     keys = sorted({(s["protocol"], s["descriptor"]) for s in summaries})
     models = sorted({s["model"] for s in summaries}, key=lambda m: MODELS.index(m) if m in MODELS else 99)
-    fig, ax = plt.subplots(figsize=(max(6, 1.3 * len(keys)), 4))
+    fig, ax = plt.subplots(figsize=(max(6, 1.3 * len(keys)), 4.8))
     width = 0.8 / max(len(models), 1)
     for j, model in enumerate(models):
         vals, errs = [], []
@@ -253,7 +253,7 @@ def _bars_png(summaries) -> bytes:
     ax.set_xticks(np.arange(len(keys)) + 0.4 - width / 2, [f"{p}\n{d}" for p, d in keys], fontsize=7)
     ax.set_ylabel("accuracy (%)")
     ax.set_ylim(0, 100)
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.18))
     ax.set_title("accuracy per protocol (random split vs leave-sequence/instance-out)", fontsize=9)
     fig.tight_layout()
     buf = io.BytesIO()

@@ -37,12 +37,110 @@ def dot3f(ax, ay, az, bx, by, bz):
 
 
 # ----------------------------------------------------------------------------- LRF
+@nb.njit(cache=True, nogil=True)
+def _lrf_neighbours(qx, qy, qz, r2, ring, pts, cell_keys, cell_start, origin, cell, dims, buf):
+    """Neighbours of a keypoint other than itself, as rows (dx, dy, dz, d2) of ``buf`` (grid
+    order); returns their number, which may exceed the buffer (then only a count)."""
+    cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
+    cap = buf.shape[0]
+    m = 0
+    for iz in range(cz - ring, cz + ring + 1):
+        for iy in range(cy - ring, cy + ring + 1):
+            s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
+            for j in range(s, e):
+                px, py, pz = pts[j, 0], pts[j, 1], pts[j, 2]
+                d2 = sqdist(px, py, pz, qx, qy, qz)
+                if d2 >= r2 or (px == qx and py == qy and pz == qz):
+                    continue
+                if m < cap:
+                    buf[m, 0] = np.float64(nb.float32(px - qx))
+                    buf[m, 1] = np.float64(nb.float32(py - qy))
+                    buf[m, 2] = np.float64(nb.float32(pz - qz))
+                    buf[m, 3] = np.float64(d2)
+                m += 1
+    return m
+
+
+@nb.njit(cache=True, nogil=True)
+def _disambiguate(buf, m, ax0, ax1, ax2, plus):
+    """PCL's sign rule: point the axis to where most neighbours lie; on a tie, look at the
+    5 neighbours around the median distance."""
+    plus = 2 * plus - m
+    if plus == 0:
+        order = np.argsort(buf[:m, 3], kind="mergesort")
+        med = m // 2
+        for t in range(-2, 3):
+            row = order[med - t]
+            if buf[row, 0] * ax0 + buf[row, 1] * ax1 + buf[row, 2] * ax2 > 0:
+                plus += 1
+        if plus < 3:
+            return -ax0, -ax1, -ax2
+        return ax0, ax1, ax2
+    if plus < 0:
+        return -ax0, -ax1, -ax2
+    return ax0, ax1, ax2
+
+
+@nb.njit(cache=True, nogil=True)
+def _lrf_one(k, kps, radius, r2, ring, pts, cell_keys, cell_start, origin, cell, dims, buf, a, w, v, frames):
+    """Frame of keypoint k; returns 0, or the buffer capacity it needs."""
+    qx, qy, qz = kps[k, 0], kps[k, 1], kps[k, 2]
+    m = _lrf_neighbours(qx, qy, qz, r2, ring, pts, cell_keys, cell_start, origin, cell, dims, buf)
+    if m > buf.shape[0]:
+        return m
+    if m < 5:
+        frames[k, :, :] = NAN
+        return 0
+    c00 = c01 = c02 = c11 = c12 = c22 = 0.0
+    total = 0.0
+    for i in range(m):
+        dx, dy, dz = buf[i, 0], buf[i, 1], buf[i, 2]
+        wgt = radius - math.sqrt(buf[i, 3])
+        c00 += wgt * dx * dx
+        c01 += wgt * dx * dy
+        c02 += wgt * dx * dz
+        c11 += wgt * dy * dy
+        c12 += wgt * dy * dz
+        c22 += wgt * dz * dz
+        total += wgt
+    a[0, 0] = c00 / total
+    a[0, 1] = a[1, 0] = c01 / total
+    a[0, 2] = a[2, 0] = c02 / total
+    a[1, 1] = c11 / total
+    a[1, 2] = a[2, 1] = c12 / total
+    a[2, 2] = c22 / total
+    eigh3(a, w, v)
+    if not (math.isfinite(w[0]) and math.isfinite(w[1]) and math.isfinite(w[2])):
+        frames[k, :, :] = NAN
+        return 0
+    x0, x1, x2 = v[0, 2], v[1, 2], v[2, 2]  # largest eigenvalue: x axis
+    z0, z1, z2 = v[0, 0], v[1, 0], v[2, 0]  # smallest: z axis (normal)
+    plus_x = 0
+    plus_z = 0
+    for i in range(m):
+        if buf[i, 0] * x0 + buf[i, 1] * x1 + buf[i, 2] * x2 >= 0:
+            plus_x += 1
+        if buf[i, 0] * z0 + buf[i, 1] * z1 + buf[i, 2] * z2 >= 0:
+            plus_z += 1
+    x0, x1, x2 = _disambiguate(buf, m, x0, x1, x2, plus_x)
+    z0, z1, z2 = _disambiguate(buf, m, z0, z1, z2, plus_z)
+    fx0, fx1, fx2 = nb.float32(x0), nb.float32(x1), nb.float32(x2)
+    fz0, fz1, fz2 = nb.float32(z0), nb.float32(z1), nb.float32(z2)
+    frames[k, 0, 0], frames[k, 0, 1], frames[k, 0, 2] = fx0, fx1, fx2
+    frames[k, 2, 0], frames[k, 2, 1], frames[k, 2, 2] = fz0, fz1, fz2
+    # y = z x x, in float32
+    frames[k, 1, 0] = nb.float32(nb.float32(fz1 * fx2) - nb.float32(fz2 * fx1))
+    frames[k, 1, 1] = nb.float32(nb.float32(fz2 * fx0) - nb.float32(fz0 * fx2))
+    frames[k, 1, 2] = nb.float32(nb.float32(fz0 * fx1) - nb.float32(fz1 * fx0))
+    return 0
+
+
 @nb.njit(cache=True, parallel=True)
 def lrf_kernel(kps, radius, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims, frames):
     """SHOT local reference frames (PCL ``SHOTLocalReferenceFrameEstimation::getLocalRF``).
 
-    ``frames[k]`` rows are the x, y, z axes; NaN where fewer than 5 neighbours differ
-    from the keypoint.
+    ``frames[k]`` rows are the x, y, z axes; NaN where fewer than 5 neighbours differ from the
+    keypoint. One grid walk per keypoint gathers its neighbours into a per-chunk buffer.
     """
     n = kps.shape[0]
     n_chunks = (n + _CHUNK - 1) // _CHUNK
@@ -50,116 +148,13 @@ def lrf_kernel(kps, radius, r2, ring, pts, order, cell_keys, cell_start, origin,
         a = np.empty((3, 3))
         w = np.empty(3)
         v = np.empty((3, 3))
+        buf = np.empty((4096, 4))
         for k in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
-            qx, qy, qz = kps[k, 0], kps[k, 1], kps[k, 2]
-            cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
-            c00 = c01 = c02 = c11 = c12 = c22 = 0.0
-            total = 0.0
-            valid = 0
-            for iz in range(cz - ring, cz + ring + 1):
-                for iy in range(cy - ring, cy + ring + 1):
-                    s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
-                    for j in range(s, e):
-                        px, py, pz = pts[j, 0], pts[j, 1], pts[j, 2]
-                        d2 = sqdist(px, py, pz, qx, qy, qz)
-                        if d2 >= r2 or (px == qx and py == qy and pz == qz):
-                            continue
-                        dx = np.float64(nb.float32(px - qx))
-                        dy = np.float64(nb.float32(py - qy))
-                        dz = np.float64(nb.float32(pz - qz))
-                        wgt = radius - math.sqrt(np.float64(d2))
-                        c00 += wgt * dx * dx
-                        c01 += wgt * dx * dy
-                        c02 += wgt * dx * dz
-                        c11 += wgt * dy * dy
-                        c12 += wgt * dy * dz
-                        c22 += wgt * dz * dz
-                        total += wgt
-                        valid += 1
-            if valid < 5:
-                for r in range(3):
-                    for col in range(3):
-                        frames[k, r, col] = NAN
-                continue
-            a[0, 0] = c00 / total
-            a[0, 1] = a[1, 0] = c01 / total
-            a[0, 2] = a[2, 0] = c02 / total
-            a[1, 1] = c11 / total
-            a[1, 2] = a[2, 1] = c12 / total
-            a[2, 2] = c22 / total
-            eigh3(a, w, v)
-            if not (math.isfinite(w[0]) and math.isfinite(w[1]) and math.isfinite(w[2])):
-                for r in range(3):
-                    for col in range(3):
-                        frames[k, r, col] = NAN
-                continue
-            x0, x1, x2 = v[0, 2], v[1, 2], v[2, 2]  # largest eigenvalue: x axis
-            z0, z1, z2 = v[0, 0], v[1, 0], v[2, 0]  # smallest: z axis (normal)
-            plus_x = 0
-            plus_z = 0
-            for iz in range(cz - ring, cz + ring + 1):
-                for iy in range(cy - ring, cy + ring + 1):
-                    s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
-                    for j in range(s, e):
-                        px, py, pz = pts[j, 0], pts[j, 1], pts[j, 2]
-                        d2 = sqdist(px, py, pz, qx, qy, qz)
-                        if d2 >= r2 or (px == qx and py == qy and pz == qz):
-                            continue
-                        dx = np.float64(nb.float32(px - qx))
-                        dy = np.float64(nb.float32(py - qy))
-                        dz = np.float64(nb.float32(pz - qz))
-                        if dx * x0 + dy * x1 + dz * x2 >= 0:
-                            plus_x += 1
-                        if dx * z0 + dy * z1 + dz * z2 >= 0:
-                            plus_z += 1
-            plus_x = 2 * plus_x - valid
-            plus_z = 2 * plus_z - valid
-            if plus_x == 0 or plus_z == 0:
-                # PCL's tie-break looks at the 5 neighbours around the median distance
-                vij = np.empty((valid, 3))
-                dist = np.empty(valid, dtype=np.float32)
-                m = 0
-                for iz in range(cz - ring, cz + ring + 1):
-                    for iy in range(cy - ring, cy + ring + 1):
-                        s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
-                        for j in range(s, e):
-                            px, py, pz = pts[j, 0], pts[j, 1], pts[j, 2]
-                            d2 = sqdist(px, py, pz, qx, qy, qz)
-                            if d2 >= r2 or (px == qx and py == qy and pz == qz):
-                                continue
-                            vij[m, 0] = np.float64(nb.float32(px - qx))
-                            vij[m, 1] = np.float64(nb.float32(py - qy))
-                            vij[m, 2] = np.float64(nb.float32(pz - qz))
-                            dist[m] = d2
-                            m += 1
-                srt = np.argsort(dist, kind="mergesort")
-                med = valid // 2
-                if plus_x == 0:
-                    for t in range(-2, 3):
-                        row = srt[med - t]
-                        if vij[row, 0] * x0 + vij[row, 1] * x1 + vij[row, 2] * x2 > 0:
-                            plus_x += 1
-                    if plus_x < 3:
-                        x0, x1, x2 = -x0, -x1, -x2
-                if plus_z == 0:
-                    for t in range(-2, 3):
-                        row = srt[med - t]
-                        if vij[row, 0] * z0 + vij[row, 1] * z1 + vij[row, 2] * z2 > 0:
-                            plus_z += 1
-                    if plus_z < 3:
-                        z0, z1, z2 = -z0, -z1, -z2
-            if plus_x < 0:
-                x0, x1, x2 = -x0, -x1, -x2
-            if plus_z < 0:
-                z0, z1, z2 = -z0, -z1, -z2
-            fx0, fx1, fx2 = nb.float32(x0), nb.float32(x1), nb.float32(x2)
-            fz0, fz1, fz2 = nb.float32(z0), nb.float32(z1), nb.float32(z2)
-            frames[k, 0, 0], frames[k, 0, 1], frames[k, 0, 2] = fx0, fx1, fx2
-            frames[k, 2, 0], frames[k, 2, 1], frames[k, 2, 2] = fz0, fz1, fz2
-            # y = z x x, in float32
-            frames[k, 1, 0] = nb.float32(nb.float32(fz1 * fx2) - nb.float32(fz2 * fx1))
-            frames[k, 1, 1] = nb.float32(nb.float32(fz2 * fx0) - nb.float32(fz0 * fx2))
-            frames[k, 1, 2] = nb.float32(nb.float32(fz0 * fx1) - nb.float32(fz1 * fx0))
+            need = _lrf_one(k, kps, radius, r2, ring, pts, cell_keys, cell_start, origin, cell, dims,
+                            buf, a, w, v, frames)
+            while need > 0:  # a dense neighbourhood: retry with room enough
+                need = _lrf_one(k, kps, radius, r2, ring, pts, cell_keys, cell_start, origin, cell, dims,
+                                np.empty((need, 4)), a, w, v, frames)
 
 
 # ------------------------------------------------------------------------ colour

@@ -65,6 +65,20 @@ def _decompress_kernel(src, dst):
     return op
 
 
+@nb.njit(cache=True, nogil=True, inline="always")
+def _emit_literals(src, dst, op, start, end):
+    """Copy src[start:end] to dst as literal runs of at most 32 bytes; returns the new op."""
+    while start < end:
+        run = min(_MAX_LITERAL, end - start)
+        dst[op] = run - 1
+        op += 1
+        for i in range(run):
+            dst[op + i] = src[start + i]
+        op += run
+        start += run
+    return op
+
+
 @nb.njit(cache=True, nogil=True)
 def _compress_kernel(src, dst):
     """Compress ``src`` into ``dst`` (sized for the worst case); return bytes written."""
@@ -90,15 +104,7 @@ def _compress_kernel(src, dst):
             length = 3
             while length < max_len and src[ref + length] == src[ip + length]:
                 length += 1
-            # flush pending literals in runs of at most 32
-            while lit_start < ip:
-                run = min(_MAX_LITERAL, ip - lit_start)
-                dst[op] = run - 1
-                op += 1
-                for i in range(run):
-                    dst[op + i] = src[lit_start + i]
-                op += run
-                lit_start += run
+            op = _emit_literals(src, dst, op, lit_start, ip)  # the pending literals first
             code = length - 2
             if code < 7:
                 dst[op] = (code << 5) | (off >> 8)
@@ -113,15 +119,7 @@ def _compress_kernel(src, dst):
             lit_start = ip
         else:
             ip += 1
-    while lit_start < n:
-        run = min(_MAX_LITERAL, n - lit_start)
-        dst[op] = run - 1
-        op += 1
-        for i in range(run):
-            dst[op + i] = src[lit_start + i]
-        op += run
-        lit_start += run
-    return op
+    return _emit_literals(src, dst, op, lit_start, n)
 
 
 _ERRORS = {
