@@ -166,21 +166,26 @@ def row_range(cell_keys, cell_start, dims, cx, iy, iz, ring):
     return cell_start[a], cell_start[b]
 
 
+@nb.njit(cache=True, inline="always")
+def count_within(qx, qy, qz, r2, ring, pts, cell_keys, cell_start, origin, cell, dims):
+    """Number of points strictly within the radius of (qx, qy, qz)."""
+    cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
+    c = 0
+    for iz in range(cz - ring, cz + ring + 1):
+        for iy in range(cy - ring, cy + ring + 1):
+            s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
+            for j in range(s, e):
+                if sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz) < r2:
+                    c += 1
+    return c
+
+
 @nb.njit(cache=True, parallel=True)
 def _count_kernel(q, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims):
     n = q.shape[0]
     counts = np.zeros(n, dtype=np.int64)
     for i in nb.prange(n):
-        qx, qy, qz = q[i, 0], q[i, 1], q[i, 2]
-        cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
-        c = 0
-        for iz in range(cz - ring, cz + ring + 1):
-            for iy in range(cy - ring, cy + ring + 1):
-                s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
-                for j in range(s, e):
-                    if sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz) < r2:
-                        c += 1
-        counts[i] = c
+        counts[i] = count_within(q[i, 0], q[i, 1], q[i, 2], r2, ring, pts, cell_keys, cell_start, origin, cell, dims)
     return counts
 
 

@@ -15,7 +15,7 @@ import numba as nb
 import numpy as np
 
 from .._linalg import eigh3
-from ..search import query_cell, row_range, sqdist
+from ..search import count_within, query_cell, row_range, sqdist
 
 _CHUNK = 16
 NAN = np.float32(np.nan)
@@ -247,13 +247,7 @@ def shot_kernel(kps, kp_lab, radius, r2, ring, pts, order, cell_keys, cell_start
                 row[:] = NAN
                 continue
             # PCL gives NaN when the neighbourhood holds fewer than 5 points
-            count = 0
-            for iz in range(cz - ring, cz + ring + 1):
-                for iy in range(cy - ring, cy + ring + 1):
-                    s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
-                    for j in range(s, e):
-                        if sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz) < r2:
-                            count += 1
+            count = count_within(qx, qy, qz, r2, ring, pts, cell_keys, cell_start, origin, cell, dims)
             if count < 5:
                 row[:] = NAN
                 continue
