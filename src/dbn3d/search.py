@@ -214,12 +214,12 @@ def _fill_kernel(q, r2, ring, pts, order, cell_keys, cell_start, origin, cell, d
 
 
 @nb.njit(cache=True, nogil=True)
-def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, buf_d, buf_j, out_idx, out_d2):
-    """k nearest of query i using the given buffers; returns 0, or the capacity it needs."""
+def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, best_d, best_j, out_idx, out_d2):
+    """k nearest of query i: a bounded insertion into (best_d, best_j), stable in grid order,
+    over a cube of cells grown until the k-th distance lies inside it. No allocation."""
     qx, qy, qz = q[i, 0], q[i, 1], q[i, 2]
     cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
     max_ring = max(dims[0], max(dims[1], dims[2]))
-    cap = buf_d.shape[0]
     ring = 1
     while True:
         m = 0
@@ -227,43 +227,40 @@ def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, bu
             for iy in range(cy - ring, cy + ring + 1):
                 s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
                 for j in range(s, e):
-                    if m < cap:
-                        buf_d[m] = sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz)
-                        buf_j[m] = j
-                    m += 1
-        if m > cap:
-            return m
-        done = ring >= max_ring
-        if m >= kk:
-            srt = np.argsort(buf_d[:m], kind="mergesort")
-            reach = ring * cell
-            if np.float64(buf_d[srt[kk - 1]]) <= reach * reach or done:
-                for t in range(kk):
-                    out_idx[i, t] = order[buf_j[srt[t]]]
-                    out_d2[i, t] = buf_d[srt[t]]
-                return 0
-        elif done:
-            return 0
+                    d = sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz)
+                    if m < kk:
+                        pos = m
+                        m += 1
+                    elif d < best_d[kk - 1]:
+                        pos = kk - 1
+                    else:
+                        continue
+                    while pos > 0 and best_d[pos - 1] > d:  # after equal distances: stable
+                        best_d[pos] = best_d[pos - 1]
+                        best_j[pos] = best_j[pos - 1]
+                        pos -= 1
+                    best_d[pos] = d
+                    best_j[pos] = j
+        reach = ring * cell
+        if (m >= kk and np.float64(best_d[kk - 1]) <= reach * reach) or ring >= max_ring:
+            for t in range(min(m, kk)):
+                out_idx[i, t] = order[best_j[t]]
+                out_d2[i, t] = best_d[t]
+            return
         ring += 1
 
 
 @nb.njit(cache=True, parallel=True)
 def knn_kernel(q, k, pts, order, cell_keys, cell_start, origin, cell, dims, out_idx, out_d2):
-    """The ``k`` nearest points of each query (ties by grid order), growing a cube of cells
-    until the k-th distance lies inside it. ``out_idx`` holds original indices."""
+    """The ``k`` nearest points of each query (ties in grid order); ``out_idx`` holds original indices."""
     n = q.shape[0]
     kk = min(k, pts.shape[0])
     n_chunks = (n + 63) // 64
     for c in nb.prange(n_chunks):
-        buf_d = np.empty(1024, dtype=np.float32)
-        buf_j = np.empty(1024, dtype=np.int64)
+        best_d = np.empty(kk, dtype=np.float32)
+        best_j = np.empty(kk, dtype=np.int64)
         for i in range(c * 64, min(n, (c + 1) * 64)):
-            need = _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims,
-                            buf_d, buf_j, out_idx, out_d2)
-            while need > 0:  # a dense spot: retry with room enough (rare)
-                need = _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims,
-                                np.empty(need, dtype=np.float32), np.empty(need, dtype=np.int64),
-                                out_idx, out_d2)
+            _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, best_d, best_j, out_idx, out_d2)
 
 
 def knn(search: RadiusSearch, queries: np.ndarray, k: int):

@@ -155,8 +155,9 @@ def _detect_octave(octave: PointCloud, values: np.ndarray, base_scale: np.float3
     search = RadiusSearch(xyz, float(max_radius))
     dog = np.empty((len(xyz), len(scales) - 1), dtype=np.float32)
     dog_kernel(xyz, np.ascontiguousarray(values), scales, squared_radius(float(max_radius)), *search.grid(), dog)
-    # the 25 nearest voxels lie within ~3 leaves: a fine grid of their own keeps the candidates few
-    nn, _ = knn(RadiusSearch(xyz, 1.5 * float(base_scale)), xyz, _N_NEIGHBOURS)
+    # the 25 nearest voxels lie within ~3 leaves (a surface of 1-leaf spacing): cells of 3 leaves
+    # find them in one pass over few candidates
+    nn, _ = knn(RadiusSearch(xyz, 3.0 * float(base_scale)), xyz, _N_NEIGHBOURS)
     flags = np.zeros(dog.shape, dtype=np.bool_)
     extrema_kernel(dog, nn, min_contrast, flags)
     point, scale_index = np.nonzero(flags)  # row-major: PCL's (point, scale) order
