@@ -15,7 +15,6 @@ choice (see the README).
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -309,6 +308,3 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         model.n_descriptors_fit_ = config.get("n_descriptors_fit", 0)
         return model
 
-
-def _env_threads():  # pragma: no cover - informational
-    return int(os.environ.get("NUMBA_NUM_THREADS", os.cpu_count() or 1))

@@ -90,3 +90,21 @@ def streaming_moments(X, chunk: int = 65536) -> tuple[np.ndarray, np.ndarray, np
     mean = total / n
     var = np.maximum(total_sq / n - mean * mean, 0.0)
     return mean, np.sqrt(var), lo, hi
+
+
+class TorchStateMixin:
+    """Shared by the torch-backed estimators: seeded runs are deterministic, and live tensors,
+    generators and devices (listed in ``_TRANSIENT``) are left out of pickles and clones."""
+
+    _TRANSIENT: tuple[str, ...] = ()
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.non_deterministic = self.random_state is None
+        return tags
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        for key in self._TRANSIENT:
+            state.pop(key, None)
+        return state

@@ -36,7 +36,7 @@ from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..errors import Dbn3dError
 from ..io._atomic import atomic_path
-from ._torch import Batches, make_generator, resolve_device, streaming_moments
+from ._torch import Batches, TorchStateMixin, make_generator, resolve_device, streaming_moments
 from .rbm import RBM
 
 __all__ = ["DBNClassifier", "ModelFormatError"]
@@ -49,7 +49,7 @@ class ModelFormatError(Dbn3dError, ValueError):
     """A saved model file is truncated, tampered with, or not a dbn3d model."""
 
 
-class DBNClassifier(ClassifierMixin, BaseEstimator):
+class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
     """Deep Belief Network classifier with the scikit-learn estimator API.
 
     Parameters
@@ -111,6 +111,9 @@ class DBNClassifier(ClassifierMixin, BaseEstimator):
     >>> clf.predict(X[:3]).shape
     (3,)
     """
+
+    _TRANSIENT = ("_weights", "_biases", "_optimizer", "_gen", "_device", "_ud", "_batches", "_y",
+                  "_restored_from", "_rng")
 
     def __init__(self, hidden_layer_sizes=(600, 600), *, learning_rate=0.3, learning_rate_decay=0.9, epochs=50,
                  pretrain_epochs=50, pretrain_learning_rate="auto", momentum=0.9, nesterov=True, l2=1e-4,
@@ -554,17 +557,7 @@ class DBNClassifier(ClassifierMixin, BaseEstimator):
         proba = self.predict_proba(X)  # checks that fit ran
         return self.classes_[np.argmax(proba, axis=1)]
 
-    def __sklearn_tags__(self):
-        tags = super().__sklearn_tags__()
-        tags.non_deterministic = self.random_state is None
-        return tags
 
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        for key in ("_weights", "_biases", "_optimizer", "_gen", "_device", "_ud", "_batches", "_y",
-                    "_restored_from", "_rng"):
-            state.pop(key, None)
-        return state
 
     # ------------------------------------------------------------- save / load
     def save(self, path) -> None:

@@ -28,14 +28,14 @@ import torch
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ._torch import Batches, make_generator, resolve_device, streaming_moments
+from ._torch import Batches, TorchStateMixin, make_generator, resolve_device, streaming_moments
 
 __all__ = ["RBM"]
 
 _RELU_TERMS = 64  # copies of the tied binary unit summed in the ReLU free energy
 
 
-class RBM(TransformerMixin, BaseEstimator):
+class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
     """Restricted Boltzmann Machine with Bernoulli/Gaussian visible and Bernoulli/ReLU hidden units.
 
     Parameters
@@ -81,6 +81,8 @@ class RBM(TransformerMixin, BaseEstimator):
     >>> rbm.transform(X).shape
     (200, 8)
     """
+
+    _TRANSIENT = ("_W", "_b", "_c", "_vel", "_chain", "_gen", "_device")
 
     def __init__(self, n_hidden: int = 256, *, visible: str = "bernoulli", hidden: str = "bernoulli", k: int = 1,
                  persistent: bool = False, learning_rate: float = 0.01, momentum: float = 0.5, l2: float = 1e-4,
@@ -270,13 +272,4 @@ class RBM(TransformerMixin, BaseEstimator):
         errs = self._apply(X, lambda v: ((v - self._mean_visibles(self._mean_hiddens(v))) ** 2).sum(dim=1))
         return float(np.mean(errs))
 
-    def __sklearn_tags__(self):
-        tags = super().__sklearn_tags__()
-        tags.non_deterministic = self.random_state is None
-        return tags
 
-    def __getstate__(self):
-        state = self.__dict__.copy()
-        for key in ("_W", "_b", "_c", "_vel", "_chain", "_gen", "_device"):
-            state.pop(key, None)
-        return state
