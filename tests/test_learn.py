@@ -66,13 +66,58 @@ def test_cd_update_points_along_the_exact_likelihood_gradient():
     model = np.einsum("vh,vi,hj->ij", joint, VISIBLE_STATES, HIDDEN_STATES)
     exact = data.T @ p_h / len(data) - model
     rbm.momentum, rbm.l2 = 0.0, 0.0
-    rbm._vel = [torch.zeros_like(t) for t in (rbm._W, rbm._b, rbm._c)]
+    rbm._reset_training_state()
     before = rbm._W.clone()
     batch = torch.from_numpy(np.repeat(data, 2000, axis=0).astype(np.float32))
     rbm._cd_step(batch, 1.0)
     step = (rbm._W - before).numpy().astype(np.float64)
     cosine = (step * exact).sum() / np.linalg.norm(step) / np.linalg.norm(exact)
     assert cosine > 0.7
+
+
+def test_momentum_and_weight_decay_follow_the_textbook_velocity_update():
+    # the step keeps W_{t-2} instead of a velocity; it must equal v_t = m v_{t-1} + lr (G_t / n
+    # - l2 W_{t-1}), W_t = W_{t-1} + v_t, here with mean-field "samples" so both sides are exact
+    rng = np.random.default_rng(1)
+    X = rng.random((16, 5)).astype(np.float32)
+    rbm = RBM(4, momentum=0.7, l2=0.01, epochs=0, random_state=0, device="cpu").fit(X)
+    rbm._sampler.sample = lambda p, out: out.copy_(p)
+    W, b, c = (t.numpy().astype(np.float64).copy() for t in (rbm._W, rbm._b, rbm._c))
+    vw, vb, vc = np.zeros_like(W), np.zeros_like(b), np.zeros_like(c)
+    lr, n = 0.1, len(X)
+
+    def sigmoid(x):
+        return 1 / (1 + np.exp(-x))
+    for _ in range(5):
+        rbm._cd_step(torch.from_numpy(X), lr)
+        h0 = sigmoid(X @ W + c)
+        v1 = sigmoid(h0 @ W.T + b)
+        h1 = sigmoid(v1 @ W + c)
+        vw = 0.7 * vw + lr * ((X.T @ h0 - v1.T @ h1) / n - 0.01 * W)
+        vb = 0.7 * vb + lr * (X - v1).mean(0)
+        vc = 0.7 * vc + lr * (h0 - h1).mean(0)
+        W, b, c = W + vw, b + vb, c + vc
+    np.testing.assert_allclose(rbm._W.numpy(), W, atol=1e-6)
+    np.testing.assert_allclose(rbm._b.numpy(), b, atol=1e-6)
+    np.testing.assert_allclose(rbm._c.numpy(), c, atol=1e-6)
+
+
+def test_bernoulli_sampler_draws_at_the_given_rates_reproducibly():
+    from dbn3d.learn._sampling import BernoulliSampler
+
+    p = torch.tensor([0.0, 0.1, 0.5, 0.9, 1.0]).repeat(40000, 1)  # 40,000 draws per rate
+    draws = BernoulliSampler(12345, torch.Generator()).sample(p, torch.empty_like(p))
+    rates = draws.mean(0).numpy()
+    assert rates[0] == 0.0 and rates[4] == 1.0
+    # 5 binomial standard deviations at n = 40,000
+    np.testing.assert_allclose(rates[1:4], [0.1, 0.5, 0.9], atol=5 * np.sqrt(0.25 / 40000))
+    # neighbouring columns are not correlated (the counter runs along the rows)
+    a, b = draws[:, 2].numpy(), draws[:, 3].numpy()
+    assert abs(np.corrcoef(a, b)[0, 1]) < 0.02
+    again = BernoulliSampler(12345, torch.Generator()).sample(p, torch.empty_like(p))
+    assert torch.equal(draws, again)
+    other = BernoulliSampler(54321, torch.Generator()).sample(p, torch.empty_like(p))
+    assert not torch.equal(draws, other)
 
 
 def test_rbm_training_lowers_reconstruction_error_on_real_digits():

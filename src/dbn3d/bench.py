@@ -192,18 +192,69 @@ def bench_sift(data: Path = DEFAULT_DATA, repeats: int = 5, threads=(1, 2)) -> s
 
 
 # ------------------------------------------------------------------------------ DBN
-def _matmul_gflops(m, k, n, repeats=20) -> float:
-    """The machine's float32 matmul rate (torch, all threads) at one shape, GFLOP/s."""
+def _product_sequence(plan, steps: int):
+    """A function running ``steps`` times the matrix products ``out = a @ b`` of one training
+    step, ``plan`` a list of (a, b, out) tensors laid out as training lays them out (views of
+    the same buffers, shared weights, outputs feeding the next product): the machine's own
+    matmul time for one epoch's products and nothing else (no activations, sampling or
+    updates)."""
     import torch
 
-    a, b = torch.randn(m, k), torch.randn(k, n)
-    ms = median_ms(lambda: a @ b, repeats, warmup=3)
-    return 2 * m * k * n / (ms * 1e-3) / 1e9
+    def run():
+        for _ in range(steps):
+            for a, b, out in plan:
+                torch.mm(a, b, out=out)
+    return run
 
 
-def bench_dbn(data: Path = DEFAULT_DATA, repeats: int = 3) -> str:
+def _rbm_products(batch: int, d: int, h: int):
+    """CD-1's products: E[h|v0] = v0 W, E[v|h0] = h0 W^T, E[h|v1] = v1 W, G = [v0; v1]^T [h0; h1]."""
+    import torch
+
+    gen = torch.Generator().manual_seed(0)
+    V, H = torch.rand(2 * batch, d, generator=gen), torch.rand(2 * batch, h, generator=gen)
+    S, W, G = torch.rand(batch, h, generator=gen), torch.randn(d, h, generator=gen), torch.empty(d, h)
+    return [(V[:batch], W, H[:batch]), (S, W.T, V[batch:]), (V[batch:], W, H[batch:]), (V.T, H, G)]
+
+
+def _mlp_products(batch: int, d: int, sizes=(600, 600), n_out: int = 10):
+    """Forward x W1, a1 W2, a2 W3; backward dW3 = a2^T g3, g2 = g3 W3^T, dW2 = a1^T g2,
+    g1 = g2 W2^T, dW1 = x^T g1 (no gradient of the input)."""
+    import torch
+
+    gen = torch.Generator().manual_seed(0)
+    dims = [d, *sizes, n_out]
+    weights = [torch.randn(a, b, generator=gen) * 0.01 for a, b in zip(dims[:-1], dims[1:], strict=True)]
+    acts = [torch.rand(batch, k, generator=gen) for k in dims]  # x, a1, a2, logits
+    grads = [torch.rand(batch, k, generator=gen) for k in dims]  # g0 unused, g1, g2, g3
+    dws = [torch.empty_like(w) for w in weights]
+    plan = [(acts[i], weights[i], acts[i + 1]) for i in range(len(weights))]
+    for i in range(len(weights) - 1, -1, -1):
+        plan.append((acts[i].T, grads[i + 1], dws[i]))
+        if i:
+            plan.append((grads[i + 1], weights[i].T, grads[i]))
+    return plan
+
+
+def _interleaved_medians(fns: dict, repeats: int) -> dict:
+    """Median ms of each function, measured in rounds (one call of each per round) so that the
+    machine's drifts hit all of them alike; one warm-up round first."""
+    times = {k: [] for k in fns}
+    for round_ in range(repeats + 1):
+        for key, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            if round_:
+                times[key].append((time.perf_counter() - start) * 1e3)
+    return {k: statistics.median(v) for k, v in times.items()}
+
+
+def bench_dbn(data: Path = DEFAULT_DATA, repeats: int = 5) -> str:
     """(a) RBM CD-1 throughput 1344 -> 600 vs scikit-learn's BernoulliRBM, (b) GFLOP/s vs the
-    matmul rate at the same shapes, (c) fine-tuning throughput vs MLPClassifier (600, 600)."""
+    machine's matmul rate for the same products, (c) fine-tuning throughput vs MLPClassifier
+    (600, 600). All three timings of a row are interleaved, round by round, in one run."""
+    import warnings
+
     import torch
     from sklearn.neural_network import BernoulliRBM, MLPClassifier
 
@@ -214,41 +265,47 @@ def bench_dbn(data: Path = DEFAULT_DATA, repeats: int = 3) -> str:
     X = rng.random((n, d), dtype=np.float32)
     y = rng.integers(0, 10, n)
     rows = []
+
+    def row(stage, t_ours, t_theirs, t_mm, flops):
+        ours_gf = flops / (t_ours * 1e-3) / 1e9
+        mm_gf = flops / (t_mm * 1e-3) / 1e9
+        return {"stage": stage, "dbn3d samples/s": f"{n / t_ours * 1e3:,.0f}",
+                "scikit-learn samples/s": f"{n / t_theirs * 1e3:,.0f}", "speed-up": f"{t_theirs / t_ours:.2f}",
+                "dbn3d GFLOP/s": f"{ours_gf:.0f}", "matmul GFLOP/s": f"{mm_gf:.0f}",
+                "of matmul rate": f"{ours_gf / mm_gf:.0%}"}
+
     for batch in (64, 256):
         ours = RBM(h, batch_size=batch, epochs=1, learning_rate=0.01, random_state=0, device="cpu")
-        t_ours = median_ms(lambda o=ours: o.fit(X), repeats)
         theirs = BernoulliRBM(n_components=h, batch_size=batch, n_iter=1, learning_rate=0.01, random_state=0)
-        t_theirs = median_ms(lambda t=theirs: t.fit(X), repeats)
-        # one CD-1 step: v0 W, h W^T, v1 W, and the gradient [v0; v1]^T [h0; -h1] = 4 products
+        # one CD-1 step: v0 W, h0 W^T, v1 W and the gradient [v0; v1]^T [h0; -h1]
+        products = _product_sequence(_rbm_products(batch, d, h), n // batch)
+        t = _interleaved_medians({"ours": lambda o=ours: o.fit(X), "theirs": lambda t=theirs: t.fit(X),
+                                  "mm": products}, repeats)
         flops = n * (3 * 2 * d * h) + n * 2 * 2 * d * h
-        peak = np.mean([_matmul_gflops(batch, d, h), _matmul_gflops(batch, h, d), _matmul_gflops(d, 2 * batch, h)])
-        rows.append({"stage": f"RBM pre-training, CD-1, batch {batch}", "dbn3d samples/s": f"{n / t_ours * 1e3:,.0f}",
-                     "scikit-learn samples/s": f"{n / t_theirs * 1e3:,.0f}", "speed-up": f"{t_theirs / t_ours:.2f}",
-                     "dbn3d GFLOP/s": f"{flops / (t_ours * 1e-3) / 1e9:.0f}", "matmul GFLOP/s": f"{peak:.0f}",
-                     "of matmul rate": f"{flops / (t_ours * 1e-3) / 1e9 / peak:.0%}"})
+        rows.append(row(f"RBM pre-training, CD-1, batch {batch} (vs BernoulliRBM)", t["ours"], t["theirs"], t["mm"],
+                        flops))
     for batch in (64, 256):
         ours = DBNClassifier((600, 600), epochs=1, pretrain_epochs=0, batch_size=batch, random_state=0,
                              device="cpu", standardize=False)
-        t_ours = median_ms(lambda o=ours: o.fit(X, y), repeats)
         mlp = MLPClassifier((600, 600), solver="sgd", batch_size=batch, max_iter=1, learning_rate_init=0.01,
                             momentum=0.9, nesterovs_momentum=True, random_state=0)
-        import warnings
 
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # one epoch: sklearn warns that it did not converge
-            t_mlp = median_ms(lambda m=mlp: m.fit(X, y), repeats)
-        # forward (3 products) + backward (2 per layer, the input layer's input gradient skipped)
+        def fit_mlp(m=mlp):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # one epoch: sklearn warns that it did not converge
+                m.fit(X, y)
+        # forward x W1, a1 W2, a2 W3; backward dW3, g2, dW2, g1, dW1 (no input gradient)
+        products = _product_sequence(_mlp_products(batch, d), n // batch)
+        t = _interleaved_medians({"ours": lambda o=ours: o.fit(X, y), "theirs": fit_mlp, "mm": products}, repeats)
         fwd = 2 * (d * 600 + 600 * 600 + 600 * 10)
         flops = n * (fwd * 3 - 2 * d * 600)
-        peak = np.mean([_matmul_gflops(batch, d, 600), _matmul_gflops(batch, 600, 600), _matmul_gflops(d, batch, 600)])
-        rows.append({"stage": f"fine-tuning (600, 600), batch {batch}", "dbn3d samples/s": f"{n / t_ours * 1e3:,.0f}",
-                     "scikit-learn samples/s": f"{n / t_mlp * 1e3:,.0f}", "speed-up": f"{t_mlp / t_ours:.2f}",
-                     "dbn3d GFLOP/s": f"{flops / (t_ours * 1e-3) / 1e9:.0f}", "matmul GFLOP/s": f"{peak:.0f}",
-                     "of matmul rate": f"{flops / (t_ours * 1e-3) / 1e9 / peak:.0%}"})
+        rows.append(row(f"fine-tuning (600, 600), batch {batch} (vs MLPClassifier)", t["ours"], t["theirs"],
+                        t["mm"], flops))
     cols = ["stage", "dbn3d samples/s", "scikit-learn samples/s", "speed-up", "dbn3d GFLOP/s", "matmul GFLOP/s",
             "of matmul rate"]
     return (f"### DBN training vs scikit-learn (1344 inputs, 8,192 samples, float32, {torch.get_num_threads()} threads,"
-            f" median of {repeats})\n\n" + markdown_table(rows, cols))
+            f" median of {repeats}, interleaved; matmul = the same products alone, back to back)\n\n"
+            + markdown_table(rows, cols))
 
 
 # -------------------------------------------------------------------------- predict

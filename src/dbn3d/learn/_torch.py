@@ -46,17 +46,25 @@ class Batches:
             block = np.asarray(X, dtype=np.float32)
             if transform is not None:
                 block = transform(block)
-            self._tensor = torch.from_numpy(np.ascontiguousarray(block, dtype=np.float32)).to(device)
+            block = np.ascontiguousarray(block, dtype=np.float32)
+            if not block.flags.writeable:  # torch refuses to share read-only memory silently
+                block = block.copy()
+            self._tensor = torch.from_numpy(block).to(device)  # on the CPU: X itself, no copy
 
-    def take(self, idx: np.ndarray) -> torch.Tensor:
+    def take(self, idx: np.ndarray, out: torch.Tensor | None = None) -> torch.Tensor:
+        """Rows ``idx`` as a float32 tensor, written into ``out`` (len(idx), d) when given."""
         if self._tensor is not None:
-            return self._tensor[torch.from_numpy(idx).to(self.device)]
+            index = torch.from_numpy(np.ascontiguousarray(idx, dtype=np.int64)).to(self.device)
+            if out is None:
+                return self._tensor[index]
+            return torch.index_select(self._tensor, 0, index, out=out)
         order = np.argsort(idx)  # sorted reads are sequential on disk
         block = np.asarray(self.X[idx[order]], dtype=np.float32)
         block = block[np.argsort(order)]
         if self.transform is not None:
             block = self.transform(block)
-        return torch.from_numpy(np.ascontiguousarray(block, dtype=np.float32)).to(self.device)
+        tensor = torch.from_numpy(np.ascontiguousarray(block, dtype=np.float32))
+        return tensor.to(self.device) if out is None else out.copy_(tensor)
 
     def epoch(self, batch_size: int, rng: np.random.Generator, replacement: bool = False):
         """Index arrays of one epoch: a shuffle, or n/batch draws with replacement (gdbn)."""

@@ -209,6 +209,10 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             self.input_scale_ = np.where(spread > 1e-8, spread, 1.0).astype(np.float32)
             self.input_offset_ = self.input_offset_.astype(np.float32)
 
+    def _input_transform(self):
+        """The input scaling of ``_scale``; None (X used as it is, no copy) when there is none."""
+        return self._scale if self.standardize or self.visible == "bernoulli" else None
+
     def _scale(self, block: np.ndarray) -> np.ndarray:
         out = (block - self.input_offset_) / self.input_scale_
         return np.clip(out, 0.0, 1.0) if self.visible == "bernoulli" else out
@@ -221,7 +225,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         if len(self.classes_) < 2:
             raise ValueError(f"DBNClassifier needs samples of at least 2 classes, got 1 class ({self.classes_[0]!r})")
         self._fit_scaling(X)
-        self._batches = Batches(X, self._device, self._scale)
+        self._batches = Batches(X, self._device, self._input_transform())
         self._y = torch.from_numpy(y_idx.astype(np.int64)).to(self._device)
         self.history_ = []
         self.pretrain_history_ = []
@@ -257,30 +261,27 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             rbm._check_params()
             # the estimator's state is set up by hand: inputs stream from the layer below
             rbm.n_features_in_ = n_in + (len(self.classes_) if top_with_labels else 0)
-            rbm._device, rbm._rng, rbm._gen = self._device, self._rng, self._gen
             rbm.mean_ = np.zeros(rbm.n_features_in_, np.float32)
             rbm.scale_ = np.ones(rbm.n_features_in_, np.float32)
-            rbm._W = torch.randn(rbm.n_features_in_, n_out, generator=self._gen, device=self._device) * 0.01
-            rbm._b = torch.zeros(rbm.n_features_in_, device=self._device)
-            rbm._c = torch.zeros(n_out, device=self._device)
-            rbm._vel = [torch.zeros_like(t) for t in (rbm._W, rbm._b, rbm._c)]
-            rbm._chain = None
+            rbm._setup(rbm.n_features_in_, self._device, self._rng, self._gen)
             below = layers[:]
             with torch.no_grad():
                 for epoch in range(int(self.pretrain_epochs)):
                     start = time.perf_counter()
                     errors = []
                     for idx in data.epoch(int(self.batch_size), self._rng):
-                        v = self._up(data.take(idx), below)
+                        # the first layer reads its minibatch straight into the step's buffer
+                        v = rbm._take(data, idx) if not below and not top_with_labels else data.take(idx)
+                        v = self._up(v, below)
                         if top_with_labels:
                             v = torch.cat([v, self._one_hot(self._y[torch.from_numpy(idx).to(self._device)])], 1)
                         errors.append(rbm._cd_step(v, lr))
-                    self.pretrain_history_.append({"layer": i, "epoch": epoch + 1,
-                                                   "reconstruction_error": float(np.mean(errors)),
+                    error = float(torch.stack(errors).mean()) if errors else float("nan")
+                    self.pretrain_history_.append({"layer": i, "epoch": epoch + 1, "reconstruction_error": error,
                                                    "seconds": time.perf_counter() - start})
                     if self.verbose:
                         print(f"[DBN] pre-training layer {i + 1}/{len(sizes)} epoch {epoch + 1}/"
-                              f"{self.pretrain_epochs}: reconstruction error {np.mean(errors):.4f}")
+                              f"{self.pretrain_epochs}: reconstruction error {error:.4f}")
             layers.append((rbm._W.clone(), rbm._c.clone(), rbm._b.clone()))
             n_in = n_out
         return layers
@@ -497,7 +498,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         unseen = np.setdiff1d(np.unique(y), self.classes_)
         if len(unseen):
             raise ValueError(f"y holds labels not in classes_: {unseen.tolist()!r}")
-        batches = Batches(X, self._device, self._scale)
+        batches = Batches(X, self._device, self._input_transform())
         y_idx = torch.from_numpy(np.searchsorted(self.classes_, y).astype(np.int64)).to(self._device)
         self._lr = self._train_epochs(1, batches, y_idx, self._optimizer, self._lr, epoch0=len(self.history_))
         self._export()
@@ -540,7 +541,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         check_is_fitted(self, "coefs_")
         X = validate_data(self, X, reset=False, dtype=[np.float32, np.float64])
         self._restore()
-        batches = Batches(X, self._device, self._scale)
+        batches = Batches(X, self._device, self._input_transform())
         if self.fine_tune == "up-down":
             return self._up_down_proba(batches)
         with torch.no_grad():

@@ -28,6 +28,7 @@ import torch
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ._sampling import BernoulliSampler
 from ._torch import Batches, TorchStateMixin, make_generator, resolve_device, streaming_moments
 
 __all__ = ["RBM"]
@@ -82,7 +83,8 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
     (200, 8)
     """
 
-    _TRANSIENT = ("_W", "_b", "_c", "_vel", "_chain", "_gen", "_device")
+    _TRANSIENT = ("_W", "_b", "_c", "_W_prev", "_vel_b", "_vel_c", "_chain", "_workspaces", "_sampler", "_gen",
+                  "_device")
 
     def __init__(self, n_hidden: int = 256, *, visible: str = "bernoulli", hidden: str = "bernoulli", k: int = 1,
                  persistent: bool = False, learning_rate: float = 0.01, momentum: float = 0.5, l2: float = 1e-4,
@@ -118,8 +120,8 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
 
     # ------------------------------------------------------------- the algebra
     def _init_state(self, X):
-        self._device = resolve_device(self.device)
-        self._rng, self._gen = make_generator(self.random_state, self._device)
+        device = resolve_device(self.device)
+        rng, gen = make_generator(self.random_state, device)
         d = X.shape[1]
         if self.visible == "gaussian":
             mean, std, _, _ = streaming_moments(X)
@@ -128,12 +130,36 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
         else:
             self.mean_ = np.zeros(d, np.float32)
             self.scale_ = np.ones(d, np.float32)
-        w = torch.randn(d, int(self.n_hidden), generator=self._gen, device=self._device) * 0.01
-        self._W = w
-        self._b = torch.zeros(d, device=self._device)
-        self._c = torch.zeros(int(self.n_hidden), device=self._device)
-        self._vel = [torch.zeros_like(t) for t in (self._W, self._b, self._c)]
+        self._setup(d, device, rng, gen)
+
+    def _setup(self, n_features: int, device: torch.device, rng: np.random.Generator, gen: torch.Generator):
+        """Fresh parameters (W ~ N(0, 0.01^2), zero biases) and training state for ``n_features``
+        inputs on ``device``; the DBN calls it for each layer it pre-trains."""
+        self._device, self._rng, self._gen = device, rng, gen
+        self._W = torch.randn(n_features, int(self.n_hidden), generator=gen, device=device) * 0.01
+        self._b = torch.zeros(n_features, device=device)
+        self._c = torch.zeros(int(self.n_hidden), device=device)
+        self._reset_training_state()
+
+    def _reset_training_state(self):
+        """Momentum, the persistent chain, the step buffers and the sampler's counter.
+
+        Heavy-ball momentum on W is kept as the previous weights instead of a velocity:
+        W_t = W_{t-1} + v_t with v_t = m v_{t-1} + (lr/n) G_t - lr l2 W_{t-1} is the same as
+        W_t = (1 + m - lr l2) W_{t-1} - m W_{t-2} + (lr/n) G_t, whose gradient term and
+        ``-m W_{t-2}`` one matrix product writes in place, leaving one pass over W per step
+        instead of two (none without momentum).
+        """
+        self._W_prev = self._W.clone() if self.momentum else None
+        self._vel_b = torch.zeros_like(self._b)
+        self._vel_c = torch.zeros_like(self._c)
         self._chain = None
+        self._workspaces = {}
+        self._sampler = BernoulliSampler(int(self._rng.integers(0, 2**63 - 1)), self._gen)
+
+    def _input_transform(self):
+        """The standardisation for Gaussian units; None (no copy of X) for Bernoulli units."""
+        return self._standardize if self.visible == "gaussian" else None
 
     def _standardize(self, block: np.ndarray) -> np.ndarray:
         return (block - self.mean_) / self.scale_
@@ -142,14 +168,19 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
         x = v @ self._W + self._c
         return torch.sigmoid(x) if self.hidden == "bernoulli" else torch.relu(x)
 
-    def _sample_hiddens(self, v: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        x = v @ self._W + self._c
+    def _hiddens_into(self, v: torch.Tensor, mean: torch.Tensor, sample: torch.Tensor | None):
+        """E[h | v] into ``mean`` and, when ``sample`` is given, a draw of h into it."""
         if self.hidden == "bernoulli":
-            p = torch.sigmoid(x)
-            return p, (torch.rand(p.shape, generator=self._gen, device=p.device) < p).to(p.dtype)
+            torch.addmm(self._c, v, self._W, out=mean).sigmoid_()
+            if sample is not None:
+                self._sampler.sample(mean, sample)
+            return
         # noisy ReLU: max(0, x + N(0, sigmoid(x))), mean max(0, x)
-        noise = torch.randn(x.shape, generator=self._gen, device=x.device) * torch.sigmoid(x).sqrt()
-        return torch.relu(x), torch.relu(x + noise)
+        x = torch.addmm(self._c, v, self._W)
+        torch.clamp(x, min=0.0, out=mean)
+        if sample is not None:
+            noise = torch.randn(x.shape, generator=self._gen, device=x.device) * torch.sigmoid(x).sqrt()
+            torch.clamp(x.add_(noise), min=0.0, out=sample)
 
     def _mean_visibles(self, h: torch.Tensor) -> torch.Tensor:
         x = h @ self._W.T + self._b
@@ -168,35 +199,67 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
             hidden_term = torch.nn.functional.softplus(x.unsqueeze(-1) - offsets).sum(dim=(1, 2))
         return visible_term - hidden_term
 
-    def _cd_step(self, v0: torch.Tensor, lr: float):
-        """One CD-k / PCD update on the minibatch v0; returns its reconstruction error."""
-        h0_mean, h0 = self._sample_hiddens(v0)
-        if self.persistent:
-            if self._chain is None or self._chain.shape[0] != v0.shape[0]:
-                self._chain = h0
-            hk = self._chain
-        else:
-            hk = h0
-        for _ in range(int(self.k)):
-            vk = self._mean_visibles(hk)
-            hk_mean, hk = self._sample_hiddens(vk)
-        if self.persistent:
-            self._chain = hk
+    def _workspace(self, n: int):
+        """Buffers of a step on n samples: V = [v0; vk] (2n, d), H = [h0; hk] means (2n, h),
+        S a hidden sample (n, h); kept per batch size (the last batch of an epoch is smaller)."""
+        ws = self._workspaces.get(n)
+        if ws is None:
+            d, h = self._W.shape
+            dev = self._W.device
+            ws = (torch.empty(2 * n, d, device=dev), torch.empty(2 * n, h, device=dev), torch.empty(n, h, device=dev))
+            if len(self._workspaces) > 2:
+                self._workspaces.clear()
+            self._workspaces[n] = ws
+        return ws
+
+    def _cd_step(self, v0: torch.Tensor, lr: float) -> torch.Tensor:
+        """One CD-k / PCD update on the minibatch v0 (n, d); returns the summed squared
+        reconstruction error of its negative phase as a 0-d tensor (no device sync).
+
+        Four matrix products for CD-1: E[h|v0], E[v|h0], E[h|v1], and the gradient
+        [v0; v1]^T [h0; -h1] in one product that also applies the momentum (see
+        ``_reset_training_state``). Every buffer is preallocated; the last Gibbs sample of
+        CD-k, never used, is not drawn.
+        """
         n = v0.shape[0]
-        vel_w, vel_b, vel_c = self._vel
-        # weights: vel = momentum * vel + lr/n * [v0; vk]^T [h0; -hk] - lr * l2 * W, the first two
-        # terms in one GEMM (beta folds the momentum in), then W += vel
-        torch.addmm(vel_w, torch.cat([v0, vk]).T, torch.cat([h0_mean, -hk_mean]), beta=self.momentum,
-                    alpha=lr / n, out=vel_w)
-        if self.l2:
-            vel_w.add_(self._W, alpha=-lr * self.l2)
-        self._W.add_(vel_w)
-        vel_b.mul_(self.momentum).add_((v0 - vk).mean(dim=0), alpha=lr)
-        vel_c.mul_(self.momentum).add_((h0_mean - hk_mean).mean(dim=0), alpha=lr)
-        self._b.add_(vel_b)
-        self._c.add_(vel_c)
-        # reconstruction error of this step's own negative phase (no extra matrix product)
-        return float(((v0 - vk) ** 2).sum(dim=1).mean())
+        V, H, S = self._workspace(n)
+        v_pos, v_neg, h_pos, h_neg = V[:n], V[n:], H[:n], H[n:]
+        if v0.data_ptr() != v_pos.data_ptr():
+            v_pos.copy_(v0)
+        if self.persistent and (self._chain is None or self._chain.shape[0] != n):
+            self._hiddens_into(v_pos, h_pos, S)
+            self._chain = S.clone()
+        else:
+            self._hiddens_into(v_pos, h_pos, None if self.persistent else S)
+        h = self._chain if self.persistent else S
+        k = int(self.k)
+        for step in range(k):
+            torch.addmm(self._b, h, self._W.T, out=v_neg)
+            if self.visible == "bernoulli":
+                v_neg.sigmoid_()
+            last = step == k - 1
+            self._hiddens_into(v_neg, h_neg, h if (self.persistent or not last) else None)
+        diff = v_pos - v_neg
+        error = diff.square().sum() / n
+        grad_b = diff.sum(dim=0)
+        grad_c = h_pos.sum(dim=0) - h_neg.sum(dim=0)
+        h_neg.neg_()
+        m, decay, alpha = float(self.momentum), lr * float(self.l2), lr / n
+        if self._W_prev is None:  # plain SGD: W <- (1 - lr l2) W + (lr/n) G, all inside the product
+            torch.addmm(self._W, V.T, H, beta=1.0 - decay, alpha=alpha, out=self._W)
+        else:
+            torch.addmm(self._W_prev, V.T, H, beta=-m, alpha=alpha, out=self._W_prev)
+            self._W_prev.add_(self._W, alpha=1.0 + m - decay)
+            self._W, self._W_prev = self._W_prev, self._W
+        self._vel_b.mul_(m).add_(grad_b, alpha=alpha)
+        self._vel_c.mul_(m).add_(grad_c, alpha=alpha)
+        self._b.add_(self._vel_b)
+        self._c.add_(self._vel_c)
+        return error
+
+    def _take(self, batches: Batches, idx: np.ndarray) -> torch.Tensor:
+        """The minibatch rows, read straight into the step's v0 buffer."""
+        return batches.take(idx, out=self._workspace(len(idx))[0][:len(idx)])
 
     def _sync(self):
         self.components_ = self._W.T.detach().cpu().numpy().copy()
@@ -211,8 +274,7 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
             self._W = torch.from_numpy(self.components_.T.copy()).to(self._device)
             self._b = torch.from_numpy(self.intercept_visible_.copy()).to(self._device)
             self._c = torch.from_numpy(self.intercept_hidden_.copy()).to(self._device)
-            self._vel = [torch.zeros_like(t) for t in (self._W, self._b, self._c)]
-            self._chain = None
+            self._reset_training_state()
 
     # ------------------------------------------------------------------ public
     def fit(self, X, y=None):
@@ -220,13 +282,14 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
         self._check_params()
         X = self._validate(X, reset=True)
         self._init_state(X)
-        batches = Batches(X, self._device, self._standardize)
+        batches = Batches(X, self._device, self._input_transform())
         with torch.no_grad():
             for epoch in range(int(self.epochs)):
-                errors = [self._cd_step(batches.take(idx), self.learning_rate)
+                errors = [self._cd_step(self._take(batches, idx), self.learning_rate)
                           for idx in batches.epoch(int(self.batch_size), self._rng)]
                 if self.verbose:
-                    print(f"[RBM] epoch {epoch + 1}/{self.epochs} reconstruction error {np.mean(errors):.4f}")
+                    error = float(torch.stack(errors).mean()) if errors else float("nan")
+                    print(f"[RBM] epoch {epoch + 1}/{self.epochs} reconstruction error {error:.4f}")
         self._sync()
         return self
 
@@ -239,10 +302,10 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
             self._init_state(X)
         else:
             self._restore()
-        batches = Batches(X, self._device, self._standardize)
+        batches = Batches(X, self._device, self._input_transform())
         with torch.no_grad():
             for idx in batches.epoch(int(self.batch_size), self._rng):
-                self._cd_step(batches.take(idx), self.learning_rate)
+                self._cd_step(self._take(batches, idx), self.learning_rate)
         self._sync()
         return self
 
@@ -251,7 +314,7 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
         self._restore()
         X = self._validate(X, reset=False)
         with torch.no_grad():
-            parts = [fn(chunk).cpu().numpy() for chunk in Batches(X, self._device, self._standardize).chunks()]
+            parts = [fn(chunk).cpu().numpy() for chunk in Batches(X, self._device, self._input_transform()).chunks()]
         return np.concatenate(parts) if parts else np.empty((0,))
 
     def transform(self, X):
