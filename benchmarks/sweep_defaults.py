@@ -3,7 +3,8 @@
 For each setting: keypoints and valid descriptors per view on the *real* Washington views of
 tests/data (they must give enough keypoints on real objects), and the leave-sequence-out
 instance accuracy of a linear SVM (fast, and a fair proxy for descriptor quality) on a generated
-dataset. Usage: python benchmarks/sweep_defaults.py [--out /tmp/sweep]
+dataset, for CSHOT and for SHOT (shape alone, which needs the wider support most).
+Usage: python benchmarks/sweep_defaults.py [--out /tmp/sweep]
 """
 
 from __future__ import annotations
@@ -40,11 +41,15 @@ def main():
         store = extract(data, out / f"store_r{radius}_s{scale}", support_radius=radius, keypoint_params=params,
                         workers=2, progress=False)
         result = evaluate_protocol(store, "lai-instance", "linear-svm", max_descriptors_per_view=8)
+        shot_store = extract(data, out / f"shot_r{radius}_s{scale}", descriptor="shot", support_radius=radius,
+                             keypoint_params=params, workers=2, progress=False)
+        shot = evaluate_protocol(shot_store, "lai-instance", "linear-svm", max_descriptors_per_view=8)
         rows.append({"support radius m": radius, "SIFT min scale m": scale,
                      "real views: keypoints (min / median)": f"{min(d.n_keypoints for d in per_view)} / "
                                                             f"{int(np.median([d.n_keypoints for d in per_view]))}",
                      "real views: NaN rows": sum(d.n_nan for d in per_view),
-                     "generated: lai-instance accuracy %": f"{100 * result.summary()['accuracy']:.1f}",
+                     "generated: lai-instance % CSHOT": f"{100 * result.summary()['accuracy']:.1f}",
+                     "generated: lai-instance % SHOT": f"{100 * shot.summary()['accuracy']:.1f}",
                      "extraction views/s (2 workers)": f"{store.n_extracted / store.extraction_seconds:.1f}"})
     print(markdown_table(rows, list(rows[0])))
 

@@ -110,6 +110,36 @@ def test_recognizer_fits_predicts_and_reports_unknown_views(dataset, store):
     assert np.isnan(rec.predict_proba([tiny])).all()
 
 
+def test_mean_log_proba_divides_out_the_descriptor_prior():
+    # class "few" gives 4 descriptors a view, class "many" 40: a calibrated classifier learns a
+    # 1:10 descriptor prior, which must not decide the views (naive Bayes over the keypoints)
+    from sklearn.linear_model import LogisticRegression
+
+    rng = np.random.default_rng(0)
+
+    def views(n, label):
+        size, mean = (4, 1.0) if label == "few" else (40, 0.0)
+        return [rng.normal(mean, 1.0, (size, 1)) for _ in range(n)], [label] * n
+    (xa, ya), (xb, yb) = views(30, "few"), views(30, "many")
+    (ta, la), (tb, lb) = views(200, "few"), views(200, "many")
+    rec = Recognizer(classifier=LogisticRegression()).fit_descriptors(xa + xb, ya + yb)
+    np.testing.assert_allclose(rec.descriptor_prior_[list(rec.classes_).index("few")], 120 / 1320)
+    test, truth = ta + tb, np.array(la + lb)
+
+    def balanced_accuracy(proba):
+        pred = rec.classes_[proba.argmax(1)]
+        return np.mean([np.mean(pred[truth == c] == c) for c in rec.classes_])
+    corrected = rec.proba_from_descriptors(test)
+    # the same posteriors by hand: softmax over classes of mean_i log p(c | x_i) - log prior(c)
+    p = rec.classifier_.predict_proba(test[0])
+    expected = np.exp(np.log(p).mean(0) - np.log(rec.descriptor_prior_))
+    np.testing.assert_allclose(corrected[0], expected / expected.sum(), rtol=1e-6)  # float32 descriptors
+    rec.descriptor_prior_ = None  # what the product of posteriors alone gives
+    naive = rec.proba_from_descriptors(test)
+    assert balanced_accuracy(corrected) > balanced_accuracy(naive) + 0.15
+    assert balanced_accuracy(corrected) > 0.8
+
+
 def test_global_aggregate_describes_each_view_once(dataset):
     cloud = load_view(scan(dataset, kinds=("pcd",))[0])
     d = Recognizer(aggregate="global").describe(cloud)

@@ -316,7 +316,7 @@ def bench_predict(data: Path = DEFAULT_DATA, repeats: int = 5) -> str:
 
     from . import read_cloud
     from .learn import DBNClassifier
-    from .pipeline import DEFAULT_SIFT, Recognizer
+    from .pipeline import DEFAULT_SIFT, DEFAULT_SUPPORT_RADIUS, Recognizer
 
     rng = np.random.default_rng(0)
     clf = DBNClassifier.paper(verbose=0, epochs=1, pretrain_epochs=0, random_state=0)
@@ -346,7 +346,7 @@ def bench_predict(data: Path = DEFAULT_DATA, repeats: int = 5) -> str:
         row = {"view": f"{name} ({len(cloud):,} pts, {desc.n_keypoints} kp)",
                **{f"{k} ms": f"{v:.1f}" for k, v in med.items()}}
         if have_pcl:
-            runs = [run_pclref(path, "--normal-radius", "0.01", "--support-radius", "0.03",
+            runs = [run_pclref(path, "--normal-radius", "0.01", "--support-radius", str(DEFAULT_SUPPORT_RADIUS),
                                "--sift-min-scale", str(DEFAULT_SIFT["min_scale"]),
                                "--sift-octaves", str(DEFAULT_SIFT["n_octaves"]),
                                "--sift-scales", str(DEFAULT_SIFT["n_scales_per_octave"]),
@@ -356,7 +356,7 @@ def bench_predict(data: Path = DEFAULT_DATA, repeats: int = 5) -> str:
         rows.append(row)
     cols = ["view", "normals ms", "keypoints ms", "descriptors ms", "classifier ms", "total ms"]
     cols += ["PCL features ms", "dbn3d total / PCL"] if have_pcl else []
-    return (f"### End-to-end prediction per view (CSHOT r=0.03, DBN 600-600, {torch.get_num_threads()} threads; "
+    return (f"### End-to-end prediction per view (CSHOT r={DEFAULT_SUPPORT_RADIUS}, DBN 600-600, {torch.get_num_threads()} threads; "
             f"median of {repeats}) vs PCL normals + SIFT + CSHOT (1 thread)\n\n" + markdown_table(rows, cols))
 
 

@@ -124,10 +124,12 @@ def _keypoint_params(args):
 
 
 def cmd_extract(args) -> int:
+    from .pipeline import DEFAULT_SUPPORT_RADIUS
     from .store import extract
 
     store = extract(args.root, args.output, descriptor=args.descriptor, keypoints=args.keypoints,
-                    support_radius=args.support_radius, normal_radius=args.normal_radius,
+                    support_radius=args.support_radius if args.support_radius is not None else DEFAULT_SUPPORT_RADIUS,
+                    normal_radius=args.normal_radius,
                     keypoint_params=_keypoint_params(args), every=args.every, workers=args.workers,
                     scheduler=args.scheduler, half=args.half, strict=args.strict, progress=not args.quiet,
                     limit=args.limit)
@@ -349,7 +351,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="STORE")
     p.add_argument("--descriptor", choices=["shot", "cshot"], default="cshot")
     p.add_argument("--keypoints", choices=["sift", "uniform", "voxel"], default="sift")
-    p.add_argument("--support-radius", type=float, default=0.03, help="metres (default 0.03)")
+    p.add_argument("--support-radius", type=float, default=None,
+                   help="descriptor radius, metres (default: the Recognizer's, 0.05)")
     p.add_argument("--normal-radius", type=float, default=0.01, help="metres (default 0.01)")
     p.add_argument("--sift-min-scale", type=float, default=None, help="metres (default 0.003)")
     p.add_argument("--leaf", type=float, default=0.01, help="uniform / voxel keypoint leaf, metres")

@@ -18,7 +18,7 @@ from .datasets.synthetic import generate
 from .evaluate import evaluate_cross, evaluate_protocol, write_report
 from .store import extract
 
-FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors_per_view": 6,
+FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors_per_view": 10,
         "models": {"cshot": ["dbn-paper", "dbn-nolearn", "dbn-no-pretraining", "linear-svm", "rbf-svm",
                              "random-forest", "knn"],
                    "shot": ["dbn-paper", "linear-svm", "knn"]}}

@@ -8,7 +8,7 @@ size of the descriptor").
 
 Defaults (metres) are for Kinect object views at 0.6-1.0 m: normals over 1 cm, SIFT on the
 RGB luma from 3 mm (4 octaves, 3 scales, contrast 0.005, the configuration checked against PCL
-on the real food-bag view), SHOT support 3 cm. ``benchmarks/sweep_defaults.py`` measures the
+on the real food-bag view), SHOT support 5 cm. ``benchmarks/sweep_defaults.py`` measures the
 choice (see the README).
 """
 
@@ -35,6 +35,7 @@ __all__ = ["Recognizer", "Description", "describe", "UNKNOWN", "DEFAULT_SIFT", "
 
 UNKNOWN = "unknown"
 DEFAULT_SIFT = {"min_scale": 0.003, "n_octaves": 4, "n_scales_per_octave": 3, "min_contrast": 0.005}
+DEFAULT_SUPPORT_RADIUS = 0.05  # metres; benchmarks/sweep_defaults.py and the README say why
 DEFAULT_LEAF = 0.01
 MIN_POINTS = 30
 PIPELINE_VERSION = 1
@@ -61,7 +62,7 @@ def _descriptor_length(descriptor: str) -> int:
     return SHOT_LENGTH if descriptor == "shot" else CSHOT_LENGTH
 
 
-def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "cshot", support_radius: float = 0.03,
+def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "cshot", support_radius: float = DEFAULT_SUPPORT_RADIUS,
              normal_radius: float = 0.01, keypoint_params: dict | None = None, aggregate: str = "mean_log_proba",
              preprocess: float | None = None) -> Description:
     """Keypoints and descriptors of one cloud (the feature half of :class:`Recognizer`).
@@ -121,7 +122,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     ----------
     keypoints : {"sift", "uniform", "voxel"}, default="sift"
     descriptor : {"cshot", "shot"}, default="cshot"
-    support_radius : float, default=0.03
+    support_radius : float, default=0.05
         Descriptor (and reference frame) radius, metres.
     normal_radius : float, default=0.01
     keypoint_params : dict, optional
@@ -130,6 +131,12 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     classifier : estimator, optional
         Any scikit-learn classifier with ``predict_proba``; default ``DBNClassifier.paper()``.
     aggregate : {"mean_log_proba", "vote", "global"}, default="mean_log_proba"
+        How a view's keypoints decide its class. ``"mean_log_proba"``: the naive-Bayes product
+        of the keypoints' posteriors with the training prior of *descriptors* divided out,
+        ``log p(c | view) = mean_i log p(c | x_i) - log prior(c)`` (up to a constant): without
+        the correction, classes whose views give many keypoints (a textured food bag) win the
+        views that give few. ``"vote"``: the majority of the keypoints' classes.
+        ``"global"``: one descriptor per view (see :func:`describe`).
     preprocess : float, optional
         Voxel-grid leaf applied to every cloud first.
     max_descriptors_per_view : int, optional
@@ -142,6 +149,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     classifier_ : the fitted classifier
     n_unknown_fit_ : int
         Training views without any descriptor (left out of training, counted here).
+    descriptor_prior_ : ndarray of shape (n_classes,)
+        Fraction of the training descriptors of each class (divided out by ``mean_log_proba``).
 
     Notes
     -----
@@ -150,7 +159,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     gives a row of NaN.
     """
 
-    def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=0.03, normal_radius=0.01,
+    def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS, normal_radius=0.01,
                  keypoint_params=None, classifier=None, aggregate="mean_log_proba", preprocess=None,
                  max_descriptors_per_view=None, random_state=None):
         self.keypoints = keypoints
@@ -219,6 +228,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
         self.classifier_ = clone(clf).fit(X, y)
         self.classes_ = self.classifier_.classes_
+        self.descriptor_prior_ = np.array([np.mean(y == c) for c in self.classes_])
         self.n_unknown_fit_ = unknown
         self.n_descriptors_fit_ = len(X)
         return self
@@ -233,12 +243,14 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         X = np.concatenate([np.asarray(per_view[i], np.float32) for i in nonempty])
         proba = np.asarray(self.classifier_.predict_proba(X), dtype=np.float64)
         bounds = np.cumsum([0] + [len(per_view[i]) for i in nonempty])
+        prior = getattr(self, "descriptor_prior_", None)
+        log_prior = 0.0 if prior is None else np.log(np.clip(prior, 1e-12, 1.0))
         for k, i in enumerate(nonempty):
             p = proba[bounds[k]:bounds[k + 1]]
             if self.aggregate == "vote":
                 out[i] = np.bincount(p.argmax(1), minlength=p.shape[1]) / len(p)
-            else:  # mean log-probability (a product of experts), renormalised
-                logp = np.log(np.clip(p, 1e-12, 1.0)).mean(axis=0)
+            else:  # mean log-probability (a product of experts) over the descriptor prior, renormalised
+                logp = np.log(np.clip(p, 1e-12, 1.0)).mean(axis=0) - log_prior
                 logp -= logp.max()
                 out[i] = np.exp(logp) / np.exp(logp).sum()
         return out
@@ -277,7 +289,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.classifier_.save(folder / "classifier.safetensors")
         params = {k: v for k, v in self.get_params(deep=False).items() if k != "classifier"}
         config = {"format": "dbn3d-recognizer", "version": PIPELINE_VERSION, "params": params,
-                  "n_unknown_fit": int(self.n_unknown_fit_), "n_descriptors_fit": int(self.n_descriptors_fit_)}
+                  "n_unknown_fit": int(self.n_unknown_fit_), "n_descriptors_fit": int(self.n_descriptors_fit_),
+                  "descriptor_prior": [float(x) for x in self.descriptor_prior_]}
         atomic_write_text(folder / "recognizer.json", json.dumps(config, indent=1) + "\n")
 
     @classmethod
@@ -306,5 +319,11 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         model.classes_ = model.classifier_.classes_
         model.n_unknown_fit_ = config.get("n_unknown_fit", 0)
         model.n_descriptors_fit_ = config.get("n_descriptors_fit", 0)
+        prior = config.get("descriptor_prior")
+        if prior is not None:
+            if len(prior) != len(model.classes_):
+                raise PipelineFormatError(f"{cfg_path}: descriptor_prior has {len(prior)} values for "
+                                          f"{len(model.classes_)} classes")
+            model.descriptor_prior_ = np.asarray(prior, dtype=np.float64)
         return model
 

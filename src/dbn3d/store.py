@@ -30,7 +30,7 @@ import numpy as np
 from .datasets.washington import View, load_view, scan
 from .errors import Dbn3dError
 from .io._atomic import atomic_path, atomic_write_bytes, atomic_write_text
-from .pipeline import PipelineFormatError, describe
+from .pipeline import DEFAULT_SUPPORT_RADIUS, PipelineFormatError, describe
 
 __all__ = ["extract", "FeatureStore", "StoreLockedError", "STORE_VERSION"]
 
@@ -103,7 +103,7 @@ def _describe_view(view: View, params: dict, half: bool):
     return view, buf.getvalue(), None
 
 
-def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius=0.03, normal_radius=0.01,
+def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius=DEFAULT_SUPPORT_RADIUS, normal_radius=0.01,
             keypoint_params=None, aggregate="local", preprocess=None, every=1, kinds=KIND_PREFERENCE,
             workers=1, scheduler=None, half=False, strict=False, progress=True, limit=None) -> FeatureStore:
     """Compute the descriptors of every view under ``root`` into the store folder ``store``.
