@@ -8,7 +8,14 @@ import pytest
 
 from conftest import WASHINGTON
 from dbn3d.datasets.washington import read_trials
-from dbn3d.evaluate import PUBLISHED, Result, class_table, wilson_interval, write_report
+from dbn3d.evaluate import (
+    PUBLISHED,
+    Result,
+    class_table,
+    rbf_svc_decision_function,
+    wilson_interval,
+    write_report,
+)
 from dbn3d.protocols import make_splits
 
 
@@ -82,6 +89,19 @@ def test_class_table_counts_tp_fn_confusions_recall_precision():
     rows = {r["class"]: r for r in class_table(["a", "a", "a", "b", "b"], ["a", "a", "b", "b", "unknown"])}
     assert (rows["a"]["obj/c"], rows["a"]["TP"], rows["a"]["FN"], rows["a"]["wrong class"]) == (3, 2, 1, "b")
     assert rows["a"]["recall"] == pytest.approx(2 / 3) and rows["b"]["precision"] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("n_classes", [3, 10])
+def test_fast_rbf_svm_decision_equals_scikit_learn(n_classes):
+    from sklearn.datasets import load_digits
+    from sklearn.svm import SVC
+
+    X, y = load_digits(return_X_y=True)
+    keep = y < n_classes
+    X, y = X[keep] / 16, y[keep]
+    svc = SVC(kernel="rbf", C=10.0, gamma="scale").fit(X[::2], y[::2])
+    ours = rbf_svc_decision_function(svc, X[1::2], chunk=100)
+    np.testing.assert_allclose(ours, svc.decision_function(X[1::2]), atol=1e-9)
 
 
 def test_report_has_tables_figures_published_marks_and_metrics(tmp_path):

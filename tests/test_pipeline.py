@@ -140,6 +140,19 @@ def test_mean_log_proba_divides_out_the_descriptor_prior():
     assert balanced_accuracy(corrected) > 0.8
 
 
+def test_training_budget_spreads_evenly_over_the_views():
+    from sklearn.linear_model import LogisticRegression
+
+    rng = np.random.default_rng(0)
+    views = [rng.normal(i % 2, 1.0, (50 if i else 3, 4)) for i in range(10)]
+    labels = ["a", "b"] * 5
+    fit = Recognizer(classifier=LogisticRegression(), max_descriptors=100).fit_descriptors(views, labels)
+    assert fit.n_descriptors_fit_ == 3 + 9 * 10  # 10 a view; the view with 3 gives its 3
+    both = Recognizer(classifier=LogisticRegression(), max_descriptors=100, max_descriptors_per_view=4)
+    assert both.fit_descriptors(views, labels).n_descriptors_fit_ == 3 + 9 * 4
+    assert Recognizer(classifier=LogisticRegression()).fit_descriptors(views, labels).n_descriptors_fit_ == 453
+
+
 def test_global_aggregate_describes_each_view_once(dataset):
     cloud = load_view(scan(dataset, kinds=("pcd",))[0])
     d = Recognizer(aggregate="global").describe(cloud)

@@ -178,7 +178,8 @@ def cmd_train(args) -> int:
                             normal_radius=f["normal_radius"], keypoint_params=f["keypoint_params"],
                             aggregate=args.aggregate if f["aggregate"] != "global" else "global",
                             preprocess=f["preprocess"], classifier=_classifier_from_args(args),
-                            max_descriptors_per_view=args.max_descriptors_per_view, random_state=args.seed)
+                            max_descriptors_per_view=args.max_descriptors_per_view,
+                            max_descriptors=args.max_descriptors, random_state=args.seed)
     recognizer.fit_descriptors(store.per_view(train), labels[train])
     recognizer.save(args.output)
     line = f"{args.output}: {len(recognizer.classes_)} classes ({args.task}), trained on {len(train)} views " \
@@ -264,11 +265,13 @@ def cmd_evaluate(args) -> int:
                 if not args.test_store:
                     raise ValueError("--protocol cross-style needs --test-store STORE")
                 results.append(evaluate_cross(store, FeatureStore(args.test_store), model, seed=args.seed,
-                                              max_descriptors_per_view=args.max_descriptors_per_view))
+                                              max_descriptors_per_view=args.max_descriptors_per_view,
+                                              max_descriptors=args.max_descriptors))
             else:
                 results.append(evaluate_protocol(store, protocol, model, seed=args.seed, trials=trials,
                                                  n_trials=args.n_trials,
-                                                 max_descriptors_per_view=args.max_descriptors_per_view))
+                                                 max_descriptors_per_view=args.max_descriptors_per_view,
+                                                 max_descriptors=args.max_descriptors))
             s = results[-1].summary()
             print(f"{protocol:<16} {s['descriptor']:<6} {model:<20} {100 * s['accuracy']:.1f}%"
                   + (f" ± {100 * s['std']:.1f}" if s["std"] is not None else ""))
@@ -378,6 +381,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pretrain-epochs", type=int, default=None)
     p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba")
     p.add_argument("--max-descriptors-per-view", type=int, default=None)
+    p.add_argument("--max-descriptors", type=int, default=None,
+                   help="training budget: at most ceil(N / training views) descriptors of each view")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
@@ -407,7 +412,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--test-store", default=None, help="for cross-style: the store to test on")
     p.add_argument("--trials", default=None, help="folder of trial_*.txt (the official lai-category trials)")
     p.add_argument("--n-trials", type=int, default=3, help="seeded trials when --trials is not given")
-    p.add_argument("--max-descriptors-per-view", type=int, default=8)
+    p.add_argument("--max-descriptors-per-view", type=int, default=None,
+                   help="descriptors of each training view (default: all, or as --max-descriptors allows)")
+    p.add_argument("--max-descriptors", type=int, default=5000,
+                   help="training budget: at most ceil(N / training views) descriptors of each view (default 5000)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_evaluate)
 

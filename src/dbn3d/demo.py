@@ -18,11 +18,11 @@ from .datasets.synthetic import generate
 from .evaluate import evaluate_cross, evaluate_protocol, write_report
 from .store import extract
 
-FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors_per_view": 10,
+FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors": 5000,
         "models": {"cshot": ["dbn-paper", "dbn-nolearn", "dbn-no-pretraining", "linear-svm", "rbf-svm",
                              "random-forest", "knn"],
                    "shot": ["dbn-paper", "linear-svm", "knn"]}}
-QUICK = {"instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors_per_view": 6,
+QUICK = {"instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000,
          "models": {"cshot": ["dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]}}
 PROTOCOLS = ("paper-instance", "paper-category", "lai-instance", "lai-category")
 
@@ -52,10 +52,11 @@ def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) ->
             t = time.perf_counter()
             for protocol in PROTOCOLS:
                 results.append(evaluate_protocol(stores[descriptor], protocol, model, seed=seed, quick=quick,
-                                                 max_descriptors_per_view=cfg["max_descriptors_per_view"],
+                                                 max_descriptors_per_view=None, max_descriptors=cfg["max_descriptors"],
                                                  n_trials=3))
             results.append(evaluate_cross(stores[descriptor], stores[descriptor + "-shifted"], model, seed=seed,
-                                          quick=quick, max_descriptors_per_view=cfg["max_descriptors_per_view"]))
+                                          quick=quick, max_descriptors_per_view=None,
+                                          max_descriptors=cfg["max_descriptors"]))
             timings[f"train + test {model} on {descriptor.upper()}"] = time.perf_counter() - t
             if not quick:
                 print(f"  {descriptor} {model}: {timings[f'train + test {model} on {descriptor.upper()}']:.0f} s",

@@ -52,12 +52,56 @@ class _ProbaFromDecision:
         return self
 
     def predict_proba(self, X):
-        scores = np.asarray(self.estimator.decision_function(X), dtype=np.float64)
+        scores = self._decision(X)
         if scores.ndim == 1:
             scores = np.c_[-scores, scores]
         scores -= scores.max(axis=1, keepdims=True)
         e = np.exp(scores)
         return e / e.sum(axis=1, keepdims=True)
+
+    def _decision(self, X):
+        from sklearn.svm import SVC
+
+        est = self.estimator
+        if isinstance(est, SVC) and est.kernel == "rbf" and len(est.classes_) > 2 \
+                and est.decision_function_shape == "ovr":
+            return rbf_svc_decision_function(est, X)
+        return np.asarray(est.decision_function(X), dtype=np.float64)
+
+
+def rbf_svc_decision_function(svc, X, chunk: int = 1024) -> np.ndarray:
+    """``SVC(kernel="rbf").decision_function(X)`` (one-vs-one votes turned one-vs-rest, as
+    scikit-learn does) with the kernel computed by matrix products.
+
+    libsvm evaluates the kernel one support vector at a time; classifying every keypoint of
+    every test view made the RBF-SVM baseline the demo's slowest model. Same numbers to float64
+    rounding: libsvm's decision for the class pair (i, j) is sum over the support vectors of
+    class i of dual_coef_[j - 1] K + sum over those of class j of dual_coef_[i] K + intercept_,
+    pairs in the order (0, 1), (0, 2), ..., (1, 2), ... (``tests/test_evaluate.py`` compares).
+    """
+    from sklearn.utils.multiclass import _ovr_decision_function
+
+    sv = np.asarray(svc.support_vectors_, dtype=np.float64)
+    coef = np.asarray(svc.dual_coef_, dtype=np.float64)
+    starts = np.concatenate([[0], np.cumsum(svc.n_support_)])
+    n_classes = len(svc.classes_)
+    gamma = float(svc._gamma)
+    sv_sq = (sv * sv).sum(axis=1)
+    out = []
+    for start in range(0, len(X), chunk):
+        x = np.asarray(X[start:start + chunk], dtype=np.float64)
+        d2 = (x * x).sum(axis=1)[:, None] + sv_sq[None, :] - 2.0 * (x @ sv.T)
+        K = np.exp(-gamma * np.maximum(d2, 0.0))
+        dec = np.empty((len(x), n_classes * (n_classes - 1) // 2))
+        p = 0
+        for i in range(n_classes):
+            si = slice(starts[i], starts[i + 1])
+            for j in range(i + 1, n_classes):
+                sj = slice(starts[j], starts[j + 1])
+                dec[:, p] = K[:, si] @ coef[j - 1, si] + K[:, sj] @ coef[i, sj] + svc.intercept_[p]
+                p += 1
+        out.append(_ovr_decision_function(dec < 0, -dec, n_classes))
+    return np.concatenate(out) if out else np.empty((0, n_classes))
 
 
 def make_model(name: str, *, seed: int = 0, quick: bool = False):
@@ -129,11 +173,12 @@ class Result:
                 "predict_seconds": float(sum(s["predict_s"] for s in self.splits))}
 
 
-def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, seed, max_per_view, quick, descriptor):
+def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, seed, max_per_view, quick, descriptor,
+               max_descriptors=None):
     labels_train = store_train.labels(task)[train_idx]
     labels_test = store_test.labels(task)[test_idx]
     rec = Recognizer(descriptor=descriptor, classifier=make_model(model_name, seed=seed, quick=quick),
-                     max_descriptors_per_view=max_per_view, random_state=seed)
+                     max_descriptors_per_view=max_per_view, max_descriptors=max_descriptors, random_state=seed)
     t = time.perf_counter()
     rec.fit_descriptors(store_train.per_view(train_idx), labels_train)
     fit_s = time.perf_counter() - t
@@ -145,25 +190,26 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, s
             "history": history, "n_train_views": len(train_idx), "n_train_descriptors": rec.n_descriptors_fit_}
 
 
-def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descriptors_per_view=8, quick=False,
-                      trials=None, n_trials=3) -> Result:
+def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descriptors_per_view=8, max_descriptors=None,
+                      quick=False, trials=None, n_trials=3) -> Result:
     """Train and test ``model`` under ``protocol`` on one feature store."""
     splits = make_splits(protocol, store.views, seed=seed, trials=trials, n_trials=n_trials)
     result = Result(protocol, store.features["descriptor"], model, splits[0].task)
     for split in splits:
         out = _run_split(store, split.train, store, split.test, split.task, model, seed, max_descriptors_per_view,
-                         quick, store.features["descriptor"])
+                         quick, store.features["descriptor"], max_descriptors)
         out["name"] = split.name
         result.splits.append(out)
     return result
 
 
 def evaluate_cross(train_store, test_store, model: str, *, task="category", seed=0, max_descriptors_per_view=8,
-                   quick=False) -> Result:
+                   max_descriptors=None, quick=False) -> Result:
     """``cross-style``: train on one dataset, test on another (the paper's Table 5)."""
     result = Result("cross-style", train_store.features["descriptor"], model, task)
     out = _run_split(train_store, np.arange(len(train_store)), test_store, np.arange(len(test_store)), task,
-                     model, seed, max_descriptors_per_view, quick, train_store.features["descriptor"])
+                     model, seed, max_descriptors_per_view, quick, train_store.features["descriptor"],
+                     max_descriptors)
     out["name"] = "cross-style"
     result.splits.append(out)
     return result

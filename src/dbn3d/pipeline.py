@@ -141,6 +141,11 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         Voxel-grid leaf applied to every cloud first.
     max_descriptors_per_view : int, optional
         Training uses at most this many (random, seeded) descriptors of each view.
+    max_descriptors : int, optional
+        A budget for the whole training set: at most ``ceil(max_descriptors / n_views)``
+        descriptors of each training view (and at most ``max_descriptors_per_view``). A fixed
+        budget keeps the training cost, and the training-set size, the same across protocols
+        whose training views number 120 or 720.
     random_state : int, optional
 
     Attributes
@@ -161,7 +166,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
     def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS, normal_radius=0.01,
                  keypoint_params=None, classifier=None, aggregate="mean_log_proba", preprocess=None,
-                 max_descriptors_per_view=None, random_state=None):
+                 max_descriptors_per_view=None, max_descriptors=None, random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
         self.support_radius = support_radius
@@ -171,6 +176,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.aggregate = aggregate
         self.preprocess = preprocess
         self.max_descriptors_per_view = max_descriptors_per_view
+        self.max_descriptors = max_descriptors
         self.random_state = random_state
 
     # ---------------------------------------------------------------- features
@@ -203,6 +209,15 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         descs = self._describe_all(clouds, progress)
         return self.fit_descriptors([d.descriptors for d in descs], labels)
 
+    def _per_view_cap(self, n_views: int) -> int | None:
+        """Descriptors kept per training view (None: all) from the two limits."""
+        caps = []
+        if self.max_descriptors_per_view:
+            caps.append(int(self.max_descriptors_per_view))
+        if self.max_descriptors:
+            caps.append(max(1, -(-int(self.max_descriptors) // max(1, n_views))))
+        return min(caps) if caps else None
+
     def fit_descriptors(self, per_view: list[np.ndarray], labels):
         """Train from precomputed descriptors: one (n_i, D) array per view (a feature store)."""
         from .learn import DBNClassifier
@@ -211,12 +226,13 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         rng = np.random.default_rng(self.random_state)
         rows, ys = [], []
         unknown = 0
+        cap = self._per_view_cap(sum(1 for d in per_view if len(d)))
         for d, label in zip(per_view, labels, strict=True):
             if len(d) == 0:
                 unknown += 1
                 continue
-            if self.max_descriptors_per_view and len(d) > self.max_descriptors_per_view:
-                d = d[np.sort(rng.choice(len(d), self.max_descriptors_per_view, replace=False))]
+            if cap and len(d) > cap:
+                d = d[np.sort(rng.choice(len(d), cap, replace=False))]
             rows.append(np.asarray(d, dtype=np.float32))
             ys.append(np.repeat(label, len(d)))
         if not rows:
