@@ -1,0 +1,71 @@
+"""What SHOT needs on the paper's protocols: support radius, training descriptors, aggregation.
+
+Runs DBNClassifier.paper() on paper-instance and paper-category of a demo's generated data
+(``dbn3d demo`` writes it to demo-out/data) with SHOT at 3 and 5 cm, 6 / 20 / all training
+descriptors a view, and the view's class from the plain mean log-posterior of its keypoints or
+with the training prior of descriptors divided out (what the Recognizer does).
+
+Usage: python benchmarks/shot_ablation.py [--demo demo-out] [--out /tmp/shot-ablation]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from dbn3d.bench import markdown_table
+from dbn3d.evaluate import make_model
+from dbn3d.protocols import make_splits
+from dbn3d.store import extract
+
+SETTINGS = [(0.03, 6), (0.03, None), (0.05, 6), (0.05, 20)]
+
+
+def _accuracies(store, protocol, cap, seed=0):
+    split = make_splits(protocol, store.views, seed=seed)[0]
+    labels = store.labels(split.task)
+    rng = np.random.default_rng(seed)
+    X, y = [], []
+    for d, label in zip(store.per_view(split.train), labels[split.train], strict=True):
+        if cap and len(d) > cap:
+            d = d[np.sort(rng.choice(len(d), cap, replace=False))]
+        X.append(d)
+        y += [label] * len(d)
+    X, y = np.concatenate(X), np.array(y)
+    clf = make_model("dbn-paper", seed=seed).fit(X, y)
+    test = [d for d in store.per_view(split.test)]
+    proba = clf.predict_proba(np.concatenate(test))
+    bounds = np.cumsum([0] + [len(d) for d in test])
+    log_prior = np.log([np.mean(y == c) for c in clf.classes_])
+    plain, corrected = [], []
+    for k in range(len(test)):
+        mean_log = np.log(np.clip(proba[bounds[k]:bounds[k + 1]], 1e-12, 1)).mean(axis=0)
+        plain.append(clf.classes_[np.argmax(mean_log)])
+        corrected.append(clf.classes_[np.argmax(mean_log - log_prior)])
+    truth = labels[split.test]
+    return 100 * np.mean(np.array(plain) == truth), 100 * np.mean(np.array(corrected) == truth)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--demo", default="demo-out")
+    parser.add_argument("--out", default="/tmp/shot-ablation")
+    args = parser.parse_args()
+    rows = []
+    for radius, cap in SETTINGS:
+        store = extract(Path(args.demo) / "data", Path(args.out) / f"shot_r{radius}", descriptor="shot",
+                        support_radius=radius, every=3, workers=2, progress=False)
+        row = {"support radius m": radius, "training descriptors a view": cap or "all"}
+        for protocol in ("paper-instance", "paper-category"):
+            plain, corrected = _accuracies(store, protocol, cap)
+            row[f"{protocol} % plain"] = f"{plain:.1f}"
+            row[f"{protocol} % prior divided out"] = f"{corrected:.1f}"
+        rows.append(row)
+        print(markdown_table(rows[-1:], list(row)), flush=True)
+    print(markdown_table(rows, list(rows[0])))
+
+
+if __name__ == "__main__":
+    main()
