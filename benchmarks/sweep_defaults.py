@@ -40,10 +40,10 @@ def main():
             per_view = [describe(load_view(v), support_radius=radius, keypoint_params=params) for v in real]
         store = extract(data, out / f"store_r{radius}_s{scale}", support_radius=radius, keypoint_params=params,
                         workers=2, progress=False)
-        result = evaluate_protocol(store, "lai-instance", "linear-svm", max_descriptors_per_view=8)
+        result = evaluate_protocol(store, "lai-instance", "linear-svm", max_descriptors_per_view=8, max_descriptors=None)
         shot_store = extract(data, out / f"shot_r{radius}_s{scale}", descriptor="shot", support_radius=radius,
                              keypoint_params=params, workers=2, progress=False)
-        shot = evaluate_protocol(shot_store, "lai-instance", "linear-svm", max_descriptors_per_view=8)
+        shot = evaluate_protocol(shot_store, "lai-instance", "linear-svm", max_descriptors_per_view=8, max_descriptors=None)
         rows.append({"support radius m": radius, "SIFT min scale m": scale,
                      "real views: keypoints (min / median)": f"{min(d.n_keypoints for d in per_view)} / "
                                                             f"{int(np.median([d.n_keypoints for d in per_view]))}",

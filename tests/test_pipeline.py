@@ -177,6 +177,22 @@ def test_train_save_load_predict_from_the_store(store, tmp_path, dataset, capsys
     assert main(["predict", str(model), str(crop)]) == 0  # a real Washington crop set is accepted
 
 
+def test_evaluate_command_writes_the_report_of_each_protocol_and_model(store, tmp_path, capsys):
+    report = tmp_path / "report"
+    assert main(["evaluate", str(store.folder), "--protocol", "paper-category", "lai-instance", "--models",
+                 "linear-svm", "knn", "-o", str(report)]) == 0
+    printed = capsys.readouterr().out
+    metrics = json.loads((report / "metrics.json").read_text())
+    runs = {(s["protocol"], s["model"]): s for s in metrics["summaries"]}
+    assert set(runs) == {(p, m) for p in ("paper-category", "lai-instance") for m in ("linear-svm", "knn")}
+    for (protocol, model), s in runs.items():
+        assert f"{100 * s['accuracy']:.1f}%" in printed and s["n_test_views"] > 0
+    assert (report / "report.md").exists() and (report / "report.html").exists()
+    assert main(["evaluate", str(store.folder), "--protocol", "cross-style", "-o", str(tmp_path / "r2")]) == 2
+    assert "cross-style needs --test-store" in capsys.readouterr().err
+    assert not (tmp_path / "r2").exists()
+
+
 def test_model_or_store_with_missing_parts_raise_clear_errors(store, tmp_path):
     with pytest.raises(PipelineFormatError, match="recognizer.json is missing"):
         Recognizer.load(tmp_path)

@@ -1,7 +1,8 @@
 """Experiments and reports: protocols x models on stored features, the paper's tables, plots.
 
 ``evaluate_protocol`` trains each model on a protocol's train views (descriptors from a feature
-store, at most ``max_descriptors_per_view`` per view) and scores its test views through the same
+store: a budget of ``max_descriptors`` spread evenly over the views, and at most
+``max_descriptors_per_view`` of each) and scores its test views, every descriptor of each, through the same
 :class:`~dbn3d.pipeline.Recognizer` aggregation; :func:`write_report` writes ``report.md``, a
 self-contained ``report.html``, ``metrics.json`` and the PNG figures.
 """
@@ -190,7 +191,7 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, s
             "history": history, "n_train_views": len(train_idx), "n_train_descriptors": rec.n_descriptors_fit_}
 
 
-def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descriptors_per_view=8, max_descriptors=None,
+def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descriptors_per_view=None, max_descriptors=5000,
                       quick=False, trials=None, n_trials=3) -> Result:
     """Train and test ``model`` under ``protocol`` on one feature store."""
     splits = make_splits(protocol, store.views, seed=seed, trials=trials, n_trials=n_trials)
@@ -203,8 +204,8 @@ def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descripto
     return result
 
 
-def evaluate_cross(train_store, test_store, model: str, *, task="category", seed=0, max_descriptors_per_view=8,
-                   max_descriptors=None, quick=False) -> Result:
+def evaluate_cross(train_store, test_store, model: str, *, task="category", seed=0, max_descriptors_per_view=None,
+                   max_descriptors=5000, quick=False) -> Result:
     """``cross-style``: train on one dataset, test on another (the paper's Table 5)."""
     result = Result("cross-style", train_store.features["descriptor"], model, task)
     out = _run_split(train_store, np.arange(len(train_store)), test_store, np.arange(len(test_store)), task,
