@@ -120,6 +120,23 @@ def test_bernoulli_sampler_draws_at_the_given_rates_reproducibly():
     assert not torch.equal(draws, other)
 
 
+def test_fit_leaves_the_callers_array_untouched_and_accepts_read_only_arrays():
+    # inputs that need no scaling are used in place (no copy): training must never write to them
+    X = (load_digits().data[:300] / 16).astype(np.float32)
+    y = load_digits().target[:300]
+    before = X.copy()
+    RBM(16, epochs=2, random_state=0).fit(X)
+    DBNClassifier((16,), epochs=2, pretrain_epochs=1, standardize=False, visible="bernoulli",
+                  random_state=0).fit(X, y)
+    np.testing.assert_array_equal(X, before)
+    X.flags.writeable = False
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # e.g. torch's "non-writable array" warning
+        RBM(16, epochs=1, random_state=0).fit(X)
+
+
 def test_rbm_training_lowers_reconstruction_error_on_real_digits():
     X = load_digits().data / 16
     rbm = RBM(64, epochs=10, learning_rate=0.05, random_state=0)
