@@ -17,6 +17,7 @@ import numpy as np
 
 from dbn3d.bench import markdown_table
 from dbn3d.evaluate import make_model
+from dbn3d.pipeline import Recognizer
 from dbn3d.protocols import make_splits
 from dbn3d.store import extract
 
@@ -24,28 +25,17 @@ SETTINGS = [(0.03, 6), (0.03, None), (0.05, 6), (0.05, 20)]
 
 
 def _accuracies(store, protocol, cap, seed=0):
+    """(plain, prior divided out) view accuracy %, both through the Recognizer itself."""
     split = make_splits(protocol, store.views, seed=seed)[0]
     labels = store.labels(split.task)
-    rng = np.random.default_rng(seed)
-    X, y = [], []
-    for d, label in zip(store.per_view(split.train), labels[split.train], strict=True):
-        if cap and len(d) > cap:
-            d = d[np.sort(rng.choice(len(d), cap, replace=False))]
-        X.append(d)
-        y += [label] * len(d)
-    X, y = np.concatenate(X), np.array(y)
-    clf = make_model("dbn-paper", seed=seed).fit(X, y)
-    test = [d for d in store.per_view(split.test)]
-    proba = clf.predict_proba(np.concatenate(test))
-    bounds = np.cumsum([0] + [len(d) for d in test])
-    log_prior = np.log([np.mean(y == c) for c in clf.classes_])
-    plain, corrected = [], []
-    for k in range(len(test)):
-        mean_log = np.log(np.clip(proba[bounds[k]:bounds[k + 1]], 1e-12, 1)).mean(axis=0)
-        plain.append(clf.classes_[np.argmax(mean_log)])
-        corrected.append(clf.classes_[np.argmax(mean_log - log_prior)])
-    truth = labels[split.test]
-    return 100 * np.mean(np.array(plain) == truth), 100 * np.mean(np.array(corrected) == truth)
+    rec = Recognizer(descriptor="shot", classifier=make_model("dbn-paper", seed=seed),
+                     max_descriptors_per_view=cap, random_state=seed)
+    rec.fit_descriptors(store.per_view(split.train), labels[split.train])
+    test, truth = store.per_view(split.test), labels[split.test]
+    corrected = rec.labels_from_proba(rec.proba_from_descriptors(test))
+    rec.descriptor_prior_ = None  # the plain product of the keypoints' posteriors
+    plain = rec.labels_from_proba(rec.proba_from_descriptors(test))
+    return 100 * np.mean(plain == truth), 100 * np.mean(corrected == truth)
 
 
 def main():

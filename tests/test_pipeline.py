@@ -185,7 +185,7 @@ def test_evaluate_command_writes_the_report_of_each_protocol_and_model(store, tm
     metrics = json.loads((report / "metrics.json").read_text())
     runs = {(s["protocol"], s["model"]): s for s in metrics["summaries"]}
     assert set(runs) == {(p, m) for p in ("paper-category", "lai-instance") for m in ("linear-svm", "knn")}
-    for (protocol, model), s in runs.items():
+    for s in runs.values():
         assert f"{100 * s['accuracy']:.1f}%" in printed and s["n_test_views"] > 0
     assert (report / "report.md").exists() and (report / "report.html").exists()
     assert main(["evaluate", str(store.folder), "--protocol", "cross-style", "-o", str(tmp_path / "r2")]) == 2

@@ -52,11 +52,9 @@ def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) ->
             t = time.perf_counter()
             for protocol in PROTOCOLS:
                 results.append(evaluate_protocol(stores[descriptor], protocol, model, seed=seed, quick=quick,
-                                                 max_descriptors_per_view=None, max_descriptors=cfg["max_descriptors"],
-                                                 n_trials=3))
+                                                 max_descriptors=cfg["max_descriptors"], n_trials=3))
             results.append(evaluate_cross(stores[descriptor], stores[descriptor + "-shifted"], model, seed=seed,
-                                          quick=quick, max_descriptors_per_view=None,
-                                          max_descriptors=cfg["max_descriptors"]))
+                                          quick=quick, max_descriptors=cfg["max_descriptors"]))
             timings[f"train + test {model} on {descriptor.upper()}"] = time.perf_counter() - t
             if not quick:
                 print(f"  {descriptor} {model}: {timings[f'train + test {model} on {descriptor.upper()}']:.0f} s",

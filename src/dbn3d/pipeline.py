@@ -62,8 +62,8 @@ def _descriptor_length(descriptor: str) -> int:
     return SHOT_LENGTH if descriptor == "shot" else CSHOT_LENGTH
 
 
-def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "cshot", support_radius: float = DEFAULT_SUPPORT_RADIUS,
-             normal_radius: float = 0.01, keypoint_params: dict | None = None, aggregate: str = "mean_log_proba",
+def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "cshot",
+             support_radius: float = DEFAULT_SUPPORT_RADIUS, normal_radius: float = 0.01, keypoint_params: dict | None = None, aggregate: str = "mean_log_proba",
              preprocess: float | None = None) -> Description:
     """Keypoints and descriptors of one cloud (the feature half of :class:`Recognizer`).
 
@@ -164,8 +164,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     gives a row of NaN.
     """
 
-    def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS, normal_radius=0.01,
-                 keypoint_params=None, classifier=None, aggregate="mean_log_proba", preprocess=None,
+    def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS,
+                 normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", preprocess=None,
                  max_descriptors_per_view=None, max_descriptors=None, random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
