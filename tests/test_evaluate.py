@@ -141,3 +141,34 @@ def test_quick_demo_runs_end_to_end_and_writes_the_report(tmp_path, capsys):
     assert protocols == {"paper-instance", "paper-category", "lai-instance", "lai-category", "cross-style"}
     best = max(s["accuracy"] for s in metrics["summaries"] if s["protocol"] == "paper-category")
     assert best > 0.8  # the pipeline learns something real even at smoke-test size
+
+
+@pytest.mark.parametrize("protocol", ["paper-instance", "paper-category", "lai-instance", "lai-acf", "lai-category"])
+def test_validation_split_never_holds_a_test_view(protocol):
+    """Early stopping's validation rows come from training views only, whole groups by the
+    protocol's rule (a video per instance, an instance per category)."""
+    from dbn3d.learn import DBNClassifier
+    from dbn3d.pipeline import Recognizer
+    from dbn3d.protocols import validation_groups
+
+    views = _views()
+    rng = np.random.default_rng(0)
+    for split in make_splits(protocol, views, seed=1):
+        task = split.task
+        labels = np.array([getattr(views[i], task) for i in split.train])
+        groups = validation_groups(protocol, views, split.train)
+        # each training view: 2 descriptors whose first value is the view's index
+        per_view = [np.c_[np.full((2, 1), i, np.float32), rng.random((2, 3), dtype=np.float32)] for i in split.train]
+        clf = DBNClassifier((4,), epochs=2, pretrain_epochs=0, early_stopping=True, n_iter_no_change=1,
+                            standardize=False, random_state=0)
+        rec = Recognizer(classifier=clf, random_state=0).fit_descriptors(per_view, labels, groups=groups)
+        X = np.concatenate(per_view)
+        held_views = np.unique(X[rec.classifier_.validation_rows_, 0].astype(int))
+        assert len(held_views) and np.isin(held_views, split.train).all()
+        assert not np.isin(held_views, split.test).any()
+        if groups is not None:
+            key = "video" if protocol in ("lai-instance", "lai-acf") else "instance"
+            for i in held_views:  # the whole group of that class is held out
+                same = [j for j in split.train if getattr(views[j], key) == getattr(views[i], key)
+                        and getattr(views[j], task) == getattr(views[i], task)]
+                assert np.isin(same, held_views).all()

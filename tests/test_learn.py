@@ -313,3 +313,71 @@ def test_passes_scikit_learn_check_estimator():
     results = check_estimator(small, on_fail=None, expected_failed_checks=EXPECTED_FAILED_CHECKS)
     failures = [(r["check_name"], str(r["exception"])[:200]) for r in results if r["status"] == "failed"]
     assert failures == []
+
+
+# ------------------------------------------------------------------ regularised preset (issue 12)
+def _grouped(digits):
+    """Digits with a group per row: four 'videos' of each class, as a protocol's groups."""
+    Xtr, Xte, ytr, yte = digits
+    groups = np.array([f"v{i % 4}" for i in range(len(ytr))])
+    return Xtr, Xte, ytr, yte, groups
+
+
+def test_early_stopping_holds_out_one_whole_group_of_each_class(digits):
+    Xtr, _, ytr, _, groups = _grouped(digits)
+    clf = DBNClassifier.regularized(hidden_layer_sizes=(32,), pretrain_epochs=1, epochs=4, n_iter_no_change=2,
+                                    random_state=0).fit(Xtr, ytr, groups=groups)
+    held = np.zeros(len(ytr), bool)
+    held[clf.validation_rows_] = True
+    for c in np.unique(ytr):
+        rows = ytr == c
+        names = np.unique(groups[rows & held])
+        assert len(names) == 1  # one group of each class...
+        assert held[rows & (groups == names[0])].all()  # ...held out whole
+        assert not held[rows & (groups != names[0])].any()
+    assert 1 <= clf.best_epoch_ <= 4
+    assert all("validation_error" in r for r in clf.history_[:clf.best_epoch_])
+    # refit: the kept epochs are run again on all rows
+    assert len(clf.history_) >= clf.best_epoch_ * 2 - 1
+
+
+def test_regularized_fit_is_deterministic_for_a_seed(digits):
+    Xtr, Xte, ytr, _, groups = _grouped(digits)
+    kw = dict(hidden_layer_sizes=(32,), pretrain_epochs=2, epochs=5, n_iter_no_change=2, random_state=3, device="cpu")
+    a = DBNClassifier.regularized(dropout=0.3, input_dropout=0.1, **kw).fit(Xtr, ytr, groups=groups)
+    b = DBNClassifier.regularized(dropout=0.3, input_dropout=0.1, **kw).fit(Xtr, ytr, groups=groups)
+    np.testing.assert_array_equal(a.predict_proba(Xte), b.predict_proba(Xte))
+    assert a.best_epoch_ == b.best_epoch_
+    c = DBNClassifier.regularized(dropout=0.3, input_dropout=0.1, **{**kw, "random_state": 4}).fit(Xtr, ytr,
+                                                                                                     groups=groups)
+    assert not np.array_equal(a.predict_proba(Xte), c.predict_proba(Xte))
+
+
+def test_dropout_is_off_at_prediction_and_rejects_bad_rates(digits):
+    Xtr, Xte, ytr, _ = digits
+    clf = DBNClassifier((16,), epochs=2, pretrain_epochs=0, dropout=0.5, input_dropout=0.5, random_state=0).fit(Xtr, ytr)
+    np.testing.assert_array_equal(clf.predict_proba(Xte), clf.predict_proba(Xte))
+    with pytest.raises(ValueError, match="dropout"):
+        DBNClassifier(dropout=1.0).fit(Xtr, ytr)
+    with pytest.raises(ValueError, match="n_iter_no_change"):
+        DBNClassifier(early_stopping=True, n_iter_no_change=0).fit(Xtr, ytr)
+
+
+def test_early_stopping_without_groups_holds_out_a_stratified_fraction(digits):
+    Xtr, _, ytr, _ = digits
+    clf = DBNClassifier((16,), epochs=3, pretrain_epochs=0, early_stopping=True, validation_fraction=0.25,
+                        refit=False, random_state=0).fit(Xtr, ytr)
+    held = ytr[clf.validation_rows_]
+    for c in np.unique(ytr):
+        assert abs(np.sum(held == c) - 0.25 * np.sum(ytr == c)) <= 1
+    assert len(clf.history_) <= 3
+
+
+def test_regularized_preset_saves_and_loads(tmp_path, digits):
+    Xtr, Xte, ytr, _, groups = _grouped(digits)
+    clf = DBNClassifier.regularized(hidden_layer_sizes=(16,), pretrain_epochs=1, epochs=2, random_state=0)
+    clf.fit(Xtr, ytr, groups=groups)
+    clf.save(tmp_path / "m.safetensors")
+    back = DBNClassifier.load(tmp_path / "m.safetensors")
+    assert back.get_params() == clf.get_params()
+    np.testing.assert_array_equal(back.predict_proba(Xte), clf.predict_proba(Xte))

@@ -132,7 +132,7 @@ def cmd_extract(args) -> int:
                     normal_radius=args.normal_radius,
                     keypoint_params=_keypoint_params(args), every=args.every, workers=args.workers,
                     scheduler=args.scheduler, half=args.half, strict=args.strict, progress=not args.quiet,
-                    limit=args.limit)
+                    limit=args.limit, global_descriptor=None if args.global_descriptor == "none" else args.global_descriptor)
     rows = store.descriptors.shape[0]
     empty = sum(1 for v in store.views if v.count == 0)
     rate = f"{store.n_extracted / store.extraction_seconds:.2f} views/s" if store.n_extracted else "nothing new"
@@ -150,42 +150,51 @@ def cmd_extract(args) -> int:
 def _classifier_from_args(args):
     from .learn import DBNClassifier
 
-    preset = DBNClassifier.paper if args.preset == "paper" else DBNClassifier.nolearn
+    preset = getattr(DBNClassifier, args.preset)
     overrides = {"verbose": 0 if args.quiet else 1, "random_state": args.seed}
     if args.hidden:
         overrides["hidden_layer_sizes"] = tuple(args.hidden)
     if args.epochs is not None:
         overrides["epochs"] = args.epochs
-    if args.pretrain_epochs is not None and args.preset == "paper":
+    if args.pretrain_epochs is not None and args.preset != "nolearn":
         overrides["pretrain_epochs"] = args.pretrain_epochs
     return preset(**overrides)
 
 
 def cmd_train(args) -> int:
     from .pipeline import Recognizer
-    from .protocols import make_splits
+    from .protocols import make_splits, task_groups, validation_groups
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
     f = store.features
     labels = store.labels(args.task)
+    fusion = args.fusion or ("fused" if store.global_descriptors is not None else "local")
+    if fusion != "local" and store.global_descriptors is None:
+        raise ValueError(f"{args.store}: --fusion {fusion} needs global descriptors; this store has none "
+                         "(extract it again with dbn3d >= 0.2)")
     if args.split == "all":
         train, test = np.arange(len(store)), np.array([], dtype=int)
+        groups = task_groups(args.task, store.views, train)
     else:
         split = make_splits(args.split, store.views, seed=args.seed)[0]
         train, test = split.train, split.test
+        groups = validation_groups(args.split, store.views, train)
     recognizer = Recognizer(keypoints=f["keypoints"], descriptor=f["descriptor"], support_radius=f["support_radius"],
                             normal_radius=f["normal_radius"], keypoint_params=f["keypoint_params"],
                             aggregate=args.aggregate if f["aggregate"] != "global" else "global",
                             preprocess=f["preprocess"], classifier=_classifier_from_args(args),
                             max_descriptors_per_view=args.max_descriptors_per_view,
-                            max_descriptors=args.max_descriptors, random_state=args.seed)
-    recognizer.fit_descriptors(store.per_view(train), labels[train])
+                            max_descriptors=args.max_descriptors, random_state=args.seed, fusion=fusion,
+                            global_descriptor=f.get("global_descriptor") or "colour-shape")
+    recognizer.fit_descriptors(store.per_view(train), labels[train], groups=groups, progress=not args.quiet,
+                               global_descriptors=store.globals(train) if fusion != "local" else None)
     recognizer.save(args.output)
     line = f"{args.output}: {len(recognizer.classes_)} classes ({args.task}), trained on {len(train)} views " \
            f"({recognizer.n_descriptors_fit_} descriptors, {recognizer.n_unknown_fit_} views without any)"
     if len(test):
-        predicted = recognizer.labels_from_proba(recognizer.proba_from_descriptors(store.per_view(test)))
+        predicted = recognizer.labels_from_proba(recognizer.proba_from_descriptors(
+            store.per_view(test), store.globals(test) if fusion != "local" else None))
         line += f"; {args.split} test accuracy {np.mean(predicted == labels[test]):.4f} on {len(test)} views"
     print(line)
     return 0
@@ -212,7 +221,8 @@ def cmd_predict(args) -> int:
         t_read = time.perf_counter() - t0
         desc = model.describe(cloud)
         t = time.perf_counter()
-        proba = model.proba_from_descriptors([desc.descriptors])[0]
+        whole = None if desc.global_descriptor is None else desc.global_descriptor[None]
+        proba = model.proba_from_descriptors([desc.descriptors], whole)[0]
         t_classify = time.perf_counter() - t
         entry = {"file": path, "points": desc.n_points, "keypoints": desc.n_keypoints, "descriptors":
                  len(desc.descriptors), "seconds": {"read": t_read, **desc.seconds, "classifier": t_classify}}
@@ -248,7 +258,7 @@ def cmd_demo(args) -> int:
 def cmd_evaluate(args) -> int:
     import shlex
 
-    from .evaluate import MODELS, evaluate_cross, evaluate_protocol, write_report
+    from .evaluate import MODELS, evaluate_cross, evaluate_protocol, n_splits, write_report
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
@@ -258,23 +268,31 @@ def cmd_evaluate(args) -> int:
         from .datasets.washington import read_trials
 
         trials = read_trials(args.trials)
+    if "cross-style" in args.protocol and not args.test_store:
+        raise ValueError("--protocol cross-style needs --test-store STORE")
+    from tqdm.auto import tqdm
+
+    fusions = args.fusion
+    n_models = sum(1 if fu == "global" else len(models) for fu in fusions)
+    total = n_models * sum(n_splits(store, p, seed=args.seed, trials=trials, n_trials=args.n_trials)
+                           for p in args.protocol)
+    bar = tqdm(total=total, unit="run", file=sys.stderr, disable=args.quiet, dynamic_ncols=True)
     results = []
-    for protocol in args.protocol:
-        for model in models:
-            if protocol == "cross-style":
-                if not args.test_store:
-                    raise ValueError("--protocol cross-style needs --test-store STORE")
-                results.append(evaluate_cross(store, FeatureStore(args.test_store), model, seed=args.seed,
-                                              max_descriptors_per_view=args.max_descriptors_per_view,
-                                              max_descriptors=args.max_descriptors))
-            else:
-                results.append(evaluate_protocol(store, protocol, model, seed=args.seed, trials=trials,
-                                                 n_trials=args.n_trials,
-                                                 max_descriptors_per_view=args.max_descriptors_per_view,
-                                                 max_descriptors=args.max_descriptors))
-            s = results[-1].summary()
-            print(f"{protocol:<16} {s['descriptor']:<6} {model:<20} {100 * s['accuracy']:.1f}%"
-                  + (f" ± {100 * s['std']:.1f}" if s["std"] is not None else ""))
+    runs = [(p, fu, m) for p in args.protocol for fu in fusions for m in (models if fu != "global" else [None])]
+    for protocol, fusion, model in runs:
+        if protocol == "cross-style":
+            results.append(evaluate_cross(store, FeatureStore(args.test_store), model, seed=args.seed,
+                                          max_descriptors_per_view=args.max_descriptors_per_view,
+                                          max_descriptors=args.max_descriptors, progress=bar, fusion=fusion))
+        else:
+            results.append(evaluate_protocol(store, protocol, model, seed=args.seed, trials=trials,
+                                             n_trials=args.n_trials,
+                                             max_descriptors_per_view=args.max_descriptors_per_view,
+                                             max_descriptors=args.max_descriptors, progress=bar, fusion=fusion))
+        s = results[-1].summary()
+        bar.write(f"{protocol:<16} {s['descriptor']:<20} {s['model']:<20} {100 * s['accuracy']:.1f}%"
+                  + (f" ± {100 * s['std']:.1f}" if s["std"] is not None else ""), file=sys.stdout)
+    bar.close()
     report = write_report(results, args.output, command="dbn3d " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                           parameters=vars(args) | {"func": None})
     print(f"report: {report}")
@@ -323,6 +341,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_convert)
 
     from .datasets.synthetic import CATEGORIES
+    from .features import GLOBAL_DESCRIPTORS
 
     p = sub.add_parser("generate", help="generate a synthetic Washington-style RGB-D dataset",
                        description="Render textured object families on a turntable through a Kinect-v1 sensor "
@@ -353,6 +372,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("root", metavar="ROOT")
     p.add_argument("-o", "--output", required=True, metavar="STORE")
     p.add_argument("--descriptor", choices=["shot", "cshot"], default="cshot")
+    p.add_argument("--global-descriptor", choices=[*GLOBAL_DESCRIPTORS, "none"], default="colour-shape",
+                   help="whole-view descriptor stored per view (default colour-shape; shape for colourless clouds)")
     p.add_argument("--keypoints", choices=["sift", "uniform", "voxel"], default="sift")
     p.add_argument("--support-radius", type=float, default=None,
                    help="descriptor radius, metres (default: the Recognizer's, 0.05)")
@@ -375,11 +396,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", choices=["instance", "category"], default="category")
     p.add_argument("--split", default="all", help="all, or a protocol whose train part is used: paper-instance, "
                    "paper-category, lai-instance, lai-acf, lai-category (its test accuracy is printed)")
-    p.add_argument("--preset", choices=["paper", "nolearn"], default="paper")
+    p.add_argument("--preset", choices=["regularized", "paper", "nolearn"], default="regularized",
+                   help="DBN preset (default regularized: the Recognizer's default; paper and nolearn reproduce "
+                        "the paper's Table 1 and nolearn's DBN)")
     p.add_argument("--hidden", type=int, nargs="+", default=None, help="hidden layer sizes (default 600 600)")
     p.add_argument("--epochs", type=int, default=None)
     p.add_argument("--pretrain-epochs", type=int, default=None)
     p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba")
+    p.add_argument("--fusion", choices=["local", "global", "fused"], default=None,
+                   help="what decides a view (default: fused when the store has global descriptors, else local)")
     p.add_argument("--max-descriptors-per-view", type=int, default=None)
     p.add_argument("--max-descriptors", type=int, default=None,
                    help="training budget: at most ceil(N / training views) descriptors of each view")
@@ -417,6 +442,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-descriptors", type=int, default=5000,
                    help="training budget: at most ceil(N / training views) descriptors of each view (default 5000)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fusion", nargs="+", choices=["local", "global", "fused"], default=["local"],
+                   help="features deciding a view: local descriptors (default), the whole-view descriptor, or both")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("demo", help="run the main job on the embedded default data and print a report")

@@ -20,7 +20,7 @@ import numpy as np
 
 from .io._atomic import atomic_write_bytes, atomic_write_text
 from .pipeline import UNKNOWN, Recognizer
-from .protocols import make_splits
+from .protocols import make_splits, validation_groups
 
 __all__ = ["MODELS", "make_model", "evaluate_protocol", "evaluate_cross", "write_report", "PUBLISHED",
            "wilson_interval", "class_table"]
@@ -174,45 +174,86 @@ class Result:
                 "predict_seconds": float(sum(s["predict_s"] for s in self.splits))}
 
 
+def descriptor_label(store, fusion: str) -> str:
+    """How a result names its features: ``cshot``, ``colour-shape`` or ``cshot + colour-shape``."""
+    local, whole = store.features["descriptor"], store.features.get("global_descriptor")
+    if fusion != "local" and not whole:
+        raise ValueError(f"{store.folder}: fusion={fusion!r} needs global descriptors; this store has none "
+                         "(extract it again with dbn3d >= 0.2)")
+    return {"local": local, "global": whole, "fused": f"{local} + {whole}"}[fusion]
+
+
+GLOBAL_MODEL = "view-logreg"  # the model column of fusion="global" results: the view-level classifier
+
+
 def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, seed, max_per_view, quick, descriptor,
-               max_descriptors=None):
+               max_descriptors=None, protocol=None, fusion="local"):
     labels_train = store_train.labels(task)[train_idx]
     labels_test = store_test.labels(task)[test_idx]
-    rec = Recognizer(descriptor=descriptor, classifier=make_model(model_name, seed=seed, quick=quick),
+    classifier = None if fusion == "global" else make_model(model_name, seed=seed, quick=quick)
+    rec = Recognizer(descriptor=descriptor, classifier=classifier, fusion=fusion,
+                     global_descriptor=store_train.features.get("global_descriptor") or "colour-shape",
                      max_descriptors_per_view=max_per_view, max_descriptors=max_descriptors, random_state=seed)
+    # early stopping and the fusion weight hold out data by the protocol's rule, from the training views only
+    groups = validation_groups(protocol, store_train.views, train_idx) if protocol else None
     t = time.perf_counter()
-    rec.fit_descriptors(store_train.per_view(train_idx), labels_train)
+    rec.fit_descriptors(store_train.per_view(train_idx), labels_train, groups=groups,
+                        global_descriptors=store_train.globals(train_idx) if fusion != "local" else None)
     fit_s = time.perf_counter() - t
     t = time.perf_counter()
-    pred = rec.labels_from_proba(rec.proba_from_descriptors(store_test.per_view(test_idx)))
+    pred = rec.labels_from_proba(rec.proba_from_descriptors(
+        store_test.per_view(test_idx), store_test.globals(test_idx) if fusion != "local" else None))
     predict_s = time.perf_counter() - t
-    history = getattr(rec.classifier_, "history_", None)
+    history = getattr(getattr(rec, "classifier_", None), "history_", None)
     return {"y_true": labels_test.tolist(), "y_pred": [str(p) for p in pred], "fit_s": fit_s, "predict_s": predict_s,
+            "fusion_weight": getattr(rec, "fusion_weight_", None),
             "history": history, "n_train_views": len(train_idx), "n_train_descriptors": rec.n_descriptors_fit_}
 
 
+def n_splits(store, protocol: str, *, seed=0, trials=None, n_trials=3) -> int:
+    """How many train/test runs ``evaluate_protocol`` makes (for a progress bar's total)."""
+    if protocol == "cross-style":
+        return 1
+    return len(make_splits(protocol, store.views, seed=seed, trials=trials, n_trials=n_trials))
+
+
 def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descriptors_per_view=None, max_descriptors=5000,
-                      quick=False, trials=None, n_trials=3) -> Result:
-    """Train and test ``model`` under ``protocol`` on one feature store."""
+                      quick=False, trials=None, n_trials=3, progress=None, fusion="local") -> Result:
+    """Train and test ``model`` under ``protocol`` on one feature store.
+
+    ``progress``: a tqdm bar, advanced by one per split and labelled with the protocol, model
+    and trial that runs. ``fusion``: the Recognizer's (``"global"`` ignores ``model``: the
+    view-level classifier decides alone).
+    """
     splits = make_splits(protocol, store.views, seed=seed, trials=trials, n_trials=n_trials)
-    result = Result(protocol, store.features["descriptor"], model, splits[0].task)
-    for split in splits:
+    model = GLOBAL_MODEL if fusion == "global" else model
+    result = Result(protocol, descriptor_label(store, fusion), model, splits[0].task)
+    for k, split in enumerate(splits):
+        if progress is not None:
+            progress.set_description(f"{protocol} {model} {k + 1}/{len(splits)}")
         out = _run_split(store, split.train, store, split.test, split.task, model, seed, max_descriptors_per_view,
-                         quick, store.features["descriptor"], max_descriptors)
+                         quick, store.features["descriptor"], max_descriptors, protocol, fusion)
         out["name"] = split.name
         result.splits.append(out)
+        if progress is not None:
+            progress.update(1)
     return result
 
 
 def evaluate_cross(train_store, test_store, model: str, *, task="category", seed=0, max_descriptors_per_view=None,
-                   max_descriptors=5000, quick=False) -> Result:
+                   max_descriptors=5000, quick=False, progress=None, fusion="local") -> Result:
     """``cross-style``: train on one dataset, test on another (the paper's Table 5)."""
-    result = Result("cross-style", train_store.features["descriptor"], model, task)
+    model = GLOBAL_MODEL if fusion == "global" else model
+    result = Result("cross-style", descriptor_label(train_store, fusion), model, task)
+    if progress is not None:
+        progress.set_description(f"cross-style {model}")
     out = _run_split(train_store, np.arange(len(train_store)), test_store, np.arange(len(test_store)), task,
                      model, seed, max_descriptors_per_view, quick, train_store.features["descriptor"],
-                     max_descriptors)
+                     max_descriptors, "cross-style", fusion)
     out["name"] = "cross-style"
     result.splits.append(out)
+    if progress is not None:
+        progress.update(1)
     return result
 
 
@@ -363,6 +404,23 @@ def write_report(results: list[Result], out, *, command: str = "", timings: dict
              "unknown": s["n_unknown"], "fit s": s["fit_seconds"]} for s in summaries]
     md.append(_md_table(rows, ["protocol", "descriptor", "model", "accuracy %", "± std", "95% CI", "views", "unknown",
                                "fit s"], {"accuracy %": "{:.1f}", "± std": "{:.1f}", "fit s": "{:.0f}"}))
+    # descriptor comparison: one row per (protocol, model), one column per descriptor
+    labels = sorted({s["descriptor"] for s in summaries}, key=lambda d: (d.count("+"), d))
+    if len(labels) > 1:
+        md += ["", "## Descriptors compared", "",
+               "Accuracy % of each model on each descriptor (local, whole-view, and both fused: the Recognizer's "
+               f"`fusion`); the whole-view descriptor alone is classified by `{GLOBAL_MODEL}` (a standardised "
+               "logistic regression), shown in every row of its protocol.", ""]
+        comp = []
+        for protocol in sorted({s["protocol"] for s in summaries}):
+            group = [s for s in summaries if s["protocol"] == protocol]
+            for model in sorted({s["model"] for s in group if s["model"] != GLOBAL_MODEL}) or [GLOBAL_MODEL]:
+                row = {"protocol": protocol, "model": model, **dict.fromkeys(labels)}
+                for s in group:
+                    if s["model"] in (model, GLOBAL_MODEL):
+                        row[s["descriptor"]] = 100 * s["accuracy"]
+                comp.append(row)
+        md.append(_md_table(comp, ["protocol", "model", *labels], {d: "{:.1f}" for d in labels}))
     # best DBN vs best baseline per (protocol, descriptor)
     md += ["", "## DBN against the best baseline on the same features", ""]
     verdicts = []

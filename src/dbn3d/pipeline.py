@@ -25,6 +25,7 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from .cloud import PointCloud
 from .errors import Dbn3dError
 from .features import CSHOT_LENGTH, SHOT_LENGTH, cshot, shot
+from .features import global_descriptor as features_global
 from .filters import remove_nan, voxel_grid
 from .io._atomic import atomic_write_text
 from .keypoints import sift_keypoints, uniform_keypoints, voxel_keypoints
@@ -41,6 +42,43 @@ MIN_POINTS = 30
 PIPELINE_VERSION = 1
 
 
+def default_classifier(random_state=None):
+    """The Recognizer's classifier when none is given: ``DBNClassifier.regularized()``."""
+    from .learn import DBNClassifier
+
+    return DBNClassifier.regularized(verbose=0, random_state=random_state)
+
+
+FUSIONS = ("local", "global", "fused")
+
+
+def default_global_classifier():
+    """The view-level classifier of ``fusion="global"`` / ``"fused"``: standardised inputs and a
+    multinomial logistic regression (C = 1). On the real balls it is the most accurate of the
+    three tried (logistic regression, RBF-SVM C = 1 and 10; README)."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    return make_pipeline(StandardScaler(), LogisticRegression(C=1.0, max_iter=5000))
+
+
+def _combine(log_local, log_global, w) -> np.ndarray:
+    """Weighted product of two experts' posteriors (log inputs, NaN rows where an expert has no
+    evidence: the other decides alone), renormalised; NaN where neither has any."""
+    w = float(w)
+    miss_l, miss_g = np.isnan(log_local).any(axis=1), np.isnan(log_global).any(axis=1)
+    logp = w * np.nan_to_num(log_local) + (1.0 - w) * np.nan_to_num(log_global)
+    logp[miss_l & ~miss_g] = log_global[miss_l & ~miss_g]
+    logp[miss_g & ~miss_l] = log_local[miss_g & ~miss_l]
+    logp[miss_l & miss_g] = np.nan
+    ok = ~(miss_l & miss_g)
+    out = np.full_like(logp, np.nan)
+    z = logp[ok] - logp[ok].max(axis=1, keepdims=True)
+    out[ok] = np.exp(z) / np.exp(z).sum(axis=1, keepdims=True)
+    return out
+
+
 class PipelineFormatError(Dbn3dError, ValueError):
     """A saved Recognizer or feature store is from another version or has missing parts."""
 
@@ -54,6 +92,7 @@ class Description:
     n_keypoints: int = 0  # detected, before NaN rows were dropped
     n_nan: int = 0
     seconds: dict = field(default_factory=dict)
+    global_descriptor: np.ndarray | None = None  # (G,) float32 when asked for; NaN if the view is too small
 
 
 def _descriptor_length(descriptor: str) -> int:
@@ -64,14 +103,16 @@ def _descriptor_length(descriptor: str) -> int:
 
 def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "cshot",
              support_radius: float = DEFAULT_SUPPORT_RADIUS, normal_radius: float = 0.01, keypoint_params: dict | None = None, aggregate: str = "mean_log_proba",
-             preprocess: float | None = None) -> Description:
+             preprocess: float | None = None, global_descriptor: str | None = None) -> Description:
     """Keypoints and descriptors of one cloud (the feature half of :class:`Recognizer`).
 
-    ``preprocess`` is an optional voxel-grid leaf (metres) applied first.
+    ``preprocess`` is an optional voxel-grid leaf (metres) applied first; ``global_descriptor``
+    (a name of :data:`dbn3d.features.GLOBAL_DESCRIPTORS`) adds the view's whole-view descriptor.
     """
     import warnings
 
     length = _descriptor_length(descriptor)
+    whole = features_global(global_descriptor) if global_descriptor else None
     seconds = {}
     t0 = time.perf_counter()
     cloud = remove_nan(cloud)
@@ -79,9 +120,13 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
         cloud = voxel_grid(cloud, float(preprocess))
     if descriptor == "cshot" and not cloud.has_color:
         raise ValueError("descriptor='cshot' needs colour; this cloud has none (use descriptor='shot')")
+    if whole is not None and whole.needs_color and not cloud.has_color:
+        raise ValueError(f"global descriptor {whole.name!r} needs colour; this cloud has none (use 'shape')")
     n_points = len(cloud)
     if n_points < MIN_POINTS:
-        return Description(np.empty((0, length), np.float32), n_points, 0, 0, {"total": time.perf_counter() - t0})
+        empty = None if whole is None else np.full(whole.length, np.nan, np.float32)
+        return Description(np.empty((0, length), np.float32), n_points, 0, 0, {"total": time.perf_counter() - t0},
+                           empty)
     # one grid for normals and descriptors: cells of the smaller radius, rings reach the larger
     search = RadiusSearch(cloud.xyz, min(normal_radius, support_radius))
     t = time.perf_counter()
@@ -111,8 +156,13 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     desc = fn(cloud, kps, radius, normals=normals, search=search)
     seconds["descriptors"] = time.perf_counter() - t
     ok = ~np.isnan(desc).any(axis=1)
+    g = None
+    if whole is not None:
+        t = time.perf_counter()
+        g = np.asarray(whole.function(cloud, normals), dtype=np.float32)
+        seconds["global"] = time.perf_counter() - t
     seconds["total"] = time.perf_counter() - t0
-    return Description(np.ascontiguousarray(desc[ok]), n_points, len(kps), int((~ok).sum()), seconds)
+    return Description(np.ascontiguousarray(desc[ok]), n_points, len(kps), int((~ok).sum()), seconds, g)
 
 
 class Recognizer(ClassifierMixin, BaseEstimator):
@@ -146,6 +196,21 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         descriptors of each training view (and at most ``max_descriptors_per_view``). A fixed
         budget keeps the training cost, and the training-set size, the same across protocols
         whose training views number 120 or 720.
+    fusion : {"local", "global", "fused"}, default="fused"
+        What decides a view: its keypoints' descriptors (``"local"``, the paper's pipeline), one
+        whole-view descriptor through a view-level classifier (``"global"``), or both, as a
+        weighted product of the two experts' posteriors (``"fused"``):
+        ``log p(c | view) = w log p_local(c | view) + (1 - w) log p_global(c | view)``.
+    global_descriptor : str, default="colour-shape"
+        The whole-view descriptor (:data:`dbn3d.features.GLOBAL_DESCRIPTORS`) of ``"global"``
+        and ``"fused"``.
+    global_classifier : estimator, optional
+        The view-level classifier; default a standardised multinomial logistic regression.
+    fusion_weight : float in [0, 1] or "auto", default="auto"
+        ``w`` above. ``"auto"``: chosen on a validation split of the *training* views (one
+        whole group of each class held out, by the ``groups`` given to :meth:`fit`: a video
+        for instance tasks, an instance for category tasks), among 0, 0.1, ..., 1, then both
+        experts are trained again on all training views.
     random_state : int, optional
 
     Attributes
@@ -156,6 +221,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         Training views without any descriptor (left out of training, counted here).
     descriptor_prior_ : ndarray of shape (n_classes,)
         Fraction of the training descriptors of each class (divided out by ``mean_log_proba``).
+    global_classifier_ : the fitted view-level classifier (``"global"`` and ``"fused"``)
+    fusion_weight_ : float
+        The local expert's weight used (1 for ``"local"``, 0 for ``"global"``).
 
     Notes
     -----
@@ -166,7 +234,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
     def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS,
                  normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", preprocess=None,
-                 max_descriptors_per_view=None, max_descriptors=None, random_state=None):
+                 max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
+                 global_classifier=None, fusion_weight="auto", random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
         self.support_radius = support_radius
@@ -177,6 +246,10 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.preprocess = preprocess
         self.max_descriptors_per_view = max_descriptors_per_view
         self.max_descriptors = max_descriptors
+        self.fusion = fusion
+        self.global_descriptor = global_descriptor
+        self.global_classifier = global_classifier
+        self.fusion_weight = fusion_weight
         self.random_state = random_state
 
     # ---------------------------------------------------------------- features
@@ -187,13 +260,28 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 "keypoint_params": self.keypoint_params, "aggregate": "global" if self.aggregate == "global" else "local",
                 "preprocess": self.preprocess}
 
+    def _check_fusion(self):
+        if self.fusion not in FUSIONS:
+            raise ValueError(f"fusion must be one of {', '.join(FUSIONS)}, got {self.fusion!r}")
+        w = self.fusion_weight
+        if not (w == "auto" or (isinstance(w, int | float) and 0.0 <= float(w) <= 1.0)):
+            raise ValueError(f"fusion_weight must be 'auto' or a number in [0, 1], got {w!r}")
+
     def describe(self, cloud: PointCloud) -> Description:
         """The descriptors of one cloud with this recognizer's parameters."""
         if self.aggregate not in ("mean_log_proba", "vote", "global"):
             raise ValueError(f"aggregate must be 'mean_log_proba', 'vote' or 'global', got {self.aggregate!r}")
+        self._check_fusion()
         return describe(cloud, keypoints=self.keypoints, descriptor=self.descriptor,
                         support_radius=self.support_radius, normal_radius=self.normal_radius,
-                        keypoint_params=self.keypoint_params, aggregate=self.aggregate, preprocess=self.preprocess)
+                        keypoint_params=self.keypoint_params, aggregate=self.aggregate, preprocess=self.preprocess,
+                        global_descriptor=self.global_descriptor if self.fusion != "local" else None)
+
+    @staticmethod
+    def _globals(descs):
+        if any(d.global_descriptor is None for d in descs):
+            return None
+        return np.stack([d.global_descriptor for d in descs]) if descs else None
 
     def _describe_all(self, clouds, progress=False):
         from tqdm.auto import tqdm
@@ -201,13 +289,19 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         return [self.describe(c) for c in tqdm(clouds, desc="describing", unit="view", disable=not progress)]
 
     # ---------------------------------------------------------------- training
-    def fit(self, clouds, labels, *, progress=False):
-        """Describe every cloud and train the classifier on all their descriptors."""
+    def fit(self, clouds, labels, *, groups=None, progress=False):
+        """Describe every cloud and train the classifier on all their descriptors.
+
+        ``groups`` (one per cloud, optional): the video or instance of each view, from which a
+        classifier with early stopping holds out one whole group per class for validation
+        (:func:`dbn3d.protocols.validation_groups` gives the protocols' rule).
+        """
         labels = np.asarray(labels)
         if len(clouds) != len(labels):
             raise ValueError(f"{len(clouds)} clouds but {len(labels)} labels")
         descs = self._describe_all(clouds, progress)
-        return self.fit_descriptors([d.descriptors for d in descs], labels)
+        return self.fit_descriptors([d.descriptors for d in descs], labels, groups=groups, progress=progress,
+                                    global_descriptors=self._globals(descs))
 
     def _per_view_cap(self, n_views: int) -> int | None:
         """Descriptors kept per training view (None: all) from the two limits."""
@@ -218,16 +312,87 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             caps.append(max(1, -(-int(self.max_descriptors) // max(1, n_views))))
         return min(caps) if caps else None
 
-    def fit_descriptors(self, per_view: list[np.ndarray], labels):
-        """Train from precomputed descriptors: one (n_i, D) array per view (a feature store)."""
-        from .learn import DBNClassifier
+    def fit_descriptors(self, per_view: list[np.ndarray], labels, *, groups=None, progress=False,
+                        global_descriptors=None):
+        """Train from precomputed descriptors: one (n_i, D) array per view (a feature store).
 
+        ``groups``: one per view, as in :meth:`fit`; ``progress``: the classifier reports its
+        epochs with a bar (rate and ETA) when it can; ``global_descriptors`` (n_views, G): the
+        views' whole-view descriptors, needed by ``fusion="global"`` and ``"fused"``.
+        """
+        self._check_fusion()
         labels = np.asarray(labels)
+        if len(per_view) != len(labels):
+            raise ValueError(f"{len(per_view)} views but {len(labels)} labels")
+        if groups is not None and len(groups) != len(labels):
+            raise ValueError(f"{len(groups)} groups for {len(labels)} views")
+        if self.fusion != "local":
+            if global_descriptors is None:
+                raise ValueError(f"fusion={self.fusion!r} needs the views' global descriptors "
+                                 f"({self.global_descriptor}); a feature store extracted before dbn3d 0.2 has none")
+            global_descriptors = np.asarray(global_descriptors, dtype=np.float32)
+            if len(global_descriptors) != len(labels):
+                raise ValueError(f"{len(global_descriptors)} global descriptors for {len(labels)} views")
+        self.classes_ = np.unique(labels)
+        weight = {"local": 1.0, "global": 0.0}.get(self.fusion, self.fusion_weight)
+        if weight == "auto":
+            weight = self._choose_weight(per_view, labels, groups, global_descriptors)
+        self.fusion_weight_ = float(weight)
+        if self.fusion != "global":
+            self._fit_local(per_view, labels, groups, progress)
+        else:
+            self.descriptor_prior_ = np.full(len(self.classes_), 1.0 / len(self.classes_))
+            self.n_unknown_fit_ = 0
+            self.n_descriptors_fit_ = 0
+        if self.fusion != "local":
+            self.global_classifier_ = self._fit_global(global_descriptors, labels)
+        return self
+
+    def _fit_global(self, G, labels):
+        from sklearn.base import clone
+
+        ok = np.isfinite(G).all(axis=1)
+        if len(np.unique(labels[ok])) < 2:
+            raise ValueError("fewer than two classes have views with a global descriptor")
+        clf = clone(self.global_classifier) if self.global_classifier is not None else default_global_classifier()
+        return clf.fit(G[ok], labels[ok])
+
+    def _choose_weight(self, per_view, labels, groups, G) -> float:
+        """The local expert's weight on a validation split of the training views."""
+        from sklearn.base import clone
+
+        from .learn import holdout_split
+
+        inner, held = holdout_split(labels, groups, rng=np.random.default_rng(self.random_state))
+        if len(np.unique(labels[inner])) != len(self.classes_):
+            return 0.5  # a class would be missing from the inner training set: an even product
+        sub = clone(self).set_params(fusion_weight=0.5)
+        sub.fit_descriptors([per_view[i] for i in inner], labels[inner],
+                            groups=None if groups is None else np.asarray(groups)[inner], global_descriptors=G[inner])
+        log_l = np.log(np.clip(sub._local_proba([per_view[i] for i in held]), 1e-12, 1.0))
+        log_g = np.log(np.clip(sub._global_proba(G[held]), 1e-12, 1.0))
+        truth = np.searchsorted(self.classes_, labels[held])
+        best = (-1.0, -np.inf, 0.5)
+        for w in np.linspace(0.0, 1.0, 11):
+            fused = _combine(log_l, log_g, w)
+            ok = ~np.isnan(fused).any(axis=1)
+            acc = float(np.mean(fused[ok].argmax(1) == truth[ok])) if ok.any() else 0.0
+            ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
+            if (acc, ll) > best[:2]:
+                best = (acc, ll, float(w))
+        self.fusion_validation_ = {"weight": best[2], "accuracy": best[0], "n_views": int(len(held))}
+        return best[2]
+
+    def _fit_local(self, per_view, labels, groups, progress):
+        import inspect
+
+        from sklearn.base import clone
+
         rng = np.random.default_rng(self.random_state)
-        rows, ys = [], []
+        rows, ys, gs = [], [], []
         unknown = 0
         cap = self._per_view_cap(sum(1 for d in per_view if len(d)))
-        for d, label in zip(per_view, labels, strict=True):
+        for i, (d, label) in enumerate(zip(per_view, labels, strict=True)):
             if len(d) == 0:
                 unknown += 1
                 continue
@@ -235,23 +400,55 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 d = d[np.sort(rng.choice(len(d), cap, replace=False))]
             rows.append(np.asarray(d, dtype=np.float32))
             ys.append(np.repeat(label, len(d)))
+            if groups is not None:
+                gs.append(np.repeat(np.asarray(groups, dtype=object)[i:i + 1].astype(str), len(d)))
         if not rows:
             raise ValueError("no training view has a descriptor (too few points or no keypoints)")
         X, y = np.concatenate(rows), np.concatenate(ys)
-        clf = self.classifier if self.classifier is not None else DBNClassifier.paper(verbose=0,
-                                                                                    random_state=self.random_state)
-        from sklearn.base import clone
-
-        self.classifier_ = clone(clf).fit(X, y)
-        self.classes_ = self.classifier_.classes_
+        clf = clone(self.classifier if self.classifier is not None else default_classifier(self.random_state))
+        if progress and "verbose" in clf.get_params():
+            clf.set_params(verbose=max(1, int(clf.get_params()["verbose"] or 0)))
+        fit_params = {}
+        if groups is not None and "groups" in inspect.signature(clf.fit).parameters:
+            fit_params["groups"] = np.concatenate(gs)
+        self.classifier_ = clf.fit(X, y, **fit_params)
+        if self.fusion == "local":  # classes without any descriptor are not learnt
+            self.classes_ = self.classifier_.classes_
+        elif not np.array_equal(self.classifier_.classes_, self.classes_):
+            missing = sorted(set(self.classes_.tolist()) - set(self.classifier_.classes_.tolist()))
+            raise ValueError(f"no training view of {missing} has a descriptor")
         self.descriptor_prior_ = np.array([np.mean(y == c) for c in self.classes_])
         self.n_unknown_fit_ = unknown
         self.n_descriptors_fit_ = len(X)
-        return self
 
     # --------------------------------------------------------------- inference
-    def proba_from_descriptors(self, per_view: list[np.ndarray]) -> np.ndarray:
-        """(n_views, n_classes) posteriors from each view's descriptors; NaN rows for empty views."""
+    def proba_from_descriptors(self, per_view: list[np.ndarray], global_descriptors=None) -> np.ndarray:
+        """(n_views, n_classes) posteriors from each view's descriptors (and whole-view
+        descriptors, (n_views, G), for ``"global"`` / ``"fused"``); NaN rows for views that
+        cannot be classified. A fused view with only one expert's evidence gets that expert's."""
+        fusion = getattr(self, "fusion", "local")
+        if fusion == "local":
+            return self._local_proba(per_view)
+        if global_descriptors is None:
+            raise ValueError(f"fusion={fusion!r} needs the views' global descriptors")
+        G = np.asarray(global_descriptors, dtype=np.float32).reshape(len(per_view), -1)
+        log_g = np.log(np.clip(self._global_proba(G), 1e-12, 1.0))
+        if fusion == "global":
+            return np.exp(log_g)
+        log_l = np.log(np.clip(self._local_proba(per_view), 1e-12, 1.0))
+        return _combine(log_l, log_g, self.fusion_weight_)
+
+    def _global_proba(self, G) -> np.ndarray:
+        out = np.full((len(G), len(self.classes_)), np.nan)
+        ok = np.isfinite(G).all(axis=1)
+        if ok.any():
+            proba = np.asarray(self.global_classifier_.predict_proba(G[ok]), dtype=np.float64)
+            cols = np.searchsorted(self.classes_, self.global_classifier_.classes_)
+            out[ok] = 1e-12
+            out[np.ix_(np.flatnonzero(ok), cols)] = proba
+        return out
+
+    def _local_proba(self, per_view: list[np.ndarray]) -> np.ndarray:
         out = np.full((len(per_view), len(self.classes_)), np.nan)
         nonempty = [i for i, d in enumerate(per_view) if len(d)]
         if not nonempty:
@@ -282,7 +479,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
     def predict_proba(self, clouds) -> np.ndarray:
         """(n_clouds, n_classes) posteriors; a NaN row for a view that cannot be classified."""
-        return self.proba_from_descriptors([d.descriptors for d in self._describe_all(clouds)])
+        descs = self._describe_all(clouds)
+        return self.proba_from_descriptors([d.descriptors for d in descs], self._globals(descs))
 
     def predict(self, clouds) -> np.ndarray:
         """The class of each cloud, or ``"unknown"`` for a view that cannot be classified."""
@@ -297,16 +495,22 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         """``folder/recognizer.json`` (configuration, classes) and ``folder/classifier.safetensors``."""
         from .learn import DBNClassifier
 
-        if not isinstance(self.classifier_, DBNClassifier):
+        fusion = getattr(self, "fusion", "local")
+        if fusion != "global" and not isinstance(self.classifier_, DBNClassifier):
             raise ValueError("only a Recognizer whose classifier is a DBNClassifier can be saved "
                              "(other estimators would need pickle, which dbn3d never loads)")
+        whole = _global_to_json(self.global_classifier_) if fusion != "local" else None
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        self.classifier_.save(folder / "classifier.safetensors")
-        params = {k: v for k, v in self.get_params(deep=False).items() if k != "classifier"}
+        if fusion != "global":
+            self.classifier_.save(folder / "classifier.safetensors")
+        params = {k: v for k, v in self.get_params(deep=False).items()
+                  if k not in ("classifier", "global_classifier")}
         config = {"format": "dbn3d-recognizer", "version": PIPELINE_VERSION, "params": params,
                   "n_unknown_fit": int(self.n_unknown_fit_), "n_descriptors_fit": int(self.n_descriptors_fit_),
-                  "descriptor_prior": [float(x) for x in self.descriptor_prior_]}
+                  "descriptor_prior": [float(x) for x in self.descriptor_prior_],
+                  "classes": self.classes_.tolist(), "fusion_weight": float(getattr(self, "fusion_weight_", 1.0)),
+                  "global_classifier": whole}
         atomic_write_text(folder / "recognizer.json", json.dumps(config, indent=1) + "\n")
 
     @classmethod
@@ -327,12 +531,28 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if config.get("version") != PIPELINE_VERSION:
             raise PipelineFormatError(f"{cfg_path}: recognizer version {config.get('version')!r}, this dbn3d reads "
                                       f"{PIPELINE_VERSION}")
-        if not (folder / "classifier.safetensors").exists():
+        params = dict(config["params"])
+        params.setdefault("fusion", "local")  # models saved before fusion existed
+        fusion = params["fusion"]
+        if fusion != "global" and not (folder / "classifier.safetensors").exists():
             raise PipelineFormatError(f"{folder}: classifier.safetensors is missing")
-        model = cls(**config["params"])
-        model.classifier_ = DBNClassifier.load(folder / "classifier.safetensors")
+        model = cls(**params)
         model.classifier = None
-        model.classes_ = model.classifier_.classes_
+        if fusion != "global":
+            model.classifier_ = DBNClassifier.load(folder / "classifier.safetensors")
+            model.classes_ = model.classifier_.classes_
+        else:
+            model.classes_ = np.asarray(config.get("classes", []))
+        model.fusion_weight_ = float(config.get("fusion_weight", 1.0))
+        if fusion != "local":
+            model.global_classifier_ = _global_from_json(config.get("global_classifier"), cfg_path)
+            if fusion == "global":
+                model.classes_ = np.asarray(model.global_classifier_.classes_)
+            elif not np.array_equal(np.asarray(model.global_classifier_.classes_).astype(str),
+                                    np.asarray(model.classes_).astype(str)):
+                raise PipelineFormatError(f"{cfg_path}: the global classifier's classes differ from the DBN's")
+        if not 0.0 <= model.fusion_weight_ <= 1.0:
+            raise PipelineFormatError(f"{cfg_path}: fusion_weight {model.fusion_weight_!r} is not in [0, 1]")
         model.n_unknown_fit_ = config.get("n_unknown_fit", 0)
         model.n_descriptors_fit_ = config.get("n_descriptors_fit", 0)
         prior = config.get("descriptor_prior")
@@ -343,3 +563,49 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             model.descriptor_prior_ = np.asarray(prior, dtype=np.float64)
         return model
 
+
+
+def _global_to_json(clf) -> dict:
+    """The default view-level classifier (StandardScaler + LogisticRegression) as plain numbers."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import Pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    steps = clf.steps if isinstance(clf, Pipeline) else []
+    if len(steps) != 2 or not isinstance(steps[0][1], StandardScaler) or not isinstance(steps[1][1], LogisticRegression):
+        raise ValueError("only the default global classifier (StandardScaler + LogisticRegression) can be saved "
+                         "(other estimators would need pickle, which dbn3d never loads)")
+    scaler, lr = steps[0][1], steps[1][1]
+    return {"kind": "standard-scaler+logistic-regression", "mean": scaler.mean_.tolist(),
+            "scale": scaler.scale_.tolist(), "coef": lr.coef_.tolist(), "intercept": lr.intercept_.tolist(),
+            "classes": lr.classes_.tolist()}
+
+
+def _global_from_json(data, path):
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    try:
+        if data["kind"] != "standard-scaler+logistic-regression":
+            raise ValueError(f"unknown kind {data['kind']!r}")
+        mean, scale = np.asarray(data["mean"], float), np.asarray(data["scale"], float)
+        coef, intercept = np.asarray(data["coef"], float), np.asarray(data["intercept"], float)
+        classes = np.asarray(data["classes"])
+        n = len(mean)
+        if mean.shape != (n,) or scale.shape != (n,) or coef.ndim != 2 or coef.shape[1] != n \
+                or intercept.shape != (coef.shape[0],) or len(classes) < 2 \
+                or coef.shape[0] != (1 if len(classes) == 2 else len(classes)):
+            raise ValueError("inconsistent shapes")
+        if not (np.isfinite(mean).all() and np.isfinite(scale).all() and (scale > 0).all()
+                and np.isfinite(coef).all() and np.isfinite(intercept).all()):
+            raise ValueError("non-finite or non-positive values")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise PipelineFormatError(f"{path}: global_classifier is unreadable ({exc})") from None
+    scaler = StandardScaler()
+    scaler.mean_, scaler.scale_, scaler.var_ = mean, scale, scale ** 2
+    scaler.n_features_in_, scaler.n_samples_seen_ = n, 1
+    lr = LogisticRegression()
+    lr.coef_, lr.intercept_, lr.classes_, lr.n_features_in_ = coef, intercept, classes, n
+    lr.n_iter_ = np.array([0])
+    return make_pipeline(scaler, lr)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Split", "PROTOCOLS", "make_splits", "task_of"]
+__all__ = ["Split", "PROTOCOLS", "make_splits", "task_of", "validation_groups", "task_groups"]
 
 
 @dataclass
@@ -130,3 +130,32 @@ def make_splits(protocol: str, views, **options) -> list[Split]:
 def task_of(protocol: str) -> str:
     return {"paper-instance": "instance", "paper-category": "category", "lai-instance": "instance",
             "lai-acf": "instance", "lai-category": "category", "cross-style": "category"}[protocol]
+
+
+def validation_groups(protocol: str, views, indices=None):
+    """The group of each view from which a classifier holds out validation data, by the
+    protocol's own rule: the video for the leave-sequence-out instance protocols (``lai-instance``,
+    ``lai-acf``: a held-out video of each instance), the instance for category protocols with
+    unseen test instances (``lai-category``, ``cross-style``: a held-out instance of each
+    category), and None (random rows) for the random splits of the paper's protocols.
+
+    ``indices``: the training views (default all). Returns an array of str, or None.
+    """
+    key = {"lai-instance": "video", "lai-acf": "video", "lai-category": "instance",
+           "cross-style": "instance"}.get(protocol)
+    if protocol not in PROTOCOLS and protocol != "cross-style":
+        raise ValueError(f"unknown protocol {protocol!r}; choose from {', '.join(PROTOCOLS)} (or cross-style)")
+    if key is None:
+        return None
+    idx = range(len(views)) if indices is None else indices
+    return np.array([str(getattr(views[i], key)) for i in idx])
+
+
+def task_groups(task: str, views, indices=None):
+    """Validation groups when training on all views of a task: the video of each view for
+    ``"instance"`` (held-out sequences), its instance for ``"category"`` (held-out objects)."""
+    key = {"instance": "video", "category": "instance"}.get(task)
+    if key is None:
+        raise ValueError(f"task must be 'instance' or 'category', got {task!r}")
+    idx = range(len(views)) if indices is None else indices
+    return np.array([str(getattr(views[i], key)) for i in idx])

@@ -99,19 +99,23 @@ def _describe_view(view: View, params: dict, half: bool):
         return view, None, str(exc).splitlines()[0]
     data = d.descriptors.astype(np.float16 if half else np.float32)
     buf = io.BytesIO()
-    np.savez(buf, descriptors=data, counts=np.array([d.n_points, d.n_keypoints, d.n_nan], np.int64))
+    extra = {} if d.global_descriptor is None else {"global": np.asarray(d.global_descriptor, np.float32)}
+    np.savez(buf, descriptors=data, counts=np.array([d.n_points, d.n_keypoints, d.n_nan], np.int64), **extra)
     return view, buf.getvalue(), None
 
 
 def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius=DEFAULT_SUPPORT_RADIUS, normal_radius=0.01,
-            keypoint_params=None, aggregate="local", preprocess=None, every=1, kinds=KIND_PREFERENCE,
-            workers=1, scheduler=None, half=False, strict=False, progress=True, limit=None) -> FeatureStore:
+            keypoint_params=None, aggregate="local", preprocess=None, global_descriptor="colour-shape", every=1,
+            kinds=KIND_PREFERENCE, workers=1, scheduler=None, half=False, strict=False, progress=True,
+            limit=None) -> FeatureStore:
     """Compute the descriptors of every view under ``root`` into the store folder ``store``.
 
     Parameters are the feature parameters of :class:`~dbn3d.pipeline.Recognizer`, plus:
     every (frame subsampling), kinds (release preference), workers (local processes; > 1 starts a
     Dask ``LocalCluster``), scheduler (address of a running Dask scheduler, e.g.
     ``tcp://host:8786``), half (float16 rows), strict (stop at the first unreadable file).
+    ``global_descriptor`` (a name of :data:`dbn3d.features.GLOBAL_DESCRIPTORS`, or None) is
+    stored once per view, float32, beside the local descriptors (``global.npy``).
 
     Returns
     -------
@@ -120,7 +124,8 @@ def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius
     store = Path(store)
     params = {"descriptor": descriptor, "keypoints": keypoints, "support_radius": float(support_radius),
               "normal_radius": float(normal_radius), "keypoint_params": keypoint_params,
-              "aggregate": "global" if aggregate == "global" else "mean_log_proba", "preprocess": preprocess}
+              "aggregate": "global" if aggregate == "global" else "mean_log_proba", "preprocess": preprocess,
+              "global_descriptor": global_descriptor}
     meta = {"format": "dbn3d-feature-store", "version": STORE_VERSION, "features": params,
             "dtype": "float16" if half else "float32", "root": str(Path(root).resolve()), "every": int(every),
             "kinds": list(kinds)}
@@ -195,14 +200,16 @@ def _consolidate(store: Path, views: list[View], failures, meta, half) -> Featur
     dtype = np.float16 if half else np.float32
     rows, offset = [], 0
     failed = {v.name: reason for v, reason in failures}
-    blocks = []
+    blocks, globals_ = [], []
     for view in views:
         path = parts / _part_name(view)
         if not path.exists():
             continue
         with np.load(path) as part:
             d, counts = part["descriptors"], part["counts"]
+            g = part["global"] if "global" in part.files else None
         blocks.append((d, view, counts))
+        globals_.append(g)
         offset += len(d)
     width = max((b[0].shape[1] for b in blocks), default=0)
     with atomic_path(store / "descriptors.npy") as tmp:
@@ -215,6 +222,14 @@ def _consolidate(store: Path, views: list[View], failures, meta, half) -> Featur
             pos += len(d)
         out.flush()
         del out
+    if meta["features"].get("global_descriptor"):
+        if any(g is None for g in globals_):
+            raise PipelineFormatError(f"{store}: a part has no global descriptor; remove parts/ and extract again")
+        width_g = max((len(g) for g in globals_), default=0)
+        table = np.stack(globals_).astype(np.float32) if globals_ else np.empty((0, width_g), np.float32)
+        buf_g = io.BytesIO()
+        np.save(buf_g, table)
+        atomic_write_bytes(store / "global.npy", buf_g.getvalue())
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(VIEW_FIELDS)
@@ -272,6 +287,14 @@ class FeatureStore:
                                      r["kind"], int(r["points"]), int(r["keypoints"]), int(r["nan_rows"]),
                                      int(r["offset"]), int(r["count"])) for r in reader]
         self.features = self.meta["features"]
+        self.global_descriptors = None  # (n_views, G) float32, or None (a store without them)
+        if self.features.get("global_descriptor"):
+            path = self.folder / "global.npy"
+            if not path.exists():
+                raise PipelineFormatError(f"{self.folder}: global.npy is missing")
+            self.global_descriptors = np.load(path)
+            if self.global_descriptors.ndim != 2 or len(self.global_descriptors) != len(self.views):
+                raise PipelineFormatError(f"{path}: {self.global_descriptors.shape} rows for {len(self.views)} views")
         self.extraction_seconds = None
         self.n_extracted = None
 
@@ -284,6 +307,12 @@ class FeatureStore:
 
     def per_view(self, indices) -> list[np.ndarray]:
         return [self.view_descriptors(i) for i in indices]
+
+    def globals(self, indices) -> np.ndarray | None:
+        """The whole-view descriptors of these views, (len(indices), G), or None."""
+        if self.global_descriptors is None:
+            return None
+        return self.global_descriptors[np.asarray(indices, dtype=np.int64)]
 
     def labels(self, task: str) -> np.ndarray:
         if task not in ("instance", "category"):

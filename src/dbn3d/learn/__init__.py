@@ -2,5 +2,6 @@
 
 from .dbn import DBNClassifier, ModelFormatError
 from .rbm import RBM
+from .split import holdout_split
 
-__all__ = ["RBM", "DBNClassifier", "ModelFormatError"]
+__all__ = ["RBM", "DBNClassifier", "ModelFormatError", "holdout_split"]

@@ -66,14 +66,19 @@ class Batches:
         tensor = torch.from_numpy(np.ascontiguousarray(block, dtype=np.float32))
         return tensor.to(self.device) if out is None else out.copy_(tensor)
 
-    def epoch(self, batch_size: int, rng: np.random.Generator, replacement: bool = False):
-        """Index arrays of one epoch: a shuffle, or n/batch draws with replacement (gdbn)."""
-        n_batches = max(1, int(np.ceil(self.n / batch_size)))
+    def epoch(self, batch_size: int, rng: np.random.Generator, replacement: bool = False, rows=None):
+        """Index arrays of one epoch: a shuffle, or n/batch draws with replacement (gdbn);
+        over ``rows`` only (an index array) when given."""
+        n = self.n if rows is None else len(rows)
+        n_batches = max(1, int(np.ceil(n / batch_size)))
         if replacement:
             for _ in range(n_batches):
-                yield rng.integers(0, self.n, size=min(batch_size, self.n))
+                draw = rng.integers(0, n, size=min(batch_size, n))
+                yield draw if rows is None else rows[draw]
         else:
-            perm = rng.permutation(self.n)
+            perm = rng.permutation(n)
+            if rows is not None:
+                perm = np.asarray(rows)[perm]
             for b in range(n_batches):
                 yield perm[b * batch_size:(b + 1) * batch_size]
 

@@ -38,10 +38,16 @@ from ..errors import Dbn3dError
 from ..io._atomic import atomic_path
 from ._torch import Batches, TorchStateMixin, make_generator, resolve_device, streaming_moments
 from .rbm import RBM
+from .split import holdout_split
 
 __all__ = ["DBNClassifier", "ModelFormatError"]
 
 FORMAT = "dbn3d-dbn"
+# DBNClassifier.regularized(): values chosen by benchmarks/choose_default.py (README)
+REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation="sigmoid", pretrain_epochs=10,
+                   pretrain_learning_rate=0.01, learning_rate=0.05, learning_rate_decay=0.98, momentum=0.9,
+                   nesterov=True, l2=1e-4, epochs=50, dropout=0.5, input_dropout=0.2, early_stopping=True,
+                   n_iter_no_change=5, refit=True, fine_tune="backprop", standardize=True)
 FORMAT_VERSION = "1"
 
 
@@ -84,6 +90,31 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         sigmoid stack of this depth does not train from scratch under the paper's schedule.
     minibatches : {"shuffle", "replacement"}, default="shuffle"
         Each epoch visits a permutation, or draws n / batch_size minibatches with replacement (gdbn).
+    dropout : float, default=0.0
+        Fine-tuning (backprop) drops each hidden unit with this probability in every minibatch
+        and scales the others by 1 / (1 - p) (Hinton et al. 2012; Srivastava et al. 2014).
+    input_dropout : float, default=0.0
+        The same for the input units.
+    label_smoothing : float, default=0.0
+        Fine-tuning targets put this mass evenly on all classes (Szegedy et al. 2016): the
+        network's per-descriptor posteriors stay away from 0 and 1, so a few confident keypoints
+        do not decide a view's product of posteriors alone.
+    early_stopping : bool, default=False
+        Hold out validation rows of the training data, fine-tune until their error (ties: their
+        log-loss) has not improved for ``n_iter_no_change`` epochs (at most ``epochs``), and keep
+        the best epoch.
+        With ``groups`` passed to :meth:`fit`, the validation rows are one whole group of each
+        class (a held-out video for instance tasks, a held-out instance for category tasks:
+        the protocols' own rule, so near-duplicate frames never sit on both sides); without,
+        a stratified random ``validation_fraction`` of the rows.
+    validation_fraction : float, default=0.2
+        Share of the rows held out when no ``groups`` are given.
+    n_iter_no_change : int, default=5
+        Patience of early stopping, in epochs.
+    refit : bool, default=True
+        After early stopping, fine-tune again from the pre-trained weights on *all* rows for
+        the best number of epochs (the validation rows are training data too). False keeps the
+        network of the best epoch, trained without the validation rows.
     device : str, default="auto"
     random_state : int, Generator or None
     verbose : int, default=0
@@ -98,7 +129,12 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         Weights of the hidden layers and of the output layer, (n_in, n_out) each.
     intercepts_ : list of ndarray
     history_ : list of dict
-        Per fine-tuning epoch: epoch, loss, train_error, learning_rate, seconds.
+        Per fine-tuning epoch: epoch, loss, train_error, learning_rate, seconds, and with early
+        stopping validation_loss and validation_error.
+    best_epoch_ : int
+        With early stopping: the fine-tuning epochs kept (the lowest validation error).
+    validation_rows_ : ndarray of int
+        With early stopping: the indices of the rows of X held out for validation.
     pretrain_history_ : list of dict
         Per RBM epoch: layer, epoch, reconstruction_error, seconds.
 
@@ -118,7 +154,10 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
     def __init__(self, hidden_layer_sizes=(600, 600), *, learning_rate=0.3, learning_rate_decay=0.9, epochs=50,
                  pretrain_epochs=50, pretrain_learning_rate="auto", momentum=0.9, nesterov=True, l2=1e-4,
                  batch_size=64, activation="sigmoid", visible="gaussian", fine_tune="backprop", standardize=True,
-                 init_scale="glorot", minibatches="shuffle", device="auto", random_state=None, verbose=0):
+                 init_scale="glorot", minibatches="shuffle", dropout=0.0, input_dropout=0.0, label_smoothing=0.0,
+                 early_stopping=False,
+                 validation_fraction=0.2, n_iter_no_change=5, refit=True, device="auto", random_state=None,
+                 verbose=0):
         self.hidden_layer_sizes = hidden_layer_sizes
         self.learning_rate = learning_rate
         self.learning_rate_decay = learning_rate_decay
@@ -135,6 +174,13 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         self.standardize = standardize
         self.init_scale = init_scale
         self.minibatches = minibatches
+        self.dropout = dropout
+        self.input_dropout = input_dropout
+        self.label_smoothing = label_smoothing
+        self.early_stopping = early_stopping
+        self.validation_fraction = validation_fraction
+        self.n_iter_no_change = n_iter_no_change
+        self.refit = refit
         self.device = device
         self.random_state = random_state
         self.verbose = verbose
@@ -166,6 +212,20 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                       verbose=1)
         return cls(**{**params, **overrides})
 
+    @classmethod
+    def regularized(cls, **overrides) -> DBNClassifier:
+        """The paper's method (greedy RBM pre-training, then backprop fine-tuning) made to
+        generalise to views and instances it has not seen; dbn3d's default.
+
+        Gaussian-Bernoulli RBMs on standardised inputs; fine-tuning with dropout on the inputs and
+        the hidden units, weight decay, and early stopping on a held-out group (video or
+        instance) of the training data, then a refit on all of it. Each value and the
+        measurement behind it: README, "Choosing the default classifier".
+        """
+        params = dict(REGULARIZED)
+        params.update(overrides)
+        return cls(**params)
+
     # --------------------------------------------------------------- validation
     def _check_params(self):
         sizes = self.hidden_layer_sizes
@@ -186,6 +246,13 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size!r}")
         if not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
+        for name in ("dropout", "input_dropout", "label_smoothing"):
+            if not 0.0 <= float(getattr(self, name)) < 1.0:
+                raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)!r}")
+        if not 0.0 < float(self.validation_fraction) < 1.0:
+            raise ValueError(f"validation_fraction must be in (0, 1), got {self.validation_fraction!r}")
+        if int(self.n_iter_no_change) < 1:
+            raise ValueError(f"n_iter_no_change must be >= 1, got {self.n_iter_no_change!r}")
         if self.fine_tune == "up-down" and self.activation != "sigmoid":
             raise ValueError("fine_tune='up-down' needs activation='sigmoid' (binary stochastic units)")
         return sizes
@@ -251,6 +318,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         lr = self._pretrain_lr()
         n_in = self.n_features_in_
         data = self._batches
+        progress = _progress(len(sizes) * int(self.pretrain_epochs), self.verbose, "pre-training")
         for i, n_out in enumerate(sizes):
             top_with_labels = labels_on_top and i == len(sizes) - 1
             visible = self.visible if i == 0 else ("gaussian" if self.activation == "relu" else "bernoulli")
@@ -280,10 +348,12 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                     self.pretrain_history_.append({"layer": i, "epoch": epoch + 1, "reconstruction_error": error,
                                                    "seconds": time.perf_counter() - start})
                     if self.verbose:
-                        print(f"[DBN] pre-training layer {i + 1}/{len(sizes)} epoch {epoch + 1}/"
-                              f"{self.pretrain_epochs}: reconstruction error {error:.4f}")
+                        progress.update(1)
+                        progress.write(f"[DBN] pre-training layer {i + 1}/{len(sizes)} epoch {epoch + 1}/"
+                                       f"{self.pretrain_epochs}: reconstruction error {error:.4f}", file=sys.stdout)
             layers.append((rbm._W.clone(), rbm._c.clone(), rbm._b.clone()))
             n_in = n_out
+        progress.close()
         return layers
 
     def _act(self, x):
@@ -312,9 +382,20 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         self._weights.append(w.requires_grad_(True))
         self._biases.append(c.requires_grad_(True))
 
-    def _logits(self, v):
+    def _drop(self, x, p):
+        """Inverted dropout with the estimator's own generator (seeded runs repeat exactly)."""
+        if p <= 0.0:
+            return x
+        keep = torch.empty_like(x).bernoulli_(1.0 - p, generator=self._gen)
+        return x * keep * (1.0 / (1.0 - p))
+
+    def _logits(self, v, train=False):
+        if train:
+            v = self._drop(v, float(self.input_dropout))
         for w, c in zip(self._weights[:-1], self._biases[:-1], strict=True):
             v = self._act(v @ w + c)
+            if train:
+                v = self._drop(v, float(self.dropout))
         return v @ self._weights[-1] + self._biases[-1]
 
     def _make_optimizer(self):
@@ -330,20 +411,25 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                                nesterov=bool(self.nesterov) and self.momentum > 0,
                                fused=self._device.type in ("cpu", "cuda"))
 
-    def _train_epochs(self, n_epochs, batches, y, optimizer, lr0, epoch0=0):
+    def _train_epochs(self, n_epochs, batches, y, optimizer, lr0, epoch0=0, rows=None, validation=None):
+        """Fine-tune for ``n_epochs`` on ``rows`` of ``batches`` (all when None). With
+        ``validation`` (row indices), stop once its loss has not improved for
+        ``n_iter_no_change`` epochs and put back the weights of the best epoch."""
         lr = lr0
         replacement = self.minibatches == "replacement"
         progress = _progress(n_epochs, self.verbose)
+        best = ((np.inf, np.inf), 0, None)  # (validation error, loss), epoch, weights
         for epoch in range(n_epochs):
             for group in optimizer.param_groups:
                 group["lr"] = lr
             start = time.perf_counter()
             total, wrong, seen = 0.0, 0, 0
-            for idx in batches.epoch(int(self.batch_size), self._rng, replacement=replacement):
+            for idx in batches.epoch(int(self.batch_size), self._rng, replacement=replacement, rows=rows):
                 v = batches.take(idx)
                 target = y[torch.from_numpy(idx).to(self._device)]
-                logits = self._logits(v)
-                loss = torch.nn.functional.cross_entropy(logits, target)
+                logits = self._logits(v, train=True)
+                loss = torch.nn.functional.cross_entropy(logits, target,
+                                                         label_smoothing=float(self.label_smoothing))
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 optimizer.step()
@@ -352,14 +438,42 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                 seen += len(idx)
             record = {"epoch": epoch0 + epoch + 1, "loss": total / seen, "train_error": wrong / seen,
                       "learning_rate": lr, "seconds": time.perf_counter() - start}
+            if validation is not None:
+                record["validation_loss"], record["validation_error"] = self._evaluate_rows(batches, y, validation)
             self.history_.append(record)
             if self.verbose:
                 progress.update(1)
-                progress.write(f"Epoch {record['epoch']}: loss {record['loss']:.6f}, err {record['train_error']:.4f}, "
-                               f"(lr {lr:.6g}) {record['seconds']:.2f}s", file=sys.stdout)
+                extra = (f", validation loss {record['validation_loss']:.4f} err {record['validation_error']:.4f}"
+                         if validation is not None else "")
+                progress.write(f"Epoch {record['epoch']}: loss {record['loss']:.6f}, err {record['train_error']:.4f}"
+                               f"{extra}, (lr {lr:.6g}) {record['seconds']:.2f}s", file=sys.stdout)
             lr *= float(self.learning_rate_decay)
+            if validation is not None:  # the validation error decides, its loss breaks ties
+                score = (record["validation_error"], record["validation_loss"])
+                if score < best[0]:
+                    best = (score, epoch + 1,
+                            [t.detach().clone() for t in self._weights + self._biases])
+                elif epoch + 1 - best[1] >= int(self.n_iter_no_change):
+                    break
         progress.close()
+        if validation is not None and best[2] is not None:
+            with torch.no_grad():
+                for t, saved in zip(self._weights + self._biases, best[2], strict=True):
+                    t.copy_(saved)
+            self.best_epoch_ = best[1]
         return lr
+
+    def _evaluate_rows(self, batches, y, rows, chunk=4096):
+        """Mean cross-entropy and error of the network (no dropout) on ``rows``."""
+        total, wrong = 0.0, 0
+        with torch.no_grad():
+            for start in range(0, len(rows), chunk):
+                idx = rows[start:start + chunk]
+                target = y[torch.from_numpy(idx).to(self._device)]
+                logits = self._logits(batches.take(idx))
+                total += float(torch.nn.functional.cross_entropy(logits, target, reduction="sum"))
+                wrong += int((logits.argmax(1) != target).sum())
+        return total / len(rows), wrong / len(rows)
 
     # ---------------------------------------------------------------- up-down
     def _up_down(self, sizes, layers):
@@ -447,14 +561,16 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         return np.concatenate(out)
 
     # ------------------------------------------------------------------ public
-    def fit(self, X, y):
+    def fit(self, X, y, groups=None):
         """Pre-train (unless ``pretrain_epochs == 0``) and fine-tune on X (n_samples, n_features).
 
         X may be a NumPy memmap: minibatches are then read from it, never the whole array.
+        ``groups`` (n_samples,), optional: the group of each row (its video, its instance), from
+        which early stopping holds out one whole group per class.
         """
         sizes = self._check_params()
         X, y = self._validate_xy(X, y, reset=True)
-        self._setup(X, y, sizes)
+        y_idx = self._setup(X, y, sizes)
         up_down = self.fine_tune == "up-down"
         pretrained = self._pretrain(sizes, labels_on_top=up_down) if self.pretrain_epochs > 0 else None
         if up_down:
@@ -462,6 +578,20 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                 raise ValueError("fine_tune='up-down' needs pre-training (pretrain_epochs >= 1)")
             self._up_down(sizes, pretrained)
             self._export_up_down()
+        elif self.early_stopping:
+            train_rows, self.validation_rows_ = holdout_split(y_idx, groups, fraction=float(self.validation_fraction),
+                                                              rng=self._rng)
+            self._build_network(sizes, pretrained)
+            self._optimizer = self._make_optimizer()
+            self._lr = self._train_epochs(int(self.epochs), self._batches, self._y, self._optimizer,
+                                          float(self.learning_rate), rows=train_rows,
+                                          validation=self.validation_rows_)
+            if self.refit:  # the same number of epochs again, now on every row
+                self._build_network(sizes, pretrained)
+                self._optimizer = self._make_optimizer()
+                self._lr = self._train_epochs(self.best_epoch_, self._batches, self._y, self._optimizer,
+                                              float(self.learning_rate), epoch0=len(self.history_))
+            self._export()
         else:
             self._build_network(sizes, pretrained)
             self._optimizer = self._make_optimizer()
@@ -660,9 +790,10 @@ class _NoProgress:
         pass
 
 
-def _progress(total, verbose):
+def _progress(total, verbose, desc="fine-tuning"):
+    """A bar with rate and ETA on stderr (verbose >= 1), or nothing."""
     if not verbose:
         return _NoProgress()
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, desc="fine-tuning", unit="epoch", file=sys.stderr, leave=False)
+    return tqdm(total=total, desc=desc, unit="epoch", file=sys.stderr, leave=False)

@@ -103,6 +103,13 @@ def main():
         out, cmd = run(pclref, cloud, [*args, "--keypoints-only"])
         save(name, {"command": " ".join(cmd), "timings": json.loads((out / "timings.json").read_text())},
              keypoints=csv(out / "keypoints.csv"))
+    # 6. VFH (global) of the five Washington PCDs, normals over 1 cm: one 308-value row each
+    vfhs, cmds = {}, {}
+    for cloud in sorted(wash.glob("*.pcd")):
+        out, cmd = run(pclref, cloud, ["--normal-radius", "0.01", "--vfh", "--keypoints-only"])
+        vfhs[cloud.stem] = csv(out / "vfh.csv")[0]
+        cmds[cloud.stem] = {"command": " ".join(cmd), "vfh_ms": json.loads((out / "timings.json").read_text())["vfh_ms"]}
+    save("washington_vfh", cmds, **vfhs)
     for leaf in ("0.005", "0.01"):
         out, cmd = run(pclref, pcl / "milk_color.pcd", ["--voxel", leaf, "--keypoints-only", "--sift-min-scale", "0.01"])
         save(f"milk_color_voxel{leaf}", {"command": " ".join(cmd)}, points=csv(out / "points.csv"))
