@@ -29,7 +29,7 @@ def _accuracies(store, protocol, cap, seed=0):
     split = make_splits(protocol, store.views, seed=seed)[0]
     labels = store.labels(split.task)
     rec = Recognizer(descriptor="shot", classifier=make_model("dbn-paper", seed=seed),
-                     max_descriptors_per_view=cap, random_state=seed)
+                     max_descriptors_per_view=cap, random_state=seed, fusion="local")
     rec.fit_descriptors(store.per_view(split.train), labels[split.train])
     test, truth = store.per_view(split.test), labels[split.test]
     corrected = rec.labels_from_proba(rec.proba_from_descriptors(test))

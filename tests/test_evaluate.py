@@ -161,7 +161,8 @@ def test_validation_split_never_holds_a_test_view(protocol):
         per_view = [np.c_[np.full((2, 1), i, np.float32), rng.random((2, 3), dtype=np.float32)] for i in split.train]
         clf = DBNClassifier((4,), epochs=2, pretrain_epochs=0, early_stopping=True, n_iter_no_change=1,
                             standardize=False, random_state=0)
-        rec = Recognizer(classifier=clf, random_state=0).fit_descriptors(per_view, labels, groups=groups)
+        rec = Recognizer(classifier=clf, fusion="local", random_state=0).fit_descriptors(per_view, labels,
+                                                                                    groups=groups)
         X = np.concatenate(per_view)
         held_views = np.unique(X[rec.classifier_.validation_rows_, 0].astype(int))
         assert len(held_views) and np.isin(held_views, split.train).all()

@@ -122,7 +122,7 @@ def test_mean_log_proba_divides_out_the_descriptor_prior():
         return [rng.normal(mean, 1.0, (size, 1)) for _ in range(n)], [label] * n
     (xa, ya), (xb, yb) = views(30, "few"), views(30, "many")
     (ta, la), (tb, lb) = views(200, "few"), views(200, "many")
-    rec = Recognizer(classifier=LogisticRegression()).fit_descriptors(xa + xb, ya + yb)
+    rec = Recognizer(classifier=LogisticRegression(), fusion="local").fit_descriptors(xa + xb, ya + yb)
     np.testing.assert_allclose(rec.descriptor_prior_[list(rec.classes_).index("few")], 120 / 1320)
     test, truth = ta + tb, np.array(la + lb)
 
@@ -146,11 +146,11 @@ def test_training_budget_spreads_evenly_over_the_views():
     rng = np.random.default_rng(0)
     views = [rng.normal(i % 2, 1.0, (50 if i else 3, 4)) for i in range(10)]
     labels = ["a", "b"] * 5
-    fit = Recognizer(classifier=LogisticRegression(), max_descriptors=100).fit_descriptors(views, labels)
+    fit = Recognizer(classifier=LogisticRegression(), fusion="local", max_descriptors=100).fit_descriptors(views, labels)
     assert fit.n_descriptors_fit_ == 3 + 9 * 10  # 10 a view; the view with 3 gives its 3
-    both = Recognizer(classifier=LogisticRegression(), max_descriptors=100, max_descriptors_per_view=4)
+    both = Recognizer(classifier=LogisticRegression(), fusion="local", max_descriptors=100, max_descriptors_per_view=4)
     assert both.fit_descriptors(views, labels).n_descriptors_fit_ == 3 + 9 * 4
-    assert Recognizer(classifier=LogisticRegression()).fit_descriptors(views, labels).n_descriptors_fit_ == 453
+    assert Recognizer(classifier=LogisticRegression(), fusion="local").fit_descriptors(views, labels).n_descriptors_fit_ == 453
 
 
 def test_global_aggregate_describes_each_view_once(dataset):
@@ -200,7 +200,7 @@ def test_model_or_store_with_missing_parts_raise_clear_errors(store, tmp_path):
         FeatureStore(tmp_path)
     model = tmp_path / "m"
     picks = list(range(0, len(store), 6))
-    Recognizer(classifier=_small_dbn()).fit_descriptors(store.per_view(picks), store.labels("category")[picks]).save(model)
+    Recognizer(classifier=_small_dbn(), fusion="local").fit_descriptors(store.per_view(picks), store.labels("category")[picks]).save(model)
     config = json.loads((model / "recognizer.json").read_text())
     config["version"] = 99
     (model / "recognizer.json").write_text(json.dumps(config))

@@ -321,7 +321,7 @@ def bench_predict(data: Path = DEFAULT_DATA, repeats: int = 5) -> str:
     rng = np.random.default_rng(0)
     clf = DBNClassifier.paper(verbose=0, epochs=1, pretrain_epochs=0, random_state=0)
     clf.fit(rng.random((640, 1344), dtype=np.float32), np.arange(640) % 10)  # timing only: the size matters
-    model = Recognizer(classifier=clf)
+    model = Recognizer(classifier=clf, fusion="local")
     model.classifier_, model.classes_ = clf, clf.classes_
     folder = Path(data) / "washington" / "rgbd-dataset_pcd_ascii"
     have_pcl = pclref_binary() is not None

@@ -432,8 +432,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--protocol", nargs="+", required=True,
                    choices=["paper-instance", "paper-category", "lai-instance", "lai-acf", "lai-category", "cross-style"])
     p.add_argument("-o", "--output", required=True, metavar="REPORT")
-    p.add_argument("--models", nargs="+", default=None, help="default: every model (dbn-paper, dbn-nolearn, "
-                   "dbn-no-pretraining, linear-svm, rbf-svm, random-forest, knn)")
+    p.add_argument("--models", nargs="+", default=None, help="default: every model (dbn-regularized, dbn-paper, "
+                   "dbn-nolearn, dbn-no-pretraining, linear-svm, rbf-svm, random-forest, knn)")
     p.add_argument("--test-store", default=None, help="for cross-style: the store to test on")
     p.add_argument("--trials", default=None, help="folder of trial_*.txt (the official lai-category trials)")
     p.add_argument("--n-trials", type=int, default=3, help="seeded trials when --trials is not given")

@@ -106,7 +106,8 @@ def rbf_svc_decision_function(svc, X, chunk: int = 1024) -> np.ndarray:
 
 
 def make_model(name: str, *, seed: int = 0, quick: bool = False):
-    """The models compared: three DBN settings and the baselines of Lai et al. (plus kNN)."""
+    """The models compared: four DBN settings (``dbn-regularized`` is the Recognizer's default
+    classifier) and the baselines of Lai et al. (plus kNN)."""
     from sklearn.ensemble import RandomForestClassifier
     from sklearn.neighbors import KNeighborsClassifier
     from sklearn.svm import SVC, LinearSVC
@@ -115,6 +116,8 @@ def make_model(name: str, *, seed: int = 0, quick: bool = False):
 
     # quick: the pipeline's smoke run (make test); its numbers are no claim
     small = {"hidden_layer_sizes": (256, 256), "epochs": 30, "pretrain_epochs": 5} if quick else {}
+    if name == "dbn-regularized":
+        return DBNClassifier.regularized(verbose=0, random_state=seed, **small)
     if name == "dbn-paper":
         return DBNClassifier.paper(verbose=0, random_state=seed, **small)
     if name == "dbn-nolearn":
@@ -133,7 +136,7 @@ def make_model(name: str, *, seed: int = 0, quick: bool = False):
     raise ValueError(f"unknown model {name!r}; choose from {', '.join(MODELS)}")
 
 
-MODELS = ("dbn-paper", "dbn-nolearn", "dbn-no-pretraining", "linear-svm", "rbf-svm", "random-forest", "knn")
+MODELS = ("dbn-regularized", "dbn-paper", "dbn-nolearn", "dbn-no-pretraining", "linear-svm", "rbf-svm", "random-forest", "knn")
 
 
 def wilson_interval(correct: int, total: int, z: float = 1.96) -> tuple[float, float]:
