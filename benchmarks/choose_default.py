@@ -9,7 +9,8 @@ validation groups for early stopping, seed 0). Prints a table of accuracies (%).
         --protocol lai-instance lai-acf [--cross gen-cshot:gsh-cshot] [--candidates NAME=JSON ...]
 
 A candidate is ``name=json``: {"base": "regularized" | "paper" | "nolearn", overrides...}; a
-bare name is a model of ``make_model`` (``rbf-svm``, ``knn``, ...).
+bare name is a model of ``make_model`` (``rbf-svm``, ``knn``, ...); ``default`` is the
+Recognizer's own default (its classifier and the choice it makes on held-out training views).
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ from dbn3d.store import FeatureStore
 
 def build(spec: str, seed: int):
     name, _, js = spec.partition("=")
+    if name == "default":  # the Recognizer's own default: regularized() with its validated input dropout
+        return name, lambda: None
     if not js:
         return name, lambda: make_model(name, seed=seed)
     kw = json.loads(js)
@@ -58,7 +61,9 @@ def inner_split(train_store, train_idx, task, protocol, seed):
 def run(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget, fusion="local"):
     labels_train = train_store.labels(task)[train_idx]
     labels_test = test_store.labels(task)[test_idx]
-    rec = Recognizer(classifier=factory(), max_descriptors=budget, random_state=seed, fusion=fusion)
+    clf = factory()
+    rec = Recognizer(classifier=clf, max_descriptors=budget, random_state=seed, fusion=fusion,
+                     classifier_grid="auto" if clf is None else None)
     groups = validation_groups(protocol, train_store.views, train_idx)
     whole = fusion != "local"
     t = time.perf_counter()
@@ -67,7 +72,8 @@ def run(train_store, train_idx, test_store, test_idx, task, protocol, factory, s
     fit_s = time.perf_counter() - t
     pred = rec.labels_from_proba(rec.proba_from_descriptors(test_store.per_view(test_idx),
                                                             test_store.globals(test_idx) if whole else None))
-    return float(np.mean(pred == labels_test)), fit_s, getattr(rec.classifier_, "best_epoch_", None)
+    chosen = getattr(rec, "selection_", {}).get("chosen")
+    return float(np.mean(pred == labels_test)), fit_s, chosen and (chosen["params"], chosen["weight"])
 
 
 def main():
@@ -86,7 +92,7 @@ def main():
     stores = {k: FeatureStore(v) for k, v in (s.split("=", 1) for s in args.store)}
     jobs = [(name, p) for name in stores for p in args.protocol]
     jobs += [(pair, "cross-style") for pair in args.cross]
-    print(f"{'candidate':<22} {'data':<14} {'protocol':<13} {'test %':>10} {'fit s':>6}  best epochs", flush=True)
+    print(f"{'candidate':<22} {'data':<14} {'protocol':<13} {'test %':>10} {'fit s':>6}  chosen (settings, weight)", flush=True)
     for spec in args.candidates:
         name, factory = build(spec, args.seed)
         for data, protocol in jobs:

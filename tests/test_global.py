@@ -79,3 +79,93 @@ def test_registry_lists_every_global_descriptor_with_its_length():
         row = entry.function(cloud, normals)
         assert row.shape == (entry.length,) and row.dtype == np.float32 and np.isfinite(row).all(), name
     assert np.array_equal(colour_shape(cloud), colour_shape(cloud))  # deterministic (seeded D2 pairs)
+
+
+# ------------------------------------------------------------------------------- fusion
+def _two_experts(seed=0, n_views=40):
+    """Views of 3 classes in 4 'videos': local descriptors that tell a from the rest, global
+    descriptors that tell c from the rest; only both together separate all three."""
+    rng = np.random.default_rng(seed)
+    labels = np.array(["a", "b", "c"] * n_views)
+    groups = np.array([str(i % 4) for i in range(len(labels))])
+    per_view, whole = [], []
+    for y in labels:
+        per_view.append(rng.normal(1.5 if y == "a" else 0.0, 1.0, (6, 3)).astype(np.float32))
+        whole.append(rng.normal(1.5 if y == "c" else 0.0, 0.5, 4).astype(np.float32))
+    return per_view, labels, groups, np.stack(whole)
+
+
+def test_fused_beats_either_expert_and_chooses_its_weight_on_training_views():
+    from sklearn.linear_model import LogisticRegression
+
+    per_view, labels, groups, G = _two_experts()
+    test_views, test_labels, _, test_G = _two_experts(seed=1)
+    from dbn3d.pipeline import Recognizer
+
+    acc = {}
+    for fusion in ("local", "global", "fused"):
+        rec = Recognizer(classifier=LogisticRegression(), fusion=fusion, random_state=0)
+        rec.fit_descriptors(per_view, labels, groups=groups, global_descriptors=G)
+        acc[fusion] = np.mean(rec.labels_from_proba(rec.proba_from_descriptors(test_views, test_G)) == test_labels)
+        if fusion == "fused":
+            assert 0.0 < rec.fusion_weight_ < 1.0  # both experts count
+            sel = rec.selection_
+            assert sel["n_validation_views"] == len(labels) // 4  # one video of each class held out
+            assert len(sel["table"]) == 11  # weights 0, 0.1, ..., 1
+    assert acc["fused"] > max(acc["local"], acc["global"]) + 0.1
+    assert acc["local"] < 0.8 and acc["global"] < 0.8
+
+
+def test_fused_view_with_one_expert_missing_uses_the_other():
+    from sklearn.linear_model import LogisticRegression
+
+    from dbn3d.pipeline import UNKNOWN, Recognizer
+
+    per_view, labels, groups, G = _two_experts()
+    rec = Recognizer(classifier=LogisticRegression(), fusion="fused", fusion_weight=0.5, random_state=0)
+    rec.fit_descriptors(per_view, labels, groups=groups, global_descriptors=G)
+    empty = np.empty((0, 3), np.float32)
+    nan_g = np.full(4, np.nan, np.float32)
+    proba = rec.proba_from_descriptors([empty, per_view[0], empty], np.stack([G[0], nan_g, nan_g]))
+    np.testing.assert_allclose(proba[0], rec._global_proba(G[:1])[0])
+    np.testing.assert_allclose(proba[1], rec._local_proba(per_view[:1])[0])
+    assert np.isnan(proba[2]).all() and rec.labels_from_proba(proba)[2] == UNKNOWN
+    with pytest.raises(ValueError, match="global descriptors"):
+        Recognizer(fusion="fused").fit_descriptors(per_view, labels)
+
+
+def test_default_recognizer_chooses_input_dropout_on_held_out_views():
+    from dbn3d.pipeline import DEFAULT_CLASSIFIER_GRID, Recognizer
+
+    per_view, labels, groups, G = _two_experts(n_views=12)
+    from dbn3d import DBNClassifier
+
+    small = DBNClassifier.regularized(hidden_layer_sizes=(16,), pretrain_epochs=1, epochs=3, random_state=0)
+    rec = Recognizer(classifier=small, classifier_grid=DEFAULT_CLASSIFIER_GRID, random_state=0)
+    rec.fit_descriptors(per_view, labels, groups=groups, global_descriptors=G)
+    assert rec.classifier_params_ in ({"input_dropout": 0.0}, {"input_dropout": 0.5})
+    assert rec.classifier_.input_dropout == rec.classifier_params_["input_dropout"]
+    assert len(rec.selection_["table"]) == 2 * 11
+    again = Recognizer(classifier=small, classifier_grid=DEFAULT_CLASSIFIER_GRID, random_state=0)
+    again.fit_descriptors(per_view, labels, groups=groups, global_descriptors=G)
+    np.testing.assert_array_equal(again.proba_from_descriptors(per_view, G), rec.proba_from_descriptors(per_view, G))
+
+
+def test_fused_recognizer_saves_and_loads_without_pickle(tmp_path):
+    import dbn3d
+    from dbn3d.pipeline import PipelineFormatError, Recognizer
+
+    per_view, labels, groups, G = _two_experts(n_views=12)
+    clf = dbn3d.DBNClassifier.regularized(hidden_layer_sizes=(16,), pretrain_epochs=1, epochs=3, random_state=0)
+    rec = Recognizer(classifier=clf, random_state=0).fit_descriptors(per_view, labels, groups=groups,
+                                                                     global_descriptors=G)
+    rec.save(tmp_path / "m")
+    back = Recognizer.load(tmp_path / "m")
+    assert back.fusion == "fused" and back.fusion_weight_ == rec.fusion_weight_
+    np.testing.assert_allclose(back.proba_from_descriptors(per_view, G), rec.proba_from_descriptors(per_view, G),
+                               rtol=1e-6)
+    cfg = json.loads((tmp_path / "m" / "recognizer.json").read_text())
+    cfg["global_classifier"]["scale"][0] = -1.0
+    (tmp_path / "m" / "recognizer.json").write_text(json.dumps(cfg))
+    with pytest.raises(PipelineFormatError, match="global_classifier"):
+        Recognizer.load(tmp_path / "m")

@@ -15,6 +15,7 @@ choice (see the README).
 from __future__ import annotations
 
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +51,8 @@ def default_classifier(random_state=None):
 
 
 FUSIONS = ("local", "global", "fused")
+# what classifier_grid="auto" searches for the default classifier (README: choosing the default)
+DEFAULT_CLASSIFIER_GRID = {"input_dropout": [0.0, 0.5]}
 
 
 def default_global_classifier():
@@ -211,6 +214,12 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         whole group of each class held out, by the ``groups`` given to :meth:`fit`: a video
         for instance tasks, an instance for category tasks), among 0, 0.1, ..., 1, then both
         experts are trained again on all training views.
+    classifier_grid : dict of lists, "auto" or None, default="auto"
+        Settings of the classifier to choose from (as scikit-learn's ``param_grid``), on the
+        same validation split as ``fusion_weight``, jointly with it; the chosen one is then
+        trained on all training views. ``"auto"``: for the default classifier, its input
+        dropout, 0 or 0.5 (README: none is best for new views of known objects, 0.5 for new
+        objects of known categories); nothing for a classifier you give.
     random_state : int, optional
 
     Attributes
@@ -224,6 +233,11 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     global_classifier_ : the fitted view-level classifier (``"global"`` and ``"fused"``)
     fusion_weight_ : float
         The local expert's weight used (1 for ``"local"``, 0 for ``"global"``).
+    classifier_params_ : dict
+        The settings chosen from ``classifier_grid`` (empty when there was no choice).
+    selection_ : dict
+        When a choice was made: the validation views, the chosen settings and weight, and the
+        validation accuracy of every candidate.
 
     Notes
     -----
@@ -235,7 +249,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS,
                  normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", preprocess=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
-                 global_classifier=None, fusion_weight="auto", random_state=None):
+                 global_classifier=None, fusion_weight="auto", classifier_grid="auto", random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
         self.support_radius = support_radius
@@ -250,6 +264,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.global_descriptor = global_descriptor
         self.global_classifier = global_classifier
         self.fusion_weight = fusion_weight
+        self.classifier_grid = classifier_grid
         self.random_state = random_state
 
     # ---------------------------------------------------------------- features
@@ -335,11 +350,14 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 raise ValueError(f"{len(global_descriptors)} global descriptors for {len(labels)} views")
         self.classes_ = np.unique(labels)
         weight = {"local": 1.0, "global": 0.0}.get(self.fusion, self.fusion_weight)
-        if weight == "auto":
-            weight = self._choose_weight(per_view, labels, groups, global_descriptors)
+        grid = self._grid() if self.fusion != "global" else [{}]
+        params = grid[0]
+        if weight == "auto" or len(grid) > 1:
+            params, weight = self._select(per_view, labels, groups, global_descriptors, grid, progress)
         self.fusion_weight_ = float(weight)
+        self.classifier_params_ = params
         if self.fusion != "global":
-            self._fit_local(per_view, labels, groups, progress)
+            self._fit_local(per_view, labels, groups, progress, params)
         else:
             self.descriptor_prior_ = np.full(len(self.classes_), 1.0 / len(self.classes_))
             self.n_unknown_fit_ = 0
@@ -357,33 +375,69 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         clf = clone(self.global_classifier) if self.global_classifier is not None else default_global_classifier()
         return clf.fit(G[ok], labels[ok])
 
-    def _choose_weight(self, per_view, labels, groups, G) -> float:
-        """The local expert's weight on a validation split of the training views."""
+    def _grid(self) -> list[dict]:
+        """The classifier settings to choose from (one empty dict: nothing to choose)."""
+        grid = self.classifier_grid
+        if grid == "auto":
+            grid = DEFAULT_CLASSIFIER_GRID if self.classifier is None else None
+        if not grid:
+            return [{}]
+        from sklearn.model_selection import ParameterGrid
+
+        return list(ParameterGrid(grid))
+
+    def _select(self, per_view, labels, groups, G, grid, progress=False) -> tuple[dict, float]:
+        """(classifier settings, local weight) with the best view accuracy (ties: mean
+        log-likelihood of the true class) on a validation split of the training views: one whole
+        group of each class held out (:func:`dbn3d.learn.holdout_split`)."""
         from sklearn.base import clone
 
         from .learn import holdout_split
 
+        fixed_w = None if (self.fusion == "fused" and self.fusion_weight == "auto") else \
+            {"local": 1.0, "global": 0.0}.get(self.fusion, self.fusion_weight)
         inner, held = holdout_split(labels, groups, rng=np.random.default_rng(self.random_state))
         if len(np.unique(labels[inner])) != len(self.classes_):
-            return 0.5  # a class would be missing from the inner training set: an even product
-        sub = clone(self).set_params(fusion_weight=0.5)
-        sub.fit_descriptors([per_view[i] for i in inner], labels[inner],
-                            groups=None if groups is None else np.asarray(groups)[inner], global_descriptors=G[inner])
-        log_l = np.log(np.clip(sub._local_proba([per_view[i] for i in held]), 1e-12, 1.0))
-        log_g = np.log(np.clip(sub._global_proba(G[held]), 1e-12, 1.0))
+            return grid[0], 0.5 if fixed_w is None else float(fixed_w)  # a class would be missing: no choice
+        sub_views = [per_view[i] for i in inner]
+        sub_groups = None if groups is None else np.asarray(groups)[inner]
         truth = np.searchsorted(self.classes_, labels[held])
-        best = (-1.0, -np.inf, 0.5)
-        for w in np.linspace(0.0, 1.0, 11):
-            fused = _combine(log_l, log_g, w)
-            ok = ~np.isnan(fused).any(axis=1)
-            acc = float(np.mean(fused[ok].argmax(1) == truth[ok])) if ok.any() else 0.0
-            ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
-            if (acc, ll) > best[:2]:
-                best = (acc, ll, float(w))
-        self.fusion_validation_ = {"weight": best[2], "accuracy": best[0], "n_views": int(len(held))}
-        return best[2]
+        log_g = None
+        if self.fusion != "local":
+            whole = self._fit_global(G[inner], labels[inner])
+            sub = clone(self)
+            sub.classes_, sub.global_classifier_ = self.classes_, whole
+            log_g = np.log(np.clip(sub._global_proba(G[held]), 1e-12, 1.0))
+        weights = np.linspace(0.0, 1.0, 11) if fixed_w is None else [float(fixed_w)]
+        table, best = [], None
+        for params in (grid if self.fusion != "global" else [grid[0]]):
+            log_l = None
+            if self.fusion != "global":
+                base = self.classifier if self.classifier is not None else default_classifier(self.random_state)
+                sub = clone(self).set_params(fusion="local", classifier_grid=None,
+                                             classifier=clone(base).set_params(**params))
+                if progress:
+                    print(f"[Recognizer] validation fit {params or 'default'} on {len(inner)} of the "
+                          f"{len(labels)} training views", file=sys.stderr)
+                sub.fit_descriptors(sub_views, labels[inner], groups=sub_groups, progress=progress)
+                if not np.array_equal(sub.classes_, self.classes_):
+                    continue
+                log_l = np.log(np.clip(sub._local_proba([per_view[i] for i in held]), 1e-12, 1.0))
+            for w in weights:
+                fused = _combine(log_l if log_l is not None else log_g, log_g if log_g is not None else log_l, w)
+                ok = ~np.isnan(fused).any(axis=1)
+                acc = float(np.mean(fused[ok].argmax(1) == truth[ok])) if ok.any() else 0.0
+                ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
+                table.append({"params": params, "weight": float(w), "accuracy": acc})
+                if best is None or (acc, ll) > best[:2]:
+                    best = (acc, ll, params, float(w))
+        if best is None:
+            return grid[0], 0.5 if fixed_w is None else float(fixed_w)
+        self.selection_ = {"n_validation_views": int(len(held)), "chosen": {"params": best[2], "weight": best[3],
+                                                                            "accuracy": best[0]}, "table": table}
+        return best[2], best[3]
 
-    def _fit_local(self, per_view, labels, groups, progress):
+    def _fit_local(self, per_view, labels, groups, progress, params=None):
         import inspect
 
         from sklearn.base import clone
@@ -406,6 +460,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             raise ValueError("no training view has a descriptor (too few points or no keypoints)")
         X, y = np.concatenate(rows), np.concatenate(ys)
         clf = clone(self.classifier if self.classifier is not None else default_classifier(self.random_state))
+        if params:
+            clf.set_params(**params)
         if progress and "verbose" in clf.get_params():
             clf.set_params(verbose=max(1, int(clf.get_params()["verbose"] or 0)))
         fit_params = {}

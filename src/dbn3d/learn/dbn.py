@@ -43,12 +43,13 @@ from .split import holdout_split
 __all__ = ["DBNClassifier", "ModelFormatError"]
 
 FORMAT = "dbn3d-dbn"
-# DBNClassifier.regularized(): values chosen by benchmarks/choose_default.py (README)
-REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation="sigmoid", pretrain_epochs=10,
-                   pretrain_learning_rate=0.01, learning_rate=0.05, learning_rate_decay=0.98, momentum=0.9,
-                   nesterov=True, l2=1e-4, epochs=50, dropout=0.5, input_dropout=0.2, early_stopping=True,
-                   n_iter_no_change=5, refit=True, fine_tune="backprop", standardize=True)
 FORMAT_VERSION = "1"
+# DBNClassifier.regularized(): values chosen by benchmarks/choose_default.py (README, "Choosing the
+# default classifier"); the Recognizer chooses input_dropout in {0, 0.5} on a held-out video/instance
+REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation="sigmoid", pretrain_epochs=10,
+                   pretrain_learning_rate=0.01, learning_rate=0.1, learning_rate_decay=0.98, momentum=0.9,
+                   nesterov=True, l2=1e-4, epochs=50, dropout=0.0, input_dropout=0.0, early_stopping=False,
+                   fine_tune="backprop", standardize=True)
 
 
 class ModelFormatError(Dbn3dError, ValueError):
@@ -214,13 +215,18 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
 
     @classmethod
     def regularized(cls, **overrides) -> DBNClassifier:
-        """The paper's method (greedy RBM pre-training, then backprop fine-tuning) made to
-        generalise to views and instances it has not seen; dbn3d's default.
+        """The paper's method (greedy RBM pre-training, then backprop fine-tuning) set to
+        generalise to views and objects it has not seen; the Recognizer's default classifier.
 
-        Gaussian-Bernoulli RBMs on standardised inputs; fine-tuning with dropout on the inputs and
-        the hidden units, weight decay, and early stopping on a held-out group (video or
-        instance) of the training data, then a refit on all of it. Each value and the
-        measurement behind it: README, "Choosing the default classifier".
+        What differs from :meth:`paper`, each measured on the real balls and the generated
+        protocols (README, "Choosing the default classifier"): Gaussian-Bernoulli RBMs on
+        standardised inputs (Hinton 2012's recipe for real-valued data; Bernoulli units on
+        [0, 1]-scaled SHOT under-fit), 10 pre-training epochs at rate 0.01, and fine-tuning at
+        rate 0.1 decayed by 0.98 an epoch (the paper's 0.3 x 0.9 per epoch is 0.0015 by epoch 50:
+        most of the run learns nothing). Input dropout (``input_dropout=0.5``) helps on new
+        objects of known categories and hurts on new views of known objects, so the Recognizer
+        chooses it on a held-out group of the training views; early stopping (``early_stopping``)
+        stopped too early on a held-out video and is off.
         """
         params = dict(REGULARIZED)
         params.update(overrides)
