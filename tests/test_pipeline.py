@@ -218,3 +218,23 @@ def test_numba_kernels_are_cached_across_processes(tmp_path):
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
                          env={**os.environ})
     assert float(out.stdout.strip()) < 10.0  # compiling normals + SIFT + CSHOT takes far longer
+
+
+def test_progress_appears_when_asked_and_never_when_quiet(store, dataset, tmp_path, capsys):
+    views = [v for v in scan(dataset, kinds=("pcd",))][::4]
+    clouds, labels = [load_view(v) for v in views], [v.category for v in views]
+    small = DBNClassifier.regularized(hidden_layer_sizes=(16,), pretrain_epochs=1, epochs=2, random_state=0)
+    Recognizer(classifier=small, random_state=0).fit(clouds, labels, progress=False)
+    out = capsys.readouterr()
+    assert out.out == "" and out.err == ""
+    Recognizer(classifier=small, random_state=0).fit(clouds, labels, groups=[v.instance for v in views],
+                                                     progress=True)
+    err = capsys.readouterr().err
+    assert "describing" in err and "view/s" in err  # tqdm: rate (and ETA)
+    assert "fine-tuning" in err and "pre-training" in err
+    args = ["evaluate", str(store.folder), "--protocol", "lai-instance", "--models", "knn", "linear-svm"]
+    assert main([*args, "-o", str(tmp_path / "r1"), "--quiet"]) == 0
+    assert capsys.readouterr().err == ""
+    assert main([*args, "-o", str(tmp_path / "r2")]) == 0
+    err = capsys.readouterr().err
+    assert "lai-instance knn 1/1" in err and "2/2" in err  # which protocol, model and trial, and the count
