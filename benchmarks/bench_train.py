@@ -46,8 +46,8 @@ def main():
                         global_descriptors=np.stack([d.global_descriptor for d in descs]))
     t_train = time.perf_counter() - t
     n_desc = sum(len(d.descriptors) for d in descs)
-    print(f"| views | descriptors | read s | describe s | train s | total fit s (describe + train) |")
-    print(f"|---|---|---|---|---|---|")
+    print("| views | descriptors | read s | describe s | train s | total fit s (describe + train) |")
+    print("|---|---|---|---|---|---|")
     print(f"| {len(views)} | {n_desc} | {t_read:.0f} | {t_describe:.0f} | {t_train:.0f} | {t_describe + t_train:.0f} |")
     print(f"fusion weight (local expert) chosen on the held-out video: {rec.fusion_weight_:.1f}; "
           f"DBN epochs: {len(rec.classifier_.history_)}, pre-training epochs per layer: "

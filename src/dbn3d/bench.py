@@ -360,4 +360,45 @@ def bench_predict(data: Path = DEFAULT_DATA, repeats: int = 5) -> str:
             f"median of {repeats}) vs PCL normals + SIFT + CSHOT (1 thread)\n\n" + markdown_table(rows, cols))
 
 
-BENCHMARKS = {"io": bench_io, "sift": bench_sift, "shot": bench_shot, "dbn": bench_dbn, "predict": bench_predict}
+# --------------------------------------------------------------------------- global
+def bench_global(data: Path = DEFAULT_DATA, repeats: int = 7) -> str:
+    """Whole-view descriptors on the five real Washington PCDs: the cost of each beside the
+    local pipeline's (normals + SIFT + CSHOT, the Recognizer's defaults), and VFH against PCL's
+    ``VFHEstimation`` (pclref ``--vfh``, 1 thread, from given normals on both sides)."""
+    from .features import GLOBAL_DESCRIPTORS
+    from .io import read_cloud
+    from .normals import estimate_normals
+    from .pipeline import describe
+
+    folder = Path(data) / "washington" / "rgbd-dataset_pcd_ascii"
+    have_pcl = pclref_binary() is not None
+    rows = []
+    for name in ("cell_phone_1_1_1", "calculator_1_4_214", "bowl_2_1_1", "notebook_1_1_1", "food_bag_1_1_1"):
+        path = folder / f"{name}.pcd"
+        cloud = read_cloud(path)
+        normals = estimate_normals(cloud, 0.01)[0]
+        local = median_ms(lambda c=cloud: describe(c), repeats)
+        row = {"view": f"{name} ({len(cloud):,} pts)", "local ms": f"{local:.1f}"}
+        for key, entry in GLOBAL_DESCRIPTORS.items():
+            t = median_ms(lambda c=cloud, e=entry, n=normals: e.function(c, n), repeats)
+            row[f"{key} ms"] = f"{t:.2f}"
+            row[f"{key} / local"] = f"{t / local:.3f}"
+            if key == "vfh" and have_pcl:
+                pcl = statistics.median(run_pclref(path, "--normal-radius", "0.01", "--vfh", "--keypoints-only",
+                                                   "--threads", "1")["vfh_ms"] for _ in range(repeats))
+                row.update({"PCL vfh ms": f"{pcl:.2f}", "vfh / PCL": f"{t / pcl:.2f}"})
+        rows.append(row)
+    cols = ["view", "local ms"] + [c for k in GLOBAL_DESCRIPTORS for c in (f"{k} ms", f"{k} / local")]
+    cols += ["PCL vfh ms", "vfh / PCL"] if have_pcl else []
+    return (f"### Whole-view descriptors beside the local pipeline (median of {repeats}; numba threads "
+            f"{_numba_threads()})\n\n" + markdown_table(rows, cols))
+
+
+def _numba_threads() -> int:
+    import numba
+
+    return numba.get_num_threads()
+
+
+BENCHMARKS = {"io": bench_io, "sift": bench_sift, "shot": bench_shot, "dbn": bench_dbn, "predict": bench_predict,
+              "global": bench_global}

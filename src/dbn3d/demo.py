@@ -19,11 +19,10 @@ from .evaluate import evaluate_cross, evaluate_protocol, write_report
 from .store import extract
 
 FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors": 5000,
-        "models": {"cshot": ["dbn-paper", "dbn-nolearn", "dbn-no-pretraining", "linear-svm", "rbf-svm",
-                             "random-forest", "knn"],
-                   "shot": ["dbn-paper", "linear-svm", "knn"]}}
+        "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "rbf-svm", "random-forest", "knn"],
+                   "shot": ["dbn-regularized", "dbn-paper", "linear-svm", "random-forest", "knn"]}}
 QUICK = {"instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000,
-         "models": {"cshot": ["dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]}}
+         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]}}
 PROTOCOLS = ("paper-instance", "paper-category", "lai-instance", "lai-category")
 
 

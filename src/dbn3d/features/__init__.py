@@ -5,8 +5,8 @@ descriptors (CIELab colour histogram, size and shape statistics).
 a new one is its module plus one line here.
 """
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from .lrf import shot_lrf
 from .shot import CSHOT_LENGTH, SHOT_LENGTH, cshot, shot
