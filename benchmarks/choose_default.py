@@ -10,7 +10,8 @@ validation groups for early stopping, seed 0). Prints a table of accuracies (%).
 
 A candidate is ``name=json``: {"base": "regularized" | "paper" | "nolearn", overrides...}; a
 bare name is a model of ``make_model`` (``rbf-svm``, ``knn``, ...); ``default`` is the
-Recognizer's own default (its classifier and the choice it makes on held-out training views).
+Recognizer's own default classifier, ``default-grid`` the same with ``classifier_grid="auto"``
+(input dropout 0 or 0.5 chosen on held-out training views).
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ from dbn3d.store import FeatureStore
 
 def build(spec: str, seed: int):
     name, _, js = spec.partition("=")
-    if name == "default":  # the Recognizer's own default: regularized() with its validated input dropout
-        return name, lambda: None
+    if name in ("default", "default-grid"):  # the Recognizer's default classifier (-grid: classifier_grid="auto")
+        return name, lambda: name
     if not js:
         return name, lambda: make_model(name, seed=seed)
     kw = json.loads(js)
@@ -62,8 +63,9 @@ def run(train_store, train_idx, test_store, test_idx, task, protocol, factory, s
     labels_train = train_store.labels(task)[train_idx]
     labels_test = test_store.labels(task)[test_idx]
     clf = factory()
-    rec = Recognizer(classifier=clf, max_descriptors=budget, random_state=seed, fusion=fusion,
-                     classifier_grid="auto" if clf is None else None)
+    grid = "auto" if clf == "default-grid" else None
+    clf = None if isinstance(clf, str) else clf
+    rec = Recognizer(classifier=clf, max_descriptors=budget, random_state=seed, fusion=fusion, classifier_grid=grid)
     groups = validation_groups(protocol, train_store.views, train_idx)
     whole = fusion != "local"
     t = time.perf_counter()

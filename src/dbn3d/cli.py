@@ -162,7 +162,7 @@ def _classifier_from_args(args):
 
 
 def cmd_train(args) -> int:
-    from .pipeline import DEFAULT_CLASSIFIER_GRID, Recognizer
+    from .pipeline import Recognizer
     from .protocols import make_splits, task_groups, validation_groups
     from .store import FeatureStore
 
@@ -186,8 +186,7 @@ def cmd_train(args) -> int:
                             preprocess=f["preprocess"], classifier=_classifier_from_args(args),
                             max_descriptors_per_view=args.max_descriptors_per_view,
                             max_descriptors=args.max_descriptors, random_state=args.seed, fusion=fusion,
-                            global_descriptor=f.get("global_descriptor") or "colour-shape",
-                            classifier_grid=DEFAULT_CLASSIFIER_GRID if args.preset == "regularized" else None)
+                            global_descriptor=f.get("global_descriptor") or "colour-shape")
     recognizer.fit_descriptors(store.per_view(train), labels[train], groups=groups, progress=not args.quiet,
                                global_descriptors=store.globals(train) if fusion != "local" else None)
     recognizer.save(args.output)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .io._atomic import atomic_write_bytes, atomic_write_text
-from .pipeline import DEFAULT_CLASSIFIER_GRID, UNKNOWN, Recognizer
+from .pipeline import UNKNOWN, Recognizer
 from .protocols import make_splits, validation_groups
 
 __all__ = ["MODELS", "make_model", "evaluate_protocol", "evaluate_cross", "write_report", "PUBLISHED",
@@ -194,9 +194,7 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, s
     labels_train = store_train.labels(task)[train_idx]
     labels_test = store_test.labels(task)[test_idx]
     classifier = None if fusion == "global" else make_model(model_name, seed=seed, quick=quick)
-    # dbn-regularized is the Recognizer's default: with its choice of input dropout on held-out views
-    grid = DEFAULT_CLASSIFIER_GRID if model_name == "dbn-regularized" else None
-    rec = Recognizer(descriptor=descriptor, classifier=classifier, fusion=fusion, classifier_grid=grid,
+    rec = Recognizer(descriptor=descriptor, classifier=classifier, fusion=fusion,
                      global_descriptor=store_train.features.get("global_descriptor") or "colour-shape",
                      max_descriptors_per_view=max_per_view, max_descriptors=max_descriptors, random_state=seed)
     # early stopping and the fusion weight hold out data by the protocol's rule, from the training views only

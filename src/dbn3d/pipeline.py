@@ -214,12 +214,12 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         whole group of each class held out, by the ``groups`` given to :meth:`fit`: a video
         for instance tasks, an instance for category tasks), among 0, 0.1, ..., 1, then both
         experts are trained again on all training views.
-    classifier_grid : dict of lists, "auto" or None, default="auto"
+    classifier_grid : dict of lists, "auto" or None, default=None
         Settings of the classifier to choose from (as scikit-learn's ``param_grid``), on the
-        same validation split as ``fusion_weight``, jointly with it; the chosen one is then
+        same validation split as ``fusion_weight`` and jointly with it; the chosen one is then
         trained on all training views. ``"auto"``: for the default classifier, its input
-        dropout, 0 or 0.5 (README: none is best for new views of known objects, 0.5 for new
-        objects of known categories); nothing for a classifier you give.
+        dropout, 0 or 0.5. Not the default: on the generated data's three instances a
+        category, one held-out instance chose the wrong rate in every trial (README).
     random_state : int, optional
 
     Attributes
@@ -249,7 +249,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS,
                  normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", preprocess=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
-                 global_classifier=None, fusion_weight="auto", classifier_grid="auto", random_state=None):
+                 global_classifier=None, fusion_weight="auto", classifier_grid=None, random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
         self.support_radius = support_radius

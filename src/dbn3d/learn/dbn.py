@@ -45,7 +45,7 @@ __all__ = ["DBNClassifier", "ModelFormatError"]
 FORMAT = "dbn3d-dbn"
 FORMAT_VERSION = "1"
 # DBNClassifier.regularized(): values chosen by benchmarks/choose_default.py (README, "Choosing the
-# default classifier"); the Recognizer chooses input_dropout in {0, 0.5} on a held-out video/instance
+# default classifier")
 REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation="sigmoid", pretrain_epochs=10,
                    pretrain_learning_rate=0.01, learning_rate=0.1, learning_rate_decay=0.98, momentum=0.9,
                    nesterov=True, l2=1e-4, epochs=50, dropout=0.0, input_dropout=0.0, early_stopping=False,
@@ -224,9 +224,11 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         [0, 1]-scaled SHOT under-fit), 10 pre-training epochs at rate 0.01, and fine-tuning at
         rate 0.1 decayed by 0.98 an epoch (the paper's 0.3 x 0.9 per epoch is 0.0015 by epoch 50:
         most of the run learns nothing). Input dropout (``input_dropout=0.5``) helps on new
-        objects of known categories and hurts on new views of known objects, so the Recognizer
-        chooses it on a held-out group of the training views; early stopping (``early_stopping``)
-        stopped too early on a held-out video and is off.
+        objects of known categories (+4 points on generated lai-category) and hurts on new views
+        of known objects (-12 points on the real balls with SHOT): it is off, as real instance
+        recognition decides; ``Recognizer(classifier_grid="auto")`` chooses it on held-out
+        views. Early stopping (``early_stopping``) stopped too early on a held-out video (-21
+        points on the balls) and is off too.
         """
         params = dict(REGULARIZED)
         params.update(overrides)
