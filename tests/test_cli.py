@@ -64,3 +64,26 @@ def test_console_script_help_and_version():
     for cmd in ("info", "convert", "demo"):
         res = subprocess.run([sys.executable, "-m", "dbn3d.cli", cmd, "--help"], capture_output=True, text=True)
         assert res.returncode == 0 and "usage: dbn3d " + cmd in res.stdout
+
+
+@pytest.mark.parametrize("argv", [
+    ["extract", "ROOT", "-o", "S", "--support-radius", "0"],
+    ["extract", "ROOT", "-o", "S", "--support-radius", "-1"],
+    ["extract", "ROOT", "-o", "S", "--support-radius", "nan"],
+    ["extract", "ROOT", "-o", "S", "--normal-radius", "inf"],
+    ["extract", "ROOT", "-o", "S", "--leaf", "0"],
+    ["extract", "ROOT", "-o", "S", "--limit", "0"],
+    ["extract", "ROOT", "-o", "S", "--limit", "-1"],
+    ["extract", "ROOT", "-o", "S", "--workers", "0"],
+    ["extract", "ROOT", "-o", "S", "--workers", "-5"],
+    ["generate", "OUT", "--instances", "0"],
+    ["train", "S", "-o", "M", "--hidden", "0"],
+    ["evaluate", "S", "--protocol", "lai-instance", "-o", "R", "--max-descriptors", "0"],
+])
+def test_absurd_arguments_are_refused_at_the_boundary(argv, capsys):
+    """Radii must be finite and > 0, counts >= 1: exit 2 with one error line, nothing run."""
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("dbn3d ") and "error: argument" in err[-1]

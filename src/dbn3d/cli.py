@@ -19,6 +19,39 @@ from .errors import Dbn3dError
 EXIT_USAGE = 2
 
 
+# ------------------------------------------------------------------- argument types
+def _positive_float(text: str) -> float:
+    """A finite number > 0 (radii, leaves, scales in metres)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (np.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def _count(text: str) -> int:
+    """An integer >= 1 (views, workers, epochs of a layer size, budgets)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return value
+
+
+def _non_negative(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
 # ----------------------------------------------------------------------------- info
 def _describe_file(path: Path) -> list[str]:
     from .io import read_cloud
@@ -327,7 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Points, fields, bounds, colour and invalid points of each cloud; "
                                    "for a dataset folder, a table of categories x instances x views.")
     p.add_argument("paths", nargs="+", metavar="PATH")
-    p.add_argument("--every", type=int, default=1, help="for a dataset: keep every N-th frame (default 1)")
+    p.add_argument("--every", type=_count, default=1, help="for a dataset: keep every N-th frame (default 1)")
     p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("convert", help="convert between PCD variants and PLY, or a Washington view to PCD",
@@ -349,11 +382,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("out", metavar="OUT")
     p.add_argument("--categories", nargs="+", default=list(CATEGORIES), metavar="CATEGORY",
                    help="default: the paper's 10 categories")
-    p.add_argument("--instances", type=int, default=3, help="instances per category (default 3)")
-    p.add_argument("--frames", type=int, default=24, help="frames per video, spread over 360 degrees (default 24)")
+    p.add_argument("--instances", type=_count, default=3, help="instances per category (default 3)")
+    p.add_argument("--frames", type=_count, default=24, help="frames per video, spread over 360 degrees (default 24)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--style", choices=["washington", "shifted"], default="washington")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: 2 or the CPU count)")
+    p.add_argument("--workers", type=_count, default=None, help="processes (default: 2 or the CPU count)")
     p.add_argument("--overwrite", action="store_true", help="replace a dataset with other parameters")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_generate)
@@ -375,17 +408,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--global-descriptor", choices=[*GLOBAL_DESCRIPTORS, "none"], default="colour-shape",
                    help="whole-view descriptor stored per view (default colour-shape; shape for colourless clouds)")
     p.add_argument("--keypoints", choices=["sift", "uniform", "voxel"], default="sift")
-    p.add_argument("--support-radius", type=float, default=None,
+    p.add_argument("--support-radius", type=_positive_float, default=None,
                    help="descriptor radius, metres (default: the Recognizer's, 0.05)")
-    p.add_argument("--normal-radius", type=float, default=0.01, help="metres (default 0.01)")
-    p.add_argument("--sift-min-scale", type=float, default=None, help="metres (default 0.003)")
-    p.add_argument("--leaf", type=float, default=0.01, help="uniform / voxel keypoint leaf, metres")
-    p.add_argument("--every", type=int, default=1, help="keep frames 1, 1+N, ... (the protocols use 5)")
-    p.add_argument("--workers", type=int, default=1, help="local processes (a Dask LocalCluster when > 1)")
+    p.add_argument("--normal-radius", type=_positive_float, default=0.01, help="metres (default 0.01)")
+    p.add_argument("--sift-min-scale", type=_positive_float, default=None, help="metres (default 0.003)")
+    p.add_argument("--leaf", type=_positive_float, default=0.01, help="uniform / voxel keypoint leaf, metres")
+    p.add_argument("--every", type=_count, default=1, help="keep frames 1, 1+N, ... (the protocols use 5)")
+    p.add_argument("--workers", type=_count, default=1, help="local processes (a Dask LocalCluster when > 1)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="a Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--half", action="store_true", help="store descriptors as float16")
     p.add_argument("--strict", action="store_true", help="stop at the first unreadable view")
-    p.add_argument("--limit", type=int, default=None, help="only the first N views (for trials)")
+    p.add_argument("--limit", type=_count, default=None, help="only the first N views (for trials)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_extract)
 
@@ -399,14 +432,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", choices=["regularized", "paper", "nolearn"], default="regularized",
                    help="DBN preset (default regularized: the Recognizer's default; paper and nolearn reproduce "
                         "the paper's Table 1 and nolearn's DBN)")
-    p.add_argument("--hidden", type=int, nargs="+", default=None, help="hidden layer sizes (default 600 600)")
-    p.add_argument("--epochs", type=int, default=None)
-    p.add_argument("--pretrain-epochs", type=int, default=None)
+    p.add_argument("--hidden", type=_count, nargs="+", default=None, help="hidden layer sizes (default 600 600)")
+    p.add_argument("--epochs", type=_non_negative, default=None)
+    p.add_argument("--pretrain-epochs", type=_non_negative, default=None)
     p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba")
     p.add_argument("--fusion", choices=["local", "global", "fused"], default=None,
                    help="what decides a view (default: fused when the store has global descriptors, else local)")
-    p.add_argument("--max-descriptors-per-view", type=int, default=None)
-    p.add_argument("--max-descriptors", type=int, default=None,
+    p.add_argument("--max-descriptors-per-view", type=_count, default=None)
+    p.add_argument("--max-descriptors", type=_count, default=None,
                    help="training budget: at most ceil(N / training views) descriptors of each view")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quiet", action="store_true")
@@ -436,10 +469,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "dbn-nolearn, dbn-no-pretraining, linear-svm, rbf-svm, random-forest, knn)")
     p.add_argument("--test-store", default=None, help="for cross-style: the store to test on")
     p.add_argument("--trials", default=None, help="folder of trial_*.txt (the official lai-category trials)")
-    p.add_argument("--n-trials", type=int, default=3, help="seeded trials when --trials is not given")
-    p.add_argument("--max-descriptors-per-view", type=int, default=None,
+    p.add_argument("--n-trials", type=_count, default=3, help="seeded trials when --trials is not given")
+    p.add_argument("--max-descriptors-per-view", type=_count, default=None,
                    help="descriptors of each training view (default: all, or as --max-descriptors allows)")
-    p.add_argument("--max-descriptors", type=int, default=5000,
+    p.add_argument("--max-descriptors", type=_count, default=5000,
                    help="training budget: at most ceil(N / training views) descriptors of each view (default 5000)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fusion", nargs="+", choices=["local", "global", "fused"], default=["local"],
@@ -450,7 +483,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="run the main job on the embedded default data and print a report")
     p.add_argument("--out", default="demo-out", help="output folder (default demo-out)")
     p.add_argument("--quick", action="store_true", help="a small dataset and small models (about 2 minutes)")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=_count, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_demo)
     return parser

@@ -97,10 +97,9 @@ def shape_statistics(cloud: PointCloud) -> np.ndarray:
     evals, evecs = np.maximum(evals[order], 0.0), evecs[:, order]
     proj = centred @ evecs
     lo, hi = np.percentile(proj, [2.0, 98.0], axis=0)
-    rng = np.random.default_rng(len(xyz))
-    i = rng.integers(0, len(xyz), D2_PAIRS)
-    j = rng.integers(0, len(xyz), D2_PAIRS)
-    d = np.linalg.norm(xyz[i] - xyz[j], axis=1)
+    i, j = np.random.default_rng(len(xyz)).integers(0, len(xyz), (2, D2_PAIRS))
+    diff = xyz[i] - xyz[j]
+    d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
     k = np.minimum((d / D2_MAX * D2_BINS).astype(np.int64), D2_BINS - 1)
     d2 = np.bincount(k, minlength=D2_BINS) / D2_PAIRS
     return np.concatenate([np.sqrt(evals), hi - lo, np.sqrt(d2)]).astype(np.float32)
