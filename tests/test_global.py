@@ -167,5 +167,11 @@ def test_fused_recognizer_saves_and_loads_without_pickle(tmp_path):
     cfg = json.loads((tmp_path / "m" / "recognizer.json").read_text())
     cfg["global_classifier"]["scale"][0] = -1.0
     (tmp_path / "m" / "recognizer.json").write_text(json.dumps(cfg))
+    with pytest.raises(PipelineFormatError, match="checksum"):  # any edit is seen
+        Recognizer.load(tmp_path / "m")
+    from dbn3d.pipeline import _config_checksum
+
+    cfg["sha256"] = _config_checksum(cfg)  # an adversary who recomputes it: the values are checked
+    (tmp_path / "m" / "recognizer.json").write_text(json.dumps(cfg))
     with pytest.raises(PipelineFormatError, match="global_classifier"):
         Recognizer.load(tmp_path / "m")

@@ -381,3 +381,46 @@ def test_regularized_preset_saves_and_loads(tmp_path, digits):
     back = DBNClassifier.load(tmp_path / "m.safetensors")
     assert back.get_params() == clf.get_params()
     np.testing.assert_array_equal(back.predict_proba(Xte), clf.predict_proba(Xte))
+
+
+
+def test_metadata_edits_are_caught_by_the_checksum(tmp_path, digits):
+    """Class names and parameters live in the safetensors metadata: editing them is refused
+    (format 2), as editing recognizer.json or swapping the weights file of a Recognizer is."""
+    from safetensors import safe_open
+    from safetensors.numpy import save_file
+
+    Xtr, _, ytr, _ = digits
+    labels = np.array([f"c{i}" for i in range(10)])
+    clf = DBNClassifier((8,), epochs=1, pretrain_epochs=0, random_state=0).fit(Xtr, labels[ytr])
+    path = tmp_path / "m.safetensors"
+    clf.save(path)
+    with safe_open(str(path), framework="numpy") as fh:
+        meta, tensors = dict(fh.metadata()), {k: fh.get_tensor(k) for k in fh.keys()}
+    assert meta["format_version"] == "2"
+    for key, value in [("classes", json.dumps(["HACKED"] + [f"c{i}" for i in range(1, 10)])),
+                       ("params", meta["params"].replace('"epochs": 1', '"epochs": 7')),
+                       ("n_layers", "1")]:
+        save_file(tensors, str(tmp_path / "t.safetensors"), metadata={**meta, key: value})
+        with pytest.raises(ModelFormatError, match="checksum"):
+            DBNClassifier.load(tmp_path / "t.safetensors")
+    from dbn3d.pipeline import PipelineFormatError, Recognizer
+
+    rec = Recognizer(classifier=clf, fusion="local").fit_descriptors([Xtr[i:i + 3] for i in range(0, 60, 3)],
+                                                                      labels[ytr[0:60:3]])
+    rec.save(tmp_path / "r")
+    cfg = json.loads((tmp_path / "r" / "recognizer.json").read_text())
+    cfg["params"]["support_radius"] = 0.5
+    (tmp_path / "r" / "recognizer.json").write_text(json.dumps(cfg))
+    with pytest.raises(PipelineFormatError, match="checksum"):
+        Recognizer.load(tmp_path / "r")
+    rec.save(tmp_path / "r")
+    other = tmp_path / "o"
+    Recognizer(classifier=clf, fusion="local", random_state=1).fit_descriptors(
+        [Xtr[i:i + 3] for i in range(60, 120, 3)], labels[ytr[60:120:3]]).save(other)
+    (tmp_path / "r" / "classifier.safetensors").write_bytes((other / "classifier.safetensors").read_bytes())
+    with pytest.raises(PipelineFormatError, match="not the file this model was saved with"):
+        Recognizer.load(tmp_path / "r")
+    (tmp_path / "r" / "recognizer.json").write_text("[1, 2]")
+    with pytest.raises(PipelineFormatError, match="not a dbn3d recognizer"):
+        Recognizer.load(tmp_path / "r")

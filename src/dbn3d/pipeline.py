@@ -566,7 +566,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                   "n_unknown_fit": int(self.n_unknown_fit_), "n_descriptors_fit": int(self.n_descriptors_fit_),
                   "descriptor_prior": [float(x) for x in self.descriptor_prior_],
                   "classes": self.classes_.tolist(), "fusion_weight": float(getattr(self, "fusion_weight_", 1.0)),
-                  "global_classifier": whole}
+                  "global_classifier": whole,
+                  "classifier_sha256": _file_checksum(folder / "classifier.safetensors") if fusion != "global" else None}
+        config["sha256"] = _config_checksum(config)
         atomic_write_text(folder / "recognizer.json", json.dumps(config, indent=1) + "\n")
 
     @classmethod
@@ -582,11 +584,21 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             config = json.loads(cfg_path.read_text())
         except ValueError as exc:
             raise PipelineFormatError(f"{cfg_path}: unreadable ({exc})") from None
-        if config.get("format") != "dbn3d-recognizer":
+        if not isinstance(config, dict) or config.get("format") != "dbn3d-recognizer":
             raise PipelineFormatError(f"{cfg_path}: not a dbn3d recognizer")
+        if not isinstance(config.get("params"), dict):
+            raise PipelineFormatError(f"{cfg_path}: 'params' is missing or not an object")
         if config.get("version") != PIPELINE_VERSION:
             raise PipelineFormatError(f"{cfg_path}: recognizer version {config.get('version')!r}, this dbn3d reads "
                                       f"{PIPELINE_VERSION}")
+        if "sha256" in config:  # models saved before dbn3d 0.2 have none
+            if config["sha256"] != _config_checksum(config):
+                raise PipelineFormatError(f"{cfg_path}: does not match its checksum (file modified or corrupt)")
+            expected = config.get("classifier_sha256")
+            if expected is not None and (not (folder / "classifier.safetensors").exists()
+                                         or _file_checksum(folder / "classifier.safetensors") != expected):
+                raise PipelineFormatError(f"{folder}: classifier.safetensors is not the file this model was saved "
+                                          "with (missing, replaced or modified)")
         params = dict(config["params"])
         params.setdefault("fusion", "local")  # models saved before fusion existed
         fusion = params["fusion"]
@@ -665,3 +677,21 @@ def _global_from_json(data, path):
     lr.coef_, lr.intercept_, lr.classes_, lr.n_features_in_ = coef, intercept, classes, n
     lr.n_iter_ = np.array([0])
     return make_pipeline(scaler, lr)
+
+
+def _config_checksum(config: dict) -> str:
+    """SHA-256 of recognizer.json's content (every key but the checksum itself, sorted)."""
+    import hashlib
+
+    body = {k: v for k, v in config.items() if k != "sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def _file_checksum(path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()

@@ -43,7 +43,8 @@ from .split import holdout_split
 __all__ = ["DBNClassifier", "ModelFormatError"]
 
 FORMAT = "dbn3d-dbn"
-FORMAT_VERSION = "1"
+FORMAT_VERSION = "2"  # 2: the checksum covers the metadata too
+READABLE_VERSIONS = ("1", "2")
 # DBNClassifier.regularized(): values chosen by benchmarks/choose_default.py (README, "Choosing the
 # default classifier")
 REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation="sigmoid", pretrain_epochs=10,
@@ -725,8 +726,8 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             "classes": json.dumps(classes.tolist()), "classes_dtype": classes.dtype.str,
             "n_features_in": str(self.n_features_in_), "n_layers": str(len(self.coefs_)),
             "history": json.dumps(getattr(self, "history_", [])),
-            "sha256": _digest(tensors),
         }
+        meta["sha256"] = _digest(tensors, meta)
         with atomic_path(path) as tmp:
             save_file(tensors, os.fspath(tmp), metadata=meta)
 
@@ -752,11 +753,14 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             raise ModelFormatError(f"{path}: not a readable model file ({exc})") from None
         if meta.get("format") != FORMAT:
             raise ModelFormatError(f"{path}: not a dbn3d DBN model (format {meta.get('format')!r})")
-        if meta.get("format_version") != FORMAT_VERSION:
-            raise ModelFormatError(f"{path}: model format version {meta.get('format_version')!r}, "
-                                   f"this dbn3d reads {FORMAT_VERSION}")
-        if meta.get("sha256") != _digest(tensors):
-            raise ModelFormatError(f"{path}: the weights do not match their checksum (file modified or corrupt)")
+        version = meta.get("format_version")
+        if version not in READABLE_VERSIONS:
+            raise ModelFormatError(f"{path}: model format version {version!r}, "
+                                   f"this dbn3d reads {', '.join(READABLE_VERSIONS)}")
+        covered = {k: v for k, v in meta.items() if k != "sha256"} if version != "1" else None
+        if meta.get("sha256") != _digest(tensors, covered):
+            raise ModelFormatError(f"{path}: the weights or metadata do not match their checksum "
+                                   "(file modified or corrupt)")
         try:
             params = json.loads(meta["params"])
             params["hidden_layer_sizes"] = tuple(params["hidden_layer_sizes"])
@@ -776,8 +780,12 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         return model
 
 
-def _digest(tensors: dict) -> str:
+def _digest(tensors: dict, meta: dict | None = None) -> str:
+    """SHA-256 of the tensors (names, dtypes, shapes, bytes) and, from format 2 on, of the
+    metadata (every key but the checksum, sorted), so that neither can be edited unnoticed."""
     h = hashlib.sha256()
+    if meta is not None:
+        h.update(json.dumps(meta, sort_keys=True).encode())
     for key in sorted(tensors):
         arr = np.ascontiguousarray(tensors[key])
         h.update(key.encode())
