@@ -238,3 +238,28 @@ def test_progress_appears_when_asked_and_never_when_quiet(store, dataset, tmp_pa
     assert main([*args, "-o", str(tmp_path / "r2")]) == 0
     err = capsys.readouterr().err
     assert "lai-instance knn 1/1" in err and "2/2" in err  # which protocol, model and trial, and the count
+
+
+def test_predict_gives_each_file_its_result_or_its_named_error(store, tmp_path, dataset, capsys):
+    model = tmp_path / "model"
+    assert main(["train", str(store.folder), "-o", str(model), "--task", "category", "--hidden", "16",
+                 "--epochs", "2", "--pretrain-epochs", "1", "--quiet"]) == 0
+    good = str(sorted(dataset.rglob("*_1_1.pcd"))[0])
+    colourless = tmp_path / "grey.pcd"
+    cloud = read_cloud(good)
+    from dbn3d import write_cloud
+
+    write_cloud(colourless, PointCloud(cloud.xyz))
+    empty = tmp_path / "empty.pcd"
+    empty.write_text("")
+    capsys.readouterr()
+    assert main(["predict", str(model), good, str(colourless), str(empty), "--json"]) == 2
+    captured = capsys.readouterr()
+    results = json.loads(captured.out)
+    assert [r["file"] for r in results] == [good, str(colourless), str(empty)]
+    assert "label" in results[0] and "error" not in results[0]
+    assert "colour" in results[1]["error"] and str(colourless) in results[1]["error"]
+    assert str(empty) in results[2]["error"]
+    err = captured.err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith("dbn3d: error: ") for line in err)
+    assert str(colourless) in err[0] and str(empty) in err[1]

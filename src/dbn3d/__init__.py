@@ -8,14 +8,31 @@ from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
 
-from .cloud import PointCloud
 from .errors import CloudFormatError, Dbn3dError, Dbn3dWarning
-from .features import CSHOT_LENGTH, SHOT_LENGTH, cshot, shot, shot_lrf
-from .io import read_cloud, write_cloud
-from .keypoints import sift_keypoints, uniform_keypoints, voxel_keypoints
-from .learn import RBM, DBNClassifier, ModelFormatError
-from .normals import estimate_normals
-from .search import RadiusSearch
+
+# Everything else is imported on first use (PEP 562): `dbn3d --version`, `info` and `convert`
+# need neither torch nor scikit-learn nor the numba kernels, and start in a fraction of a second.
+_LAZY = {
+    "PointCloud": ".cloud", "cshot": ".features", "shot": ".features", "shot_lrf": ".features",
+    "SHOT_LENGTH": ".features", "CSHOT_LENGTH": ".features", "read_cloud": ".io", "write_cloud": ".io",
+    "sift_keypoints": ".keypoints", "uniform_keypoints": ".keypoints", "voxel_keypoints": ".keypoints",
+    "RBM": ".learn", "DBNClassifier": ".learn", "ModelFormatError": ".learn",
+    "estimate_normals": ".normals", "RadiusSearch": ".search",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'dbn3d' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
 
 try:
     __version__ = version("dbn3d")

@@ -252,11 +252,16 @@ def cmd_predict(args) -> int:
             results.append({"file": path, "error": str(exc).splitlines()[0]})
             continue
         t_read = time.perf_counter() - t0
-        desc = model.describe(cloud)
-        t = time.perf_counter()
-        whole = None if desc.global_descriptor is None else desc.global_descriptor[None]
-        proba = model.proba_from_descriptors([desc.descriptors], whole)[0]
-        t_classify = time.perf_counter() - t
+        try:  # one file's problem (no colour for CSHOT, ...) is that file's result, not the batch's
+            desc = model.describe(cloud)
+            t = time.perf_counter()
+            whole = None if desc.global_descriptor is None else desc.global_descriptor[None]
+            proba = model.proba_from_descriptors([desc.descriptors], whole)[0]
+            t_classify = time.perf_counter() - t
+        except (Dbn3dError, ValueError) as exc:
+            failed += 1
+            results.append({"file": path, "error": str(exc).splitlines()[0]})
+            continue
         entry = {"file": path, "points": desc.n_points, "keypoints": desc.n_keypoints, "descriptors":
                  len(desc.descriptors), "seconds": {"read": t_read, **desc.seconds, "classifier": t_classify}}
         if np.isnan(proba).any():
@@ -266,6 +271,11 @@ def cmd_predict(args) -> int:
             entry.update({"label": str(model.classes_[order[0]]), "confidence": float(proba[order[0]]),
                           "top3": [[str(model.classes_[i]), float(proba[i])] for i in order]})
         results.append(entry)
+    for r in results:
+        if "error" in r:
+            named = r["error"] if r["error"].startswith(str(r["file"])) else f"{r['file']}: {r['error']}"
+            r["error"] = named
+            print(f"dbn3d: error: {named}", file=sys.stderr)
     if args.json:
         print(json.dumps(results, indent=1))
     else:
