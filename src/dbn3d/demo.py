@@ -1,9 +1,11 @@
 """``dbn3d demo``: the main job on the embedded default data, ending in a report.
 
 Generates the default synthetic dataset (and a ``shifted``-style one for cross-style testing)
-if absent, extracts SHOT and CSHOT at every 3rd frame, runs ``paper-instance``,
-``paper-category``, ``lai-instance``, ``lai-category`` (3 seeded trials) and ``cross-style`` with
-the DBN and the baselines, writes the report and prints the headline table. ``quick`` runs the
+if absent, extracts SHOT and CSHOT (and the colour-shape whole-view descriptor) at every 3rd
+frame, runs ``paper-instance``, ``paper-category``, ``lai-instance``, ``lai-category`` (3 seeded
+trials) and ``cross-style`` with the DBNs and the baselines, then the default Recognizer fused
+with the whole-view descriptor (and that descriptor alone) on the last three, writes the report
+and prints the headline table. ``quick`` runs the
 same pipeline on a small dataset with small models (about two minutes; ``make test`` runs it).
 """
 
@@ -20,9 +22,11 @@ from .store import extract
 
 FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors": 5000,
         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "rbf-svm", "random-forest", "knn"],
-                   "shot": ["dbn-regularized", "dbn-paper", "linear-svm", "random-forest", "knn"]}}
+                   "shot": ["dbn-regularized", "dbn-paper", "linear-svm", "random-forest", "knn"]},
+        "fused": {"cshot": ["dbn-regularized"]}}
 QUICK = {"instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000,
-         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]}}
+         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]},
+         "fused": {"cshot": ["dbn-regularized"]}}
 PROTOCOLS = ("paper-instance", "paper-category", "lai-instance", "lai-category")
 
 
@@ -58,6 +62,19 @@ def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) ->
             if not quick:
                 print(f"  {descriptor} {model}: {timings[f'train + test {model} on {descriptor.upper()}']:.0f} s",
                       file=sys.stderr)
+    # the Recognizer's default, fused with the whole-view descriptor, and that descriptor alone,
+    # where the random splits do not already saturate
+    for descriptor, models in cfg["fused"].items():
+        for model in models:
+            t = time.perf_counter()
+            for fusion in ("global", "fused"):
+                for protocol in ("lai-instance", "lai-category"):
+                    results.append(evaluate_protocol(stores[descriptor], protocol, model, seed=seed, quick=quick,
+                                                     max_descriptors=cfg["max_descriptors"], n_trials=3,
+                                                     fusion=fusion))
+                results.append(evaluate_cross(stores[descriptor], stores[descriptor + "-shifted"], model, seed=seed,
+                                              quick=quick, max_descriptors=cfg["max_descriptors"], fusion=fusion))
+            timings[f"global + fused {model} on {descriptor.upper()}"] = time.perf_counter() - t
     n_views = len(stores["cshot"])
     note = (f"Data: the generated Washington-style dataset ({n_views} views used: 10 categories x "
             f"{cfg['instances']} instances x 3 videos x {cfg['frames'] // cfg['every']} frames), and for cross-style "
