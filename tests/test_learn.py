@@ -325,8 +325,8 @@ def _grouped(digits):
 
 def test_early_stopping_holds_out_one_whole_group_of_each_class(digits):
     Xtr, _, ytr, _, groups = _grouped(digits)
-    clf = DBNClassifier.regularized(hidden_layer_sizes=(32,), pretrain_epochs=1, epochs=4, n_iter_no_change=2,
-                                    random_state=0).fit(Xtr, ytr, groups=groups)
+    clf = DBNClassifier.regularized(hidden_layer_sizes=(32,), pretrain_epochs=1, epochs=4, early_stopping=True,
+                                    n_iter_no_change=2, random_state=0).fit(Xtr, ytr, groups=groups)
     held = np.zeros(len(ytr), bool)
     held[clf.validation_rows_] = True
     for c in np.unique(ytr):
@@ -343,7 +343,8 @@ def test_early_stopping_holds_out_one_whole_group_of_each_class(digits):
 
 def test_regularized_fit_is_deterministic_for_a_seed(digits):
     Xtr, Xte, ytr, _, groups = _grouped(digits)
-    kw = dict(hidden_layer_sizes=(32,), pretrain_epochs=2, epochs=5, n_iter_no_change=2, random_state=3, device="cpu")
+    kw = dict(hidden_layer_sizes=(32,), pretrain_epochs=2, epochs=5, early_stopping=True, n_iter_no_change=2,
+              random_state=3, device="cpu")
     a = DBNClassifier.regularized(dropout=0.3, input_dropout=0.1, **kw).fit(Xtr, ytr, groups=groups)
     b = DBNClassifier.regularized(dropout=0.3, input_dropout=0.1, **kw).fit(Xtr, ytr, groups=groups)
     np.testing.assert_array_equal(a.predict_proba(Xte), b.predict_proba(Xte))
