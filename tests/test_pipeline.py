@@ -263,3 +263,27 @@ def test_predict_gives_each_file_its_result_or_its_named_error(store, tmp_path, 
     err = captured.err.strip().splitlines()
     assert len(err) == 2 and all(line.startswith("dbn3d: error: ") for line in err)
     assert str(colourless) in err[0] and str(empty) in err[1]
+
+
+def test_store_refuses_another_dataset_and_redescribes_changed_views(tmp_path, capsys):
+    """Issue 15 item 1: a store knows which files it describes."""
+    a, b, s = tmp_path / "A", tmp_path / "B", tmp_path / "S"
+    generate(a, categories=["bowl", "marker"], instances=1, frames=2, seed=0, workers=1, progress=False)
+    generate(b, categories=["bowl", "marker"], instances=1, frames=2, seed=1, workers=1, progress=False)
+    first = extract(a, s, progress=False)
+    rows = first.descriptors.copy()
+    with pytest.raises(PipelineFormatError, match="holds the features of"):
+        extract(b, s, progress=False)
+    assert np.array_equal(FeatureStore(s).descriptors, rows)  # untouched
+    again = extract(a, s, progress=False)
+    assert again.n_extracted == 0
+    # replace one view's cloud by the other dataset's (new content, new mtime): only it is described again
+    view = scan(a, kinds=("pcd",))[0]
+    source = next(b.rglob(view.paths["pcd"].name))
+    os.replace(source, view.paths["pcd"])
+    changed = extract(a, s, progress=False)
+    assert changed.n_extracted == 1
+    i = [v.name for v in changed.views].index(view.name)
+    fresh = extract(b, tmp_path / "S2", progress=False)
+    j = [v.name for v in fresh.views].index(view.name)
+    np.testing.assert_array_equal(changed.view_descriptors(i), fresh.view_descriptors(j))

@@ -11,7 +11,8 @@ Layout of a store folder::
     .lock              present while a run owns the store
 
 A killed run leaves only complete parts (each is renamed into place when done); running again
-skips them, and consolidation rebuilds ``descriptors.npy`` and ``views.csv`` in the dataset's
+skips them (each part records its source files' sizes and mtimes: a view whose files changed is
+described again, and a store refuses another dataset root), and consolidation rebuilds ``descriptors.npy`` and ``views.csv`` in the dataset's
 view order, so the store is identical to an uninterrupted run's.
 """
 
@@ -88,6 +89,27 @@ class _Lock:
         self.path.unlink(missing_ok=True)
 
 
+def _source_signature(view: View) -> str:
+    """What a part was computed from: each source file's role, name, size and mtime (ns)."""
+    sig = {}
+    for role, path in sorted(view.paths.items()):
+        try:
+            st = os.stat(path)
+            sig[role] = [Path(path).name, st.st_size, st.st_mtime_ns]
+        except OSError:
+            sig[role] = [Path(path).name, None, None]
+    return json.dumps(sig, sort_keys=True)
+
+
+def _part_is_current(path: Path, view: View) -> bool:
+    """A finished part whose source files are those of ``view`` as they are now."""
+    try:
+        with np.load(path) as part:
+            return "source" in part.files and str(part["source"]) == _source_signature(view)
+    except (OSError, ValueError, KeyError):
+        return False  # unreadable: computed again
+
+
 def _describe_view(view: View, params: dict, half: bool):
     """Worker: one view's descriptors as the bytes of its part file, or (None, reason)."""
     try:
@@ -100,7 +122,8 @@ def _describe_view(view: View, params: dict, half: bool):
     data = d.descriptors.astype(np.float16 if half else np.float32)
     buf = io.BytesIO()
     extra = {} if d.global_descriptor is None else {"global": np.asarray(d.global_descriptor, np.float32)}
-    np.savez(buf, descriptors=data, counts=np.array([d.n_points, d.n_keypoints, d.n_nan], np.int64), **extra)
+    np.savez(buf, descriptors=data, counts=np.array([d.n_points, d.n_keypoints, d.n_nan], np.int64),
+             source=np.array(_source_signature(view)), **extra)
     return view, buf.getvalue(), None
 
 
@@ -143,10 +166,15 @@ def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius
             new_core = {k: json.loads(json.dumps(meta))[k] for k in old_core}
             if old_core != new_core:
                 raise PipelineFormatError(f"{store}: holds features with other parameters; use another folder")
+            if old.get("root") != meta["root"]:
+                raise PipelineFormatError(f"{store}: holds the features of {old.get('root')}, not of "
+                                          f"{meta['root']}; use another folder")
         atomic_write_text(meta_path, json.dumps({**meta, "state": "extracting"}, indent=1) + "\n")
         parts = store / "parts"
         parts.mkdir(exist_ok=True)
-        todo = [v for v in views if not (parts / _part_name(v)).exists()]
+        # a view is done when its part exists and was computed from its files as they are now;
+        # a view whose files changed (size or mtime) is described again
+        todo = [v for v in views if not _part_is_current(parts / _part_name(v), v)]
         failures = []
         start = time.perf_counter()
         from tqdm.auto import tqdm
