@@ -287,3 +287,30 @@ def test_store_refuses_another_dataset_and_redescribes_changed_views(tmp_path, c
     fresh = extract(b, tmp_path / "S2", progress=False)
     j = [v.name for v in fresh.views].index(view.name)
     np.testing.assert_array_equal(changed.view_descriptors(i), fresh.view_descriptors(j))
+
+
+def test_full_disk_during_extraction_is_one_line_no_sigbus_and_resumable(dataset, store, tmp_path):
+    """Issue 15 item 2, on a real full filesystem: a tmpfs with room for the parts but not for
+    descriptors.npy. Skipped where tmpfs cannot be mounted (not root)."""
+    parts = sum(f.stat().st_size for f in (store.folder / "parts").iterdir())
+    mnt = tmp_path / "small"
+    mnt.mkdir()
+    size_kb = int(parts * 1.35 / 1024) + 64
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_kb}k", "tmpfs", str(mnt)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        target = mnt / "s"
+        code = f"import sys; from dbn3d.cli import main; sys.exit(main(['extract', {str(dataset)!r}, '-o', {str(target)!r}, '--quiet']))"
+        run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert run.returncode == 2, (run.returncode, run.stderr[-2000:])  # not -7 (SIGBUS)
+        err = run.stderr.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("dbn3d: error: ") and "No space left" in err[0]
+        assert str(target) in err[0]
+        assert not [p.name for p in target.iterdir() if p.name.endswith(".tmp")]  # no temporary file left
+        subprocess.run(["mount", "-o", f"remount,size={size_kb * 4}k", str(mnt)], check=True)
+        resumed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+        assert resumed.returncode == 0, resumed.stderr[-2000:]
+        assert np.array_equal(FeatureStore(target).descriptors, store.descriptors)
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)

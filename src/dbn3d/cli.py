@@ -508,6 +508,10 @@ def main(argv: list[str] | None = None) -> int:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"dbn3d: error: {msg}", file=sys.stderr)
         return EXIT_USAGE
+    except OSError as exc:  # a full disk, a read-only output, a parent that is a file, ...
+        where = exc.filename or ""
+        print(f"dbn3d: error: {where}{': ' if where else ''}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print("dbn3d: interrupted", file=sys.stderr)
         return 130

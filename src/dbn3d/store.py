@@ -157,6 +157,15 @@ def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius
         views = views[: int(limit)]
     if not views:
         raise PipelineFormatError(f"{root}: no Washington views found")
+    try:
+        return _extract(root, store, views, params, meta, half, workers, scheduler, strict, progress)
+    except OSError as exc:  # a full or read-only disk: name the store (writes do not name their file)
+        if exc.filename or exc.errno is None:
+            raise
+        raise OSError(exc.errno, exc.strerror, str(store)) from None
+
+
+def _extract(root, store, views, params, meta, half, workers, scheduler, strict, progress):
     store.mkdir(parents=True, exist_ok=True)
     with _Lock(store):
         meta_path = store / "meta.json"
@@ -240,16 +249,18 @@ def _consolidate(store: Path, views: list[View], failures, meta, half) -> Featur
         globals_.append(g)
         offset += len(d)
     width = max((b[0].shape[1] for b in blocks), default=0)
-    with atomic_path(store / "descriptors.npy") as tmp:
-        out = np.lib.format.open_memmap(tmp, mode="w+", dtype=dtype, shape=(offset, width))
+    # written with plain writes, never through a memory map: a full disk is then an OSError
+    # (ENOSPC) with the temporary file removed, not a SIGBUS
+    with atomic_path(store / "descriptors.npy") as tmp, open(tmp, "wb") as fh:
+        header = {"descr": np.lib.format.dtype_to_descr(np.dtype(dtype)), "fortran_order": False,
+                  "shape": (offset, width)}
+        np.lib.format.write_array_header_1_0(fh, header)
         pos = 0
         for d, view, counts in blocks:
-            out[pos:pos + len(d)] = d
+            fh.write(np.ascontiguousarray(d, dtype=dtype).tobytes())
             rows.append([view.name, view.category, view.instance, view.video, view.frame, view.kind,
                          int(counts[0]), int(counts[1]), int(counts[2]), pos, len(d)])
             pos += len(d)
-        out.flush()
-        del out
     if meta["features"].get("global_descriptor"):
         if any(g is None for g in globals_):
             raise PipelineFormatError(f"{store}: a part has no global descriptor; remove parts/ and extract again")
