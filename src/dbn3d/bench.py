@@ -21,6 +21,8 @@ import numpy as np
 
 SOURCE_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATA = SOURCE_ROOT / "tests" / "data"
+# the five real Washington PCDs of tests/data, smallest first
+SAMPLE_PCDS = ("cell_phone_1_1_1", "calculator_1_4_214", "bowl_2_1_1", "notebook_1_1_1", "food_bag_1_1_1")
 
 
 def pclref_binary() -> str | None:
@@ -326,7 +328,7 @@ def bench_predict(data: Path = DEFAULT_DATA, repeats: int = 5) -> str:
     folder = Path(data) / "washington" / "rgbd-dataset_pcd_ascii"
     have_pcl = pclref_binary() is not None
     rows = []
-    for name in ("cell_phone_1_1_1", "calculator_1_4_214", "bowl_2_1_1", "notebook_1_1_1", "food_bag_1_1_1"):
+    for name in SAMPLE_PCDS:
         path = folder / f"{name}.pcd"
         cloud = read_cloud(path)
         stages = {k: [] for k in ("normals", "keypoints", "descriptors", "classifier", "total")}
@@ -373,7 +375,7 @@ def bench_global(data: Path = DEFAULT_DATA, repeats: int = 7) -> str:
     folder = Path(data) / "washington" / "rgbd-dataset_pcd_ascii"
     have_pcl = pclref_binary() is not None
     rows = []
-    for name in ("cell_phone_1_1_1", "calculator_1_4_214", "bowl_2_1_1", "notebook_1_1_1", "food_bag_1_1_1"):
+    for name in SAMPLE_PCDS:
         path = folder / f"{name}.pcd"
         cloud = read_cloud(path)
         normals = estimate_normals(cloud, 0.01)[0]

@@ -353,7 +353,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         grid = self._grid() if self.fusion != "global" else [{}]
         params = grid[0]
         if weight == "auto" or len(grid) > 1:
-            params, weight = self._select(per_view, labels, groups, global_descriptors, grid, progress)
+            params, weight = self._select(per_view, labels, groups, global_descriptors, grid, weight, progress)
         self.fusion_weight_ = float(weight)
         self.classifier_params_ = params
         if self.fusion != "global":
@@ -386,7 +386,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
         return list(ParameterGrid(grid))
 
-    def _select(self, per_view, labels, groups, G, grid, progress=False) -> tuple[dict, float]:
+    def _select(self, per_view, labels, groups, G, grid, weight, progress=False) -> tuple[dict, float]:
         """(classifier settings, local weight) with the best view accuracy (ties: mean
         log-likelihood of the true class) on a validation split of the training views: one whole
         group of each class held out (:func:`dbn3d.learn.holdout_split`)."""
@@ -394,8 +394,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
         from .learn import holdout_split
 
-        fixed_w = None if (self.fusion == "fused" and self.fusion_weight == "auto") else \
-            {"local": 1.0, "global": 0.0}.get(self.fusion, self.fusion_weight)
+        fixed_w = None if weight == "auto" else float(weight)
         inner, held = holdout_split(labels, groups, rng=np.random.default_rng(self.random_state))
         if len(np.unique(labels[inner])) != len(self.classes_):
             return grid[0], 0.5 if fixed_w is None else float(fixed_w)  # a class would be missing: no choice

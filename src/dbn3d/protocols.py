@@ -141,14 +141,11 @@ def validation_groups(protocol: str, views, indices=None):
 
     ``indices``: the training views (default all). Returns an array of str, or None.
     """
-    key = {"lai-instance": "video", "lai-acf": "video", "lai-category": "instance",
-           "cross-style": "instance"}.get(protocol)
     if protocol not in PROTOCOLS and protocol != "cross-style":
         raise ValueError(f"unknown protocol {protocol!r}; choose from {', '.join(PROTOCOLS)} (or cross-style)")
-    if key is None:
+    if protocol.startswith("paper-"):
         return None
-    idx = range(len(views)) if indices is None else indices
-    return np.array([str(getattr(views[i], key)) for i in idx])
+    return task_groups(task_of(protocol), views, indices)
 
 
 def task_groups(task: str, views, indices=None):
