@@ -17,7 +17,8 @@ _LAZY = {
     "SHOT_LENGTH": ".features", "CSHOT_LENGTH": ".features", "read_cloud": ".io", "write_cloud": ".io",
     "sift_keypoints": ".keypoints", "uniform_keypoints": ".keypoints", "voxel_keypoints": ".keypoints",
     "RBM": ".learn", "DBNClassifier": ".learn", "ModelFormatError": ".learn",
-    "estimate_normals": ".normals", "RadiusSearch": ".search",
+    "estimate_normals": ".normals", "RadiusSearch": ".search", "Recognizer": ".pipeline",
+    "read_frame": ".scene", "segment_scene": ".scene", "recognize_scene": ".scene", "SceneParams": ".scene",
 }
 
 
@@ -43,6 +44,7 @@ __all__ = [
     "PointCloud", "CloudFormatError", "Dbn3dError", "Dbn3dWarning", "read_cloud", "write_cloud",
     "estimate_normals", "shot_lrf", "shot", "cshot", "SHOT_LENGTH", "CSHOT_LENGTH", "RadiusSearch",
     "sift_keypoints", "uniform_keypoints", "voxel_keypoints",
-    "RBM", "DBNClassifier", "ModelFormatError",
+    "RBM", "DBNClassifier", "ModelFormatError", "Recognizer",
+    "read_frame", "segment_scene", "recognize_scene", "SceneParams",
     "__version__",
 ]

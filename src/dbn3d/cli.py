@@ -286,6 +286,103 @@ def cmd_predict(args) -> int:
     return 2 if failed else 0
 
 
+# ---------------------------------------------------------------------------- scenes
+def _scene_params(args):
+    from .scene import SceneParams
+
+    return SceneParams(min_confidence=args.min_confidence)
+
+
+def _direction(text: str):
+    parts = text.replace(",", " ").split()
+    try:
+        values = [float(v) for v in parts]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(np.isfinite(values)) or not any(values):
+        raise argparse.ArgumentTypeError(f"expected a direction x,y,z, got {text!r}")
+    return values
+
+
+def cmd_scene(args) -> int:
+    import json
+
+    from PIL import Image
+
+    from .io._atomic import atomic_write_bytes, atomic_write_text
+    from .pipeline import Recognizer
+    from .scene import annotate, read_frame, recognize_scene
+
+    params = _scene_params(args)
+    out = Path(args.output) if args.output else None
+    if out is not None:
+        if out.exists() and not out.is_dir():
+            raise Dbn3dError(f"{out}: exists and is not a folder")
+        out.mkdir(parents=True, exist_ok=True)
+    model = Recognizer.load(args.model)
+    instance_model = Recognizer.load(args.instance_model) if args.instance_model else None
+    results, failed = [], 0
+    for path in args.frames:
+        try:
+            frame = read_frame(path, up=args.up)
+            result = recognize_scene(frame, model, instance_model=instance_model, params=params)
+        except (Dbn3dError, ValueError) as exc:
+            failed += 1
+            msg = str(exc).splitlines()[0]
+            msg = msg if str(path) in msg else f"{path}: {msg}"
+            print(f"dbn3d: error: {msg}", file=sys.stderr)
+            results.append({"frame": str(path), "error": msg})
+            continue
+        entry = result.to_json()
+        results.append(entry)
+        if out is not None:
+            stem = Path(frame.path).stem
+            atomic_write_text(out / f"{stem}.json", json.dumps(entry, indent=1) + "\n")
+            if frame.size is not None:
+                import io
+
+                buf = io.BytesIO()
+                Image.fromarray(annotate(frame, result)).save(buf, format="PNG")
+                atomic_write_bytes(out / f"{stem}.png", buf.getvalue())
+    if args.json:
+        print(json.dumps(results, indent=1))
+    else:
+        for r in results:
+            if "error" in r:
+                continue
+            print(f"{Path(r['frame']).name}: {len(r['objects'])} objects, {1000 * r['seconds']['total']:.0f} ms")
+            for o in r["objects"]:
+                box = o.get("box_2d")
+                where = f"rows {box['top']}-{box['bottom']} cols {box['left']}-{box['right']}" if box else ""
+                c = o["centroid_m"]
+                print(f"  {o['label']:<14} {o['confidence']:.2f}  {o['n_points']:>6} pts  "
+                      f"at ({c[0]:+.3f}, {c[1]:+.3f}, {c[2]:+.3f}) m  {where}")
+        if out is not None:
+            print(f"written: {out}/<frame>.json and <frame>.png")
+    return 2 if failed else 0
+
+
+def cmd_evaluate_scenes(args) -> int:
+    import shlex
+
+    from .datasets.scenes import scan_scenes
+    from .detection import evaluate_scenes, write_scene_report
+    from .pipeline import Recognizer
+
+    records = scan_scenes(args.scenes)
+    model = Recognizer.load(args.model)
+    evaluation = evaluate_scenes(records, model, params=_scene_params(args), progress=not args.quiet,
+                                 source=str(args.scenes))
+    report = write_scene_report(evaluation, args.output,
+                                command="dbn3d " + " ".join(shlex.quote(a) for a in sys.argv[1:]))
+    s = evaluation.summary()
+    print(f"{s['frames']} frames: recall {s['recall']:.3f}, precision {s['precision']:.3f}, AP {s['ap']:.3f} "
+          f"(class-agnostic, IoU >= 0.5); label accuracy on found objects of known categories "
+          f"{s['label_accuracy']:.3f}; {1000 * s['seconds_per_frame']:.0f} ms a frame")
+    print(f"report: {report} (and scenes.json, figures/scenes_worst.png)")
+    return 0
+
+
 # ----------------------------------------------------------------------------- demo
 def cmd_demo(args) -> int:
     from .demo import run_demo
@@ -456,6 +553,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("files", nargs="+", metavar="FILE")
     p.add_argument("--json", action="store_true", help="JSON output with per-stage times")
     p.set_defaults(func=cmd_predict)
+
+    p = sub.add_parser("scene", help="find, label and locate every object on a table in RGB-D frames",
+                       description="Support plane, objects on it, each labelled by MODEL: label, confidence, "
+                       "top-3, 3D centroid and box (metres), image box. FRAME: X.png (+ X_depth.png), or a PCD/PLY.")
+    p.add_argument("model", metavar="MODEL", help="a category model (dbn3d train --task category)")
+    p.add_argument("frames", nargs="+", metavar="FRAME")
+    p.add_argument("-o", "--output", default=None, metavar="OUT", help="write <frame>.json and an annotated <frame>.png")
+    p.add_argument("--instance-model", default=None, metavar="MODEL", help="also name each object's instance")
+    p.add_argument("--min-confidence", type=float, default=0.5, help="below this an object is 'unknown' (default 0.5)")
+    p.add_argument("--up", type=_direction, default=None, metavar="X,Y,Z",
+                   help="the camera's up in a cloud file's axes (image frames: 0,0,1, the Washington axes)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_scene)
+
+    p = sub.add_parser("evaluate-scenes", help="detection precision, recall and AP on labelled RGB-D Scenes frames",
+                       description="Run the scene step on every labelled frame under SCENES (an RGB-D Scenes v1 "
+                       "folder: <scene>.mat beside <scene>/) and score it at IoU >= 0.5.")
+    p.add_argument("model", metavar="MODEL")
+    p.add_argument("scenes", metavar="SCENES")
+    p.add_argument("-o", "--output", required=True, metavar="REPORT")
+    p.add_argument("--min-confidence", type=float, default=0.5)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_evaluate_scenes)
 
     p = sub.add_parser("bench", help="benchmarks side by side with PCL (pclref), as ratios",
                        description="Time dbn3d and PCL (shared/tools/pclref, if built) on the same data in one run.")

@@ -276,7 +276,7 @@ def class_table(y_true, y_pred) -> list[dict]:
     return rows
 
 
-def _md_table(rows, cols, fmt=None) -> str:
+def md_table(rows, cols, fmt=None) -> str:
     fmt = fmt or {}
     out = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
     for r in rows:
@@ -405,7 +405,7 @@ def write_report(results: list[Result], out, *, command: str = "", timings: dict
     rows = [{**s, "accuracy %": 100 * s["accuracy"], "± std": None if s["std"] is None else 100 * s["std"],
              "95% CI": f"{100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f}", "views": s["n_test_views"],
              "unknown": s["n_unknown"], "fit s": s["fit_seconds"]} for s in summaries]
-    md.append(_md_table(rows, ["protocol", "descriptor", "model", "accuracy %", "± std", "95% CI", "views", "unknown",
+    md.append(md_table(rows, ["protocol", "descriptor", "model", "accuracy %", "± std", "95% CI", "views", "unknown",
                                "fit s"], {"accuracy %": "{:.1f}", "± std": "{:.1f}", "fit s": "{:.0f}"}))
     # descriptor comparison: one row per (protocol, model), one column per descriptor
     labels = sorted({s["descriptor"] for s in summaries}, key=lambda d: (d.count("+"), d))
@@ -423,7 +423,7 @@ def write_report(results: list[Result], out, *, command: str = "", timings: dict
                     if s["model"] in (model, GLOBAL_MODEL):
                         row[s["descriptor"]] = 100 * s["accuracy"]
                 comp.append(row)
-        md.append(_md_table(comp, ["protocol", "model", *labels], {d: "{:.1f}" for d in labels}))
+        md.append(md_table(comp, ["protocol", "model", *labels], {d: "{:.1f}" for d in labels}))
     # best DBN vs best baseline per (protocol, descriptor)
     md += ["", "## DBN against the best baseline on the same features", ""]
     verdicts = []
@@ -438,7 +438,7 @@ def write_report(results: list[Result], out, *, command: str = "", timings: dict
                              "best baseline": f"{bb['model']} {100 * bb['accuracy']:.1f}",
                              "DBN - baseline (points)": f"{gap:+.1f}",
                              "verdict": "DBN at least as good" if gap >= 0 else f"DBN worse by {-gap:.1f} points"})
-    md.append(_md_table(verdicts, ["protocol", "descriptor", "best DBN", "best baseline", "DBN - baseline (points)",
+    md.append(md_table(verdicts, ["protocol", "descriptor", "best DBN", "best baseline", "DBN - baseline (points)",
                                    "verdict"]) if verdicts else "(no baseline was run)")
     # paper tables 2 and 3
     for protocol, table_name in (("paper-instance", "Table 2 (instance recognition)"),
@@ -451,7 +451,7 @@ def write_report(results: list[Result], out, *, command: str = "", timings: dict
                        "FN": sum(x["FN"] for x in rows), "recall": float(np.mean([x["recall"] for x in rows])),
                        "precision": float(np.nanmean([x["precision"] for x in rows]))}
                 md += ["", f"## The paper's {table_name}, our run: {r.descriptor.upper()}, DBNClassifier.paper()", ""]
-                md.append(_md_table(rows + [avg], ["class", "obj/c", "TP", "FN", "wrong class", "recall", "precision"],
+                md.append(md_table(rows + [avg], ["class", "obj/c", "TP", "FN", "wrong class", "recall", "precision"],
                                     {"recall": "{:.3f}", "precision": "{:.3f}"}))
     # published figures
     md += ["", "## Tables 4 and 6: published figures (other data, other features: not our measurements)", ""]
@@ -462,7 +462,7 @@ def write_report(results: list[Result], out, *, command: str = "", timings: dict
         rows.append({"method": "**dbn3d, this run (generated or given data)**", "shape": ours.get("shot"),
                      "shape + colour": ours.get("cshot")})
         md += [f"### {task} recognition (published, %)", "",
-               _md_table(rows, ["method", "shape", "shape + colour"], {"shape": "{:.1f}", "shape + colour": "{:.1f}"}), ""]
+               md_table(rows, ["method", "shape", "shape + colour"], {"shape": "{:.1f}", "shape + colour": "{:.1f}"}), ""]
     # figures
     for r in results:
         if r.model == "dbn-paper" or r.protocol == "cross-style":
@@ -473,7 +473,7 @@ def write_report(results: list[Result], out, *, command: str = "", timings: dict
     add_image("training_curves.png", _curves_png(results))
     md += ["## Figures", ""] + [f"![{n}](figures/{n})" for n in images] + [""]
     if timings:
-        md += ["## Time per stage (seconds)", "", _md_table([{"stage": k, "seconds": v} for k, v in timings.items()],
+        md += ["## Time per stage (seconds)", "", md_table([{"stage": k, "seconds": v} for k, v in timings.items()],
                                                             ["stage", "seconds"], {"seconds": "{:.1f}"}), ""]
     md += ["## Command and parameters", "", f"    {command}", "", "```json", json.dumps(parameters or {}, indent=1),
            "```", ""]

@@ -178,18 +178,36 @@ def fit_plane_ransac(xyz: np.ndarray, threshold: float, *, iterations: int = 500
     return normal, float(d), np.abs(pts @ normal + d) < threshold
 
 
-def euclidean_clusters(xyz: np.ndarray, tolerance: float, *, min_size: int = 1) -> np.ndarray:
+def euclidean_clusters(xyz: np.ndarray, tolerance: float, *, min_size: int = 1, leaf: float | None = None) -> np.ndarray:
     """Label connected components of points closer than ``tolerance`` (PCL
     ``EuclideanClusterExtraction``); label 0 is the largest cluster, -1 marks clusters smaller
-    than ``min_size``."""
+    than ``min_size`` points.
+
+    ``leaf`` (metres), when given, clusters the centroids of a voxel grid of that leaf instead
+    of the points, and gives each point its voxel's label: on a dense cloud (a 640x480 frame)
+    it is many times faster, and the tolerance then holds to within a voxel's diagonal.
+    """
     from .search import _ring, components_kernel, squared_radius
 
     pts = np.ascontiguousarray(xyz, dtype=np.float32)
     if len(pts) == 0:
         return np.empty(0, dtype=np.int64)
+    voxel = None
+    if leaf is not None:
+        check_radius(leaf, "leaf")
+        ijk = np.floor((pts - pts.min(axis=0)) / np.float32(leaf)).astype(np.int64)
+        span = ijk.max(axis=0) + 1
+        _, voxel, weight = np.unique(ijk[:, 0] + span[0] * (ijk[:, 1] + span[1] * ijk[:, 2]),
+                                     return_inverse=True, return_counts=True)
+        centroids = np.empty((len(weight), 3), np.float32)
+        for a in range(3):
+            centroids[:, a] = np.bincount(voxel, weights=pts[:, a], minlength=len(weight)) / weight
+        pts = centroids
     search = RadiusSearch(pts, tolerance)
     roots = np.empty(len(pts), dtype=np.int64)
     components_kernel(squared_radius(tolerance), _ring(tolerance, search.cell), *search.grid(), roots)
+    if voxel is not None:
+        roots = roots[voxel]
     _, labels, sizes = np.unique(roots, return_inverse=True, return_counts=True)
     rank = np.argsort(-sizes, kind="stable")
     relabel = np.empty_like(rank)

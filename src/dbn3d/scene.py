@@ -1,0 +1,625 @@
+"""Scenes: find, recognise and locate every object on a table in one RGB-D frame.
+
+The tabletop pipeline of PCL's tutorials and of Lai et al.'s RGB-D Scenes work, in four steps:
+
+1. **Support plane** -- RANSAC over a subsample of the frame (:func:`dbn3d.filters.fit_plane_ransac`),
+   restricted to planes whose normal lies within ``max_tilt`` of the camera's up direction when it
+   is known (PCL's ``SACMODEL_PERPENDICULAR_PLANE`` with ``setAxis``/``setEpsAngle``), then refined on
+   all inliers. The table is the plane inliers' largest connected part; its convex hull bounds
+   the objects (PCL's ``ExtractPolygonalPrismData``).
+2. **Objects above it** -- points ``min_height``..``max_height`` metres above the plane whose
+   foot lies inside the hull, grouped by Euclidean clustering (``cluster_tolerance``, on the shared
+   :class:`dbn3d.search.RadiusSearch`; PCL's ``EuclideanClusterExtraction``).
+3. **Touching objects split at depth edges** -- in an organised frame each cluster is cut where
+   image neighbours jump in depth by more than ``edge_jump`` (relative to their depth), the
+   edge the depth image shows between an object and one behind it; parts of at least
+   ``min_points`` become objects, crumbs go back to the nearest part.
+4. **Per object** -- the category model (and optionally an instance model) labels the object's
+   cloud; the result holds label, confidence, top-3, point count, 3D centroid and oriented box
+   (metres, frame axes: the box's third axis is the table normal), and the 2D image box in
+   pixels (top, bottom, left, right; 1-based and inclusive, as RGB-D Scenes stores them).
+   ``"unknown"`` where the model's confidence is below ``min_confidence``.
+
+Frames are read by :func:`read_frame`: an RGB-D Scenes or Washington full frame (``X.png`` +
+``X_depth.png``, depth in mm, Kinect v1 intrinsics; the Washington axes y forward, z up), or
+a PCD/PLY file (organised or not; in its own axes).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import zlib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numba as nb
+import numpy as np
+
+from .cloud import PointCloud
+from .errors import CloudFormatError, Dbn3dError
+from .filters import euclidean_clusters, fit_plane_ransac
+from .io import read_cloud
+from .io.rgbd import KINECT_CENTER, KINECT_FOCAL, depth_to_cloud, read_image
+
+__all__ = ["SceneError", "SceneFrame", "SceneParams", "SceneObject", "SceneResult", "read_frame",
+           "find_support_plane", "segment_scene", "recognize_scene", "annotate", "frame_paths", "UP_WASHINGTON"]
+
+UP_WASHINGTON = (0.0, 0.0, 1.0)  # the camera's up in the Washington axes (y forward, z up)
+
+
+class SceneError(CloudFormatError):
+    """A frame that cannot be read or holds no scene to segment (no support plane, no points).
+
+    The message names the file and the problem.
+    """
+
+
+@dataclass(frozen=True)
+class SceneParams:
+    """Settings of the scene step (lengths in metres, angles in degrees).
+
+    Parameters
+    ----------
+    plane_threshold : float
+        RANSAC inlier distance of the support plane.
+    max_tilt : float
+        Largest angle between the support plane's normal (oriented to the camera) and the
+        camera's up, when known. A wall facing the camera points away from up and never passes.
+    min_height, max_height : float
+        Objects are the points this far above the plane (the lowest ``min_height`` is the table's
+        own noise).
+    cluster_tolerance : float
+        Euclidean clustering distance.
+    edge_jump : float
+        Relative depth jump between image neighbours that separates two touching objects
+        (0 disables the split).
+    min_points : int
+        Smallest object (points); smaller clusters are dropped.
+    max_extent : float
+        Clusters larger than this along any axis are not objects (the table's edge, a wall).
+    table_margin : float
+        The table's outline is grown by this much (objects at the image border overhang the
+        visible table).
+    max_depth : float
+        Points farther than this from the camera are ignored.
+    min_confidence : float
+        Below this model confidence an object is labelled ``"unknown"``.
+    plane_iterations, seed : int
+        RANSAC hypotheses and seed.
+    """
+
+    plane_threshold: float = 0.012
+    max_tilt: float = 75.0
+    min_height: float = 0.012
+    max_height: float = 0.5
+    cluster_tolerance: float = 0.02
+    edge_jump: float = 0.03
+    min_points: int = 300
+    max_extent: float = 0.6
+    table_margin: float = 0.05
+    max_depth: float = 3.0
+    min_confidence: float = 0.5
+    plane_iterations: int = 300
+    seed: int = 0
+
+    def __post_init__(self):
+        for name in ("plane_threshold", "min_height", "max_height", "cluster_tolerance", "max_extent", "max_depth",
+                     "table_margin"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
+                raise ValueError(f"SceneParams: {name} must be a positive number of metres, got {v!r}")
+        if not 0 < self.max_tilt <= 90:
+            raise ValueError(f"SceneParams: max_tilt must be in (0, 90] degrees, got {self.max_tilt!r}")
+        if not 0 <= self.edge_jump < 1:
+            raise ValueError(f"SceneParams: edge_jump must be in [0, 1), got {self.edge_jump!r}")
+        if not 0 <= self.min_confidence <= 1:
+            raise ValueError(f"SceneParams: min_confidence must be in [0, 1], got {self.min_confidence!r}")
+        if self.min_height >= self.max_height:
+            raise ValueError("SceneParams: min_height must be below max_height")
+        if int(self.min_points) < 3 or int(self.plane_iterations) < 1:
+            raise ValueError("SceneParams: min_points must be >= 3 and plane_iterations >= 1")
+
+
+@dataclass
+class SceneFrame:
+    """One frame to segment.
+
+    Attributes
+    ----------
+    cloud : PointCloud
+        The frame's finite points (metres), with ``pixels`` when the frame is an image.
+    image : ndarray of shape (H, W, 3), uint8, or None
+        The colour image (for the annotated picture), when the frame has one.
+    size : (int, int) or None
+        Image width and height in pixels of an organised frame.
+    up : ndarray of shape (3,) or None
+        The camera's up direction in the cloud's axes, when known.
+    path : str
+        The file the frame was read from (named in errors).
+    """
+
+    cloud: PointCloud
+    image: np.ndarray | None
+    size: tuple[int, int] | None
+    up: np.ndarray | None
+    path: str
+
+
+@dataclass
+class SceneObject:
+    """One object found in a frame (see the module docstring for the fields' meaning)."""
+
+    label: str
+    confidence: float
+    top3: list
+    n_points: int
+    centroid: np.ndarray
+    box_centre: np.ndarray
+    box_axes: np.ndarray
+    box_size: np.ndarray
+    image_box: tuple[int, int, int, int] | None
+    indices: np.ndarray = field(repr=False)
+    instance: str | None = None
+    instance_confidence: float | None = None
+
+    def to_json(self) -> dict:
+        out = {"label": self.label, "confidence": round(float(self.confidence), 4),
+               "top3": [[c, round(float(p), 4)] for c, p in self.top3], "n_points": int(self.n_points),
+               "centroid_m": [round(float(v), 4) for v in self.centroid],
+               "box_3d": {"centre_m": [round(float(v), 4) for v in self.box_centre],
+                          "axes": [[round(float(v), 5) for v in a] for a in self.box_axes],
+                          "size_m": [round(float(v), 4) for v in self.box_size]}}
+        if self.image_box is not None:
+            out["box_2d"] = dict(zip(("top", "bottom", "left", "right"), (int(v) for v in self.image_box)))
+        if self.instance is not None:
+            out["instance"] = self.instance
+            out["instance_confidence"] = round(float(self.instance_confidence), 4)
+        return out
+
+
+@dataclass
+class SceneResult:
+    """Everything the scene step found in one frame."""
+
+    path: str
+    objects: list[SceneObject]
+    plane: tuple[np.ndarray, float]
+    seconds: dict
+    size: tuple[int, int] | None = None
+
+    def to_json(self) -> dict:
+        normal, d = self.plane
+        return {"frame": self.path, "image_size": None if self.size is None else list(self.size),
+                "plane": {"normal": [round(float(v), 5) for v in normal], "d_m": round(float(d), 5)},
+                "objects": [o.to_json() for o in self.objects],
+                "seconds": {k: round(float(v), 4) for k, v in self.seconds.items()}}
+
+
+# ------------------------------------------------------------------------------ reading
+def frame_paths(path: str | os.PathLike) -> tuple[Path, Path]:
+    """The colour and depth images of an image frame given by either (``X.png`` / ``X_depth.png``)."""
+    p = Path(path)
+    stem = p.name[:-len(p.suffix)]
+    if stem.endswith("_depth"):
+        return p.with_name(stem[:-len("_depth")] + p.suffix), p
+    return p, p.with_name(stem + "_depth" + p.suffix)
+
+
+def read_frame(path: str | os.PathLike, *, up=None) -> SceneFrame:
+    """Read one frame: an RGB-D image pair (``X.png`` + ``X_depth.png``) or a PCD/PLY cloud.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Either image of an image pair, or a ``.pcd`` / ``.ply`` file.
+    up : array-like of shape (3,), optional
+        The camera's up direction in the cloud's axes. Image pairs are read in the Washington
+        axes, where it is (0, 0, 1); for a cloud file it is unknown unless given.
+
+    Raises
+    ------
+    SceneError
+        Missing partner image, images of different sizes, or a frame without a single valid point.
+    """
+    p = Path(path)
+    if p.suffix.lower() == ".png":
+        rgb_path, depth_path = frame_paths(p)
+        if not depth_path.exists():
+            raise SceneError(p, f"the frame's depth image {depth_path.name} is missing")
+        depth = read_image(depth_path, "depth")
+        image = read_image(rgb_path, "rgb") if rgb_path.exists() else None
+        if image is not None and image.shape[:2] != depth.shape:
+            raise SceneError(rgb_path, f"colour image is {image.shape[1]}x{image.shape[0]} but depth image "
+                             f"{depth_path.name} is {depth.shape[1]}x{depth.shape[0]}")
+        h, w = depth.shape
+        # Kinect v1 intrinsics, scaled for a frame of another resolution
+        scale = w / 640.0
+        centre = (KINECT_CENTER[0] * scale, KINECT_CENTER[1] * h / 480.0)
+        focal = KINECT_FOCAL * scale
+        cloud = depth_to_cloud(depth, image, focal=focal, center=centre)
+        frame = SceneFrame(cloud, image, (w, h), np.array(UP_WASHINGTON if up is None else up, float), str(rgb_path))
+    else:
+        try:
+            cloud = read_cloud(p)
+        except CloudFormatError:
+            raise
+        size = None
+        image = None
+        if cloud.pixels is not None and len(cloud):
+            if cloud.shape is not None:
+                size = (int(cloud.shape[1]), int(cloud.shape[0]))
+            else:
+                size = (int(cloud.pixels[:, 0].max()) + 1, int(cloud.pixels[:, 1].max()) + 1)
+            if cloud.has_color:
+                image = np.zeros((size[1], size[0], 3), np.uint8)
+                image[cloud.pixels[:, 1], cloud.pixels[:, 0]] = cloud.rgb
+        frame = SceneFrame(cloud, image, size, None if up is None else np.asarray(up, float), str(p))
+    if frame.up is not None:
+        norm = np.linalg.norm(frame.up)
+        if not (np.isfinite(norm) and norm > 0):
+            raise ValueError(f"read_frame: up must be a non-zero direction, got {up!r}")
+        frame.up = frame.up / norm
+    xyz = frame.cloud.xyz
+    finite = np.isfinite(xyz).all(axis=1) if len(xyz) else np.zeros(0, bool)
+    if not finite.any():
+        raise SceneError(frame.path, "the frame has no valid depth (every point is missing or NaN)")
+    if not finite.all():
+        frame.cloud = frame.cloud.select(finite)
+    return frame
+
+
+# ------------------------------------------------------------------------------- plane
+def find_support_plane(xyz: np.ndarray, *, threshold: float = 0.012, up=None, max_tilt: float = 75.0,
+                       iterations: int = 300, seed: int = 0, path=None):
+    """The table: the largest plane (within ``max_tilt`` degrees of ``up`` when given).
+
+    Returns
+    -------
+    normal : ndarray of shape (3,)
+        Unit normal pointing to the camera's side (the origin's), so heights above it are
+        ``xyz @ normal + d > 0``.
+    d : float
+        Offset (metres): the plane is ``normal . p + d = 0``.
+    inliers : ndarray of shape (n_points,), bool
+
+    Raises
+    ------
+    SceneError
+        When no plane of at least 1 % of the points (and 500) is found.
+    """
+    pts = np.asarray(xyz, dtype=np.float64)
+    if len(pts) < 500:
+        raise SceneError(path, f"too few valid points ({len(pts)}) to find a support plane")
+    rng = np.random.default_rng(seed)
+    sample = pts[rng.choice(len(pts), size=min(len(pts), 30000), replace=False)]
+    axis = None if up is None else np.asarray(up, float) / np.linalg.norm(up)
+    cos_tilt = np.cos(np.deg2rad(max_tilt))
+    best, best_count = None, 0
+    triples = rng.integers(0, len(sample), size=(int(iterations) * 4, 3))
+    tried = 0
+    for a, b, c in triples:
+        normal = np.cross(sample[b] - sample[a], sample[c] - sample[a])
+        norm = np.linalg.norm(normal)
+        if norm < 1e-9:
+            continue
+        normal /= norm
+        d = -normal @ sample[a]
+        if d < 0:  # oriented to the camera's side
+            normal, d = -normal, -d
+        if axis is not None and normal @ axis < cos_tilt:
+            continue  # not a surface seen from above: a wall, a box side
+        tried += 1
+        count = int(np.count_nonzero(np.abs(sample @ normal + d) < threshold))
+        if count > best_count:
+            best, best_count = (normal, d), count
+        if tried >= iterations:
+            break
+    if best is None or best_count < max(0.01 * len(sample), 50):
+        what = f" within {max_tilt:g} degrees of horizontal" if axis is not None else ""
+        raise SceneError(path, f"no support plane{what} found (the largest holds {best_count} of "
+                         f"{len(sample)} sampled points)")
+    normal, d = best
+    inliers = np.abs(pts @ normal + d) < threshold
+    centre = pts[inliers].mean(axis=0)
+    _, _, vt = np.linalg.svd(pts[inliers][:: max(1, int(inliers.sum()) // 50000)] - centre, full_matrices=False)
+    normal = vt[-1]
+    d = -normal @ centre
+    if d < 0:  # the camera (origin) on the positive side
+        normal, d = -normal, -d
+    return normal, float(d), np.abs(pts @ normal + d) < threshold
+
+
+def _plane_basis(normal):
+    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(normal, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(normal, e1)
+
+
+def _table_hull(xyz_in, normal, margin, path):
+    """2D convex hull (plane coordinates) of the plane inliers' largest Euclidean part."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    # the table's pieces are linked across the occlusion shadows objects cast on it
+    labels = euclidean_clusters(xyz_in, 0.1, leaf=0.02)
+    table = xyz_in[labels == 0]
+    table = table[:: max(1, len(table) // 50000)]
+    e1, e2 = _plane_basis(normal)
+    uv = np.c_[table @ e1, table @ e2]
+    try:
+        hull = ConvexHull(uv)
+        # grown by ``margin``: an object at the image border stands partly beyond the visible table
+        ring = margin * np.c_[np.cos(np.linspace(0, 2 * np.pi, 16, endpoint=False)),
+                              np.sin(np.linspace(0, 2 * np.pi, 16, endpoint=False))]
+        grown = (uv[hull.vertices][:, None, :] + ring[None]).reshape(-1, 2)
+        hull = ConvexHull(grown)
+    except (QhullError, ValueError):
+        raise SceneError(path, "the support plane is degenerate (a line of points)") from None
+    return grown[hull.vertices], (e1, e2)
+
+
+@nb.njit(cache=True)
+def _inside_convex(uv, poly):
+    """Points inside a counter-clockwise convex polygon (Qhull's 2D vertex order)."""
+    n = uv.shape[0]
+    m = poly.shape[0]
+    out = np.ones(n, dtype=np.bool_)
+    for i in range(n):
+        x, y = uv[i, 0], uv[i, 1]
+        for k in range(m):
+            ax, ay = poly[k, 0], poly[k, 1]
+            bx, by = poly[(k + 1) % m, 0], poly[(k + 1) % m, 1]
+            if (bx - ax) * (y - ay) - (by - ay) * (x - ax) < 0:
+                out[i] = False
+                break
+    return out
+
+
+# ------------------------------------------------------------------------ segmentation
+@nb.njit(cache=True)
+def _find(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+@nb.njit(cache=True)
+def _edge_components(index_img, depth, jump):
+    """Connected parts of the points in ``index_img`` (-1 = none), 8-neighbours joined unless
+    their depths differ by more than ``jump`` x depth. Returns the root of every point."""
+    h, w = index_img.shape
+    n = depth.shape[0]
+    parent = np.arange(n)
+    for v in range(h):
+        for u in range(w):
+            i = index_img[v, u]
+            if i < 0:
+                continue
+            for dv, du in ((0, 1), (1, -1), (1, 0), (1, 1)):
+                vv = v + dv
+                uu = u + du
+                if vv >= h or uu < 0 or uu >= w:
+                    continue
+                j = index_img[vv, uu]
+                if j < 0:
+                    continue
+                if abs(depth[i] - depth[j]) <= jump * min(depth[i], depth[j]):
+                    ri = _find(parent, i)
+                    rj = _find(parent, j)
+                    if ri != rj:
+                        parent[max(ri, rj)] = min(ri, rj)
+    for i in range(n):
+        parent[i] = _find(parent, i)
+    return parent
+
+
+def _footprints_overlap(a, b, share=0.2) -> bool:
+    """Whether over ``share`` of either 2D point set lies inside the other's convex hull."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    for p, q in ((a, b), (b, a)):
+        try:
+            hull = ConvexHull(q[:: max(1, len(q) // 2000)])
+        except (QhullError, ValueError):
+            continue
+        poly = np.ascontiguousarray(hull.points[hull.vertices])
+        if _inside_convex(np.ascontiguousarray(p[:: max(1, len(p) // 2000)]), poly).mean() > share:
+            return True
+    return False
+
+
+def _split_at_edges(pixels, depth, xyz, normal, params):
+    """Labels (0..k-1) of the parts of one cluster cut at depth edges; crumbs join the nearest part.
+
+    Parts whose footprints on the table overlap are one object seen in two pieces (a bowl's
+    inside behind its front rim) and are joined again: only objects standing side by side split."""
+    from scipy.spatial import cKDTree
+
+    u0, v0 = pixels.min(axis=0)
+    u1, v1 = pixels.max(axis=0)
+    index_img = np.full((v1 - v0 + 1, u1 - u0 + 1), -1, np.int64)
+    index_img[pixels[:, 1] - v0, pixels[:, 0] - u0] = np.arange(len(pixels))
+    roots = _edge_components(index_img, depth.astype(np.float64), float(params.edge_jump))
+    _, inverse, counts = np.unique(roots, return_inverse=True, return_counts=True)
+    big = np.flatnonzero(counts >= params.min_points)
+    if len(big) <= 1:
+        return np.zeros(len(pixels), np.int64)
+    e1, e2 = _plane_basis(normal)
+    feet = [np.c_[xyz[inverse == b] @ e1, xyz[inverse == b] @ e2] for b in big]
+    owner = np.arange(len(big))
+    for i in range(len(big)):
+        for j in range(i + 1, len(big)):
+            if owner[i] != owner[j] and _footprints_overlap(feet[i], feet[j]):
+                owner[owner == owner[j]] = owner[i]
+    _, owner = np.unique(owner, return_inverse=True)
+    if owner.max() == 0:
+        return np.zeros(len(pixels), np.int64)
+    part = np.full(len(pixels), -1, np.int64)
+    for k, b in enumerate(big):
+        part[inverse == b] = owner[k]
+    crumbs = part < 0
+    if crumbs.any():
+        tree = cKDTree(xyz[~crumbs])
+        _, nearest = tree.query(xyz[crumbs])
+        part[crumbs] = part[~crumbs][nearest]
+    return part
+
+
+def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams()):
+    """The support plane and the objects on it.
+
+    Returns
+    -------
+    plane : (ndarray of shape (3,), float)
+        Normal (towards the camera) and offset (metres).
+    objects : list of ndarray of int64
+        Indices into ``frame.cloud`` of each object's points, largest first.
+
+    Raises
+    ------
+    SceneError
+        When the frame has no support plane.
+    """
+    cloud = frame.cloud
+    xyz = cloud.xyz
+    near = np.linalg.norm(xyz, axis=1) <= params.max_depth
+    idx_near = np.flatnonzero(near)
+    pts = xyz[idx_near].astype(np.float64)
+    normal, d, inliers = find_support_plane(pts, threshold=params.plane_threshold, up=frame.up,
+                                            max_tilt=params.max_tilt, iterations=params.plane_iterations,
+                                            seed=params.seed, path=frame.path)
+    height = pts @ normal + d
+    candidate = (height > params.min_height) & (height < params.max_height)
+    poly, (e1, e2) = _table_hull(pts[inliers], normal, params.table_margin, frame.path)
+    cand_idx = np.flatnonzero(candidate)
+    foot = np.c_[pts[cand_idx] @ e1, pts[cand_idx] @ e2]
+    cand_idx = cand_idx[_inside_convex(foot, np.ascontiguousarray(poly))]
+    above = pts[cand_idx]
+    labels = euclidean_clusters(above, params.cluster_tolerance, min_size=params.min_points,
+                                leaf=params.cluster_tolerance / 4)
+    objects = []
+    for k in range(labels.max() + 1 if len(labels) else 0):
+        members = np.flatnonzero(labels == k)
+        if (frame.size is not None and cloud.pixels is not None and params.edge_jump > 0):
+            sub = idx_near[cand_idx[members]]
+            parts = _split_at_edges(cloud.pixels[sub].astype(np.int64), _range(xyz[sub]), above[members],
+                                    normal, params)
+            groups = [members[parts == p] for p in range(parts.max() + 1)]
+        else:
+            groups = [members]
+        for g in groups:
+            ext = above[g].max(axis=0) - above[g].min(axis=0)
+            if len(g) >= params.min_points and ext.max() <= params.max_extent:
+                objects.append(idx_near[cand_idx[g]])
+    objects.sort(key=len, reverse=True)
+    return (normal, d), objects
+
+
+def _range(xyz):
+    return np.linalg.norm(xyz.astype(np.float64), axis=1)
+
+
+# ------------------------------------------------------------------------- recognition
+def _oriented_box(xyz, normal):
+    """A box whose third axis is the table normal and whose first two are the footprint's
+    principal axes: (centre (3,), axes (3, 3) rows, size (3,))."""
+    pts = xyz.astype(np.float64)
+    e1, e2 = _plane_basis(normal)
+    uv = np.c_[pts @ e1, pts @ e2]
+    uv_c = uv - uv.mean(axis=0)
+    cov = uv_c.T @ uv_c / max(len(uv_c) - 1, 1)
+    evals, evecs = np.linalg.eigh(cov)
+    major = evecs[:, 1]
+    a1 = major[0] * e1 + major[1] * e2
+    a1 /= np.linalg.norm(a1)
+    a2 = np.cross(normal, a1)
+    axes = np.stack([a1, a2, normal])
+    local = pts @ axes.T
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    return ((lo + hi) / 2) @ axes, axes, hi - lo
+
+
+def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: SceneParams = SceneParams()) -> SceneResult:
+    """Segment ``frame`` and label every object with ``model`` (a fitted :class:`dbn3d.Recognizer`).
+
+    ``instance_model``, when given, adds each object's instance (and its confidence).
+    """
+    t0 = time.perf_counter()
+    plane, groups = segment_scene(frame, params)
+    seconds = {"segment": time.perf_counter() - t0}
+    cloud = frame.cloud
+    clouds = [cloud.select(g) for g in groups]
+    t = time.perf_counter()
+    proba = model.predict_proba(clouds) if clouds else np.zeros((0, len(model.classes_)))
+    inst_proba = None
+    if instance_model is not None and clouds:
+        inst_proba = instance_model.predict_proba(clouds)
+    seconds["recognize"] = time.perf_counter() - t
+    classes = [str(c) for c in model.classes_]
+    objects = []
+    for i, g in enumerate(groups):
+        p = proba[i]
+        if np.isnan(p).any():
+            label, conf, top3 = "unknown", 0.0, []
+        else:
+            order = np.argsort(-p)[:3]
+            top3 = [(classes[j], float(p[j])) for j in order]
+            conf = float(p[order[0]])
+            label = top3[0][0] if conf >= params.min_confidence else "unknown"
+        box_c, box_axes, box_size = _oriented_box(cloud.xyz[g], plane[0])
+        image_box = None
+        if cloud.pixels is not None:
+            px = cloud.pixels[g]
+            image_box = (int(px[:, 1].min()) + 1, int(px[:, 1].max()) + 1, int(px[:, 0].min()) + 1,
+                         int(px[:, 0].max()) + 1)
+        obj = SceneObject(label, conf, top3, len(g), cloud.xyz[g].mean(axis=0, dtype=np.float64), box_c, box_axes,
+                          box_size, image_box, g)
+        if inst_proba is not None and not np.isnan(inst_proba[i]).any():
+            j = int(np.argmax(inst_proba[i]))
+            obj.instance = str(instance_model.classes_[j])
+            obj.instance_confidence = float(inst_proba[i, j])
+        objects.append(obj)
+    seconds["total"] = time.perf_counter() - t0
+    return SceneResult(frame.path, objects, plane, seconds, frame.size)
+
+
+# ---------------------------------------------------------------------------- picture
+def annotate(frame: SceneFrame, result: SceneResult, *, truth=None) -> np.ndarray:
+    """The frame's colour image (or its depth as grey) with each object's box, label and confidence.
+
+    ``truth`` (a list of :class:`dbn3d.datasets.scenes.SceneBox`) is drawn in thin white.
+    Returns an (H, W, 3) uint8 image.
+    """
+    from PIL import Image, ImageDraw
+
+    if frame.size is None:
+        raise ValueError("annotate: the frame is not an image (an unorganised cloud)")
+    w, h = frame.size
+    if frame.image is not None:
+        img = frame.image.copy()
+    else:
+        img = np.zeros((h, w, 3), np.uint8)
+        px = frame.cloud.pixels
+        r = _range(frame.cloud.xyz)
+        grey = np.clip(255 - (r - r.min()) / max(np.ptp(r), 1e-6) * 200, 0, 255).astype(np.uint8)
+        img[px[:, 1], px[:, 0]] = grey[:, None]
+    im = Image.fromarray(img)
+    draw = ImageDraw.Draw(im)
+    for box in truth or []:
+        draw.rectangle([box.left - 1, box.top - 1, box.right - 1, box.bottom - 1], outline=(255, 255, 255), width=1)
+    palette = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180),
+               (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212)]
+    for k, obj in enumerate(result.objects):
+        if obj.image_box is None:
+            continue
+        top, bottom, left, right = obj.image_box
+        colour = (160, 160, 160) if obj.label == "unknown" else palette[zlib.crc32(obj.label.encode()) % len(palette)]
+        draw.rectangle([left - 1, top - 1, right - 1, bottom - 1], outline=colour, width=2)
+        text = f"{obj.label} {obj.confidence:.2f}"
+        ty = max(top - 12, 0)
+        tw = draw.textlength(text)
+        draw.rectangle([left - 1, ty, left - 1 + tw + 4, ty + 11], fill=colour)
+        draw.text((left + 1, ty), text, fill=(0, 0, 0))
+    return np.asarray(im)
