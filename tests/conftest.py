@@ -10,6 +10,7 @@ DATA = Path(__file__).parent / "data"
 PCL = DATA / "pcl"
 WASHINGTON = DATA / "washington"
 PCLREF = DATA / "pclref"
+SCENES = DATA / "rgbd-scenes"
 
 
 @pytest.fixture

@@ -128,6 +128,14 @@ def cmd_generate(args) -> int:
     print(f"{args.out}: {n} views ({len(record['categories'])} categories x {record['instances']} instances x "
           f"{len(record['videos'])} videos x {record['frames']} frames), style {record['style']}, seed "
           f"{record['seed']}; overview in {Path(args.out) / 'overview.png'}")
+    if args.scenes:
+        from .datasets.synthetic.scenes import generate_scenes
+
+        out = Path(args.out) / "scenes"
+        generate_scenes(out, scenes=args.scenes, frames=args.scene_frames, instances=args.instances,
+                        categories=args.categories, seed=args.seed, style=args.style, progress=not args.quiet)
+        print(f"{out}: {args.scenes} tabletop scenes x {args.scene_frames} frames in the RGB-D Scenes layout "
+              f"(dbn3d evaluate-scenes MODEL {out} -o REPORT)")
     return 0
 
 
@@ -209,13 +217,10 @@ def cmd_train(args) -> int:
         split = make_splits(args.split, store.views, seed=args.seed)[0]
         train, test = split.train, split.test
         groups = validation_groups(args.split, store.views, train)
-    recognizer = Recognizer(keypoints=f["keypoints"], descriptor=f["descriptor"], support_radius=f["support_radius"],
-                            normal_radius=f["normal_radius"], keypoint_params=f["keypoint_params"],
-                            aggregate=args.aggregate if f["aggregate"] != "global" else "global",
-                            preprocess=f["preprocess"], classifier=_classifier_from_args(args),
-                            max_descriptors_per_view=args.max_descriptors_per_view,
-                            max_descriptors=args.max_descriptors, random_state=args.seed, fusion=fusion,
-                            global_descriptor=f.get("global_descriptor") or "colour-shape")
+    recognizer = Recognizer.from_store(store, aggregate=args.aggregate if f["aggregate"] != "global" else "global",
+                                       classifier=_classifier_from_args(args),
+                                       max_descriptors_per_view=args.max_descriptors_per_view,
+                                       max_descriptors=args.max_descriptors, random_state=args.seed, fusion=fusion)
     recognizer.fit_descriptors(store.per_view(train), labels[train], groups=groups, progress=not args.quiet,
                                global_descriptors=store.globals(train) if fusion != "local" else None)
     recognizer.save(args.output)
@@ -491,6 +496,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--style", choices=["washington", "shifted"], default="washington")
     p.add_argument("--workers", type=_count, default=None, help="processes (default: 2 or the CPU count)")
     p.add_argument("--overwrite", action="store_true", help="replace a dataset with other parameters")
+    p.add_argument("--scenes", type=_non_negative, default=0,
+                   help="also render this many tabletop scenes of the same objects into OUT/scenes (RGB-D Scenes layout)")
+    p.add_argument("--scene-frames", type=_count, default=5, help="frames per scene (default 5)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_generate)
 

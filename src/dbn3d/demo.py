@@ -4,8 +4,9 @@ Generates the default synthetic dataset (and a ``shifted``-style one for cross-s
 if absent, extracts SHOT and CSHOT (and the colour-shape whole-view descriptor) at every 3rd
 frame, runs ``paper-instance``, ``paper-category``, ``lai-instance``, ``lai-category`` (3 seeded
 trials) and ``cross-style`` with the DBNs and the baselines, then the default Recognizer fused
-with the whole-view descriptor (and that descriptor alone) on the last three, writes the report
-and prints the headline table. ``quick`` runs the
+with the whole-view descriptor (and that descriptor alone) on the last three; then renders
+generated tabletop scenes, trains a category model on every view and scores the scene step
+(detection recall, precision and AP at IoU >= 0.5); writes the report and prints the headline table. ``quick`` runs the
 same pipeline on a small dataset with small models (about two minutes; ``make test`` runs it).
 """
 
@@ -16,15 +17,20 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .datasets.synthetic import generate
+from .datasets.synthetic.scenes import generate_scenes
 from .evaluate import evaluate_cross, evaluate_protocol, write_report
 from .store import extract
 
-FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors": 5000,
+FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors": 5000, "scenes": 4,
+        "scene_frames": 5,
         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "rbf-svm", "random-forest", "knn"],
                    "shot": ["dbn-regularized", "dbn-paper", "linear-svm", "random-forest", "knn"]},
         "fused": {"cshot": ["dbn-regularized"]}}
-QUICK = {"instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000,
+QUICK = {"instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000, "scenes": 1,
+         "scene_frames": 2,
          "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]},
          "fused": {"cshot": ["dbn-regularized"]}}
 PROTOCOLS = ("paper-instance", "paper-category", "lai-instance", "lai-category")
@@ -39,6 +45,8 @@ def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) ->
     generate(data, instances=cfg["instances"], frames=cfg["frames"], seed=seed, workers=workers, progress=not quick)
     generate(shifted, instances=cfg["instances"], frames=cfg["shifted_frames"], seed=seed + 1, style="shifted",
              workers=workers, progress=not quick)
+    generate_scenes(data / "scenes", scenes=cfg["scenes"], frames=cfg["scene_frames"], instances=cfg["instances"],
+                    seed=seed, progress=not quick)
     timings["generate datasets"] = time.perf_counter() - t
     stores = {}
     for descriptor in ("cshot", "shot"):
@@ -75,6 +83,11 @@ def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) ->
                 results.append(evaluate_cross(stores[descriptor], stores[descriptor + "-shifted"], model, seed=seed,
                                               quick=quick, max_descriptors=cfg["max_descriptors"], fusion=fusion))
             timings[f"global + fused {model} on {descriptor.upper()}"] = time.perf_counter() - t
+    # scenes: a category model of every generated view (the Recognizer's default, fused) finds,
+    # labels and locates the objects of the generated tabletop scenes
+    t = time.perf_counter()
+    scenes = _scene_evaluation(stores["cshot"], data / "scenes", seed, quick)
+    timings["scenes: train category model + segment and label"] = time.perf_counter() - t
     n_views = len(stores["cshot"])
     note = (f"Data: the generated Washington-style dataset ({n_views} views used: 10 categories x "
             f"{cfg['instances']} instances x 3 videos x {cfg['frames'] // cfg['every']} frames), and for cross-style "
@@ -83,11 +96,30 @@ def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) ->
     report = write_report(results, out / "report", command="dbn3d demo " + " ".join(shlex.quote(a) for a in sys.argv[2:]),
                           timings=timings, parameters={**{k: v for k, v in cfg.items() if k != "models"},
                                                        "models": cfg["models"], "seed": seed, "workers": workers},
-                          data_note=note)
+                          data_note=note, scenes=scenes)
     print(_headline(results))
+    s = scenes.summary()
+    print(f"\nscenes ({s['frames']} generated frames): recall {s['recall']:.3f}, precision {s['precision']:.3f}, "
+          f"AP {s['ap']:.3f} at IoU >= 0.5; label accuracy {s['label_accuracy']:.3f}")
     print("\n" + " | ".join(f"{k}: {v:.0f} s" for k, v in timings.items()))
     print(f"\nreport: {report} (and report.html, metrics.json, figures/)")
     return 0
+
+
+def _scene_evaluation(store, scenes_root, seed, quick):
+    from .datasets.scenes import scan_scenes
+    from .detection import evaluate_scenes
+    from .evaluate import make_model
+    from .pipeline import Recognizer
+    from .protocols import task_groups
+
+    everything = np.arange(len(store))
+    model = Recognizer.from_store(store, classifier=make_model("dbn-regularized", seed=seed, quick=quick),
+                                  fusion="fused", random_state=seed)
+    model.fit_descriptors(store.per_view(everything), store.labels("category"),
+                          groups=task_groups("category", store.views, everything),
+                          global_descriptors=store.globals(everything))
+    return evaluate_scenes(scan_scenes(scenes_root), model, source="the generated tabletop scenes")
 
 
 def _headline(results) -> str:

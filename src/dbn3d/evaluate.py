@@ -384,8 +384,10 @@ def _curves_png(results) -> bytes | None:
 
 # --------------------------------------------------------------------------- report
 def write_report(results: list[Result], out, *, command: str = "", timings: dict | None = None,
-                 parameters: dict | None = None, data_note: str = "") -> Path:
-    """Write report.md, report.html (self-contained), metrics.json and figures/*.png into ``out``."""
+                 parameters: dict | None = None, data_note: str = "", scenes=None) -> Path:
+    """Write report.md, report.html (self-contained), metrics.json and figures/*.png into ``out``.
+
+    ``scenes`` (a :class:`dbn3d.detection.ScenesEvaluation`) adds the scene section."""
     out = Path(out)
     figures = out / "figures"
     summaries = [r.summary() for r in results]
@@ -463,6 +465,9 @@ def write_report(results: list[Result], out, *, command: str = "", timings: dict
                      "shape + colour": ours.get("cshot")})
         md += [f"### {task} recognition (published, %)", "",
                md_table(rows, ["method", "shape", "shape + colour"], {"shape": "{:.1f}", "shape + colour": "{:.1f}"}), ""]
+    if scenes is not None:
+        md += ["", scenes.markdown()]
+        add_image("scenes_worst.png", scenes.worst_frames_png())
     # figures
     for r in results:
         if r.model == "dbn-paper" or r.protocol == "cross-style":
@@ -481,6 +486,7 @@ def write_report(results: list[Result], out, *, command: str = "", timings: dict
     html = _html("\n".join(md), images)
     atomic_write_text(out / "report.html", html)
     metrics = {"summaries": summaries, "timings": timings or {}, "parameters": parameters or {}, "command": command,
+               "scenes": None if scenes is None else {"summary": scenes.summary(), "metrics": scenes.metrics},
                "results": [{"protocol": r.protocol, "descriptor": r.descriptor, "model": r.model, "task": r.task,
                             "splits": r.splits} for r in results]}
     atomic_write_text(out / "metrics.json", json.dumps(metrics, indent=1, default=float))

@@ -268,6 +268,20 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.random_state = random_state
 
     # ---------------------------------------------------------------- features
+    @classmethod
+    def from_store(cls, store, **params) -> Recognizer:
+        """An unfitted Recognizer that describes new clouds as ``store`` (a
+        :class:`dbn3d.store.FeatureStore`) was extracted: same keypoints, descriptor, radii,
+        voxel leaf and whole-view descriptor. ``params`` set anything else (classifier, fusion,
+        ...) or override those."""
+        f = store.features
+        base = {"keypoints": f["keypoints"], "descriptor": f["descriptor"], "support_radius": f["support_radius"],
+                "normal_radius": f["normal_radius"], "keypoint_params": f["keypoint_params"],
+                "preprocess": f["preprocess"], "global_descriptor": f.get("global_descriptor") or "colour-shape"}
+        if f["aggregate"] == "global":
+            base["aggregate"] = "global"
+        return cls(**{**base, **params})
+
     def feature_params(self) -> dict:
         """The parameters that determine the descriptors (what a feature store records)."""
         return {"keypoints": self.keypoints, "descriptor": self.descriptor,

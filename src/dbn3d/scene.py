@@ -40,6 +40,7 @@ from .cloud import PointCloud
 from .errors import CloudFormatError, Dbn3dError
 from .filters import euclidean_clusters, fit_plane_ransac
 from .io import read_cloud
+from .io.pcd import read_pcd_header
 from .io.rgbd import KINECT_CENTER, KINECT_FOCAL, depth_to_cloud, read_image
 
 __all__ = ["SceneError", "SceneFrame", "SceneParams", "SceneObject", "SceneResult", "read_frame",
@@ -91,7 +92,7 @@ class SceneParams:
 
     plane_threshold: float = 0.012
     max_tilt: float = 75.0
-    min_height: float = 0.012
+    min_height: float = 0.008
     max_height: float = 0.5
     cluster_tolerance: float = 0.02
     edge_jump: float = 0.03
@@ -240,15 +241,15 @@ def read_frame(path: str | os.PathLike, *, up=None) -> SceneFrame:
         cloud = depth_to_cloud(depth, image, focal=focal, center=centre)
         frame = SceneFrame(cloud, image, (w, h), np.array(UP_WASHINGTON if up is None else up, float), str(rgb_path))
     else:
-        try:
-            cloud = read_cloud(p)
-        except CloudFormatError:
-            raise
+        cloud = read_cloud(p)
         size = None
         image = None
         if cloud.pixels is not None and len(cloud):
+            header = read_pcd_header(p) if p.suffix.lower() == ".pcd" else None
             if cloud.shape is not None:
                 size = (int(cloud.shape[1]), int(cloud.shape[0]))
+            elif header is not None and header.height > 1:  # organised, its NaN points dropped
+                size = (int(header.width), int(header.height))
             else:
                 size = (int(cloud.pixels[:, 0].max()) + 1, int(cloud.pixels[:, 1].max()) + 1)
             if cloud.has_color:
@@ -270,32 +271,11 @@ def read_frame(path: str | os.PathLike, *, up=None) -> SceneFrame:
 
 
 # ------------------------------------------------------------------------------- plane
-def find_support_plane(xyz: np.ndarray, *, threshold: float = 0.012, up=None, max_tilt: float = 75.0,
-                       iterations: int = 300, seed: int = 0, path=None):
-    """The table: the largest plane (within ``max_tilt`` degrees of ``up`` when given).
-
-    Returns
-    -------
-    normal : ndarray of shape (3,)
-        Unit normal pointing to the camera's side (the origin's), so heights above it are
-        ``xyz @ normal + d > 0``.
-    d : float
-        Offset (metres): the plane is ``normal . p + d = 0``.
-    inliers : ndarray of shape (n_points,), bool
-
-    Raises
-    ------
-    SceneError
-        When no plane of at least 1 % of the points (and 500) is found.
-    """
-    pts = np.asarray(xyz, dtype=np.float64)
-    if len(pts) < 500:
-        raise SceneError(path, f"too few valid points ({len(pts)}) to find a support plane")
-    rng = np.random.default_rng(seed)
-    sample = pts[rng.choice(len(pts), size=min(len(pts), 30000), replace=False)]
-    axis = None if up is None else np.asarray(up, float) / np.linalg.norm(up)
-    cos_tilt = np.cos(np.deg2rad(max_tilt))
-    best, best_count = None, 0
+def _ransac_plane(sample, axis, cos_tilt, threshold, iterations, rng):
+    """Best (normal, d, count) over ``iterations`` admissible hypotheses, or (None, None, 0)."""
+    best, best_count = (None, None), 0
+    if len(sample) < 3:
+        return None, None, 0
     triples = rng.integers(0, len(sample), size=(int(iterations) * 4, 3))
     tried = 0
     for a, b, c in triples:
@@ -315,11 +295,39 @@ def find_support_plane(xyz: np.ndarray, *, threshold: float = 0.012, up=None, ma
             best, best_count = (normal, d), count
         if tried >= iterations:
             break
-    if best is None or best_count < max(0.01 * len(sample), 50):
+    return best[0], best[1], best_count
+
+
+def find_support_plane(xyz: np.ndarray, *, threshold: float = 0.012, up=None, max_tilt: float = 75.0,
+                       iterations: int = 300, seed: int = 0, path=None):
+    """The table: the largest plane (within ``max_tilt`` degrees of ``up`` when given), as PCL's
+    tabletop segmentation takes it.
+
+    Returns
+    -------
+    normal : ndarray of shape (3,)
+        Unit normal pointing to the camera's side (the origin's), so heights above it are
+        ``xyz @ normal + d > 0``.
+    d : float
+        Offset (metres): the plane is ``normal . p + d = 0``.
+    inliers : ndarray of shape (n_points,), bool
+
+    Raises
+    ------
+    SceneError
+        When no plane of at least 1 % of the sampled points is found.
+    """
+    pts = np.asarray(xyz, dtype=np.float64)
+    if len(pts) < 500:
+        raise SceneError(path, f"too few valid points ({len(pts)}) to find a support plane")
+    rng = np.random.default_rng(seed)
+    sample = pts[rng.choice(len(pts), size=min(len(pts), 30000), replace=False)]
+    axis = None if up is None else np.asarray(up, float) / np.linalg.norm(up)
+    normal, d, count = _ransac_plane(sample, axis, np.cos(np.deg2rad(max_tilt)), threshold, iterations, rng)
+    if normal is None or count < max(0.01 * len(sample), 50):
         what = f" within {max_tilt:g} degrees of horizontal" if axis is not None else ""
-        raise SceneError(path, f"no support plane{what} found (the largest holds {best_count} of "
+        raise SceneError(path, f"no support plane{what} found (the largest holds {count} of "
                          f"{len(sample)} sampled points)")
-    normal, d = best
     inliers = np.abs(pts @ normal + d) < threshold
     centre = pts[inliers].mean(axis=0)
     _, _, vt = np.linalg.svd(pts[inliers][:: max(1, int(inliers.sum()) // 50000)] - centre, full_matrices=False)

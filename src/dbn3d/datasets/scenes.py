@@ -144,7 +144,10 @@ def write_scene_labels(path: str | os.PathLike, frames: dict[int, list[SceneBox]
         cells[0, f - 1] = rec
     buf = io.BytesIO()
     savemat(buf, {"bboxes": cells}, do_compression=True)
-    atomic_write_bytes(path, buf.getvalue())
+    data = bytearray(buf.getvalue())
+    # the 116-byte descriptive header holds a creation time: a fixed text keeps files reproducible
+    data[:116] = b"MATLAB 5.0 MAT-file, written by dbn3d (RGB-D Scenes v1 labels)".ljust(116)
+    atomic_write_bytes(path, bytes(data))
 
 
 _FRAME = re.compile(r"^(?P<scene>.+)_(?P<frame>\d+)\.png$")

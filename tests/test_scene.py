@@ -1,0 +1,282 @@
+"""Scenes: segmentation, recognition and location of every object in a frame, and its evaluation.
+
+The reference for the real frames is the RGB-D Scenes dataset's own hand-drawn boxes
+(tests/data/rgbd-scenes, scene table_1); for the generated scenes, the boxes the renderer
+writes from the objects' visible pixels.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from conftest import SCENES
+from dbn3d import DBNClassifier, PointCloud
+from dbn3d.cli import main
+from dbn3d.datasets.scenes import SceneBox, SceneFormatError, read_scene_labels, scan_scenes, write_scene_labels
+from dbn3d.datasets.synthetic import generate
+from dbn3d.datasets.synthetic.scenes import generate_scenes
+from dbn3d.datasets.washington import load_view, scan
+from dbn3d.detection import average_precision, box_iou, detection_metrics, evaluate_scenes, match_detections
+from dbn3d.pipeline import Recognizer
+from dbn3d.scene import SceneError, SceneParams, annotate, read_frame, recognize_scene, segment_scene
+
+TABLE = SCENES / "table"
+FRAME_26 = TABLE / "table_1" / "table_1_26.png"
+
+
+def _boxes(frame, objects):
+    px = frame.cloud.pixels
+    return [{"box": (int(px[g, 1].min()) + 1, int(px[g, 1].max()) + 1, int(px[g, 0].min()) + 1,
+                     int(px[g, 0].max()) + 1), "label": "object", "confidence": 1.0, "n_points": len(g)}
+            for g in objects]
+
+
+# --------------------------------------------------------------------------- labels
+def test_labels_read_as_the_dataset_documents_them():
+    labels = read_scene_labels(TABLE / "table_1.mat")
+    assert len(labels) == 125 and sum(len(b) for b in labels.values()) == 740
+    assert labels[1] == ()
+    frame26 = labels[26]
+    assert sorted((b.category, b.instance) for b in frame26) == [
+        ("bowl", 2), ("cap", 1), ("cap", 4), ("cereal_box", 4), ("coffee_mug", 4), ("soda_can", 4)]
+    bowl = next(b for b in frame26 if b.category == "bowl")
+    assert (bowl.top, bowl.bottom, bowl.left, bowl.right) == (303, 414, 45, 207)
+
+
+def test_scan_finds_the_frames_that_have_images():
+    records = scan_scenes(SCENES)
+    assert [r.frame for r in records] == [1, 26, 51, 76, 101]
+    assert all(r.scene == "table_1" and r.depth.exists() for r in records)
+
+
+def test_labels_round_trip_through_the_writer(tmp_path):
+    boxes = {1: [SceneBox("bowl", 2, 10, 40, 5, 60)], 2: [], 3: [SceneBox("apple", 1, 1, 2, 3, 4),
+                                                                 SceneBox("marker", 3, 100, 120, 200, 260)]}
+    write_scene_labels(tmp_path / "s.mat", boxes, 3)
+    back = read_scene_labels(tmp_path / "s.mat")
+    assert back == {k: tuple(v) for k, v in boxes.items()}
+
+
+def test_mat_of_another_layout_is_one_clear_error(tmp_path):
+    from scipy.io import savemat
+
+    savemat(tmp_path / "other.mat", {"boxes": np.zeros((3, 4))})
+    with pytest.raises(SceneFormatError, match="other.mat.*no 'bboxes'"):
+        read_scene_labels(tmp_path / "other.mat")
+    cells = np.empty((1, 1), dtype=object)
+    cells[0, 0] = np.zeros((1, 2), dtype=[("category", object), ("top", object)])
+    savemat(tmp_path / "fields.mat", {"bboxes": cells})
+    with pytest.raises(SceneFormatError, match="fields.mat: frame 1: expected a struct with fields"):
+        read_scene_labels(tmp_path / "fields.mat")
+    (tmp_path / "text.mat").write_text("not matlab")
+    with pytest.raises(SceneFormatError, match="text.mat"):
+        read_scene_labels(tmp_path / "text.mat")
+
+
+# -------------------------------------------------------------------------- metrics
+def test_iou_and_average_precision_by_hand():
+    # boxes of 10x10 and 10x20 pixels overlapping on 10x10: IoU = 100 / 200
+    assert box_iou((1, 10, 1, 10), (1, 10, 1, 20)) == pytest.approx(0.5)
+    assert box_iou((1, 10, 1, 10), (11, 20, 1, 10)) == 0.0
+    # detections by score: TP, FP, TP out of 3 truths: precision envelope 1 up to recall 1/3,
+    # then 2/3 up to recall 2/3, nothing beyond: AP = 1/3 + 1/3 * 2/3
+    assert average_precision([0.9, 0.8, 0.7], [True, False, True], 3) == pytest.approx(1 / 3 + 2 / 9)
+    # the higher score takes the box; the other is a false positive
+    assert list(match_detections([(1, 10, 1, 10), (1, 10, 1, 11)], [0.2, 0.9], [(1, 10, 1, 10)])) == [-1, 0]
+
+
+def test_metrics_count_unknown_categories_as_found_but_not_as_right():
+    truths = [SceneBox("bowl", 1, 1, 10, 1, 10), SceneBox("cap", 1, 1, 10, 21, 30)]
+    dets = [{"box": (1, 10, 1, 10), "label": "bowl", "confidence": 0.9, "n_points": 500},
+            {"box": (1, 10, 21, 30), "label": "bowl", "confidence": 0.6, "n_points": 400},
+            {"box": (50, 60, 50, 60), "label": "marker", "confidence": 0.7, "n_points": 300}]
+    m = detection_metrics([(dets, truths)], known=["bowl", "marker"])
+    a = m["class_agnostic"]
+    assert (a["tp"], a["n_truth"], a["n_detections"]) == (2, 2, 3)
+    assert a["recall"] == 1.0 and a["precision"] == pytest.approx(2 / 3)
+    bowl = next(r for r in m["per_category"] if r["category"] == "bowl")
+    assert (bowl["tp"], bowl["n_detections"], bowl["n_truth"]) == (1, 2, 1)
+    assert m["label_accuracy"] == 1.0 and m["n_known_found"] == 1
+
+
+# ----------------------------------------------------------------------- real frames
+def test_real_frames_objects_are_found_against_the_dataset_boxes():
+    """Done-when of issue 14: class-agnostic recall >= 0.8 at IoU >= 0.5 on the real table_1 frames."""
+    frames = []
+    for rec in scan_scenes(SCENES):
+        frame = read_frame(rec.rgb)
+        plane, objects = segment_scene(frame)
+        assert plane[0] @ np.array([0.0, 0.0, 1.0]) > 0.5  # the table, seen from above
+        frames.append((_boxes(frame, objects), rec.boxes))
+    m = detection_metrics(frames)
+    assert m["class_agnostic"]["n_truth"] == 27
+    assert m["class_agnostic"]["recall"] >= 0.8
+    assert m["class_agnostic"]["precision"] > 0.3
+
+
+def test_frame_26_bowl_is_one_object_with_its_box():
+    frame = read_frame(FRAME_26)
+    _, objects = segment_scene(frame)
+    dets = _boxes(frame, objects)
+    best = max(box_iou(d["box"], (303, 414, 45, 207)) for d in dets)
+    assert best > 0.75
+
+
+def test_pcl_cluttered_kinect_scene_in_its_own_axes(data_dir):
+    frame = read_frame(data_dir / "pcl" / "milk_cartoon_all_small_clorox.pcd")
+    assert frame.size == (640, 480) and frame.up is None
+    plane, objects = segment_scene(frame)
+    # milk carton, detergent and bleach bottles: three big objects stand on the floor, near the camera
+    big = [g for g in objects if len(g) > 5000]
+    assert len(big) >= 3
+    near = [g for g in big if frame.cloud.xyz[g, 2].mean() < 1.0]
+    assert len(near) >= 3
+
+
+# ------------------------------------------------------------------------- bad input
+def _write_frame(folder, depth, rgb=None, name="bad_1"):
+    folder.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(depth.astype(np.uint16)).save(folder / f"{name}_depth.png")
+    rgb = np.full(depth.shape + (3,), 128, np.uint8) if rgb is None else rgb
+    Image.fromarray(rgb).save(folder / f"{name}.png")
+    return folder / f"{name}.png"
+
+
+def test_bad_frames_are_one_clear_error_naming_the_file(tmp_path):
+    _bad_frames(tmp_path)
+
+
+def _bad_frames(tmp_path):
+    empty = _write_frame(tmp_path / "a", np.zeros((480, 640)))
+    with pytest.raises(SceneError, match="bad_1.png: the frame has no valid depth"):
+        read_frame(empty)
+    # a wall facing the camera: a plane, but none seen from above
+    wall = _write_frame(tmp_path / "b", np.full((480, 640), 1200))
+    with pytest.raises(SceneError, match="bad_1.png: no support plane"):
+        segment_scene(read_frame(wall))
+    sizes = _write_frame(tmp_path / "c", np.full((480, 640), 900), rgb=np.zeros((240, 320, 3), np.uint8))
+    with pytest.raises(SceneError, match="bad_1.png: colour image is 320x240 but depth image"):
+        read_frame(sizes)
+    (tmp_path / "d").mkdir()
+    Image.fromarray(np.zeros((4, 4, 3), np.uint8)).save(tmp_path / "d" / "x.png")
+    with pytest.raises(SceneError, match="x.png: the frame's depth image x_depth.png is missing"):
+        read_frame(tmp_path / "d" / "x.png")
+    return empty, wall, sizes
+
+
+def test_params_are_validated():
+    for bad in ({"cluster_tolerance": 0}, {"max_tilt": 120}, {"min_height": 0.6}, {"edge_jump": -1},
+                {"min_confidence": 2}, {"plane_threshold": float("nan")}):
+        with pytest.raises(ValueError, match="SceneParams"):
+            SceneParams(**bad)
+
+
+# ------------------------------------------------------------------ generated scenes
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    root = tmp_path_factory.mktemp("scenes")
+    cats = ["bowl", "coffee_mug", "food_box", "apple"]
+    generate(root / "objects", categories=cats, instances=1, frames=3, seed=2, workers=1, progress=False)
+    generate_scenes(root / "scenes", scenes=2, frames=2, instances=1, categories=cats, seed=2, progress=False)
+    return root
+
+
+def test_generated_scenes_are_in_the_dataset_layout_and_reproducible(generated, tmp_path):
+    records = scan_scenes(generated / "scenes")
+    assert [(r.scene, r.frame) for r in records] == [("table_1", 1), ("table_1", 2), ("table_2", 1), ("table_2", 2)]
+    assert all(2 <= len(r.boxes) <= 6 for r in records)
+    assert {b.category for r in records for b in r.boxes} <= {"bowl", "coffee_mug", "food_box", "apple"}
+    cats = ["bowl", "coffee_mug", "food_box", "apple"]
+    generate_scenes(tmp_path / "again", scenes=1, frames=2, instances=1, categories=cats, seed=2, progress=False)
+    for name in ("table_1.mat", "table_1/table_1_2_depth.png", "table_1/table_1_2.png"):
+        a = (generated / "scenes" / "table" / name).read_bytes()
+        b = (tmp_path / "again" / "table" / name).read_bytes()
+        assert hashlib.sha256(a).digest() == hashlib.sha256(b).digest(), name
+    depth = np.asarray(Image.open(records[0].depth))
+    assert depth.dtype == np.uint16 and depth.shape == (480, 640)
+    near = depth[depth > 0]
+    assert 600 < np.median(near) < 2500  # millimetres: the table at 0.8-1.5 m
+
+
+def test_generated_scenes_objects_are_found(generated):
+    frames = []
+    for rec in scan_scenes(generated / "scenes"):
+        frame = read_frame(rec.rgb)
+        _, objects = segment_scene(frame)
+        frames.append((_boxes(frame, objects), rec.boxes))
+    m = detection_metrics(frames)
+    assert m["class_agnostic"]["recall"] >= 0.8
+    assert m["class_agnostic"]["precision"] >= 0.8
+
+
+@pytest.fixture(scope="module")
+def model(generated):
+    views = [v for v in scan(generated / "objects") if v.kind == "pcd"]
+    clouds = [load_view(v) for v in views]
+    rec = Recognizer(classifier=DBNClassifier((64,), epochs=15, pretrain_epochs=3, random_state=0, verbose=0),
+                     random_state=0)
+    return rec.fit(clouds, [v.category for v in views], groups=[f"{v.category}_{v.instance}" for v in views])
+
+
+def test_recognize_scene_labels_and_locates_each_object(generated, model):
+    records = scan_scenes(generated / "scenes")
+    ev = evaluate_scenes(records, model)
+    assert ev.metrics["class_agnostic"]["recall"] >= 0.8
+    assert ev.metrics["label_accuracy"] >= 0.75  # the very objects the model was trained on
+    result = ev.results[0]
+    frame = read_frame(records[0].rgb)
+    for obj in result.objects:
+        pts = frame.cloud.xyz[obj.indices]
+        assert np.allclose(obj.centroid, pts.mean(axis=0), atol=1e-5)
+        local = (pts - obj.box_centre) @ obj.box_axes.T  # every point inside its oriented box
+        assert (np.abs(local) <= obj.box_size / 2 + 1e-5).all()
+        assert np.allclose(obj.box_axes @ obj.box_axes.T, np.eye(3), atol=1e-6)
+        assert obj.label in set(model.classes_) | {"unknown"}
+        assert len(obj.top3) == 3 and obj.top3[0][1] >= obj.top3[1][1] >= obj.top3[2][1]
+    picture = annotate(frame, result, truth=records[0].boxes)
+    assert picture.shape == (480, 640, 3) and (picture != frame.image).any()
+
+
+def test_cli_scene_writes_json_and_annotated_png(generated, model, tmp_path, capsys):
+    model.save(tmp_path / "model")
+    frame = scan_scenes(generated / "scenes")[0].rgb
+    assert main(["scene", str(tmp_path / "model"), str(frame), "-o", str(tmp_path / "out"), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out) == 1 and out[0]["objects"]
+    obj = out[0]["objects"][0]
+    assert set(obj) >= {"label", "confidence", "top3", "n_points", "centroid_m", "box_3d", "box_2d"}
+    written = json.loads((tmp_path / "out" / f"{frame.stem}.json").read_text())
+    assert written["objects"] == out[0]["objects"]
+    assert np.asarray(Image.open(tmp_path / "out" / f"{frame.stem}.png")).shape == (480, 640, 3)
+    assert main(["evaluate-scenes", str(tmp_path / "model"), str(generated / "scenes"), "-o",
+                 str(tmp_path / "report"), "--quiet"]) == 0
+    assert "recall" in capsys.readouterr().out
+    data = json.loads((tmp_path / "report" / "scenes.json").read_text())
+    assert data["summary"]["frames"] == 4 and (tmp_path / "report" / "figures" / "scenes_worst.png").exists()
+
+
+def test_cli_bad_frames_each_get_their_error_and_exit_2(generated, model, tmp_path, capsys):
+    model.save(tmp_path / "model")
+    good = scan_scenes(generated / "scenes")[0].rgb
+    bad = _bad_frames(tmp_path)
+    assert main(["scene", str(tmp_path / "model"), *map(str, bad), str(good), "--json"]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.count("dbn3d: error:") == 3 and "Traceback" not in captured.err
+    out = json.loads(captured.out)
+    assert [("error" in r) for r in out] == [True, True, True, False]
+    assert all(str(b) in r["error"] for b, r in zip(bad, out))
+
+
+def test_unorganised_cloud_scene_has_no_image_box(generated, model):
+    frame = read_frame(scan_scenes(generated / "scenes")[0].rgb)
+    cloud = PointCloud(frame.cloud.xyz, rgb=frame.cloud.rgb)
+    from dbn3d.scene import SceneFrame
+
+    result = recognize_scene(SceneFrame(cloud, None, None, np.array([0.0, 0.0, 1.0]), "x.pcd"), model)
+    assert result.objects and all(o.image_box is None for o in result.objects)
+    assert "box_2d" not in result.to_json()["objects"][0]
