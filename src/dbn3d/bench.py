@@ -402,5 +402,60 @@ def _numba_threads() -> int:
     return numba.get_num_threads()
 
 
+def _scene_model(seed: int = 0):
+    """A category model of the default architecture (fused CSHOT + colour-shape, a 600-600 DBN)
+    trained briefly on a small generated dataset: its inference cost is the default model's."""
+    from .datasets.synthetic import generate
+    from .datasets.washington import load_view, scan
+    from .learn import DBNClassifier
+    from .pipeline import Recognizer
+
+    with tempfile.TemporaryDirectory() as tmp:
+        generate(Path(tmp) / "d", instances=1, frames=2, seed=seed, progress=False)
+        views = [v for v in scan(Path(tmp) / "d") if v.kind == "pcd"]
+        clouds = [load_view(v) for v in views]
+    model = Recognizer(classifier=DBNClassifier.regularized(epochs=3, pretrain_epochs=1, verbose=0, random_state=seed),
+                       random_state=seed)
+    return model.fit(clouds, [v.category for v in views], groups=[v.video for v in views])
+
+
+def bench_scene(data: Path = DEFAULT_DATA, repeats: int = 3, model=None) -> str:
+    """The scene step on the real RGB-D Scenes frames (640x480, tests/data/rgbd-scenes): where the
+    time of a frame goes, per stage, with the default category model's architecture (or ``model``,
+    a fitted Recognizer or a saved model's folder). Median over ``repeats`` runs of each frame."""
+    from .datasets.scenes import scan_scenes
+    from .pipeline import Recognizer
+    from .scene import read_frame, recognize_scene
+
+    if model is None:
+        model = _scene_model()
+    elif not hasattr(model, "classes_"):
+        model = Recognizer.load(model)
+    records = scan_scenes(Path(data) / "rgbd-scenes")
+    frames = [(r, read_frame(r.rgb)) for r in records]
+    recognize_scene(frames[0][1], model)  # compile and warm up
+    stages = ["read", "plane", "table", "clusters", "describe", "classify", "total"]
+    rows = []
+    for rec, frame in frames:
+        runs = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            read_frame(rec.rgb)
+            read = time.perf_counter() - t
+            result = recognize_scene(frame, model)
+            runs.append({"read": read, **result.seconds, "total": read + result.seconds["total"]})
+        med = {k: statistics.median(r[k] for r in runs) * 1000 for k in stages}
+        rows.append({"frame": f"{rec.name} ({len(frame.cloud):,} pts, {len(result.objects)} objects)",
+                     **{f"{k} ms": f"{med[k]:.0f}" for k in stages}, "frames/s": f"{1000 / med['total']:.1f}"})
+    mean = {k: np.mean([float(r[f"{k} ms"]) for r in rows]) for k in stages}
+    rows.append({"frame": "**mean**", **{f"{k} ms": f"{mean[k]:.0f}" for k in stages},
+                 "frames/s": f"{1000 / mean['total']:.1f}"})
+    return (f"### Scene step per 640x480 frame (median of {repeats}; numba threads {_numba_threads()})\n\n"
+            "read: both PNGs to a cloud; plane: RANSAC; table: hull and the points above it; clusters: "
+            "Euclidean clusters split at depth edges; describe: normals + SIFT + CSHOT + colour-shape of every "
+            "object; classify: the DBN and the whole-view classifier, fused.\n\n"
+            + markdown_table(rows, ["frame"] + [f"{k} ms" for k in stages] + ["frames/s"]))
+
+
 BENCHMARKS = {"io": bench_io, "sift": bench_sift, "shot": bench_shot, "dbn": bench_dbn, "predict": bench_predict,
-              "global": bench_global}
+              "global": bench_global, "scene": bench_scene}

@@ -587,7 +587,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="benchmarks side by side with PCL (pclref), as ratios",
                        description="Time dbn3d and PCL (shared/tools/pclref, if built) on the same data in one run.")
-    p.add_argument("which", nargs="?", default="all", choices=["all", "io", "sift", "shot", "dbn", "predict", "global"])
+    p.add_argument("which", nargs="?", default="all", choices=["all", "io", "sift", "shot", "dbn", "predict", "global", "scene"])
     p.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "tests" / "data"),
                    help="folder with pcl/ and pclref/ test data (default: the source checkout's tests/data)")
     p.add_argument("--repeats", type=int, default=0, help="runs per measurement (median); default per benchmark")

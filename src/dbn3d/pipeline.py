@@ -106,11 +106,12 @@ def _descriptor_length(descriptor: str) -> int:
 
 def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "cshot",
              support_radius: float = DEFAULT_SUPPORT_RADIUS, normal_radius: float = 0.01, keypoint_params: dict | None = None, aggregate: str = "mean_log_proba",
-             preprocess: float | None = None, global_descriptor: str | None = None) -> Description:
+             preprocess: float | None = None, global_descriptor: str | None = None, local: bool = True) -> Description:
     """Keypoints and descriptors of one cloud (the feature half of :class:`Recognizer`).
 
     ``preprocess`` is an optional voxel-grid leaf (metres) applied first; ``global_descriptor``
-    (a name of :data:`dbn3d.features.GLOBAL_DESCRIPTORS`) adds the view's whole-view descriptor.
+    (a name of :data:`dbn3d.features.GLOBAL_DESCRIPTORS`) adds the view's whole-view descriptor;
+    ``local=False`` skips keypoints and local descriptors (a ``fusion="global"`` model needs none).
     """
     import warnings
 
@@ -135,6 +136,12 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     t = time.perf_counter()
     normals = cloud.normals if cloud.normals is not None else estimate_normals(cloud, normal_radius, search=search)[0]
     seconds["normals"] = time.perf_counter() - t
+    if not local:
+        t = time.perf_counter()
+        g = np.asarray(whole.function(cloud, normals), dtype=np.float32) if whole is not None else None
+        seconds["global"] = time.perf_counter() - t
+        seconds["total"] = time.perf_counter() - t0
+        return Description(np.empty((0, length), np.float32), n_points, 0, 0, seconds, g)
     t = time.perf_counter()
     radius = support_radius
     if aggregate == "global":
@@ -304,7 +311,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         return describe(cloud, keypoints=self.keypoints, descriptor=self.descriptor,
                         support_radius=self.support_radius, normal_radius=self.normal_radius,
                         keypoint_params=self.keypoint_params, aggregate=self.aggregate, preprocess=self.preprocess,
-                        global_descriptor=self.global_descriptor if self.fusion != "local" else None)
+                        global_descriptor=self.global_descriptor if self.fusion != "local" else None,
+                        local=self.fusion != "global")
 
     @staticmethod
     def _globals(descs):

@@ -293,6 +293,11 @@ def _ransac_plane(sample, axis, cos_tilt, threshold, iterations, rng):
         count = int(np.count_nonzero(np.abs(sample @ normal + d) < threshold))
         if count > best_count:
             best, best_count = (normal, d), count
+            # PCL's RandomSampleConsensus: enough hypotheses for a 99 % chance that one of them was
+            # drawn from inliers alone, given the inlier ratio found so far
+            w3 = (count / len(sample)) ** 3
+            needed = np.log(0.01) / np.log1p(-w3) if 0 < w3 < 1 else 1.0
+            iterations = min(iterations, max(int(np.ceil(needed)), 50))
         if tried >= iterations:
             break
     return best[0], best[1], best_count
@@ -321,7 +326,7 @@ def find_support_plane(xyz: np.ndarray, *, threshold: float = 0.012, up=None, ma
     if len(pts) < 500:
         raise SceneError(path, f"too few valid points ({len(pts)}) to find a support plane")
     rng = np.random.default_rng(seed)
-    sample = pts[rng.choice(len(pts), size=min(len(pts), 30000), replace=False)]
+    sample = pts[rng.choice(len(pts), size=min(len(pts), 20000), replace=False)]
     axis = None if up is None else np.asarray(up, float) / np.linalg.norm(up)
     normal, d, count = _ransac_plane(sample, axis, np.cos(np.deg2rad(max_tilt)), threshold, iterations, rng)
     if normal is None or count < max(0.01 * len(sample), 50):
@@ -475,7 +480,7 @@ def _split_at_edges(pixels, depth, xyz, normal, params):
     return part
 
 
-def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams()):
+def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, seconds: dict | None = None):
     """The support plane and the objects on it.
 
     Returns
@@ -485,11 +490,15 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams()):
     objects : list of ndarray of int64
         Indices into ``frame.cloud`` of each object's points, largest first.
 
+    ``seconds``, when given, receives the time of each stage (plane, table, clusters).
+
     Raises
     ------
     SceneError
         When the frame has no support plane.
     """
+    seconds = {} if seconds is None else seconds
+    t = time.perf_counter()
     cloud = frame.cloud
     xyz = cloud.xyz
     near = np.linalg.norm(xyz, axis=1) <= params.max_depth
@@ -498,6 +507,8 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams()):
     normal, d, inliers = find_support_plane(pts, threshold=params.plane_threshold, up=frame.up,
                                             max_tilt=params.max_tilt, iterations=params.plane_iterations,
                                             seed=params.seed, path=frame.path)
+    seconds["plane"] = time.perf_counter() - t
+    t = time.perf_counter()
     height = pts @ normal + d
     candidate = (height > params.min_height) & (height < params.max_height)
     poly, (e1, e2) = _table_hull(pts[inliers], normal, params.table_margin, frame.path)
@@ -505,6 +516,8 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams()):
     foot = np.c_[pts[cand_idx] @ e1, pts[cand_idx] @ e2]
     cand_idx = cand_idx[_inside_convex(foot, np.ascontiguousarray(poly))]
     above = pts[cand_idx]
+    seconds["table"] = time.perf_counter() - t
+    t = time.perf_counter()
     labels = euclidean_clusters(above, params.cluster_tolerance, min_size=params.min_points,
                                 leaf=params.cluster_tolerance / 4)
     objects = []
@@ -522,6 +535,7 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams()):
             if len(g) >= params.min_points and ext.max() <= params.max_extent:
                 objects.append(idx_near[cand_idx[g]])
     objects.sort(key=len, reverse=True)
+    seconds["clusters"] = time.perf_counter() - t
     return (normal, d), objects
 
 
@@ -555,16 +569,26 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     ``instance_model``, when given, adds each object's instance (and its confidence).
     """
     t0 = time.perf_counter()
-    plane, groups = segment_scene(frame, params)
-    seconds = {"segment": time.perf_counter() - t0}
+    seconds = {}
+    plane, groups = segment_scene(frame, params, seconds=seconds)
+    seconds["segment"] = time.perf_counter() - t0
     cloud = frame.cloud
     clouds = [cloud.select(g) for g in groups]
     t = time.perf_counter()
-    proba = model.predict_proba(clouds) if clouds else np.zeros((0, len(model.classes_)))
+    descs = [model.describe(c) for c in clouds]
+    seconds["describe"] = time.perf_counter() - t
+    t = time.perf_counter()
+    whole = None
+    if getattr(model, "fusion", "local") != "local" and clouds:
+        whole = np.stack([d.global_descriptor for d in descs])
+    proba = (model.proba_from_descriptors([d.descriptors for d in descs], whole) if clouds
+             else np.zeros((0, len(model.classes_))))
+    seconds["classify"] = time.perf_counter() - t
     inst_proba = None
     if instance_model is not None and clouds:
+        t = time.perf_counter()
         inst_proba = instance_model.predict_proba(clouds)
-    seconds["recognize"] = time.perf_counter() - t
+        seconds["instance"] = time.perf_counter() - t
     classes = [str(c) for c in model.classes_]
     objects = []
     for i, g in enumerate(groups):
