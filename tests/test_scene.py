@@ -169,6 +169,26 @@ def _bad_frames(tmp_path):
     return empty, wall, sizes
 
 
+def test_all_nan_cloud_and_bad_labels_through_the_cli(tmp_path, capsys):
+    from dbn3d import write_cloud
+
+    nan = PointCloud(np.full((640 * 480, 3), np.nan, np.float32), dense=False, shape=(480, 640))
+    write_cloud(tmp_path / "nan.pcd", nan)
+    with pytest.raises(SceneError, match="nan.pcd: the frame has no valid depth"):
+        read_frame(tmp_path / "nan.pcd")
+    (tmp_path / "scenes" / "s").mkdir(parents=True)
+    from scipy.io import savemat
+
+    savemat(tmp_path / "scenes" / "s.mat", {"labels": np.zeros(3)})
+    assert main(["evaluate-scenes", str(tmp_path / "no-model"), str(tmp_path / "scenes"), "-o",
+                 str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err
+    assert "s.mat: no 'bboxes' variable" in err and "Traceback" not in err
+    assert main(["evaluate-scenes", str(tmp_path / "no-model"), str(tmp_path / "nowhere"), "-o",
+                 str(tmp_path / "r")]) == 2
+    assert "nowhere: no such file or folder" in capsys.readouterr().err
+
+
 def test_params_are_validated():
     for bad in ({"cluster_tolerance": 0}, {"max_tilt": 120}, {"min_height": 0.6}, {"edge_jump": -1},
                 {"min_confidence": 2}, {"plane_threshold": float("nan")}):

@@ -18,7 +18,10 @@ from .errors import Dbn3dWarning
 from .search import RadiusSearch
 
 __all__ = ["voxel_grid", "remove_nan", "crop_box", "statistical_outlier_removal",
-           "radius_outlier_removal", "segment_object", "fit_plane_ransac", "euclidean_clusters"]
+           "radius_outlier_removal", "segment_object", "fit_plane_ransac", "euclidean_clusters", "remove_strays",
+           "check_object_scale", "MAX_OBJECT_EXTENT"]
+
+MAX_OBJECT_EXTENT = 50.0  # metres: no object a recogniser labels is larger; a larger cloud is in other units
 
 
 def _check_cloud(cloud, where):
@@ -142,6 +145,39 @@ def statistical_outlier_removal(cloud: PointCloud, k: int, std_ratio: float) -> 
     mu = mean_d.mean()
     sigma = mean_d.std(ddof=1)  # PCL's sample standard deviation
     return cloud.select(mean_d <= mu + float(std_ratio) * sigma)
+
+
+def _robust_spread(xyz):
+    centre = np.median(xyz, axis=0)
+    dist = np.linalg.norm(xyz - centre, axis=1)
+    return centre, dist, float(np.percentile(dist, 98)) if len(dist) else 0.0
+
+
+def remove_strays(cloud: PointCloud, *, factor: float = 10.0, floor: float = 1.0) -> tuple[PointCloud, int]:
+    """Drop stray points far from an object: farther from the cloud's median point than
+    ``max(floor, factor x r98)`` metres, r98 the distance within which 98 % of the points lie.
+
+    A segmented object is compact; a point a kilometre away is a sensor glitch or a
+    segmentation slip, and one such point would dominate the whole-view statistics. Returns the
+    cloud and how many points were dropped (0: the same cloud).
+    """
+    if len(cloud) < 3:
+        return cloud, 0
+    _, dist, r98 = _robust_spread(cloud.xyz.astype(np.float64))
+    keep = dist <= max(float(floor), float(factor) * r98)
+    dropped = int(len(keep) - keep.sum())
+    return (cloud.select(keep), dropped) if dropped else (cloud, 0)
+
+
+def check_object_scale(cloud: PointCloud, where: str = "cloud") -> None:
+    """Raise ``ValueError`` naming the likely unit mistake when most of the cloud spans more than
+    :data:`MAX_OBJECT_EXTENT` metres (a cloud in millimetres spans 1,000 times its size)."""
+    if len(cloud) < 3:
+        return
+    _, _, r98 = _robust_spread(cloud.xyz.astype(np.float64))
+    if 2 * r98 > MAX_OBJECT_EXTENT:
+        raise ValueError(f"{where}: 98% of its points span {2 * r98:,.0f} m; dbn3d works in metres and an object "
+                         f"is under {MAX_OBJECT_EXTENT:.0f} m: is the cloud in millimetres? (divide xyz by 1000)")
 
 
 def fit_plane_ransac(xyz: np.ndarray, threshold: float, *, iterations: int = 500, seed: int = 0):

@@ -24,10 +24,10 @@ import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
 from .cloud import PointCloud
-from .errors import Dbn3dError
+from .errors import Dbn3dError, Dbn3dWarning
 from .features import CSHOT_LENGTH, SHOT_LENGTH, cshot, shot
 from .features import global_descriptor as features_global
-from .filters import remove_nan, voxel_grid
+from .filters import check_object_scale, remove_nan, remove_strays, voxel_grid
 from .io._atomic import atomic_write_text
 from .keypoints import sift_keypoints, uniform_keypoints, voxel_keypoints
 from .normals import estimate_normals
@@ -40,6 +40,7 @@ DEFAULT_SIFT = {"min_scale": 0.003, "n_octaves": 4, "n_scales_per_octave": 3, "m
 DEFAULT_SUPPORT_RADIUS = 0.05  # metres; benchmarks/sweep_defaults.py and the README say why
 DEFAULT_LEAF = 0.01
 MIN_POINTS = 30
+MAX_RADIUS = 1.0  # metres: a larger normal or support radius is a unit mistake for an object
 PIPELINE_VERSION = 1
 
 
@@ -117,9 +118,17 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
 
     length = _descriptor_length(descriptor)
     whole = features_global(global_descriptor) if global_descriptor else None
+    for name, r in (("normal_radius", normal_radius), ("support_radius", support_radius)):
+        if not (np.isfinite(r) and 0 < r <= MAX_RADIUS):
+            raise ValueError(f"{name} is {r!r} m; radii are metres, between 0 and {MAX_RADIUS:g} (0.01 = 1 cm)")
     seconds = {}
     t0 = time.perf_counter()
     cloud = remove_nan(cloud)
+    check_object_scale(cloud)
+    cloud, strays = remove_strays(cloud)
+    if strays:
+        warnings.warn(f"{strays} stray point{'s' if strays > 1 else ''} far from the object ignored "
+                      "(over 1 m and 10x the object's size from its median point)", Dbn3dWarning, stacklevel=2)
     if preprocess:
         cloud = voxel_grid(cloud, float(preprocess))
     if descriptor == "cshot" and not cloud.has_color:

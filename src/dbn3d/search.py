@@ -216,12 +216,39 @@ def _fill_kernel(q, r2, ring, pts, order, cell_keys, cell_start, origin, cell, d
 @nb.njit(cache=True, nogil=True)
 def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, best_d, best_j, out_idx, out_d2):
     """k nearest of query i: a bounded insertion into (best_d, best_j), stable in grid order,
-    over a cube of cells grown until the k-th distance lies inside it. No allocation."""
+    over a cube of cells grown until the k-th distance lies inside it. No allocation.
+
+    A query far from every point (a stray point a kilometre away, a cloud in millimetres) would
+    grow the cube ring after ring through empty space; once one pass over the cube would visit
+    more rows of cells than there are occupied cells, the query scans all points instead: O(N)
+    however far it is."""
     qx, qy, qz = q[i, 0], q[i, 1], q[i, 2]
     cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
     max_ring = max(dims[0], max(dims[1], dims[2]))
+    n_cells = cell_keys.shape[0]
     ring = 1
     while True:
+        if (2 * ring + 1) * (2 * ring + 1) > 4 * n_cells + 64:
+            m = 0
+            for j in range(pts.shape[0]):
+                d = sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz)
+                if m < kk:
+                    pos = m
+                    m += 1
+                elif d < best_d[kk - 1]:
+                    pos = kk - 1
+                else:
+                    continue
+                while pos > 0 and best_d[pos - 1] > d:
+                    best_d[pos] = best_d[pos - 1]
+                    best_j[pos] = best_j[pos - 1]
+                    pos -= 1
+                best_d[pos] = d
+                best_j[pos] = j
+            for t in range(min(m, kk)):
+                out_idx[i, t] = order[best_j[t]]
+                out_d2[i, t] = best_d[t]
+            return
         m = 0
         for iz in range(cz - ring, cz + ring + 1):
             for iy in range(cy - ring, cy + ring + 1):

@@ -31,6 +31,8 @@ from .shapes import CATEGORIES, make_shape
 __all__ = ["generate", "GeneratorError", "VIDEOS", "GENERATOR_VERSION"]
 
 GENERATOR_VERSION = 1
+MAX_INSTANCES = 1000
+MAX_FRAMES = 3600
 VIDEOS = (1, 2, 4)
 TABLE_ALBEDO = np.array([0.55, 0.5, 0.45])
 
@@ -186,6 +188,10 @@ def _check_args(categories, instances, frames, seed, style, workers):
     for name, value in (("instances", instances), ("frames", frames), ("workers", workers)):
         if int(value) < 1:
             raise GeneratorError(f"--{name} must be at least 1, got {value}")
+    for name, value, limit in (("instances", instances, MAX_INSTANCES), ("frames", frames, MAX_FRAMES)):
+        if int(value) > limit:  # refused before anything is planned or written
+            raise GeneratorError(f"--{name} {value} is more than the generator makes (at most {limit}; the "
+                                 "Washington dataset has up to 14 instances and about 250 frames a video)")
     if style not in STYLES:
         raise GeneratorError(f"--style must be one of {', '.join(STYLES)}, got {style!r}")
     if int(seed) < 0:

@@ -1,0 +1,75 @@
+"""The shared neighbour search: exact against brute force, and bounded work far from every point."""
+
+from __future__ import annotations
+
+import faulthandler
+
+import numpy as np
+import pytest
+
+from conftest import WASHINGTON
+from dbn3d import PointCloud, RadiusSearch, read_cloud
+from dbn3d.errors import Dbn3dWarning
+from dbn3d.search import knn
+
+
+@pytest.fixture
+def no_hang():
+    """Turn a hang into a failure: after 300 s the process prints its tracebacks and exits
+    (a guard, not a timing: the work takes seconds; a signal handler could not interrupt a
+    numba kernel, faulthandler's watchdog thread can)."""
+    faulthandler.dump_traceback_later(300, exit=True)
+    yield
+    faulthandler.cancel_dump_traceback_later()
+
+
+def _brute_knn(points, queries, k):
+    d2 = ((queries[:, None, :].astype(np.float64) - points[None, :, :]) ** 2).sum(-1)
+    order = np.argsort(d2, axis=1, kind="stable")[:, :k]
+    return np.take_along_axis(d2, order, axis=1)
+
+
+@pytest.mark.parametrize("far", [0.0, 10.0, 1000.0, 1e6])
+def test_knn_is_exact_with_a_point_far_from_the_rest(far, no_hang):
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(0, 0.2, (3000, 3)).astype(np.float32)
+    if far:
+        pts = np.vstack([pts, [[far, 0.1, 0.1]]]).astype(np.float32)
+    search = RadiusSearch(pts, 0.009)
+    idx, d2 = knn(search, pts, 25)
+    expect = _brute_knn(pts, pts, 25)
+    np.testing.assert_allclose(d2, expect, rtol=1e-5, atol=1e-9)
+    if far:  # the stray point's neighbours are the nearest of the rest, found by the full scan
+        assert idx[-1, 0] == len(pts) - 1 and d2[-1, 1] > (far - 0.3) ** 2
+
+
+def test_predict_with_a_stray_point_a_kilometre_away(no_hang):
+    from dbn3d.pipeline import describe
+
+    cloud = read_cloud(WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd")
+    stray = PointCloud(np.vstack([cloud.xyz, cloud.xyz[:1] + np.float32([1000.0, 0, 0])]),
+                       rgb=np.vstack([cloud.rgb, cloud.rgb[:1]]))
+    clean = describe(cloud, global_descriptor="colour-shape")
+    with pytest.warns(Dbn3dWarning, match="1 stray point far from the object ignored"):
+        far = describe(stray, global_descriptor="colour-shape")
+    np.testing.assert_array_equal(far.descriptors, clean.descriptors)
+    np.testing.assert_array_equal(far.global_descriptor, clean.global_descriptor)
+
+
+def test_cloud_in_millimetres_and_absurd_radii_are_named_unit_mistakes(no_hang):
+    from dbn3d.pipeline import describe
+
+    cloud = read_cloud(WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd")
+    mm = PointCloud(cloud.xyz * 1000, rgb=cloud.rgb)
+    with pytest.raises(ValueError, match="is the cloud in millimetres"):
+        describe(mm)
+    for kwargs in ({"normal_radius": 1000.0}, {"support_radius": 1e9}, {"normal_radius": float("inf")}):
+        with pytest.raises(ValueError, match="radii are metres"):
+            describe(cloud, **kwargs)
+
+
+def test_absurd_dataset_sizes_are_refused_before_any_work(tmp_path):
+    from dbn3d.cli import main
+
+    assert main(["generate", str(tmp_path / "g"), "--instances", "1000000", "--quiet"]) == 2
+    assert not (tmp_path / "g").exists()
