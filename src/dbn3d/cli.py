@@ -49,6 +49,23 @@ _non_negative = _at_least(0)  # epochs
 
 
 # ----------------------------------------------------------------------------- info
+def _output_folder(path) -> Path:
+    """Create an output folder now and prove it writable, so that a long job (training, an
+    evaluation) never fails at its very end on a read-only or missing place."""
+    import os
+
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise Dbn3dError(f"{p}: exists and is not a folder")
+    p.mkdir(parents=True, exist_ok=True)
+    probe = p / f".dbn3d-write-test-{os.getpid()}"
+    try:
+        probe.write_bytes(b"")
+    finally:
+        probe.unlink(missing_ok=True)
+    return p
+
+
 def _describe_file(path: Path) -> list[str]:
     from .io import read_cloud
     from .io.pcd import read_pcd_header
@@ -204,6 +221,7 @@ def cmd_train(args) -> int:
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
+    _output_folder(args.output)
     f = store.features
     labels = store.labels(args.task)
     fusion = args.fusion or ("fused" if store.global_descriptors is not None else "local")
@@ -319,11 +337,7 @@ def cmd_scene(args) -> int:
     from .scene import annotate, read_frame, recognize_scene
 
     params = _scene_params(args)
-    out = Path(args.output) if args.output else None
-    if out is not None:
-        if out.exists() and not out.is_dir():
-            raise Dbn3dError(f"{out}: exists and is not a folder")
-        out.mkdir(parents=True, exist_ok=True)
+    out = _output_folder(args.output) if args.output else None
     model = Recognizer.load(args.model)
     instance_model = Recognizer.load(args.instance_model) if args.instance_model else None
     results, failed = [], 0
@@ -376,6 +390,7 @@ def cmd_evaluate_scenes(args) -> int:
 
     records = scan_scenes(args.scenes)
     model = Recognizer.load(args.model)
+    _output_folder(args.output)
     evaluation = evaluate_scenes(records, model, params=_scene_params(args), progress=not args.quiet,
                                  source=str(args.scenes))
     report = write_scene_report(evaluation, args.output,
@@ -392,7 +407,7 @@ def cmd_evaluate_scenes(args) -> int:
 def cmd_demo(args) -> int:
     from .demo import run_demo
 
-    return run_demo(out=Path(args.out), quick=args.quick, workers=args.workers, seed=args.seed)
+    return run_demo(out=_output_folder(args.out), quick=args.quick, workers=args.workers, seed=args.seed)
 
 
 # ------------------------------------------------------------------------- evaluate
@@ -403,6 +418,7 @@ def cmd_evaluate(args) -> int:
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
+    _output_folder(args.output)
     models = args.models or list(MODELS)
     trials = None
     if args.trials:

@@ -629,6 +629,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                                          or _file_checksum(folder / "classifier.safetensors") != expected):
                 raise PipelineFormatError(f"{folder}: classifier.safetensors is not the file this model was saved "
                                           "with (missing, replaced or modified)")
+        _validate_config(config, cfg_path)
         params = dict(config["params"])
         params.setdefault("fusion", "local")  # models saved before fusion existed
         fusion = params["fusion"]
@@ -639,6 +640,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if fusion != "global":
             model.classifier_ = DBNClassifier.load(folder / "classifier.safetensors")
             model.classes_ = model.classifier_.classes_
+            saved = config.get("classes")
+            if saved is not None and [str(c) for c in saved] != [str(c) for c in model.classes_]:
+                raise PipelineFormatError(f"{cfg_path}: its classes differ from classifier.safetensors' classes")
         else:
             model.classes_ = np.asarray(config.get("classes", []))
         model.fusion_weight_ = float(config.get("fusion_weight", 1.0))
@@ -661,6 +665,78 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             model.descriptor_prior_ = np.asarray(prior, dtype=np.float64)
         return model
 
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
+
+
+def _is_count(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 1
+
+
+_KEYPOINT_PARAMS = {"sift": {"min_scale": _is_number, "n_octaves": _is_count, "n_scales_per_octave": _is_count,
+                             "min_contrast": _is_number},
+                    "uniform": {"leaf": _is_number}, "voxel": {"leaf": _is_number}}
+_PARAM_RULES = {
+    "keypoints": (lambda v: v in _KEYPOINT_PARAMS, "sift, uniform or voxel"),
+    "descriptor": (lambda v: v in ("shot", "cshot"), "shot or cshot"),
+    "support_radius": (lambda v: _is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
+    "normal_radius": (lambda v: _is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
+    "keypoint_params": (lambda v: v is None or isinstance(v, dict), "null or an object"),
+    "aggregate": (lambda v: v in ("mean_log_proba", "vote", "global"), "mean_log_proba, vote or global"),
+    "preprocess": (lambda v: v is None or (_is_number(v) and 0 < v <= MAX_RADIUS), "null or a leaf in metres"),
+    "max_descriptors_per_view": (lambda v: v is None or _is_count(v), "null or a count >= 1"),
+    "max_descriptors": (lambda v: v is None or _is_count(v), "null or a count >= 1"),
+    "fusion": (lambda v: v in FUSIONS, "local, global or fused"),
+    "global_descriptor": (lambda v: v is None or v in _global_names(), "a whole-view descriptor name"),
+    "fusion_weight": (lambda v: v == "auto" or (_is_number(v) and 0 <= v <= 1), "auto or a number in [0, 1]"),
+    "classifier_grid": (lambda v: v is None or v == "auto" or isinstance(v, dict), "null, auto or an object"),
+    "random_state": (lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool)), "null or an integer"),
+}
+
+
+def _global_names():
+    from .features import GLOBAL_DESCRIPTORS
+
+    return GLOBAL_DESCRIPTORS
+
+
+def _validate_config(config: dict, path) -> None:
+    """Every field of a saved recognizer's configuration, checked before it is used: an edited file
+    (its checksum recomputed) must fail here with one clear line, never later with a traceback."""
+    params = config["params"]
+    unknown = sorted(set(params) - set(_PARAM_RULES))
+    if unknown:
+        raise PipelineFormatError(f"{path}: unknown parameter{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}")
+    for key, value in params.items():
+        ok, what = _PARAM_RULES[key]
+        try:
+            good = bool(ok(value))
+        except TypeError:
+            good = False
+        if not good:
+            raise PipelineFormatError(f"{path}: params.{key} = {json.dumps(value)[:60]} must be {what}")
+    kp = params.get("keypoint_params")
+    if kp:
+        rules = _KEYPOINT_PARAMS[params.get("keypoints", "sift")]
+        for key, value in kp.items():
+            if key not in rules or not rules[key](value) or (rules[key] is _is_number and value <= 0):
+                raise PipelineFormatError(f"{path}: keypoint_params.{key} = {json.dumps(value)[:60]} is not a valid "
+                                          f"{params.get('keypoints', 'sift')} parameter ({', '.join(rules)})")
+    classes = config.get("classes")
+    if classes is not None and not (isinstance(classes, list) and classes
+                                    and all(isinstance(c, str | int) and not isinstance(c, bool) for c in classes)):
+        raise PipelineFormatError(f"{path}: 'classes' must be a non-empty list of names")
+    prior = config.get("descriptor_prior")
+    if prior is not None and not (isinstance(prior, list) and all(_is_number(x) and x >= 0 for x in prior)):
+        raise PipelineFormatError(f"{path}: 'descriptor_prior' must be a list of non-negative numbers")
+    if "fusion_weight" in config and not (_is_number(config["fusion_weight"]) and 0 <= config["fusion_weight"] <= 1):
+        raise PipelineFormatError(f"{path}: 'fusion_weight' must be a number in [0, 1]")
+    for key in ("n_unknown_fit", "n_descriptors_fit"):
+        v = config.get(key, 0)
+        if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
+            raise PipelineFormatError(f"{path}: '{key}' must be a count")
 
 
 def _global_to_json(clf) -> dict:

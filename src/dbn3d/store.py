@@ -33,15 +33,20 @@ from .errors import Dbn3dError
 from .io._atomic import atomic_path, atomic_write_bytes, atomic_write_text
 from .pipeline import DEFAULT_SUPPORT_RADIUS, PipelineFormatError, describe
 
-__all__ = ["extract", "FeatureStore", "StoreLockedError", "STORE_VERSION"]
+__all__ = ["extract", "FeatureStore", "StoreError", "StoreLockedError", "STORE_VERSION"]
 
 STORE_VERSION = 1
+SCHEDULER_TIMEOUT = 5  # seconds to reach a remote Dask scheduler
 KIND_PREFERENCE = ("pcd", "crop", "full")
 VIEW_FIELDS = ["name", "category", "instance", "video", "frame", "kind", "points", "keypoints", "nan_rows",
                "offset", "count"]
 
 
-class StoreLockedError(Dbn3dError):
+class StoreError(Dbn3dError):
+    """A feature store cannot be built: an unreachable scheduler, an unusable output."""
+
+
+class StoreLockedError(StoreError):
     """Another run is writing this feature store."""
 
 
@@ -221,7 +226,11 @@ def _run(todo, params, half, workers, scheduler):
                                dashboard_address=None, silence_logs=40)
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:  # a few seconds, not distributed's 30 s: an unreachable scheduler is a typo or a stopped one
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise StoreError(f"cannot reach the Dask scheduler {scheduler} within {SCHEDULER_TIMEOUT} s "
+                             f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
     try:
         futures = [client.submit(_describe_view, view, params, half, pure=False) for view in todo]
         for future in as_completed(futures):

@@ -777,7 +777,58 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             model.history_ = json.loads(meta.get("history", "[]"))
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelFormatError(f"{path}: model file is missing a part ({exc})") from None
+        _check_structure(model, tensors, path)
         return model
+
+
+def _check_structure(model, tensors, path) -> None:
+    """The loaded network must be one a DBNClassifier could have written: the layers chain from
+    ``n_features_in_`` inputs to the classes, float32 and finite, no stray tensor, a usable device
+    (a checksum recomputed after an edit must not let a wrong shape through to ``predict``)."""
+    def bad(problem):
+        raise ModelFormatError(f"{path}: {problem}")
+
+    try:
+        model._check_params()
+    except (ValueError, TypeError) as exc:
+        bad(f"parameter {exc}")
+    n_in, n_layers, n_classes = model.n_features_in_, len(model.coefs_), len(model.classes_)
+    hidden = [int(h) for h in model.hidden_layer_sizes]
+    up_down = model.fine_tune == "up-down"
+    # backprop / none: in -> h1 -> ... -> classes; up-down: the top RBM joins the labels to the
+    # penultimate layer: in -> h1 -> ... -> (h_{k-1} + classes) -> h_k
+    widths = [n_in, *hidden] if up_down else [n_in, *hidden, n_classes]
+    shapes = [(a, b) for a, b in zip(widths[:-1], widths[1:])]
+    if up_down:
+        shapes[-1] = (shapes[-1][0] + n_classes, shapes[-1][1])
+    if n_in < 1 or n_classes < 1 or n_layers != len(shapes):
+        bad(f"{n_layers} layers, {n_in} inputs and {n_classes} classes do not fit hidden_layer_sizes {hidden}")
+    expected = {f"layer{i}.{k}" for i in range(n_layers) for k in ("weight", "bias")}
+    expected |= {"input_offset", "input_scale"} | ({"label_bias"} if up_down else set())
+    if set(tensors) != expected:
+        bad(f"unexpected tensors {sorted(set(tensors) ^ expected)}")
+    for name in ("input_offset", "input_scale"):
+        if tensors[name].shape != (n_in,):
+            bad(f"{name} has shape {tensors[name].shape}, expected ({n_in},)")
+    for i, shape in enumerate(shapes):
+        w, c = tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"]
+        if w.shape != shape or c.shape != (shape[1],):
+            bad(f"layer {i} has weights {w.shape} and bias {c.shape}, expected {shape} and ({shape[1]},)")
+    if up_down and tensors["label_bias"].shape != (n_classes,):
+        bad(f"label_bias has shape {tensors['label_bias'].shape}, expected ({n_classes},)")
+    for name, arr in tensors.items():
+        if arr.dtype != np.float32 or not np.isfinite(arr).all():
+            bad(f"tensor {name} is not finite float32")
+    try:
+        device = resolve_device(model.device)
+    except ValueError as exc:
+        bad(str(exc))
+    if device.type == "cuda" and not torch.cuda.is_available():
+        import warnings
+
+        warnings.warn(f"{path}: saved for device {model.device!r}, which this machine lacks; loaded on the CPU",
+                      stacklevel=3)
+        model.device = "cpu"
 
 
 def _digest(tensors: dict, meta: dict | None = None) -> str:

@@ -1,0 +1,165 @@
+"""Saved models edited by hand or by an adversary, their checksums recomputed: every field is
+validated on load, so the answer is one clear ``PipelineFormatError`` / ``ModelFormatError``
+naming the file, never a traceback later in ``predict`` (issue 15 items 3 and 5)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from safetensors import safe_open
+from safetensors.numpy import save_file
+
+from conftest import WASHINGTON
+from dbn3d import DBNClassifier, read_cloud
+from dbn3d.cli import main
+from dbn3d.datasets.synthetic import generate
+from dbn3d.datasets.washington import load_view, scan
+from dbn3d.errors import Dbn3dError
+from dbn3d.learn.dbn import ModelFormatError, _digest
+from dbn3d.pipeline import PipelineFormatError, Recognizer, _config_checksum, _file_checksum
+
+BOWL = WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd"
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory):
+    root = tmp_path_factory.mktemp("mf")
+    generate(root / "d", categories=["bowl", "marker"], instances=1, frames=2, seed=3, workers=1, progress=False)
+    views = [v for v in scan(root / "d") if v.kind == "pcd"]
+    rec = Recognizer(classifier=DBNClassifier((16,), epochs=2, pretrain_epochs=1, random_state=0, verbose=0),
+                     random_state=0)
+    rec.fit([load_view(v) for v in views], [v.category for v in views], groups=[v.video for v in views])
+    rec.save(root / "model")
+    return root / "model"
+
+
+def _copy(saved, tmp_path):
+    out = tmp_path / "m"
+    shutil.copytree(saved, out)
+    return out
+
+
+def _rewrite_config(folder, edit):
+    path = folder / "recognizer.json"
+    config = json.loads(path.read_text())
+    config = edit(config)
+    if isinstance(config, dict):
+        config["sha256"] = _config_checksum(config)
+    path.write_text(json.dumps(config))
+
+
+def _rewrite_weights(folder, edit):
+    path = folder / "classifier.safetensors"
+    with safe_open(str(path), framework="numpy") as fh:
+        meta, tensors = dict(fh.metadata()), {k: fh.get_tensor(k) for k in fh.keys()}
+    edit(meta, tensors)
+    meta["sha256"] = _digest(tensors, {k: v for k, v in meta.items() if k != "sha256"})
+    save_file(tensors, str(path), metadata=meta)
+    _rewrite_config(folder, lambda c: {**c, "classifier_sha256": _file_checksum(path)})
+
+
+def _params(c, **kw):
+    return {**c, "params": {**c["params"], **kw}}
+
+
+CONFIG_EDITS = {
+    "a list": (lambda c: [1, 2], "not a dbn3d recognizer"),
+    "no params": (lambda c: {k: v for k, v in c.items() if k != "params"}, "'params' is missing"),
+    "params null": (lambda c: {**c, "params": None}, "'params' is missing"),
+    "unknown param": (lambda c: _params(c, bogus=1), "unknown parameter bogus"),
+    "prior a number": (lambda c: {**c, "descriptor_prior": 5}, "descriptor_prior"),
+    "radius a string": (lambda c: _params(c, support_radius="abc"), "params.support_radius"),
+    "radius 1e308": (lambda c: _params(c, support_radius=1e308), "params.support_radius"),
+    "unknown keypoint parameter": (lambda c: _params(c, keypoint_params={"foo": 1}), "keypoint_params.foo"),
+    "negative budget": (lambda c: _params(c, max_descriptors=-3), "params.max_descriptors"),
+    "classes renamed": (lambda c: {**c, "classes": ["HACKED", "marker"]}, "classes differ"),
+    "fusion weight a string": (lambda c: {**c, "fusion_weight": "a"}, "fusion_weight"),
+}
+
+
+@pytest.mark.parametrize("name", list(CONFIG_EDITS))
+def test_edited_recognizer_json_is_refused_on_load(saved, tmp_path, capsys, name):
+    edit, message = CONFIG_EDITS[name]
+    folder = _copy(saved, tmp_path)
+    _rewrite_config(folder, edit)
+    with pytest.raises(PipelineFormatError, match=message):
+        Recognizer.load(folder)
+    assert main(["predict", str(folder), str(BOWL)]) == 2
+    err = capsys.readouterr().err
+    assert "recognizer.json" in err and "Traceback" not in err
+
+
+def _set_param(meta, **kw):
+    params = json.loads(meta["params"])
+    params.update(kw)
+    meta["params"] = json.dumps(params)
+
+
+WEIGHT_EDITS = {
+    "n_layers '0'": (lambda m, t: m.update(n_layers="0"), "layers"),
+    "a weight of another shape": (lambda m, t: t.update({"layer1.weight": t["layer1.weight"][:, :1].copy()}),
+                                  "layer 1 has weights"),
+    "a NaN bias": (lambda m, t: t["layer0.bias"].__setitem__(0, np.nan), "not finite"),
+    "an extra tensor": (lambda m, t: t.update(evil=np.zeros(3, np.float32)), "unexpected tensors"),
+    "an unknown activation": (lambda m, t: _set_param(m, activation="tanh"), "activation"),
+    "a bad device": (lambda m, t: _set_param(m, device="quantum"), "device"),
+    "classes renamed": (lambda m, t: m.update(classes=json.dumps(["HACKED", "marker"])), "classes differ"),
+}
+
+
+@pytest.mark.parametrize("name", list(WEIGHT_EDITS))
+def test_edited_weights_file_is_refused_on_load(saved, tmp_path, name):
+    edit, message = WEIGHT_EDITS[name]
+    folder = _copy(saved, tmp_path)
+    _rewrite_weights(folder, edit)
+    with pytest.raises((ModelFormatError, PipelineFormatError), match=message):
+        Recognizer.load(folder)
+
+
+def test_a_model_saved_for_a_missing_gpu_loads_on_the_cpu(saved, tmp_path):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has CUDA")
+    folder = _copy(saved, tmp_path)
+    _rewrite_weights(folder, lambda m, t: _set_param(m, device="cuda:7"))
+    with pytest.warns(UserWarning, match="loaded on the CPU"):
+        model = Recognizer.load(folder)
+    assert model.predict([read_cloud(BOWL)])[0] in ("bowl", "marker")
+
+
+JSON_VALUES = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6) | st.floats(allow_nan=False)
+                           | st.text(max_size=8),
+                           lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner,
+                                                                                       max_size=3), max_leaves=6)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_any_edit_of_the_configuration_loads_or_fails_cleanly(saved, tmp_path_factory, data):
+    folder = tmp_path_factory.mktemp("fuzz") / "m"
+    shutil.copytree(saved, folder)
+    config = json.loads((folder / "recognizer.json").read_text())
+    keys = sorted(set(config) - {"sha256"}) + [f"params.{k}" for k in sorted(config["params"])]
+    key = data.draw(st.sampled_from(keys))
+    value = data.draw(JSON_VALUES)
+
+    def edit(c):
+        if key.startswith("params."):
+            return _params(c, **{key[len("params."):]: value})
+        return {**c, key: value}
+
+    _rewrite_config(folder, edit)
+    try:
+        model = Recognizer.load(folder)
+    except (PipelineFormatError, ModelFormatError):
+        return
+    try:  # what passed validation must work, or fail as a dbn3d error would
+        model.predict([read_cloud(BOWL)])
+    except (Dbn3dError, ValueError):
+        pass
