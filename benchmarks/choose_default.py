@@ -22,8 +22,8 @@ import time
 
 import numpy as np
 
-from dbn3d.evaluate import _ProbaFromDecision, make_model  # noqa: F401  (baselines by name)
 from dbn3d.learn import DBNClassifier
+from dbn3d.learn.models import make_model  # baselines by name
 from dbn3d.pipeline import Recognizer
 from dbn3d.protocols import make_splits, validation_groups
 from dbn3d.store import FeatureStore

@@ -8,14 +8,8 @@ import pytest
 
 from conftest import WASHINGTON
 from dbn3d.datasets.washington import read_trials
-from dbn3d.evaluate import (
-    PUBLISHED,
-    Result,
-    class_table,
-    rbf_svc_decision_function,
-    wilson_interval,
-    write_report,
-)
+from dbn3d.evaluate import PUBLISHED, Result, class_table, wilson_interval, write_report
+from dbn3d.learn.proba import rbf_svc_decision_function
 from dbn3d.protocols import make_splits
 
 

@@ -5,6 +5,7 @@ naming the file, never a traceback later in ``predict`` (issue 15 items 3 and 5)
 from __future__ import annotations
 
 import json
+import os
 import shutil
 
 import numpy as np
@@ -163,3 +164,56 @@ def test_any_edit_of_the_configuration_loads_or_fails_cleanly(saved, tmp_path_fa
         model.predict([read_cloud(BOWL)])
     except (Dbn3dError, ValueError):
         pass
+
+
+# ------------------------------------------------------------------ any registered model
+@pytest.fixture(scope="module")
+def store(tmp_path_factory):
+    from dbn3d.store import extract
+
+    root = tmp_path_factory.mktemp("anymodel")
+    generate(root / "d", categories=["bowl", "marker"], instances=1, frames=2, seed=3, workers=1, progress=False)
+    return extract(root / "d", root / "s", progress=False)
+
+
+@pytest.mark.parametrize("name", ["rbf-svm", "random-forest", "knn", "linear-svm"])
+def test_train_any_registered_model_and_predict_without_pickle(store, tmp_path, capsys, name, monkeypatch):
+    import pickle
+
+    assert main(["train", str(store.folder), "-o", str(tmp_path / "m"), "--model", name, "--quiet"]) == 0
+    assert (tmp_path / "m" / "classifier.skops").exists()
+    capsys.readouterr()
+
+    def no_pickle(*args, **kwargs):
+        raise AssertionError("pickle was used")
+
+    monkeypatch.setattr(pickle, "load", no_pickle)
+    monkeypatch.setattr(pickle, "loads", no_pickle)
+    assert main(["predict", str(tmp_path / "m"), str(BOWL), "--json"]) == 0
+    (result,) = json.loads(capsys.readouterr().out)
+    assert result["label"] in ("bowl", "marker")
+    model = Recognizer.load(tmp_path / "m")
+    assert type(model.classifier_).__name__ in ("ProbaFromDecision", "RandomForestClassifier",
+                                                "KNeighborsClassifier")
+
+
+def test_a_malicious_skops_file_is_refused(store, tmp_path):
+    import skops.io as sio
+
+    assert main(["train", str(store.folder), "-o", str(tmp_path / "m"), "--model", "knn", "--quiet"]) == 0
+    # a file whose schema asks for an arbitrary callable (os.system) at load time
+    sio.dump({"payload": os.system}, tmp_path / "m" / "classifier.skops")
+    _rewrite_config(tmp_path / "m",
+                    lambda c: {**c, "classifier_sha256": _file_checksum(tmp_path / "m" / "classifier.skops")})
+    with pytest.raises(Dbn3dError, match="does not trust"):
+        Recognizer.load(tmp_path / "m")
+    (tmp_path / "m" / "classifier.skops").write_bytes(b"PK\x03\x04 not a zip")
+    _rewrite_config(tmp_path / "m",
+                    lambda c: {**c, "classifier_sha256": _file_checksum(tmp_path / "m" / "classifier.skops")})
+    with pytest.raises(Dbn3dError, match="not a readable skops file"):
+        Recognizer.load(tmp_path / "m")
+
+
+def test_baseline_flags_for_a_dbn_are_refused(store, tmp_path, capsys):
+    assert main(["train", str(store.folder), "-o", str(tmp_path / "m"), "--model", "knn", "--epochs", "3"]) == 2
+    assert "--model knn is not one" in capsys.readouterr().err

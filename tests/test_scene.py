@@ -17,13 +17,32 @@ from PIL import Image
 from conftest import SCENES
 from dbn3d import DBNClassifier, PointCloud
 from dbn3d.cli import main
-from dbn3d.datasets.scenes import SceneBox, SceneFormatError, read_scene_labels, scan_scenes, write_scene_labels
+from dbn3d.datasets.scenes import (
+    SceneBox,
+    SceneFormatError,
+    read_scene_labels,
+    scan_scenes,
+    write_scene_labels,
+)
 from dbn3d.datasets.synthetic import generate
 from dbn3d.datasets.synthetic.scenes import generate_scenes
 from dbn3d.datasets.washington import load_view, scan
-from dbn3d.detection import average_precision, box_iou, detection_metrics, evaluate_scenes, match_detections
+from dbn3d.detection import (
+    average_precision,
+    box_iou,
+    detection_metrics,
+    evaluate_scenes,
+    match_detections,
+)
 from dbn3d.pipeline import Recognizer
-from dbn3d.scene import SceneError, SceneParams, annotate, read_frame, recognize_scene, segment_scene
+from dbn3d.scene import (
+    SceneError,
+    SceneParams,
+    annotate,
+    read_frame,
+    recognize_scene,
+    segment_scene,
+)
 
 TABLE = SCENES / "table"
 FRAME_26 = TABLE / "table_1" / "table_1_26.png"
@@ -289,7 +308,7 @@ def test_cli_bad_frames_each_get_their_error_and_exit_2(generated, model, tmp_pa
     assert captured.err.count("dbn3d: error:") == 3 and "Traceback" not in captured.err
     out = json.loads(captured.out)
     assert [("error" in r) for r in out] == [True, True, True, False]
-    assert all(str(b) in r["error"] for b, r in zip(bad, out))
+    assert all(str(b) in r["error"] for b, r in zip(bad, out, strict=False))
 
 
 def test_unorganised_cloud_scene_has_no_image_box(generated, model):
@@ -300,3 +319,27 @@ def test_unorganised_cloud_scene_has_no_image_box(generated, model):
     result = recognize_scene(SceneFrame(cloud, None, None, np.array([0.0, 0.0, 1.0]), "x.pcd"), model)
     assert result.objects and all(o.image_box is None for o in result.objects)
     assert "box_2d" not in result.to_json()["objects"][0]
+
+
+@pytest.mark.slow
+def test_a_model_of_generated_views_labels_the_real_bowls_and_mugs(tmp_path_factory):
+    """Issue 14: trained on generated views only (10 categories, 1 instance, 8 frames a video:
+    240 views, the Recognizer's defaults), the category model finds the real table_1 objects and
+    names the real bowls and mugs it finds (9 in the 5 frames)."""
+    from dbn3d.protocols import task_groups
+    from dbn3d.store import extract
+
+    root = tmp_path_factory.mktemp("gen10")
+    generate(root / "d", instances=1, frames=8, seed=0, workers=2, progress=False)
+    store = extract(root / "d", root / "s", progress=False)
+    everything = np.arange(len(store))
+    model = Recognizer.from_store(store, random_state=0)
+    model.fit_descriptors(store.per_view(everything), store.labels("category"),
+                          groups=task_groups("category", store.views, everything),
+                          global_descriptors=store.globals(everything))
+    ev = evaluate_scenes(scan_scenes(SCENES), model)
+    assert ev.metrics["class_agnostic"]["recall"] >= 0.8
+    known = {r["category"]: r for r in ev.metrics["per_category"]}
+    assert known["bowl"]["n_truth"] == 4 and known["coffee_mug"]["n_truth"] == 6
+    assert ev.metrics["n_known_found"] >= 8
+    assert ev.metrics["label_accuracy"] >= 0.75

@@ -402,6 +402,43 @@ def _numba_threads() -> int:
     return numba.get_num_threads()
 
 
+def bench_fpfh(data: Path = DEFAULT_DATA, repeats: int = 3, threads=(1, 2)) -> str:
+    """FPFH against PCL's FPFHEstimationOMP at equal threads, from the same given normals
+    (PCL's own, radius 0.01) and keypoints (PCL's SIFT keypoints, or every point): milk_color at
+    r = 0.03 (72 keypoints) and r = 0.02 (every point), the real food_bag view at r = 0.03."""
+    import numba
+
+    from . import PointCloud, read_cloud
+    from .features import fpfh
+
+    cases = [("milk_color.pcd", Path(data) / "pcl" / "milk_color.pcd", "fpfh_milk_color_r0.03_sift", []),
+             ("milk_color.pcd", Path(data) / "pcl" / "milk_color.pcd", "fpfh_milk_color_r0.02_all", ["--all-points"]),
+             ("food_bag_1_1_1.pcd", Path(data) / "washington" / "rgbd-dataset_pcd_ascii" / "food_bag_1_1_1.pcd",
+              "fpfh_food_bag_r0.03_sift", [])]
+    have_pcl = pclref_binary() is not None
+    rows = []
+    for n_threads in threads:
+        numba.set_num_threads(n_threads)
+        for label, path, fixture, pcl_args in cases:
+            ref = np.load(Path(data) / "pclref" / f"{fixture}.npz")
+            radius = json.loads(str(ref["meta"]))["radius"]
+            cloud = read_cloud(path)
+            normals = ref["normals"].astype(np.float32)
+            kps = cloud.xyz if pcl_args else ref["keypoints"].astype(np.float32)
+            surface = PointCloud(cloud.xyz)
+            ours = median_ms(lambda s=surface, k=kps, r=radius, n=normals: fpfh(s, k, r, normals=n), repeats)
+            row = {"cloud": label, "keypoints": f"{len(kps):,}" + (" (all)" if pcl_args else " SIFT"),
+                   "radius": radius, "threads": n_threads, "dbn3d ms": f"{ours:.0f}"}
+            if have_pcl:
+                pcl = statistics.median(run_pclref(path, "--normal-radius", "0.01", "--fpfh", str(radius),
+                                                   "--threads", str(n_threads), "--no-descriptor-csv",
+                                                   *pcl_args)["fpfh_ms"] for _ in range(repeats))
+                row.update({"PCL ms": f"{pcl:.0f}", "dbn3d / PCL": f"{ours / pcl:.2f}"})
+            rows.append(row)
+    cols = ["cloud", "keypoints", "radius", "threads", "dbn3d ms"] + (["PCL ms", "dbn3d / PCL"] if have_pcl else [])
+    return f"### FPFH vs PCL 1.13 FPFHEstimationOMP (median of {repeats})\n\n" + markdown_table(rows, cols)
+
+
 def _scene_model(seed: int = 0):
     """A category model of the default architecture (fused CSHOT + colour-shape, a 600-600 DBN)
     trained briefly on a small generated dataset: its inference cost is the default model's."""
@@ -458,4 +495,4 @@ def bench_scene(data: Path = DEFAULT_DATA, repeats: int = 3, model=None) -> str:
 
 
 BENCHMARKS = {"io": bench_io, "sift": bench_sift, "shot": bench_shot, "dbn": bench_dbn, "predict": bench_predict,
-              "global": bench_global, "scene": bench_scene}
+              "global": bench_global, "fpfh": bench_fpfh, "scene": bench_scene}

@@ -116,10 +116,43 @@ def _describe_dataset(root: Path, every: int) -> list[str]:
     return lines
 
 
+def _describe_store(path: Path) -> list[str]:
+    from .store import FeatureStore
+
+    store = FeatureStore(path)
+    f = store.features
+    labels = store.labels("category")
+    return [f"{path}: dbn3d feature store of {len(store)} views ({len(set(labels))} categories) from {store.meta.get('root')}",
+            f"  features: {f['descriptor'].upper()} at {f['keypoints']} keypoints, support {f['support_radius']} m, "
+            f"normals {f['normal_radius']} m; whole-view: {f.get('global_descriptor') or 'none'}",
+            f"  rows:     {store.meta.get('n_rows')} descriptors, {store.meta.get('n_failed', 0)} views failed, "
+            f"state {store.meta.get('state')}"]
+
+
+def _describe_model(path: Path) -> list[str]:
+    from .pipeline import Recognizer
+
+    model = Recognizer.load(path)
+    classes = [str(c) for c in model.classes_]
+    return [f"{path}: dbn3d model, {len(classes)} classes: {', '.join(classes[:12])}{' ...' if len(classes) > 12 else ''}",
+            f"  features: {model.descriptor.upper()} at {model.keypoints} keypoints, support {model.support_radius} m; "
+            f"fusion {model.fusion} (weight {model.fusion_weight_:.2f}), whole-view {model.global_descriptor}",
+            f"  trained:  {model.n_descriptors_fit_} descriptors"]
+
+
 def cmd_info(args) -> int:
     for raw in args.paths:
         path = Path(raw)
-        lines = _describe_dataset(path, args.every) if path.is_dir() else _describe_file(path)
+        if not path.exists():
+            raise FileNotFoundError(2, "no such file or folder", str(path))
+        if (path / "recognizer.json").exists():
+            lines = _describe_model(path)
+        elif (path / "meta.json").exists() and (path / "views.csv").exists():
+            lines = _describe_store(path)
+        elif path.is_dir():
+            lines = _describe_dataset(path, args.every)
+        else:
+            lines = _describe_file(path)
         print("\n".join(lines))
     return 0
 
@@ -163,7 +196,10 @@ def cmd_show(args) -> int:
 
     cloud = read_cloud(args.path)
     keypoints = load_keypoints(args.keypoints) if args.keypoints else None
-    render_cloud(cloud, args.output, color=args.color, keypoints=keypoints, title=Path(args.path).name)
+    try:
+        render_cloud(cloud, args.output, color=args.color, keypoints=keypoints, title=Path(args.path).name)
+    except ValueError as exc:
+        raise ValueError(f"{args.path}: {str(exc).split(': ', 1)[-1]}") from None
     print(f"wrote {args.output}")
     return 0
 
@@ -203,7 +239,22 @@ def cmd_extract(args) -> int:
 # ---------------------------------------------------------------------------- train
 def _classifier_from_args(args):
     from .learn import DBNClassifier
+    from .learn.models import MODELS, make_model
 
+    if args.model is not None:
+        if MODELS[args.model].family != "dbn":
+            if args.hidden or args.epochs is not None or args.pretrain_epochs is not None:
+                raise ValueError(f"--hidden, --epochs and --pretrain-epochs set a DBN; --model {args.model} is not one")
+            return make_model(args.model, seed=args.seed)
+        model = make_model(args.model, seed=args.seed)
+        overrides = {"verbose": 0 if args.quiet else 1}
+        if args.hidden:
+            overrides["hidden_layer_sizes"] = tuple(args.hidden)
+        if args.epochs is not None:
+            overrides["epochs"] = args.epochs
+        if args.pretrain_epochs is not None:
+            overrides["pretrain_epochs"] = args.pretrain_epochs
+        return model.set_params(**overrides)
     preset = getattr(DBNClassifier, args.preset)
     overrides = {"verbose": 0 if args.quiet else 1, "random_state": args.seed}
     if args.hidden:
@@ -418,7 +469,6 @@ def cmd_evaluate(args) -> int:
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
-    _output_folder(args.output)
     models = args.models or list(MODELS)
     trials = None
     if args.trials:
@@ -427,6 +477,7 @@ def cmd_evaluate(args) -> int:
         trials = read_trials(args.trials)
     if "cross-style" in args.protocol and not args.test_store:
         raise ValueError("--protocol cross-style needs --test-store STORE")
+    _output_folder(args.output)
     from tqdm.auto import tqdm
 
     fusions = args.fusion
@@ -497,8 +548,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-invalid", action="store_true", help="keep non-finite points (organised clouds)")
     p.set_defaults(func=cmd_convert)
 
-    from .datasets.synthetic import CATEGORIES
-    from .features import GLOBAL_DESCRIPTORS
+    from .datasets import CATEGORIES
+    from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
+    from .learn.models import MODELS
 
     p = sub.add_parser("generate", help="generate a synthetic Washington-style RGB-D dataset",
                        description="Render textured object families on a turntable through a Kinect-v1 sensor "
@@ -531,7 +583,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Resumable: finished views are kept; a run started again skips them.")
     p.add_argument("root", metavar="ROOT")
     p.add_argument("-o", "--output", required=True, metavar="STORE")
-    p.add_argument("--descriptor", choices=["shot", "cshot"], default="cshot")
+    p.add_argument("--descriptor", choices=list(LOCAL_DESCRIPTORS), default="cshot",
+                   help="keypoint descriptor: " + "; ".join(f"{d.name}: {d.summary} ({d.length})"
+                                                           for d in LOCAL_DESCRIPTORS.values()))
     p.add_argument("--global-descriptor", choices=[*GLOBAL_DESCRIPTORS, "none"], default="colour-shape",
                    help="whole-view descriptor stored per view (default colour-shape; shape for colourless clouds)")
     p.add_argument("--keypoints", choices=["sift", "uniform", "voxel"], default="sift")
@@ -556,6 +610,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", choices=["instance", "category"], default="category")
     p.add_argument("--split", default="all", help="all, or a protocol whose train part is used: paper-instance, "
                    "paper-category, lai-instance, lai-acf, lai-category (its test accuracy is printed)")
+    p.add_argument("--model", choices=list(MODELS), default=None,
+                   help="any registered model (default: the DBN of --preset); e.g. rbf-svm, random-forest. "
+                   "Saved without pickle: DBNs as safetensors, the others with skops")
     p.add_argument("--preset", choices=["regularized", "paper", "nolearn"], default="regularized",
                    help="DBN preset (default regularized: the Recognizer's default; paper and nolearn reproduce "
                         "the paper's Table 1 and nolearn's DBN)")
@@ -603,7 +660,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="benchmarks side by side with PCL (pclref), as ratios",
                        description="Time dbn3d and PCL (shared/tools/pclref, if built) on the same data in one run.")
-    p.add_argument("which", nargs="?", default="all", choices=["all", "io", "sift", "shot", "dbn", "predict", "global", "scene"])
+    p.add_argument("which", nargs="?", default="all", choices=["all", "io", "sift", "shot", "dbn", "predict", "global", "fpfh", "scene"])
     p.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "tests" / "data"),
                    help="folder with pcl/ and pclref/ test data (default: the source checkout's tests/data)")
     p.add_argument("--repeats", type=int, default=0, help="runs per measurement (median); default per benchmark")
@@ -640,17 +697,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import warnings
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    # degenerate inputs (a flat patch, identical points) make numpy warn about 0/0 on the way to a
+    # handled NaN; the command line reports results and errors, not numpy's arithmetic
     try:
-        return int(args.func(args) or 0)
-    except (Dbn3dError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError) as exc:
+        with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"numpy(\.|$)")
+            return int(args.func(args) or 0)
+    except (Dbn3dError, ValueError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"dbn3d: error: {msg}", file=sys.stderr)
         return EXIT_USAGE
-    except OSError as exc:  # a full disk, a read-only output, a parent that is a file, ...
+    except OSError as exc:  # a missing file, a full disk, a read-only output, a parent that is a file, ...
         where = exc.filename or ""
-        print(f"dbn3d: error: {where}{': ' if where else ''}{exc.strerror or exc}", file=sys.stderr)
+        what = exc.strerror or (str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        print(f"dbn3d: error: {where}{': ' if where else ''}{what}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("dbn3d: interrupted", file=sys.stderr)

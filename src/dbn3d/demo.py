@@ -1,7 +1,7 @@
 """``dbn3d demo``: the main job on the embedded default data, ending in a report.
 
 Generates the default synthetic dataset (and a ``shifted``-style one for cross-style testing)
-if absent, extracts SHOT and CSHOT (and the colour-shape whole-view descriptor) at every 3rd
+if absent, extracts SHOT, CSHOT and FPFH (and the colour-shape whole-view descriptor) at every 3rd
 frame, runs ``paper-instance``, ``paper-category``, ``lai-instance``, ``lai-category`` (3 seeded
 trials) and ``cross-style`` with the DBNs and the baselines, then the default Recognizer fused
 with the whole-view descriptor (and that descriptor alone) on the last three; then renders
@@ -27,13 +27,19 @@ from .store import extract
 FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors": 5000, "scenes": 4,
         "scene_frames": 5,
         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "rbf-svm", "random-forest", "knn"],
-                   "shot": ["dbn-regularized", "dbn-paper", "linear-svm", "random-forest", "knn"]},
+                   "shot": ["dbn-regularized", "dbn-paper", "linear-svm", "random-forest", "knn"],
+                   "fpfh": ["dbn-regularized", "random-forest", "knn"]},
         "fused": {"cshot": ["dbn-regularized"]}}
 QUICK = {"instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000, "scenes": 1,
          "scene_frames": 2,
-         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]},
+         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"],
+                    "fpfh": ["linear-svm"]},
          "fused": {"cshot": ["dbn-regularized"]}}
 PROTOCOLS = ("paper-instance", "paper-category", "lai-instance", "lai-category")
+# FPFH at 3 cm, 2 cm in the quick run (its SPFH over every neighbour's neighbourhood grows with
+# the square of the radius)
+SUPPORT_RADIUS = {"fpfh": 0.03}
+QUICK_SUPPORT_RADIUS = {"fpfh": 0.02}
 
 
 def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) -> int:
@@ -49,16 +55,18 @@ def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) ->
                     seed=seed, progress=not quick)
     timings["generate datasets"] = time.perf_counter() - t
     stores = {}
-    for descriptor in ("cshot", "shot"):
+    for descriptor in cfg["models"]:
         t = time.perf_counter()
+        radii = QUICK_SUPPORT_RADIUS if quick else SUPPORT_RADIUS
+        radius = {"support_radius": radii[descriptor]} if descriptor in radii else {}
         stores[descriptor] = extract(data, out / "features" / descriptor, descriptor=descriptor, every=cfg["every"],
-                                     workers=workers, progress=not quick)
+                                     workers=workers, progress=not quick, **radius)
         stores[descriptor + "-shifted"] = extract(shifted, out / "features" / f"{descriptor}-shifted",
                                                   descriptor=descriptor, every=cfg["every"], workers=workers,
-                                                  progress=not quick)
+                                                  progress=not quick, **radius)
         timings[f"extract {descriptor.upper()}"] = time.perf_counter() - t
     results = []
-    for descriptor in ("cshot", "shot"):
+    for descriptor in cfg["models"]:
         for model in cfg["models"][descriptor]:
             t = time.perf_counter()
             for protocol in PROTOCOLS:

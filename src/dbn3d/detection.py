@@ -209,7 +209,7 @@ class ScenesEvaluation:
         if not pick:
             return None
         fig, axes = plt.subplots(1, len(pick), figsize=(4.2 * len(pick), 3.4), squeeze=False)
-        for ax, k in zip(axes[0], pick):
+        for ax, k in zip(axes[0], pick, strict=False):
             rec = self.records[k]
             frame = read_frame(rec.rgb)
             ax.imshow(annotate(frame, self.results[k], truth=rec.boxes))
@@ -266,6 +266,6 @@ def write_scene_report(evaluation: ScenesEvaluation, out, *, command: str = "") 
         md += ["## Command", "", f"    {command}", ""]
     atomic_write_text(out / "scenes.md", "\n".join(md))
     data = {"summary": evaluation.summary(), "metrics": evaluation.metrics,
-            "frames": [{"frame": n, **r.to_json()} for n, r in zip(evaluation.names, evaluation.results)]}
+            "frames": [{"frame": n, **r.to_json()} for n, r in zip(evaluation.names, evaluation.results, strict=False)]}
     atomic_write_text(out / "scenes.json", json.dumps(data, indent=1, default=float))
     return out / "scenes.md"

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .io._atomic import atomic_write_bytes, atomic_write_text
+from .learn.models import MODELS, make_model, model_family
 from .pipeline import UNKNOWN, Recognizer
 from .protocols import make_splits, validation_groups
 
@@ -32,111 +33,6 @@ PUBLISHED = {
     "category": {"Lai et al. 2011": (64.7, 83.8), "Bo et al. 2011": (78.8, 86.2),
                  "Schwarz et al. 2015": (None, 89.4), "the paper (SHOT / CSHOT)": (97.3, 99.0)},
 }
-
-
-class _ProbaFromDecision:
-    """Gives a classifier without ``predict_proba`` one: the softmax of its decision function."""
-
-    def __init__(self, estimator):
-        self.estimator = estimator
-
-    def get_params(self, deep=True):
-        return {"estimator": self.estimator}
-
-    def set_params(self, **params):
-        self.estimator = params.get("estimator", self.estimator)
-        return self
-
-    def fit(self, X, y):
-        self.estimator.fit(X, y)
-        self.classes_ = self.estimator.classes_
-        return self
-
-    def predict_proba(self, X):
-        scores = self._decision(X)
-        if scores.ndim == 1:
-            scores = np.c_[-scores, scores]
-        scores -= scores.max(axis=1, keepdims=True)
-        e = np.exp(scores)
-        return e / e.sum(axis=1, keepdims=True)
-
-    def _decision(self, X):
-        from sklearn.svm import SVC
-
-        est = self.estimator
-        if isinstance(est, SVC) and est.kernel == "rbf" and len(est.classes_) > 2 \
-                and est.decision_function_shape == "ovr":
-            return rbf_svc_decision_function(est, X)
-        return np.asarray(est.decision_function(X), dtype=np.float64)
-
-
-def rbf_svc_decision_function(svc, X, chunk: int = 1024) -> np.ndarray:
-    """``SVC(kernel="rbf").decision_function(X)`` (one-vs-one votes turned one-vs-rest, as
-    scikit-learn does) with the kernel computed by matrix products.
-
-    libsvm evaluates the kernel one support vector at a time; classifying every keypoint of
-    every test view made the RBF-SVM baseline the demo's slowest model. Same numbers to float64
-    rounding: libsvm's decision for the class pair (i, j) is sum over the support vectors of
-    class i of dual_coef_[j - 1] K + sum over those of class j of dual_coef_[i] K + intercept_,
-    pairs in the order (0, 1), (0, 2), ..., (1, 2), ... (``tests/test_evaluate.py`` compares).
-    """
-    from sklearn.utils.multiclass import _ovr_decision_function
-
-    sv = np.asarray(svc.support_vectors_, dtype=np.float64)
-    coef = np.asarray(svc.dual_coef_, dtype=np.float64)
-    starts = np.concatenate([[0], np.cumsum(svc.n_support_)])
-    n_classes = len(svc.classes_)
-    gamma = float(svc._gamma)
-    sv_sq = (sv * sv).sum(axis=1)
-    out = []
-    for start in range(0, len(X), chunk):
-        x = np.asarray(X[start:start + chunk], dtype=np.float64)
-        d2 = (x * x).sum(axis=1)[:, None] + sv_sq[None, :] - 2.0 * (x @ sv.T)
-        K = np.exp(-gamma * np.maximum(d2, 0.0))
-        dec = np.empty((len(x), n_classes * (n_classes - 1) // 2))
-        p = 0
-        for i in range(n_classes):
-            si = slice(starts[i], starts[i + 1])
-            for j in range(i + 1, n_classes):
-                sj = slice(starts[j], starts[j + 1])
-                dec[:, p] = K[:, si] @ coef[j - 1, si] + K[:, sj] @ coef[i, sj] + svc.intercept_[p]
-                p += 1
-        out.append(_ovr_decision_function(dec < 0, -dec, n_classes))
-    return np.concatenate(out) if out else np.empty((0, n_classes))
-
-
-def make_model(name: str, *, seed: int = 0, quick: bool = False):
-    """The models compared: four DBN settings (``dbn-regularized`` is the Recognizer's default
-    classifier) and the baselines of Lai et al. (plus kNN)."""
-    from sklearn.ensemble import RandomForestClassifier
-    from sklearn.neighbors import KNeighborsClassifier
-    from sklearn.svm import SVC, LinearSVC
-
-    from .learn import DBNClassifier
-
-    # quick: the pipeline's smoke run (make test); its numbers are no claim
-    small = {"hidden_layer_sizes": (256, 256), "epochs": 30, "pretrain_epochs": 5} if quick else {}
-    if name == "dbn-regularized":
-        return DBNClassifier.regularized(verbose=0, random_state=seed, **small)
-    if name == "dbn-paper":
-        return DBNClassifier.paper(verbose=0, random_state=seed, **small)
-    if name == "dbn-nolearn":
-        return DBNClassifier.nolearn(verbose=0, random_state=seed, **{k: v for k, v in small.items()
-                                                                       if k != "pretrain_epochs"})
-    if name == "dbn-no-pretraining":
-        return DBNClassifier.paper(verbose=0, random_state=seed, **{**small, "pretrain_epochs": 0})
-    if name == "linear-svm":
-        return _ProbaFromDecision(LinearSVC(C=1.0, random_state=seed))
-    if name == "rbf-svm":
-        return _ProbaFromDecision(SVC(kernel="rbf", C=10.0, gamma="scale", random_state=seed))
-    if name == "random-forest":
-        return RandomForestClassifier(n_estimators=50 if quick else 200, n_jobs=-1, random_state=seed)
-    if name == "knn":
-        return KNeighborsClassifier(n_neighbors=5)
-    raise ValueError(f"unknown model {name!r}; choose from {', '.join(MODELS)}")
-
-
-MODELS = ("dbn-regularized", "dbn-paper", "dbn-nolearn", "dbn-no-pretraining", "linear-svm", "rbf-svm", "random-forest", "knn")
 
 
 def wilson_interval(correct: int, total: int, z: float = 1.96) -> tuple[float, float]:
@@ -331,7 +227,8 @@ def _bars_png(summaries) -> bytes:
     import matplotlib.pyplot as plt
 
     keys = sorted({(s["protocol"], s["descriptor"]) for s in summaries})
-    models = sorted({s["model"] for s in summaries}, key=lambda m: MODELS.index(m) if m in MODELS else 99)
+    order = list(MODELS)
+    models = sorted({s["model"] for s in summaries}, key=lambda m: order.index(m) if m in order else 99)
     fig, ax = plt.subplots(figsize=(max(6, 1.3 * len(keys)), 4.8))
     width = 0.8 / max(len(models), 1)
     for j, model in enumerate(models):
@@ -362,7 +259,7 @@ def _curves_png(results) -> bytes | None:
     import matplotlib.pyplot as plt
 
     curves = [(f"{r.protocol} {r.descriptor} {r.model}", r.splits[0]["history"]) for r in results
-              if r.model.startswith("dbn") and r.splits and r.splits[0].get("history")]
+              if model_family(r.model) == "dbn" and r.splits and r.splits[0].get("history")]
     if not curves:
         return None
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
@@ -431,8 +328,8 @@ def write_report(results: list[Result], out, *, command: str = "", timings: dict
     verdicts = []
     for key in sorted({(s["protocol"], s["descriptor"]) for s in summaries}):
         group = [s for s in summaries if (s["protocol"], s["descriptor"]) == key]
-        dbn = [s for s in group if s["model"].startswith("dbn")]
-        base = [s for s in group if not s["model"].startswith("dbn")]
+        dbn = [s for s in group if model_family(s["model"]) == "dbn"]
+        base = [s for s in group if model_family(s["model"]) == "baseline"]
         if dbn and base:
             bd, bb = max(dbn, key=lambda s: s["accuracy"]), max(base, key=lambda s: s["accuracy"])
             gap = 100 * (bd["accuracy"] - bb["accuracy"])

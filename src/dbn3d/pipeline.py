@@ -25,8 +25,9 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 
 from .cloud import PointCloud
 from .errors import Dbn3dError, Dbn3dWarning
-from .features import CSHOT_LENGTH, SHOT_LENGTH, cshot, shot
+from .features import LOCAL_DESCRIPTORS
 from .features import global_descriptor as features_global
+from .features import local_descriptor as features_local
 from .filters import check_object_scale, remove_nan, remove_strays, voxel_grid
 from .io._atomic import atomic_write_text
 from .keypoints import sift_keypoints, uniform_keypoints, voxel_keypoints
@@ -99,10 +100,6 @@ class Description:
     global_descriptor: np.ndarray | None = None  # (G,) float32 when asked for; NaN if the view is too small
 
 
-def _descriptor_length(descriptor: str) -> int:
-    if descriptor not in ("shot", "cshot"):
-        raise ValueError(f"descriptor must be 'shot' or 'cshot', got {descriptor!r}")
-    return SHOT_LENGTH if descriptor == "shot" else CSHOT_LENGTH
 
 
 def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "cshot",
@@ -116,7 +113,8 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     """
     import warnings
 
-    length = _descriptor_length(descriptor)
+    spec = features_local(descriptor)
+    length = spec.length
     whole = features_global(global_descriptor) if global_descriptor else None
     for name, r in (("normal_radius", normal_radius), ("support_radius", support_radius)):
         if not (np.isfinite(r) and 0 < r <= MAX_RADIUS):
@@ -131,8 +129,8 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
                       "(over 1 m and 10x the object's size from its median point)", Dbn3dWarning, stacklevel=2)
     if preprocess:
         cloud = voxel_grid(cloud, float(preprocess))
-    if descriptor == "cshot" and not cloud.has_color:
-        raise ValueError("descriptor='cshot' needs colour; this cloud has none (use descriptor='shot')")
+    if spec.needs_color and not cloud.has_color:
+        raise ValueError(f"descriptor={descriptor!r} needs colour; this cloud has none (use descriptor='shot')")
     if whole is not None and whole.needs_color and not cloud.has_color:
         raise ValueError(f"global descriptor {whole.name!r} needs colour; this cloud has none (use 'shape')")
     n_points = len(cloud)
@@ -171,8 +169,7 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
         raise ValueError(f"keypoints must be 'sift', 'uniform' or 'voxel', got {keypoints!r}")
     seconds["keypoints"] = time.perf_counter() - t
     t = time.perf_counter()
-    fn = shot if descriptor == "shot" else cshot
-    desc = fn(cloud, kps, radius, normals=normals, search=search)
+    desc = spec.function(cloud, kps, radius, normals=normals, search=search)
     seconds["descriptors"] = time.perf_counter() - t
     ok = ~np.isnan(desc).any(axis=1)
     g = None
@@ -579,17 +576,13 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     # ------------------------------------------------------------- save / load
     def save(self, folder) -> None:
         """``folder/recognizer.json`` (configuration, classes) and ``folder/classifier.safetensors``."""
-        from .learn import DBNClassifier
+        from .learn.persist import save_classifier
 
         fusion = getattr(self, "fusion", "local")
-        if fusion != "global" and not isinstance(self.classifier_, DBNClassifier):
-            raise ValueError("only a Recognizer whose classifier is a DBNClassifier can be saved "
-                             "(other estimators would need pickle, which dbn3d never loads)")
         whole = _global_to_json(self.global_classifier_) if fusion != "local" else None
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        if fusion != "global":
-            self.classifier_.save(folder / "classifier.safetensors")
+        saved = save_classifier(self.classifier_, folder) if fusion != "global" else None
         params = {k: v for k, v in self.get_params(deep=False).items()
                   if k not in ("classifier", "global_classifier")}
         config = {"format": "dbn3d-recognizer", "version": PIPELINE_VERSION, "params": params,
@@ -597,14 +590,15 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                   "descriptor_prior": [float(x) for x in self.descriptor_prior_],
                   "classes": self.classes_.tolist(), "fusion_weight": float(getattr(self, "fusion_weight_", 1.0)),
                   "global_classifier": whole,
-                  "classifier_sha256": _file_checksum(folder / "classifier.safetensors") if fusion != "global" else None}
+                  "classifier_format": None if saved is None else saved["format"],
+                  "classifier_sha256": None if saved is None else saved["sha256"]}
         config["sha256"] = _config_checksum(config)
         atomic_write_text(folder / "recognizer.json", json.dumps(config, indent=1) + "\n")
 
     @classmethod
     def load(cls, folder) -> Recognizer:
         """Read a Recognizer written by :meth:`save` (no pickle; clear errors for missing parts)."""
-        from .learn import DBNClassifier
+        from .learn.persist import FORMATS, load_classifier
 
         folder = Path(folder)
         cfg_path = folder / "recognizer.json"
@@ -621,25 +615,28 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if config.get("version") != PIPELINE_VERSION:
             raise PipelineFormatError(f"{cfg_path}: recognizer version {config.get('version')!r}, this dbn3d reads "
                                       f"{PIPELINE_VERSION}")
+        fmt = config.get("classifier_format") or "safetensors"  # models before dbn3d 0.3: always a DBN
+        if fmt not in FORMATS:
+            raise PipelineFormatError(f"{cfg_path}: unknown classifier_format {fmt!r}")
+        weights = folder / FORMATS[fmt]
         if "sha256" in config:  # models saved before dbn3d 0.2 have none
             if config["sha256"] != _config_checksum(config):
                 raise PipelineFormatError(f"{cfg_path}: does not match its checksum (file modified or corrupt)")
             expected = config.get("classifier_sha256")
-            if expected is not None and (not (folder / "classifier.safetensors").exists()
-                                         or _file_checksum(folder / "classifier.safetensors") != expected):
-                raise PipelineFormatError(f"{folder}: classifier.safetensors is not the file this model was saved "
+            if expected is not None and (not weights.exists() or _file_checksum(weights) != expected):
+                raise PipelineFormatError(f"{folder}: {weights.name} is not the file this model was saved "
                                           "with (missing, replaced or modified)")
         _validate_config(config, cfg_path)
         params = dict(config["params"])
         params.setdefault("fusion", "local")  # models saved before fusion existed
         fusion = params["fusion"]
-        if fusion != "global" and not (folder / "classifier.safetensors").exists():
-            raise PipelineFormatError(f"{folder}: classifier.safetensors is missing")
+        if fusion != "global" and not weights.exists():
+            raise PipelineFormatError(f"{folder}: {weights.name} is missing")
         model = cls(**params)
         model.classifier = None
         if fusion != "global":
-            model.classifier_ = DBNClassifier.load(folder / "classifier.safetensors")
-            model.classes_ = model.classifier_.classes_
+            model.classifier_ = load_classifier(folder, fmt)
+            model.classes_ = np.asarray(model.classifier_.classes_)
             saved = config.get("classes")
             if saved is not None and [str(c) for c in saved] != [str(c) for c in model.classes_]:
                 raise PipelineFormatError(f"{cfg_path}: its classes differ from classifier.safetensors' classes")
@@ -680,7 +677,7 @@ _KEYPOINT_PARAMS = {"sift": {"min_scale": _is_number, "n_octaves": _is_count, "n
                     "uniform": {"leaf": _is_number}, "voxel": {"leaf": _is_number}}
 _PARAM_RULES = {
     "keypoints": (lambda v: v in _KEYPOINT_PARAMS, "sift, uniform or voxel"),
-    "descriptor": (lambda v: v in ("shot", "cshot"), "shot or cshot"),
+    "descriptor": (lambda v: v in LOCAL_DESCRIPTORS, "a keypoint descriptor name (" + ", ".join(LOCAL_DESCRIPTORS) + ")"),
     "support_radius": (lambda v: _is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
     "normal_radius": (lambda v: _is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
     "keypoint_params": (lambda v: v is None or isinstance(v, dict), "null or an object"),
@@ -794,10 +791,6 @@ def _config_checksum(config: dict) -> str:
 
 
 def _file_checksum(path) -> str:
-    import hashlib
+    from .learn.persist import file_sha256
 
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    return file_sha256(path)

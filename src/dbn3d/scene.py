@@ -30,15 +30,15 @@ from __future__ import annotations
 import os
 import time
 import zlib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numba as nb
 import numpy as np
 
 from .cloud import PointCloud
-from .errors import CloudFormatError, Dbn3dError
-from .filters import euclidean_clusters, fit_plane_ransac
+from .errors import CloudFormatError
+from .filters import euclidean_clusters
 from .io import read_cloud
 from .io.pcd import read_pcd_header
 from .io.rgbd import KINECT_CENTER, KINECT_FOCAL, depth_to_cloud, read_image
@@ -172,7 +172,7 @@ class SceneObject:
                           "axes": [[round(float(v), 5) for v in a] for a in self.box_axes],
                           "size_m": [round(float(v), 4) for v in self.box_size]}}
         if self.image_box is not None:
-            out["box_2d"] = dict(zip(("top", "bottom", "left", "right"), (int(v) for v in self.image_box)))
+            out["box_2d"] = dict(zip(("top", "bottom", "left", "right"), (int(v) for v in self.image_box), strict=False))
         if self.instance is not None:
             out["instance"] = self.instance
             out["instance_confidence"] = round(float(self.instance_confidence), 4)
@@ -643,7 +643,7 @@ def annotate(frame: SceneFrame, result: SceneResult, *, truth=None) -> np.ndarra
         draw.rectangle([box.left - 1, box.top - 1, box.right - 1, box.bottom - 1], outline=(255, 255, 255), width=1)
     palette = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180),
                (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212)]
-    for k, obj in enumerate(result.objects):
+    for obj in result.objects:
         if obj.image_box is None:
             continue
         top, bottom, left, right = obj.image_box

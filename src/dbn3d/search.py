@@ -86,6 +86,11 @@ class RadiusSearch:
         return (self.points_sorted, self.order, self.cell_keys, self.cell_start,
                 self.origin, np.float64(self.cell), self.dims.astype(np.int64))
 
+    def ring(self, radius: float) -> int:
+        """How many cells around a query's cell the kernels walk for ``radius`` (their ``ring``
+        argument, beside :meth:`grid`)."""
+        return _ring(radius, self.cell)
+
     def query(self, queries: np.ndarray, radius: float, *, sort: bool = True):
         """All neighbours of each query within ``radius``.
 

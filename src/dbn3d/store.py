@@ -200,7 +200,9 @@ def _extract(root, store, views, params, meta, half, workers, scheduler, strict,
                 failures.append((view, error))
                 if strict:
                     bar.close()
-                    raise PipelineFormatError(f"{view.paths}: {error}")
+                    named = error if any(str(f) in error for f in view.paths.values()) else \
+                        f"{next(iter(view.paths.values()))}: {error}"
+                    raise PipelineFormatError(f"view {view.name}: {named}")
             else:
                 atomic_write_bytes(parts / _part_name(view), data)
             bar.update(1)

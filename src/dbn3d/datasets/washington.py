@@ -24,12 +24,11 @@ from ..cloud import PointCloud
 from ..errors import CloudFormatError
 from ..io.pcd import read_pcd
 from ..io.rgbd import rgbd_to_cloud
+from . import CATEGORIES
 
 __all__ = ["View", "scan", "load_view", "read_trials", "parse_view_name", "view_from_path", "CATEGORIES"]
 
 #: The ten categories of the paper.
-CATEGORIES = ("apple", "bowl", "calculator", "cell_phone", "coffee_mug", "tomato",
-              "food_bag", "food_box", "marker", "notebook")
 
 _NAME = re.compile(r"^(?P<category>[a-z][a-z_]*?)_(?P<instance>\d+)_(?P<video>\d+)_(?P<frame>\d+)$")
 _SUFFIXES = {
@@ -135,7 +134,13 @@ def scan(root: str | os.PathLike, *, every: int = 1, kinds: tuple[str, ...] | No
     # full-frame view beside it, so it is attached once the folder has been read
     found: dict[tuple[Path, str, str], dict[str, Path]] = defaultdict(dict)
     locs: dict[tuple[Path, str], Path] = {}
-    for dirpath, _, filenames in os.walk(root):
+    seen = set()  # (device, inode) of every folder walked: links are followed, cycles are not
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
+        st = os.stat(dirpath)
+        if (st.st_dev, st.st_ino) in seen:
+            dirnames[:] = []
+            continue
+        seen.add((st.st_dev, st.st_ino))
         folder = Path(dirpath)
         for fn in filenames:
             hit = _classify(fn)
@@ -192,6 +197,13 @@ def load_view(view: View) -> PointCloud:
     """
     if view.kind == "pcd":
         return read_pcd(view.paths["pcd"])
+    if "mask" not in view.paths:
+        import warnings
+
+        from ..errors import Dbn3dWarning
+
+        warnings.warn(f"{view.paths['depth']}: no object mask beside it; the whole {view.kind} is read, "
+                      "background included", Dbn3dWarning, stacklevel=2)
     return rgbd_to_cloud(view.paths.get("rgb"), view.paths["depth"], view.paths.get("mask"),
                          view.paths.get("loc"))
 

@@ -1,13 +1,15 @@
-"""Local 3D descriptors (SHOT reference frames, SHOT352, SHOT-colour CSHOT1344) and whole-view
-descriptors (CIELab colour histogram, size and shape statistics).
+"""Local 3D descriptors (SHOT reference frames, SHOT352, SHOT-colour CSHOT1344, FPFH33) and
+whole-view descriptors (CIELab colour histogram, size and shape statistics, VFH).
 
-``GLOBAL_DESCRIPTORS`` is the one name -> implementation table of the whole-view descriptors:
-a new one is its module plus one line here.
+``LOCAL_DESCRIPTORS`` and ``GLOBAL_DESCRIPTORS`` are the one name -> implementation tables:
+``describe``, the Recognizer, the feature store, the CLI's choices and the saved models' checks
+read them, so a new descriptor is its module plus one line here.
 """
 
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from .fpfh import FPFH_LENGTH, fpfh
 from .lrf import shot_lrf
 from .shot import CSHOT_LENGTH, SHOT_LENGTH, cshot, shot
 from .vfh import VFH_LENGTH, vfh
@@ -20,8 +22,36 @@ from .whole import (
     shape_statistics,
 )
 
-__all__ = ["shot_lrf", "shot", "cshot", "SHOT_LENGTH", "CSHOT_LENGTH", "lab_histogram", "shape_statistics",
-           "colour_shape", "vfh", "VFH_LENGTH", "GLOBAL_DESCRIPTORS", "GlobalDescriptor", "global_descriptor"]
+__all__ = ["shot_lrf", "shot", "cshot", "fpfh", "SHOT_LENGTH", "CSHOT_LENGTH", "FPFH_LENGTH", "lab_histogram",
+           "shape_statistics", "colour_shape", "vfh", "VFH_LENGTH", "GLOBAL_DESCRIPTORS", "GlobalDescriptor",
+           "global_descriptor", "LOCAL_DESCRIPTORS", "LocalDescriptor", "local_descriptor"]
+
+
+@dataclass(frozen=True)
+class LocalDescriptor:
+    """A keypoint descriptor: ``function(surface, keypoints (K, 3), radius, normals=, search=) ->
+    (K, length)`` float32, a NaN row where it is undefined."""
+
+    name: str
+    function: Callable
+    length: int
+    needs_color: bool
+    summary: str
+
+
+LOCAL_DESCRIPTORS = {
+    "cshot": LocalDescriptor("cshot", cshot, CSHOT_LENGTH, True, "SHOT-colour: shape + CIELab, PCL SHOTColorEstimation"),
+    "shot": LocalDescriptor("shot", shot, SHOT_LENGTH, False, "SHOT: signatures of normals, PCL SHOTEstimation"),
+    "fpfh": LocalDescriptor("fpfh", fpfh, FPFH_LENGTH, False, "Fast Point Feature Histograms, PCL FPFHEstimation"),
+}
+
+
+def local_descriptor(name: str) -> LocalDescriptor:
+    """The registered keypoint descriptor ``name`` (clear error for an unknown one)."""
+    try:
+        return LOCAL_DESCRIPTORS[name]
+    except KeyError:
+        raise ValueError(f"descriptor must be one of {', '.join(LOCAL_DESCRIPTORS)}, got {name!r}") from None
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 from collections.abc import Iterator
@@ -17,17 +18,31 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     was, so no reader ever sees a half-written file.
     """
     target = Path(path)
+    if target.is_dir():  # named before any temporary file exists, so no temporary name is ever shown
+        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(target))
     target.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        # mkstemp makes the file 0600; a written file gets the usual 0666 less the umask
+        os.chmod(tmp_path, 0o666 & ~_umask())
         os.replace(tmp_path, target)
+    except IsADirectoryError:
+        with contextlib.suppress(OSError):
+            tmp_path.unlink()
+        raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(target)) from None
     except BaseException:
         with contextlib.suppress(OSError):
             tmp_path.unlink()
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)  # the only portable way to read it: set and restore at once
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:

@@ -69,8 +69,11 @@ def read_loc(path: str | os.PathLike) -> tuple[int, int]:
     parts = text.replace(",", " ").split()
     try:
         col, row = (int(float(p)) for p in parts)
-    except ValueError:
+    except (ValueError, OverflowError):
         raise CloudFormatError(path, f"expected 'col,row', got {text[:40]!r}") from None
+    if not (0 <= col <= 100_000 and 0 <= row <= 100_000):  # no frame is that large: a corrupt file
+        raise CloudFormatError(path, f"crop position {text[:40]!r}{'...' if len(text) > 40 else ''} is not a pixel "
+                               "of a frame")
     return col, row
 
 

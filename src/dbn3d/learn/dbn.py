@@ -798,7 +798,7 @@ def _check_structure(model, tensors, path) -> None:
     # backprop / none: in -> h1 -> ... -> classes; up-down: the top RBM joins the labels to the
     # penultimate layer: in -> h1 -> ... -> (h_{k-1} + classes) -> h_k
     widths = [n_in, *hidden] if up_down else [n_in, *hidden, n_classes]
-    shapes = [(a, b) for a, b in zip(widths[:-1], widths[1:])]
+    shapes = [(a, b) for a, b in zip(widths[:-1], widths[1:], strict=False)]
     if up_down:
         shapes[-1] = (shapes[-1][0] + n_classes, shapes[-1][1])
     if n_in < 1 or n_classes < 1 or n_layers != len(shapes):

@@ -2,7 +2,7 @@
 
 Usage (from the project root, with pclref built, see the README):
 
-    python tests/data/pclref/make_fixtures.py [--pclref ~/.cache/pclref/pclref]
+    python tests/data/pclref/make_fixtures.py [--pclref ~/.cache/pclref/pclref] [--only fpfh]
 
 Each fixture is an .npz of PCL's own CSV outputs (float32; rows sampled where the full output
 is large); `meta` in each records the exact pclref command. Never needed by `make test`.
@@ -73,7 +73,11 @@ def white_cloud() -> Path:
 def main():
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--pclref", default=str(Path.home() / ".cache/pclref/pclref"))
-    pclref = parser.parse_args().pclref
+    parser.add_argument("--only", choices=["fpfh"], default=None, help="regenerate only these fixtures")
+    args = parser.parse_args()
+    pclref = args.pclref
+    if args.only == "fpfh":
+        return fpfh_fixtures(pclref)
     pcl, wash = DATA / "pcl", DATA / "washington" / "rgbd-dataset_pcd_ascii"
     # 1. PCL's own unit-test configuration: bun0, radius 0.04, every point
     descriptors(pclref, "bun0_r0.04_all", pcl / "bun0.pcd",
@@ -113,6 +117,28 @@ def main():
     for leaf in ("0.005", "0.01"):
         out, cmd = run(pclref, pcl / "milk_color.pcd", ["--voxel", leaf, "--keypoints-only", "--sift-min-scale", "0.01"])
         save(f"milk_color_voxel{leaf}", {"command": " ".join(cmd)}, points=csv(out / "points.csv"))
+    fpfh_fixtures(pclref)
+
+
+def fpfh_fixtures(pclref):
+    """7. FPFH (FPFHEstimationOMP, 1 thread) at PCL's SIFT keypoints and at every point (sampled)."""
+    pcl, wash = DATA / "pcl", DATA / "washington" / "rgbd-dataset_pcd_ascii"
+    for name, cloud, args, sample in [
+        ("fpfh_milk_color_r0.03_sift", pcl / "milk_color.pcd", ["--normal-radius", "0.01"], None),
+        ("fpfh_milk_color_r0.02_all", pcl / "milk_color.pcd", ["--normal-radius", "0.01", "--all-points"], 400),
+        ("fpfh_bun0_r0.06_all", pcl / "bun0.pcd", ["--normal-radius", "0.04", "--all-points"], None),
+        ("fpfh_food_bag_r0.03_sift", wash / "food_bag_1_1_1.pcd", ["--normal-radius", "0.01"], None),
+        ("fpfh_calculator_r0.03_sift", wash / "calculator_1_4_214.pcd", ["--normal-radius", "0.01"], None),
+    ]:
+        radius = name.split("_r")[1].split("_")[0]
+        out, cmd = run(pclref, cloud, [*args, "--fpfh", radius, "--threads", "1"])
+        kps, ref = csv(out / "keypoints.csv"), csv(out / "fpfh.csv")
+        rows = np.arange(len(kps))
+        if sample is not None:
+            rows = np.sort(np.random.default_rng(0).choice(len(rows), sample, replace=False))
+        save(name, {"command": " ".join(cmd), "radius": float(radius),
+                    "fpfh_ms": json.loads((out / "timings.json").read_text())["fpfh_ms"]},
+             normals=csv(out / "normals.csv")[:, :3], keypoints=kps[rows, :3], fpfh=ref[rows], rows=rows)
 
 
 if __name__ == "__main__":

@@ -168,7 +168,7 @@ def _scene_objects(seed, instances, categories, rng, style):
         ci = CATEGORIES.index(category)
         shapes.append(make_shape(category, _seed(seed, "shape", ci, instance), _seed(seed, colour, ci, instance)))
     objects = []
-    for (category, instance), shape, pose in zip(picks, shapes, _place(shapes, rng)):
+    for (category, instance), shape, pose in zip(picks, shapes, _place(shapes, rng), strict=False):
         if pose is None:
             continue  # no room left on the table
         x, y, heading, _ = pose

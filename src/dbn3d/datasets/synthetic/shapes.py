@@ -16,8 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-CATEGORIES = ("apple", "bowl", "calculator", "cell_phone", "coffee_mug", "tomato",
-              "food_bag", "food_box", "marker", "notebook")
+from .. import CATEGORIES
 
 
 @dataclass

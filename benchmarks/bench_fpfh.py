@@ -1,0 +1,6 @@
+"""FPFH against PCL's FPFHEstimationOMP at equal threads: python benchmarks/bench_fpfh.py"""
+
+from dbn3d.bench import bench_fpfh
+
+if __name__ == "__main__":
+    print(bench_fpfh())

@@ -1,0 +1,181 @@
+"""Faults a real user meets, through the command line: read-only and unusable outputs on every
+write path, an unreachable scheduler, and the smaller items of issue 15 (item 3 and item 8).
+
+Each asserts one line ``dbn3d: error: <path>: <problem>``, exit code 2, no traceback and no
+temporary file left behind."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import WASHINGTON
+from dbn3d import DBNClassifier
+from dbn3d.cli import main
+from dbn3d.datasets.synthetic import generate
+from dbn3d.datasets.washington import load_view, scan
+from dbn3d.errors import Dbn3dWarning
+from dbn3d.pipeline import Recognizer
+from dbn3d.store import StoreError, extract
+
+PCD = WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd"
+CROPS = WASHINGTON / "rgbd-dataset"
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    root = tmp_path_factory.mktemp("rel")
+    generate(root / "d", categories=["bowl", "marker"], instances=1, frames=2, seed=4, workers=1, progress=False)
+    store = extract(root / "d", root / "store", progress=False)
+    views = [v for v in scan(root / "d") if v.kind == "pcd"]
+    rec = Recognizer(classifier=DBNClassifier((16,), epochs=2, pretrain_epochs=1, random_state=0, verbose=0),
+                     random_state=0)
+    rec.fit([load_view(v) for v in views], [v.category for v in views], groups=[v.video for v in views])
+    rec.save(root / "model")
+    return {"data": root / "d", "store": store.folder, "model": root / "model"}
+
+
+def _one_error_line(capsys, *must):
+    err = capsys.readouterr().err.strip().splitlines()
+    err = [e for e in err if e.startswith("dbn3d: error:") or "Traceback" in e]
+    assert len(err) == 1 and "Traceback" not in err[0], err
+    for text in must:
+        assert text in err[0], (text, err[0])
+    return err[0]
+
+
+def _commands(small, out):
+    return {
+        "convert": ["convert", str(PCD), str(out / "x.ply")],
+        "generate": ["generate", str(out / "g"), "--categories", "apple", "--instances", "1", "--frames", "1",
+                     "--quiet"],
+        "extract": ["extract", str(small["data"]), "-o", str(out / "s"), "--quiet"],
+        "train": ["train", str(small["store"]), "-o", str(out / "m"), "--quiet", "--epochs", "1"],
+        "evaluate": ["evaluate", str(small["store"]), "--protocol", "paper-category", "--models", "knn", "-o",
+                     str(out / "r"), "--quiet"],
+        "scene": ["scene", str(small["model"]), str(PCD), "-o", str(out / "sc")],
+    }
+
+
+@pytest.mark.parametrize("command", ["convert", "generate", "extract", "train", "evaluate", "scene"])
+def test_output_under_a_regular_file(small, tmp_path, capsys, command):
+    blocker = tmp_path / "afile"
+    blocker.write_text("x")
+    assert main(_commands(small, blocker)[command]) == 2
+    _one_error_line(capsys, "afile")
+
+
+@pytest.fixture
+def read_only(tmp_path):
+    mnt = tmp_path / "ro"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m,ro", "tmpfs", str(mnt)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a read-only tmpfs here (not root)")
+    yield mnt
+    subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+@pytest.mark.parametrize("command", ["convert", "generate", "extract", "train", "evaluate", "scene"])
+def test_read_only_output(small, read_only, capsys, command):
+    assert main(_commands(small, read_only)[command]) == 2
+    _one_error_line(capsys, "Read-only file system")
+
+
+def test_train_checks_its_output_before_training(small, tmp_path, capsys, monkeypatch):
+    def never(*args, **kwargs):
+        raise AssertionError("trained before checking the output")
+
+    monkeypatch.setattr(Recognizer, "fit_descriptors", never)
+    (tmp_path / "afile").write_text("x")
+    assert main(["train", str(small["store"]), "-o", str(tmp_path / "afile" / "m"), "--quiet"]) == 2
+    _one_error_line(capsys, "afile")
+
+
+def test_unreachable_scheduler_is_one_clear_error(small, tmp_path):
+    with pytest.raises(StoreError, match="cannot reach the Dask scheduler tcp://127.0.0.1:1"):
+        extract(small["data"], tmp_path / "s", scheduler="tcp://127.0.0.1:1", progress=False)
+
+
+def test_convert_onto_a_folder_names_the_folder_not_a_temporary_file(tmp_path, capsys):
+    (tmp_path / "y.pcd").mkdir()
+    assert main(["convert", str(PCD), str(tmp_path / "y.pcd")]) == 2
+    line = _one_error_line(capsys, "y.pcd: is a folder")
+    assert ".tmp" not in line
+    assert [p.name for p in tmp_path.iterdir()] == ["y.pcd"]
+
+
+def test_info_on_missing_paths_stores_and_models(small, capsys):
+    assert main(["info", "/nonexistent/"]) == 2
+    _one_error_line(capsys, "/nonexistent: no such file or folder")
+    assert main(["info", str(small["store"]), str(small["model"])]) == 0
+    out = capsys.readouterr().out
+    assert "dbn3d feature store of 12 views (2 categories)" in out
+    assert "dbn3d model, 2 classes: bowl, marker" in out
+
+
+def test_written_files_follow_the_umask(tmp_path):
+    old = os.umask(0o022)
+    try:
+        assert main(["convert", str(PCD), str(tmp_path / "a.pcd")]) == 0
+        assert (tmp_path / "a.pcd").stat().st_mode & 0o777 == 0o644
+        os.umask(0o077)
+        assert main(["convert", str(PCD), str(tmp_path / "b.pcd")]) == 0
+        assert (tmp_path / "b.pcd").stat().st_mode & 0o777 == 0o600
+    finally:
+        os.umask(old)
+
+
+def test_a_dataset_reached_through_a_symlink_is_scanned_and_cycles_end(small, tmp_path):
+    (tmp_path / "root").mkdir()
+    (tmp_path / "root" / "linked").symlink_to(small["data"], target_is_directory=True)
+    (tmp_path / "root" / "loop").symlink_to(tmp_path / "root", target_is_directory=True)
+    views = scan(tmp_path / "root")
+    assert len({v.name for v in views}) == len({v.name for v in scan(small["data"])}) == 12
+
+
+def test_a_corrupt_loc_number_is_not_echoed_whole(tmp_path, capsys):
+    src = CROPS / "bowl" / "bowl_1"
+    for f in src.glob("bowl_1_1_1_*"):
+        (tmp_path / f.name).write_bytes(f.read_bytes())
+    (tmp_path / "bowl_1_1_1_loc.txt").write_text("7" + "9" * 300 + ",5")
+    assert main(["info", str(tmp_path / "bowl_1_1_1_crop.png")]) == 2
+    line = _one_error_line(capsys, "bowl_1_1_1_loc.txt")
+    assert len(line) < 200
+    (tmp_path / "bowl_1_1_1_loc.txt").write_text("inf,5")
+    assert main(["info", str(tmp_path / "bowl_1_1_1_crop.png")]) == 2
+    _one_error_line(capsys, "expected 'col,row'")
+
+
+def test_a_crop_without_its_mask_is_read_with_a_warning(tmp_path):
+    src = CROPS / "bowl" / "bowl_1"
+    for f in src.glob("bowl_1_1_1_*"):
+        if "mask" not in f.name:
+            (tmp_path / f.name).write_bytes(f.read_bytes())
+    (view,) = scan(tmp_path)
+    with pytest.warns(Dbn3dWarning, match="no object mask"):
+        cloud = load_view(view)
+    assert len(cloud) > 0
+
+
+def test_strict_extraction_names_the_file(small, tmp_path, capsys):
+    data = tmp_path / "d"
+    data.mkdir()
+    (data / "apple_1_1_1.pcd").write_text("not a pcd\n")
+    assert main(["extract", str(data), "-o", str(tmp_path / "s"), "--strict", "--quiet"]) == 2
+    line = _one_error_line(capsys, "apple_1_1_1.pcd")
+    assert "PosixPath" not in line and "{" not in line
+
+
+def test_no_numpy_warning_reaches_the_terminal(tmp_path):
+    from dbn3d import PointCloud, write_cloud
+
+    write_cloud(tmp_path / "same.pcd", PointCloud(np.full((500, 3), 0.5), rgb=np.full((500, 3), 90)))
+    code = ("import sys; from dbn3d.cli import main; "
+            f"sys.exit(main(['info', {str(tmp_path / 'same.pcd')!r}]))")
+    run = subprocess.run([sys.executable, "-W", "default", "-c", code], capture_output=True, text=True)
+    assert run.returncode == 0 and "RuntimeWarning" not in run.stderr
