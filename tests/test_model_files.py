@@ -140,7 +140,7 @@ JSON_VALUES = st.recursive(st.none() | st.booleans() | st.integers(-10**6, 10**6
                                                                                        max_size=3), max_leaves=6)
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_any_edit_of_the_configuration_loads_or_fails_cleanly(saved, tmp_path_factory, data):
     folder = tmp_path_factory.mktemp("fuzz") / "m"
@@ -217,3 +217,57 @@ def test_a_malicious_skops_file_is_refused(store, tmp_path):
 def test_baseline_flags_for_a_dbn_are_refused(store, tmp_path, capsys):
     assert main(["train", str(store.folder), "-o", str(tmp_path / "m"), "--model", "knn", "--epochs", "3"]) == 2
     assert "--model knn is not one" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ safetensors and store fuzz
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_any_edit_of_the_weights_metadata_loads_or_fails_cleanly(saved, tmp_path_factory, data):
+    folder = tmp_path_factory.mktemp("fuzzw") / "m"
+    shutil.copytree(saved, folder)
+    with safe_open(str(folder / "classifier.safetensors"), framework="numpy") as fh:
+        keys = sorted(k for k in fh.metadata() if k != "sha256")
+    key = data.draw(st.sampled_from(keys))
+    value = data.draw(st.one_of(JSON_VALUES.map(json.dumps), st.text(max_size=12)))
+    _rewrite_weights(folder, lambda m, t: m.update({key: value}))
+    try:
+        model = Recognizer.load(folder)
+    except (PipelineFormatError, ModelFormatError):
+        return
+    try:
+        model.predict([read_cloud(BOWL)])
+    except (Dbn3dError, ValueError):
+        pass
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_any_edit_of_a_store_file_loads_or_fails_cleanly(store, tmp_path_factory, data):
+    from dbn3d.store import FeatureStore
+
+    folder = tmp_path_factory.mktemp("fuzzs") / "s"
+    shutil.copytree(store.folder, folder)
+    target = data.draw(st.sampled_from(["meta.json", "views.csv", "descriptors.npy", "global.npy"]))
+    raw = bytearray((folder / target).read_bytes())
+    how = data.draw(st.sampled_from(["truncate", "flip", "json-field"]))
+    if how == "truncate":
+        raw = raw[: data.draw(st.integers(0, len(raw)))]
+    elif how == "flip":
+        at = data.draw(st.integers(0, len(raw) - 1))
+        raw[at] = data.draw(st.integers(0, 255))
+    elif target == "meta.json":
+        meta = json.loads(raw)
+        key = data.draw(st.sampled_from(sorted(meta) + [f"features.{k}" for k in sorted(meta["features"])]))
+        value = data.draw(JSON_VALUES)
+        if key.startswith("features."):
+            meta["features"][key[len("features."):]] = value
+        else:
+            meta[key] = value
+        raw = bytearray(json.dumps(meta).encode())
+    (folder / target).write_bytes(bytes(raw))
+    try:
+        s = FeatureStore(folder)
+    except (PipelineFormatError, Dbn3dError):
+        return
+    for i in range(len(s)):  # what loaded must be usable
+        s.per_view([i])

@@ -383,7 +383,7 @@ def cmd_scene(args) -> int:
 
     from PIL import Image
 
-    from .io._atomic import atomic_write_bytes, atomic_write_text
+    from ._atomic import atomic_write_bytes, atomic_write_text
     from .pipeline import Recognizer
     from .scene import annotate, read_frame, recognize_scene
 

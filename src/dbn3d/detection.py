@@ -254,7 +254,7 @@ def evaluate_scenes(records, model, *, instance_model=None, params=None, progres
 
 def write_scene_report(evaluation: ScenesEvaluation, out, *, command: str = "") -> Path:
     """``scenes.md``, ``scenes.json`` (metrics and every detection) and ``figures/scenes_worst.png``."""
-    from .io._atomic import atomic_write_bytes, atomic_write_text
+    from ._atomic import atomic_write_bytes, atomic_write_text
 
     out = Path(out)
     md = ["# dbn3d scene report", "", evaluation.markdown()]

@@ -1,7 +1,8 @@
-"""Exceptions and warnings raised by dbn3d.
+"""Exceptions and warnings raised by dbn3d: every class in one place.
 
 Every error a user can cause with a bad file or a bad argument is one of these
-(or a plain ``ValueError``), so that callers and the CLI can report it in one line.
+(or a plain ``ValueError``), so that callers and the CLI can report it in one line. The modules
+that raise them re-export them (``dbn3d.store.StoreError`` is this ``StoreError``).
 """
 
 from __future__ import annotations
@@ -32,3 +33,38 @@ class CloudFormatError(Dbn3dError, ValueError):
 
 class Dbn3dWarning(UserWarning):
     """A recoverable oddity in the input (for example a PCD file without header)."""
+
+
+class GeneratorError(Dbn3dError, ValueError):
+    """Bad generator arguments or an output folder that cannot be used."""
+
+
+class SceneFormatError(CloudFormatError):
+    """A label file (``.mat``) that is not in the RGB-D Scenes layout, or a folder without scenes."""
+
+
+class SceneError(CloudFormatError):
+    """A frame that cannot be read or holds no scene to segment (no support plane, no points).
+
+    The message names the file and the problem.
+    """
+
+
+class ModelFormatError(Dbn3dError, ValueError):
+    """A saved model file is truncated, tampered with, or not a dbn3d model."""
+
+
+class UnsafeModelError(Dbn3dError, ValueError):
+    """A model file that holds types dbn3d does not trust, or cannot be read."""
+
+
+class StoreError(Dbn3dError):
+    """A feature store cannot be built: an unreachable scheduler, an unusable output."""
+
+
+class StoreLockedError(StoreError):
+    """Another run is writing this feature store."""
+
+
+class PipelineFormatError(Dbn3dError, ValueError):
+    """A saved Recognizer or feature store is from another version or has missing parts."""

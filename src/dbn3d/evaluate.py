@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io._atomic import atomic_write_bytes, atomic_write_text
+from ._atomic import atomic_write_bytes, atomic_write_text
 from .learn.models import MODELS, make_model, model_family
 from .pipeline import UNKNOWN, Recognizer
 from .protocols import make_splits, validation_groups

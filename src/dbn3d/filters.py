@@ -223,7 +223,7 @@ def euclidean_clusters(xyz: np.ndarray, tolerance: float, *, min_size: int = 1, 
     of the points, and gives each point its voxel's label: on a dense cloud (a 640x480 frame)
     it is many times faster, and the tolerance then holds to within a voxel's diagonal.
     """
-    from .search import _ring, components_kernel, squared_radius
+    from .search import components_kernel, squared_radius
 
     pts = np.ascontiguousarray(xyz, dtype=np.float32)
     if len(pts) == 0:
@@ -241,7 +241,7 @@ def euclidean_clusters(xyz: np.ndarray, tolerance: float, *, min_size: int = 1, 
         pts = centroids
     search = RadiusSearch(pts, tolerance)
     roots = np.empty(len(pts), dtype=np.int64)
-    components_kernel(squared_radius(tolerance), _ring(tolerance, search.cell), *search.grid(), roots)
+    components_kernel(squared_radius(tolerance), search.ring(tolerance), *search.grid(), roots)
     if voxel is not None:
         roots = roots[voxel]
     _, labels, sizes = np.unique(roots, return_inverse=True, return_counts=True)

@@ -15,7 +15,7 @@ import numpy as np
 from ._normal_kernels import normals_kernel
 from ._validation import check_radius, surface_points
 from .cloud import PointCloud
-from .search import RadiusSearch, _ring, squared_radius
+from .search import RadiusSearch, squared_radius
 
 __all__ = ["estimate_normals"]
 
@@ -67,7 +67,7 @@ def estimate_normals(cloud: PointCloud, radius: float, *, viewpoint=(0.0, 0.0, 0
         raise ValueError("estimate_normals: search was built over a different point set")
     out_n = np.empty((len(pts), 3), dtype=np.float32)
     out_c = np.empty(len(pts), dtype=np.float32)
-    normals_kernel(pts, squared_radius(radius), _ring(radius, search.cell), vp, *search.grid(), out_n, out_c)
+    normals_kernel(pts, squared_radius(radius), search.ring(radius), vp, *search.grid(), out_n, out_c)
     normals[finite] = out_n
     curvature[finite] = out_c
     return normals, curvature

@@ -23,13 +23,13 @@ from pathlib import Path
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
+from ._atomic import atomic_write_text
 from .cloud import PointCloud
-from .errors import Dbn3dError, Dbn3dWarning
+from .errors import Dbn3dWarning, PipelineFormatError
 from .features import LOCAL_DESCRIPTORS
 from .features import global_descriptor as features_global
 from .features import local_descriptor as features_local
 from .filters import check_object_scale, remove_nan, remove_strays, voxel_grid
-from .io._atomic import atomic_write_text
 from .keypoints import sift_keypoints, uniform_keypoints, voxel_keypoints
 from .normals import estimate_normals
 from .search import RadiusSearch
@@ -82,10 +82,6 @@ def _combine(log_local, log_global, w) -> np.ndarray:
     z = logp[ok] - logp[ok].max(axis=1, keepdims=True)
     out[ok] = np.exp(z) / np.exp(z).sum(axis=1, keepdims=True)
     return out
-
-
-class PipelineFormatError(Dbn3dError, ValueError):
-    """A saved Recognizer or feature store is from another version or has missing parts."""
 
 
 @dataclass
@@ -616,7 +612,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             raise PipelineFormatError(f"{cfg_path}: recognizer version {config.get('version')!r}, this dbn3d reads "
                                       f"{PIPELINE_VERSION}")
         fmt = config.get("classifier_format") or "safetensors"  # models before dbn3d 0.3: always a DBN
-        if fmt not in FORMATS:
+        if not isinstance(fmt, str) or fmt not in FORMATS:
             raise PipelineFormatError(f"{cfg_path}: unknown classifier_format {fmt!r}")
         weights = folder / FORMATS[fmt]
         if "sha256" in config:  # models saved before dbn3d 0.2 have none

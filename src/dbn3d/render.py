@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ._atomic import atomic_write_bytes
 from .cloud import PointCloud
-from .io._atomic import atomic_write_bytes
 from .io.rgbd import KINECT_CENTER, KINECT_FOCAL
 
 __all__ = ["project", "render_cloud", "load_keypoints"]

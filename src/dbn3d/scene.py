@@ -37,7 +37,7 @@ import numba as nb
 import numpy as np
 
 from .cloud import PointCloud
-from .errors import CloudFormatError
+from .errors import SceneError
 from .filters import euclidean_clusters
 from .io import read_cloud
 from .io.pcd import read_pcd_header
@@ -47,13 +47,6 @@ __all__ = ["SceneError", "SceneFrame", "SceneParams", "SceneObject", "SceneResul
            "find_support_plane", "segment_scene", "recognize_scene", "annotate", "frame_paths", "UP_WASHINGTON"]
 
 UP_WASHINGTON = (0.0, 0.0, 1.0)  # the camera's up in the Washington axes (y forward, z up)
-
-
-class SceneError(CloudFormatError):
-    """A frame that cannot be read or holds no scene to segment (no support plane, no points).
-
-    The message names the file and the problem.
-    """
 
 
 @dataclass(frozen=True)

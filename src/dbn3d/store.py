@@ -28,9 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ._atomic import atomic_path, atomic_write_bytes, atomic_write_text
 from .datasets.washington import View, load_view, scan
-from .errors import Dbn3dError
-from .io._atomic import atomic_path, atomic_write_bytes, atomic_write_text
+from .errors import Dbn3dError, StoreError, StoreLockedError
+from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
 from .pipeline import DEFAULT_SUPPORT_RADIUS, PipelineFormatError, describe
 
 __all__ = ["extract", "FeatureStore", "StoreError", "StoreLockedError", "STORE_VERSION"]
@@ -40,14 +41,6 @@ SCHEDULER_TIMEOUT = 5  # seconds to reach a remote Dask scheduler
 KIND_PREFERENCE = ("pcd", "crop", "full")
 VIEW_FIELDS = ["name", "category", "instance", "video", "frame", "kind", "points", "keypoints", "nan_rows",
                "offset", "count"]
-
-
-class StoreError(Dbn3dError):
-    """A feature store cannot be built: an unreachable scheduler, an unusable output."""
-
-
-class StoreLockedError(StoreError):
-    """Another run is writing this feature store."""
 
 
 def _part_name(view: View) -> str:
@@ -311,6 +304,47 @@ class ViewRecord:
     count: int
 
 
+def _check_features(features, path) -> None:
+    if not isinstance(features, dict):
+        raise PipelineFormatError(f"{path}: 'features' is missing or not an object")
+    if not isinstance(features.get("descriptor"), str) or features["descriptor"] not in LOCAL_DESCRIPTORS:
+        raise PipelineFormatError(f"{path}: features.descriptor {features.get('descriptor')!r} is not one of "
+                                  f"{', '.join(LOCAL_DESCRIPTORS)}")
+    for key in ("support_radius", "normal_radius"):
+        v = features.get(key)
+        if not (isinstance(v, int | float) and not isinstance(v, bool) and 0 < v < float("inf")):
+            raise PipelineFormatError(f"{path}: features.{key} {v!r} is not a radius")
+    for key in ("keypoints", "aggregate"):
+        if not isinstance(features.get(key), str):
+            raise PipelineFormatError(f"{path}: features.{key} is missing")
+    g = features.get("global_descriptor")
+    if g is not None and (not isinstance(g, str) or g not in GLOBAL_DESCRIPTORS):
+        raise PipelineFormatError(f"{path}: features.global_descriptor {g!r} is unknown")
+
+
+def _read_views(path, n_rows) -> list:
+    """views.csv, every field checked: the rows it names must lie inside descriptors.npy."""
+    views = []
+    try:
+        with open(path, newline="") as fh:
+            for line, r in enumerate(csv.DictReader(fh), start=2):
+                try:
+                    v = ViewRecord(r["name"], r["category"], r["instance"], int(r["video"]), int(r["frame"]),
+                                   r["kind"], int(r["points"]), int(r["keypoints"]), int(r["nan_rows"]),
+                                   int(r["offset"]), int(r["count"]))
+                except (KeyError, TypeError, ValueError) as exc:
+                    raise PipelineFormatError(f"{path}: line {line} is not a view record ({exc})") from None
+                if not (isinstance(v.name, str) and v.name and isinstance(v.category, str) and v.category):
+                    raise PipelineFormatError(f"{path}: line {line} has no view name or category")
+                if v.offset < 0 or v.count < 0 or v.offset + v.count > n_rows:
+                    raise PipelineFormatError(f"{path}: line {line} names rows {v.offset}..{v.offset + v.count} of "
+                                              f"{n_rows} in descriptors.npy")
+                views.append(v)
+    except UnicodeDecodeError as exc:
+        raise PipelineFormatError(f"{path}: not text ({exc})") from None
+    return views
+
+
 class FeatureStore:
     """A read-only view of a complete feature store (descriptors memory-mapped)."""
 
@@ -319,8 +353,11 @@ class FeatureStore:
         meta_path = self.folder / "meta.json"
         if not meta_path.exists():
             raise PipelineFormatError(f"{self.folder}: not a dbn3d feature store (meta.json is missing)")
-        self.meta = json.loads(meta_path.read_text())
-        if self.meta.get("format") != "dbn3d-feature-store":
+        try:
+            self.meta = json.loads(meta_path.read_text())
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise PipelineFormatError(f"{meta_path}: not readable JSON ({exc})") from None
+        if not isinstance(self.meta, dict) or self.meta.get("format") != "dbn3d-feature-store":
             raise PipelineFormatError(f"{meta_path}: not a dbn3d feature store")
         if self.meta.get("version") != STORE_VERSION:
             raise PipelineFormatError(f"{meta_path}: feature store version {self.meta.get('version')!r}, "
@@ -330,20 +367,28 @@ class FeatureStore:
         for part in ("descriptors.npy", "views.csv"):
             if not (self.folder / part).exists():
                 raise PipelineFormatError(f"{self.folder}: {part} is missing")
-        self.descriptors = np.load(self.folder / "descriptors.npy", mmap_mode="r")
-        with open(self.folder / "views.csv", newline="") as fh:
-            reader = csv.DictReader(fh)
-            self.views = [ViewRecord(r["name"], r["category"], r["instance"], int(r["video"]), int(r["frame"]),
-                                     r["kind"], int(r["points"]), int(r["keypoints"]), int(r["nan_rows"]),
-                                     int(r["offset"]), int(r["count"])) for r in reader]
-        self.features = self.meta["features"]
+        try:
+            self.descriptors = np.load(self.folder / "descriptors.npy", mmap_mode="r")
+        except Exception as exc:  # numpy parses the header with ast: a corrupt one raises anything
+            raise PipelineFormatError(f"{self.folder / 'descriptors.npy'}: not a readable array ({exc})") from None
+        self.features = self.meta.get("features")
+        _check_features(self.features, meta_path)
+        length = LOCAL_DESCRIPTORS[self.features["descriptor"]].length
+        if self.descriptors.ndim != 2 or self.descriptors.shape[1] != length:
+            raise PipelineFormatError(f"{self.folder / 'descriptors.npy'}: shape {self.descriptors.shape}, expected "
+                                      f"(rows, {length}) for {self.features['descriptor']}")
+        self.views = _read_views(self.folder / "views.csv", len(self.descriptors))
         self.global_descriptors = None  # (n_views, G) float32, or None (a store without them)
         if self.features.get("global_descriptor"):
             path = self.folder / "global.npy"
             if not path.exists():
                 raise PipelineFormatError(f"{self.folder}: global.npy is missing")
-            self.global_descriptors = np.load(path)
-            if self.global_descriptors.ndim != 2 or len(self.global_descriptors) != len(self.views):
+            try:
+                self.global_descriptors = np.load(path)
+            except Exception as exc:  # as descriptors.npy
+                raise PipelineFormatError(f"{path}: not a readable array ({exc})") from None
+            if self.global_descriptors.ndim != 2 or len(self.global_descriptors) != len(self.views) or \
+                    self.global_descriptors.shape[1] != GLOBAL_DESCRIPTORS[self.features["global_descriptor"]].length:
                 raise PipelineFormatError(f"{path}: {self.global_descriptors.shape} rows for {len(self.views)} views")
         self.extraction_seconds = None
         self.n_extracted = None

@@ -22,16 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import CloudFormatError
+from ..errors import SceneFormatError
 
 __all__ = ["SceneBox", "SceneFrameRecord", "SceneFormatError", "read_scene_labels", "write_scene_labels",
            "scan_scenes", "FIELDS"]
 
 FIELDS = ("category", "instance", "top", "bottom", "left", "right")
-
-
-class SceneFormatError(CloudFormatError):
-    """A label file (``.mat``) that is not in the RGB-D Scenes layout, or a folder without scenes."""
 
 
 @dataclass(frozen=True)
@@ -128,7 +124,7 @@ def write_scene_labels(path: str | os.PathLike, frames: dict[int, list[SceneBox]
 
     from scipy.io import savemat
 
-    from ..io._atomic import atomic_write_bytes
+    from .._atomic import atomic_write_bytes
 
     dtype = [(k, object) for k in FIELDS]
     cells = np.empty((1, n_frames), dtype=object)

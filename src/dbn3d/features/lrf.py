@@ -14,7 +14,7 @@ import numpy as np
 
 from .._validation import check_radius, keypoint_array, surface_points
 from ..cloud import PointCloud
-from ..search import RadiusSearch, _ring, squared_radius
+from ..search import RadiusSearch, squared_radius
 from ._kernels import lrf_kernel
 
 __all__ = ["shot_lrf"]
@@ -58,5 +58,5 @@ def shot_lrf(surface: PointCloud, keypoints, radius: float, *, search: RadiusSea
     pts, _, search = _surface_search(surface, radius, search, "shot_lrf")
     if len(pts) == 0:
         return frames
-    lrf_kernel(kps, radius, squared_radius(radius), _ring(radius, search.cell), *search.grid(), frames)
+    lrf_kernel(kps, radius, squared_radius(radius), search.ring(radius), *search.grid(), frames)
     return frames

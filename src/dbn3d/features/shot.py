@@ -25,7 +25,7 @@ import numpy as np
 from .._validation import check_radius, keypoint_array
 from ..cloud import PointCloud
 from ..normals import estimate_normals
-from ..search import RadiusSearch, _ring, squared_radius
+from ..search import RadiusSearch, squared_radius
 from ._kernels import lab_kernel, shot_kernel
 from .lrf import _surface_search, shot_lrf
 
@@ -98,7 +98,7 @@ def _describe(surface, kps, radius, normals, lrf, search, kp_rgb, length, where,
         kp_lab = _lab(kp_rgb, white)
     else:
         lab_sorted = kp_lab = np.zeros((1, 3), np.float32)
-    shot_kernel(kps, kp_lab, radius, squared_radius(radius), _ring(radius, search.cell), *search.grid(),
+    shot_kernel(kps, kp_lab, radius, squared_radius(radius), search.ring(radius), *search.grid(),
                 normals_sorted, lab_sorted, lrf, use_color, out)
     return out
 

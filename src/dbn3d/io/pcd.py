@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .._atomic import atomic_path
 from ..cloud import PointCloud
 from ..errors import CloudFormatError, Dbn3dWarning
-from ._atomic import atomic_path
 from ._lzf import lzf_compress, lzf_decompress
 
 __all__ = ["read_pcd", "write_pcd", "read_pcd_header", "PcdHeader"]

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import plyfile
 
+from .._atomic import atomic_path
 from ..cloud import PointCloud
 from ..errors import CloudFormatError
-from ._atomic import atomic_path
 
 __all__ = ["read_ply", "write_ply"]
 

@@ -34,8 +34,8 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ..errors import Dbn3dError
-from ..io._atomic import atomic_path
+from .._atomic import atomic_path
+from ..errors import ModelFormatError
 from ._torch import Batches, TorchStateMixin, make_generator, resolve_device, streaming_moments
 from .rbm import RBM
 from .split import holdout_split
@@ -51,10 +51,6 @@ REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation
                    pretrain_learning_rate=0.01, learning_rate=0.1, learning_rate_decay=0.98, momentum=0.9,
                    nesterov=True, l2=1e-4, epochs=50, dropout=0.0, input_dropout=0.0, early_stopping=False,
                    fine_tune="backprop", standardize=True)
-
-
-class ModelFormatError(Dbn3dError, ValueError):
-    """A saved model file is truncated, tampered with, or not a dbn3d model."""
 
 
 class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
@@ -785,6 +781,15 @@ def _check_structure(model, tensors, path) -> None:
     """The loaded network must be one a DBNClassifier could have written: the layers chain from
     ``n_features_in_`` inputs to the classes, float32 and finite, no stray tensor, a usable device
     (a checksum recomputed after an edit must not let a wrong shape through to ``predict``)."""
+    try:
+        _check_structure_parts(model, tensors, path)
+    except (TypeError, ValueError, IndexError) as exc:
+        if isinstance(exc, ModelFormatError):
+            raise
+        raise ModelFormatError(f"{path}: an inconsistent model file ({type(exc).__name__}: {exc})") from None
+
+
+def _check_structure_parts(model, tensors, path) -> None:
     def bad(problem):
         raise ModelFormatError(f"{path}: {problem}")
 
@@ -792,6 +797,11 @@ def _check_structure(model, tensors, path) -> None:
         model._check_params()
     except (ValueError, TypeError) as exc:
         bad(f"parameter {exc}")
+    classes = np.asarray(model.classes_)
+    if classes.ndim != 1 or len(classes) < 1 or len(np.unique(classes)) != len(classes):
+        bad(f"classes must be a list of distinct names, got {classes.tolist()!r:.60}")
+    if not isinstance(model.history_, list):
+        bad("history is not a list")
     n_in, n_layers, n_classes = model.n_features_in_, len(model.coefs_), len(model.classes_)
     hidden = [int(h) for h in model.hidden_layer_sizes]
     up_down = model.fine_tune == "up-down"

@@ -15,17 +15,13 @@ import hashlib
 import os
 from pathlib import Path
 
-from ..errors import Dbn3dError
+from ..errors import UnsafeModelError
 
 __all__ = ["save_classifier", "load_classifier", "file_sha256", "TRUSTED", "FORMATS", "UnsafeModelError"]
 
 # types skops does not trust by itself, found in the registered baselines' files
 TRUSTED = ("dbn3d.learn.proba.ProbaFromDecision", "sklearn.tree._tree.Tree")
 FORMATS = {"safetensors": "classifier.safetensors", "skops": "classifier.skops"}
-
-
-class UnsafeModelError(Dbn3dError, ValueError):
-    """A model file that holds types dbn3d does not trust, or cannot be read."""
 
 
 def file_sha256(path) -> str:
@@ -38,7 +34,7 @@ def file_sha256(path) -> str:
 
 def save_classifier(estimator, folder) -> dict:
     """Write ``estimator`` into ``folder``; returns ``{"format", "file", "sha256"}`` to record."""
-    from ..io._atomic import atomic_path
+    from .._atomic import atomic_path
     from .dbn import DBNClassifier
 
     folder = Path(folder)

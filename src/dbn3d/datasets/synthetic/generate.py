@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import Dbn3dError
-from ...io._atomic import atomic_write_bytes, atomic_write_text
+from ..._atomic import atomic_write_bytes, atomic_write_text
+from ...errors import GeneratorError
 from ...io.rgbd import depth_to_cloud
 from .camera import HEIGHT, WIDTH, turntable_camera
 from .sensor import STYLES, measure_depth, shade
@@ -35,10 +35,6 @@ MAX_INSTANCES = 1000
 MAX_FRAMES = 3600
 VIDEOS = (1, 2, 4)
 TABLE_ALBEDO = np.array([0.55, 0.5, 0.45])
-
-
-class GeneratorError(Dbn3dError, ValueError):
-    """Bad generator arguments or an output folder that cannot be used."""
 
 
 def _seed(*parts) -> np.random.Generator:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...io._atomic import atomic_write_bytes, atomic_write_text
+from ..._atomic import atomic_write_bytes, atomic_write_text
 from ..scenes import SceneBox, write_scene_labels
 from .camera import HEIGHT, WIDTH, Camera
 from .generate import TABLE_ALBEDO, GeneratorError, _png, _seed
