@@ -170,7 +170,7 @@ class ScenesEvaluation:
                 "label_accuracy": self.metrics["label_accuracy"], "seconds_per_frame": self.seconds_per_frame}
 
     def markdown(self, title: str = "Scenes: detection at IoU >= 0.5") -> str:
-        from .evaluate import md_table
+        from .report import md_table
 
         a = self.metrics["class_agnostic"]
         md = [f"## {title}", "",
@@ -194,14 +194,10 @@ class ScenesEvaluation:
 
     def worst_frames_png(self, n: int = 4) -> bytes | None:
         """A picture of the ``n`` frames of lowest recall, annotated (truth in white)."""
-        import io
-
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+        from .report import pyplot, figure_png
         from .scene import annotate, read_frame
+
+        plt = pyplot()
 
         frames = self.metrics["frames"]
         scored = [(np.nan_to_num(f["recall"], nan=1.0), -f["n_detections"] + f["tp"], k) for k, f in enumerate(frames)]
@@ -217,10 +213,7 @@ class ScenesEvaluation:
             ax.set_title(f"{self.names[k]}: {f['tp']}/{f['n_truth']} found, {f['n_detections']} detections", fontsize=8)
             ax.axis("off")
         fig.tight_layout()
-        buf = io.BytesIO()
-        fig.savefig(buf, format="png", dpi=90)
-        plt.close(fig)
-        return buf.getvalue()
+        return figure_png(fig, dpi=90)
 
 
 def evaluate_scenes(records, model, *, instance_model=None, params=None, progress=False, source="") -> ScenesEvaluation:

@@ -11,7 +11,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-__all__ = ["MODELS", "ModelSpec", "make_model", "model_family"]
+__all__ = ["MODELS", "ModelSpec", "make_model", "model_family", "GLOBAL_MODEL"]
+
+GLOBAL_MODEL = "view-logreg"  # the model column of fusion="global" results: the view-level classifier
 
 
 @dataclass(frozen=True)
