@@ -314,3 +314,19 @@ def test_full_disk_during_extraction_is_one_line_no_sigbus_and_resumable(dataset
         assert np.array_equal(FeatureStore(target).descriptors, store.descriptors)
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+def test_python_and_cli_stores_record_the_same_feature_params(dataset, store, tmp_path, capsys):
+    """One owner (FeatureParams): a store made by extract() with the defaults and one made by
+    ``dbn3d extract`` record the same settings, so either may resume the other."""
+    from dbn3d.pipeline import FeatureParams
+
+    assert main(["extract", str(dataset), "-o", str(tmp_path / "cli"), "--quiet"]) == 0
+    cli = json.loads((tmp_path / "cli" / "meta.json").read_text())["features"]
+    assert cli == store.meta["features"] == FeatureParams().as_dict()
+    assert main(["extract", str(dataset), "-o", str(store.folder), "--quiet"]) == 0
+    assert "nothing new" in capsys.readouterr().out
+    rec = Recognizer.from_store(store)
+    assert rec.feature_params() == FeatureParams.from_dict(store.features)
+    with pytest.raises(ValueError, match="not sift parameters"):
+        FeatureParams(keypoint_params={"leaf": 0.01, "radius": 2})

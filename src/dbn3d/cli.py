@@ -206,11 +206,10 @@ def cmd_show(args) -> int:
 
 # -------------------------------------------------------------------------- extract
 def _keypoint_params(args):
+    """The keypoint settings given on the command line (FeatureParams fills in the defaults)."""
     if args.keypoints == "sift":
-        from .pipeline import DEFAULT_SIFT
-
-        return {**DEFAULT_SIFT, **({"min_scale": args.sift_min_scale} if args.sift_min_scale else {})}
-    return {"leaf": args.leaf}
+        return {"min_scale": args.sift_min_scale} if args.sift_min_scale else {}
+    return {"leaf": args.leaf} if args.leaf else {}
 
 
 def cmd_extract(args) -> int:

@@ -84,6 +84,68 @@ def _combine(log_local, log_global, w) -> np.ndarray:
     return out
 
 
+@dataclass(frozen=True)
+class FeatureParams:
+    """The settings that decide a view's descriptors: one owner, read by :func:`describe`, the
+    feature store (its ``meta.json`` records :meth:`as_dict`), :meth:`Recognizer.from_store`,
+    :meth:`Recognizer.feature_params` and the command line.
+
+    ``keypoint_params`` is completed with the keypoint detector's defaults, so that a store made
+    from Python with the defaults and one made by ``dbn3d extract`` record the same settings;
+    ``aggregate`` is ``"global"`` (one descriptor of the whole view at its centroid) or
+    ``"mean_log_proba"`` (keypoints; how their posteriors are combined is the Recognizer's
+    ``aggregate``, not a feature setting).
+    """
+
+    descriptor: str = "cshot"
+    keypoints: str = "sift"
+    support_radius: float = DEFAULT_SUPPORT_RADIUS
+    normal_radius: float = 0.01
+    keypoint_params: dict | None = None
+    aggregate: str = "mean_log_proba"
+    preprocess: float | None = None
+    global_descriptor: str | None = "colour-shape"
+
+    def __post_init__(self):
+        from .features import GLOBAL_DESCRIPTORS
+
+        features_local(self.descriptor)  # a clear error for an unknown name
+        if self.keypoints not in ("sift", "uniform", "voxel"):
+            raise ValueError(f"keypoints must be 'sift', 'uniform' or 'voxel', got {self.keypoints!r}")
+        for name in ("support_radius", "normal_radius"):
+            r = getattr(self, name)
+            if not (isinstance(r, int | float) and np.isfinite(r) and 0 < r <= MAX_RADIUS):
+                raise ValueError(f"{name} is {r!r} m; radii are metres, between 0 and {MAX_RADIUS:g} (0.01 = 1 cm)")
+            object.__setattr__(self, name, float(r))
+        defaults = DEFAULT_SIFT if self.keypoints == "sift" else {"leaf": DEFAULT_LEAF}
+        given = dict(self.keypoint_params or {})
+        unknown = sorted(set(given) - set(defaults))
+        if unknown:
+            raise ValueError(f"keypoint_params: {', '.join(unknown)} {'is' if len(unknown) == 1 else 'are'} not "
+                             f"{self.keypoints} parameters ({', '.join(defaults)})")
+        object.__setattr__(self, "keypoint_params", {**defaults, **given})
+        object.__setattr__(self, "aggregate", "global" if self.aggregate == "global" else "mean_log_proba")
+        if self.global_descriptor is not None and self.global_descriptor not in GLOBAL_DESCRIPTORS:
+            raise ValueError(f"unknown global descriptor {self.global_descriptor!r}; choose from "
+                             f"{', '.join(GLOBAL_DESCRIPTORS)}")
+
+    def as_dict(self) -> dict:
+        """The JSON form (``meta.json``'s ``features``), also :func:`describe`'s keyword arguments."""
+        return {"descriptor": self.descriptor, "keypoints": self.keypoints, "support_radius": self.support_radius,
+                "normal_radius": self.normal_radius, "keypoint_params": dict(self.keypoint_params),
+                "aggregate": self.aggregate, "preprocess": self.preprocess,
+                "global_descriptor": self.global_descriptor}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> FeatureParams:
+        """Read :meth:`as_dict`'s form (also a store written before the defaults were filled in)."""
+        return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
+
+    def describe(self, cloud: PointCloud, *, local: bool = True) -> Description:
+        """:func:`describe` with these settings."""
+        return describe(cloud, **self.as_dict(), local=local)
+
+
 @dataclass
 class Description:
     """The descriptors of one view and what it took to compute them."""
@@ -281,22 +343,23 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     def from_store(cls, store, **params) -> Recognizer:
         """An unfitted Recognizer that describes new clouds as ``store`` (a
         :class:`dbn3d.store.FeatureStore`) was extracted: same keypoints, descriptor, radii,
-        voxel leaf and whole-view descriptor. ``params`` set anything else (classifier, fusion,
-        ...) or override those."""
-        f = store.features
-        base = {"keypoints": f["keypoints"], "descriptor": f["descriptor"], "support_radius": f["support_radius"],
-                "normal_radius": f["normal_radius"], "keypoint_params": f["keypoint_params"],
-                "preprocess": f["preprocess"], "global_descriptor": f.get("global_descriptor") or "colour-shape"}
-        if f["aggregate"] == "global":
+        voxel leaf and whole-view descriptor (its :class:`FeatureParams`). ``params`` set anything
+        else (classifier, fusion, ...) or override those."""
+        f = FeatureParams.from_dict(store.features)
+        base = {"keypoints": f.keypoints, "descriptor": f.descriptor, "support_radius": f.support_radius,
+                "normal_radius": f.normal_radius, "keypoint_params": f.keypoint_params,
+                "preprocess": f.preprocess, "global_descriptor": f.global_descriptor or "colour-shape"}
+        if f.aggregate == "global":
             base["aggregate"] = "global"
         return cls(**{**base, **params})
 
-    def feature_params(self) -> dict:
-        """The parameters that determine the descriptors (what a feature store records)."""
-        return {"keypoints": self.keypoints, "descriptor": self.descriptor,
-                "support_radius": float(self.support_radius), "normal_radius": float(self.normal_radius),
-                "keypoint_params": self.keypoint_params, "aggregate": "global" if self.aggregate == "global" else "local",
-                "preprocess": self.preprocess}
+    def feature_params(self) -> FeatureParams:
+        """The settings that decide this recognizer's descriptors (what a feature store records)."""
+        return FeatureParams(descriptor=self.descriptor, keypoints=self.keypoints,
+                             support_radius=self.support_radius, normal_radius=self.normal_radius,
+                             keypoint_params=self.keypoint_params, aggregate=self.aggregate,
+                             preprocess=self.preprocess,
+                             global_descriptor=self.global_descriptor if self.fusion != "local" else None)
 
     def _check_fusion(self):
         if self.fusion not in FUSIONS:
@@ -310,11 +373,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if self.aggregate not in ("mean_log_proba", "vote", "global"):
             raise ValueError(f"aggregate must be 'mean_log_proba', 'vote' or 'global', got {self.aggregate!r}")
         self._check_fusion()
-        return describe(cloud, keypoints=self.keypoints, descriptor=self.descriptor,
-                        support_radius=self.support_radius, normal_radius=self.normal_radius,
-                        keypoint_params=self.keypoint_params, aggregate=self.aggregate, preprocess=self.preprocess,
-                        global_descriptor=self.global_descriptor if self.fusion != "local" else None,
-                        local=self.fusion != "global")
+        return self.feature_params().describe(cloud, local=self.fusion != "global")
 
     @staticmethod
     def _globals(descs):

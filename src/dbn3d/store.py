@@ -32,7 +32,7 @@ from ._atomic import atomic_path, atomic_write_bytes, atomic_write_text
 from .datasets.washington import View, load_view, scan
 from .errors import Dbn3dError, StoreError, StoreLockedError
 from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
-from .pipeline import DEFAULT_SUPPORT_RADIUS, PipelineFormatError, describe
+from .pipeline import DEFAULT_SUPPORT_RADIUS, FeatureParams, PipelineFormatError, describe
 
 __all__ = ["extract", "FeatureStore", "StoreError", "StoreLockedError", "STORE_VERSION"]
 
@@ -143,10 +143,9 @@ def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius
     FeatureStore
     """
     store = Path(store)
-    params = {"descriptor": descriptor, "keypoints": keypoints, "support_radius": float(support_radius),
-              "normal_radius": float(normal_radius), "keypoint_params": keypoint_params,
-              "aggregate": "global" if aggregate == "global" else "mean_log_proba", "preprocess": preprocess,
-              "global_descriptor": global_descriptor}
+    params = FeatureParams(descriptor=descriptor, keypoints=keypoints, support_radius=support_radius,
+                           normal_radius=normal_radius, keypoint_params=keypoint_params, aggregate=aggregate,
+                           preprocess=preprocess, global_descriptor=global_descriptor).as_dict()
     meta = {"format": "dbn3d-feature-store", "version": STORE_VERSION, "features": params,
             "dtype": "float16" if half else "float32", "root": str(Path(root).resolve()), "every": int(every),
             "kinds": list(kinds)}
@@ -170,6 +169,10 @@ def _extract(root, store, views, params, meta, half, workers, scheduler, strict,
         if meta_path.exists():
             old = json.loads(meta_path.read_text())
             old_core = {k: old.get(k) for k in ("format", "version", "features", "dtype", "every", "kinds")}
+            try:  # a store written before the keypoint defaults were recorded describes the same features
+                old_core["features"] = FeatureParams.from_dict(old_core["features"]).as_dict()
+            except (TypeError, ValueError, AttributeError):
+                pass
             new_core = {k: json.loads(json.dumps(meta))[k] for k in old_core}
             if old_core != new_core:
                 raise PipelineFormatError(f"{store}: holds features with other parameters; use another folder")
