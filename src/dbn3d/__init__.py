@@ -19,6 +19,7 @@ _LAZY = {
     "RBM": ".learn", "DBNClassifier": ".learn", "ModelFormatError": ".learn",
     "estimate_normals": ".normals", "RadiusSearch": ".search", "Recognizer": ".pipeline",
     "read_frame": ".scene", "segment_scene": ".scene", "recognize_scene": ".scene", "SceneParams": ".scene",
+    "pretrained": ".pretrained_model",
 }
 
 
@@ -45,6 +46,6 @@ __all__ = [
     "estimate_normals", "shot_lrf", "shot", "cshot", "SHOT_LENGTH", "CSHOT_LENGTH", "RadiusSearch",
     "sift_keypoints", "uniform_keypoints", "voxel_keypoints",
     "RBM", "DBNClassifier", "ModelFormatError", "Recognizer",
-    "read_frame", "segment_scene", "recognize_scene", "SceneParams",
+    "read_frame", "segment_scene", "recognize_scene", "SceneParams", "pretrained",
     "__version__",
 ]

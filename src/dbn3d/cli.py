@@ -303,14 +303,31 @@ def cmd_train(args) -> int:
 
 
 # -------------------------------------------------------------------------- predict
+def _model_and_inputs(args, inputs: str):
+    """MODEL may be a model folder, the word ``pretrained``, or left out: then the first argument is
+    already an input and the shipped model is used (``dbn3d predict FILE``)."""
+    from .pipeline import Recognizer
+    from .pretrained_model import pretrained
+
+    items = [args.model, *getattr(args, inputs)]
+    first = Path(items[0])
+    if items[0] == "pretrained":
+        return pretrained(), items[1:]
+    if (first / "recognizer.json").exists() or first.is_dir() or first.suffix.lower() not in (".pcd", ".ply", ".png", ".txt"):
+        if len(items) < 2:
+            raise ValueError(f"{items[0]}: give the {inputs} after the model (or leave the model out for the "
+                             "shipped one)")
+        return Recognizer.load(first), items[1:]
+    return pretrained(), items
+
+
 def cmd_predict(args) -> int:
     import json
     import time
 
     from .io import read_cloud
-    from .pipeline import Recognizer
 
-    model = Recognizer.load(args.model)
+    model, args.files = _model_and_inputs(args, "files")
     results, failed = [], 0
     for path in args.files:
         t0 = time.perf_counter()
@@ -388,7 +405,7 @@ def cmd_scene(args) -> int:
 
     params = _scene_params(args)
     out = _output_folder(args.output) if args.output else None
-    model = Recognizer.load(args.model)
+    model, args.frames = _model_and_inputs(args, "frames")
     instance_model = Recognizer.load(args.instance_model) if args.instance_model else None
     results, failed = [], 0
     for path in args.frames:
@@ -438,8 +455,10 @@ def cmd_evaluate_scenes(args) -> int:
     from .detection import evaluate_scenes, write_scene_report
     from .pipeline import Recognizer
 
+    from .pretrained_model import pretrained
+
     records = scan_scenes(args.scenes)
-    model = Recognizer.load(args.model)
+    model = pretrained() if args.model == "pretrained" else Recognizer.load(args.model)
     _output_folder(args.output)
     evaluation = evaluate_scenes(records, model, params=_scene_params(args), progress=not args.quiet,
                                  source=str(args.scenes))
@@ -628,17 +647,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_train)
 
-    p = sub.add_parser("predict", help="label, confidence and top-3 of clouds (PCD, PLY, Washington crops)")
-    p.add_argument("model", metavar="MODEL")
-    p.add_argument("files", nargs="+", metavar="FILE")
+    p = sub.add_parser("predict", help="label, confidence and top-3 of clouds (PCD, PLY, Washington crops)",
+                       description="MODEL: a model folder, or 'pretrained' / left out for the shipped 10-category "
+                       "model (trained on generated data only; see the README).")
+    p.add_argument("model", metavar="[MODEL]")
+    p.add_argument("files", nargs="*", metavar="FILE")
     p.add_argument("--json", action="store_true", help="JSON output with per-stage times")
     p.set_defaults(func=cmd_predict)
 
     p = sub.add_parser("scene", help="find, label and locate every object on a table in RGB-D frames",
                        description="Support plane, objects on it, each labelled by MODEL: label, confidence, "
                        "top-3, 3D centroid and box (metres), image box. FRAME: X.png (+ X_depth.png), or a PCD/PLY.")
-    p.add_argument("model", metavar="MODEL", help="a category model (dbn3d train --task category)")
-    p.add_argument("frames", nargs="+", metavar="FRAME")
+    p.add_argument("model", metavar="[MODEL]", help="a category model (dbn3d train --task category); "
+                   "'pretrained' or left out: the shipped one")
+    p.add_argument("frames", nargs="*", metavar="FRAME")
     p.add_argument("-o", "--output", default=None, metavar="OUT", help="write <frame>.json and an annotated <frame>.png")
     p.add_argument("--instance-model", default=None, metavar="MODEL", help="also name each object's instance")
     p.add_argument("--min-confidence", type=float, default=0.5, help="below this an object is 'unknown' (default 0.5)")

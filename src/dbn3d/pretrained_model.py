@@ -1,0 +1,96 @@
+"""The category model that ships with dbn3d: ``dbn3d.pretrained()``, ``dbn3d predict FILE`` and
+``dbn3d scene FRAME`` without a model of your own.
+
+Built from generated data only by ``python -m dbn3d.pretrained_model --build`` (the demo's dataset: seed 0,
+10 categories x 3 instances x 3 videos x 24 frames, every 3rd frame; CSHOT at SIFT keypoints with the
+colour-shape whole-view descriptor; the default fused Recognizer, seed 0). ``BUILD.json`` beside it
+records the command, the seed, the dbn3d and generator versions, and the SHA-256 of both files, and
+a test checks the shipped files against it. Torch's CPU training is deterministic for a given
+machine and thread count, so a rebuild there gives the same bytes; elsewhere the last float digits
+of the weights may differ.
+
+What it is worth on real objects is in the README ("The shipped model"): it was never trained on a
+real view.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["pretrained", "pretrained_path", "build", "BUILD_PARAMS"]
+
+BUILD_PARAMS = {"seed": 0, "instances": 3, "frames": 24, "every": 3, "descriptor": "cshot",
+                "global_descriptor": "colour-shape", "task": "category", "fusion": "fused"}
+
+
+def pretrained_path() -> Path:
+    """The folder of the shipped model (inside the installed package)."""
+    return Path(__file__).resolve().parent / "models" / "pretrained"
+
+
+def pretrained():
+    """The shipped 10-category :class:`~dbn3d.pipeline.Recognizer` (loaded and validated like any
+    saved model; no pickle)."""
+    from .errors import PipelineFormatError
+    from .pipeline import Recognizer
+
+    folder = pretrained_path()
+    if not (folder / "recognizer.json").exists():
+        raise PipelineFormatError(f"{folder}: the pretrained model is not installed (build it with "
+                                  "python -m dbn3d.pretrained_model --build)")
+    return Recognizer.load(folder)
+
+
+def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bool = True) -> dict:
+    """Generate, extract and train the shipped model into ``out`` (default: the package's folder)."""
+    import numpy as np
+
+    from . import __version__
+    from .datasets.synthetic import GENERATOR_VERSION, generate
+    from .learn.persist import file_sha256
+    from .pipeline import Recognizer
+    from .protocols import task_groups
+    from .store import extract
+
+    p = BUILD_PARAMS
+    work, out = Path(work), Path(out or pretrained_path())
+    t = time.perf_counter()
+    generate(work / "data", instances=p["instances"], frames=p["frames"], seed=p["seed"], workers=workers,
+             progress=progress)
+    store = extract(work / "data", work / "store", descriptor=p["descriptor"], every=p["every"],
+                    global_descriptor=p["global_descriptor"], workers=workers, progress=progress)
+    everything = np.arange(len(store))
+    model = Recognizer.from_store(store, fusion=p["fusion"], random_state=p["seed"])
+    model.fit_descriptors(store.per_view(everything), store.labels(p["task"]),
+                          groups=task_groups(p["task"], store.views, everything),
+                          global_descriptors=store.globals(everything), progress=progress)
+    model.save(out)
+    record = {"command": "python -m dbn3d.pretrained_model --build", "params": p, "dbn3d": __version__,
+              "generator_version": GENERATOR_VERSION, "n_views": len(store),
+              "n_descriptors": int(model.n_descriptors_fit_), "seconds": round(time.perf_counter() - t, 1),
+              "sha256": {f.name: file_sha256(f) for f in sorted(out.iterdir()) if f.name != "BUILD.json"}}
+    (out / "BUILD.json").write_text(json.dumps(record, indent=1) + "\n")
+    return record
+
+
+def _main(argv=None) -> int:
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m dbn3d.pretrained_model", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--build", action="store_true", help="rebuild the shipped model")
+    parser.add_argument("--work", default="pretrained-work", help="folder for the generated data and features")
+    parser.add_argument("--out", default=None, help="where to write it (default: the package's folder)")
+    args = parser.parse_args(argv)
+    if not args.build:
+        print(pretrained_path())
+        return 0
+    record = build(Path(args.work), Path(args.out) if args.out else None)
+    print(json.dumps(record, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_main())

@@ -1,0 +1,54 @@
+"""The shipped category model: marked as built by its command, loads like any model, and runs
+``dbn3d predict FILE`` / ``dbn3d scene FRAME`` on a fresh install without training."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from conftest import SCENES, WASHINGTON
+from dbn3d.cli import main
+from dbn3d.datasets import CATEGORIES
+from dbn3d.learn.persist import file_sha256
+from dbn3d.pretrained_model import BUILD_PARAMS, pretrained, pretrained_path
+
+BOWL = WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd"
+
+
+def test_the_shipped_files_are_the_ones_its_build_recorded():
+    folder = pretrained_path()
+    build = json.loads((folder / "BUILD.json").read_text())
+    assert build["command"] == "python -m dbn3d.pretrained_model --build"
+    assert build["params"] == BUILD_PARAMS and build["params"]["seed"] == 0
+    assert set(build["sha256"]) == {"recognizer.json", "classifier.safetensors"}
+    for name, digest in build["sha256"].items():
+        assert file_sha256(folder / name) == digest, name
+    assert (folder / "classifier.safetensors").stat().st_size < 8_000_000
+
+
+def test_pretrained_is_a_10_category_model():
+    model = pretrained()
+    assert sorted(str(c) for c in model.classes_) == sorted(CATEGORIES)
+    assert model.fusion == "fused" and model.descriptor == "cshot"
+
+
+def test_predict_without_a_model_uses_the_shipped_one(capsys):
+    assert main(["predict", str(BOWL), "--json"]) == 0
+    (result,) = json.loads(capsys.readouterr().out)
+    assert result["label"] in CATEGORIES and len(result["top3"]) == 3
+    assert main(["predict", "pretrained", str(BOWL)]) == 0
+
+
+def test_scene_without_a_model(tmp_path, capsys):
+    frame = SCENES / "table" / "table_1" / "table_1_26.png"
+    assert main(["scene", str(frame), "-o", str(tmp_path), "--json"]) == 0
+    (result,) = json.loads(capsys.readouterr().out)
+    labels = [o["label"] for o in result["objects"]]
+    assert "bowl" in labels and "coffee_mug" in labels  # the real bowl and mugs of frame 26
+
+
+@pytest.mark.parametrize("argv", [["predict", "some-folder"], ["scene", "some-folder"]])
+def test_a_model_without_inputs_is_one_clear_error(argv, capsys):
+    assert main(argv) == 2
+    assert "give the" in capsys.readouterr().err
