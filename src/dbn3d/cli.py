@@ -454,7 +454,6 @@ def cmd_evaluate_scenes(args) -> int:
     from .datasets.scenes import scan_scenes
     from .detection import evaluate_scenes, write_scene_report
     from .pipeline import Recognizer
-
     from .pretrained_model import pretrained
 
     records = scan_scenes(args.scenes)
