@@ -179,3 +179,12 @@ def test_no_numpy_warning_reaches_the_terminal(tmp_path):
             f"sys.exit(main(['info', {str(tmp_path / 'same.pcd')!r}]))")
     run = subprocess.run([sys.executable, "-W", "default", "-c", code], capture_output=True, text=True)
     assert run.returncode == 0 and "RuntimeWarning" not in run.stderr
+
+
+def test_a_cloud_of_identical_points_is_unknown(small, tmp_path, capsys):
+    from dbn3d import PointCloud, write_cloud
+
+    write_cloud(tmp_path / "same.pcd", PointCloud(np.full((500, 3), 0.5), rgb=np.full((500, 3), 90)))
+    assert main(["predict", str(small["model"]), str(tmp_path / "same.pcd"), "--json"]) == 0
+    (result,) = __import__("json").loads(capsys.readouterr().out)
+    assert result["label"] == "unknown" and result["descriptors"] == 0

@@ -41,6 +41,7 @@ DEFAULT_SIFT = {"min_scale": 0.003, "n_octaves": 4, "n_scales_per_octave": 3, "m
 DEFAULT_SUPPORT_RADIUS = 0.05  # metres; benchmarks/sweep_defaults.py and the README say why
 DEFAULT_LEAF = 0.01
 MIN_POINTS = 30
+MIN_EXTENT = 0.002  # metres: a view smaller than this along every axis is not an object
 MAX_RADIUS = 1.0  # metres: a larger normal or support radius is a unit mistake for an object
 PIPELINE_VERSION = 1
 
@@ -192,7 +193,10 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     if whole is not None and whole.needs_color and not cloud.has_color:
         raise ValueError(f"global descriptor {whole.name!r} needs colour; this cloud has none (use 'shape')")
     n_points = len(cloud)
-    if n_points < MIN_POINTS:
+    # a cloud with no extent (every point on one spot, a glitch) has no shape to describe: no
+    # descriptor, so the view is "unknown" instead of getting some label
+    flat = n_points >= MIN_POINTS and float(np.ptp(cloud.xyz, axis=0).max()) < MIN_EXTENT
+    if n_points < MIN_POINTS or flat:
         empty = None if whole is None else np.full(whole.length, np.nan, np.float32)
         return Description(np.empty((0, length), np.float32), n_points, 0, 0, {"total": time.perf_counter() - t0},
                            empty)
