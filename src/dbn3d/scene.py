@@ -42,6 +42,7 @@ from .filters import euclidean_clusters
 from .io import read_cloud
 from .io.pcd import read_pcd_header
 from .io.rgbd import KINECT_CENTER, KINECT_FOCAL, depth_to_cloud, read_image
+from .search import find_root
 
 __all__ = ["SceneError", "SceneFrame", "SceneParams", "SceneObject", "SceneResult", "read_frame",
            "find_support_plane", "segment_scene", "recognize_scene", "annotate", "frame_paths", "UP_WASHINGTON"]
@@ -384,14 +385,6 @@ def _inside_convex(uv, poly):
 
 # ------------------------------------------------------------------------ segmentation
 @nb.njit(cache=True)
-def _find(parent, i):
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = parent[i]
-    return i
-
-
-@nb.njit(cache=True)
 def _edge_components(index_img, depth, jump):
     """Connected parts of the points in ``index_img`` (-1 = none), 8-neighbours joined unless
     their depths differ by more than ``jump`` x depth. Returns the root of every point."""
@@ -412,12 +405,12 @@ def _edge_components(index_img, depth, jump):
                 if j < 0:
                     continue
                 if abs(depth[i] - depth[j]) <= jump * min(depth[i], depth[j]):
-                    ri = _find(parent, i)
-                    rj = _find(parent, j)
+                    ri = find_root(parent, i)
+                    rj = find_root(parent, j)
                     if ri != rj:
                         parent[max(ri, rj)] = min(ri, rj)
     for i in range(n):
-        parent[i] = _find(parent, i)
+        parent[i] = find_root(parent, i)
     return parent
 
 

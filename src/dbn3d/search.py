@@ -218,6 +218,26 @@ def _fill_kernel(q, r2, ring, pts, order, cell_keys, cell_start, origin, cell, d
             dists[a:b] = dists[a:b][perm]
 
 
+@nb.njit(cache=True, inline="always")
+def _keep_nearest(best_d, best_j, m, kk, d, j):
+    """Insert candidate ``j`` at squared distance ``d`` into the ``m`` best so far (ascending,
+    at most ``kk``; after equal distances: stable). Returns the new count."""
+    if m < kk:
+        pos = m
+        m += 1
+    elif d < best_d[kk - 1]:
+        pos = kk - 1
+    else:
+        return m
+    while pos > 0 and best_d[pos - 1] > d:
+        best_d[pos] = best_d[pos - 1]
+        best_j[pos] = best_j[pos - 1]
+        pos -= 1
+    best_d[pos] = d
+    best_j[pos] = j
+    return m
+
+
 @nb.njit(cache=True, nogil=True)
 def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, best_d, best_j, out_idx, out_d2):
     """k nearest of query i: a bounded insertion into (best_d, best_j), stable in grid order,
@@ -236,20 +256,7 @@ def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, be
         if (2 * ring + 1) * (2 * ring + 1) > 4 * n_cells + 64:
             m = 0
             for j in range(pts.shape[0]):
-                d = sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz)
-                if m < kk:
-                    pos = m
-                    m += 1
-                elif d < best_d[kk - 1]:
-                    pos = kk - 1
-                else:
-                    continue
-                while pos > 0 and best_d[pos - 1] > d:
-                    best_d[pos] = best_d[pos - 1]
-                    best_j[pos] = best_j[pos - 1]
-                    pos -= 1
-                best_d[pos] = d
-                best_j[pos] = j
+                m = _keep_nearest(best_d, best_j, m, kk, sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz), j)
             for t in range(min(m, kk)):
                 out_idx[i, t] = order[best_j[t]]
                 out_d2[i, t] = best_d[t]
@@ -259,20 +266,7 @@ def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, be
             for iy in range(cy - ring, cy + ring + 1):
                 s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
                 for j in range(s, e):
-                    d = sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz)
-                    if m < kk:
-                        pos = m
-                        m += 1
-                    elif d < best_d[kk - 1]:
-                        pos = kk - 1
-                    else:
-                        continue
-                    while pos > 0 and best_d[pos - 1] > d:  # after equal distances: stable
-                        best_d[pos] = best_d[pos - 1]
-                        best_j[pos] = best_j[pos - 1]
-                        pos -= 1
-                    best_d[pos] = d
-                    best_j[pos] = j
+                    m = _keep_nearest(best_d, best_j, m, kk, sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz), j)
         reach = ring * cell
         if (m >= kk and np.float64(best_d[kk - 1]) <= reach * reach) or ring >= max_ring:
             for t in range(min(m, kk)):
@@ -308,7 +302,8 @@ def knn(search: RadiusSearch, queries: np.ndarray, k: int):
 
 
 @nb.njit(cache=True)
-def _find(parent, i):
+def find_root(parent, i):
+    """Union-find root of ``i`` with path halving (the clustering kernels share it)."""
     while parent[i] != i:
         parent[i] = parent[parent[i]]
         i = parent[i]
@@ -328,9 +323,9 @@ def components_kernel(r2, ring, pts, order, cell_keys, cell_start, origin, cell,
                 s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
                 for j in range(s, e):
                     if j > i and sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz) < r2:
-                        a = _find(parent, i)
-                        b = _find(parent, j)
+                        a = find_root(parent, i)
+                        b = find_root(parent, j)
                         if a != b:
                             parent[max(a, b)] = min(a, b)
     for i in range(n):
-        labels[order[i]] = _find(parent, i)
+        labels[order[i]] = find_root(parent, i)

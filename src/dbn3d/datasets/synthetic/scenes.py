@@ -28,7 +28,7 @@ import numpy as np
 from ..._atomic import atomic_write_bytes, atomic_write_text
 from ..scenes import SceneBox, write_scene_labels
 from .camera import HEIGHT, WIDTH, Camera
-from .generate import TABLE_ALBEDO, GeneratorError, _png, _seed
+from .generate import TABLE_ALBEDO, GeneratorError, _check_args, _png, _seed
 from .sensor import STYLES, measure_depth, shade
 from .shapes import CATEGORIES, make_shape
 
@@ -185,18 +185,14 @@ def generate_scenes(out, *, scenes: int = 3, frames: int = 5, instances: int = 3
     Returns the ``scenes.json`` record. Raises :class:`GeneratorError` for bad arguments or a
     folder holding other scenes.
     """
-    for name, value in (("scenes", scenes), ("scene-frames", frames), ("instances", instances)):
+    categories = list(categories)
+    _check_args(categories, instances, 1, seed, style, 1)  # what the object generator checks too
+    for name, value in (("scenes", scenes), ("scene-frames", frames)):
         if int(value) < 1:
             raise GeneratorError(f"--{name} must be at least 1, got {value}")
     if int(scenes) > 10000 or int(frames) > 1000:
         raise GeneratorError(f"--scenes {scenes} x --scene-frames {frames}: too many (at most 10000 scenes of 1000 "
                              "frames)")
-    if style not in STYLES:
-        raise GeneratorError(f"--style must be one of {', '.join(STYLES)}, got {style!r}")
-    categories = list(categories)
-    unknown = [c for c in categories if c not in CATEGORIES]
-    if unknown or not categories:
-        raise GeneratorError(f"unknown categories {unknown}; choose from {', '.join(CATEGORIES)}")
     root = Path(out)
     record = {"generator": "dbn3d.datasets.synthetic.scenes", "version": SCENES_VERSION, "seed": int(seed),
               "style": style, "scenes": int(scenes), "frames": int(frames), "instances": int(instances),
