@@ -175,3 +175,40 @@ def test_fused_recognizer_saves_and_loads_without_pickle(tmp_path):
     (tmp_path / "m" / "recognizer.json").write_text(json.dumps(cfg))
     with pytest.raises(PipelineFormatError, match="global_classifier"):
         Recognizer.load(tmp_path / "m")
+
+
+def test_open_set_threshold_is_chosen_on_held_out_views_and_rejects_what_is_between_the_classes(tmp_path):
+    """unknown_threshold="auto": 5 % of the held-out known views fall below it (by definition), so
+    about 95 % of new known views are kept; a view half-way between the two classes (posteriors
+    near 0.5) is 'unknown'. The threshold is saved with the model."""
+    from sklearn.linear_model import LogisticRegression
+
+    from dbn3d.pipeline import UNKNOWN, UNKNOWN_QUANTILE, Recognizer
+
+    def views(seed, n, means):
+        rng = np.random.default_rng(seed)
+        labels = np.array([k for k in means] * n)
+        per_view = [rng.normal(means[y], 1.0, (6, 3)).astype(np.float32) for y in labels]
+        groups = np.array([str(i % 4) for i in range(len(labels))])
+        return per_view, labels, groups
+
+    per_view, labels, groups = views(0, 60, {"a": 1.2, "b": -1.2})
+    rec = Recognizer(classifier=LogisticRegression(), fusion="local", unknown_threshold="auto", random_state=0)
+    rec.fit_descriptors(per_view, labels, groups=groups)
+    t = rec.unknown_threshold_
+    assert 0.5 < t < 1.0 and rec.selection_["chosen"]["unknown_threshold"] == t
+    test_views, test_labels, _ = views(1, 100, {"a": 1.2, "b": -1.2})
+    pred = rec.labels_from_proba(rec.proba_from_descriptors(test_views))
+    assert 1 - 3 * UNKNOWN_QUANTILE < np.mean(pred != UNKNOWN) < 1.0
+    novel, _, _ = views(2, 50, {"n": 0.0})
+    assert np.mean(rec.labels_from_proba(rec.proba_from_descriptors(novel)) == UNKNOWN) > 0.5
+    rec.save(tmp_path / "m")
+    back = Recognizer.load(tmp_path / "m")
+    assert back.unknown_threshold_ == t
+    np.testing.assert_array_equal(back.labels_from_proba(back.proba_from_descriptors(novel)),
+                                  rec.labels_from_proba(rec.proba_from_descriptors(novel)))
+    closed = Recognizer(classifier=LogisticRegression(), fusion="local", random_state=0)
+    assert UNKNOWN not in closed.fit_descriptors(per_view, labels, groups=groups).labels_from_proba(
+        closed.proba_from_descriptors(novel))  # the default is the protocols' closed set
+    with pytest.raises(ValueError, match="unknown_threshold"):
+        Recognizer(unknown_threshold=1.5).fit_descriptors(per_view, labels)

@@ -271,3 +271,20 @@ def test_any_edit_of_a_store_file_loads_or_fails_cleanly(store, tmp_path_factory
         return
     for i in range(len(s)):  # what loaded must be usable
         s.per_view([i])
+
+
+def test_train_with_an_unknown_threshold_saves_it_and_predict_answers_unknown_below_it(store, tmp_path, capsys):
+    out = tmp_path / "m"
+    assert main(["train", str(store.folder), "-o", str(out), "--model", "random-forest", "--unknown-threshold", "0.9",
+                 "--quiet"]) == 0
+    assert json.loads((out / "recognizer.json").read_text())["unknown_threshold"] == 0.9
+    capsys.readouterr()
+    assert main(["predict", str(out), str(BOWL), "--json"]) == 0
+    (result,) = json.loads(capsys.readouterr().out)
+    assert (result["label"] == "unknown") == (result["confidence"] < 0.9)
+    assert result["top3"][0][0] in ("bowl", "marker")  # the ranking is still reported
+    assert main(["predict", str(out), str(BOWL), "--json", "--min-confidence", "0"]) == 0  # overrides the model's
+    assert json.loads(capsys.readouterr().out)[0]["label"] in ("bowl", "marker")
+    with pytest.raises(SystemExit) as exc:
+        main(["train", str(store.folder), "-o", str(out), "--unknown-threshold", "1.5", "--quiet"])
+    assert exc.value.code == 2 and "must be 'auto' or a number in [0, 1)" in capsys.readouterr().err

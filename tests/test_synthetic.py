@@ -75,6 +75,39 @@ def test_other_seed_and_shifted_style_differ(small, tmp_path):
     assert json.loads((shifted / "dataset.json").read_text())["sensor"]["noise_scale"] > 0.45
 
 
+def test_randomized_style_draws_a_sensor_per_view_and_an_instance_per_seed(small, tmp_path):
+    from dbn3d.datasets.synthetic.sensor import RANDOMIZATION, STYLES
+
+    rnd = tmp_path / "randomized"
+    generate(rnd, categories=["apple", "food_box"], instances=2, frames=2, seed=3, style="randomized",
+             workers=1, progress=False)
+    record = json.loads((rnd / "dataset.json").read_text())
+    assert record["style"] == "randomized" and record["sensor"]["randomization"]["blur_px"] == list(RANDOMIZATION["blur_px"])
+    # the washington record has none of the photographic parameters (old datasets still match)
+    assert "blur_px" not in json.loads((small / "dataset.json").read_text())["sensor"]
+    assert not STYLES["washington"].randomize and STYLES["randomized"].randomize
+    again = tmp_path / "again"
+    generate(again, categories=["apple", "food_box"], instances=2, frames=2, seed=3, style="randomized",
+             workers=2, progress=False)
+    assert _digest(again) == _digest(rnd)  # reproducible from the seed, whatever the workers
+    views = {v.name: load_view(v) for v in scan(rnd, kinds=("pcd",))}
+    plain = {v.name: load_view(v) for v in scan(small, kinds=("pcd",)) if v.category in ("apple", "food_box")}
+    # the background is a bright turntable and wall, not a dark room; the crops are blurred
+    from PIL import Image
+
+    def top_row(root):
+        return np.asarray(Image.open(next(root.rglob("apple_1_2_1_crop.png"))), float)[0].mean()
+
+    assert top_row(rnd) > 100 and top_row(rnd) > top_row(small) + 30
+    # sizes move by the instance scale: the two datasets' apples differ in extent
+    ext = {k: np.ptp(c.xyz, axis=0).max() for k, c in views.items()}
+    ext0 = {k: np.ptp(c.xyz, axis=0).max() for k, c in plain.items()}
+    assert any(abs(ext[k] / ext0[k] - 1) > 0.05 for k in ext if k in ext0)
+    # colours vary between the views of one instance (exposure, white balance)
+    means = [views[f"apple_1_{v}_1"].rgb.mean() for v in (1, 2, 4)]
+    assert np.ptp(means) > 3
+
+
 @pytest.mark.parametrize("kwargs, message", [
     ({"categories": ["banana"]}, "unknown category banana"),
     ({"instances": 0}, "--instances must be at least 1"),

@@ -265,6 +265,23 @@ def _classifier_from_args(args):
     return preset(**overrides)
 
 
+def _threshold_value(text: str) -> float:
+    return _threshold(text, auto=False)
+
+
+def _threshold(text: str, auto: bool = True):
+    if auto and text == "auto":
+        return "auto"
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not 0 <= value < 1:
+        what = "'auto' or a number in [0, 1)" if auto else "a number in [0, 1)"
+        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+    return value
+
+
 def cmd_train(args) -> int:
     from .pipeline import Recognizer
     from .protocols import make_splits, task_groups, validation_groups
@@ -288,7 +305,8 @@ def cmd_train(args) -> int:
     recognizer = Recognizer.from_store(store, aggregate=args.aggregate if f["aggregate"] != "global" else "global",
                                        classifier=_classifier_from_args(args),
                                        max_descriptors_per_view=args.max_descriptors_per_view,
-                                       max_descriptors=args.max_descriptors, random_state=args.seed, fusion=fusion)
+                                       max_descriptors=args.max_descriptors, random_state=args.seed, fusion=fusion,
+                                       unknown_threshold=args.unknown_threshold)
     recognizer.fit_descriptors(store.per_view(train), labels[train], groups=groups, progress=not args.quiet,
                                global_descriptors=store.globals(train) if fusion != "local" else None)
     recognizer.save(args.output)
@@ -328,6 +346,8 @@ def cmd_predict(args) -> int:
     from .io import read_cloud
 
     model, args.files = _model_and_inputs(args, "files")
+    if args.min_confidence is not None:  # overrides the model's own rejection threshold
+        model.unknown_threshold_ = args.min_confidence
     results, failed = [], 0
     for path in args.files:
         t0 = time.perf_counter()
@@ -353,8 +373,8 @@ def cmd_predict(args) -> int:
         if np.isnan(proba).any():
             entry.update({"label": "unknown", "confidence": None, "top3": []})
         else:
-            order = np.argsort(-proba)[:3]
-            entry.update({"label": str(model.classes_[order[0]]), "confidence": float(proba[order[0]]),
+            order = np.argsort(-proba)[:3]  # the label is the model's (unknown below its threshold, if it has one)
+            entry.update({"label": str(model.labels_from_proba(proba[None])[0]), "confidence": float(proba[order[0]]),
                           "top3": [[str(model.classes_[i]), float(proba[i])] for i in order]})
         results.append(entry)
     for r in results:
@@ -578,7 +598,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instances", type=_count, default=3, help="instances per category (default 3)")
     p.add_argument("--frames", type=_count, default=24, help="frames per video, spread over 360 degrees (default 24)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--style", choices=["washington", "shifted"], default="washington")
+    p.add_argument("--style", default="washington",  # checked by the generator, which owns the styles
+                   help="washington (the calibrated sensor), shifted (noisier, warmer: another capture), "
+                        "randomized (domain randomisation: sensor, light, colours and sizes drawn per view and "
+                        "instance)")
     p.add_argument("--workers", type=_count, default=None, help="processes (default: 2 or the CPU count)")
     p.add_argument("--overwrite", action="store_true", help="replace a dataset with other parameters")
     p.add_argument("--scenes", type=_non_negative, default=0,
@@ -639,6 +662,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba")
     p.add_argument("--fusion", choices=["local", "global", "fused"], default=None,
                    help="what decides a view (default: fused when the store has global descriptors, else local)")
+    p.add_argument("--unknown-threshold", type=_threshold, default=None, metavar="T|auto",
+                   help="open set: answer 'unknown' below this highest posterior; auto = chosen on held-out "
+                        "training views so that 5%% of the known views are rejected (default: always a class)")
     p.add_argument("--max-descriptors-per-view", type=_count, default=None)
     p.add_argument("--max-descriptors", type=_count, default=None,
                    help="training budget: at most ceil(N / training views) descriptors of each view")
@@ -652,6 +678,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("model", metavar="[MODEL]")
     p.add_argument("files", nargs="*", metavar="FILE")
     p.add_argument("--json", action="store_true", help="JSON output with per-stage times")
+    p.add_argument("--min-confidence", type=_threshold_value, default=None, metavar="T",
+                   help="answer 'unknown' when the highest posterior is below T (default: the model's own "
+                        "threshold, dbn3d train --unknown-threshold; none for the shipped model)")
     p.set_defaults(func=cmd_predict)
 
     p = sub.add_parser("scene", help="find, label and locate every object on a table in RGB-D frames",

@@ -37,6 +37,8 @@ from .search import RadiusSearch
 __all__ = ["Recognizer", "Description", "describe", "UNKNOWN", "DEFAULT_SIFT", "PipelineFormatError"]
 
 UNKNOWN = "unknown"
+# unknown_threshold="auto" rejects this fraction of the held-out training views of known classes
+UNKNOWN_QUANTILE = 0.05
 DEFAULT_SIFT = {"min_scale": 0.003, "n_octaves": 4, "n_scales_per_octave": 3, "min_contrast": 0.005}
 DEFAULT_SUPPORT_RADIUS = 0.05  # metres; benchmarks/sweep_defaults.py and the README say why
 DEFAULT_LEAF = 0.01
@@ -287,14 +289,21 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     fusion_weight : float in [0, 1] or "auto", default="auto"
         ``w`` above. ``"auto"``: chosen on a validation split of the *training* views (one
         whole group of each class held out, by the ``groups`` given to :meth:`fit`: a video
-        for instance tasks, an instance for category tasks), among 0, 0.1, ..., 1, then both
-        experts are trained again on all training views.
+        for instance tasks, an instance for category tasks), among 0, 0.1, ..., 1: the smallest
+        within one standard error of the best validation accuracy (the one-standard-error rule);
+        then both experts are trained again on all training views.
     classifier_grid : dict of lists, "auto" or None, default=None
         Settings of the classifier to choose from (as scikit-learn's ``param_grid``), on the
         same validation split as ``fusion_weight`` and jointly with it; the chosen one is then
         trained on all training views. ``"auto"``: for the default classifier, its input
         dropout, 0 or 0.5. Not the default: on the generated data's three instances a
         category, one held-out instance chose the wrong rate in every trial (README).
+    unknown_threshold : float in [0, 1), "auto" or None, default=None
+        Open set: :meth:`predict` answers ``"unknown"`` for a view whose highest posterior is
+        below it (a view of none of the training classes). None: every classifiable view gets a
+        class (the protocols' closed set). ``"auto"``: chosen on the validation split of the
+        training views (as ``fusion_weight``) so that a fraction :data:`UNKNOWN_QUANTILE` (5 %)
+        of the held-out views of known classes would be rejected.
     random_state : int, optional
 
     Attributes
@@ -313,6 +322,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     selection_ : dict
         When a choice was made: the validation views, the chosen settings and weight, and the
         validation accuracy of every candidate.
+    unknown_threshold_ : float or None
+        The rejection threshold in use (``unknown_threshold``, or the one chosen for ``"auto"``).
 
     Notes
     -----
@@ -324,7 +335,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS,
                  normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", preprocess=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
-                 global_classifier=None, fusion_weight="auto", classifier_grid=None, random_state=None):
+                 global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
+                 random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
         self.support_radius = support_radius
@@ -340,6 +352,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.global_classifier = global_classifier
         self.fusion_weight = fusion_weight
         self.classifier_grid = classifier_grid
+        self.unknown_threshold = unknown_threshold
         self.random_state = random_state
 
     # ---------------------------------------------------------------- features
@@ -368,6 +381,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     def _check_fusion(self):
         if self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {', '.join(FUSIONS)}, got {self.fusion!r}")
+        t = getattr(self, "unknown_threshold", None)
+        if not (t is None or t == "auto" or (_is_number(t) and 0 <= t < 1)):
+            raise ValueError(f"unknown_threshold must be None, 'auto' or a number in [0, 1), got {t!r}")
         w = self.fusion_weight
         if not (w == "auto" or (isinstance(w, int | float) and 0.0 <= float(w) <= 1.0)):
             raise ValueError(f"fusion_weight must be 'auto' or a number in [0, 1], got {w!r}")
@@ -439,7 +455,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         weight = {"local": 1.0, "global": 0.0}.get(self.fusion, self.fusion_weight)
         grid = self._grid() if self.fusion != "global" else [{}]
         params = grid[0]
-        if weight == "auto" or len(grid) > 1:
+        self.unknown_threshold_ = None if self.unknown_threshold == "auto" else self.unknown_threshold
+        if weight == "auto" or len(grid) > 1 or self.unknown_threshold == "auto":
             params, weight = self._select(per_view, labels, groups, global_descriptors, grid, weight, progress)
         self.fusion_weight_ = float(weight)
         self.classifier_params_ = params
@@ -474,9 +491,17 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         return list(ParameterGrid(grid))
 
     def _select(self, per_view, labels, groups, G, grid, weight, progress=False) -> tuple[dict, float]:
-        """(classifier settings, local weight) with the best view accuracy (ties: mean
-        log-likelihood of the true class) on a validation split of the training views: one whole
-        group of each class held out (:func:`dbn3d.learn.holdout_split`)."""
+        """(classifier settings, local weight) chosen on a validation split of the training views:
+        one whole group of each class held out (:func:`dbn3d.learn.holdout_split`).
+
+        The settings are those of the best view accuracy (ties: mean log-likelihood of the true
+        class). The weight follows the one-standard-error rule (Hastie, Tibshirani and Friedman,
+        *The Elements of Statistical Learning*, 7.10): the smallest local weight whose accuracy is
+        within one binomial standard error of the best, i.e. the most weight on the whole-view
+        expert (22-172 numbers a view, against 1344 a keypoint) that the validation views cannot
+        tell from the best. The likelihood tie-break alone picks the sharpest, most local
+        mixture; measured in the README (shipped model), that over-trusts the keypoints on views
+        unlike the training ones."""
         from sklearn.base import clone
 
         from .learn import holdout_split
@@ -495,12 +520,12 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             sub.classes_, sub.global_classifier_ = self.classes_, whole
             log_g = np.log(np.clip(sub._global_proba(G[held]), 1e-12, 1.0))
         weights = np.linspace(0.0, 1.0, 11) if fixed_w is None else [float(fixed_w)]
-        table, best = [], None
+        table, candidates, best = [], [], None
         for params in (grid if self.fusion != "global" else [grid[0]]):
             log_l = None
             if self.fusion != "global":
                 base = self.classifier if self.classifier is not None else default_classifier(self.random_state)
-                sub = clone(self).set_params(fusion="local", classifier_grid=None,
+                sub = clone(self).set_params(fusion="local", classifier_grid=None, unknown_threshold=None,
                                              classifier=clone(base).set_params(**params))
                 if progress:
                     print(f"[Recognizer] validation fit {params or 'default'} on {len(inner)} of the "
@@ -514,13 +539,20 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 ok = ~np.isnan(fused).any(axis=1)
                 acc = float(np.mean(fused[ok].argmax(1) == truth[ok])) if ok.any() else 0.0
                 ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
+                conf = np.nanmax(fused[ok], axis=1) if ok.any() else np.zeros(0)
                 table.append({"params": params, "weight": float(w), "accuracy": acc})
+                candidates.append((acc, ll, params, float(w), conf))
                 if best is None or (acc, ll) > best[:2]:
-                    best = (acc, ll, params, float(w))
+                    best = candidates[-1]
         if best is None:
             return grid[0], 0.5 if fixed_w is None else float(fixed_w)
+        se = np.sqrt(best[0] * (1 - best[0]) / max(len(held), 1))
+        best = min((c for c in candidates if c[2] == best[2] and c[0] >= best[0] - se - 1e-12), key=lambda c: c[3])
         self.selection_ = {"n_validation_views": int(len(held)), "chosen": {"params": best[2], "weight": best[3],
                                                                             "accuracy": best[0]}, "table": table}
+        if self.unknown_threshold == "auto" and len(best[4]):
+            self.unknown_threshold_ = float(np.quantile(best[4], UNKNOWN_QUANTILE))
+            self.selection_["chosen"]["unknown_threshold"] = self.unknown_threshold_
         return best[2], best[3]
 
     def _fit_local(self, per_view, labels, groups, progress, params=None):
@@ -564,11 +596,17 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.n_descriptors_fit_ = len(X)
 
     # --------------------------------------------------------------- inference
-    def proba_from_descriptors(self, per_view: list[np.ndarray], global_descriptors=None) -> np.ndarray:
+    def proba_from_descriptors(self, per_view: list[np.ndarray], global_descriptors=None, *,
+                               expert: str | None = None) -> np.ndarray:
         """(n_views, n_classes) posteriors from each view's descriptors (and whole-view
         descriptors, (n_views, G), for ``"global"`` / ``"fused"``); NaN rows for views that
-        cannot be classified. A fused view with only one expert's evidence gets that expert's."""
+        cannot be classified. A fused view with only one expert's evidence gets that expert's.
+        ``expert="local"`` or ``"global"`` gives one expert's posteriors of a fused model."""
         fusion = getattr(self, "fusion", "local")
+        if expert is not None:
+            if expert not in FUSIONS or (fusion != "fused" and expert != fusion):
+                raise ValueError(f"expert must be one of the model's experts ({fusion!r} model), got {expert!r}")
+            fusion = expert
         if fusion == "local":
             return self._local_proba(per_view)
         if global_descriptors is None:
@@ -611,7 +649,12 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         return out
 
     def labels_from_proba(self, proba: np.ndarray) -> np.ndarray:
+        """The class of each posterior row; :data:`UNKNOWN` for NaN rows and, with a rejection
+        threshold (``unknown_threshold_``), for rows whose highest posterior is below it."""
         unknown = np.isnan(proba).any(axis=1)
+        threshold = getattr(self, "unknown_threshold_", None)
+        if threshold is not None:
+            unknown |= np.nanmax(np.where(np.isnan(proba), -1.0, proba), axis=1) < threshold
         labels = np.empty(len(proba), dtype=object)
         labels[~unknown] = self.classes_[np.nanargmax(proba[~unknown], axis=1)] if (~unknown).any() else []
         labels[unknown] = UNKNOWN
@@ -648,6 +691,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                   "n_unknown_fit": int(self.n_unknown_fit_), "n_descriptors_fit": int(self.n_descriptors_fit_),
                   "descriptor_prior": [float(x) for x in self.descriptor_prior_],
                   "classes": self.classes_.tolist(), "fusion_weight": float(getattr(self, "fusion_weight_", 1.0)),
+                  "unknown_threshold": getattr(self, "unknown_threshold_", None),
                   "global_classifier": whole,
                   "classifier_format": None if saved is None else saved["format"],
                   "classifier_sha256": None if saved is None else saved["sha256"]}
@@ -711,6 +755,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 raise PipelineFormatError(f"{cfg_path}: the global classifier's classes differ from the DBN's")
         if not 0.0 <= model.fusion_weight_ <= 1.0:
             raise PipelineFormatError(f"{cfg_path}: fusion_weight {model.fusion_weight_!r} is not in [0, 1]")
+        model.unknown_threshold_ = config.get("unknown_threshold")
         model.n_unknown_fit_ = config.get("n_unknown_fit", 0)
         model.n_descriptors_fit_ = config.get("n_descriptors_fit", 0)
         prior = config.get("descriptor_prior")
@@ -748,6 +793,8 @@ _PARAM_RULES = {
     "global_descriptor": (lambda v: v is None or v in _global_names(), "a whole-view descriptor name"),
     "fusion_weight": (lambda v: v == "auto" or (_is_number(v) and 0 <= v <= 1), "auto or a number in [0, 1]"),
     "classifier_grid": (lambda v: v is None or v == "auto" or isinstance(v, dict), "null, auto or an object"),
+    "unknown_threshold": (lambda v: v is None or v == "auto" or (_is_number(v) and 0 <= v < 1),
+                          "null, auto or a number in [0, 1)"),
     "random_state": (lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool)), "null or an integer"),
 }
 
@@ -789,6 +836,9 @@ def _validate_config(config: dict, path) -> None:
         raise PipelineFormatError(f"{path}: 'descriptor_prior' must be a list of non-negative numbers")
     if "fusion_weight" in config and not (_is_number(config["fusion_weight"]) and 0 <= config["fusion_weight"] <= 1):
         raise PipelineFormatError(f"{path}: 'fusion_weight' must be a number in [0, 1]")
+    t = config.get("unknown_threshold")
+    if t is not None and not (_is_number(t) and 0 <= t < 1):
+        raise PipelineFormatError(f"{path}: 'unknown_threshold' must be null or a number in [0, 1)")
     for key in ("n_unknown_fit", "n_descriptors_fit"):
         v = config.get(key, 0)
         if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):

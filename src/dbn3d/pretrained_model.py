@@ -1,9 +1,11 @@
 """The category model that ships with dbn3d: ``dbn3d.pretrained()``, ``dbn3d predict FILE`` and
 ``dbn3d scene FRAME`` without a model of your own.
 
-Built from generated data only by ``python -m dbn3d.pretrained_model --build`` (the demo's dataset: seed 0,
-10 categories x 3 instances x 3 videos x 24 frames, every 3rd frame; CSHOT at SIFT keypoints with the
-colour-shape whole-view descriptor; the default fused Recognizer, seed 0). ``BUILD.json`` beside it
+Built from generated data only by ``python -m dbn3d.pretrained_model --build``: ``dbn3d generate
+--style randomized`` (domain randomisation), seed 0, 10 categories x 6 instances x 3 videos x 8 frames;
+CSHOT at SIFT keypoints fused with the *shape* whole-view descriptor (sizes and D2: the generated
+colours are procedural and do not transfer to real objects, README "The shipped model"); the default
+fused Recognizer with a 30,000-descriptor budget, seed 0. ``BUILD.json`` beside it
 records the command, the seed, the dbn3d and generator versions, and the SHA-256 of both files, and
 a test checks the shipped files against it. Torch's CPU training is deterministic for a given
 machine and thread count, so a rebuild there gives the same bytes; elsewhere the last float digits
@@ -22,8 +24,8 @@ from pathlib import Path
 
 __all__ = ["pretrained", "pretrained_path", "build", "BUILD_PARAMS"]
 
-BUILD_PARAMS = {"seed": 0, "instances": 3, "frames": 24, "every": 3, "descriptor": "cshot",
-                "global_descriptor": "colour-shape", "task": "category", "fusion": "fused"}
+BUILD_PARAMS = {"seed": 0, "style": "randomized", "instances": 6, "frames": 8, "every": 1, "descriptor": "cshot",
+                "global_descriptor": "shape", "task": "category", "fusion": "fused", "max_descriptors": 30000}
 
 
 def pretrained_path() -> Path:
@@ -58,12 +60,13 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     p = BUILD_PARAMS
     work, out = Path(work), Path(out or pretrained_path())
     t = time.perf_counter()
-    generate(work / "data", instances=p["instances"], frames=p["frames"], seed=p["seed"], workers=workers,
-             progress=progress)
+    generate(work / "data", instances=p["instances"], frames=p["frames"], seed=p["seed"], style=p["style"],
+             workers=workers, progress=progress)
     store = extract(work / "data", work / "store", descriptor=p["descriptor"], every=p["every"],
                     global_descriptor=p["global_descriptor"], workers=workers, progress=progress)
     everything = np.arange(len(store))
-    model = Recognizer.from_store(store, fusion=p["fusion"], random_state=p["seed"])
+    model = Recognizer.from_store(store, fusion=p["fusion"], max_descriptors=p["max_descriptors"],
+                                  random_state=p["seed"])
     model.fit_descriptors(store.per_view(everything), store.labels(p["task"]),
                           groups=task_groups(p["task"], store.views, everything),
                           global_descriptors=store.globals(everything), progress=progress)

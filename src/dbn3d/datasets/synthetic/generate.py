@@ -25,8 +25,8 @@ from ..._atomic import atomic_write_bytes, atomic_write_text
 from ...errors import GeneratorError
 from ...io.rgbd import depth_to_cloud
 from .camera import HEIGHT, WIDTH, turntable_camera
-from .sensor import STYLES, measure_depth, shade
-from .shapes import CATEGORIES, make_shape
+from .sensor import STYLES, measure_depth, randomize_sensor, shade
+from .shapes import CATEGORIES, make_shape, randomize_instance
 
 __all__ = ["generate", "GeneratorError", "VIDEOS", "GENERATOR_VERSION"]
 
@@ -46,8 +46,11 @@ def render_view(shape, intersector, category_index, instance, video, frame, n_fr
     """Render one view; returns (rgb crop, depth crop mm, mask crop, (col, row) 1-based)."""
     model = STYLES[style]
     rng = _seed(seed, category_index, instance, video, frame, style)
+    randomized = model.randomize
+    if randomized:  # one sensor a view, from its own stream
+        model = randomize_sensor(_seed(seed, "sensor", category_index, instance, video, frame), model)
     height = shape.mesh.bounds[1, 2]
-    distance = _seed(seed, "distance", category_index, instance).uniform(0.72, 0.82)
+    distance = _seed(seed, "distance", category_index, instance).uniform(*((0.68, 0.92) if randomized else (0.72, 0.82)))
     camera = turntable_camera(video, rng, distance, 0.5 * height)
     angle = 2 * np.pi * (frame - 1) / n_frames + rng.normal(0, np.deg2rad(1.5))
     offset = np.array([*rng.normal(0, 0.008, 2), 0.0])
@@ -94,25 +97,52 @@ def render_view(shape, intersector, category_index, instance, video, frame, n_fr
     albedo = shape.albedo(locations, shape.part[index_tri])
     luminance = np.full(h * w, 0.5)
     luminance[index_ray] = albedo @ np.array([0.299, 0.587, 0.114])
+    if model.flying_pixels > 0:  # mixed pixels at the silhouette: depth between the object's and what is behind
+        fly = np.flatnonzero(edge.ravel() & (rng.random(h * w) < model.flying_pixels))
+        depth_true[fly] += rng.uniform(0.0, 1.0, len(fly)) * rng.uniform(0.02, 0.15, len(fly))
     depth_mm = np.zeros(h * w, np.uint16)
     depth_mm[valid] = measure_depth(depth_true[valid], cos_all[valid], edge.ravel()[valid], model, rng,
                                     luminance[valid])
     # sensor: colour, under a light that varies a little per video
-    light_rng = _seed(seed, "light", video, style)
-    light = np.array([0.3, -0.6, 0.75]) + light_rng.normal(0, 0.08, 3)
+    light_rng = _seed(seed, "light", video, style) if not randomized else \
+        _seed(seed, "light", category_index, instance, video, frame)
+    light = np.array([0.3, -0.6, 0.75]) + light_rng.normal(0, 0.08 if not randomized else 0.45, 3)
+    if randomized:
+        light[2] = abs(light[2]) + 0.1  # from above the turntable
     light /= np.linalg.norm(light)
-    rgb = np.full((h * w, 3), 40, np.uint8)
-    rgb[index_ray] = shade(albedo, normals, light @ rot, model, rng)
+    background = 40 if model.background is None else round(255 * model.background)
+    rgb = np.full((h * w, 3), background, np.uint8)
+    view = dirs_obj[index_ray] if model.specular > 0 else None
+    rgb[index_ray] = shade(albedo, normals, light @ rot, model, rng, view)
     texture = 1 + 0.05 * np.sin(table_pts[table, 0] * 150) * np.sin(table_pts[table, 1] * 130)
-    rgb[table] = shade(TABLE_ALBEDO * texture[:, None], np.tile([0.0, 0.0, 1.0], (table.sum(), 1)), light, model, rng)
+    table_albedo = TABLE_ALBEDO if model.table_albedo is None else np.asarray(model.table_albedo)
+    rgb[table] = shade(table_albedo * texture[:, None], np.tile([0.0, 0.0, 1.0], (table.sum(), 1)), light, model, rng)
     rgb, depth_mm = rgb.reshape(h, w, 3), depth_mm.reshape(h, w)
     if not mask.any():
         raise GeneratorError(f"view {category_index}/{instance}/{video}/{frame}: the object is outside the image")
+    rgb = _photograph(rgb, model)
+    if model.mask_grow_px and model.mask_keep > 0:  # real masks keep a few turntable pixels around the object
+        from scipy.ndimage import binary_dilation
+
+        ring = binary_dilation(mask, iterations=model.mask_grow_px) & ~mask & table.reshape(h, w)
+        mask = mask | (ring & (rng.random(ring.shape) < model.mask_keep))
     rows, cols = np.nonzero(mask)
     r0, r1 = max(rows.min() - 3, 0), min(rows.max() + 3, h - 1)
     c0, c1 = max(cols.min() - 3, 0), min(cols.max() + 3, w - 1)
     crop = np.s_[r0:r1 + 1, c0:c1 + 1]
     return rgb[crop], depth_mm[crop], mask[crop], (u0 + c0 + 1, v0 + r0 + 1)
+
+
+def _photograph(rgb: np.ndarray, model) -> np.ndarray:
+    """The colour camera's blur and its registration error against depth (randomized style)."""
+    if model.blur_px > 0:
+        from scipy.ndimage import gaussian_filter
+
+        rgb = np.clip(np.round(gaussian_filter(rgb.astype(np.float32), (model.blur_px, model.blur_px, 0))),
+                      0, 255).astype(np.uint8)
+    if any(model.shift_px):
+        rgb = np.roll(rgb, model.shift_px, axis=(0, 1))
+    return rgb
 
 
 # --------------------------------------------------------------------------- files
@@ -149,6 +179,17 @@ def _view_paths(root: Path, category: str, instance: int, video: int, frame: int
             "mask": folder / f"{stem}_maskcrop.png", "loc": folder / f"{stem}_loc.txt", "pcd": folder / f"{stem}.pcd"}
 
 
+def instance_shape(seed: int, category: str, instance: int, style: str):
+    """The mesh and albedo of one instance of a dataset (the object views and the scenes of one
+    seed and style show the same objects)."""
+    ci = CATEGORIES.index(category)
+    colour_stream = "colour-shifted" if style == "shifted" else "colour"
+    shape = make_shape(category, _seed(seed, "shape", ci, instance), _seed(seed, colour_stream, ci, instance))
+    if STYLES[style].randomize:
+        shape = randomize_instance(shape, _seed(seed, "instance-randomization", ci, instance))
+    return shape
+
+
 def _render_task(args) -> int:
     """Worker: every missing view of one (category, instance, video). Returns views written."""
     from trimesh.ray.ray_pyembree import RayMeshIntersector
@@ -159,8 +200,7 @@ def _render_task(args) -> int:
     if not todo:
         return 0
     ci = CATEGORIES.index(category)
-    colour_stream = "colour-shifted" if style == "shifted" else "colour"
-    shape = make_shape(category, _seed(seed, "shape", ci, instance), _seed(seed, colour_stream, ci, instance))
+    shape = instance_shape(seed, category, instance, style)
     intersector = RayMeshIntersector(shape.mesh)
     for p, frame in todo:
         rgb, depth, mask, (col, row) = render_view(shape, intersector, ci, instance, video, frame, n_frames, seed, style)

@@ -28,9 +28,9 @@ import numpy as np
 from ..._atomic import atomic_write_bytes, atomic_write_text
 from ..scenes import SceneBox, write_scene_labels
 from .camera import HEIGHT, WIDTH, Camera
-from .generate import TABLE_ALBEDO, GeneratorError, _check_args, _png, _seed
-from .sensor import STYLES, measure_depth, shade
-from .shapes import CATEGORIES, make_shape
+from .generate import TABLE_ALBEDO, GeneratorError, _check_args, _png, _seed, instance_shape
+from .sensor import STYLES, measure_depth, randomize_sensor, shade
+from .shapes import CATEGORIES
 
 __all__ = ["generate_scenes", "render_scene_frame", "MIN_VISIBLE", "SCENES_VERSION"]
 
@@ -85,6 +85,8 @@ def render_scene_frame(objects, camera, style, rng, light):
     (-1 table, -2 floor, -3 nothing, -4 the wall).
     """
     model = STYLES[style]
+    if model.randomize:  # one sensor a frame (the depth and shading parameters)
+        model = randomize_sensor(rng, model)
     vv, uu = np.mgrid[0:HEIGHT, 0:WIDTH]
     u, v = uu.ravel().astype(float), vv.ravel().astype(float)
     dirs = camera.rays(u, v)
@@ -160,13 +162,11 @@ def render_scene_frame(objects, camera, style, rng, light):
 def _scene_objects(seed, instances, categories, rng, style):
     from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-    colour = "colour-shifted" if style == "shifted" else "colour"  # as the object views of the same seed
     count = int(rng.integers(2, 7))
     picks = [(str(rng.choice(categories)), int(rng.integers(1, instances + 1))) for _ in range(count)]
     shapes = []
     for category, instance in picks:
-        ci = CATEGORIES.index(category)
-        shapes.append(make_shape(category, _seed(seed, "shape", ci, instance), _seed(seed, colour, ci, instance)))
+        shapes.append(instance_shape(seed, category, instance, style))  # as the object views of the same seed
     objects = []
     for (category, instance), shape, pose in zip(picks, shapes, _place(shapes, rng), strict=False):
         if pose is None:

@@ -1,0 +1,246 @@
+"""Does a model trained on generated views recognise real ones? (issue 13)
+
+Trains the default fused category Recognizer on a generated dataset (or loads a saved model) and
+tests it on every real view in ``shared/data``:
+
+* the real views of the 10 categories (``washington-sample``: crops and PCDs, one per view name):
+  category accuracy of the local expert (CSHOT at SIFT keypoints), the whole-view expert and the
+  fused model, per category and per view;
+* real views of other objects (``washington-other-categories``, 31 PCDs of 25 categories, and the
+  383 real ball views of ``washington-balls``): how many the model rejects as ``unknown``;
+* a realism measure: a classifier two-sample test per category (a random forest told to separate
+  real from generated CSHOT descriptors of the same category, 5-fold cross-validated accuracy on
+  balanced samples: 50 % = indistinguishable, 100 % = always told apart), beside the statistics a
+  recogniser sees (points and keypoints per view, CIELab colour, extents).
+
+Usage::
+
+    python benchmarks/transfer.py --train GENERATED_ROOT --work DIR [--out transfer.md]
+    python benchmarks/transfer.py --model pretrained --train-store STORE --work DIR
+
+``--train`` is a ``dbn3d generate`` folder (extracted into ``DIR/train``; reused when there).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+SCENES = Path(__file__).resolve().parents[1] / "tests" / "data" / "rgbd-scenes"
+REAL_SETS = {  # name -> (root, kinds)
+    "sample": ("washington-sample", ("pcd", "crop")),
+    "others": ("washington-other-categories", ("pcd",)),
+    "balls": ("washington-balls", ("crop", "pcd")),
+}
+
+
+def _extract(root, folder, like, workers):
+    from dbn3d.store import FeatureStore, extract
+
+    folder = Path(folder)
+    if (folder / "meta.json").exists():
+        try:
+            return FeatureStore(folder)
+        except Exception:  # an unfinished extraction resumes below
+            pass
+    f = like.features if like is not None else {}
+    params = {k: f[k] for k in ("descriptor", "keypoints", "support_radius", "normal_radius", "keypoint_params",
+                                "preprocess", "global_descriptor") if k in f}
+    return extract(root, folder, workers=workers, progress=True, **params)
+
+
+def _closed_set(model, P) -> np.ndarray:
+    """The most probable class of each row ('unknown' only for a view that has no evidence)."""
+    out = np.full(len(P), "unknown", dtype=object)
+    ok = ~np.isnan(P).any(axis=1)
+    out[ok] = model.classes_[np.argmax(P[ok], axis=1)]
+    return out
+
+
+def _confidence(P) -> np.ndarray:
+    return np.where(np.isnan(P).any(axis=1), 0.0, np.nanmax(np.where(np.isnan(P), -1, P), axis=1))
+
+
+def two_sample_accuracy(real: np.ndarray, generated: np.ndarray, seed: int = 0, max_rows: int = 2000) -> float:
+    """Cross-validated accuracy of a random forest separating ``real`` from ``generated`` rows
+    (balanced samples of at most ``max_rows`` each); 0.5 = indistinguishable."""
+    from sklearn.ensemble import RandomForestClassifier
+    from sklearn.model_selection import StratifiedKFold, cross_val_score
+
+    rng = np.random.default_rng(seed)
+    n = min(len(real), len(generated), max_rows)
+    if n < 10:
+        return float("nan")
+    X = np.vstack([real[rng.choice(len(real), n, replace=False)], generated[rng.choice(len(generated), n, replace=False)]])
+    y = np.r_[np.ones(n), np.zeros(n)]
+    rf = RandomForestClassifier(n_estimators=100, min_samples_leaf=2, n_jobs=2, random_state=seed)
+    cv = StratifiedKFold(5, shuffle=True, random_state=seed)
+    return float(cross_val_score(rf, X, y, cv=cv).mean())
+
+
+def _view_stats(store, indices):
+    """Per view: keypoints; CIELab mean and extents when the store holds them (colour-shape: 144
+    histogram bins, L a b mean and spread, 3 covariance roots, 3 extents, 16 D2 bins; shape: the
+    last 22 of those)."""
+    G = store.globals(indices)
+    out = {"keypoints": np.array([store.views[i].count for i in indices])}
+    name = store.features.get("global_descriptor")
+    if name == "colour-shape":
+        out["lab_mean"], out["extent"] = G[:, 144:147], G[:, 153:156]
+    elif name == "shape":
+        out["extent"] = G[:, 3:6]
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--train", help="a dbn3d generate folder to train on")
+    ap.add_argument("--train-store", help="its feature store (default WORK/train)")
+    ap.add_argument("--model", help="a saved model (or 'pretrained') instead of training one")
+    ap.add_argument("--work", required=True)
+    ap.add_argument("--out", default=None, help="Markdown report (default WORK/transfer.md)")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-descriptors", type=int, default=None, help="the Recognizer's training budget")
+    ap.add_argument("--shared", default=str(SHARED), help="the shared data folder (default: %(default)s)")
+    args = ap.parse_args(argv)
+
+    from dbn3d.pipeline import Recognizer
+    from dbn3d.protocols import task_groups
+    from dbn3d.store import FeatureStore
+
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    train_store = Path(args.train_store or work / "train")
+    if args.train:
+        train = _extract(args.train, train_store, None, args.workers)
+    else:
+        train = FeatureStore(train_store)
+    if args.model:
+        from dbn3d.pretrained_model import pretrained
+
+        model = pretrained() if args.model == "pretrained" else Recognizer.load(args.model)
+    else:
+        idx = np.arange(len(train))
+        model = Recognizer.from_store(train, random_state=args.seed, unknown_threshold="auto",
+                                      max_descriptors=args.max_descriptors)
+        model.fit_descriptors(train.per_view(idx), train.labels("category"),
+                              groups=task_groups("category", train.views, idx),
+                              global_descriptors=train.globals(idx), progress=True)
+        model.save(work / "model")
+    tag = f"{train.features['descriptor']}-{train.features.get('global_descriptor')}"
+    real = {name: _extract(Path(args.shared) / root, work / f"real-{name}-{tag}", train, args.workers)
+            for name, (root, _) in REAL_SETS.items()}
+
+    lines = [f"# Transfer: trained on `{train.meta.get('root')}`, tested on the real views of `shared/data`", ""]
+    lines.append(f"Training set: {len(train)} generated views ({train.meta['features']['descriptor']} + "
+                 f"{train.meta['features'].get('global_descriptor')}), fusion weight {model.fusion_weight_:.2f}.")
+    lines.append("")
+
+    # ---- known categories: accuracy per expert
+    S = real["sample"]
+    seen, idx = set(), []
+    for i, v in enumerate(S.views):  # one view per name (a PCD and a crop of one frame count once)
+        if v.name not in seen:
+            seen.add(v.name)
+            idx.append(i)
+    truth = np.array([S.views[i].category for i in idx])
+    experts = ("local", "global", "fused") if model.fusion == "fused" else (model.fusion,)
+    preds, conf = {}, {}
+    for e in experts:
+        P = model.proba_from_descriptors(S.per_view(idx), S.globals(idx), expert=e)
+        preds[e] = _closed_set(model, P)  # accuracy is the closed set's; rejection is measured below
+        conf[e] = _confidence(P)
+    cats = sorted(set(truth))
+    lines += ["## Real views of the 10 categories (category accuracy %)", "",
+              "| category (views) | " + " | ".join(experts) + " |", "|---|" + "---|" * len(experts)]
+    for c in cats:
+        m = truth == c
+        lines.append(f"| {c} ({m.sum()}) | " + " | ".join(f"{100 * np.mean(preds[e][m] == c):.0f}" for e in experts) + " |")
+    lines.append(f"| **all ({len(truth)})** | " + " | ".join(f"**{100 * np.mean(preds[e] == truth):.1f}**"
+                                                           for e in experts) + " |")
+    lines += ["", "| view | truth | " + " | ".join(experts) + " |", "|---|---|" + "---|" * len(experts)]
+    for k, i in enumerate(idx):
+        lines.append(f"| {S.views[i].name} ({S.views[i].kind}) | {truth[k]} | " +
+                     " | ".join(f"{preds[e][k]} ({conf[e][k]:.2f})" for e in experts) + " |")
+
+    # ---- real objects on a table (RGB-D Scenes table_1 frames in the repository's test data)
+    from dbn3d.datasets.scenes import scan_scenes
+    from dbn3d.detection import evaluate_scenes
+    from dbn3d.scene import SceneParams
+
+    scenes = evaluate_scenes(scan_scenes(SCENES), model, params=SceneParams(min_confidence=0.0))
+    m = scenes.metrics
+    n_scene, right_scene = m["n_known_found"], round(m["label_accuracy"] * m["n_known_found"])
+    n_all = len(truth) + n_scene
+    right_all = int(np.sum(preds[model.fusion] == truth)) + right_scene
+    lines += ["", f"RGB-D Scenes `table_1` (5 frames): {n_scene} objects of the 10 categories found (bowls, mugs), "
+              f"**{right_scene}/{n_scene}** labelled right by the {model.fusion} model. All real views of the 10 "
+              f"categories: **{right_all}/{n_all} ({100 * right_all / n_all:.1f} %)**."]
+
+    # ---- open set
+    main_e = model.fusion
+    lines += ["", "## Objects of other categories (open set)", "",
+              "Confidence = the model's highest posterior. Rejected = below the threshold.", ""]
+    sets = {f"real views of the 10 ({len(truth)})": conf[main_e],
+            f"of those, right ({int(np.sum(preds[main_e] == truth))})": conf[main_e][preds[main_e] == truth]}
+    for name in ("others", "balls"):
+        st = real[name]
+        ii = np.arange(len(st))
+        P = model.proba_from_descriptors(st.per_view(ii), st.globals(ii))
+        sets[f"{name} ({len(ii)})"] = _confidence(P)
+    thresholds = (0.5, 0.6, 0.7, 0.8, 0.9)
+    lines += ["| views | median confidence | " + " | ".join(f"rejected at {t}" for t in thresholds) + " |",
+              "|---|---|" + "---|" * len(thresholds)]
+    for name, c in sets.items():
+        lines.append(f"| {name} | {np.median(c):.2f} | " + " | ".join(f"{100 * np.mean(c < t):.0f} %" for t in thresholds) + " |")
+    thr = getattr(model, "unknown_threshold_", None)
+    if thr is not None:
+        lines += ["", f"The model's own threshold (chosen on generated views): {thr:.3f}; rejected: " +
+                  ", ".join(f"{name} {100 * np.mean(c < thr):.0f} %" for name, c in sets.items())]
+
+    # ---- realism
+    lines += ["", "## Realism: real against generated views of the same category", "",
+              "Two-sample test: a random forest separating real from generated CSHOT rows (5-fold CV accuracy; "
+              "50 % = indistinguishable). Keypoints a view; L*, a*, b* means and extents (m, principal axes) "
+              "from the colour-shape descriptor.", "",
+              "| category | two-sample % | keypoints real / gen | L a b real | L a b gen | extents real | extents gen |",
+              "|---|---|---|---|---|---|---|"]
+    gen_cat = train.labels("category")
+    accs = []
+    for c in cats:
+        ri = [i for i in idx if S.views[i].category == c]
+        gi = np.flatnonzero(gen_cat == c)
+        R = np.concatenate(S.per_view(ri)) if ri else np.zeros((0, train.descriptors.shape[1]))
+        Gd = np.concatenate(train.per_view(gi[:: max(1, len(gi) // 60)]))
+        acc = two_sample_accuracy(R, Gd, args.seed)
+        accs.append(acc)
+        rs, gs = _view_stats(S, ri), _view_stats(train, gi)
+
+        def fmt(a):
+            return " ".join(f"{x:.2f}" for x in a) if a is not None else "–"
+        row = [c, f"{100 * acc:.1f}", f"{rs['keypoints'].mean():.0f} / {gs['keypoints'].mean():.0f}"]
+        row += [fmt(rs["lab_mean"].mean(0)), fmt(gs["lab_mean"].mean(0))] if "lab_mean" in rs else ["–", "–"]
+        row += [" ".join(f"{x:.3f}" for x in st["extent"].mean(0)) for st in (rs, gs)] if "extent" in rs else ["–", "–"]
+        lines.append("| " + " | ".join(row) + " |")
+    lines.append(f"| **mean** | **{100 * np.nanmean(accs):.1f}** | | | | | |")
+    lines += ["", f"({time.perf_counter() - t0:.0f} s; `python benchmarks/transfer.py {' '.join(argv or sys.argv[1:])}`)"]
+    out = Path(args.out or work / "transfer.md")
+    out.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    summary = {"accuracy": {e: float(np.mean(preds[e] == truth)) for e in experts},
+               "scenes": [right_scene, n_scene], "all_real": [right_all, n_all],
+               "two_sample": float(np.nanmean(accs))}
+    (out.with_suffix(".json")).write_text(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
