@@ -108,6 +108,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-descriptors", type=int, default=None, help="the Recognizer's training budget")
+    ap.add_argument("--realism-only", action="store_true", help="only the realism measure (no model)")
     ap.add_argument("--shared", default=str(SHARED), help="the shared data folder (default: %(default)s)")
     args = ap.parse_args(argv)
 
@@ -123,7 +124,10 @@ def main(argv=None) -> int:
         train = _extract(args.train, train_store, None, args.workers)
     else:
         train = FeatureStore(train_store)
-    if args.model:
+    model = None
+    if args.realism_only:
+        pass
+    elif args.model:
         from dbn3d.pretrained_model import pretrained
 
         model = pretrained() if args.model == "pretrained" else Recognizer.load(args.model)
@@ -139,12 +143,6 @@ def main(argv=None) -> int:
     real = {name: _extract(Path(args.shared) / root, work / f"real-{name}-{tag}", train, args.workers)
             for name, (root, _) in REAL_SETS.items()}
 
-    lines = [f"# Transfer: trained on `{train.meta.get('root')}`, tested on the real views of `shared/data`", ""]
-    lines.append(f"Training set: {len(train)} generated views ({train.meta['features']['descriptor']} + "
-                 f"{train.meta['features'].get('global_descriptor')}), fusion weight {model.fusion_weight_:.2f}.")
-    lines.append("")
-
-    # ---- known categories: accuracy per expert
     S = real["sample"]
     seen, idx = set(), []
     for i, v in enumerate(S.views):  # one view per name (a PCD and a crop of one frame count once)
@@ -152,6 +150,24 @@ def main(argv=None) -> int:
             seen.add(v.name)
             idx.append(i)
     truth = np.array([S.views[i].category for i in idx])
+    f = train.features
+    lines = [f"# Transfer: trained on `{train.meta.get('root')}`, tested on the real views of `shared/data`", "",
+             f"Training set: {len(train)} generated views ({f['descriptor']} + {f.get('global_descriptor')})" +
+             (f", fusion weight {model.fusion_weight_:.2f}." if model is not None else "."), ""]
+    summary = {}
+    if model is not None:
+        summary.update(accuracy_section(lines, model, S, idx, truth, real))
+    summary["two_sample"] = realism_section(lines, train, S, idx, truth, args.seed)
+    lines += ["", f"({time.perf_counter() - t0:.0f} s; `python benchmarks/transfer.py {' '.join(argv or sys.argv[1:])}`)"]
+    out = Path(args.out or work / "transfer.md")
+    out.write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    out.with_suffix(".json").write_text(json.dumps(summary, indent=1))
+    return 0
+
+
+def accuracy_section(lines, model, S, idx, truth, real) -> dict:
+    """Category accuracy per expert on the real sample and the scene objects; the open set."""
     experts = ("local", "global", "fused") if model.fusion == "fused" else (model.fusion,)
     preds, conf = {}, {}
     for e in experts:
@@ -171,13 +187,12 @@ def main(argv=None) -> int:
         lines.append(f"| {S.views[i].name} ({S.views[i].kind}) | {truth[k]} | " +
                      " | ".join(f"{preds[e][k]} ({conf[e][k]:.2f})" for e in experts) + " |")
 
-    # ---- real objects on a table (RGB-D Scenes table_1 frames in the repository's test data)
+    # real objects on a table (RGB-D Scenes table_1 frames in the repository's test data)
     from dbn3d.datasets.scenes import scan_scenes
     from dbn3d.detection import evaluate_scenes
     from dbn3d.scene import SceneParams
 
-    scenes = evaluate_scenes(scan_scenes(SCENES), model, params=SceneParams(min_confidence=0.0))
-    m = scenes.metrics
+    m = evaluate_scenes(scan_scenes(SCENES), model, params=SceneParams(min_confidence=0.0)).metrics
     n_scene, right_scene = m["n_known_found"], round(m["label_accuracy"] * m["n_known_found"])
     n_all = len(truth) + n_scene
     right_all = int(np.sum(preds[model.fusion] == truth)) + right_scene
@@ -185,7 +200,7 @@ def main(argv=None) -> int:
               f"**{right_scene}/{n_scene}** labelled right by the {model.fusion} model. All real views of the 10 "
               f"categories: **{right_all}/{n_all} ({100 * right_all / n_all:.1f} %)**."]
 
-    # ---- open set
+    # open set
     main_e = model.fusion
     lines += ["", "## Objects of other categories (open set)", "",
               "Confidence = the model's highest posterior. Rejected = below the threshold.", ""]
@@ -194,8 +209,7 @@ def main(argv=None) -> int:
     for name in ("others", "balls"):
         st = real[name]
         ii = np.arange(len(st))
-        P = model.proba_from_descriptors(st.per_view(ii), st.globals(ii))
-        sets[f"{name} ({len(ii)})"] = _confidence(P)
+        sets[f"{name} ({len(ii)})"] = _confidence(model.proba_from_descriptors(st.per_view(ii), st.globals(ii)))
     thresholds = (0.5, 0.6, 0.7, 0.8, 0.9)
     lines += ["| views | median confidence | " + " | ".join(f"rejected at {t}" for t in thresholds) + " |",
               "|---|---|" + "---|" * len(thresholds)]
@@ -205,41 +219,34 @@ def main(argv=None) -> int:
     if thr is not None:
         lines += ["", f"The model's own threshold (chosen on generated views): {thr:.3f}; rejected: " +
                   ", ".join(f"{name} {100 * np.mean(c < thr):.0f} %" for name, c in sets.items())]
+    return {"accuracy": {e: float(np.mean(preds[e] == truth)) for e in experts},
+            "scenes": [right_scene, n_scene], "all_real": [right_all, n_all]}
 
-    # ---- realism
+
+def realism_section(lines, train, S, idx, truth, seed) -> float:
+    """The two-sample test per category beside the view statistics; returns its mean."""
     lines += ["", "## Realism: real against generated views of the same category", "",
               "Two-sample test: a random forest separating real from generated CSHOT rows (5-fold CV accuracy; "
-              "50 % = indistinguishable). Keypoints a view; L*, a*, b* means and extents (m, principal axes) "
-              "from the colour-shape descriptor.", "",
+              "50 % = indistinguishable). Keypoints a view; L*, a*, b* means (PCL's normalised units) and "
+              "extents (m, principal axes) from the whole-view descriptor.", "",
               "| category | two-sample % | keypoints real / gen | L a b real | L a b gen | extents real | extents gen |",
               "|---|---|---|---|---|---|---|"]
     gen_cat = train.labels("category")
     accs = []
-    for c in cats:
+    for c in sorted(set(truth)):
         ri = [i for i in idx if S.views[i].category == c]
         gi = np.flatnonzero(gen_cat == c)
-        R = np.concatenate(S.per_view(ri)) if ri else np.zeros((0, train.descriptors.shape[1]))
+        R = np.concatenate(S.per_view(ri))
         Gd = np.concatenate(train.per_view(gi[:: max(1, len(gi) // 60)]))
-        acc = two_sample_accuracy(R, Gd, args.seed)
+        acc = two_sample_accuracy(R, Gd, seed)
         accs.append(acc)
         rs, gs = _view_stats(S, ri), _view_stats(train, gi)
-
-        def fmt(a):
-            return " ".join(f"{x:.2f}" for x in a) if a is not None else "–"
         row = [c, f"{100 * acc:.1f}", f"{rs['keypoints'].mean():.0f} / {gs['keypoints'].mean():.0f}"]
-        row += [fmt(rs["lab_mean"].mean(0)), fmt(gs["lab_mean"].mean(0))] if "lab_mean" in rs else ["–", "–"]
-        row += [" ".join(f"{x:.3f}" for x in st["extent"].mean(0)) for st in (rs, gs)] if "extent" in rs else ["–", "–"]
+        for key, digits in (("lab_mean", 2), ("extent", 3)):
+            row += [" ".join(f"{x:.{digits}f}" for x in st[key].mean(0)) for st in (rs, gs)] if key in rs else ["–", "–"]
         lines.append("| " + " | ".join(row) + " |")
     lines.append(f"| **mean** | **{100 * np.nanmean(accs):.1f}** | | | | | |")
-    lines += ["", f"({time.perf_counter() - t0:.0f} s; `python benchmarks/transfer.py {' '.join(argv or sys.argv[1:])}`)"]
-    out = Path(args.out or work / "transfer.md")
-    out.write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
-    summary = {"accuracy": {e: float(np.mean(preds[e] == truth)) for e in experts},
-               "scenes": [right_scene, n_scene], "all_real": [right_all, n_all],
-               "two_sample": float(np.nanmean(accs))}
-    (out.with_suffix(".json")).write_text(json.dumps(summary, indent=1))
-    return 0
+    return float(np.nanmean(accs))
 
 
 if __name__ == "__main__":

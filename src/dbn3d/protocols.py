@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Split", "PROTOCOLS", "make_splits", "task_of", "validation_groups", "task_groups"]
+__all__ = ["Split", "PROTOCOLS", "make_splits", "task_of", "validation_groups", "task_groups", "ProtocolSplit",
+           "LeaveSequenceOut", "LeaveInstanceOut"]
 
 
 @dataclass
@@ -156,3 +157,58 @@ def task_groups(task: str, views, indices=None):
         raise ValueError(f"task must be 'instance' or 'category', got {task!r}")
     idx = range(len(views)) if indices is None else indices
     return np.array([str(getattr(views[i], key)) for i in idx])
+
+
+# ------------------------------------------------------------------- scikit-learn splitters
+class ProtocolSplit:
+    """A protocol as a scikit-learn cross-validation splitter, so that ``cross_val_score`` and
+    ``GridSearchCV`` over a :class:`~dbn3d.pipeline.Recognizer` are honest: no view of a test
+    video (or a test instance) is ever trained on.
+
+    Parameters
+    ----------
+    protocol : str
+        A name of :data:`PROTOCOLS`.
+    views : sequence of view records
+        The views in the order of the ``X`` given to ``split`` (anything with ``category``,
+        ``instance``, ``video`` and ``frame``, e.g. :func:`dbn3d.datasets.washington.scan`).
+    **options
+        The protocol's options (``seed``, ``n_trials``, ``trials``, ...).
+
+    Examples
+    --------
+    >>> cross_val_score(Recognizer(), clouds, labels, cv=LeaveSequenceOut(views))  # doctest: +SKIP
+    """
+
+    def __init__(self, protocol: str, views, **options):
+        if protocol not in PROTOCOLS:
+            raise ValueError(f"unknown protocol {protocol!r}; choose from {', '.join(PROTOCOLS)}")
+        self.protocol, self.views, self.options = protocol, list(views), options
+
+    def split(self, X=None, y=None, groups=None):
+        """Yield (train, test) index arrays, one pair per split of the protocol."""
+        if X is not None and len(X) != len(self.views):
+            raise ValueError(f"{len(X)} samples but the splitter was made for {len(self.views)} views")
+        for s in make_splits(self.protocol, self.views, **self.options):
+            yield np.asarray(s.train, dtype=np.int64), np.asarray(s.test, dtype=np.int64)
+
+    def get_n_splits(self, X=None, y=None, groups=None) -> int:
+        return len(make_splits(self.protocol, self.views, **self.options))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.protocol!r}, {len(self.views)} views)"
+
+
+class LeaveSequenceOut(ProtocolSplit):
+    """Instance recognition, leave-sequence-out (``lai-instance``: train videos 1 and 4, test 2)."""
+
+    def __init__(self, views):
+        super().__init__("lai-instance", views)
+
+
+class LeaveInstanceOut(ProtocolSplit):
+    """Category recognition, leave-one-instance-out (``lai-category``): in each of ``n_trials``
+    seeded trials (or the official ``trials``) one instance of every category is held out."""
+
+    def __init__(self, views, *, n_trials: int = 10, seed: int = 0, trials=None):
+        super().__init__("lai-category", views, n_trials=n_trials, seed=seed, trials=trials)

@@ -1,0 +1,152 @@
+"""Protocols as pure functions of the view table, and as scikit-learn splitters."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from conftest import WASHINGTON
+from dbn3d.datasets.washington import read_trials
+from dbn3d.protocols import LeaveInstanceOut, LeaveSequenceOut, ProtocolSplit, make_splits
+
+
+@dataclass
+class V:
+    category: str
+    instance: str
+    video: int
+    frame: int
+
+
+def _views(categories=("apple", "bowl", "cell_phone"), instances=3, frames=12):
+    return [V(c, f"{c}_{i}", v, f) for c in categories for i in range(1, instances + 1) for v in (1, 2, 4)
+            for f in range(1, frames + 1)]
+
+
+@pytest.mark.parametrize("protocol", ["paper-instance", "paper-category", "lai-instance", "lai-acf", "lai-category"])
+def test_no_view_is_in_both_sets(protocol):
+    views = _views()
+    for split in make_splits(protocol, views, seed=1):
+        assert len(np.intersect1d(split.train, split.test)) == 0
+        assert len(split.train) and len(split.test)
+
+
+def test_paper_instance_uses_one_instance_per_category_split_at_random():
+    views = _views()
+    (split,) = make_splits("paper-instance", views, seed=0)
+    used = {views[i].instance for i in np.r_[split.train, split.test]}
+    assert used == {"apple_1", "bowl_1", "cell_phone_1"}
+    assert abs(len(split.test) - len(split.train)) <= 3
+
+
+def test_category_protocols_never_train_on_a_test_instance():
+    views = _views()
+    for split in make_splits("lai-category", views, seed=2, n_trials=5):
+        assert not {views[i].instance for i in split.test} & {views[i].instance for i in split.train}
+        assert len({views[i].category for i in split.test}) == 3  # one held-out instance per category
+
+
+def test_official_trials_hold_out_their_instances():
+    trials = read_trials(WASHINGTON / "trials")
+    views = _views(categories=("apple", "bowl", "cell_phone"), instances=6)
+    splits = make_splits("lai-category", views, trials=trials)
+    assert len(splits) == 10
+    held = {views[i].instance for i in splits[0].test}
+    assert held == {trials[0]["apple"], trials[0]["bowl"], trials[0]["cell_phone"]}
+
+
+def test_leave_sequence_out_splits_by_video():
+    views = _views()
+    (split,) = make_splits("lai-instance", views)
+    assert {views[i].video for i in split.train} == {1, 4} and {views[i].video for i in split.test} == {2}
+
+
+def test_alternating_contiguous_frames_hold_out_two_of_nine_chunks():
+    views = _views(frames=12)
+    for split in make_splits("lai-acf", views, seed=0, n_trials=3):
+        for instance in {v.instance for v in views}:
+            test_frames = [(views[i].video, views[i].frame) for i in split.test if views[i].instance == instance]
+            chunks = {(v, (f - 1) // 4) for v, f in test_frames}  # 12 frames: chunks 1-4, 5-8, 9-12
+            assert len(chunks) == 2 and len(test_frames) == 2 * 4  # two whole chunks of the 9
+
+
+@pytest.mark.parametrize("protocol", ["paper-instance", "paper-category", "lai-instance", "lai-acf", "lai-category"])
+def test_validation_split_never_holds_a_test_view(protocol):
+    """Early stopping's validation rows come from training views only, whole groups by the
+    protocol's rule (a video per instance, an instance per category)."""
+    from dbn3d.learn import DBNClassifier
+    from dbn3d.pipeline import Recognizer
+    from dbn3d.protocols import validation_groups
+
+    views = _views()
+    rng = np.random.default_rng(0)
+    for split in make_splits(protocol, views, seed=1):
+        task = split.task
+        labels = np.array([getattr(views[i], task) for i in split.train])
+        groups = validation_groups(protocol, views, split.train)
+        # each training view: 2 descriptors whose first value is the view's index
+        per_view = [np.c_[np.full((2, 1), i, np.float32), rng.random((2, 3), dtype=np.float32)] for i in split.train]
+        clf = DBNClassifier((4,), epochs=2, pretrain_epochs=0, early_stopping=True, n_iter_no_change=1,
+                            standardize=False, random_state=0)
+        rec = Recognizer(classifier=clf, fusion="local", random_state=0).fit_descriptors(per_view, labels,
+                                                                                    groups=groups)
+        X = np.concatenate(per_view)
+        held_views = np.unique(X[rec.classifier_.validation_rows_, 0].astype(int))
+        assert len(held_views) and np.isin(held_views, split.train).all()
+        assert not np.isin(held_views, split.test).any()
+        if groups is not None:
+            key = "video" if protocol in ("lai-instance", "lai-acf") else "instance"
+            for i in held_views:  # the whole group of that class is held out
+                same = [j for j in split.train if getattr(views[j], key) == getattr(views[i], key)
+                        and getattr(views[j], task) == getattr(views[i], task)]
+                assert np.isin(same, held_views).all()
+
+
+def test_splitters_give_the_protocols_splits_to_scikit_learn():
+    from sklearn.model_selection import check_cv
+
+    views = _views()
+    (lso,) = make_splits("lai-instance", views)
+    (train, test), = LeaveSequenceOut(views).split(np.zeros(len(views)))
+    np.testing.assert_array_equal(train, lso.train)
+    np.testing.assert_array_equal(test, lso.test)
+    cv = check_cv(LeaveInstanceOut(views, n_trials=4, seed=2))
+    assert cv.get_n_splits() == 4
+    for (tr, te), split in zip(cv.split(views), make_splits("lai-category", views, n_trials=4, seed=2), strict=True):
+        np.testing.assert_array_equal(te, split.test)
+        assert not {views[i].instance for i in tr} & {views[i].instance for i in te}
+    assert ProtocolSplit("lai-acf", views, n_trials=3).get_n_splits() == 3
+    with pytest.raises(ValueError, match="made for"):
+        next(LeaveSequenceOut(views).split(np.zeros(5)))
+    with pytest.raises(ValueError, match="unknown protocol"):
+        ProtocolSplit("k-fold", views)
+
+
+def test_grid_search_and_cross_val_score_over_a_recognizer_are_honest(tmp_path):
+    """GridSearchCV over a feature parameter of a whole-view Recognizer, scored leave-sequence-out
+    on generated views: every test fold is a video the fit never saw, and the search refits the
+    best setting."""
+    import tempfile
+    from pathlib import Path
+
+    from sklearn.model_selection import GridSearchCV, cross_val_score
+
+    from dbn3d.datasets.synthetic import generate
+    from dbn3d.datasets.washington import load_view, scan
+    from dbn3d.pipeline import Recognizer
+
+    with tempfile.TemporaryDirectory() as tmp:
+        generate(Path(tmp) / "d", categories=["bowl", "marker", "notebook"], instances=2, frames=3, seed=4,
+                 workers=1, progress=False)
+        views = [v for v in scan(Path(tmp) / "d") if v.kind == "pcd"]
+        clouds = [load_view(v) for v in views]
+    labels = np.array([v.instance for v in views])
+    rec = Recognizer(fusion="global", global_descriptor="shape", random_state=0)
+    scores = cross_val_score(rec, clouds, labels, cv=LeaveSequenceOut(views))
+    assert scores.shape == (1,) and 0.0 <= scores[0] <= 1.0
+    search = GridSearchCV(rec, {"global_descriptor": ["shape", "colour-shape"]}, cv=LeaveSequenceOut(views))
+    search.fit(clouds, labels)
+    assert search.best_params_["global_descriptor"] in ("shape", "colour-shape")
+    assert search.best_estimator_.global_descriptor == search.best_params_["global_descriptor"]
+    assert search.best_score_ == max(search.cv_results_["mean_test_score"])
+    assert search.best_score_ > 1 / len(set(labels))  # better than chance on a held-out video
