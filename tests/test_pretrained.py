@@ -52,3 +52,17 @@ def test_scene_without_a_model(tmp_path, capsys):
 def test_a_model_without_inputs_is_one_clear_error(argv, capsys):
     assert main(argv) == 2
     assert "give the" in capsys.readouterr().err
+
+
+@pytest.mark.filterwarnings("ignore:.*stray points")  # a real crop keeps a few far background pixels
+def test_the_shipped_model_names_more_than_half_of_the_real_sample_views():
+    """Trained on generated views only, it must still name most real Washington views of the
+    sample (issue 13's bar; benchmarks/transfer.py measured 9 of 11, README)."""
+    from dbn3d.datasets.washington import load_view, scan
+    from dbn3d.store import pick_views
+
+    views = pick_views(scan(WASHINGTON))  # one per view name, as dbn3d extract takes them
+    assert len(views) == 11
+    predicted = pretrained().predict([load_view(v) for v in views])
+    right = sum(p == v.category for p, v in zip(predicted, views, strict=True))
+    assert right / len(views) > 0.5, list(zip([v.name for v in views], predicted, strict=True))

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from .cloud import PointCloud
+from .cloud import PointCloud, as_cloud
 
 
 def check_radius(value, name: str) -> float:
@@ -21,9 +21,8 @@ def check_radius(value, name: str) -> float:
 
 
 def surface_points(cloud, where: str) -> tuple[np.ndarray, np.ndarray]:
-    """(xyz float32 (N, 3), finite mask (N,)) of a PointCloud argument."""
-    if not isinstance(cloud, PointCloud):
-        raise ValueError(f"{where}: expected a dbn3d.PointCloud, got {type(cloud).__name__}")
+    """(xyz float32 (N, 3), finite mask (N,)) of a PointCloud (or Open3D cloud) argument."""
+    cloud = as_cloud(cloud, where)
     return cloud.xyz, cloud.finite_mask()
 
 

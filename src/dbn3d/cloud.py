@@ -209,6 +209,52 @@ class PointCloud:
             viewpoint=self.viewpoint,
         )
 
+    # ------------------------------------------------------------------ Open3D
+    @classmethod
+    def from_open3d(cls, pcd) -> PointCloud:
+        """A cloud from an ``open3d.geometry.PointCloud``: points (metres), colours (Open3D's
+        ``[0, 1]`` floats -> uint8) and normals when it has them. Non-finite points are kept
+        (the cloud is then not dense). Open3D stores float64 and dbn3d float32 and uint8, so a
+        round trip through :meth:`to_open3d` gives the same numbers."""
+        if not is_open3d_cloud(pcd):
+            raise ValueError(f"from_open3d: expected an open3d.geometry.PointCloud, got {type(pcd).__name__}")
+        xyz = np.asarray(pcd.points, dtype=np.float64)
+        rgb = np.clip(np.round(np.asarray(pcd.colors) * 255.0), 0, 255).astype(np.uint8) if pcd.has_colors() else None
+        normals = np.asarray(pcd.normals, dtype=np.float32) if pcd.has_normals() else None
+        return cls(xyz.astype(np.float32), rgb=rgb, normals=normals, dense=bool(np.isfinite(xyz).all()))
+
+    def to_open3d(self):
+        """An ``open3d.geometry.PointCloud`` with this cloud's points, colours and normals
+        (needs Open3D: ``pip install 'dbn3d[open3d]'``)."""
+        try:
+            import open3d as o3d
+        except ImportError:  # pragma: no cover - only without the extra
+            raise ImportError("to_open3d needs Open3D: pip install 'dbn3d[open3d]' (or open3d-cpu)") from None
+        pcd = o3d.geometry.PointCloud()
+        pcd.points = o3d.utility.Vector3dVector(self.xyz.astype(np.float64))
+        if self.rgb is not None:
+            pcd.colors = o3d.utility.Vector3dVector(self.rgb.astype(np.float64) / 255.0)
+        if self.normals is not None:
+            pcd.normals = o3d.utility.Vector3dVector(self.normals.astype(np.float64))
+        return pcd
+
     def __repr__(self) -> str:
         org = f", shape={self.shape}" if self.is_organized else ""
         return f"PointCloud(n_points={len(self)}, fields={self.fields()}{org})"
+
+
+def is_open3d_cloud(obj) -> bool:
+    """True for an ``open3d.geometry.PointCloud`` (checked without importing Open3D)."""
+    kind = type(obj)
+    return kind.__name__ == "PointCloud" and kind.__module__.split(".")[0] == "open3d"
+
+
+def as_cloud(obj, where: str) -> PointCloud:
+    """The :class:`PointCloud` argument of a public function: a PointCloud as it is, an Open3D
+    point cloud converted (:meth:`PointCloud.from_open3d`); anything else is a ValueError naming
+    ``where``."""
+    if isinstance(obj, PointCloud):
+        return obj
+    if is_open3d_cloud(obj):
+        return PointCloud.from_open3d(obj)
+    raise ValueError(f"{where}: expected a dbn3d.PointCloud or an open3d.geometry.PointCloud, got {type(obj).__name__}")

@@ -13,7 +13,7 @@ import warnings
 import numpy as np
 
 from ._validation import check_radius
-from .cloud import PointCloud
+from .cloud import PointCloud, as_cloud
 from .errors import Dbn3dWarning
 from .search import RadiusSearch
 
@@ -24,14 +24,9 @@ __all__ = ["voxel_grid", "remove_nan", "crop_box", "statistical_outlier_removal"
 MAX_OBJECT_EXTENT = 50.0  # metres: no object a recogniser labels is larger; a larger cloud is in other units
 
 
-def _check_cloud(cloud, where):
-    if not isinstance(cloud, PointCloud):
-        raise ValueError(f"{where}: expected a dbn3d.PointCloud, got {type(cloud).__name__}")
-
-
 def remove_nan(cloud: PointCloud) -> PointCloud:
     """Drop the points whose x, y or z is not finite (``pcl::removeNaNFromPointCloud``)."""
-    _check_cloud(cloud, "remove_nan")
+    cloud = as_cloud(cloud, "remove_nan")
     mask = cloud.finite_mask()
     return cloud if mask.all() and cloud.dense else cloud.select(mask)
 
@@ -56,7 +51,7 @@ def voxel_grid(cloud: PointCloud, leaf: float) -> PointCloud:
         Without pixel coordinates (a voxel has no single pixel). If the grid would overflow
         PCL's 32-bit voxel index, PCL's behaviour is kept: a warning and the cloud unchanged.
     """
-    _check_cloud(cloud, "voxel_grid")
+    cloud = as_cloud(cloud, "voxel_grid")
     leaf = check_radius(leaf, "leaf")
     cloud = remove_nan(cloud)
     n = len(cloud)
@@ -100,7 +95,7 @@ def voxel_grid(cloud: PointCloud, leaf: float) -> PointCloud:
 
 def crop_box(cloud: PointCloud, min_point, max_point, *, negative: bool = False) -> PointCloud:
     """Keep the points inside the axis-aligned box [min_point, max_point] (PCL ``CropBox``)."""
-    _check_cloud(cloud, "crop_box")
+    cloud = as_cloud(cloud, "crop_box")
     lo = np.asarray(min_point, dtype=np.float32).reshape(3)
     hi = np.asarray(max_point, dtype=np.float32).reshape(3)
     if not (lo <= hi).all():
@@ -118,7 +113,7 @@ def _neighbour_counts(xyz: np.ndarray, radius: float) -> np.ndarray:
 def radius_outlier_removal(cloud: PointCloud, radius: float, min_neighbours: int) -> PointCloud:
     """Keep points with at least ``min_neighbours`` other points within ``radius`` (PCL
     ``RadiusOutlierRemoval``)."""
-    _check_cloud(cloud, "radius_outlier_removal")
+    cloud = as_cloud(cloud, "radius_outlier_removal")
     radius = check_radius(radius, "radius")
     if int(min_neighbours) < 0:
         raise ValueError(f"radius_outlier_removal: min_neighbours must be >= 0, got {min_neighbours}")
@@ -133,7 +128,7 @@ def statistical_outlier_removal(cloud: PointCloud, k: int, std_ratio: float) -> 
     by more than ``std_ratio`` standard deviations (PCL ``StatisticalOutlierRemoval``)."""
     from scipy.spatial import cKDTree
 
-    _check_cloud(cloud, "statistical_outlier_removal")
+    cloud = as_cloud(cloud, "statistical_outlier_removal")
     if int(k) < 1:
         raise ValueError(f"statistical_outlier_removal: k must be >= 1, got {k}")
     cloud = remove_nan(cloud)
@@ -268,7 +263,7 @@ def segment_object(cloud: PointCloud, *, plane_threshold: float = 0.01, cluster_
     ValueError
         If no cluster of at least ``min_cluster_size`` points remains.
     """
-    _check_cloud(cloud, "segment_object")
+    cloud = as_cloud(cloud, "segment_object")
     check_radius(plane_threshold, "plane_threshold")
     check_radius(cluster_tolerance, "cluster_tolerance")
     cloud = remove_nan(cloud)

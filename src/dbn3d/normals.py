@@ -55,7 +55,7 @@ def estimate_normals(cloud: PointCloud, radius: float, *, viewpoint=(0.0, 0.0, 0
     if vp.shape != (3,) or not np.isfinite(vp).all():
         raise ValueError(f"estimate_normals: viewpoint must be 3 finite numbers, got {viewpoint!r}")
     xyz, finite = surface_points(cloud, "estimate_normals")
-    n = len(cloud)
+    n = len(xyz)
     normals = np.full((n, 3), np.nan, dtype=np.float32)
     curvature = np.full(n, np.nan, dtype=np.float32)
     if n == 0 or not finite.any():

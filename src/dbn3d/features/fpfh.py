@@ -22,7 +22,7 @@ import numba as nb
 import numpy as np
 
 from .._validation import check_radius, keypoint_array
-from ..cloud import PointCloud
+from ..cloud import PointCloud, as_cloud
 from ..normals import estimate_normals
 from ..search import RadiusSearch, query_cell, row_range, sqdist, squared_radius
 from ._kernels import dot3f
@@ -203,8 +203,7 @@ def fpfh(surface: PointCloud, keypoints, radius: float, *, normals=None, search:
         surface point within the radius.
     """
     radius = check_radius(radius, "radius")
-    if not isinstance(surface, PointCloud):
-        raise ValueError(f"fpfh: surface must be a dbn3d.PointCloud, got {type(surface).__name__}")
+    surface = as_cloud(surface, "fpfh")
     kps = keypoint_array(keypoints, "fpfh")
     if normals is None:
         normals = surface.normals if surface.normals is not None else estimate_normals(surface, radius / 2)[0]

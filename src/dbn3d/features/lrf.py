@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import check_radius, keypoint_array, surface_points
-from ..cloud import PointCloud
+from ..cloud import PointCloud, as_cloud
 from ..search import RadiusSearch, squared_radius
 from ._kernels import lrf_kernel
 
@@ -53,6 +53,7 @@ def shot_lrf(surface: PointCloud, keypoints, radius: float, *, search: RadiusSea
     radius = check_radius(radius, "radius")
     kps = keypoint_array(keypoints, "shot_lrf")
     frames = np.full((len(kps), 3, 3), np.nan, dtype=np.float32)
+    surface = as_cloud(surface, "shot_lrf")
     if len(kps) == 0 or len(surface) == 0:
         return frames
     pts, _, search = _surface_search(surface, radius, search, "shot_lrf")

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import check_radius, keypoint_array
-from ..cloud import PointCloud
+from ..cloud import PointCloud, as_cloud
 from ..normals import estimate_normals
 from ..search import RadiusSearch, squared_radius
 from ._kernels import lab_kernel, shot_kernel
@@ -58,8 +58,7 @@ _TABLES = {"pcl": color_tables(past_end=0.0), "clamp": color_tables()}
 
 def _prepare(surface, keypoints, radius, normals, lrf, search, where):
     radius = check_radius(radius, "radius")
-    if not isinstance(surface, PointCloud):
-        raise ValueError(f"{where}: surface must be a dbn3d.PointCloud, got {type(surface).__name__}")
+    surface = as_cloud(surface, where)
     kps = keypoint_array(keypoints, where)
     if normals is None:
         normals = surface.normals if surface.normals is not None else estimate_normals(surface, radius)[0]
@@ -70,7 +69,7 @@ def _prepare(surface, keypoints, radius, normals, lrf, search, where):
         lrf = np.ascontiguousarray(lrf, dtype=np.float32)
         if lrf.shape != (len(kps), 3, 3):
             raise ValueError(f"{where}: lrf must have shape ({len(kps)}, 3, 3), got {lrf.shape}")
-    return radius, kps, normals, lrf
+    return surface, radius, kps, normals, lrf
 
 
 def _lab(rgb: np.ndarray, white: str) -> np.ndarray:
@@ -136,7 +135,7 @@ def shot(surface: PointCloud, keypoints, radius: float, *, normals=None, lrf=Non
     >>> d.shape, bool(np.allclose(np.linalg.norm(d, axis=1), 1, atol=1e-5))
     ((3, 352), True)
     """
-    radius, kps, normals, lrf = _prepare(surface, keypoints, radius, normals, lrf, search, "shot")
+    surface, radius, kps, normals, lrf = _prepare(surface, keypoints, radius, normals, lrf, search, "shot")
     return _describe(surface, kps, radius, normals, lrf, search, None, SHOT_LENGTH, "shot")
 
 
@@ -172,7 +171,7 @@ def cshot(surface: PointCloud, keypoints, radius: float, *, normals=None, lrf=No
     ValueError
         If the surface has no colour.
     """
-    radius, kps, normals, lrf = _prepare(surface, keypoints, radius, normals, lrf, search, "cshot")
+    surface, radius, kps, normals, lrf = _prepare(surface, keypoints, radius, normals, lrf, search, "cshot")
     if not surface.has_color:
         raise ValueError("cshot: the surface cloud has no colour (rgb); use shot() for shape only")
     if white not in _TABLES:

@@ -33,7 +33,7 @@ import math
 import numba as nb
 import numpy as np
 
-from ..cloud import PointCloud
+from ..cloud import PointCloud, as_cloud
 from ._kernels import dot3f
 
 __all__ = ["vfh", "VFH_LENGTH"]
@@ -163,8 +163,7 @@ def vfh(cloud: PointCloud, normals=None, *, viewpoint=(0.0, 0.0, 0.0), normal_ra
     """
     from ..normals import estimate_normals
 
-    if not isinstance(cloud, PointCloud):
-        raise ValueError(f"vfh: cloud must be a dbn3d.PointCloud, got {type(cloud).__name__}")
+    cloud = as_cloud(cloud, "vfh")
     if normals is None:
         normals = cloud.normals if cloud.normals is not None else estimate_normals(cloud, normal_radius)[0]
     normals = np.asarray(normals, dtype=np.float32)

@@ -19,7 +19,7 @@ import warnings
 
 import numpy as np
 
-from ..cloud import PointCloud
+from ..cloud import PointCloud, as_cloud
 from ..errors import Dbn3dWarning
 from ..filters import remove_nan, voxel_grid
 from ..search import RadiusSearch, knn, squared_radius
@@ -122,8 +122,7 @@ def sift_keypoints(cloud: PointCloud, *, min_scale: float, n_octaves: int, n_sca
     >>> kps.shape[1]
     4
     """
-    if not isinstance(cloud, PointCloud):
-        raise ValueError(f"sift_keypoints: expected a dbn3d.PointCloud, got {type(cloud).__name__}")
+    cloud = as_cloud(cloud, "sift_keypoints")
     min_scale = _check("min_scale", min_scale, 0, strict=True)
     n_octaves = _check("n_octaves", n_octaves, 1, strict=False, integer=True)
     n_scales_per_octave = _check("n_scales_per_octave", n_scales_per_octave, 1, strict=False, integer=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import check_radius
-from ..cloud import PointCloud
+from ..cloud import PointCloud, as_cloud
 from ..filters import remove_nan, voxel_grid
 
 __all__ = ["uniform_keypoints", "voxel_keypoints"]
@@ -18,8 +18,7 @@ def uniform_keypoints(cloud: PointCloud, leaf: float) -> np.ndarray:
     voxel index). Returns an (n_keypoints, 3) float32 array of cloud points.
     """
     leaf = check_radius(leaf, "leaf")
-    if not isinstance(cloud, PointCloud):
-        raise ValueError(f"uniform_keypoints: expected a dbn3d.PointCloud, got {type(cloud).__name__}")
+    cloud = as_cloud(cloud, "uniform_keypoints")
     xyz = remove_nan(cloud).xyz
     if len(xyz) == 0:
         return np.empty((0, 3), dtype=np.float32)
