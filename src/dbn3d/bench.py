@@ -416,6 +416,7 @@ def bench_fpfh(data: Path = DEFAULT_DATA, repeats: int = 3, threads=(1, 2)) -> s
              ("food_bag_1_1_1.pcd", Path(data) / "washington" / "rgbd-dataset_pcd_ascii" / "food_bag_1_1_1.pcd",
               "fpfh_food_bag_r0.03_sift", [])]
     have_pcl = pclref_binary() is not None
+    o3d = _open3d()
     rows = []
     for n_threads in threads:
         numba.set_num_threads(n_threads)
@@ -434,9 +435,82 @@ def bench_fpfh(data: Path = DEFAULT_DATA, repeats: int = 3, threads=(1, 2)) -> s
                                                    "--threads", str(n_threads), "--no-descriptor-csv",
                                                    *pcl_args)["fpfh_ms"] for _ in range(repeats))
                 row.update({"PCL ms": f"{pcl:.0f}", "dbn3d / PCL": f"{ours / pcl:.2f}"})
+            if o3d is not None and pcl_args and n_threads == _cores():  # Open3D describes every point, on all cores
+                pcd = _open3d_cloud(o3d, cloud.xyz, normals)
+                param = o3d.geometry.KDTreeSearchParamRadius(radius)
+                theirs = median_ms(lambda p=pcd, q=param: o3d.pipelines.registration.compute_fpfh_feature(p, q),
+                                   repeats)
+                row.update({"Open3D ms": f"{theirs:.0f}", "dbn3d / Open3D": f"{ours / theirs:.2f}"})
             rows.append(row)
     cols = ["cloud", "keypoints", "radius", "threads", "dbn3d ms"] + (["PCL ms", "dbn3d / PCL"] if have_pcl else [])
-    return f"### FPFH vs PCL 1.13 FPFHEstimationOMP (median of {repeats})\n\n" + markdown_table(rows, cols)
+    cols += ["Open3D ms", "dbn3d / Open3D"] if o3d is not None else []
+    return (f"### FPFH vs PCL 1.13 FPFHEstimationOMP and Open3D {getattr(o3d, '__version__', '(not installed)')} "
+            f"compute_fpfh_feature (median of {repeats})\n\nOpen3D computes every point's FPFH (no keypoint "
+            "subset) on all cores, so it is timed on the every-point rows at that thread count. Its numbers "
+            "are not PCL's (each histogram sums to 200, not 100).\n\n" + markdown_table(rows, cols))
+
+
+def _open3d():
+    try:
+        import open3d
+    except ImportError:
+        return None
+    return open3d
+
+
+def _cores() -> int:
+    import os
+
+    return os.cpu_count() or 1
+
+
+def _open3d_cloud(o3d, xyz, normals=None):
+    """An Open3D cloud of the finite points (with their normals)."""
+    ok = np.isfinite(xyz).all(axis=1)
+    pcd = o3d.geometry.PointCloud()
+    pcd.points = o3d.utility.Vector3dVector(xyz[ok].astype(np.float64))
+    if normals is not None:
+        pcd.normals = o3d.utility.Vector3dVector(np.nan_to_num(normals[ok]).astype(np.float64))
+    return pcd
+
+
+def bench_normals(data: Path = DEFAULT_DATA, repeats: int = 5, radius: float = 0.01) -> str:
+    """Normals (radius 0.01) against PCL's NormalEstimationOMP (pclref, same threads) and Open3D's
+    ``estimate_normals`` (KDTreeSearchParamRadius, all cores), on PCL's milk_color and the real
+    Washington views, in one run."""
+    import numba
+
+    from . import read_cloud
+    from .normals import estimate_normals
+
+    o3d = _open3d()
+    have_pcl = pclref_binary() is not None
+    paths = [Path(data) / "pcl" / "milk_color.pcd"] + [Path(data) / "washington" / "rgbd-dataset_pcd_ascii" / f"{n}.pcd"
+                                                      for n in ("food_bag_1_1_1", "notebook_1_1_1", "bowl_2_1_1")]
+    rows = []
+    for n_threads in sorted({1, _cores()}):
+        numba.set_num_threads(n_threads)
+        for path in paths:
+            cloud = read_cloud(path)
+            ours = median_ms(lambda c=cloud: estimate_normals(c, radius), repeats)
+            row = {"cloud": f"{path.name} ({len(cloud):,} pts)", "threads": n_threads, "dbn3d ms": f"{ours:.1f}"}
+            if have_pcl:
+                pcl = statistics.median(run_pclref(path, "--normal-radius", str(radius), "--keypoints-only",
+                                                   "--threads", str(n_threads))["normals_ms"] for _ in range(repeats))
+                row.update({"PCL ms": f"{pcl:.1f}", "dbn3d / PCL": f"{ours / pcl:.2f}"})
+            if o3d is not None and n_threads == _cores():
+                pcd = _open3d_cloud(o3d, cloud.xyz)
+                param = o3d.geometry.KDTreeSearchParamRadius(radius)
+                theirs = median_ms(lambda p=pcd, q=param: p.estimate_normals(q), repeats)
+                row.update({"Open3D ms": f"{theirs:.1f}", "dbn3d / Open3D": f"{ours / theirs:.2f}"})
+            rows.append(row)
+    numba.set_num_threads(_cores())
+    cols = ["cloud", "threads", "dbn3d ms"] + (["PCL ms", "dbn3d / PCL"] if have_pcl else [])
+    cols += ["Open3D ms", "dbn3d / Open3D"] if o3d is not None else []
+    return (f"### Normals (r = {radius} m) vs PCL 1.13 NormalEstimationOMP and Open3D "
+            f"{getattr(o3d, '__version__', '(not installed)')} estimate_normals (median of {repeats})\n\n"
+            "Open3D runs on all cores (its OpenMP pool is fixed at import), so it is timed on the all-core rows.\n\n"
+            + markdown_table(rows, cols))
 
 
 def _scene_model(seed: int = 0):
@@ -495,4 +569,4 @@ def bench_scene(data: Path = DEFAULT_DATA, repeats: int = 3, model=None) -> str:
 
 
 BENCHMARKS = {"io": bench_io, "sift": bench_sift, "shot": bench_shot, "dbn": bench_dbn, "predict": bench_predict,
-              "global": bench_global, "fpfh": bench_fpfh, "scene": bench_scene}
+              "global": bench_global, "fpfh": bench_fpfh, "scene": bench_scene, "normals": bench_normals}

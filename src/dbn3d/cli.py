@@ -548,6 +548,8 @@ def cmd_evaluate(args) -> int:
 def cmd_bench(args) -> int:
     from .bench import BENCHMARKS
 
+    if args.which != "all" and args.which not in BENCHMARKS:
+        raise ValueError(f"unknown benchmark {args.which!r}; choose from all, {', '.join(BENCHMARKS)}")
     names = list(BENCHMARKS) if args.which == "all" else [args.which]
     for name in names:
         kwargs = {"data": Path(args.data)}
@@ -709,7 +711,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="benchmarks side by side with PCL (pclref), as ratios",
                        description="Time dbn3d and PCL (shared/tools/pclref, if built) on the same data in one run.")
-    p.add_argument("which", nargs="?", default="all", choices=["all", "io", "sift", "shot", "dbn", "predict", "global", "fpfh", "scene"])
+    p.add_argument("which", nargs="?", default="all", help="all, or one of dbn3d.bench.BENCHMARKS (io, sift, shot, "
+                   "dbn, predict, global, fpfh, scene, normals)")
     p.add_argument("--data", default=str(Path(__file__).resolve().parents[2] / "tests" / "data"),
                    help="folder with pcl/ and pclref/ test data (default: the source checkout's tests/data)")
     p.add_argument("--repeats", type=int, default=0, help="runs per measurement (median); default per benchmark")
