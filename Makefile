@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed
 # CPU build of PyTorch: a looser pin pulls a multi-GB CUDA build.
 TORCH  := torch==2.13.0
 
-.PHONY: demo test bench lint clean venv
+.PHONY: demo test bench lint clean venv docs
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+docs: $(STAMP)
+	$(BIN)/python -m mkdocs build --strict
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
