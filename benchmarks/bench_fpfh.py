@@ -1,4 +1,4 @@
-"""FPFH against PCL's FPFHEstimationOMP at equal threads: python benchmarks/bench_fpfh.py"""
+"""FPFH against PCL's FPFHEstimationOMP at equal threads (and Open3D's): python benchmarks/bench_fpfh.py"""
 
 from dbn3d.bench import bench_fpfh
 

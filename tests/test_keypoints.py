@@ -1,4 +1,4 @@
-"""SIFT keypoints and the voxel grid against PCL 1.13 (pclref fixtures), and the simpler detectors."""
+"""SIFT keypoints against PCL 1.13 (pclref fixtures), and the simpler detectors."""
 
 import warnings
 
@@ -15,7 +15,6 @@ from dbn3d import (
     uniform_keypoints,
     voxel_keypoints,
 )
-from dbn3d.filters import voxel_grid
 
 SIFT_CASES = {
     # fixture: (cloud, min_scale, octaves, scales, contrast)
@@ -44,15 +43,6 @@ def test_sift_matches_pcl(name):
                       if j not in used and abs(ref[j, 3] - kp[3]) <= 1e-6 * ref[j, 3]]
         assert candidates, f"no PCL keypoint at {kp}"
         used.add(candidates[0])
-
-
-@pytest.mark.parametrize("leaf", ["0.005", "0.01"])
-def test_voxel_grid_matches_pcl(leaf):
-    ref = np.load(PCLREF / f"milk_color_voxel{leaf}.npz")["points"]  # x, y, z, r, g, b in PCL's order
-    ours = voxel_grid(read_cloud(PCL / "milk_color.pcd"), float(leaf))
-    assert len(ours) == len(ref)
-    np.testing.assert_allclose(ours.xyz, ref[:, :3], atol=1e-6)  # same order, not only same set
-    np.testing.assert_array_equal(ours.rgb, ref[:, 3:].astype(np.uint8))
 
 
 def test_sift_field_auto_and_explicit():
@@ -105,29 +95,3 @@ def test_uniform_keypoints_are_cloud_points_one_per_voxel():
     assert dist.max() == 0.0
     voxels = np.unique(np.floor(kps / np.float32(0.01)).astype(np.int64), axis=0)
     assert len(voxels) == len(kps) == len(voxel_keypoints(cloud, 0.01))
-
-
-def test_segment_object_finds_the_milk_carton_in_the_real_scene():
-    """PCL's recognition test scene; milk.pcd is the carton model cut from it."""
-    from dbn3d.filters import segment_object
-
-    scene = read_cloud(PCL / "milk_cartoon_all_small_clorox.pcd")
-    milk = read_cloud(PCL / "milk.pcd")
-    carton = segment_object(scene, seed=0)
-    near_model, _ = cKDTree(carton.xyz).query(milk.xyz)
-    near_segment, _ = cKDTree(milk.xyz).query(carton.xyz)
-    assert (near_model < 0.005).mean() > 0.95  # the carton is found ...
-    assert (near_segment < 0.005).mean() > 0.95  # ... and nothing else: no table, no bottle
-
-
-def test_outlier_filters_remove_isolated_points():
-    from dbn3d.filters import crop_box, radius_outlier_removal, statistical_outlier_removal
-
-    cloud = read_cloud(PCL / "milk.pcd")
-    far = PointCloud(np.vstack([cloud.xyz, [[1.0, 1.0, 1.0], [-1.0, 2.0, 0.5]]]))
-    assert len(radius_outlier_removal(far, 0.01, 3)) == len(cloud)
-    sor = statistical_outlier_removal(far, 20, 2.0)
-    assert len(sor) <= len(cloud) and not (sor.xyz == np.float32(1.0)).all(axis=1).any()
-    lo, hi = cloud.bounds()
-    assert len(crop_box(far, lo, hi)) == len(cloud)
-    assert len(crop_box(far, lo, hi, negative=True)) == 2

@@ -1,0 +1,45 @@
+"""Filters: the voxel grid against PCL 1.13 (pclref fixtures), object segmentation on PCL's real
+scene, outlier removal and cropping."""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from conftest import PCL, PCLREF
+from dbn3d import PointCloud, read_cloud
+from dbn3d.filters import voxel_grid
+
+
+@pytest.mark.parametrize("leaf", ["0.005", "0.01"])
+def test_voxel_grid_matches_pcl(leaf):
+    ref = np.load(PCLREF / f"milk_color_voxel{leaf}.npz")["points"]  # x, y, z, r, g, b in PCL's order
+    ours = voxel_grid(read_cloud(PCL / "milk_color.pcd"), float(leaf))
+    assert len(ours) == len(ref)
+    np.testing.assert_allclose(ours.xyz, ref[:, :3], atol=1e-6)  # same order, not only same set
+    np.testing.assert_array_equal(ours.rgb, ref[:, 3:].astype(np.uint8))
+
+
+def test_segment_object_finds_the_milk_carton_in_the_real_scene():
+    """PCL's recognition test scene; milk.pcd is the carton model cut from it."""
+    from dbn3d.filters import segment_object
+
+    scene = read_cloud(PCL / "milk_cartoon_all_small_clorox.pcd")
+    milk = read_cloud(PCL / "milk.pcd")
+    carton = segment_object(scene, seed=0)
+    near_model, _ = cKDTree(carton.xyz).query(milk.xyz)
+    near_segment, _ = cKDTree(milk.xyz).query(carton.xyz)
+    assert (near_model < 0.005).mean() > 0.95  # the carton is found ...
+    assert (near_segment < 0.005).mean() > 0.95  # ... and nothing else: no table, no bottle
+
+
+def test_outlier_filters_remove_isolated_points():
+    from dbn3d.filters import crop_box, radius_outlier_removal, statistical_outlier_removal
+
+    cloud = read_cloud(PCL / "milk.pcd")
+    far = PointCloud(np.vstack([cloud.xyz, [[1.0, 1.0, 1.0], [-1.0, 2.0, 0.5]]]))
+    assert len(radius_outlier_removal(far, 0.01, 3)) == len(cloud)
+    sor = statistical_outlier_removal(far, 20, 2.0)
+    assert len(sor) <= len(cloud) and not (sor.xyz == np.float32(1.0)).all(axis=1).any()
+    lo, hi = cloud.bounds()
+    assert len(crop_box(far, lo, hi)) == len(cloud)
+    assert len(crop_box(far, lo, hi, negative=True)) == 2
