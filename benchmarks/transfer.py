@@ -215,9 +215,9 @@ def accuracy_section(lines, model, S, idx, truth, real) -> dict:
               "|---|---|" + "---|" * len(thresholds)]
     for name, c in sets.items():
         lines.append(f"| {name} | {np.median(c):.2f} | " + " | ".join(f"{100 * np.mean(c < t):.0f} %" for t in thresholds) + " |")
-    thr = getattr(model, "unknown_threshold_", None)
+    thr = getattr(model, "unknown_threshold_", None) or getattr(model, "calibrated_threshold_", None)
     if thr is not None:
-        lines += ["", f"The model's own threshold (chosen on generated views): {thr:.3f}; rejected: " +
+        lines += ["", f"The model's calibrated threshold (chosen on generated views): {thr:.3f}; rejected: " +
                   ", ".join(f"{name} {100 * np.mean(c < thr):.0f} %" for name, c in sets.items())]
     return {"accuracy": {e: float(np.mean(preds[e] == truth)) for e in experts},
             "scenes": [right_scene, n_scene], "all_real": [right_all, n_all]}

@@ -218,5 +218,6 @@ def test_open_set_threshold_is_chosen_on_held_out_views_and_rejects_what_is_betw
     closed = Recognizer(classifier=LogisticRegression(), fusion="local", random_state=0)
     assert UNKNOWN not in closed.fit_descriptors(per_view, labels, groups=groups).labels_from_proba(
         closed.proba_from_descriptors(novel))  # the default is the protocols' closed set
+    assert closed.unknown_threshold_ is None
     with pytest.raises(ValueError, match="unknown_threshold"):
         Recognizer(unknown_threshold=1.5).fit_descriptors(per_view, labels)

@@ -285,6 +285,11 @@ def test_train_with_an_unknown_threshold_saves_it_and_predict_answers_unknown_be
     assert result["top3"][0][0] in ("bowl", "marker")  # the ranking is still reported
     assert main(["predict", str(out), str(BOWL), "--json", "--min-confidence", "0"]) == 0  # overrides the model's
     assert json.loads(capsys.readouterr().out)[0]["label"] in ("bowl", "marker")
+    calibrated = json.loads((out / "recognizer.json").read_text())["calibrated_threshold"]
+    assert 0 < calibrated <= 1
+    assert main(["predict", str(out), str(BOWL), "--json", "--min-confidence", "auto"]) == 0
+    (result,) = json.loads(capsys.readouterr().out)
+    assert (result["label"] == "unknown") == (result["confidence"] < calibrated)
     with pytest.raises(SystemExit) as exc:
         main(["train", str(store.folder), "-o", str(out), "--unknown-threshold", "1.5", "--quiet"])
     assert exc.value.code == 2 and "must be 'auto' or a number in [0, 1)" in capsys.readouterr().err

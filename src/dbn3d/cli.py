@@ -265,20 +265,15 @@ def _classifier_from_args(args):
     return preset(**overrides)
 
 
-def _threshold_value(text: str) -> float:
-    return _threshold(text, auto=False)
-
-
-def _threshold(text: str, auto: bool = True):
-    if auto and text == "auto":
+def _threshold(text: str):
+    if text == "auto":
         return "auto"
     try:
         value = float(text)
     except ValueError:
         value = -1.0
     if not 0 <= value < 1:
-        what = "'auto' or a number in [0, 1)" if auto else "a number in [0, 1)"
-        raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be 'auto' or a number in [0, 1), got {text!r}")
     return value
 
 
@@ -346,7 +341,12 @@ def cmd_predict(args) -> int:
     from .io import read_cloud
 
     model, args.files = _model_and_inputs(args, "files")
-    if args.min_confidence is not None:  # overrides the model's own rejection threshold
+    if args.min_confidence == "auto":  # the threshold calibrated when the model was trained
+        if getattr(model, "calibrated_threshold_", None) is None:
+            raise ValueError("--min-confidence auto: this model has no calibrated threshold (trained without a "
+                             "validation split); give a number")
+        model.unknown_threshold_ = model.calibrated_threshold_
+    elif args.min_confidence is not None:  # overrides the model's own rejection threshold
         model.unknown_threshold_ = args.min_confidence
     results, failed = [], 0
     for path in args.files:
@@ -680,9 +680,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("model", metavar="[MODEL]")
     p.add_argument("files", nargs="*", metavar="FILE")
     p.add_argument("--json", action="store_true", help="JSON output with per-stage times")
-    p.add_argument("--min-confidence", type=_threshold_value, default=None, metavar="T",
-                   help="answer 'unknown' when the highest posterior is below T (default: the model's own "
-                        "threshold, dbn3d train --unknown-threshold; none for the shipped model)")
+    p.add_argument("--min-confidence", type=_threshold, default=None, metavar="T|auto",
+                   help="answer 'unknown' when the highest posterior is below T; auto: the threshold calibrated "
+                        "on held-out training views (5%% of them rejected) (default: the model's own, dbn3d "
+                        "train --unknown-threshold; none for the shipped model)")
     p.set_defaults(func=cmd_predict)
 
     p = sub.add_parser("scene", help="find, label and locate every object on a table in RGB-D frames",

@@ -324,6 +324,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         validation accuracy of every candidate.
     unknown_threshold_ : float or None
         The rejection threshold in use (``unknown_threshold``, or the one chosen for ``"auto"``).
+    calibrated_threshold_ : float or None
+        The threshold ``"auto"`` chooses, computed whenever a validation split was made (also when
+        it is not applied); ``dbn3d predict --min-confidence auto`` applies it.
 
     Notes
     -----
@@ -456,6 +459,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         grid = self._grid() if self.fusion != "global" else [{}]
         params = grid[0]
         self.unknown_threshold_ = None if self.unknown_threshold == "auto" else self.unknown_threshold
+        self.calibrated_threshold_ = None
         if weight == "auto" or len(grid) > 1 or self.unknown_threshold == "auto":
             params, weight = self._select(per_view, labels, groups, global_descriptors, grid, weight, progress)
         self.fusion_weight_ = float(weight)
@@ -550,9 +554,11 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         best = min((c for c in candidates if c[2] == best[2] and c[0] >= best[0] - se - 1e-12), key=lambda c: c[3])
         self.selection_ = {"n_validation_views": int(len(held)), "chosen": {"params": best[2], "weight": best[3],
                                                                             "accuracy": best[0]}, "table": table}
-        if self.unknown_threshold == "auto" and len(best[4]):
-            self.unknown_threshold_ = float(np.quantile(best[4], UNKNOWN_QUANTILE))
-            self.selection_["chosen"]["unknown_threshold"] = self.unknown_threshold_
+        if len(best[4]):  # the open-set threshold, kept with the model even when not applied
+            self.calibrated_threshold_ = float(np.quantile(best[4], UNKNOWN_QUANTILE))
+            self.selection_["chosen"]["unknown_threshold"] = self.calibrated_threshold_
+            if self.unknown_threshold == "auto":
+                self.unknown_threshold_ = self.calibrated_threshold_
         return best[2], best[3]
 
     def _fit_local(self, per_view, labels, groups, progress, params=None):
@@ -692,6 +698,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                   "descriptor_prior": [float(x) for x in self.descriptor_prior_],
                   "classes": self.classes_.tolist(), "fusion_weight": float(getattr(self, "fusion_weight_", 1.0)),
                   "unknown_threshold": getattr(self, "unknown_threshold_", None),
+                  "calibrated_threshold": getattr(self, "calibrated_threshold_", None),
                   "global_classifier": whole,
                   "classifier_format": None if saved is None else saved["format"],
                   "classifier_sha256": None if saved is None else saved["sha256"]}
@@ -756,6 +763,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if not 0.0 <= model.fusion_weight_ <= 1.0:
             raise PipelineFormatError(f"{cfg_path}: fusion_weight {model.fusion_weight_!r} is not in [0, 1]")
         model.unknown_threshold_ = config.get("unknown_threshold")
+        model.calibrated_threshold_ = config.get("calibrated_threshold")
         model.n_unknown_fit_ = config.get("n_unknown_fit", 0)
         model.n_descriptors_fit_ = config.get("n_descriptors_fit", 0)
         prior = config.get("descriptor_prior")
@@ -836,9 +844,10 @@ def _validate_config(config: dict, path) -> None:
         raise PipelineFormatError(f"{path}: 'descriptor_prior' must be a list of non-negative numbers")
     if "fusion_weight" in config and not (_is_number(config["fusion_weight"]) and 0 <= config["fusion_weight"] <= 1):
         raise PipelineFormatError(f"{path}: 'fusion_weight' must be a number in [0, 1]")
-    t = config.get("unknown_threshold")
-    if t is not None and not (_is_number(t) and 0 <= t < 1):
-        raise PipelineFormatError(f"{path}: 'unknown_threshold' must be null or a number in [0, 1)")
+    for key in ("unknown_threshold", "calibrated_threshold"):
+        t = config.get(key)
+        if t is not None and not (_is_number(t) and 0 <= t <= 1):
+            raise PipelineFormatError(f"{path}: '{key}' must be null or a number in [0, 1]")
     for key in ("n_unknown_fit", "n_descriptors_fit"):
         v = config.get(key, 0)
         if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):

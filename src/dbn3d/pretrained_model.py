@@ -1,10 +1,10 @@
 """The category model that ships with dbn3d: ``dbn3d.pretrained()``, ``dbn3d predict FILE`` and
 ``dbn3d scene FRAME`` without a model of your own.
 
-Built from generated data only by ``python -m dbn3d.pretrained_model --build``: ``dbn3d generate
---style randomized`` (domain randomisation), seed 0, 10 categories x 6 instances x 3 videos x 8 frames;
+Built from generated data only by ``python -m dbn3d.pretrained_model --build``: the demo's dataset
+(``dbn3d generate``, seed 0, 10 categories x 3 instances x 3 videos x 24 frames, every 3rd frame);
 CSHOT at SIFT keypoints fused with the *shape* whole-view descriptor (sizes and D2: the generated
-colours are procedural and do not transfer to real objects, README "The shipped model"); the default
+colours are procedural and do not transfer to real objects, docs/shipped-model.md); the default
 fused Recognizer with a 30,000-descriptor budget, seed 0. ``BUILD.json`` beside it
 records the command, the seed, the dbn3d and generator versions, and the SHA-256 of both files, and
 a test checks the shipped files against it. Torch's CPU training is deterministic for a given
@@ -24,7 +24,7 @@ from pathlib import Path
 
 __all__ = ["pretrained", "pretrained_path", "build", "BUILD_PARAMS"]
 
-BUILD_PARAMS = {"seed": 0, "style": "randomized", "instances": 6, "frames": 8, "every": 1, "descriptor": "cshot",
+BUILD_PARAMS = {"seed": 0, "style": "washington", "instances": 3, "frames": 24, "every": 3, "descriptor": "cshot",
                 "global_descriptor": "shape", "task": "category", "fusion": "fused", "max_descriptors": 30000}
 
 
