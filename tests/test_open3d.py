@@ -76,6 +76,11 @@ def test_every_public_function_takes_an_open3d_cloud():
     np.testing.assert_array_equal(fpfh(pcd, k, 0.03, normals=normals), fpfh(surface, k, 0.03))
     np.testing.assert_array_equal(vfh(pcd, normals), vfh(cloud, normals))
     np.testing.assert_array_equal(voxel_grid(pcd, 0.01).xyz, voxel_grid(cloud, 0.01).xyz)
+    from dbn3d.features import colour_shape
+    from dbn3d.filters import remove_strays
+
+    np.testing.assert_array_equal(colour_shape(pcd), colour_shape(cloud))
+    assert len(remove_strays(pcd)[0]) == len(cloud)
     model = dbn3d.pretrained()
     np.testing.assert_allclose(model.predict_proba([pcd]), model.predict_proba([cloud]))
     with pytest.raises(ValueError, match="estimate_normals: expected a dbn3d.PointCloud or an open3d"):

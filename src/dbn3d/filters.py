@@ -156,6 +156,7 @@ def remove_strays(cloud: PointCloud, *, factor: float = 10.0, floor: float = 1.0
     segmentation slip, and one such point would dominate the whole-view statistics. Returns the
     cloud and how many points were dropped (0: the same cloud).
     """
+    cloud = as_cloud(cloud, "remove_strays")
     if len(cloud) < 3:
         return cloud, 0
     _, dist, r98 = _robust_spread(cloud.xyz.astype(np.float64))
@@ -167,6 +168,7 @@ def remove_strays(cloud: PointCloud, *, factor: float = 10.0, floor: float = 1.0
 def check_object_scale(cloud: PointCloud, where: str = "cloud") -> None:
     """Raise ``ValueError`` naming the likely unit mistake when most of the cloud spans more than
     :data:`MAX_OBJECT_EXTENT` metres (a cloud in millimetres spans 1,000 times its size)."""
+    cloud = as_cloud(cloud, where)
     if len(cloud) < 3:
         return
     _, _, r98 = _robust_spread(cloud.xyz.astype(np.float64))

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from ._atomic import atomic_write_bytes
-from .cloud import PointCloud
+from .cloud import PointCloud, as_cloud
 from .io.rgbd import KINECT_CENTER, KINECT_FOCAL
 
 __all__ = ["project", "render_cloud", "load_keypoints"]
@@ -49,6 +49,7 @@ def load_keypoints(path) -> np.ndarray:
 def render_cloud(cloud: PointCloud, output, *, color: str = "rgb", keypoints=None, title: str | None = None,
                  size: int = 480) -> Path:
     """Write a PNG of ``cloud`` seen from its camera (z-buffered splats), keypoints as red rings."""
+    cloud = as_cloud(cloud, "render_cloud")
     import matplotlib
 
     matplotlib.use("Agg")

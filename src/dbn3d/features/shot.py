@@ -141,6 +141,7 @@ def shot(surface: PointCloud, keypoints, radius: float, *, normals=None, lrf=Non
 
 def nearest_colors(surface: PointCloud, keypoints: np.ndarray) -> np.ndarray:
     """Colour of each keypoint's nearest surface point (pclref's ``--keypoint-color nearest``)."""
+    surface = as_cloud(surface, "nearest_colors")
     from scipy.spatial import cKDTree
 
     finite = surface.finite_mask()

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..cloud import PointCloud
+from ..cloud import PointCloud, as_cloud
 from .shot import _lab
 
 __all__ = ["lab_histogram", "shape_statistics", "colour_shape", "LAB_HISTOGRAM_LENGTH",
@@ -63,6 +63,7 @@ def lab_histogram(cloud: PointCloud) -> np.ndarray:
         144 square-rooted bin fractions (L in 4 bins, a and b in 6), then mean and standard
         deviation of L, a, b (normalised units). NaN everywhere for a cloud without points.
     """
+    cloud = as_cloud(cloud, "lab_histogram")
     if not cloud.has_color:
         raise ValueError("lab_histogram needs colour; this cloud has none")
     _, mask = _finite_xyz(cloud)
@@ -88,6 +89,7 @@ def shape_statistics(cloud: PointCloud) -> np.ndarray:
         principal axes (3, m), and the square-rooted D2 histogram (16 bins over 0-0.4 m).
         NaN everywhere for fewer than 3 points.
     """
+    cloud = as_cloud(cloud, "shape_statistics")
     xyz, _ = _finite_xyz(cloud)
     if len(xyz) < 3:
         return np.full(SHAPE_STATISTICS_LENGTH, np.nan, np.float32)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..cloud import PointCloud
+from ..cloud import PointCloud, as_cloud
 from ..errors import CloudFormatError
 from .pcd import read_pcd, write_pcd
 from .ply import read_ply, write_ply
@@ -48,6 +48,7 @@ def write_cloud(path: str | os.PathLike, cloud: PointCloud, *, data: str = "bina
 
     The file is written to a temporary name and renamed, so a failed write leaves nothing.
     """
+    cloud = as_cloud(cloud, "write_cloud")
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix == ".pcd":
