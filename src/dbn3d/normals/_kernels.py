@@ -1,12 +1,12 @@
-"""Numba kernels of :mod:`dbn3d.normals` (clean float32 inputs assumed)."""
+"""Numba kernels of :mod:`dbn3d.normals`, beside their wrapper (clean float32 inputs assumed)."""
 
 from __future__ import annotations
 
 import numba as nb
 import numpy as np
 
-from ._linalg import eigh3
-from .search import query_cell, row_range, sqdist
+from .._linalg import eigh3
+from ..search import query_cell, row_range, sqdist
 
 _CHUNK = 256
 

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._normal_kernels import normals_kernel
-from ._validation import check_radius, surface_points
-from .cloud import PointCloud
-from .search import RadiusSearch, squared_radius
+from .._validation import check_radius, surface_points
+from ..cloud import PointCloud
+from ..search import RadiusSearch, squared_radius
+from ._kernels import normals_kernel
 
 __all__ = ["estimate_normals"]
 
