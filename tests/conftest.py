@@ -28,3 +28,7 @@ def header_value(path: Path, key: str) -> list[str]:
             if line and line[0] == "DATA":
                 break
     raise KeyError(key)
+
+
+# the pclref fixture records (after the paths above, which that module reads)
+from pclref_cases import case  # noqa: E402, F401 - the `case` fixture of test_normals.py and test_shot.py

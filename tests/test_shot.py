@@ -1,84 +1,36 @@
-"""Normals, SHOT frames, SHOT352 and CSHOT1344 against PCL 1.13's own output.
+"""SHOT frames, SHOT352 and CSHOT1344 against PCL 1.13's own output (normals: test_normals.py).
 
 The references are PCL's results written by shared/tools/pclref; the exact command of each is in
 the fixture's `meta` and in tests/data/pclref/make_fixtures.py, which regenerates them.
 """
 
-import json
 
 import numpy as np
 import pytest
 
 import dbn3d
-from conftest import PCL, PCLREF, WASHINGTON
+from conftest import PCL
 from dbn3d import PointCloud, cshot, estimate_normals, read_cloud, shot, shot_lrf
-
-FIXTURES = {
-    "bun0_r0.04_all": (PCL / "bun0.pcd", 0.04, 0.04),
-    "milk_color_r0.02_all": (PCL / "milk_color.pcd", 0.01, 0.02),
-    "milk_color_r0.05_all": (PCL / "milk_color.pcd", 0.01, 0.05),
-    "milk_color_r0.05_sift": (PCL / "milk_color.pcd", 0.01, 0.05),
-    "food_bag_r0.03_sift": (WASHINGTON / "rgbd-dataset_pcd_ascii" / "food_bag_1_1_1.pcd", 0.01, 0.03),
-    "white_patch_r0.02_all": (PCLREF / "white_patch.pcd", 0.01, 0.02),
-}
-
-
-def _reference(name):
-    ref = dict(np.load(PCLREF / f"{name}.npz"))
-    ref["meta"] = json.loads(str(ref["meta"]))
-    path, normal_radius, support_radius = FIXTURES[name]
-    cloud = read_cloud(path)
-    cloud = PointCloud(cloud.xyz, rgb=cloud.rgb)  # pclref computes normals itself: drop bun0's own
-    if ref["keypoints"].shape[1] >= 5:  # SIFT keypoints: positions, and the colour pclref gave them
-        keypoints = ref["keypoints"][:, :3].astype(np.float32)
-        colors = cloud.rgb[ref["keypoints"][:, 4].astype(int)] if cloud.has_color else None
-    else:  # every point is a keypoint; `rows` are the rows kept in the fixture
-        keypoints = cloud.xyz[ref["rows"]]
-        colors = cloud.rgb[ref["rows"]] if cloud.has_color else None
-    return cloud, keypoints, colors, normal_radius, support_radius, ref
-
-
-def _agreement(ours, theirs, tol):
-    nan_ours, nan_theirs = np.isnan(ours).any(axis=1), np.isnan(theirs).any(axis=1)
-    np.testing.assert_array_equal(nan_ours, nan_theirs)  # NaN exactly where PCL gives NaN
-    ok = ~nan_ours
-    return (np.abs(ours[ok] - theirs[ok]).max(axis=1) < tol).mean() if ok.any() else 1.0
-
-
-@pytest.fixture(scope="module", params=sorted(FIXTURES))
-def case(request):
-    cloud, keypoints, colors, nr, sr, ref = _reference(request.param)
-    normals, curvature = estimate_normals(cloud, nr)
-    frames = shot_lrf(cloud, keypoints, sr)
-    return request.param, cloud, keypoints, colors, sr, ref, normals, curvature, frames
-
-
-def test_normals_match_pcl(case):
-    name, cloud, _, _, _, ref, normals, curvature, _ = case
-    within = _agreement(np.c_[normals, curvature], ref["normals"], 1e-5)
-    # one food-bag point of 16,953 sits on a nearly degenerate neighbourhood (1.9e-5)
-    assert within >= (0.9999 if name.startswith("food_bag") else 1.0)
+from pclref_cases import _agreement, _reference
 
 
 def test_lrf_matches_pcl(case):
-    frames, ref = case[8], case[5]
-    assert _agreement(frames.reshape(-1, 9), ref["lrf"], 1e-5) == 1.0
+    assert _agreement(case.frames.reshape(-1, 9), case.ref["lrf"], 1e-5) == 1.0
 
 
 def test_shot_matches_pcl(case):
-    _, cloud, keypoints, _, sr, ref, normals, _, frames = case
-    ours = shot(cloud, keypoints, sr, normals=normals, lrf=frames)
-    assert ours.shape == (len(keypoints), 352) and ours.dtype == np.float32
-    assert _agreement(ours, ref["shot"], 1e-4) >= 0.995
+    ours = shot(case.cloud, case.keypoints, case.support_radius, normals=case.normals, lrf=case.frames)
+    assert ours.shape == (len(case.keypoints), 352) and ours.dtype == np.float32
+    assert _agreement(ours, case.ref["shot"], 1e-4) >= 0.995
 
 
 def test_cshot_matches_pcl(case):
-    name, cloud, keypoints, colors, sr, ref, normals, _, frames = case
-    if not cloud.has_color:
+    if not case.cloud.has_color:
         pytest.skip("bun0 has no colour")
-    ours = cshot(cloud, keypoints, sr, normals=normals, lrf=frames, keypoint_rgb=colors)
-    assert ours.shape == (len(keypoints), 1344)
-    assert _agreement(ours, ref["cshot"], 1e-4) >= 0.995
+    ours = cshot(case.cloud, case.keypoints, case.support_radius, normals=case.normals, lrf=case.frames,
+                 keypoint_rgb=case.colors)
+    assert ours.shape == (len(case.keypoints), 1344)
+    assert _agreement(ours, case.ref["cshot"], 1e-4) >= 0.995
 
 
 def test_default_normals_frames_and_colours_give_the_same_descriptors():
