@@ -21,7 +21,7 @@ def read_cloud(path: str | os.PathLike, *, keep_invalid: bool = False) -> PointC
     path : str or path-like
         A ``.pcd`` or ``.ply`` file; or a Washington RGB-D view given by any of its image
         files (``<name>_crop.png``, ``<name>_depthcrop.png``, ``<name>.png`` ...), which is
-        read with :func:`dbn3d.datasets.washington.load_view`.
+        read with :func:`dbn3d.io.washington.load_view`.
     keep_invalid : bool, default=False
         Keep non-finite points (see :func:`read_pcd`).
 
@@ -37,7 +37,7 @@ def read_cloud(path: str | os.PathLike, *, keep_invalid: bool = False) -> PointC
     if suffix == ".ply":
         return read_ply(p, keep_invalid=keep_invalid)
     if suffix in (".png", ".txt"):
-        from ..datasets.washington import load_view, view_from_path
+        from .washington import load_view, view_from_path
 
         return load_view(view_from_path(p))
     raise CloudFormatError(p, f"unknown extension {p.suffix or '(none)'!r}: expected .pcd or .ply")
