@@ -113,8 +113,10 @@ def test_fused_beats_either_expert_and_chooses_its_weight_on_training_views():
             assert sel["n_validation_views"] == len(labels) // 4  # one video of each class held out
             assert len(sel["table"]) == 11  # weights 0, 0.1, ..., 1
             # the one-standard-error rule: the smallest local weight within one SE of the best accuracy
-            best = max(r["accuracy"] for r in sel["table"])
+            accuracies = [r["accuracy"] for r in sel["table"]]
+            best = max(accuracies)
             se = np.sqrt(best * (1 - best) / sel["n_validation_views"])
+            assert len(set(accuracies)) > 1  # the validation views tell the weights apart here
             assert rec.fusion_weight_ == min(r["weight"] for r in sel["table"] if r["accuracy"] >= best - se - 1e-12)
             for expert, own in (("local", rec._local_proba(test_views)), ("global", rec._global_proba(test_G))):
                 np.testing.assert_allclose(rec.proba_from_descriptors(test_views, test_G, expert=expert), own)

@@ -504,8 +504,10 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         within one binomial standard error of the best, i.e. the most weight on the whole-view
         expert (22-172 numbers a view, against 1344 a keypoint) that the validation views cannot
         tell from the best. The likelihood tie-break alone picks the sharpest, most local
-        mixture; measured in the README (shipped model), that over-trusts the keypoints on views
-        unlike the training ones."""
+        mixture; measured in docs/shipped-model.md, that over-trusts the keypoints on views unlike
+        the training ones. When every weight is equally accurate the split carries no evidence
+        about the weight (typically all 100 %: with one group a class, the validation views are
+        other frames of the training objects) and the likelihood decides, as before the rule."""
         from sklearn.base import clone
 
         from .learn import holdout_split
@@ -550,8 +552,12 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                     best = candidates[-1]
         if best is None:
             return grid[0], 0.5 if fixed_w is None else float(fixed_w)
-        se = np.sqrt(best[0] * (1 - best[0]) / max(len(held), 1))
-        best = min((c for c in candidates if c[2] == best[2] and c[0] >= best[0] - se - 1e-12), key=lambda c: c[3])
+        same = [c for c in candidates if c[2] == best[2]]
+        if len({c[0] for c in same}) > 1:  # the validation views tell weights apart: the one-SE rule
+            se = np.sqrt(best[0] * (1 - best[0]) / max(len(held), 1))
+            best = min((c for c in same if c[0] >= best[0] - se - 1e-12), key=lambda c: c[3])
+        # else every weight is as accurate (often all 100 %: views of the training objects themselves, when a
+        # class has one group): the split says nothing about the weight, and the likelihood decides
         self.selection_ = {"n_validation_views": int(len(held)), "chosen": {"params": best[2], "weight": best[3],
                                                                             "accuracy": best[0]}, "table": table}
         if len(best[4]):  # the open-set threshold, kept with the model even when not applied
