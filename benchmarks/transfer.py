@@ -144,11 +144,7 @@ def main(argv=None) -> int:
             for name, (root, _) in REAL_SETS.items()}
 
     S = real["sample"]
-    seen, idx = set(), []
-    for i, v in enumerate(S.views):  # one view per name (a PCD and a crop of one frame count once)
-        if v.name not in seen:
-            seen.add(v.name)
-            idx.append(i)
+    idx = list(range(len(S)))  # extract keeps one release of each view name (store.pick_views)
     truth = np.array([S.views[i].category for i in idx])
     f = train.features
     lines = [f"# Transfer: trained on `{train.meta.get('root')}`, tested on the real views of `shared/data`", "",

@@ -385,7 +385,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {', '.join(FUSIONS)}, got {self.fusion!r}")
         t = getattr(self, "unknown_threshold", None)
-        if not (t is None or t == "auto" or (_is_number(t) and 0 <= t < 1)):
+        if not _PARAM_RULES["unknown_threshold"][0](t):  # the rule a saved model is checked by
             raise ValueError(f"unknown_threshold must be None, 'auto' or a number in [0, 1), got {t!r}")
         w = self.fusion_weight
         if not (w == "auto" or (isinstance(w, int | float) and 0.0 <= float(w) <= 1.0)):

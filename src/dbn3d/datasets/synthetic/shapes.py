@@ -290,29 +290,6 @@ INSTANCE_RANDOMIZATION = {"scale": (0.85, 1.2), "axis": (0.92, 1.08), "hue": (-0
                           "saturation": (0.5, 1.15), "value": (0.7, 1.2), "texture": (0.0, 0.12)}
 
 
-def _rgb_to_hsv(rgb):
-    mx, mn = rgb.max(axis=1), rgb.min(axis=1)
-    d = mx - mn
-    h = np.zeros(len(rgb))
-    safe = np.maximum(d, 1e-12)
-    r, g, b = rgb.T
-    h = np.where(mx == r, ((g - b) / safe) % 6, h)
-    h = np.where(mx == g, (b - r) / safe + 2, h)
-    h = np.where(mx == b, (r - g) / safe + 4, h)
-    h = np.where(d == 0, 0.0, h) / 6.0
-    s = np.where(mx > 0, d / np.maximum(mx, 1e-12), 0.0)
-    return np.c_[h, s, mx]
-
-
-def _hsv_to_rgb(hsv):
-    h, s, v = hsv.T
-    i = np.floor(h * 6).astype(int) % 6
-    f = h * 6 - np.floor(h * 6)
-    p, q, t = v * (1 - s), v * (1 - f * s), v * (1 - (1 - f) * s)
-    table = np.stack([np.c_[v, t, p], np.c_[q, v, p], np.c_[p, v, t], np.c_[p, q, v], np.c_[t, p, v], np.c_[v, p, q]])
-    return table[i, np.arange(len(h))]
-
-
 def randomize_instance(shape: Shape, rng: np.random.Generator) -> Shape:
     """The randomized style's instance: ``shape`` scaled and recoloured by draws from
     :data:`INSTANCE_RANDOMIZATION` (the family's albedo is evaluated in its own, unscaled frame)."""
@@ -325,14 +302,15 @@ def randomize_instance(shape: Shape, rng: np.random.Generator) -> Shape:
     freq = rng.normal(0, 150, (3, 3))  # three fine sinusoids: print-like detail at 1-2 cm
     phase = rng.uniform(0, 2 * np.pi, 3)
     base = shape.albedo
+    from matplotlib.colors import hsv_to_rgb, rgb_to_hsv
 
     def albedo(p, part_idx):
         q = p / scale
-        hsv = _rgb_to_hsv(np.clip(base(q, part_idx), 0, 1))
+        hsv = rgb_to_hsv(np.clip(base(q, part_idx), 0, 1))
         hsv[:, 0] = (hsv[:, 0] + dh) % 1.0
         hsv[:, 1] = np.clip(hsv[:, 1] * ks, 0, 1)
         hsv[:, 2] = np.clip(hsv[:, 2] * kv, 0, 1)
-        col = _hsv_to_rgb(hsv)
+        col = hsv_to_rgb(hsv)
         if amp > 0:
             col = col * (1 + amp * np.sin(q @ freq + phase).mean(axis=1, keepdims=True))
         return np.clip(col, 0.02, 0.98)
