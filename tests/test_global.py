@@ -58,6 +58,35 @@ def test_shape_statistics_are_sizes_in_metres():
     np.testing.assert_allclose(twice[:6], 2 * s[:6], rtol=0.03)  # sizes scale with the object
 
 
+def test_colour_shape_kernels_equal_numpy_on_a_real_view():
+    """The numba passes against numpy's own percentile (method "linear"), histogram and pair
+    distances on a real view: the same values (float32), and colour_shape is both halves."""
+    from dbn3d.features.shot import _lab
+
+    cloud = read_cloud(WASHINGTON / "rgbd-dataset_pcd_ascii" / "cell_phone_1_1_1.pcd")
+    xyz = cloud.xyz[np.isfinite(cloud.xyz).all(axis=1)].astype(np.float64)
+    centred = xyz - xyz.mean(axis=0)
+    evals, evecs = np.linalg.eigh(centred.T @ centred / len(xyz))
+    proj = centred @ evecs[:, ::-1]
+    lo, hi = np.percentile(proj, [2.0, 98.0], axis=0)
+    i, j = np.random.default_rng(len(xyz)).integers(0, len(xyz), (2, 4096))
+    d = np.linalg.norm(xyz[i] - xyz[j], axis=1)
+    d2 = np.histogram(np.minimum(d, 0.4 - 1e-12), bins=16, range=(0.0, 0.4))[0] / 4096
+    s = shape_statistics(cloud)
+    np.testing.assert_array_equal(s[:3], np.sqrt(np.maximum(evals[::-1], 0)).astype(np.float32))
+    np.testing.assert_allclose(s[3:6], hi - lo, rtol=1e-6)
+    np.testing.assert_allclose(s[6:], np.sqrt(d2), rtol=1e-6)
+
+    lab = _lab(cloud.rgb, "clamp").astype(np.float64)
+    hist = np.histogramdd(lab, bins=(4, 6, 6), range=((0, 1), (-0.6, 0.6), (-0.6, 0.6)))[0]
+    h = lab_histogram(cloud)
+    inside = ((lab >= [0, -0.6, -0.6]) & (lab < [1, 0.6, 0.6])).all(axis=1)
+    assert inside.all()  # so numpy's histogram and our clipped bins count the same points
+    np.testing.assert_allclose(h[:144], np.sqrt(hist.ravel() / len(lab)), rtol=1e-6)
+    np.testing.assert_allclose(h[144:], np.r_[lab.mean(axis=0), lab.std(axis=0)], rtol=1e-5, atol=1e-7)
+    np.testing.assert_array_equal(colour_shape(cloud), np.r_[h, s])
+
+
 def test_lab_histogram_of_one_colour_is_one_bin_and_its_lab_value():
     cloud = PointCloud(np.random.default_rng(1).random((500, 3), dtype=np.float32),
                        rgb=np.tile(np.array([[200, 30, 30]], np.uint8), (500, 1)))

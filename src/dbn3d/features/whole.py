@@ -27,6 +27,9 @@ object dataset. ICRA.
 
 from __future__ import annotations
 
+import math
+
+import numba as nb
 import numpy as np
 
 from ..cloud import PointCloud, as_cloud
@@ -50,6 +53,113 @@ def _finite_xyz(cloud: PointCloud) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(cloud.xyz[mask], dtype=np.float64), mask
 
 
+@nb.njit(cache=True, nogil=True)
+def _lab_histogram_kernel(lab, bins, lo, hi, out):
+    """Joint histogram (square-rooted fractions), mean and standard deviation of ``lab`` (n, 3)
+    into ``out`` (prod(bins) + 6,), float64 arithmetic as numpy's (truncate, then clip)."""
+    n = lab.shape[0]
+    n_hist = bins[0] * bins[1] * bins[2]
+    out[:] = 0.0
+    mean = np.zeros(3)
+    for p in range(n):
+        index = 0
+        for a in range(3):
+            v = np.float64(lab[p, a])
+            k = int((v - lo[a]) / (hi[a] - lo[a]) * bins[a])
+            index = index * bins[a] + min(max(k, 0), bins[a] - 1)
+            mean[a] += v
+        out[index] += 1.0
+    for b in range(n_hist):
+        out[b] = math.sqrt(out[b] / n)
+    for a in range(3):
+        mean[a] /= n
+        var = 0.0
+        for p in range(n):
+            d = np.float64(lab[p, a]) - mean[a]
+            var += d * d
+        out[n_hist + a] = mean[a]
+        out[n_hist + 3 + a] = math.sqrt(var / n)
+
+
+@nb.njit(cache=True, inline="always")
+def _lerp(part, virtual):
+    """numpy's ``percentile`` method "linear" at ``virtual`` = q (n - 1), same lerp."""
+    below = int(math.floor(virtual))
+    above = min(below + 1, part.shape[0] - 1)
+    gamma = virtual - below
+    a, b = part[below], part[above]
+    diff = b - a
+    return b - diff * (1.0 - gamma) if gamma >= 0.5 else a + diff * gamma
+
+
+@nb.njit(cache=True, nogil=True)
+def _percentile_range(values, q_lo, q_hi):
+    """``percentile(values, q_hi) - percentile(values, q_lo)`` of a 1-d float64 array by one
+    selection (numpy's method "linear")."""
+    n = values.shape[0]
+    lo, hi = q_lo / 100.0 * (n - 1), q_hi / 100.0 * (n - 1)
+    kth = np.array([int(math.floor(lo)), min(int(math.floor(lo)) + 1, n - 1),
+                    int(math.floor(hi)), min(int(math.floor(hi)) + 1, n - 1)])
+    part = np.partition(values, kth)
+    return _lerp(part, hi) - _lerp(part, lo)
+
+
+@nb.njit(cache=True, nogil=True)
+def _shape_kernel(centred, axes, xyz, first, second, d2_max, out):
+    """2-98 % extents of ``centred`` (n, 3) along ``axes`` (3, 3 columns) into ``out[:3]``, and
+    the square-rooted D2 histogram of the pairs (first[i], second[i]) into ``out[3:]``."""
+    n = centred.shape[0]
+    column = np.empty(n)
+    for a in range(3):
+        for p in range(n):
+            column[p] = centred[p, 0] * axes[0, a] + centred[p, 1] * axes[1, a] + centred[p, 2] * axes[2, a]
+        out[a] = _percentile_range(column, 2.0, 98.0)
+    n_bins = out.shape[0] - 3
+    for b in range(n_bins):
+        out[3 + b] = 0.0
+    for k in range(first.shape[0]):
+        dx = xyz[first[k], 0] - xyz[second[k], 0]
+        dy = xyz[first[k], 1] - xyz[second[k], 1]
+        dz = xyz[first[k], 2] - xyz[second[k], 2]
+        out[3 + min(int(math.sqrt(dx * dx + dy * dy + dz * dz) / d2_max * n_bins), n_bins - 1)] += 1.0
+    for b in range(n_bins):
+        out[3 + b] = math.sqrt(out[3 + b] / first.shape[0])
+
+
+_LAB_BINS = np.array(LAB_BINS, np.int64)
+_LAB_LO = np.array([r[0] for r in LAB_RANGE])
+_LAB_HI = np.array([r[1] for r in LAB_RANGE])
+
+
+def _lab_part(rgb: np.ndarray) -> np.ndarray:
+    if len(rgb) == 0:
+        return np.full(LAB_HISTOGRAM_LENGTH, np.nan, np.float32)
+    out = np.empty(LAB_HISTOGRAM_LENGTH)
+    _lab_histogram_kernel(_lab(np.ascontiguousarray(rgb), "clamp"), _LAB_BINS, _LAB_LO, _LAB_HI, out)
+    return out.astype(np.float32)
+
+
+def _shape_part(xyz: np.ndarray) -> np.ndarray:
+    if len(xyz) < 3:
+        return np.full(SHAPE_STATISTICS_LENGTH, np.nan, np.float32)
+    centred = xyz - xyz.mean(axis=0)
+    evals, evecs = np.linalg.eigh(centred.T @ centred / len(xyz))
+    order = np.argsort(evals)[::-1]
+    evals, evecs = np.maximum(evals[order], 0.0), np.ascontiguousarray(evecs[:, order])
+    first, second = np.random.default_rng(len(xyz)).integers(0, len(xyz), (2, D2_PAIRS))
+    out = np.empty(SHAPE_STATISTICS_LENGTH)
+    out[:3] = np.sqrt(evals)
+    _shape_kernel(centred, evecs, xyz, first, second, D2_MAX, out[3:])
+    return out.astype(np.float32)
+
+
+def _coloured(cloud, where: str) -> PointCloud:
+    cloud = as_cloud(cloud, where)
+    if not cloud.has_color:
+        raise ValueError(f"{where} needs colour; this cloud has none")
+    return cloud
+
+
 def lab_histogram(cloud: PointCloud) -> np.ndarray:
     """CIELab colour histogram of a view with the colour's mean and spread.
 
@@ -63,20 +173,8 @@ def lab_histogram(cloud: PointCloud) -> np.ndarray:
         144 square-rooted bin fractions (L in 4 bins, a and b in 6), then mean and standard
         deviation of L, a, b (normalised units). NaN everywhere for a cloud without points.
     """
-    cloud = as_cloud(cloud, "lab_histogram")
-    if not cloud.has_color:
-        raise ValueError("lab_histogram needs colour; this cloud has none")
-    _, mask = _finite_xyz(cloud)
-    rgb = np.ascontiguousarray(cloud.rgb[mask])
-    if len(rgb) == 0:
-        return np.full(LAB_HISTOGRAM_LENGTH, np.nan, np.float32)
-    lab = _lab(rgb, "clamp").astype(np.float64)
-    index = np.zeros(len(lab), np.int64)
-    for axis, (bins, (lo, hi)) in enumerate(zip(LAB_BINS, LAB_RANGE, strict=True)):
-        k = np.clip(((lab[:, axis] - lo) / (hi - lo) * bins).astype(np.int64), 0, bins - 1)
-        index = index * bins + k
-    hist = np.bincount(index, minlength=int(np.prod(LAB_BINS))) / len(lab)
-    return np.concatenate([np.sqrt(hist), lab.mean(axis=0), lab.std(axis=0)]).astype(np.float32)
+    cloud = _coloured(cloud, "lab_histogram")
+    return _lab_part(cloud.rgb[_finite_xyz(cloud)[1]])
 
 
 def shape_statistics(cloud: PointCloud) -> np.ndarray:
@@ -89,24 +187,11 @@ def shape_statistics(cloud: PointCloud) -> np.ndarray:
         principal axes (3, m), and the square-rooted D2 histogram (16 bins over 0-0.4 m).
         NaN everywhere for fewer than 3 points.
     """
-    cloud = as_cloud(cloud, "shape_statistics")
-    xyz, _ = _finite_xyz(cloud)
-    if len(xyz) < 3:
-        return np.full(SHAPE_STATISTICS_LENGTH, np.nan, np.float32)
-    centred = xyz - xyz.mean(axis=0)
-    evals, evecs = np.linalg.eigh(centred.T @ centred / len(xyz))
-    order = np.argsort(evals)[::-1]
-    evals, evecs = np.maximum(evals[order], 0.0), evecs[:, order]
-    proj = centred @ evecs
-    lo, hi = np.percentile(proj, [2.0, 98.0], axis=0)
-    i, j = np.random.default_rng(len(xyz)).integers(0, len(xyz), (2, D2_PAIRS))
-    diff = xyz[i] - xyz[j]
-    d = np.sqrt(np.einsum("ij,ij->i", diff, diff))
-    k = np.minimum((d / D2_MAX * D2_BINS).astype(np.int64), D2_BINS - 1)
-    d2 = np.bincount(k, minlength=D2_BINS) / D2_PAIRS
-    return np.concatenate([np.sqrt(evals), hi - lo, np.sqrt(d2)]).astype(np.float32)
+    return _shape_part(_finite_xyz(as_cloud(cloud, "shape_statistics"))[0])
 
 
 def colour_shape(cloud: PointCloud) -> np.ndarray:
     """:func:`lab_histogram` and :func:`shape_statistics` of a view, (172,) float32."""
-    return np.concatenate([lab_histogram(cloud), shape_statistics(cloud)])
+    cloud = _coloured(cloud, "colour_shape")
+    xyz, mask = _finite_xyz(cloud)
+    return np.concatenate([_lab_part(cloud.rgb[mask]), _shape_part(xyz)])
