@@ -51,7 +51,7 @@ def _extract(root, folder, like, workers):
             pass
     f = like.features if like is not None else {}
     params = {k: f[k] for k in ("descriptor", "keypoints", "support_radius", "normal_radius", "keypoint_params",
-                                "preprocess", "global_descriptor") if k in f}
+                                "voxel_leaf", "global_descriptor") if k in f}
     return extract(root, folder, workers=workers, progress=True, **params)
 
 

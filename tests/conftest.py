@@ -30,5 +30,26 @@ def header_value(path: Path, key: str) -> list[str]:
     raise KeyError(key)
 
 
+CATS = ["bowl", "calculator", "coffee_mug", "marker"]  # the small generated dataset's categories
+
+
+@pytest.fixture(scope="session")
+def dataset(tmp_path_factory):
+    """A small generated dataset: 4 categories, 2 instances, 3 videos of 4 frames (96 views)."""
+    from dbn3d.datasets.synthetic import generate
+
+    root = tmp_path_factory.mktemp("pipe") / "data"
+    generate(root, categories=CATS, instances=2, frames=4, seed=1, workers=2, progress=False)
+    return root
+
+
+@pytest.fixture(scope="session")
+def store(dataset, tmp_path_factory):
+    """``dataset``'s feature store with the default settings (read only: copy it to change it)."""
+    from dbn3d.store import extract
+
+    return extract(dataset, tmp_path_factory.mktemp("store") / "s", progress=False)
+
+
 # the pclref fixture records (after the paths above, which that module reads)
 from pclref_cases import case  # noqa: E402, F401 - the `case` fixture of test_normals.py and test_shot.py

@@ -95,6 +95,23 @@ def test_edited_recognizer_json_is_refused_on_load(saved, tmp_path, capsys, name
     assert "recognizer.json" in err and "Traceback" not in err
 
 
+def test_a_model_saved_with_a_setting_s_old_name_loads(saved, tmp_path):
+    """``preprocess`` is ``voxel_leaf`` now (RENAMED_PARAMS): a file with the old name loads
+    with the new one, its value kept, and the model describes clouds with it."""
+    folder = _copy(saved, tmp_path)
+
+    def old_name(c):
+        params = {k: v for k, v in c["params"].items() if k != "voxel_leaf"}
+        return {**c, "params": {**params, "preprocess": 0.004}}
+
+    _rewrite_config(folder, old_name)
+    rec = Recognizer.load(folder)
+    assert rec.voxel_leaf == 0.004 and "preprocess" not in rec.get_params()
+    cloud = read_cloud(BOWL)
+    assert rec.describe(cloud).n_points < Recognizer(voxel_leaf=None).describe(cloud).n_points
+    assert rec.feature_params().voxel_leaf == 0.004
+
+
 def _set_param(meta, **kw):
     params = json.loads(meta["params"])
     params.update(kw)

@@ -1,12 +1,11 @@
-"""The recognition pipeline: Recognizer, the feature store (resume after SIGKILL, locking, Dask),
-and the train / predict commands, on a small generated dataset."""
+"""The recognition pipeline: Recognizer and the train / predict / evaluate commands, on a small
+generated dataset (the ``dataset`` and ``store`` fixtures of conftest.py; the store itself is
+tested in test_store.py)."""
 
 import json
 import os
-import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -14,89 +13,13 @@ import pytest
 from conftest import WASHINGTON
 from dbn3d import DBNClassifier, PointCloud, read_cloud
 from dbn3d.cli import main
-from dbn3d.datasets.synthetic import generate
 from dbn3d.datasets.washington import load_view, scan
 from dbn3d.pipeline import UNKNOWN, PipelineFormatError, Recognizer
-from dbn3d.store import FeatureStore, StoreLockedError, _Lock, extract
-
-CATS = ["bowl", "calculator", "coffee_mug", "marker"]
-
-
-@pytest.fixture(scope="module")
-def dataset(tmp_path_factory):
-    root = tmp_path_factory.mktemp("pipe") / "data"
-    generate(root, categories=CATS, instances=2, frames=4, seed=1, workers=2, progress=False)
-    return root
-
-
-@pytest.fixture(scope="module")
-def store(dataset, tmp_path_factory):
-    return extract(dataset, tmp_path_factory.mktemp("store") / "s", progress=False)
+from dbn3d.store import FeatureStore
 
 
 def _small_dbn():
     return DBNClassifier((64,), epochs=15, pretrain_epochs=3, random_state=0, verbose=0)
-
-
-def test_store_indexes_every_view_with_its_counts(store, dataset):
-    assert len(store) == len(CATS) * 2 * 3 * 4
-    assert store.descriptors.dtype == np.float32 and store.descriptors.shape[1] == 1344
-    first = store.views[0]
-    assert (first.category, first.video, first.frame, first.kind) == ("bowl", 1, 1, "pcd")
-    assert sum(v.count for v in store.views) == store.descriptors.shape[0]
-    assert all(v.count == v.keypoints - v.nan_rows for v in store.views)
-    assert store.meta["features"]["descriptor"] == "cshot" and store.meta["state"] == "complete"
-
-
-def test_killed_extraction_resumes_to_an_identical_store(dataset, store, tmp_path):
-    target = tmp_path / "killed"
-    code = ("from dbn3d.store import extract; "
-            f"extract({str(dataset)!r}, {str(target)!r}, progress=False)")
-    proc = subprocess.Popen([sys.executable, "-c", code])
-    parts = target / "parts"
-    deadline = time.time() + 120
-    while time.time() < deadline and (not parts.exists() or len(list(parts.glob("*.npz"))) < 10):
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    done = len(list(parts.glob("*.npz")))
-    assert 0 < done < len(store)
-    with pytest.raises(PipelineFormatError, match="did not finish"):
-        FeatureStore(target)
-    resumed = extract(dataset, target, progress=False)  # the dead run's lock is stale: taken over
-    assert resumed.n_extracted == len(store) - done
-    for name in ("descriptors.npy", "views.csv"):
-        assert (target / name).read_bytes() == (store.folder / name).read_bytes()
-
-
-def test_a_second_run_on_a_locked_store_refuses(dataset, tmp_path):
-    target = tmp_path / "locked"
-    target.mkdir()
-    with _Lock(target), pytest.raises(StoreLockedError, match="another extraction"):
-        extract(dataset, target, progress=False)
-
-
-def test_store_with_other_parameters_is_refused(dataset, store):
-    with pytest.raises(PipelineFormatError, match="other parameters"):
-        extract(dataset, store.folder, descriptor="shot", progress=False)
-
-
-def test_dask_local_cluster_gives_the_same_store(dataset, store, tmp_path):
-    parallel = extract(dataset, tmp_path / "dask", workers=2, progress=False)
-    assert (parallel.folder / "descriptors.npy").read_bytes() == (store.folder / "descriptors.npy").read_bytes()
-
-
-def test_unreadable_views_are_listed_and_do_not_stop_the_run(dataset, tmp_path, capsys):
-    import shutil
-
-    broken = tmp_path / "broken"
-    shutil.copytree(dataset / "marker", broken / "marker")
-    victim = sorted((broken / "marker").rglob("*.pcd"))[0]
-    victim.write_text("VERSION 0.7\nFIELDS x y z\n")
-    assert main(["extract", str(broken), "-o", str(tmp_path / "s"), "--quiet"]) == 0
-    out = capsys.readouterr().out
-    assert "1 unreadable view(s)" in out and victim.stem in out
-    assert main(["extract", str(broken), "-o", str(tmp_path / "s2"), "--quiet", "--strict"]) == 2
 
 
 def test_recognizer_fits_predicts_and_reports_unknown_views(dataset, store):
@@ -263,70 +186,3 @@ def test_predict_gives_each_file_its_result_or_its_named_error(store, tmp_path, 
     err = captured.err.strip().splitlines()
     assert len(err) == 2 and all(line.startswith("dbn3d: error: ") for line in err)
     assert str(colourless) in err[0] and str(empty) in err[1]
-
-
-def test_store_refuses_another_dataset_and_redescribes_changed_views(tmp_path, capsys):
-    """Issue 15 item 1: a store knows which files it describes."""
-    a, b, s = tmp_path / "A", tmp_path / "B", tmp_path / "S"
-    generate(a, categories=["bowl", "marker"], instances=1, frames=2, seed=0, workers=1, progress=False)
-    generate(b, categories=["bowl", "marker"], instances=1, frames=2, seed=1, workers=1, progress=False)
-    first = extract(a, s, progress=False)
-    rows = first.descriptors.copy()
-    with pytest.raises(PipelineFormatError, match="holds the features of"):
-        extract(b, s, progress=False)
-    assert np.array_equal(FeatureStore(s).descriptors, rows)  # untouched
-    again = extract(a, s, progress=False)
-    assert again.n_extracted == 0
-    # replace one view's cloud by the other dataset's (new content, new mtime): only it is described again
-    view = scan(a, kinds=("pcd",))[0]
-    source = next(b.rglob(view.paths["pcd"].name))
-    os.replace(source, view.paths["pcd"])
-    changed = extract(a, s, progress=False)
-    assert changed.n_extracted == 1
-    i = [v.name for v in changed.views].index(view.name)
-    fresh = extract(b, tmp_path / "S2", progress=False)
-    j = [v.name for v in fresh.views].index(view.name)
-    np.testing.assert_array_equal(changed.view_descriptors(i), fresh.view_descriptors(j))
-
-
-def test_full_disk_during_extraction_is_one_line_no_sigbus_and_resumable(dataset, store, tmp_path):
-    """Issue 15 item 2, on a real full filesystem: a tmpfs with room for the parts but not for
-    descriptors.npy. Skipped where tmpfs cannot be mounted (not root)."""
-    parts = sum(f.stat().st_size for f in (store.folder / "parts").iterdir())
-    mnt = tmp_path / "small"
-    mnt.mkdir()
-    size_kb = int(parts * 1.35 / 1024) + 64
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size_kb}k", "tmpfs", str(mnt)],
-                      capture_output=True).returncode != 0:
-        pytest.skip("cannot mount a tmpfs here")
-    try:
-        target = mnt / "s"
-        code = f"import sys; from dbn3d.cli import main; sys.exit(main(['extract', {str(dataset)!r}, '-o', {str(target)!r}, '--quiet']))"
-        run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-        assert run.returncode == 2, (run.returncode, run.stderr[-2000:])  # not -7 (SIGBUS)
-        err = run.stderr.strip().splitlines()
-        assert len(err) == 1 and err[0].startswith("dbn3d: error: ") and "No space left" in err[0]
-        assert str(target) in err[0]
-        assert not [p.name for p in target.iterdir() if p.name.endswith(".tmp")]  # no temporary file left
-        subprocess.run(["mount", "-o", f"remount,size={size_kb * 4}k", str(mnt)], check=True)
-        resumed = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-        assert resumed.returncode == 0, resumed.stderr[-2000:]
-        assert np.array_equal(FeatureStore(target).descriptors, store.descriptors)
-    finally:
-        subprocess.run(["umount", str(mnt)], capture_output=True)
-
-
-def test_python_and_cli_stores_record_the_same_feature_params(dataset, store, tmp_path, capsys):
-    """One owner (FeatureParams): a store made by extract() with the defaults and one made by
-    ``dbn3d extract`` record the same settings, so either may resume the other."""
-    from dbn3d.pipeline import FeatureParams
-
-    assert main(["extract", str(dataset), "-o", str(tmp_path / "cli"), "--quiet"]) == 0
-    cli = json.loads((tmp_path / "cli" / "meta.json").read_text())["features"]
-    assert cli == store.meta["features"] == FeatureParams().as_dict()
-    assert main(["extract", str(dataset), "-o", str(store.folder), "--quiet"]) == 0
-    assert "nothing new" in capsys.readouterr().out
-    rec = Recognizer.from_store(store)
-    assert rec.feature_params() == FeatureParams.from_dict(store.features)
-    with pytest.raises(ValueError, match="not sift parameters"):
-        FeatureParams(keypoint_params={"leaf": 0.01, "radius": 2})

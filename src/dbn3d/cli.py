@@ -219,8 +219,8 @@ def cmd_extract(args) -> int:
     store = extract(args.root, args.output, descriptor=args.descriptor, keypoints=args.keypoints,
                     support_radius=args.support_radius if args.support_radius is not None else DEFAULT_SUPPORT_RADIUS,
                     normal_radius=args.normal_radius,
-                    keypoint_params=_keypoint_params(args), every=args.every, workers=args.workers,
-                    scheduler=args.scheduler, half=args.half, strict=args.strict, progress=not args.quiet,
+                    keypoint_params=_keypoint_params(args), voxel_leaf=args.voxel_leaf, every=args.every, workers=args.workers,
+                    scheduler=args.scheduler, dtype=args.dtype, strict=args.strict, progress=not args.quiet,
                     limit=args.limit, global_descriptor=None if args.global_descriptor == "none" else args.global_descriptor)
     rows = store.descriptors.shape[0]
     empty = sum(1 for v in store.views if v.count == 0)
@@ -590,6 +590,7 @@ def build_parser() -> argparse.ArgumentParser:
     from .datasets import CATEGORIES
     from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
     from .learn.models import MODELS
+    from .store import STORE_DTYPES
 
     p = sub.add_parser("generate", help="generate a synthetic Washington-style RGB-D dataset",
                        description="Render textured object families on a turntable through a Kinect-v1 sensor "
@@ -639,7 +640,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--every", type=_count, default=1, help="keep frames 1, 1+N, ... (the protocols use 5)")
     p.add_argument("--workers", type=_count, default=1, help="local processes (a Dask LocalCluster when > 1)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="a Dask scheduler, e.g. tcp://host:8786")
-    p.add_argument("--half", action="store_true", help="store descriptors as float16")
+    p.add_argument("--dtype", choices=STORE_DTYPES, default="float32",
+                   help="of the stored descriptors (float16: half the size; default float32)")
+    p.add_argument("--half", dest="dtype", action="store_const", const="float16", help="the same as --dtype float16")
+    p.add_argument("--voxel-leaf", type=_positive_float, default=None, metavar="METRES",
+                   help="voxel-grid every cloud first (PCL's VoxelGrid leaf; default: no downsampling)")
     p.add_argument("--strict", action="store_true", help="stop at the first unreadable view")
     p.add_argument("--limit", type=_count, default=None, help="only the first N views (for trials)")
     p.add_argument("--quiet", action="store_true")

@@ -87,6 +87,16 @@ def _combine(log_local, log_global, w) -> np.ndarray:
     return out
 
 
+# settings renamed since files were first written: old name -> new name. Stores' meta.json and
+# saved recognizers with an old name still load (FeatureParams.from_dict, Recognizer.load).
+RENAMED_PARAMS = {"preprocess": "voxel_leaf"}
+
+
+def renamed_params(params: dict) -> dict:
+    """``params`` with every old name of :data:`RENAMED_PARAMS` replaced by its new one."""
+    return {RENAMED_PARAMS.get(k, k): v for k, v in params.items()}
+
+
 @dataclass(frozen=True)
 class FeatureParams:
     """The settings that decide a view's descriptors: one owner, read by :func:`describe`, the
@@ -106,7 +116,7 @@ class FeatureParams:
     normal_radius: float = 0.01
     keypoint_params: dict | None = None
     aggregate: str = "mean_log_proba"
-    preprocess: float | None = None
+    voxel_leaf: float | None = None
     global_descriptor: str | None = "colour-shape"
 
     def __post_init__(self):
@@ -136,12 +146,14 @@ class FeatureParams:
         """The JSON form (``meta.json``'s ``features``), also :func:`describe`'s keyword arguments."""
         return {"descriptor": self.descriptor, "keypoints": self.keypoints, "support_radius": self.support_radius,
                 "normal_radius": self.normal_radius, "keypoint_params": dict(self.keypoint_params),
-                "aggregate": self.aggregate, "preprocess": self.preprocess,
+                "aggregate": self.aggregate, "voxel_leaf": self.voxel_leaf,
                 "global_descriptor": self.global_descriptor}
 
     @classmethod
     def from_dict(cls, data: dict) -> FeatureParams:
-        """Read :meth:`as_dict`'s form (also a store written before the defaults were filled in)."""
+        """Read :meth:`as_dict`'s form (also a store written before the defaults were filled in,
+        or before a setting was renamed: :data:`RENAMED_PARAMS`)."""
+        data = renamed_params(data)
         return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
 
     def describe(self, cloud: PointCloud, *, local: bool = True) -> Description:
@@ -165,10 +177,10 @@ class Description:
 
 def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "cshot",
              support_radius: float = DEFAULT_SUPPORT_RADIUS, normal_radius: float = 0.01, keypoint_params: dict | None = None, aggregate: str = "mean_log_proba",
-             preprocess: float | None = None, global_descriptor: str | None = None, local: bool = True) -> Description:
+             voxel_leaf: float | None = None, global_descriptor: str | None = None, local: bool = True) -> Description:
     """Keypoints and descriptors of one cloud (the feature half of :class:`Recognizer`).
 
-    ``preprocess`` is an optional voxel-grid leaf (metres) applied first; ``global_descriptor``
+    ``voxel_leaf`` is an optional voxel-grid leaf (metres) applied first; ``global_descriptor``
     (a name of :data:`dbn3d.features.GLOBAL_DESCRIPTORS`) adds the view's whole-view descriptor;
     ``local=False`` skips keypoints and local descriptors (a ``fusion="global"`` model needs none).
     """
@@ -188,8 +200,8 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     if strays:
         warnings.warn(f"{strays} stray point{'s' if strays > 1 else ''} far from the object ignored "
                       "(over 1 m and 10x the object's size from its median point)", Dbn3dWarning, stacklevel=2)
-    if preprocess:
-        cloud = voxel_grid(cloud, float(preprocess))
+    if voxel_leaf:
+        cloud = voxel_grid(cloud, float(voxel_leaf))
     if spec.needs_color and not cloud.has_color:
         raise ValueError(f"descriptor={descriptor!r} needs colour; this cloud has none (use descriptor='shot')")
     if whole is not None and whole.needs_color and not cloud.has_color:
@@ -267,8 +279,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         the correction, classes whose views give many keypoints (a textured food bag) win the
         views that give few. ``"vote"``: the majority of the keypoints' classes.
         ``"global"``: one descriptor per view (see :func:`describe`).
-    preprocess : float, optional
-        Voxel-grid leaf applied to every cloud first.
+    voxel_leaf : float, optional
+        Voxel-grid leaf (metres) applied to every cloud first (its old name, ``preprocess``, in
+        a saved model or a store still loads).
     max_descriptors_per_view : int, optional
         Training uses at most this many (random, seeded) descriptors of each view.
     max_descriptors : int, optional
@@ -336,7 +349,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     """
 
     def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS,
-                 normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", preprocess=None,
+                 normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", voxel_leaf=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
                  global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
                  random_state=None):
@@ -347,7 +360,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.keypoint_params = keypoint_params
         self.classifier = classifier
         self.aggregate = aggregate
-        self.preprocess = preprocess
+        self.voxel_leaf = voxel_leaf
         self.max_descriptors_per_view = max_descriptors_per_view
         self.max_descriptors = max_descriptors
         self.fusion = fusion
@@ -368,7 +381,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         f = FeatureParams.from_dict(store.features)
         base = {"keypoints": f.keypoints, "descriptor": f.descriptor, "support_radius": f.support_radius,
                 "normal_radius": f.normal_radius, "keypoint_params": f.keypoint_params,
-                "preprocess": f.preprocess, "global_descriptor": f.global_descriptor or "colour-shape"}
+                "voxel_leaf": f.voxel_leaf, "global_descriptor": f.global_descriptor or "colour-shape"}
         if f.aggregate == "global":
             base["aggregate"] = "global"
         return cls(**{**base, **params})
@@ -378,7 +391,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         return FeatureParams(descriptor=self.descriptor, keypoints=self.keypoints,
                              support_radius=self.support_radius, normal_radius=self.normal_radius,
                              keypoint_params=self.keypoint_params, aggregate=self.aggregate,
-                             preprocess=self.preprocess,
+                             voxel_leaf=self.voxel_leaf,
                              global_descriptor=self.global_descriptor if self.fusion != "local" else None)
 
     def _check_fusion(self):
@@ -742,6 +755,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             if expected is not None and (not weights.exists() or _file_checksum(weights) != expected):
                 raise PipelineFormatError(f"{folder}: {weights.name} is not the file this model was saved "
                                           "with (missing, replaced or modified)")
+        config = {**config, "params": renamed_params(config["params"])}
         _validate_config(config, cfg_path)
         params = dict(config["params"])
         params.setdefault("fusion", "local")  # models saved before fusion existed
@@ -800,7 +814,7 @@ _PARAM_RULES = {
     "normal_radius": (lambda v: _is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
     "keypoint_params": (lambda v: v is None or isinstance(v, dict), "null or an object"),
     "aggregate": (lambda v: v in ("mean_log_proba", "vote", "global"), "mean_log_proba, vote or global"),
-    "preprocess": (lambda v: v is None or (_is_number(v) and 0 < v <= MAX_RADIUS), "null or a leaf in metres"),
+    "voxel_leaf": (lambda v: v is None or (_is_number(v) and 0 < v <= MAX_RADIUS), "null or a leaf in metres"),
     "max_descriptors_per_view": (lambda v: v is None or _is_count(v), "null or a count >= 1"),
     "max_descriptors": (lambda v: v is None or _is_count(v), "null or a count >= 1"),
     "fusion": (lambda v: v in FUSIONS, "local, global or fused"),

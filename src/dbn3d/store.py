@@ -32,13 +32,20 @@ from ._atomic import atomic_path, atomic_write_bytes, atomic_write_text
 from .datasets.washington import View, load_view, scan
 from .errors import Dbn3dError, StoreError, StoreLockedError
 from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
-from .pipeline import DEFAULT_SUPPORT_RADIUS, FeatureParams, PipelineFormatError, describe
+from .pipeline import (
+    DEFAULT_SUPPORT_RADIUS,
+    FeatureParams,
+    PipelineFormatError,
+    describe,
+    renamed_params,
+)
 
 __all__ = ["extract", "FeatureStore", "StoreError", "StoreLockedError", "STORE_VERSION"]
 
 STORE_VERSION = 1
 SCHEDULER_TIMEOUT = 5  # seconds to reach a remote Dask scheduler
 KIND_PREFERENCE = ("pcd", "crop", "full")
+STORE_DTYPES = ("float32", "float16")  # what a store's descriptor rows may be
 VIEW_FIELDS = ["name", "category", "instance", "video", "frame", "kind", "points", "keypoints", "nan_rows",
                "offset", "count"]
 
@@ -108,7 +115,7 @@ def _part_is_current(path: Path, view: View) -> bool:
         return False  # unreadable: computed again
 
 
-def _describe_view(view: View, params: dict, half: bool):
+def _describe_view(view: View, params: dict, dtype: str):
     """Worker: one view's descriptors as the bytes of its part file, or (None, reason)."""
     try:
         import numba
@@ -117,7 +124,7 @@ def _describe_view(view: View, params: dict, half: bool):
         d = describe(load_view(view), **params)
     except (Dbn3dError, ValueError, OSError) as exc:
         return view, None, str(exc).splitlines()[0]
-    data = d.descriptors.astype(np.float16 if half else np.float32)
+    data = d.descriptors.astype(dtype)
     buf = io.BytesIO()
     extra = {} if d.global_descriptor is None else {"global": np.asarray(d.global_descriptor, np.float32)}
     np.savez(buf, descriptors=data, counts=np.array([d.n_points, d.n_keypoints, d.n_nan], np.int64),
@@ -126,15 +133,16 @@ def _describe_view(view: View, params: dict, half: bool):
 
 
 def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius=DEFAULT_SUPPORT_RADIUS, normal_radius=0.01,
-            keypoint_params=None, aggregate="local", preprocess=None, global_descriptor="colour-shape", every=1,
-            kinds=KIND_PREFERENCE, workers=1, scheduler=None, half=False, strict=False, progress=True,
+            keypoint_params=None, aggregate="local", voxel_leaf=None, global_descriptor="colour-shape", every=1,
+            kinds=KIND_PREFERENCE, workers=1, scheduler=None, dtype="float32", strict=False, progress=True,
             limit=None) -> FeatureStore:
     """Compute the descriptors of every view under ``root`` into the store folder ``store``.
 
     Parameters are the feature parameters of :class:`~dbn3d.pipeline.Recognizer`, plus:
     every (frame subsampling), kinds (release preference), workers (local processes; > 1 starts a
     Dask ``LocalCluster``), scheduler (address of a running Dask scheduler, e.g.
-    ``tcp://host:8786``), half (float16 rows), strict (stop at the first unreadable file).
+    ``tcp://host:8786``), dtype (of the stored rows: ``"float32"`` or ``"float16"``, half the
+    size, about 3 significant digits), strict (stop at the first unreadable file).
     ``global_descriptor`` (a name of :data:`dbn3d.features.GLOBAL_DESCRIPTORS`, or None) is
     stored once per view, float32, beside the local descriptors (``global.npy``).
 
@@ -143,11 +151,13 @@ def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius
     FeatureStore
     """
     store = Path(store)
+    if dtype not in STORE_DTYPES:
+        raise ValueError(f"dtype must be one of {', '.join(STORE_DTYPES)}, got {dtype!r}")
     params = FeatureParams(descriptor=descriptor, keypoints=keypoints, support_radius=support_radius,
                            normal_radius=normal_radius, keypoint_params=keypoint_params, aggregate=aggregate,
-                           preprocess=preprocess, global_descriptor=global_descriptor).as_dict()
+                           voxel_leaf=voxel_leaf, global_descriptor=global_descriptor).as_dict()
     meta = {"format": "dbn3d-feature-store", "version": STORE_VERSION, "features": params,
-            "dtype": "float16" if half else "float32", "root": str(Path(root).resolve()), "every": int(every),
+            "dtype": dtype, "root": str(Path(root).resolve()), "every": int(every),
             "kinds": list(kinds)}
     views = pick_views(scan(root, every=every), kinds)
     if limit:
@@ -155,14 +165,14 @@ def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius
     if not views:
         raise PipelineFormatError(f"{root}: no Washington views found")
     try:
-        return _extract(root, store, views, params, meta, half, workers, scheduler, strict, progress)
+        return _extract(root, store, views, params, meta, dtype, workers, scheduler, strict, progress)
     except OSError as exc:  # a full or read-only disk: name the store (writes do not name their file)
         if exc.filename or exc.errno is None:
             raise
         raise OSError(exc.errno, exc.strerror, str(store)) from None
 
 
-def _extract(root, store, views, params, meta, half, workers, scheduler, strict, progress):
+def _extract(root, store, views, params, meta, dtype, workers, scheduler, strict, progress):
     store.mkdir(parents=True, exist_ok=True)
     with _Lock(store):
         meta_path = store / "meta.json"
@@ -191,7 +201,7 @@ def _extract(root, store, views, params, meta, half, workers, scheduler, strict,
 
         bar = tqdm(total=len(views), initial=len(views) - len(todo), unit="view", desc="extracting",
                    disable=not progress, smoothing=0.05)
-        for view, data, error in _run(todo, params, half, workers, scheduler):
+        for view, data, error in _run(todo, params, dtype, workers, scheduler):
             if data is None:
                 failures.append((view, error))
                 if strict:
@@ -204,17 +214,17 @@ def _extract(root, store, views, params, meta, half, workers, scheduler, strict,
             bar.update(1)
         bar.close()
         elapsed = time.perf_counter() - start
-        result = _consolidate(store, views, failures, meta, half)
+        result = _consolidate(store, views, failures, meta, dtype)
         result.extraction_seconds = elapsed
         result.n_extracted = len(todo)
         return result
 
 
-def _run(todo, params, half, workers, scheduler):
+def _run(todo, params, dtype, workers, scheduler):
     """Yield (view, part bytes, error) for every view: in process, on a local Dask cluster, or remote."""
     if scheduler is None and int(workers) <= 1:
         for view in todo:
-            yield _describe_view(view, params, half)
+            yield _describe_view(view, params, dtype)
         return
     from distributed import Client, LocalCluster, as_completed
 
@@ -230,7 +240,7 @@ def _run(todo, params, half, workers, scheduler):
             raise StoreError(f"cannot reach the Dask scheduler {scheduler} within {SCHEDULER_TIMEOUT} s "
                              f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
     try:
-        futures = [client.submit(_describe_view, view, params, half, pure=False) for view in todo]
+        futures = [client.submit(_describe_view, view, params, dtype, pure=False) for view in todo]
         for future in as_completed(futures):
             yield future.result()
     finally:
@@ -239,9 +249,8 @@ def _run(todo, params, half, workers, scheduler):
             cluster.close()
 
 
-def _consolidate(store: Path, views: list[View], failures, meta, half) -> FeatureStore:
+def _consolidate(store: Path, views: list[View], failures, meta, dtype) -> FeatureStore:
     parts = store / "parts"
-    dtype = np.float16 if half else np.float32
     rows, offset = [], 0
     failed = {v.name: reason for v, reason in failures}
     blocks, globals_ = [], []
@@ -376,6 +385,7 @@ class FeatureStore:
             raise PipelineFormatError(f"{self.folder / 'descriptors.npy'}: not a readable array ({exc})") from None
         self.features = self.meta.get("features")
         _check_features(self.features, meta_path)
+        self.features = renamed_params(self.features)  # a store written before a setting was renamed
         length = LOCAL_DESCRIPTORS[self.features["descriptor"]].length
         if self.descriptors.ndim != 2 or self.descriptors.shape[1] != length:
             raise PipelineFormatError(f"{self.folder / 'descriptors.npy'}: shape {self.descriptors.shape}, expected "
