@@ -220,20 +220,133 @@ def _volume(x, y, z, distance, radius1_2):
     return desc_index
 
 
-@nb.njit(cache=True, parallel=True)
-def shot_kernel(kps, kp_lab, radius, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims,
-                normals, lab, frames, use_color, out):
-    """SHOT (352) or SHOT-colour (1344) of each keypoint; see PCL ``interpolateSingleChannel`` /
-    ``interpolateDoubleChannel``. ``normals`` and ``lab`` (from :func:`lab_kernel`) are in
-    sorted-point order; ``kp_lab`` holds the keypoints' own colours."""
-    n = kps.shape[0]
+@nb.njit(cache=True, inline="always")
+def _local_coordinates(px, py, pz, qx, qy, qz, fx0, fx1, fx2, fy0, fy1, fy2, fz0, fz1, fz2):
+    """A neighbour's coordinates in the keypoint's frame, float32 dot products widened to
+    float64, values below 1e-30 set to 0 (PCL ``interpolateSingleChannel``'s first lines)."""
+    dx = nb.float32(px - qx)
+    dy = nb.float32(py - qy)
+    dz = nb.float32(pz - qz)
+    x = np.float64(dot3f(dx, dy, dz, fx0, fx1, fx2))
+    y = np.float64(dot3f(dx, dy, dz, fy0, fy1, fy2))
+    z = np.float64(dot3f(dx, dy, dz, fz0, fz1, fz2))
+    return (0.0 if abs(x) < 1e-30 else x), (0.0 if abs(y) < 1e-30 else y), (0.0 if abs(z) < 1e-30 else z)
+
+
+@nb.njit(cache=True, inline="always")
+def _clip_unit(v, lo):
+    return max(lo, min(v, 1.0))
+
+
+@nb.njit(cache=True, inline="always")
+def _colour_distance(l_ref, a_ref, b_ref, lum, ca, cb):
+    """PCL's CIELab distance of a neighbour's colour to the keypoint's, float32, in [0, 1]:
+    (|dL| + (|da| + |db|) / 2) / 3."""
+    d = nb.float32(nb.float32(abs(nb.float32(l_ref - lum))
+                              + nb.float32(nb.float32(abs(nb.float32(a_ref - ca)) + abs(nb.float32(b_ref - cb)))
+                                           / nb.float32(2.0)))
+                   / nb.float32(3.0))
+    return _clip_unit(np.float64(d), 0.0)
+
+
+@nb.njit(cache=True, inline="always")
+def _radial(distance, radius):
+    """Interpolation between the two shells: (weight added to the own volume, the neighbouring
+    volume's offset (+-2, or 0 for none), the value added there)."""
     radius1_2 = radius / 2
-    radius1_4 = radius / 4
-    radius3_4 = (radius * 3) / 4
-    nbs = N_SHAPE_BINS
-    nbc = N_COLOR_BINS
-    stride = N_SECTORS * (nbs + 1)
-    length = out.shape[1]
+    if distance > radius1_2:
+        rd = (distance - (radius * 3) / 4) / radius1_2
+        if distance > (radius * 3) / 4:
+            return 1 - rd, 0, 0.0
+        return 1 + rd, -2, -rd
+    rd = (distance - radius / 4) / radius1_2
+    if distance < radius / 4:
+        return 1 + rd, 0, 0.0
+    return 1 - rd, 2, rd
+
+
+@nb.njit(cache=True, inline="always")
+def _elevation(z, distance):
+    """Interpolation between the upper and lower volumes: as :func:`_radial` (offset +-1)."""
+    inclination = math.acos(_clip_unit(z / distance, -1.0))
+    if inclination > PST_RAD_90 or (abs(inclination - PST_RAD_90) < 1e-30 and z <= 0):
+        idist = (inclination - PST_RAD_135) / PST_RAD_90
+        if inclination > PST_RAD_135:
+            return 1 - idist, 0, 0.0
+        return 1 + idist, 1, -idist
+    idist = (inclination - PST_RAD_45) / PST_RAD_90
+    if inclination < PST_RAD_45:
+        return 1 + idist, 0, 0.0
+    return 1 - idist, -1, idist
+
+
+@nb.njit(cache=True, inline="always")
+def _azimuth(x, y, volume):
+    """Interpolation between neighbouring azimuth sectors: (weight added to the own volume, the
+    neighbouring volume (absolute, -1 for none), the value added there)."""
+    if y == 0.0 and x == 0.0:
+        return 0.0, -1, 0.0
+    sel = volume >> 2
+    adist = max(-0.5, min((math.atan2(y, x) - (-PST_RAD_PI_7_8 + PST_RAD_45 * sel)) / PST_RAD_45, 0.5))
+    if adist > 0:
+        return 1 - adist, (volume + 4) % MAX_ANGULAR_SECTORS, adist
+    return 1 + adist, (volume - 4 + MAX_ANGULAR_SECTORS) % MAX_ANGULAR_SECTORS, -adist
+
+
+@nb.njit(cache=True, inline="always")
+def _deposit(row, base, n_bins, volume, value, radial, elevation, azimuth):
+    """One channel's share of a neighbour (PCL ``interpolateSingleChannel``): ``value`` in
+    [0, n_bins] is the bin coordinate (the normal's cosine for shape, the colour distance for
+    colour), spread over the two nearest bins and, by the (weight, offset, value) triples of
+    :func:`_radial`, :func:`_elevation`, :func:`_azimuth`, to the neighbouring volumes.
+    ``base`` is the channel's first bin in ``row``; every volume has ``n_bins + 1`` bins."""
+    step = int(math.floor(value + 0.5))
+    frac = value - step
+    own = base + volume * (n_bins + 1)
+    if frac > 0:
+        row[own + ((step + 1) % n_bins)] += nb.float32(frac)
+    else:
+        row[own + ((step - 1 + n_bins) % n_bins)] -= nb.float32(frac)
+    weight = 1.0 - abs(frac)
+    weight += radial[0]
+    if radial[1] != 0:
+        row[base + (volume + radial[1]) * (n_bins + 1) + step] += nb.float32(radial[2])
+    weight += elevation[0]
+    if elevation[1] != 0:
+        row[base + (volume + elevation[1]) * (n_bins + 1) + step] += nb.float32(elevation[2])
+    weight += azimuth[0]
+    if azimuth[1] >= 0:
+        row[base + azimuth[1] * (n_bins + 1) + step] += nb.float32(azimuth[2])
+    row[own + step] += nb.float32(weight)
+
+
+@nb.njit(cache=True, inline="always")
+def _normalise(row):
+    """Divide by the L2 norm: float32 squares summed in float64 (PCL's Eigen ``norm``)."""
+    acc = 0.0
+    for d in range(row.shape[0]):
+        acc += np.float64(nb.float32(row[d] * row[d]))
+    norm = nb.float32(math.sqrt(acc))
+    for d in range(row.shape[0]):
+        row[d] = row[d] / norm
+
+
+@nb.njit(cache=True, parallel=True)
+def shot_kernel(kps, kp_lab, query, grid, normals, lab, frames, use_color, out):
+    """SHOT (352) or SHOT-colour (1344) of each keypoint (PCL ``SHOTEstimation`` /
+    ``SHOTColorEstimation::computePointSHOT``), one step a helper: the neighbour's frame
+    coordinates, its volume (:func:`_volume`), its shape bin (the cosine between its normal
+    and the frame's z) and colour bin (:func:`_colour_distance`), and the quadrilinear spread of
+    both (:func:`_deposit`); then the L2 normalisation.
+
+    ``query`` is (radius, squared radius, ring) and ``grid`` the search's
+    :meth:`~dbn3d.search.RadiusSearch.grid` tuple; ``normals`` and ``lab`` (from
+    :func:`lab_kernel`) are in sorted-point order; ``kp_lab`` holds the keypoints' own colours;
+    ``frames`` (n, 3, 3) the local reference frames, rows x, y, z."""
+    radius, r2, ring = query
+    pts, order, cell_keys, cell_start, origin, cell, dims = grid
+    n = kps.shape[0]
+    colour_base = N_SECTORS * (N_SHAPE_BINS + 1)
     n_chunks = (n + _CHUNK - 1) // _CHUNK
     for c in nb.prange(n_chunks):
         for k in range(c * _CHUNK, min(n, (c + 1) * _CHUNK)):
@@ -247,14 +360,10 @@ def shot_kernel(kps, kp_lab, radius, r2, ring, pts, order, cell_keys, cell_start
                 row[:] = NAN
                 continue
             # PCL gives NaN when the neighbourhood holds fewer than 5 points
-            count = count_within(qx, qy, qz, r2, ring, pts, cell_keys, cell_start, origin, cell, dims)
-            if count < 5:
+            if count_within(qx, qy, qz, r2, ring, pts, cell_keys, cell_start, origin, cell, dims) < 5:
                 row[:] = NAN
                 continue
             row[:] = 0
-            l_ref = a_ref = b_ref = nb.float32(0.0)
-            if use_color:
-                l_ref, a_ref, b_ref = kp_lab[k, 0], kp_lab[k, 1], kp_lab[k, 2]
             for iz in range(cz - ring, cz + ring + 1):
                 for iy in range(cy - ring, cy + ring + 1):
                     s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
@@ -269,135 +378,18 @@ def shot_kernel(kps, kp_lab, radius, r2, ring, pts, order, cell_keys, cell_start
                         distance = math.sqrt(np.float64(d2))
                         if abs(distance) < 1e-15:
                             continue
-                        cos_desc = np.float64(dot3f(nx, ny, nz, fz0, fz1, fz2))
-                        if cos_desc > 1.0:
-                            cos_desc = 1.0
-                        if cos_desc < -1.0:
-                            cos_desc = -1.0
-                        bin_shape = ((1.0 + cos_desc) * nbs) / 2
-                        dx = nb.float32(px - qx)
-                        dy = nb.float32(py - qy)
-                        dz = nb.float32(pz - qz)
-                        x = np.float64(dot3f(dx, dy, dz, fx0, fx1, fx2))
-                        y = np.float64(dot3f(dx, dy, dz, fy0, fy1, fy2))
-                        z = np.float64(dot3f(dx, dy, dz, fz0, fz1, fz2))
-                        if abs(y) < 1e-30:
-                            y = 0.0
-                        if abs(x) < 1e-30:
-                            x = 0.0
-                        if abs(z) < 1e-30:
-                            z = 0.0
-                        desc_index = _volume(x, y, z, distance, radius1_2)
-                        step_s = int(math.floor(bin_shape + 0.5))
-                        vol_s = desc_index * (nbs + 1)
-                        bin_shape -= step_s
-                        w_s = 1.0 - abs(bin_shape)
-                        if bin_shape > 0:
-                            row[vol_s + ((step_s + 1) % nbs)] += nb.float32(bin_shape)
-                        else:
-                            row[vol_s + ((step_s - 1 + nbs) % nbs)] -= nb.float32(bin_shape)
-                        step_c = 0
-                        vol_c = 0
-                        w_c = 0.0
+                        x, y, z = _local_coordinates(px, py, pz, qx, qy, qz, fx0, fx1, fx2, fy0, fy1, fy2,
+                                                     fz0, fz1, fz2)
+                        volume = _volume(x, y, z, distance, radius / 2)
+                        radial = _radial(distance, radius)
+                        elevation = _elevation(z, distance)
+                        azimuth = _azimuth(x, y, volume)
+                        cos_normal = _clip_unit(np.float64(dot3f(nx, ny, nz, fz0, fz1, fz2)), -1.0)
+                        _deposit(row, 0, N_SHAPE_BINS, volume, ((1.0 + cos_normal) * N_SHAPE_BINS) / 2,
+                                 radial, elevation, azimuth)
                         if use_color:
-                            lum, ca, cb = lab[j, 0], lab[j, 1], lab[j, 2]
-                            cdist32 = nb.float32(nb.float32(abs(nb.float32(l_ref - lum))
-                                                            + nb.float32(nb.float32(abs(nb.float32(a_ref - ca))
-                                                                                    + abs(nb.float32(b_ref - cb)))
-                                                                         / nb.float32(2.0)))
-                                                 / nb.float32(3.0))
-                            cdist = np.float64(cdist32)
-                            if cdist > 1.0:
-                                cdist = 1.0
-                            if cdist < 0.0:
-                                cdist = 0.0
-                            bin_color = cdist * nbc
-                            step_c = int(math.floor(bin_color + 0.5))
-                            vol_c = stride + desc_index * (nbc + 1)
-                            bin_color -= step_c
-                            w_c = 1.0 - abs(bin_color)
-                            if bin_color > 0:
-                                row[vol_c + ((step_c + 1) % nbc)] += nb.float32(bin_color)
-                            else:
-                                row[vol_c + ((step_c - 1 + nbc) % nbc)] -= nb.float32(bin_color)
-                        # radial interpolation (adjacent shells)
-                        if distance > radius1_2:
-                            rd = (distance - radius3_4) / radius1_2
-                            if distance > radius3_4:
-                                w_s += 1 - rd
-                                w_c += 1 - rd
-                            else:
-                                w_s += 1 + rd
-                                w_c += 1 + rd
-                                row[(desc_index - 2) * (nbs + 1) + step_s] -= nb.float32(rd)
-                                if use_color:
-                                    row[stride + (desc_index - 2) * (nbc + 1) + step_c] -= nb.float32(rd)
-                        else:
-                            rd = (distance - radius1_4) / radius1_2
-                            if distance < radius1_4:
-                                w_s += 1 + rd
-                                w_c += 1 + rd
-                            else:
-                                w_s += 1 - rd
-                                w_c += 1 - rd
-                                row[(desc_index + 2) * (nbs + 1) + step_s] += nb.float32(rd)
-                                if use_color:
-                                    row[stride + (desc_index + 2) * (nbc + 1) + step_c] += nb.float32(rd)
-                        # elevation interpolation (adjacent vertical volumes)
-                        inc_cos = z / distance
-                        if inc_cos < -1.0:
-                            inc_cos = -1.0
-                        if inc_cos > 1.0:
-                            inc_cos = 1.0
-                        inclination = math.acos(inc_cos)
-                        if inclination > PST_RAD_90 or (abs(inclination - PST_RAD_90) < 1e-30 and z <= 0):
-                            idist = (inclination - PST_RAD_135) / PST_RAD_90
-                            if inclination > PST_RAD_135:
-                                w_s += 1 - idist
-                                w_c += 1 - idist
-                            else:
-                                w_s += 1 + idist
-                                w_c += 1 + idist
-                                row[(desc_index + 1) * (nbs + 1) + step_s] -= nb.float32(idist)
-                                if use_color:
-                                    row[stride + (desc_index + 1) * (nbc + 1) + step_c] -= nb.float32(idist)
-                        else:
-                            idist = (inclination - PST_RAD_45) / PST_RAD_90
-                            if inclination < PST_RAD_45:
-                                w_s += 1 + idist
-                                w_c += 1 + idist
-                            else:
-                                w_s += 1 - idist
-                                w_c += 1 - idist
-                                row[(desc_index - 1) * (nbs + 1) + step_s] += nb.float32(idist)
-                                if use_color:
-                                    row[stride + (desc_index - 1) * (nbc + 1) + step_c] += nb.float32(idist)
-                        # azimuth interpolation (adjacent horizontal volumes)
-                        if y != 0.0 or x != 0.0:
-                            azimuth = math.atan2(y, x)
-                            sel = desc_index >> 2
-                            adist = (azimuth - (-PST_RAD_PI_7_8 + PST_RAD_45 * sel)) / PST_RAD_45
-                            adist = max(-0.5, min(adist, 0.5))
-                            if adist > 0:
-                                w_s += 1 - adist
-                                w_c += 1 - adist
-                                interp = (desc_index + 4) % MAX_ANGULAR_SECTORS
-                                row[interp * (nbs + 1) + step_s] += nb.float32(adist)
-                                if use_color:
-                                    row[stride + interp * (nbc + 1) + step_c] += nb.float32(adist)
-                            else:
-                                interp = (desc_index - 4 + MAX_ANGULAR_SECTORS) % MAX_ANGULAR_SECTORS
-                                w_s += 1 + adist
-                                w_c += 1 + adist
-                                row[interp * (nbs + 1) + step_s] -= nb.float32(adist)
-                                if use_color:
-                                    row[stride + interp * (nbc + 1) + step_c] -= nb.float32(adist)
-                        row[vol_s + step_s] += nb.float32(w_s)
-                        if use_color:
-                            row[vol_c + step_c] += nb.float32(w_c)
-            acc = 0.0
-            for d in range(length):
-                acc += np.float64(nb.float32(row[d] * row[d]))  # float product, double sum
-            norm = nb.float32(math.sqrt(acc))
-            for d in range(length):
-                row[d] = row[d] / norm
+                            cdist = _colour_distance(kp_lab[k, 0], kp_lab[k, 1], kp_lab[k, 2],
+                                                     lab[j, 0], lab[j, 1], lab[j, 2])
+                            _deposit(row, colour_base, N_COLOR_BINS, volume, cdist * N_COLOR_BINS,
+                                     radial, elevation, azimuth)
+            _normalise(row)

@@ -97,7 +97,7 @@ def _describe(surface, kps, radius, normals, lrf, search, kp_rgb, length, where,
         kp_lab = _lab(kp_rgb, white)
     else:
         lab_sorted = kp_lab = np.zeros((1, 3), np.float32)
-    shot_kernel(kps, kp_lab, radius, squared_radius(radius), search.ring(radius), *search.grid(),
+    shot_kernel(kps, kp_lab, (float(radius), squared_radius(radius), search.ring(radius)), search.grid(),
                 normals_sorted, lab_sorted, lrf, use_color, out)
     return out
 

@@ -330,13 +330,8 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             rbm = RBM(n_out, visible=visible, hidden="relu" if self.activation == "relu" else "bernoulli",
                       learning_rate=lr, momentum=0.5, l2=self.l2,
                       batch_size=self.batch_size, epochs=self.pretrain_epochs, device=str(self._device))
-            rbm.visible = visible
-            rbm._check_params()
-            # the estimator's state is set up by hand: inputs stream from the layer below
-            rbm.n_features_in_ = n_in + (len(self.classes_) if top_with_labels else 0)
-            rbm.mean_ = np.zeros(rbm.n_features_in_, np.float32)
-            rbm.scale_ = np.ones(rbm.n_features_in_, np.float32)
-            rbm._setup(rbm.n_features_in_, self._device, self._rng, self._gen)
+            rbm.start(n_in + (len(self.classes_) if top_with_labels else 0), device=self._device, rng=self._rng,
+                      gen=self._gen)
             below = layers[:]
             with torch.no_grad():
                 for epoch in range(int(self.pretrain_epochs)):
@@ -344,11 +339,11 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                     errors = []
                     for idx in data.epoch(int(self.batch_size), self._rng):
                         # the first layer reads its minibatch straight into the step's buffer
-                        v = rbm._take(data, idx) if not below and not top_with_labels else data.take(idx)
+                        v = rbm.batch(data, idx) if not below and not top_with_labels else data.take(idx)
                         v = self._up(v, below)
                         if top_with_labels:
                             v = torch.cat([v, self._one_hot(self._y[torch.from_numpy(idx).to(self._device)])], 1)
-                        errors.append(rbm._cd_step(v, lr))
+                        errors.append(rbm.step(v, lr))
                     error = float(torch.stack(errors).mean()) if errors else float("nan")
                     self.pretrain_history_.append({"layer": i, "epoch": epoch + 1, "reconstruction_error": error,
                                                    "seconds": time.perf_counter() - start})
@@ -356,7 +351,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                         progress.update(1)
                         progress.write(f"[DBN] pre-training layer {i + 1}/{len(sizes)} epoch {epoch + 1}/"
                                        f"{self.pretrain_epochs}: reconstruction error {error:.4f}", file=sys.stdout)
-            layers.append((rbm._W.clone(), rbm._c.clone(), rbm._b.clone()))
+            layers.append(rbm.weights())
             n_in = n_out
         progress.close()
         return layers

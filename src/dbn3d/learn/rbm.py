@@ -261,6 +261,33 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
         """The minibatch rows, read straight into the step's v0 buffer."""
         return batches.take(idx, out=self._workspace(len(idx))[0][:len(idx)])
 
+    # --------------------------------------------------- batch API (a DBN's layer-wise training)
+    def start(self, n_features: int, *, device: torch.device, rng: np.random.Generator,
+              gen: torch.Generator) -> RBM:
+        """Begin training from fresh parameters on inputs of ``n_features`` that the caller has
+        already scaled (no standardisation of the RBM's own), drawing from the caller's
+        generators: how :class:`~dbn3d.learn.DBNClassifier` pre-trains each layer on the
+        outputs of the layers below. Then :meth:`batch` and :meth:`step` per minibatch."""
+        self._check_params()
+        self.n_features_in_ = int(n_features)
+        self.mean_ = np.zeros(self.n_features_in_, np.float32)
+        self.scale_ = np.ones(self.n_features_in_, np.float32)
+        self._setup(self.n_features_in_, device, rng, gen)
+        return self
+
+    def batch(self, batches: Batches, idx: np.ndarray) -> torch.Tensor:
+        """The rows ``idx`` of ``batches``, read straight into the next step's input buffer."""
+        return self._take(batches, idx)
+
+    def step(self, v: torch.Tensor, learning_rate: float | None = None) -> torch.Tensor:
+        """One CD-k / PCD update on the minibatch ``v`` (n, n_features), at ``learning_rate``
+        (default: the estimator's); returns its reconstruction error as a 0-d tensor."""
+        return self._cd_step(v, float(self.learning_rate if learning_rate is None else learning_rate))
+
+    def weights(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Copies of the current (W (n_features, n_hidden), hidden bias, visible bias)."""
+        return self._W.clone(), self._c.clone(), self._b.clone()
+
     def _sync(self):
         self.components_ = self._W.T.detach().cpu().numpy().copy()
         self.intercept_hidden_ = self._c.detach().cpu().numpy().copy()
