@@ -20,8 +20,8 @@ from dbn3d import DBNClassifier, read_cloud
 from dbn3d.cli import main
 from dbn3d.datasets.synthetic import generate
 from dbn3d.datasets.washington import load_view, scan
-from dbn3d.errors import Dbn3dError
-from dbn3d.learn.dbn import ModelFormatError, _digest
+from dbn3d.errors import Dbn3dError, ModelFormatError
+from dbn3d.learn.persist import tensor_digest as _digest
 from dbn3d.pipeline import PipelineFormatError, Recognizer, _config_checksum, _file_checksum
 
 BOWL = WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd"

@@ -21,12 +21,8 @@ Nair, V. and Hinton, G. E. (2010). Rectified linear units improve restricted Bol
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -34,17 +30,14 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .._atomic import atomic_path
 from ..errors import ModelFormatError
+from ._networks import FeedForward, UpDown
 from ._torch import Batches, TorchStateMixin, make_generator, resolve_device, streaming_moments
 from .rbm import RBM
 from .split import holdout_split
 
 __all__ = ["DBNClassifier", "ModelFormatError"]
 
-FORMAT = "dbn3d-dbn"
-FORMAT_VERSION = "2"  # 2: the checksum covers the metadata too
-READABLE_VERSIONS = ("1", "2")
 # DBNClassifier.regularized(): values chosen by benchmarks/choose_default.py (README, "Choosing the
 # default classifier")
 REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation="sigmoid", pretrain_epochs=10,
@@ -146,7 +139,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
     (3,)
     """
 
-    _TRANSIENT = ("_weights", "_biases", "_optimizer", "_gen", "_device", "_ud", "_batches", "_y",
+    _TRANSIENT = ("_net", "_optimizer", "_gen", "_device", "_batches", "_y",
                   "_restored_from", "_rng")
 
     def __init__(self, hidden_layer_sizes=(600, 600), *, learning_rate=0.3, learning_rate_decay=0.9, epochs=50,
@@ -303,15 +296,6 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         self.pretrain_history_ = []
         return y_idx
 
-    def _random_layer(self, n_in, n_out, pretrained_below=False):
-        if self.init_scale == "glorot":
-            # the label layer of a pre-trained stack starts small, as in Hinton et al. (2006)
-            scale = 0.01 if pretrained_below else np.sqrt(2.0 / (n_in + n_out))
-        else:
-            scale = float(self.init_scale)
-        w = torch.randn(n_in, n_out, generator=self._gen, device=self._device) * float(scale)
-        return w, torch.zeros(n_out, device=self._device)
-
     def _pretrain_lr(self) -> float:
         if self.pretrain_learning_rate == "auto":
             return 0.1 if self.visible == "bernoulli" else 0.01
@@ -367,49 +351,22 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
     def _one_hot(self, idx):
         return torch.nn.functional.one_hot(idx, len(self.classes_)).to(torch.float32)
 
-    def _build_network(self, sizes, pretrained):
-        self._weights, self._biases = [], []
-        n_in = self.n_features_in_
-        for i, n_out in enumerate(sizes):
-            if pretrained is not None:
-                w, c, _ = pretrained[i]
-            else:
-                w, c = self._random_layer(n_in, n_out)
-            self._weights.append(w.clone().requires_grad_(True))
-            self._biases.append(c.clone().requires_grad_(True))
-            n_in = n_out
-        w, c = self._random_layer(n_in, len(self.classes_), pretrained_below=pretrained is not None)
-        self._weights.append(w.requires_grad_(True))
-        self._biases.append(c.requires_grad_(True))
+    def _feed_forward(self, sizes, pretrained) -> FeedForward:
+        return FeedForward.build(self.n_features_in_, sizes, len(self.classes_), pretrained,
+                                 init_scale=self.init_scale, device=self._device, gen=self._gen,
+                                 activation=self.activation, dropout=float(self.dropout),
+                                 input_dropout=float(self.input_dropout))
 
-    def _drop(self, x, p):
-        """Inverted dropout with the estimator's own generator (seeded runs repeat exactly)."""
-        if p <= 0.0:
-            return x
-        keep = torch.empty_like(x).bernoulli_(1.0 - p, generator=self._gen)
-        return x * keep * (1.0 / (1.0 - p))
-
-    def _logits(self, v, train=False):
-        if train:
-            v = self._drop(v, float(self.input_dropout))
-        for w, c in zip(self._weights[:-1], self._biases[:-1], strict=True):
-            v = self._act(v @ w + c)
-            if train:
-                v = self._drop(v, float(self.dropout))
-        return v @ self._weights[-1] + self._biases[-1]
+    def _fine_tune(self, sizes, pretrained, n_epochs, **kw):
+        """Backprop (or the softmax layer only) on a new :class:`FeedForward` network."""
+        self._net = self._feed_forward(sizes, pretrained)
+        self._optimizer = self._make_optimizer()
+        self._lr = self._train_epochs(n_epochs, self._batches, self._y, self._optimizer, float(self.learning_rate),
+                                      **kw)
 
     def _make_optimizer(self):
-        frozen = self.fine_tune == "none"
-        weights = self._weights[-1:] if frozen else self._weights
-        biases = self._biases[-1:] if frozen else self._biases
-        if frozen:
-            for t in self._weights[:-1] + self._biases[:-1]:
-                t.requires_grad_(False)
-        return torch.optim.SGD([{"params": weights, "weight_decay": float(self.l2)},
-                                {"params": biases, "weight_decay": 0.0}],
-                               lr=float(self.learning_rate), momentum=float(self.momentum),
-                               nesterov=bool(self.nesterov) and self.momentum > 0,
-                               fused=self._device.type in ("cpu", "cuda"))
+        return self._net.optimizer(learning_rate=self.learning_rate, momentum=self.momentum, nesterov=self.nesterov,
+                                   l2=self.l2, frozen=self.fine_tune == "none", device=self._device)
 
     def _train_epochs(self, n_epochs, batches, y, optimizer, lr0, epoch0=0, rows=None, validation=None):
         """Fine-tune for ``n_epochs`` on ``rows`` of ``batches`` (all when None). With
@@ -427,7 +384,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             for idx in batches.epoch(int(self.batch_size), self._rng, replacement=replacement, rows=rows):
                 v = batches.take(idx)
                 target = y[torch.from_numpy(idx).to(self._device)]
-                logits = self._logits(v, train=True)
+                logits = self._net.logits(v, train=True)
                 loss = torch.nn.functional.cross_entropy(logits, target,
                                                          label_smoothing=float(self.label_smoothing))
                 optimizer.zero_grad(set_to_none=True)
@@ -451,14 +408,13 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             if validation is not None:  # the validation error decides, its loss breaks ties
                 score = (record["validation_error"], record["validation_loss"])
                 if score < best[0]:
-                    best = (score, epoch + 1,
-                            [t.detach().clone() for t in self._weights + self._biases])
+                    best = (score, epoch + 1, [t.detach().clone() for t in self._net.tensors()])
                 elif epoch + 1 - best[1] >= int(self.n_iter_no_change):
                     break
         progress.close()
         if validation is not None and best[2] is not None:
             with torch.no_grad():
-                for t, saved in zip(self._weights + self._biases, best[2], strict=True):
+                for t, saved in zip(self._net.tensors(), best[2], strict=True):
                     t.copy_(saved)
             self.best_epoch_ = best[1]
         return lr
@@ -470,74 +426,29 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             for start in range(0, len(rows), chunk):
                 idx = rows[start:start + chunk]
                 target = y[torch.from_numpy(idx).to(self._device)]
-                logits = self._logits(batches.take(idx))
+                logits = self._net.logits(batches.take(idx))
                 total += float(torch.nn.functional.cross_entropy(logits, target, reduction="sum"))
                 wrong += int((logits.argmax(1) != target).sum())
         return total / len(rows), wrong / len(rows)
 
     # ---------------------------------------------------------------- up-down
-    def _up_down(self, sizes, layers):
-        """Contrastive wake-sleep fine-tuning (Hinton, Osindero and Teh 2006, appendix B)."""
-        lower = layers[:-1]
-        rec = [[w.clone(), c.clone()] for w, c, _ in lower]  # recognition: up
-        gen = [[w.T.clone(), b.clone()] for w, _, b in lower]  # generative: down (untied copies)
-        w_top, c_top, b_top = (t.clone() for t in layers[-1])
-        n_pen = w_top.shape[0] - len(self.classes_)
+    def _up_down(self, layers):
+        """Contrastive wake-sleep fine-tuning (:class:`~dbn3d.learn._networks.UpDown`)."""
+        self._net = net = UpDown.from_pretrained(layers, len(self.classes_))
         lr = self._pretrain_lr()
-        gaussian_visible = self.visible == "gaussian"
-
-        def sample(p):
-            return (torch.rand(p.shape, generator=self._gen, device=p.device) < p).to(p.dtype)
-
+        y = self._y.cpu().numpy()
         progress = _progress(int(self.epochs), self.verbose)
         with torch.no_grad():
             for epoch in range(int(self.epochs)):
                 start = time.perf_counter()
                 for idx in self._batches.epoch(int(self.batch_size), self._rng):
-                    v = self._batches.take(idx)
                     labels = self._one_hot(self._y[torch.from_numpy(idx).to(self._device)])
-                    n = v.shape[0]
-                    wake = [v]
-                    for w, c in rec:
-                        wake.append(sample(torch.sigmoid(wake[-1] @ w + c)))
-                    pen = wake[-1]
-                    pos_in = torch.cat([pen, labels], 1)
-                    top_pos = torch.sigmoid(pos_in @ w_top + c_top)
-                    top = sample(top_pos)
-                    neg_in = pos_in
-                    for _ in range(1):  # CD-1 at the top
-                        x = top @ w_top.T + b_top
-                        neg_pen = sample(torch.sigmoid(x[:, :n_pen]))
-                        neg_lab = torch.softmax(x[:, n_pen:], dim=1)
-                        neg_in = torch.cat([neg_pen, neg_lab], 1)
-                        top_neg = torch.sigmoid(neg_in @ w_top + c_top)
-                        top = sample(top_neg)
-                    sleep = [neg_in[:, :n_pen]]
-                    for i in range(len(gen) - 1, -1, -1):
-                        w, b = gen[i]
-                        x = sleep[0] @ w + b
-                        if i == 0:
-                            sleep.insert(0, x if gaussian_visible else torch.sigmoid(x))
-                        else:
-                            sleep.insert(0, sample(torch.sigmoid(x)))
-                    for i, (w, b) in enumerate(gen):  # generative: predict each wake layer from above
-                        x = wake[i + 1] @ w + b
-                        pred = x if (i == 0 and gaussian_visible) else torch.sigmoid(x)
-                        w.add_(wake[i + 1].T @ (wake[i] - pred), alpha=lr / n)
-                        b.add_((wake[i] - pred).mean(0), alpha=lr)
-                    w_top.add_(pos_in.T @ top_pos - neg_in.T @ top_neg, alpha=lr / n)
-                    w_top.add_(w_top, alpha=-lr * float(self.l2))
-                    b_top.add_((pos_in - neg_in).mean(0), alpha=lr)
-                    c_top.add_((top_pos - top_neg).mean(0), alpha=lr)
-                    for i, (w, c) in enumerate(rec):  # recognition: predict each sleep layer from below
-                        pred = torch.sigmoid(sleep[i] @ w + c)
-                        w.add_(sleep[i].T @ (sleep[i + 1] - pred), alpha=lr / n)
-                        c.add_((sleep[i + 1] - pred).mean(0), alpha=lr)
-                self._ud = (rec, w_top, c_top, b_top, n_pen)
-                proba = self._up_down_proba(self._batches, train=True)
-                err = float((proba.argmax(1) != self._y.cpu().numpy()).mean())
-                record = {"epoch": epoch + 1, "loss": float(-np.log(np.maximum(
-                    proba[np.arange(len(proba)), self._y.cpu().numpy()], 1e-12)).mean()),
+                    net.step(self._batches.take(idx), labels, lr=lr, l2=self.l2,
+                             gaussian_visible=self.visible == "gaussian", gen=self._gen)
+                proba = net.proba(self._batches)
+                err = float((proba.argmax(1) != y).mean())
+                record = {"epoch": epoch + 1, "loss": float(-np.log(np.maximum(proba[np.arange(len(proba)), y],
+                                                                               1e-12)).mean()),
                           "train_error": err, "learning_rate": lr, "seconds": time.perf_counter() - start}
                 self.history_.append(record)
                 if self.verbose:
@@ -545,20 +456,6 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                     progress.write(f"Epoch {epoch + 1}: loss {record['loss']:.6f}, err {err:.4f}, "
                                    f"(lr {lr:.6g}) {record['seconds']:.2f}s", file=sys.stdout)
         progress.close()
-        self._ud = (rec, w_top, c_top, b_top, n_pen)
-
-    def _up_down_proba(self, batches, train=False):
-        rec, w_top, c_top, b_top, n_pen = self._ud
-        out = []
-        w_pen, w_lab = w_top[:n_pen], w_top[n_pen:]
-        for v in batches.chunks():
-            for w, c in rec:
-                v = torch.sigmoid(v @ w + c)
-            base = v @ w_pen + c_top
-            # -F(pen, label) up to a constant: b_label + sum_j softplus(base_j + W_label,j)
-            neg_free = b_top[n_pen:] + torch.nn.functional.softplus(base.unsqueeze(1) + w_lab.unsqueeze(0)).sum(2)
-            out.append(torch.softmax(neg_free, dim=1).cpu().numpy())
-        return np.concatenate(out)
 
     # ------------------------------------------------------------------ public
     def fit(self, X, y, groups=None):
@@ -576,28 +473,17 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         if up_down:
             if pretrained is None:
                 raise ValueError("fine_tune='up-down' needs pre-training (pretrain_epochs >= 1)")
-            self._up_down(sizes, pretrained)
-            self._export_up_down()
-        elif self.early_stopping:
-            train_rows, self.validation_rows_ = holdout_split(y_idx, groups, fraction=float(self.validation_fraction),
-                                                              rng=self._rng)
-            self._build_network(sizes, pretrained)
-            self._optimizer = self._make_optimizer()
-            self._lr = self._train_epochs(int(self.epochs), self._batches, self._y, self._optimizer,
-                                          float(self.learning_rate), rows=train_rows,
-                                          validation=self.validation_rows_)
-            if self.refit:  # the same number of epochs again, now on every row
-                self._build_network(sizes, pretrained)
-                self._optimizer = self._make_optimizer()
-                self._lr = self._train_epochs(self.best_epoch_, self._batches, self._y, self._optimizer,
-                                              float(self.learning_rate), epoch0=len(self.history_))
-            self._export()
+            self._up_down(pretrained)
         else:
-            self._build_network(sizes, pretrained)
-            self._optimizer = self._make_optimizer()
-            self._lr = self._train_epochs(int(self.epochs), self._batches, self._y, self._optimizer,
-                                          float(self.learning_rate))
-            self._export()
+            rows = validation = None
+            if self.early_stopping:
+                rows, self.validation_rows_ = holdout_split(y_idx, groups, fraction=float(self.validation_fraction),
+                                                            rng=self._rng)
+                validation = self.validation_rows_
+            self._fine_tune(sizes, pretrained, int(self.epochs), rows=rows, validation=validation)
+            if self.early_stopping and self.refit:  # the same number of epochs again, now on every row
+                self._fine_tune(sizes, pretrained, self.best_epoch_, epoch0=len(self.history_))
+        self._export()
         self._batches = None
         return self
 
@@ -618,7 +504,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             self.classes_ = classes
             self._fit_scaling(X)
             self.history_, self.pretrain_history_ = [], []
-            self._build_network(sizes, None)
+            self._net = self._feed_forward(sizes, None)
             self._optimizer = self._make_optimizer()
             self._lr = float(self.learning_rate)
         else:
@@ -635,33 +521,27 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         return self
 
     def _export(self):
-        self.coefs_ = [w.detach().cpu().numpy().copy() for w in self._weights]
-        self.intercepts_ = [c.detach().cpu().numpy().copy() for c in self._biases]
+        """The public attributes from the live network."""
+        if isinstance(self._net, UpDown):
+            self.coefs_, self.intercepts_, self.label_bias_ = self._net.arrays()
+        else:
+            self.coefs_, self.intercepts_ = self._net.arrays()
         self._restored_from = self.coefs_  # the tensors are live: predict changes no attribute
 
-    def _export_up_down(self):
-        rec, w_top, c_top, b_top, n_pen = self._ud
-        self.coefs_ = [w.cpu().numpy().copy() for w, _ in rec] + [w_top.cpu().numpy().copy()]
-        self.intercepts_ = [c.cpu().numpy().copy() for _, c in rec] + [c_top.cpu().numpy().copy()]
-        self.label_bias_ = b_top[n_pen:].cpu().numpy().copy()
-        self._restored_from = self.coefs_
-
     def _restore(self):
-        """Tensors from the public attributes (after clone, unpickle or load)."""
+        """The network from the public attributes (after clone, unpickle or load)."""
         if getattr(self, "_restored_from", None) is self.coefs_:
             return
         self._device = resolve_device(self.device)
         if not hasattr(self, "_rng"):
             self._rng, self._gen = make_generator(self.random_state, self._device)
-        to = lambda a: torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).to(self._device)  # noqa: E731
         if self.fine_tune == "up-down":
-            rec = [[to(w), to(c)] for w, c in zip(self.coefs_[:-1], self.intercepts_[:-1], strict=True)]
-            n_pen = self.coefs_[-1].shape[0] - len(self.classes_)
-            b_top = torch.cat([torch.zeros(n_pen, device=self._device), to(self.label_bias_)])
-            self._ud = (rec, to(self.coefs_[-1]), to(self.intercepts_[-1]), b_top, n_pen)
+            self._net = UpDown.from_arrays(self.coefs_, self.intercepts_, self.label_bias_, len(self.classes_),
+                                           self._device)
         else:
-            self._weights = [to(w).requires_grad_(True) for w in self.coefs_]
-            self._biases = [to(c).requires_grad_(True) for c in self.intercepts_]
+            self._net = FeedForward.from_arrays(self.coefs_, self.intercepts_, self._device, gen=self._gen,
+                                                activation=self.activation, dropout=float(self.dropout),
+                                                input_dropout=float(self.input_dropout))
             self._optimizer = self._make_optimizer()
             self._lr = float(self.learning_rate) * float(self.learning_rate_decay) ** len(getattr(self, "history_", []))
         self._restored_from = self.coefs_
@@ -671,12 +551,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         check_is_fitted(self, "coefs_")
         X = validate_data(self, X, reset=False, dtype=[np.float32, np.float64])
         self._restore()
-        batches = Batches(X, self._device, self._input_transform())
-        if self.fine_tune == "up-down":
-            return self._up_down_proba(batches)
-        with torch.no_grad():
-            parts = [torch.softmax(self._logits(chunk), dim=1).cpu().numpy() for chunk in batches.chunks()]
-        return np.concatenate(parts) if parts else np.empty((0, len(self.classes_)), np.float32)
+        return self._net.proba(Batches(X, self._device, self._input_transform()))
 
     def predict_log_proba(self, X):
         """Log of :meth:`predict_proba`."""
@@ -695,32 +570,13 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         """Write the fitted model to one ``.safetensors`` file, atomically.
 
         Tensors: the layers' weights and biases, the input scaling. Metadata (JSON): the
-        parameters, the classes and a SHA-256 of the tensor data. No pickle is involved.
+        parameters, the classes and a SHA-256 of the tensor data and the metadata
+        (:mod:`dbn3d.learn.persist`). No pickle is involved.
         """
-        from safetensors.numpy import save_file
+        from ._dbn_file import write_dbn
 
         check_is_fitted(self, "coefs_")
-        tensors = {"input_offset": self.input_offset_, "input_scale": self.input_scale_}
-        for i, (w, c) in enumerate(zip(self.coefs_, self.intercepts_, strict=True)):
-            tensors[f"layer{i}.weight"] = np.ascontiguousarray(w, np.float32)
-            tensors[f"layer{i}.bias"] = np.ascontiguousarray(c, np.float32)
-        if self.fine_tune == "up-down":
-            tensors["label_bias"] = np.ascontiguousarray(self.label_bias_, np.float32)
-        params = self.get_params()
-        params["hidden_layer_sizes"] = list(np.atleast_1d(params["hidden_layer_sizes"]).astype(int).tolist())
-        if not isinstance(params["random_state"], int | type(None)):
-            params["random_state"] = None
-        classes = self.classes_
-        meta = {
-            "format": FORMAT, "format_version": FORMAT_VERSION,
-            "params": json.dumps(params),
-            "classes": json.dumps(classes.tolist()), "classes_dtype": classes.dtype.str,
-            "n_features_in": str(self.n_features_in_), "n_layers": str(len(self.coefs_)),
-            "history": json.dumps(getattr(self, "history_", [])),
-        }
-        meta["sha256"] = _digest(tensors, meta)
-        with atomic_path(path) as tmp:
-            save_file(tensors, os.fspath(tmp), metadata=meta)
+        write_dbn(self, path)
 
     @classmethod
     def load(cls, path) -> DBNClassifier:
@@ -731,124 +587,9 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         ModelFormatError
             If the file is missing, truncated, tampered with or of another format/version.
         """
-        from safetensors import safe_open
+        from ._dbn_file import read_dbn
 
-        path = Path(path)
-        try:
-            with safe_open(os.fspath(path), framework="numpy") as fh:
-                meta = fh.metadata() or {}
-                tensors = {key: fh.get_tensor(key) for key in fh.keys()}
-        except FileNotFoundError:
-            raise ModelFormatError(f"{path}: no such model file") from None
-        except Exception as exc:  # safetensors raises its own error types for bad headers
-            raise ModelFormatError(f"{path}: not a readable model file ({exc})") from None
-        if meta.get("format") != FORMAT:
-            raise ModelFormatError(f"{path}: not a dbn3d DBN model (format {meta.get('format')!r})")
-        version = meta.get("format_version")
-        if version not in READABLE_VERSIONS:
-            raise ModelFormatError(f"{path}: model format version {version!r}, "
-                                   f"this dbn3d reads {', '.join(READABLE_VERSIONS)}")
-        covered = {k: v for k, v in meta.items() if k != "sha256"} if version != "1" else None
-        if meta.get("sha256") != _digest(tensors, covered):
-            raise ModelFormatError(f"{path}: the weights or metadata do not match their checksum "
-                                   "(file modified or corrupt)")
-        try:
-            params = json.loads(meta["params"])
-            params["hidden_layer_sizes"] = tuple(params["hidden_layer_sizes"])
-            model = cls(**params)
-            model.classes_ = np.array(json.loads(meta["classes"]), dtype=np.dtype(meta["classes_dtype"]))
-            model.n_features_in_ = int(meta["n_features_in"])
-            n_layers = int(meta["n_layers"])
-            model.coefs_ = [tensors[f"layer{i}.weight"] for i in range(n_layers)]
-            model.intercepts_ = [tensors[f"layer{i}.bias"] for i in range(n_layers)]
-            model.input_offset_ = tensors["input_offset"]
-            model.input_scale_ = tensors["input_scale"]
-            if model.fine_tune == "up-down":
-                model.label_bias_ = tensors["label_bias"]
-            model.history_ = json.loads(meta.get("history", "[]"))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ModelFormatError(f"{path}: model file is missing a part ({exc})") from None
-        _check_structure(model, tensors, path)
-        return model
-
-
-def _check_structure(model, tensors, path) -> None:
-    """The loaded network must be one a DBNClassifier could have written: the layers chain from
-    ``n_features_in_`` inputs to the classes, float32 and finite, no stray tensor, a usable device
-    (a checksum recomputed after an edit must not let a wrong shape through to ``predict``)."""
-    try:
-        _check_structure_parts(model, tensors, path)
-    except (TypeError, ValueError, IndexError) as exc:
-        if isinstance(exc, ModelFormatError):
-            raise
-        raise ModelFormatError(f"{path}: an inconsistent model file ({type(exc).__name__}: {exc})") from None
-
-
-def _check_structure_parts(model, tensors, path) -> None:
-    def bad(problem):
-        raise ModelFormatError(f"{path}: {problem}")
-
-    try:
-        model._check_params()
-    except (ValueError, TypeError) as exc:
-        bad(f"parameter {exc}")
-    classes = np.asarray(model.classes_)
-    if classes.ndim != 1 or len(classes) < 1 or len(np.unique(classes)) != len(classes):
-        bad(f"classes must be a list of distinct names, got {classes.tolist()!r:.60}")
-    if not isinstance(model.history_, list):
-        bad("history is not a list")
-    n_in, n_layers, n_classes = model.n_features_in_, len(model.coefs_), len(model.classes_)
-    hidden = [int(h) for h in model.hidden_layer_sizes]
-    up_down = model.fine_tune == "up-down"
-    # backprop / none: in -> h1 -> ... -> classes; up-down: the top RBM joins the labels to the
-    # penultimate layer: in -> h1 -> ... -> (h_{k-1} + classes) -> h_k
-    widths = [n_in, *hidden] if up_down else [n_in, *hidden, n_classes]
-    shapes = [(a, b) for a, b in zip(widths[:-1], widths[1:], strict=False)]
-    if up_down:
-        shapes[-1] = (shapes[-1][0] + n_classes, shapes[-1][1])
-    if n_in < 1 or n_classes < 1 or n_layers != len(shapes):
-        bad(f"{n_layers} layers, {n_in} inputs and {n_classes} classes do not fit hidden_layer_sizes {hidden}")
-    expected = {f"layer{i}.{k}" for i in range(n_layers) for k in ("weight", "bias")}
-    expected |= {"input_offset", "input_scale"} | ({"label_bias"} if up_down else set())
-    if set(tensors) != expected:
-        bad(f"unexpected tensors {sorted(set(tensors) ^ expected)}")
-    for name in ("input_offset", "input_scale"):
-        if tensors[name].shape != (n_in,):
-            bad(f"{name} has shape {tensors[name].shape}, expected ({n_in},)")
-    for i, shape in enumerate(shapes):
-        w, c = tensors[f"layer{i}.weight"], tensors[f"layer{i}.bias"]
-        if w.shape != shape or c.shape != (shape[1],):
-            bad(f"layer {i} has weights {w.shape} and bias {c.shape}, expected {shape} and ({shape[1]},)")
-    if up_down and tensors["label_bias"].shape != (n_classes,):
-        bad(f"label_bias has shape {tensors['label_bias'].shape}, expected ({n_classes},)")
-    for name, arr in tensors.items():
-        if arr.dtype != np.float32 or not np.isfinite(arr).all():
-            bad(f"tensor {name} is not finite float32")
-    try:
-        device = resolve_device(model.device)
-    except ValueError as exc:
-        bad(str(exc))
-    if device.type == "cuda" and not torch.cuda.is_available():
-        import warnings
-
-        warnings.warn(f"{path}: saved for device {model.device!r}, which this machine lacks; loaded on the CPU",
-                      stacklevel=3)
-        model.device = "cpu"
-
-
-def _digest(tensors: dict, meta: dict | None = None) -> str:
-    """SHA-256 of the tensors (names, dtypes, shapes, bytes) and, from format 2 on, of the
-    metadata (every key but the checksum, sorted), so that neither can be edited unnoticed."""
-    h = hashlib.sha256()
-    if meta is not None:
-        h.update(json.dumps(meta, sort_keys=True).encode())
-    for key in sorted(tensors):
-        arr = np.ascontiguousarray(tensors[key])
-        h.update(key.encode())
-        h.update(arr.dtype.str.encode())
-        h.update(str(arr.shape).encode())
-        h.update(arr.tobytes())
-    return h.hexdigest()
+        return read_dbn(cls, path)
 
 
 class _NoProgress:
