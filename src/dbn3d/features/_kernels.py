@@ -303,10 +303,10 @@ def _deposit(row, base, n_bins, volume, value, radial, elevation, azimuth):
     step = int(math.floor(value + 0.5))
     frac = value - step
     own = base + volume * (n_bins + 1)
-    if frac > 0:
-        row[own + ((step + 1) % n_bins)] += nb.float32(frac)
+    if frac > 0:  # the next bin, wrapping (step is in 0..n_bins)
+        row[own + (step + 1 if step + 1 < n_bins else step + 1 - n_bins)] += nb.float32(frac)
     else:
-        row[own + ((step - 1 + n_bins) % n_bins)] -= nb.float32(frac)
+        row[own + (step - 1 if step >= 1 else n_bins - 1)] -= nb.float32(frac)
     weight = 1.0 - abs(frac)
     weight += radial[0]
     if radial[1] != 0:
@@ -364,6 +364,9 @@ def shot_kernel(kps, kp_lab, query, grid, normals, lab, frames, use_color, out):
                 row[:] = NAN
                 continue
             row[:] = 0
+            l_ref = a_ref = b_ref = nb.float32(0.0)
+            if use_color:
+                l_ref, a_ref, b_ref = kp_lab[k, 0], kp_lab[k, 1], kp_lab[k, 2]
             for iz in range(cz - ring, cz + ring + 1):
                 for iy in range(cy - ring, cy + ring + 1):
                     s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
@@ -388,8 +391,7 @@ def shot_kernel(kps, kp_lab, query, grid, normals, lab, frames, use_color, out):
                         _deposit(row, 0, N_SHAPE_BINS, volume, ((1.0 + cos_normal) * N_SHAPE_BINS) / 2,
                                  radial, elevation, azimuth)
                         if use_color:
-                            cdist = _colour_distance(kp_lab[k, 0], kp_lab[k, 1], kp_lab[k, 2],
-                                                     lab[j, 0], lab[j, 1], lab[j, 2])
+                            cdist = _colour_distance(l_ref, a_ref, b_ref, lab[j, 0], lab[j, 1], lab[j, 2])
                             _deposit(row, colour_base, N_COLOR_BINS, volume, cdist * N_COLOR_BINS,
                                      radial, elevation, azimuth)
             _normalise(row)
