@@ -66,7 +66,7 @@ def _output_folder(path) -> Path:
     return p
 
 
-def _describe_file(path: Path) -> list[str]:
+def _file_summary(path: Path) -> list[str]:
     from .io import read_cloud
     from .io.pcd import read_pcd_header
 
@@ -97,7 +97,7 @@ def _describe_file(path: Path) -> list[str]:
     return lines
 
 
-def _describe_dataset(root: Path, every: int) -> list[str]:
+def _dataset_summary(root: Path, every: int) -> list[str]:
     from .datasets.washington import scan
 
     views = scan(root, every=every)
@@ -116,7 +116,7 @@ def _describe_dataset(root: Path, every: int) -> list[str]:
     return lines
 
 
-def _describe_store(path: Path) -> list[str]:
+def _store_summary(path: Path) -> list[str]:
     from .store import FeatureStore
 
     store = FeatureStore(path)
@@ -129,7 +129,7 @@ def _describe_store(path: Path) -> list[str]:
             f"state {store.meta.get('state')}"]
 
 
-def _describe_model(path: Path) -> list[str]:
+def _model_summary(path: Path) -> list[str]:
     from .pipeline import Recognizer
 
     model = Recognizer.load(path)
@@ -146,13 +146,13 @@ def cmd_info(args) -> int:
         if not path.exists():
             raise FileNotFoundError(2, "no such file or folder", str(path))
         if (path / "recognizer.json").exists():
-            lines = _describe_model(path)
+            lines = _model_summary(path)
         elif (path / "meta.json").exists() and (path / "views.csv").exists():
-            lines = _describe_store(path)
+            lines = _store_summary(path)
         elif path.is_dir():
-            lines = _describe_dataset(path, args.every)
+            lines = _dataset_summary(path, args.every)
         else:
-            lines = _describe_file(path)
+            lines = _file_summary(path)
         print("\n".join(lines))
     return 0
 

@@ -194,7 +194,7 @@ class ScenesEvaluation:
 
     def worst_frames_png(self, n: int = 4) -> bytes | None:
         """A picture of the ``n`` frames of lowest recall, annotated (truth in white)."""
-        from .report import figure_png, pyplot
+        from .render import figure_png, pyplot
         from .scene import annotate, read_frame
 
         plt = pyplot()

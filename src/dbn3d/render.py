@@ -11,7 +11,26 @@ from ._atomic import atomic_write_bytes
 from .cloud import PointCloud, as_cloud
 from .io.rgbd import KINECT_CENTER, KINECT_FOCAL
 
-__all__ = ["project", "render_cloud", "load_keypoints"]
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (no display needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def figure_png(fig, dpi: int = 100) -> bytes:
+    """The PNG bytes of a matplotlib figure, which is then closed: every picture dbn3d writes
+    (clouds with keypoints, confusion matrices, report figures, scenes) ends here."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    pyplot().close(fig)
+    return buf.getvalue()
+
+__all__ = ["project", "render_cloud", "load_keypoints", "figure_png", "pyplot"]
 
 
 def _axes(xyz: np.ndarray) -> str:
@@ -50,10 +69,7 @@ def render_cloud(cloud: PointCloud, output, *, color: str = "rgb", keypoints=Non
                  size: int = 480) -> Path:
     """Write a PNG of ``cloud`` seen from its camera (z-buffered splats), keypoints as red rings."""
     cloud = as_cloud(cloud, "render_cloud")
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     cloud = cloud.select(cloud.finite_mask()) if not cloud.dense else cloud
     if len(cloud) == 0:
@@ -92,8 +108,5 @@ def render_cloud(cloud: PointCloud, output, *, color: str = "rgb", keypoints=Non
                  fontsize=8)
     ax.axis("off")
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    atomic_write_bytes(output, buf.getvalue())
+    atomic_write_bytes(output, figure_png(fig))
     return Path(output)

@@ -1,6 +1,7 @@
 """The report: Markdown and self-contained HTML (markdown-it-py), ``metrics.json`` and the PNG
 figures of a set of experiment results (:mod:`dbn3d.evaluate`), plus the tables other reports
-share (:func:`md_table`) and the one figure-to-PNG helper (:func:`figure_png`).
+share (:func:`md_table`); every figure is drawn with :func:`dbn3d.render.pyplot` and ends in
+:func:`dbn3d.render.figure_png`.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ import numpy as np
 from ._atomic import atomic_write_bytes, atomic_write_text
 from .learn.models import GLOBAL_MODEL, MODELS, model_family
 from .pipeline import UNKNOWN
+from .render import figure_png, pyplot
 
-__all__ = ["write_report", "md_table", "class_table", "figure_png", "pyplot", "PUBLISHED"]
+__all__ = ["write_report", "md_table", "class_table", "PUBLISHED"]
 
 # Published figures (accuracy %, 10 categories unless noted), quoted from the papers; never ours.
 PUBLISHED = {
@@ -51,26 +53,6 @@ def md_table(rows, cols, fmt=None) -> str:
 
 
 # -------------------------------------------------------------------------- figures
-def pyplot():
-    """matplotlib's pyplot on the Agg backend (no display needed)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def figure_png(fig, dpi: int = 100) -> bytes:
-    """The PNG bytes of a matplotlib figure, which is then closed (every report figure ends here)."""
-    import io
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
-    pyplot().close(fig)
-    return buf.getvalue()
-
-
 def _confusion_png(y_true, y_pred, title) -> bytes:
     plt = pyplot()
     classes = sorted(set(y_true) | (set(y_pred) - {UNKNOWN}))

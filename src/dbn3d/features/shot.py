@@ -80,7 +80,7 @@ def _lab(rgb: np.ndarray, white: str) -> np.ndarray:
     return out
 
 
-def _describe(surface, kps, radius, normals, lrf, search, kp_rgb, length, where, white="pcl"):
+def _shot_rows(surface, kps, radius, normals, lrf, search, kp_rgb, length, where, white="pcl"):
     out = np.full((len(kps), length), np.nan, dtype=np.float32)
     if len(kps) == 0 or len(surface) == 0:
         return out
@@ -136,7 +136,7 @@ def shot(surface: PointCloud, keypoints, radius: float, *, normals=None, lrf=Non
     ((3, 352), True)
     """
     surface, radius, kps, normals, lrf = _prepare(surface, keypoints, radius, normals, lrf, search, "shot")
-    return _describe(surface, kps, radius, normals, lrf, search, None, SHOT_LENGTH, "shot")
+    return _shot_rows(surface, kps, radius, normals, lrf, search, None, SHOT_LENGTH, "shot")
 
 
 def nearest_colors(surface: PointCloud, keypoints: np.ndarray) -> np.ndarray:
@@ -183,4 +183,4 @@ def cshot(surface: PointCloud, keypoints, radius: float, *, normals=None, lrf=No
     if keypoint_rgb.shape != (len(kps), 3):
         raise ValueError(f"cshot: keypoint_rgb must have shape ({len(kps)}, 3), got {keypoint_rgb.shape}")
     keypoint_rgb = np.ascontiguousarray(keypoint_rgb, dtype=np.uint8)
-    return _describe(surface, kps, radius, normals, lrf, search, keypoint_rgb, CSHOT_LENGTH, "cshot", white)
+    return _shot_rows(surface, kps, radius, normals, lrf, search, keypoint_rgb, CSHOT_LENGTH, "cshot", white)
