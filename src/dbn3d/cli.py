@@ -681,7 +681,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("predict", help="label, confidence and top-3 of clouds (PCD, PLY, Washington crops)",
                        description="MODEL: a model folder, or 'pretrained' / left out for the shipped 10-category "
-                       "model (trained on generated data only; see the README).")
+                       "model (trained on generated data only; see docs/shipped-model.md).")
     p.add_argument("model", metavar="[MODEL]")
     p.add_argument("files", nargs="*", metavar="FILE")
     p.add_argument("--json", action="store_true", help="JSON output with per-stage times")

@@ -9,7 +9,7 @@ size of the descriptor").
 Defaults (metres) are for Kinect object views at 0.6-1.0 m: normals over 1 cm, SIFT on the
 RGB luma from 3 mm (4 octaves, 3 scales, contrast 0.005, the configuration checked against PCL
 on the real food-bag view), SHOT support 5 cm. ``benchmarks/sweep_defaults.py`` measures the
-choice (see the README).
+choice (docs/benchmarks.md, "The Recognizer's defaults").
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ UNKNOWN = "unknown"
 # unknown_threshold="auto" rejects this fraction of the held-out training views of known classes
 UNKNOWN_QUANTILE = 0.05
 DEFAULT_SIFT = {"min_scale": 0.003, "n_octaves": 4, "n_scales_per_octave": 3, "min_contrast": 0.005}
-DEFAULT_SUPPORT_RADIUS = 0.05  # metres; benchmarks/sweep_defaults.py and the README say why
+DEFAULT_SUPPORT_RADIUS = 0.05  # metres; benchmarks/sweep_defaults.py and docs/benchmarks.md say why
 DEFAULT_LEAF = 0.01
 MIN_POINTS = 30
 MIN_EXTENT = 0.002  # metres: a view smaller than this along every axis is not an object
@@ -56,14 +56,14 @@ def default_classifier(random_state=None):
 
 
 FUSIONS = ("local", "global", "fused")
-# what classifier_grid="auto" searches for the default classifier (README: choosing the default)
+# what classifier_grid="auto" searches for the default classifier (docs/accuracy.md: choosing the default classifier)
 DEFAULT_CLASSIFIER_GRID = {"input_dropout": [0.0, 0.5]}
 
 
 def default_global_classifier():
     """The view-level classifier of ``fusion="global"`` / ``"fused"``: standardised inputs and a
     multinomial logistic regression (C = 1). On the real balls it is the most accurate of the
-    three tried (logistic regression, RBF-SVM C = 1 and 10; README)."""
+    three tried (logistic regression, RBF-SVM C = 1 and 10; docs/accuracy.md)."""
     from sklearn.linear_model import LogisticRegression
     from sklearn.pipeline import make_pipeline
     from sklearn.preprocessing import StandardScaler
@@ -310,7 +310,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         same validation split as ``fusion_weight`` and jointly with it; the chosen one is then
         trained on all training views. ``"auto"``: for the default classifier, its input
         dropout, 0 or 0.5. Not the default: on the generated data's three instances a
-        category, one held-out instance chose the wrong rate in every trial (README).
+        category, one held-out instance chose the wrong rate in every trial (docs/accuracy.md).
     unknown_threshold : float in [0, 1), "auto" or None, default=None
         Open set: :meth:`predict` answers ``"unknown"`` for a view whose highest posterior is
         below it (a view of none of the training classes). None: every classifiable view gets a

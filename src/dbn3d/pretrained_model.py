@@ -11,7 +11,7 @@ a test checks the shipped files against it. Torch's CPU training is deterministi
 machine and thread count, so a rebuild there gives the same bytes; elsewhere the last float digits
 of the weights may differ.
 
-What it is worth on real objects is in the README ("The shipped model"): it was never trained on a
+What it is worth on real objects is in docs/shipped-model.md: it was never trained on a
 real view.
 """
 

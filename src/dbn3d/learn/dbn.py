@@ -38,7 +38,7 @@ from .split import holdout_split
 
 __all__ = ["DBNClassifier", "ModelFormatError"]
 
-# DBNClassifier.regularized(): values chosen by benchmarks/choose_default.py (README, "Choosing the
+# DBNClassifier.regularized(): values chosen by benchmarks/choose_default.py (docs/accuracy.md, "Choosing the
 # default classifier")
 REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation="sigmoid", pretrain_epochs=10,
                    pretrain_learning_rate=0.01, learning_rate=0.1, learning_rate_decay=0.98, momentum=0.9,
@@ -209,7 +209,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         generalise to views and objects it has not seen; the Recognizer's default classifier.
 
         What differs from :meth:`paper`, each measured on the real balls and the generated
-        protocols (README, "Choosing the default classifier"): Gaussian-Bernoulli RBMs on
+        protocols (docs/accuracy.md, "Choosing the default classifier"): Gaussian-Bernoulli RBMs on
         standardised inputs (Hinton 2012's recipe for real-valued data; Bernoulli units on
         [0, 1]-scaled SHOT under-fit), 10 pre-training epochs at rate 0.01, and fine-tuning at
         rate 0.1 decayed by 0.98 an epoch (the paper's 0.3 x 0.9 per epoch is 0.0015 by epoch 50:
