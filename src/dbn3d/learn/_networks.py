@@ -16,6 +16,16 @@ import numpy as np
 import torch
 
 
+def activate(x, activation: str):
+    """The hidden units' activation, ``"sigmoid"`` or ``"relu"`` (also the DBN's pre-training pass)."""
+    return torch.sigmoid(x) if activation == "sigmoid" else torch.relu(x)
+
+
+def _tensor(a, device) -> torch.Tensor:
+    """A float32 tensor on ``device`` from a public (numpy) array."""
+    return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).to(device)
+
+
 class FeedForward:
     """Weights and biases of ``n_in -> hidden... -> n_classes`` with ``activation`` units.
 
@@ -61,10 +71,8 @@ class FeedForward:
     @classmethod
     def from_arrays(cls, coefs, intercepts, device, **kw) -> FeedForward:
         """From ``coefs_`` / ``intercepts_`` (after clone, unpickle or load)."""
-        def to(a):
-            return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).to(device).requires_grad_(True)
-
-        return cls([to(w) for w in coefs], [to(c) for c in intercepts], **kw)
+        return cls([_tensor(w, device).requires_grad_(True) for w in coefs],
+                   [_tensor(c, device).requires_grad_(True) for c in intercepts], **kw)
 
     def arrays(self) -> tuple[list, list]:
         """(coefs, intercepts) as numpy copies."""
@@ -73,9 +81,6 @@ class FeedForward:
 
     def tensors(self) -> list:
         return self.weights + self.biases
-
-    def _act(self, x):
-        return torch.sigmoid(x) if self.activation == "sigmoid" else torch.relu(x)
 
     def _drop(self, x, p):
         """Inverted dropout with the estimator's own generator (seeded runs repeat exactly)."""
@@ -88,7 +93,7 @@ class FeedForward:
         if train:
             v = self._drop(v, float(self.input_dropout))
         for w, c in zip(self.weights[:-1], self.biases[:-1], strict=True):
-            v = self._act(v @ w + c)
+            v = activate(v @ w + c, self.activation)
             if train:
                 v = self._drop(v, float(self.dropout))
         return v @ self.weights[-1] + self.biases[-1]
@@ -129,13 +134,10 @@ class UpDown:
 
     @classmethod
     def from_arrays(cls, coefs, intercepts, label_bias, n_classes, device) -> UpDown:
-        def to(a):
-            return torch.from_numpy(np.ascontiguousarray(a, dtype=np.float32)).to(device)
-
-        rec = [[to(w), to(c)] for w, c in zip(coefs[:-1], intercepts[:-1], strict=True)]
+        rec = [[_tensor(w, device), _tensor(c, device)] for w, c in zip(coefs[:-1], intercepts[:-1], strict=True)]
         n_pen = coefs[-1].shape[0] - n_classes
-        b_top = torch.cat([torch.zeros(n_pen, device=device), to(label_bias)])
-        return cls(rec, to(coefs[-1]), to(intercepts[-1]), b_top, n_pen)
+        b_top = torch.cat([torch.zeros(n_pen, device=device), _tensor(label_bias, device)])
+        return cls(rec, _tensor(coefs[-1], device), _tensor(intercepts[-1], device), b_top, n_pen)
 
     def arrays(self) -> tuple[list, list, np.ndarray]:
         """(coefs, intercepts, label bias) as numpy copies."""

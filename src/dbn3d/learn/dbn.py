@@ -31,7 +31,7 @@ from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..errors import ModelFormatError
-from ._networks import FeedForward, UpDown
+from ._networks import FeedForward, UpDown, activate
 from ._torch import Batches, TorchStateMixin, make_generator, resolve_device, streaming_moments
 from .rbm import RBM
 from .split import holdout_split
@@ -340,12 +340,9 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         progress.close()
         return layers
 
-    def _act(self, x):
-        return torch.sigmoid(x) if self.activation == "sigmoid" else torch.relu(x)
-
     def _up(self, v, layers):
         for w, c, _ in layers:
-            v = self._act(v @ w + c)
+            v = activate(v @ w + c, self.activation)
         return v
 
     def _one_hot(self, idx):
@@ -353,9 +350,12 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
 
     def _feed_forward(self, sizes, pretrained) -> FeedForward:
         return FeedForward.build(self.n_features_in_, sizes, len(self.classes_), pretrained,
-                                 init_scale=self.init_scale, device=self._device, gen=self._gen,
-                                 activation=self.activation, dropout=float(self.dropout),
-                                 input_dropout=float(self.input_dropout))
+                                 init_scale=self.init_scale, device=self._device, **self._network_options())
+
+    def _network_options(self) -> dict:
+        """What a FeedForward takes from the estimator, built or restored."""
+        return {"gen": self._gen, "activation": self.activation, "dropout": float(self.dropout),
+                "input_dropout": float(self.input_dropout)}
 
     def _fine_tune(self, sizes, pretrained, n_epochs, **kw):
         """Backprop (or the softmax layer only) on a new :class:`FeedForward` network."""
@@ -539,9 +539,8 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             self._net = UpDown.from_arrays(self.coefs_, self.intercepts_, self.label_bias_, len(self.classes_),
                                            self._device)
         else:
-            self._net = FeedForward.from_arrays(self.coefs_, self.intercepts_, self._device, gen=self._gen,
-                                                activation=self.activation, dropout=float(self.dropout),
-                                                input_dropout=float(self.input_dropout))
+            self._net = FeedForward.from_arrays(self.coefs_, self.intercepts_, self._device,
+                                                **self._network_options())
             self._optimizer = self._make_optimizer()
             self._lr = float(self.learning_rate) * float(self.learning_rate_decay) ** len(getattr(self, "history_", []))
         self._restored_from = self.coefs_
