@@ -385,6 +385,22 @@ def test_regularized_preset_saves_and_loads(tmp_path, digits):
 
 
 
+def test_signed_sqrt_is_the_same_fit_on_rooted_inputs(digits):
+    """``signed_sqrt=True`` is exactly a DBN fitted on sign(x) sqrt(|x|), computed here by numpy:
+    the scaling, pre-training, fine-tuning and prediction all see the rooted values (negative
+    inputs keep their sign)."""
+    Xtr, Xte, ytr, _ = digits
+    Xtr, Xte = Xtr - 4.0, Xte - 4.0  # digits are 0..16: some inputs negative
+    root = lambda a: np.sign(a) * np.sqrt(np.abs(a))  # noqa: E731
+    kw = dict(hidden_layer_sizes=(24,), pretrain_epochs=1, epochs=3, random_state=0, device="cpu")
+    a = DBNClassifier.regularized(signed_sqrt=True, **kw).fit(Xtr, ytr)
+    b = DBNClassifier.regularized(signed_sqrt=False, **kw).fit(root(Xtr), ytr)
+    np.testing.assert_allclose(a.input_offset_, b.input_offset_, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(a.predict_proba(Xte), b.predict_proba(root(Xte)), rtol=1e-4, atol=1e-5)
+    assert DBNClassifier.regularized().signed_sqrt and not DBNClassifier.paper().signed_sqrt
+    assert not DBNClassifier.nolearn().signed_sqrt
+
+
 def test_metadata_edits_are_caught_by_the_checksum(tmp_path, digits):
     """Class names and parameters live in the safetensors metadata: editing them is refused
     (format 2), as editing recognizer.json or swapping the weights file of a Recognizer is."""

@@ -87,8 +87,9 @@ class Batches:
             yield self.take(np.arange(start, min(self.n, start + size)))
 
 
-def streaming_moments(X, chunk: int = 65536) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per-feature mean, std, min and max of X in one chunked pass (float64 sums)."""
+def streaming_moments(X, chunk: int = 65536, transform=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-feature mean, std, min and max of X (of ``transform(X)``, applied block by block) in
+    one chunked pass (float64 sums)."""
     n, d = X.shape
     total = np.zeros(d)
     total_sq = np.zeros(d)
@@ -96,6 +97,8 @@ def streaming_moments(X, chunk: int = 65536) -> tuple[np.ndarray, np.ndarray, np
     hi = np.full(d, -np.inf)
     for start in range(0, n, chunk):
         block = np.asarray(X[start:start + chunk], dtype=np.float64)
+        if transform is not None:
+            block = transform(block)
         total += block.sum(axis=0)
         total_sq += (block * block).sum(axis=0)
         lo = np.minimum(lo, block.min(axis=0))

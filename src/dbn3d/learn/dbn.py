@@ -43,7 +43,12 @@ __all__ = ["DBNClassifier", "ModelFormatError"]
 REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation="sigmoid", pretrain_epochs=10,
                    pretrain_learning_rate=0.01, learning_rate=0.1, learning_rate_decay=0.98, momentum=0.9,
                    nesterov=True, l2=1e-4, epochs=50, dropout=0.0, input_dropout=0.0, early_stopping=False,
-                   fine_tune="backprop", standardize=True)
+                   fine_tune="backprop", standardize=True, signed_sqrt=True)
+
+
+def _signed_sqrt(block: np.ndarray) -> np.ndarray:
+    """``sign(x) sqrt(|x|)`` elementwise, in the block's dtype."""
+    return np.sign(block) * np.sqrt(np.abs(block))
 
 
 class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
@@ -75,6 +80,12 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
     fine_tune : {"backprop", "up-down", "none"}, default="backprop"
     standardize : bool, default=True
         Gaussian visible: z-score the inputs; Bernoulli visible: scale them to [0, 1].
+    signed_sqrt : bool, default=False
+        Map every input ``x`` to ``sign(x) sqrt(|x|)`` before the scaling: the power
+        normalisation of histogram descriptors (Perronnin et al. 2010; RootSIFT, Arandjelovic
+        and Zisserman 2012), under which Euclidean geometry is the Hellinger distance between
+        histograms. SHOT's bins are cosines and counts near 0 with a few large ones; the square
+        root evens their spread, so that rare large bins do not dominate the z-scored inputs.
     init_scale : float or "glorot", default="glorot"
         Standard deviation of the initial weights of layers that are not pre-trained;
         "glorot": sqrt(2 / (n_in + n_out)) per layer (Glorot and Bengio 2010), without which a
@@ -146,7 +157,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                  pretrain_epochs=50, pretrain_learning_rate="auto", momentum=0.9, nesterov=True, l2=1e-4,
                  batch_size=64, activation="sigmoid", visible="gaussian", fine_tune="backprop", standardize=True,
                  init_scale="glorot", minibatches="shuffle", dropout=0.0, input_dropout=0.0, label_smoothing=0.0,
-                 early_stopping=False,
+                 early_stopping=False, signed_sqrt=False,
                  validation_fraction=0.2, n_iter_no_change=5, refit=True, device="auto", random_state=None,
                  verbose=0):
         self.hidden_layer_sizes = hidden_layer_sizes
@@ -169,6 +180,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         self.input_dropout = input_dropout
         self.label_smoothing = label_smoothing
         self.early_stopping = early_stopping
+        self.signed_sqrt = signed_sqrt
         self.validation_fraction = validation_fraction
         self.n_iter_no_change = n_iter_no_change
         self.refit = refit
@@ -213,7 +225,9 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         standardised inputs (Hinton 2012's recipe for real-valued data; Bernoulli units on
         [0, 1]-scaled SHOT under-fit), 10 pre-training epochs at rate 0.01, and fine-tuning at
         rate 0.1 decayed by 0.98 an epoch (the paper's 0.3 x 0.9 per epoch is 0.0015 by epoch 50:
-        most of the run learns nothing). Input dropout (``input_dropout=0.5``) helps on new
+        most of the run learns nothing); and the inputs square-rooted before they are z-scored
+        (``signed_sqrt``: +5 points on the real balls' alternating frames with SHOT, +2.5 on
+        generated new objects, -2.7 on the balls' held-out video). Input dropout (``input_dropout=0.5``) helps on new
         objects of known categories (+4 points on generated lai-category) and hurts on new views
         of known objects (-12 points on the real balls with SHOT): it is off, as real instance
         recognition decides; ``Recognizer(classifier_grid="auto")`` chooses it on held-out
@@ -266,7 +280,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         self.input_offset_ = np.zeros(d, np.float32)
         self.input_scale_ = np.ones(d, np.float32)
         if self.standardize:
-            mean, std, lo, hi = streaming_moments(X)
+            mean, std, lo, hi = streaming_moments(X, transform=_signed_sqrt if self.signed_sqrt else None)
             if self.visible == "gaussian":
                 self.input_offset_, spread = mean, std
             else:
@@ -275,10 +289,12 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             self.input_offset_ = self.input_offset_.astype(np.float32)
 
     def _input_transform(self):
-        """The input scaling of ``_scale``; None (X used as it is, no copy) when there is none."""
-        return self._scale if self.standardize or self.visible == "bernoulli" else None
+        """The input mapping of ``_scale``; None (X used as it is, no copy) when there is none."""
+        return self._scale if self.standardize or self.visible == "bernoulli" or self.signed_sqrt else None
 
     def _scale(self, block: np.ndarray) -> np.ndarray:
+        if self.signed_sqrt:
+            block = _signed_sqrt(block)
         out = (block - self.input_offset_) / self.input_scale_
         return np.clip(out, 0.0, 1.0) if self.visible == "bernoulli" else out
 
