@@ -31,6 +31,7 @@ def test_pretrained_is_a_10_category_model():
     model = pretrained()
     assert sorted(str(c) for c in model.classes_) == sorted(CATEGORIES)
     assert model.fusion == "fused" and model.descriptor == "cshot"
+    assert not model.classifier_.signed_sqrt  # built before the default's signed_sqrt; the build pins it
 
 
 def test_predict_without_a_model_uses_the_shipped_one(capsys):
