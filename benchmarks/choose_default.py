@@ -59,9 +59,11 @@ def inner_split(train_store, train_idx, task, protocol, seed):
     return np.asarray(train_idx)[~held], np.asarray(train_idx)[held]
 
 
-def run(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget, fusion="local"):
+def run_predictions(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget,
+                    fusion="local", timing=None):
+    """Train one candidate on the training views and return its labels for the test views
+    (``timing``, a dict, gets the fit seconds and the chosen settings)."""
     labels_train = train_store.labels(task)[train_idx]
-    labels_test = test_store.labels(task)[test_idx]
     clf = factory()
     grid = "auto" if clf == "default-grid" else None
     clf = None if isinstance(clf, str) else clf
@@ -71,11 +73,18 @@ def run(train_store, train_idx, test_store, test_idx, task, protocol, factory, s
     t = time.perf_counter()
     rec.fit_descriptors(train_store.per_view(train_idx), labels_train, groups=groups,
                         global_descriptors=train_store.globals(train_idx) if whole else None)
-    fit_s = time.perf_counter() - t
-    pred = rec.labels_from_proba(rec.proba_from_descriptors(test_store.per_view(test_idx),
+    if timing is not None:
+        chosen = getattr(rec, "selection_", {}).get("chosen")
+        timing.update(fit_s=time.perf_counter() - t, chosen=chosen and (chosen["params"], chosen["weight"]))
+    return rec.labels_from_proba(rec.proba_from_descriptors(test_store.per_view(test_idx),
                                                             test_store.globals(test_idx) if whole else None))
-    chosen = getattr(rec, "selection_", {}).get("chosen")
-    return float(np.mean(pred == labels_test)), fit_s, chosen and (chosen["params"], chosen["weight"])
+
+
+def run(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget, fusion="local"):
+    timing = {}
+    pred = run_predictions(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget,
+                           fusion, timing)
+    return float(np.mean(pred == test_store.labels(task)[test_idx])), timing["fit_s"], timing["chosen"]
 
 
 def main():
