@@ -68,7 +68,7 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
                     global_descriptor=p["global_descriptor"], workers=workers, progress=progress)
     everything = np.arange(len(store))
     # the shipped model predates the default's square-rooted inputs (signed_sqrt): pinned, so that a rebuild
-    # gives its bytes and docs/shipped-model.md stays its measurement
+    # gives its weights (the file's parameter list gains signed_sqrt) and docs/shipped-model.md stays its measurement
     model = Recognizer.from_store(store, fusion=p["fusion"], max_descriptors=p["max_descriptors"],
                                   random_state=p["seed"],
                                   classifier=DBNClassifier.regularized(verbose=0, random_state=p["seed"],

@@ -227,12 +227,14 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         rate 0.1 decayed by 0.98 an epoch (the paper's 0.3 x 0.9 per epoch is 0.0015 by epoch 50:
         most of the run learns nothing); and the inputs square-rooted before they are z-scored
         (``signed_sqrt``: +5 points on the real balls' alternating frames with SHOT, +2.5 on
-        generated new objects, -2.7 on the balls' held-out video). Input dropout (``input_dropout=0.5``) helps on new
-        objects of known categories (+4 points on generated lai-category) and hurts on new views
-        of known objects (-12 points on the real balls with SHOT): it is off, as real instance
-        recognition decides; ``Recognizer(classifier_grid="auto")`` chooses it on held-out
-        views. Early stopping (``early_stopping``) stopped too early on a held-out video (-21
-        points on the balls) and is off too.
+        generated new objects, -2.7 on the balls' held-out video). Input dropout
+        (``input_dropout=0.5``) helps on new objects of known categories (+4 points on generated
+        lai-category, without the square roots) and hurts on new views of known objects (-3.5
+        points on the real balls' held-out video with SHOT, -2 on alternating frames; -12 with
+        hidden dropout 0.5 as well): it is off, as real instance recognition decides;
+        ``Recognizer(classifier_grid="auto")`` chooses it on held-out views. Early stopping
+        (``early_stopping``) stopped too early on a held-out video (-21 points on the balls) and
+        is off too.
         """
         params = dict(REGULARIZED)
         params.update(overrides)
