@@ -60,9 +60,9 @@ def inner_split(train_store, train_idx, task, protocol, seed):
 
 
 def run_predictions(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget,
-                    fusion="local", timing=None):
-    """Train one candidate on the training views and return its labels for the test views
-    (``timing``, a dict, gets the fit seconds and the chosen settings)."""
+                    fusion="local"):
+    """Train one candidate on the training views: (its labels for the test views, fit seconds,
+    the chosen (settings, weight) or None)."""
     labels_train = train_store.labels(task)[train_idx]
     clf = factory()
     grid = "auto" if clf == "default-grid" else None
@@ -73,18 +73,17 @@ def run_predictions(train_store, train_idx, test_store, test_idx, task, protocol
     t = time.perf_counter()
     rec.fit_descriptors(train_store.per_view(train_idx), labels_train, groups=groups,
                         global_descriptors=train_store.globals(train_idx) if whole else None)
-    if timing is not None:
-        chosen = getattr(rec, "selection_", {}).get("chosen")
-        timing.update(fit_s=time.perf_counter() - t, chosen=chosen and (chosen["params"], chosen["weight"]))
-    return rec.labels_from_proba(rec.proba_from_descriptors(test_store.per_view(test_idx),
+    fit_s = time.perf_counter() - t
+    chosen = getattr(rec, "selection_", {}).get("chosen")
+    pred = rec.labels_from_proba(rec.proba_from_descriptors(test_store.per_view(test_idx),
                                                             test_store.globals(test_idx) if whole else None))
+    return pred, fit_s, chosen and (chosen["params"], chosen["weight"])
 
 
 def run(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget, fusion="local"):
-    timing = {}
-    pred = run_predictions(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget,
-                           fusion, timing)
-    return float(np.mean(pred == test_store.labels(task)[test_idx])), timing["fit_s"], timing["chosen"]
+    pred, fit_s, chosen = run_predictions(train_store, train_idx, test_store, test_idx, task, protocol, factory,
+                                          seed, budget, fusion)
+    return float(np.mean(pred == test_store.labels(task)[test_idx])), fit_s, chosen
 
 
 def main():

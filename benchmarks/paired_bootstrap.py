@@ -42,8 +42,8 @@ def main():
         right = []
         for spec in (args.a, args.b):
             _, factory = build(spec, args.seed)
-            pred = run_predictions(store, s.train, store, s.test, s.task, args.protocol, factory, args.seed,
-                                   args.budget)
+            pred, _, _ = run_predictions(store, s.train, store, s.test, s.task, args.protocol, factory, args.seed,
+                                         args.budget)
             right.append(pred == store.labels(s.task)[s.test])
         for g in np.unique(names[s.test]):
             m = names[s.test] == g
