@@ -62,7 +62,7 @@ def inner_split(train_store, train_idx, task, protocol, seed):
 def run_predictions(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget,
                     fusion="local"):
     """Train one candidate on the training views: (its labels for the test views, fit seconds,
-    the chosen (settings, weight) or None)."""
+    the chosen (settings, weight[, whole-view part]) or None)."""
     labels_train = train_store.labels(task)[train_idx]
     clf = factory()
     grid = "auto" if clf == "default-grid" else None
@@ -77,7 +77,8 @@ def run_predictions(train_store, train_idx, test_store, test_idx, task, protocol
     chosen = getattr(rec, "selection_", {}).get("chosen")
     pred = rec.labels_from_proba(rec.proba_from_descriptors(test_store.per_view(test_idx),
                                                             test_store.globals(test_idx) if whole else None))
-    return pred, fit_s, chosen and (chosen["params"], chosen["weight"])
+    return pred, fit_s, chosen and (chosen["params"], chosen["weight"], *([chosen["global_part"] or "whole"]
+                                                                          if whole else []))
 
 
 def run(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget, fusion="local"):

@@ -85,6 +85,11 @@ def test_colour_shape_kernels_equal_numpy_on_a_real_view():
     np.testing.assert_allclose(h[:144], np.sqrt(hist.ravel() / len(lab)), rtol=1e-6)
     np.testing.assert_allclose(h[144:], np.r_[lab.mean(axis=0), lab.std(axis=0)], rtol=1e-5, atol=1e-7)
     np.testing.assert_array_equal(colour_shape(cloud), np.r_[h, s])
+    # its registered parts (a Recognizer's global_part) are those two descriptors' columns
+    cols = GLOBAL_DESCRIPTORS["colour-shape"].part_columns()
+    assert list(cols) == ["colour", "shape"]
+    np.testing.assert_array_equal(colour_shape(cloud)[cols["colour"]], GLOBAL_DESCRIPTORS["colour"].function(cloud, None))
+    np.testing.assert_array_equal(colour_shape(cloud)[cols["shape"]], GLOBAL_DESCRIPTORS["shape"].function(cloud, None))
 
 
 def test_lab_histogram_of_one_colour_is_one_bin_and_its_lab_value():
@@ -214,6 +219,72 @@ def test_fused_recognizer_saves_and_loads_without_pickle(tmp_path):
     (tmp_path / "m" / "recognizer.json").write_text(json.dumps(cfg))
     with pytest.raises(PipelineFormatError, match="global_classifier"):
         Recognizer.load(tmp_path / "m")
+
+
+def _coloured_instances(seed=0, n_instances=3, n_views=16):
+    """colour-shape descriptors (172 numbers) of 2 categories x ``n_instances`` objects, 2 videos
+    each: the colour part is each object's own (a random colour, the same in both videos), the
+    shape part is the category's. Colour tells the training objects apart; only shape carries
+    over to an object never seen."""
+    from dbn3d.features import GLOBAL_DESCRIPTORS
+
+    cols = GLOBAL_DESCRIPTORS["colour-shape"].part_columns()
+    rng = np.random.default_rng(seed)
+    rows, cats, objects, videos = [], [], [], []
+    for c, cat in enumerate(("cup", "box")):
+        for k in range(n_instances):
+            colour = rng.normal(0.0, 1.0, cols["colour"].stop)
+            for v in range(n_views):
+                g = np.empty(172)
+                g[cols["colour"]] = colour + rng.normal(0.0, 0.3, cols["colour"].stop)
+                g[cols["shape"]] = (1.0 if c else -1.0) * 0.4 + rng.normal(0.0, 1.0, 22)
+                rows.append(g)
+                cats.append(cat)
+                objects.append(f"{cat}_{seed}_{k}")
+                videos.append(str(v % 2))
+    return np.asarray(rows, np.float32), np.array(cats), np.array(objects), np.array(videos)
+
+
+def test_global_part_auto_drops_colour_for_new_objects_and_keeps_it_for_new_views(tmp_path):
+    """global_part="auto" chooses the whole colour-shape descriptor or one part on the held-out
+    group: a held-out *object* (category task) shows that colour does not carry over, and the
+    shape part alone is chosen, which is then the more accurate on objects never seen; a held-out
+    *video* of the same objects (instance task) keeps colour. The choice is saved with the model."""
+    from dbn3d.pipeline import PipelineFormatError, Recognizer, _config_checksum
+
+    G, cats, objects, videos = _coloured_instances()
+    test_G, test_cats, _, _ = _coloured_instances(seed=1)
+    no_local = [np.empty((0, 3), np.float32)] * len(G)
+    acc = {}
+    for part in ("auto", None):
+        rec = Recognizer(fusion="global", global_part=part, random_state=0)
+        rec.fit_descriptors(no_local, cats, groups=objects, global_descriptors=G)
+        acc[part] = np.mean(rec.labels_from_proba(rec.proba_from_descriptors(no_local, test_G)) == test_cats)
+        if part == "auto":
+            assert rec.global_part_ == "shape"
+            chosen = rec.selection_["chosen"]
+            assert {r["global_part"] for r in rec.selection_["table"]} == {None, "colour", "shape"}
+            assert chosen["accuracy"] == max(r["accuracy"] for r in rec.selection_["table"])
+            rec.save(tmp_path / "m")
+            chosen_proba = rec.proba_from_descriptors(no_local, test_G)
+    assert acc["auto"] > acc[None] + 0.1 and acc["auto"] > 0.8
+
+    back = Recognizer.load(tmp_path / "m")
+    assert back.global_part_ == "shape"
+    np.testing.assert_allclose(back.proba_from_descriptors(no_local, test_G), chosen_proba, atol=1e-6)
+    cfg = json.loads((tmp_path / "m" / "recognizer.json").read_text())
+    for edit, message in (("size", "not a part"), ("colour", "reads 22 numbers")):
+        cfg["global_part"] = edit  # a saved model that would read other columns than it was fitted on
+        cfg["sha256"] = _config_checksum(cfg)
+        (tmp_path / "m" / "recognizer.json").write_text(json.dumps(cfg))
+        with pytest.raises(PipelineFormatError, match=message):
+            Recognizer.load(tmp_path / "m")
+
+    rec = Recognizer(fusion="global", random_state=0)  # instance task: a held-out video of every object
+    rec.fit_descriptors(no_local, objects, groups=videos, global_descriptors=G)
+    assert rec.global_part_ in (None, "colour")
+    with pytest.raises(ValueError, match="global_part"):
+        Recognizer(fusion="global", global_part="size").fit_descriptors(no_local, cats, global_descriptors=G)
 
 
 def test_open_set_threshold_is_chosen_on_held_out_views_and_rejects_what_is_between_the_classes(tmp_path):

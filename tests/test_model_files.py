@@ -231,6 +231,18 @@ def test_a_malicious_skops_file_is_refused(store, tmp_path):
         Recognizer.load(tmp_path / "m")
 
 
+def test_train_global_part_flag_is_what_the_saved_model_reads(store, tmp_path, capsys):
+    for flag, part in (("shape", "shape"), ("whole", None)):
+        out = tmp_path / flag
+        assert main(["train", str(store.folder), "-o", str(out), "--model", "knn", "--global-part", flag,
+                     "--quiet"]) == 0
+        model = Recognizer.load(out)
+        assert model.global_part_ == part
+        assert model.global_classifier_.n_features_in_ == (22 if part else 172)
+    assert main(["info", str(tmp_path / "shape")]) == 0
+    assert "(shape part)" in capsys.readouterr().out
+
+
 def test_baseline_flags_for_a_dbn_are_refused(store, tmp_path, capsys):
     assert main(["train", str(store.folder), "-o", str(tmp_path / "m"), "--model", "knn", "--epochs", "3"]) == 2
     assert "--model knn is not one" in capsys.readouterr().err

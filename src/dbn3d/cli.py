@@ -136,7 +136,8 @@ def _model_summary(path: Path) -> list[str]:
     classes = [str(c) for c in model.classes_]
     return [f"{path}: dbn3d model, {len(classes)} classes: {', '.join(classes[:12])}{' ...' if len(classes) > 12 else ''}",
             f"  features: {model.descriptor.upper()} at {model.keypoints} keypoints, support {model.support_radius} m; "
-            f"fusion {model.fusion} (weight {model.fusion_weight_:.2f}), whole-view {model.global_descriptor}",
+            f"fusion {model.fusion} (weight {model.fusion_weight_:.2f}), whole-view {model.global_descriptor}"
+            + (f" ({model.global_part_} part)" if getattr(model, "global_part_", None) else ""),
             f"  trained:  {model.n_descriptors_fit_} descriptors"]
 
 
@@ -301,7 +302,8 @@ def cmd_train(args) -> int:
                                        classifier=_classifier_from_args(args),
                                        max_descriptors_per_view=args.max_descriptors_per_view,
                                        max_descriptors=args.max_descriptors, random_state=args.seed, fusion=fusion,
-                                       unknown_threshold=args.unknown_threshold)
+                                       unknown_threshold=args.unknown_threshold,
+                                       global_part=None if args.global_part == "whole" else args.global_part)
     recognizer.fit_descriptors(store.per_view(train), labels[train], groups=groups, progress=not args.quiet,
                                global_descriptors=store.globals(train) if fusion != "local" else None)
     recognizer.save(args.output)
@@ -313,6 +315,12 @@ def cmd_train(args) -> int:
         line += f"; {args.split} test accuracy {np.mean(predicted == labels[test]):.4f} on {len(test)} views"
     print(line)
     return 0
+
+
+def _global_part_names() -> list[str]:
+    from .features import GLOBAL_DESCRIPTORS
+
+    return list(dict.fromkeys(p for d in GLOBAL_DESCRIPTORS.values() for p in d.part_columns()))
 
 
 # -------------------------------------------------------------------------- predict
@@ -669,6 +677,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba")
     p.add_argument("--fusion", choices=["local", "global", "fused"], default=None,
                    help="what decides a view (default: fused when the store has global descriptors, else local)")
+    p.add_argument("--global-part", choices=["auto", "whole", *_global_part_names()], default="auto",
+                   help="the columns of the whole-view descriptor its classifier reads: whole, one part (colour-shape: "
+                        "colour, shape), or auto: chosen with the fusion weight on held-out training views")
     p.add_argument("--unknown-threshold", type=_threshold, default=None, metavar="T|auto",
                    help="open set: answer 'unknown' below this highest posterior; auto = chosen on held-out "
                         "training views so that 5%% of the known views are rejected (default: always a class)")

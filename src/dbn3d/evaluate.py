@@ -94,6 +94,7 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, s
     history = getattr(getattr(rec, "classifier_", None), "history_", None)
     return {"y_true": labels_test.tolist(), "y_pred": [str(p) for p in pred], "fit_s": fit_s, "predict_s": predict_s,
             "fusion_weight": getattr(rec, "fusion_weight_", None),
+            "global_part": getattr(rec, "global_part_", None),
             "history": history, "n_train_views": len(train_idx), "n_train_descriptors": rec.n_descriptors_fit_}
 
 

@@ -297,6 +297,13 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     global_descriptor : str, default="colour-shape"
         The whole-view descriptor (:data:`dbn3d.features.GLOBAL_DESCRIPTORS`) of ``"global"``
         and ``"fused"``.
+    global_part : str, "auto" or None, default="auto"
+        Which columns of a descriptor made of parts (``colour-shape``: ``"colour"`` and
+        ``"shape"``) the view-level classifier reads: None, the whole descriptor; a part's name,
+        that part alone; ``"auto"``: the whole or one part, chosen with ``fusion_weight`` on
+        the same validation split (the held-out instance of a category task tells whether colour
+        carries over to new objects; on generated categories it does not, docs/accuracy.md).
+        A descriptor without parts is always used whole.
     global_classifier : estimator, optional
         The view-level classifier; default a standardised multinomial logistic regression.
     fusion_weight : float in [0, 1] or "auto", default="auto"
@@ -328,6 +335,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     descriptor_prior_ : ndarray of shape (n_classes,)
         Fraction of the training descriptors of each class (divided out by ``mean_log_proba``).
     global_classifier_ : the fitted view-level classifier (``"global"`` and ``"fused"``)
+    global_part_ : str or None
+        The part of the whole-view descriptor it reads (None: all of it).
     fusion_weight_ : float
         The local expert's weight used (1 for ``"local"``, 0 for ``"global"``).
     classifier_params_ : dict
@@ -351,7 +360,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS,
                  normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", voxel_leaf=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
-                 global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
+                 global_part="auto", global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
                  random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
@@ -365,6 +374,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.max_descriptors = max_descriptors
         self.fusion = fusion
         self.global_descriptor = global_descriptor
+        self.global_part = global_part
         self.global_classifier = global_classifier
         self.fusion_weight = fusion_weight
         self.classifier_grid = classifier_grid
@@ -400,6 +410,10 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         t = getattr(self, "unknown_threshold", None)
         if not _PARAM_RULES["unknown_threshold"][0](t):  # the rule a saved model is checked by
             raise ValueError(f"unknown_threshold must be None, 'auto' or a number in [0, 1), got {t!r}")
+        part = getattr(self, "global_part", None)
+        if not (part is None or part == "auto" or part in self._part_columns()):
+            raise ValueError(f"global_part must be None, 'auto' or a part of {self.global_descriptor!r} "
+                             f"({', '.join(self._part_columns()) or 'it has none'}), got {part!r}")
         w = self.fusion_weight
         if not (w == "auto" or (isinstance(w, int | float) and 0.0 <= float(w) <= 1.0)):
             raise ValueError(f"fusion_weight must be 'auto' or a number in [0, 1], got {w!r}")
@@ -410,6 +424,34 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             raise ValueError(f"aggregate must be 'mean_log_proba', 'vote' or 'global', got {self.aggregate!r}")
         self._check_fusion()
         return self.feature_params().describe(cloud, local=self.fusion != "global")
+
+    def _part_columns(self) -> dict[str, slice]:
+        from .features import GLOBAL_DESCRIPTORS
+
+        entry = GLOBAL_DESCRIPTORS.get(self.global_descriptor) if self.global_descriptor else None
+        return entry.part_columns() if entry is not None else {}
+
+    def _global_parts(self, G) -> list[str | None]:
+        """The parts ``global_part`` lets the validation split choose from (None: the whole), for
+        whole-view descriptors ``G`` (n, length): ``"auto"`` has parts to offer only when ``G`` has
+        the registered descriptor's length (not for descriptors of a caller's own making)."""
+        from .features import GLOBAL_DESCRIPTORS
+
+        part = getattr(self, "global_part", None)
+        if self.fusion == "local" or part is None:
+            return [None]
+        entry = GLOBAL_DESCRIPTORS.get(self.global_descriptor)
+        fits = entry is not None and G.shape[1] == entry.length
+        if part == "auto":
+            return [None, *self._part_columns()] if fits else [None]
+        if not fits:
+            raise ValueError(f"global_part={part!r} needs {self.global_descriptor!r} descriptors of "
+                             f"{entry.length if entry else '?'} numbers, got {G.shape[1]}")
+        return [part]
+
+    def _part(self, G, part):
+        """The columns of whole-view descriptors ``G`` (n, length) that ``part`` names."""
+        return G if part is None else G[:, self._part_columns()[part]]
 
     @staticmethod
     def _globals(descs):
@@ -473,9 +515,13 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         params = grid[0]
         self.unknown_threshold_ = None if self.unknown_threshold == "auto" else self.unknown_threshold
         self.calibrated_threshold_ = None
-        if weight == "auto" or len(grid) > 1 or self.unknown_threshold == "auto":
-            params, weight = self._select(per_view, labels, groups, global_descriptors, grid, weight, progress)
+        parts = self._global_parts(global_descriptors) if self.fusion != "local" else [None]
+        part = parts[0]
+        if weight == "auto" or len(grid) > 1 or len(parts) > 1 or self.unknown_threshold == "auto":
+            params, weight, part = self._select(per_view, labels, groups, global_descriptors, grid, weight, parts,
+                                                progress)
         self.fusion_weight_ = float(weight)
+        self.global_part_ = part
         self.classifier_params_ = params
         if self.fusion != "global":
             self._fit_local(per_view, labels, groups, progress, params)
@@ -484,12 +530,13 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             self.n_unknown_fit_ = 0
             self.n_descriptors_fit_ = 0
         if self.fusion != "local":
-            self.global_classifier_ = self._fit_global(global_descriptors, labels)
+            self.global_classifier_ = self._fit_global(global_descriptors, labels, part)
         return self
 
-    def _fit_global(self, G, labels):
+    def _fit_global(self, G, labels, part=None):
         from sklearn.base import clone
 
+        G = self._part(G, part)
         ok = np.isfinite(G).all(axis=1)
         if len(np.unique(labels[ok])) < 2:
             raise ValueError("fewer than two classes have views with a global descriptor")
@@ -507,16 +554,18 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
         return list(ParameterGrid(grid))
 
-    def _select(self, per_view, labels, groups, G, grid, weight, progress=False) -> tuple[dict, float]:
-        """(classifier settings, local weight) chosen on a validation split of the training views:
-        one whole group of each class held out (:func:`dbn3d.learn.holdout_split`).
+    def _select(self, per_view, labels, groups, G, grid, weight, parts=(None,),
+                progress=False) -> tuple[dict, float, str | None]:
+        """(classifier settings, local weight, whole-view part) chosen on a validation split of the
+        training views: one whole group of each class held out (:func:`dbn3d.learn.holdout_split`).
 
         The settings are those of the best view accuracy (ties: mean log-likelihood of the true
-        class). The weight follows the one-standard-error rule (Hastie, Tibshirani and Friedman,
+        class). The weight and the part follow the one-standard-error rule (Hastie, Tibshirani and Friedman,
         *The Elements of Statistical Learning*, 7.10): the smallest local weight whose accuracy is
         within one binomial standard error of the best, i.e. the most weight on the whole-view
         expert (22-172 numbers a view, against 1344 a keypoint) that the validation views cannot
-        tell from the best. The likelihood tie-break alone picks the sharpest, most local
+        tell from the best; among the parts at that weight, the most accurate (the whole
+        descriptor first in a tie). The likelihood tie-break alone picks the sharpest, most local
         mixture; measured in docs/shipped-model.md, that over-trusts the keypoints on views unlike
         the training ones. When every weight is equally accurate the split carries no evidence
         about the weight (typically all 100 %: with one group a class, the validation views are
@@ -527,17 +576,20 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
         fixed_w = None if weight == "auto" else float(weight)
         inner, held = holdout_split(labels, groups, rng=np.random.default_rng(self.random_state))
+        no_choice = grid[0], 0.5 if fixed_w is None else float(fixed_w), parts[0]
         if len(np.unique(labels[inner])) != len(self.classes_):
-            return grid[0], 0.5 if fixed_w is None else float(fixed_w)  # a class would be missing: no choice
+            return no_choice  # a class would be missing: no choice
         sub_views = [per_view[i] for i in inner]
         sub_groups = None if groups is None else np.asarray(groups)[inner]
         truth = np.searchsorted(self.classes_, labels[held])
-        log_g = None
+        log_gs = {None: None}
         if self.fusion != "local":
-            whole = self._fit_global(G[inner], labels[inner])
-            sub = clone(self)
-            sub.classes_, sub.global_classifier_ = self.classes_, whole
-            log_g = np.log(np.clip(sub._global_proba(G[held]), 1e-12, 1.0))
+            log_gs = {}
+            for part in parts:
+                sub = clone(self)
+                sub.classes_, sub.global_part_ = self.classes_, part
+                sub.global_classifier_ = self._fit_global(G[inner], labels[inner], part)
+                log_gs[part] = np.log(np.clip(sub._global_proba(G[held]), 1e-12, 1.0))
         weights = np.linspace(0.0, 1.0, 11) if fixed_w is None else [float(fixed_w)]
         table, candidates, best = [], [], None
         for params in (grid if self.fusion != "global" else [grid[0]]):
@@ -553,32 +605,34 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 if not np.array_equal(sub.classes_, self.classes_):
                     continue
                 log_l = np.log(np.clip(sub._local_proba([per_view[i] for i in held]), 1e-12, 1.0))
-            for w in weights:
-                fused = _combine(log_l if log_l is not None else log_g, log_g if log_g is not None else log_l, w)
-                ok = ~np.isnan(fused).any(axis=1)
-                acc = float(np.mean(fused[ok].argmax(1) == truth[ok])) if ok.any() else 0.0
-                ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
-                conf = np.nanmax(fused[ok], axis=1) if ok.any() else np.zeros(0)
-                table.append({"params": params, "weight": float(w), "accuracy": acc})
-                candidates.append((acc, ll, params, float(w), conf))
-                if best is None or (acc, ll) > best[:2]:
-                    best = candidates[-1]
+            for rank, (part, log_g) in enumerate(log_gs.items()):
+                for w in weights:
+                    fused = _combine(log_l if log_l is not None else log_g, log_g if log_g is not None else log_l, w)
+                    ok = ~np.isnan(fused).any(axis=1)
+                    acc = float(np.mean(fused[ok].argmax(1) == truth[ok])) if ok.any() else 0.0
+                    ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
+                    conf = np.nanmax(fused[ok], axis=1) if ok.any() else np.zeros(0)
+                    table.append({"params": params, "weight": float(w), "global_part": part, "accuracy": acc})
+                    candidates.append((acc, ll, params, float(w), conf, part, rank))
+                    if best is None or (acc, ll) > best[:2]:
+                        best = candidates[-1]
         if best is None:
-            return grid[0], 0.5 if fixed_w is None else float(fixed_w)
+            return no_choice
         same = [c for c in candidates if c[2] == best[2]]
         if len({c[0] for c in same}) > 1:  # the validation views tell weights apart: the one-SE rule
             se = np.sqrt(best[0] * (1 - best[0]) / max(len(held), 1))
-            best = min((c for c in same if c[0] >= best[0] - se - 1e-12), key=lambda c: c[3])
+            best = min((c for c in same if c[0] >= best[0] - se - 1e-12), key=lambda c: (c[3], -c[0], -c[1], c[6]))
         # else every weight is as accurate (often all 100 %: views of the training objects themselves, when a
         # class has one group): the split says nothing about the weight, and the likelihood decides
         self.selection_ = {"n_validation_views": int(len(held)), "chosen": {"params": best[2], "weight": best[3],
+                                                                            "global_part": best[5],
                                                                             "accuracy": best[0]}, "table": table}
         if len(best[4]):  # the open-set threshold, kept with the model even when not applied
             self.calibrated_threshold_ = float(np.quantile(best[4], UNKNOWN_QUANTILE))
             self.selection_["chosen"]["unknown_threshold"] = self.calibrated_threshold_
             if self.unknown_threshold == "auto":
                 self.unknown_threshold_ = self.calibrated_threshold_
-        return best[2], best[3]
+        return best[2], best[3], best[5]
 
     def _fit_local(self, per_view, labels, groups, progress, params=None):
         import inspect
@@ -647,7 +701,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         out = np.full((len(G), len(self.classes_)), np.nan)
         ok = np.isfinite(G).all(axis=1)
         if ok.any():
-            proba = np.asarray(self.global_classifier_.predict_proba(G[ok]), dtype=np.float64)
+            part = self._part(G[ok], getattr(self, "global_part_", None))
+            proba = np.asarray(self.global_classifier_.predict_proba(part), dtype=np.float64)
             cols = np.searchsorted(self.classes_, self.global_classifier_.classes_)
             out[ok] = 1e-12
             out[np.ix_(np.flatnonzero(ok), cols)] = proba
@@ -716,6 +771,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                   "n_unknown_fit": int(self.n_unknown_fit_), "n_descriptors_fit": int(self.n_descriptors_fit_),
                   "descriptor_prior": [float(x) for x in self.descriptor_prior_],
                   "classes": self.classes_.tolist(), "fusion_weight": float(getattr(self, "fusion_weight_", 1.0)),
+                  "global_part": getattr(self, "global_part_", None),
                   "unknown_threshold": getattr(self, "unknown_threshold_", None),
                   "calibrated_threshold": getattr(self, "calibrated_threshold_", None),
                   "global_classifier": whole,
@@ -759,6 +815,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         _validate_config(config, cfg_path)
         params = dict(config["params"])
         params.setdefault("fusion", "local")  # models saved before fusion existed
+        params.setdefault("global_part", None)  # models saved before parts existed read the whole descriptor
         fusion = params["fusion"]
         if fusion != "global" and not weights.exists():
             raise PipelineFormatError(f"{folder}: {weights.name} is missing")
@@ -773,8 +830,18 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         else:
             model.classes_ = np.asarray(config.get("classes", []))
         model.fusion_weight_ = float(config.get("fusion_weight", 1.0))
+        model.global_part_ = config.get("global_part")
         if fusion != "local":
             model.global_classifier_ = _global_from_json(config.get("global_classifier"), cfg_path)
+            cols = model._part_columns()
+            if model.global_part_ is not None and not (isinstance(model.global_part_, str) and model.global_part_ in cols):
+                raise PipelineFormatError(f"{cfg_path}: global_part {model.global_part_!r} is not a part of "
+                                          f"{model.global_descriptor!r} ({', '.join(cols) or 'it has none'})")
+            part = cols.get(model.global_part_)
+            if part is not None and model.global_classifier_.n_features_in_ != part.stop - part.start:
+                raise PipelineFormatError(f"{cfg_path}: the global classifier reads {model.global_classifier_.n_features_in_} "
+                                          f"numbers, the {model.global_part_} part of {model.global_descriptor!r} has "
+                                          f"{part.stop - part.start}")
             if fusion == "global":
                 model.classes_ = np.asarray(model.global_classifier_.classes_)
             elif not np.array_equal(np.asarray(model.global_classifier_.classes_).astype(str),
@@ -819,6 +886,8 @@ _PARAM_RULES = {
     "max_descriptors": (lambda v: v is None or _is_count(v), "null or a count >= 1"),
     "fusion": (lambda v: v in FUSIONS, "local, global or fused"),
     "global_descriptor": (lambda v: v is None or v in _global_names(), "a whole-view descriptor name"),
+    "global_part": (lambda v: v is None or v == "auto" or any(v in d.part_columns() for d in _global_names().values()),
+                    "null, auto or a part of a whole-view descriptor"),
     "fusion_weight": (lambda v: v == "auto" or (_is_number(v) and 0 <= v <= 1), "auto or a number in [0, 1]"),
     "classifier_grid": (lambda v: v is None or v == "auto" or isinstance(v, dict), "null, auto or an object"),
     "unknown_threshold": (lambda v: v is None or v == "auto" or (_is_number(v) and 0 <= v < 1),

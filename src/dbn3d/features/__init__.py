@@ -56,18 +56,32 @@ def local_descriptor(name: str) -> LocalDescriptor:
 
 @dataclass(frozen=True)
 class GlobalDescriptor:
-    """A whole-view descriptor: ``function(cloud, normals) -> (length,)`` float32."""
+    """A whole-view descriptor: ``function(cloud, normals) -> (length,)`` float32.
+
+    ``parts``: for a descriptor that is other registered descriptors side by side, their names
+    and lengths in order (``colour-shape`` = ``colour`` then ``shape``); a Recognizer may use one
+    part alone (its ``global_part``)."""
 
     name: str
     function: Callable
     length: int
     needs_color: bool
     summary: str
+    parts: tuple[tuple[str, int], ...] = ()
+
+    def part_columns(self) -> dict[str, slice]:
+        """Each part's columns of the descriptor, by name (empty without parts)."""
+        out, start = {}, 0
+        for name, length in self.parts:
+            out[name] = slice(start, start + length)
+            start += length
+        return out
 
 
 GLOBAL_DESCRIPTORS = {
     "colour-shape": GlobalDescriptor("colour-shape", lambda cloud, normals: colour_shape(cloud), COLOUR_SHAPE_LENGTH,
-                                     True, "CIELab histogram, colour mean/spread, sizes in metres, D2"),
+                                     True, "CIELab histogram, colour mean/spread, sizes in metres, D2",
+                                     parts=(("colour", LAB_HISTOGRAM_LENGTH), ("shape", SHAPE_STATISTICS_LENGTH))),
     "colour": GlobalDescriptor("colour", lambda cloud, normals: lab_histogram(cloud), LAB_HISTOGRAM_LENGTH, True,
                                "CIELab histogram and colour mean/spread"),
     "shape": GlobalDescriptor("shape", lambda cloud, normals: shape_statistics(cloud), SHAPE_STATISTICS_LENGTH,
