@@ -287,6 +287,49 @@ def test_global_part_auto_drops_colour_for_new_objects_and_keeps_it_for_new_view
         Recognizer(fusion="global", global_part="size").fit_descriptors(no_local, cats, global_descriptors=G)
 
 
+def test_local_part_auto_reads_cshot_shape_alone_when_colour_does_not_carry_over():
+    """local_part="auto" on CSHOT-long keypoint descriptors: when the colour columns are each
+    object's own and only the 352 shape columns carry the category, the held-out object chooses
+    the "shot" part, which is the more accurate on objects never seen; a held-out video of the same
+    objects keeps the whole descriptor or lets colour decide."""
+    from sklearn.linear_model import LogisticRegression
+
+    from dbn3d.pipeline import Recognizer
+
+    def views(seed):
+        rng = np.random.default_rng(seed)
+        per_view, cats, objects, videos = [], [], [], []
+        for c, cat in enumerate(("cup", "box")):
+            for k in range(3):
+                colour = rng.normal(0.0, 1.0, 992)
+                for v in range(10):
+                    d = np.empty((5, 1344), np.float32)
+                    d[:, :352] = (1.0 if c else -1.0) * 0.15 + rng.normal(0.0, 1.0, (5, 352))
+                    d[:, 352:] = colour + rng.normal(0.0, 0.3, (5, 992))
+                    per_view.append(d)
+                    cats.append(cat)
+                    objects.append(f"{cat}_{seed}_{k}")
+                    videos.append(str(v % 2))
+        return per_view, np.array(cats), np.array(objects), np.array(videos)
+
+    per_view, cats, objects, videos = views(0)
+    test_views, test_cats, _, _ = views(1)
+    acc = {}
+    for part in ("auto", None):
+        rec = Recognizer(classifier=LogisticRegression(C=0.01), fusion="local", local_part=part, random_state=0)
+        rec.fit_descriptors(per_view, cats, groups=objects)
+        acc[part] = np.mean(rec.labels_from_proba(rec.proba_from_descriptors(test_views)) == test_cats)
+        if part == "auto":
+            assert rec.local_part_ == "shot" and rec.classifier_.n_features_in_ == 352
+            assert {r["local_part"] for r in rec.selection_["table"]} == {None, "shot"}
+    assert acc["auto"] > acc[None] + 0.1 and acc["auto"] > 0.8
+    rec = Recognizer(classifier=LogisticRegression(C=0.01), fusion="local", random_state=0)
+    rec.fit_descriptors(per_view, objects, groups=videos)
+    assert rec.local_part_ is None
+    with pytest.raises(ValueError, match="local_part"):
+        Recognizer(fusion="local", local_part="colour").fit_descriptors(per_view, cats)
+
+
 def test_open_set_threshold_is_chosen_on_held_out_views_and_rejects_what_is_between_the_classes(tmp_path):
     """unknown_threshold="auto": 5 % of the held-out known views fall below it (by definition), so
     about 95 % of new known views are kept; a view half-way between the two classes (posteriors

@@ -235,12 +235,18 @@ def test_train_global_part_flag_is_what_the_saved_model_reads(store, tmp_path, c
     for flag, part in (("shape", "shape"), ("whole", None)):
         out = tmp_path / flag
         assert main(["train", str(store.folder), "-o", str(out), "--model", "knn", "--global-part", flag,
-                     "--quiet"]) == 0
+                     "--local-part", "whole", "--quiet"]) == 0
         model = Recognizer.load(out)
         assert model.global_part_ == part
         assert model.global_classifier_.n_features_in_ == (22 if part else 172)
     assert main(["info", str(tmp_path / "shape")]) == 0
     assert "(shape part)" in capsys.readouterr().out
+    out = tmp_path / "shot"  # the keypoints' CSHOT read as SHOT alone
+    assert main(["train", str(store.folder), "-o", str(out), "--model", "knn", "--local-part", "shot", "--quiet"]) == 0
+    assert Recognizer.load(out).classifier_.n_features_in_ == 352
+    _rewrite_config(tmp_path / "whole", lambda c: {**c, "local_part": "shot"})  # an edit: it reads all 1344
+    with pytest.raises(Dbn3dError, match="reads 1344 numbers, the shot part of 'cshot' has 352"):
+        Recognizer.load(tmp_path / "whole")
 
 
 def test_baseline_flags_for_a_dbn_are_refused(store, tmp_path, capsys):

@@ -33,6 +33,21 @@ def test_cshot_matches_pcl(case):
     assert _agreement(ours, case.ref["cshot"], 1e-4) >= 0.995
 
 
+def test_cshot_begins_with_shot_as_registered(case):
+    """A Recognizer's ``local_part="shot"`` reads CSHOT's first 352 values as SHOT: in PCL's own
+    output (SHOTColorEstimation and SHOTEstimation on one cloud) they are SHOT's histogram, up to
+    the one unit norm that CSHOT gives shape and colour together."""
+    if "cshot" not in case.ref:
+        pytest.skip("no PCL CSHOT for this case")
+    cols = dbn3d.features.LOCAL_DESCRIPTORS["cshot"].part_columns()["shot"]
+    a, b = case.ref["cshot"][:, cols].astype(float), case.ref["shot"].astype(float)
+    ok = ~(np.isnan(a).any(axis=1) | np.isnan(b).any(axis=1))
+    assert ok.sum() > 50
+    a, b = a[ok], b[ok]
+    cosine = (a * b).sum(axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+    np.testing.assert_allclose(cosine, 1.0, atol=1e-9)
+
+
 def test_default_normals_frames_and_colours_give_the_same_descriptors():
     cloud, keypoints, colors, nr, sr, ref = _reference("food_bag_r0.03_sift")
     from dbn3d.features.shot import nearest_colors

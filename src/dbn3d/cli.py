@@ -137,7 +137,8 @@ def _model_summary(path: Path) -> list[str]:
     return [f"{path}: dbn3d model, {len(classes)} classes: {', '.join(classes[:12])}{' ...' if len(classes) > 12 else ''}",
             f"  features: {model.descriptor.upper()} at {model.keypoints} keypoints, support {model.support_radius} m; "
             f"fusion {model.fusion} (weight {model.fusion_weight_:.2f}), whole-view {model.global_descriptor}"
-            + (f" ({model.global_part_} part)" if getattr(model, "global_part_", None) else ""),
+            + (f" ({model.global_part_} part)" if getattr(model, "global_part_", None) else "")
+            + (f"; keypoints read the {model.local_part_} part" if getattr(model, "local_part_", None) else ""),
             f"  trained:  {model.n_descriptors_fit_} descriptors"]
 
 
@@ -303,6 +304,7 @@ def cmd_train(args) -> int:
                                        max_descriptors_per_view=args.max_descriptors_per_view,
                                        max_descriptors=args.max_descriptors, random_state=args.seed, fusion=fusion,
                                        unknown_threshold=args.unknown_threshold,
+                                       local_part=None if args.local_part == "whole" else args.local_part,
                                        global_part=None if args.global_part == "whole" else args.global_part)
     recognizer.fit_descriptors(store.per_view(train), labels[train], groups=groups, progress=not args.quiet,
                                global_descriptors=store.globals(train) if fusion != "local" else None)
@@ -317,10 +319,12 @@ def cmd_train(args) -> int:
     return 0
 
 
-def _global_part_names() -> list[str]:
-    from .features import GLOBAL_DESCRIPTORS
+def _part_names(kind: str) -> list[str]:
+    """Every part of a registered keypoint (``"local"``) or whole-view descriptor."""
+    from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
 
-    return list(dict.fromkeys(p for d in GLOBAL_DESCRIPTORS.values() for p in d.part_columns()))
+    table = LOCAL_DESCRIPTORS if kind == "local" else GLOBAL_DESCRIPTORS
+    return list(dict.fromkeys(p for d in table.values() for p in d.part_columns()))
 
 
 # -------------------------------------------------------------------------- predict
@@ -677,7 +681,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba")
     p.add_argument("--fusion", choices=["local", "global", "fused"], default=None,
                    help="what decides a view (default: fused when the store has global descriptors, else local)")
-    p.add_argument("--global-part", choices=["auto", "whole", *_global_part_names()], default="auto",
+    p.add_argument("--local-part", choices=["auto", "whole", *_part_names("local")], default="auto",
+                   help="the columns of the keypoint descriptor the classifier reads: whole, one part (CSHOT: shot, "
+                        "its shape values), or auto: chosen with the fusion weight on held-out training views")
+    p.add_argument("--global-part", choices=["auto", "whole", *_part_names("global")], default="auto",
                    help="the columns of the whole-view descriptor its classifier reads: whole, one part (colour-shape: "
                         "colour, shape), or auto: chosen with the fusion weight on held-out training views")
     p.add_argument("--unknown-threshold", type=_threshold, default=None, metavar="T|auto",

@@ -297,6 +297,12 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     global_descriptor : str, default="colour-shape"
         The whole-view descriptor (:data:`dbn3d.features.GLOBAL_DESCRIPTORS`) of ``"global"``
         and ``"fused"``.
+    local_part : str, "auto" or None, default="auto"
+        Which columns of a keypoint descriptor that begins with another (CSHOT: ``"shot"``, its
+        352 shape values) the local classifier reads: None, the whole descriptor; ``"shot"``,
+        the shape part alone; ``"auto"``: chosen with ``fusion_weight`` and ``global_part`` on
+        the validation split (one more validation fit of the classifier). Colour tells the views
+        of a known object apart, and misleads on an object never seen (docs/accuracy.md).
     global_part : str, "auto" or None, default="auto"
         Which columns of a descriptor made of parts (``colour-shape``: ``"colour"`` and
         ``"shape"``) the view-level classifier reads: None, the whole descriptor; a part's name,
@@ -335,6 +341,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     descriptor_prior_ : ndarray of shape (n_classes,)
         Fraction of the training descriptors of each class (divided out by ``mean_log_proba``).
     global_classifier_ : the fitted view-level classifier (``"global"`` and ``"fused"``)
+    local_part_ : str or None
+        The part of the keypoint descriptor the local classifier reads (None: all of it).
     global_part_ : str or None
         The part of the whole-view descriptor it reads (None: all of it).
     fusion_weight_ : float
@@ -360,7 +368,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS,
                  normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", voxel_leaf=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
-                 global_part="auto", global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
+                 local_part="auto", global_part="auto", global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
                  random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
@@ -374,6 +382,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.max_descriptors = max_descriptors
         self.fusion = fusion
         self.global_descriptor = global_descriptor
+        self.local_part = local_part
         self.global_part = global_part
         self.global_classifier = global_classifier
         self.fusion_weight = fusion_weight
@@ -410,10 +419,11 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         t = getattr(self, "unknown_threshold", None)
         if not _PARAM_RULES["unknown_threshold"][0](t):  # the rule a saved model is checked by
             raise ValueError(f"unknown_threshold must be None, 'auto' or a number in [0, 1), got {t!r}")
-        part = getattr(self, "global_part", None)
-        if not (part is None or part == "auto" or part in self._part_columns()):
-            raise ValueError(f"global_part must be None, 'auto' or a part of {self.global_descriptor!r} "
-                             f"({', '.join(self._part_columns()) or 'it has none'}), got {part!r}")
+        for kind, name in (("local", self.descriptor), ("global", self.global_descriptor)):
+            part, cols = getattr(self, f"{kind}_part", None), self._part_columns(kind)
+            if not (part is None or part == "auto" or (isinstance(part, str) and part in cols)):
+                raise ValueError(f"{kind}_part must be None, 'auto' or a part of {name!r} "
+                                 f"({', '.join(cols) or 'it has none'}), got {part!r}")
         w = self.fusion_weight
         if not (w == "auto" or (isinstance(w, int | float) and 0.0 <= float(w) <= 1.0)):
             raise ValueError(f"fusion_weight must be 'auto' or a number in [0, 1], got {w!r}")
@@ -425,33 +435,38 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self._check_fusion()
         return self.feature_params().describe(cloud, local=self.fusion != "global")
 
-    def _part_columns(self) -> dict[str, slice]:
-        from .features import GLOBAL_DESCRIPTORS
+    def _descriptor_entry(self, kind: str):
+        """The registered keypoint (``kind="local"``) or whole-view descriptor, or None."""
+        from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
 
-        entry = GLOBAL_DESCRIPTORS.get(self.global_descriptor) if self.global_descriptor else None
+        table, name = (LOCAL_DESCRIPTORS, self.descriptor) if kind == "local" else \
+            (GLOBAL_DESCRIPTORS, self.global_descriptor)
+        return table.get(name) if isinstance(name, str) else None
+
+    def _part_columns(self, kind: str = "global") -> dict[str, slice]:
+        entry = self._descriptor_entry(kind)
         return entry.part_columns() if entry is not None else {}
 
-    def _global_parts(self, G) -> list[str | None]:
-        """The parts ``global_part`` lets the validation split choose from (None: the whole), for
-        whole-view descriptors ``G`` (n, length): ``"auto"`` has parts to offer only when ``G`` has
-        the registered descriptor's length (not for descriptors of a caller's own making)."""
-        from .features import GLOBAL_DESCRIPTORS
-
-        part = getattr(self, "global_part", None)
-        if self.fusion == "local" or part is None:
+    def _parts(self, kind: str, width: int | None) -> list[str | None]:
+        """The parts ``local_part`` / ``global_part`` lets the validation split choose from (None:
+        the whole) for descriptors ``width`` numbers long: ``"auto"`` has parts to offer only when
+        that is the registered descriptor's length (not for descriptors of a caller's own making)."""
+        part = getattr(self, f"{kind}_part", None)
+        if part is None or self.fusion == {"local": "global", "global": "local"}[kind]:
             return [None]
-        entry = GLOBAL_DESCRIPTORS.get(self.global_descriptor)
-        fits = entry is not None and G.shape[1] == entry.length
+        entry = self._descriptor_entry(kind)
+        fits = entry is not None and width == entry.length
         if part == "auto":
-            return [None, *self._part_columns()] if fits else [None]
+            return [None, *self._part_columns(kind)] if fits else [None]
         if not fits:
-            raise ValueError(f"global_part={part!r} needs {self.global_descriptor!r} descriptors of "
-                             f"{entry.length if entry else '?'} numbers, got {G.shape[1]}")
+            name = self.descriptor if kind == "local" else self.global_descriptor
+            raise ValueError(f"{kind}_part={part!r} needs {name!r} descriptors of "
+                             f"{entry.length if entry else '?'} numbers, got {width}")
         return [part]
 
-    def _part(self, G, part):
-        """The columns of whole-view descriptors ``G`` (n, length) that ``part`` names."""
-        return G if part is None else G[:, self._part_columns()[part]]
+    def _part(self, X, part, kind: str = "global"):
+        """The columns of descriptors ``X`` (n, length) that ``part`` names (all for None)."""
+        return X if part is None else X[:, self._part_columns(kind)[part]]
 
     @staticmethod
     def _globals(descs):
@@ -515,22 +530,24 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         params = grid[0]
         self.unknown_threshold_ = None if self.unknown_threshold == "auto" else self.unknown_threshold
         self.calibrated_threshold_ = None
-        parts = self._global_parts(global_descriptors) if self.fusion != "local" else [None]
-        part = parts[0]
-        if weight == "auto" or len(grid) > 1 or len(parts) > 1 or self.unknown_threshold == "auto":
-            params, weight, part = self._select(per_view, labels, groups, global_descriptors, grid, weight, parts,
-                                                progress)
+        widths = {np.shape(d)[1] for d in per_view if len(d) and np.ndim(d) == 2}
+        lparts = self._parts("local", widths.pop() if len(widths) == 1 else None)
+        gparts = self._parts("global", None if global_descriptors is None else global_descriptors.shape[1])
+        lpart, gpart = lparts[0], gparts[0]
+        if weight == "auto" or len(grid) > 1 or len(lparts) > 1 or len(gparts) > 1 or self.unknown_threshold == "auto":
+            params, weight, lpart, gpart = self._select(per_view, labels, groups, global_descriptors, grid, weight,
+                                                        lparts, gparts, progress)
         self.fusion_weight_ = float(weight)
-        self.global_part_ = part
+        self.local_part_, self.global_part_ = lpart, gpart
         self.classifier_params_ = params
         if self.fusion != "global":
-            self._fit_local(per_view, labels, groups, progress, params)
+            self._fit_local(per_view, labels, groups, progress, params, lpart)
         else:
             self.descriptor_prior_ = np.full(len(self.classes_), 1.0 / len(self.classes_))
             self.n_unknown_fit_ = 0
             self.n_descriptors_fit_ = 0
         if self.fusion != "local":
-            self.global_classifier_ = self._fit_global(global_descriptors, labels, part)
+            self.global_classifier_ = self._fit_global(global_descriptors, labels, gpart)
         return self
 
     def _fit_global(self, G, labels, part=None):
@@ -554,13 +571,15 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
         return list(ParameterGrid(grid))
 
-    def _select(self, per_view, labels, groups, G, grid, weight, parts=(None,),
-                progress=False) -> tuple[dict, float, str | None]:
-        """(classifier settings, local weight, whole-view part) chosen on a validation split of the
-        training views: one whole group of each class held out (:func:`dbn3d.learn.holdout_split`).
+    def _select(self, per_view, labels, groups, G, grid, weight, lparts=(None,), gparts=(None,),
+                progress=False) -> tuple[dict, float, str | None, str | None]:
+        """(classifier settings, local weight, keypoint-descriptor part, whole-view part) chosen on
+        a validation split of the training views: one whole group of each class held out
+        (:func:`dbn3d.learn.holdout_split`).
 
-        The settings are those of the best view accuracy (ties: mean log-likelihood of the true
-        class). The weight and the part follow the one-standard-error rule (Hastie, Tibshirani and Friedman,
+        The settings and the keypoint part (each pair a fit of the local classifier) are those of
+        the best view accuracy (ties: mean log-likelihood of the true class). The weight and the
+        whole-view part follow the one-standard-error rule (Hastie, Tibshirani and Friedman,
         *The Elements of Statistical Learning*, 7.10): the smallest local weight whose accuracy is
         within one binomial standard error of the best, i.e. the most weight on the whole-view
         expert (22-172 numbers a view, against 1344 a keypoint) that the validation views cannot
@@ -576,7 +595,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
         fixed_w = None if weight == "auto" else float(weight)
         inner, held = holdout_split(labels, groups, rng=np.random.default_rng(self.random_state))
-        no_choice = grid[0], 0.5 if fixed_w is None else float(fixed_w), parts[0]
+        no_choice = grid[0], 0.5 if fixed_w is None else float(fixed_w), lparts[0], gparts[0]
         if len(np.unique(labels[inner])) != len(self.classes_):
             return no_choice  # a class would be missing: no choice
         sub_views = [per_view[i] for i in inner]
@@ -585,21 +604,23 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         log_gs = {None: None}
         if self.fusion != "local":
             log_gs = {}
-            for part in parts:
+            for part in gparts:
                 sub = clone(self)
                 sub.classes_, sub.global_part_ = self.classes_, part
                 sub.global_classifier_ = self._fit_global(G[inner], labels[inner], part)
                 log_gs[part] = np.log(np.clip(sub._global_proba(G[held]), 1e-12, 1.0))
         weights = np.linspace(0.0, 1.0, 11) if fixed_w is None else [float(fixed_w)]
         table, candidates, best = [], [], None
-        for params in (grid if self.fusion != "global" else [grid[0]]):
+        settings = [(params, lpart) for params in (grid if self.fusion != "global" else [grid[0]]) for lpart in lparts]
+        for params, lpart in settings:
             log_l = None
             if self.fusion != "global":
                 base = self.classifier if self.classifier is not None else default_classifier(self.random_state)
                 sub = clone(self).set_params(fusion="local", classifier_grid=None, unknown_threshold=None,
-                                             classifier=clone(base).set_params(**params))
+                                             local_part=lpart, classifier=clone(base).set_params(**params))
                 if progress:
-                    print(f"[Recognizer] validation fit {params or 'default'} on {len(inner)} of the "
+                    part = f", {lpart} part" if lpart else ""
+                    print(f"[Recognizer] validation fit {params or 'default'}{part} on {len(inner)} of the "
                           f"{len(labels)} training views", file=sys.stderr)
                 sub.fit_descriptors(sub_views, labels[inner], groups=sub_groups, progress=progress)
                 if not np.array_equal(sub.classes_, self.classes_):
@@ -612,19 +633,21 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                     acc = float(np.mean(fused[ok].argmax(1) == truth[ok])) if ok.any() else 0.0
                     ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
                     conf = np.nanmax(fused[ok], axis=1) if ok.any() else np.zeros(0)
-                    table.append({"params": params, "weight": float(w), "global_part": part, "accuracy": acc})
-                    candidates.append((acc, ll, params, float(w), conf, part, rank))
+                    table.append({"params": params, "local_part": lpart, "weight": float(w), "global_part": part,
+                                  "accuracy": acc})
+                    candidates.append((acc, ll, params, float(w), conf, part, rank, lpart))
                     if best is None or (acc, ll) > best[:2]:
                         best = candidates[-1]
         if best is None:
             return no_choice
-        same = [c for c in candidates if c[2] == best[2]]
+        same = [c for c in candidates if c[2] == best[2] and c[7] == best[7]]
         if len({c[0] for c in same}) > 1:  # the validation views tell weights apart: the one-SE rule
             se = np.sqrt(best[0] * (1 - best[0]) / max(len(held), 1))
             best = min((c for c in same if c[0] >= best[0] - se - 1e-12), key=lambda c: (c[3], -c[0], -c[1], c[6]))
         # else every weight is as accurate (often all 100 %: views of the training objects themselves, when a
         # class has one group): the split says nothing about the weight, and the likelihood decides
         self.selection_ = {"n_validation_views": int(len(held)), "chosen": {"params": best[2], "weight": best[3],
+                                                                            "local_part": best[7],
                                                                             "global_part": best[5],
                                                                             "accuracy": best[0]}, "table": table}
         if len(best[4]):  # the open-set threshold, kept with the model even when not applied
@@ -632,9 +655,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             self.selection_["chosen"]["unknown_threshold"] = self.calibrated_threshold_
             if self.unknown_threshold == "auto":
                 self.unknown_threshold_ = self.calibrated_threshold_
-        return best[2], best[3], best[5]
+        return best[2], best[3], best[7], best[5]
 
-    def _fit_local(self, per_view, labels, groups, progress, params=None):
+    def _fit_local(self, per_view, labels, groups, progress, params=None, part=None):
         import inspect
 
         from sklearn.base import clone
@@ -649,7 +672,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 continue
             if cap and len(d) > cap:
                 d = d[np.sort(rng.choice(len(d), cap, replace=False))]
-            rows.append(np.asarray(d, dtype=np.float32))
+            rows.append(np.asarray(self._part(np.asarray(d), part, "local"), dtype=np.float32))
             ys.append(np.repeat(label, len(d)))
             if groups is not None:
                 gs.append(np.repeat(np.asarray(groups, dtype=object)[i:i + 1].astype(str), len(d)))
@@ -714,6 +737,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if not nonempty:
             return out
         X = np.concatenate([np.asarray(per_view[i], np.float32) for i in nonempty])
+        X = self._part(X, getattr(self, "local_part_", None), "local")
         proba = np.asarray(self.classifier_.predict_proba(X), dtype=np.float64)
         bounds = np.cumsum([0] + [len(per_view[i]) for i in nonempty])
         prior = getattr(self, "descriptor_prior_", None)
@@ -771,6 +795,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                   "n_unknown_fit": int(self.n_unknown_fit_), "n_descriptors_fit": int(self.n_descriptors_fit_),
                   "descriptor_prior": [float(x) for x in self.descriptor_prior_],
                   "classes": self.classes_.tolist(), "fusion_weight": float(getattr(self, "fusion_weight_", 1.0)),
+                  "local_part": getattr(self, "local_part_", None),
                   "global_part": getattr(self, "global_part_", None),
                   "unknown_threshold": getattr(self, "unknown_threshold_", None),
                   "calibrated_threshold": getattr(self, "calibrated_threshold_", None),
@@ -815,14 +840,17 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         _validate_config(config, cfg_path)
         params = dict(config["params"])
         params.setdefault("fusion", "local")  # models saved before fusion existed
-        params.setdefault("global_part", None)  # models saved before parts existed read the whole descriptor
+        params.setdefault("local_part", None)  # models saved before parts existed read whole descriptors
+        params.setdefault("global_part", None)
         fusion = params["fusion"]
         if fusion != "global" and not weights.exists():
             raise PipelineFormatError(f"{folder}: {weights.name} is missing")
         model = cls(**params)
         model.classifier = None
+        model.local_part_ = config.get("local_part")
         if fusion != "global":
             model.classifier_ = load_classifier(folder, fmt)
+            _check_part(model, "local", model.classifier_, cfg_path)
             model.classes_ = np.asarray(model.classifier_.classes_)
             saved = config.get("classes")
             if saved is not None and [str(c) for c in saved] != [str(c) for c in model.classes_]:
@@ -833,15 +861,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         model.global_part_ = config.get("global_part")
         if fusion != "local":
             model.global_classifier_ = _global_from_json(config.get("global_classifier"), cfg_path)
-            cols = model._part_columns()
-            if model.global_part_ is not None and not (isinstance(model.global_part_, str) and model.global_part_ in cols):
-                raise PipelineFormatError(f"{cfg_path}: global_part {model.global_part_!r} is not a part of "
-                                          f"{model.global_descriptor!r} ({', '.join(cols) or 'it has none'})")
-            part = cols.get(model.global_part_)
-            if part is not None and model.global_classifier_.n_features_in_ != part.stop - part.start:
-                raise PipelineFormatError(f"{cfg_path}: the global classifier reads {model.global_classifier_.n_features_in_} "
-                                          f"numbers, the {model.global_part_} part of {model.global_descriptor!r} has "
-                                          f"{part.stop - part.start}")
+            _check_part(model, "global", model.global_classifier_, cfg_path)
             if fusion == "global":
                 model.classes_ = np.asarray(model.global_classifier_.classes_)
             elif not np.array_equal(np.asarray(model.global_classifier_.classes_).astype(str),
@@ -861,6 +881,23 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             model.descriptor_prior_ = np.asarray(prior, dtype=np.float64)
         return model
 
+
+
+def _check_part(model, kind, classifier, path) -> None:
+    """A loaded model's ``local_part_`` / ``global_part_`` is a part of its descriptor, and its
+    classifier reads as many numbers as that part has: an edited file must not read other columns
+    than the ones it was fitted on."""
+    part, cols = getattr(model, f"{kind}_part_"), model._part_columns(kind)
+    name = model.descriptor if kind == "local" else model.global_descriptor
+    if part is None:
+        return
+    if not (isinstance(part, str) and part in cols):
+        raise PipelineFormatError(f"{path}: {kind}_part {part!r} is not a part of {name!r} "
+                                  f"({', '.join(cols) or 'it has none'})")
+    n, width = getattr(classifier, "n_features_in_", None), cols[part].stop - cols[part].start
+    if n is not None and n != width:
+        raise PipelineFormatError(f"{path}: the {kind} classifier reads {n} numbers, the {part} part of {name!r} "
+                                  f"has {width}")
 
 
 def _is_number(v) -> bool:
@@ -886,6 +923,8 @@ _PARAM_RULES = {
     "max_descriptors": (lambda v: v is None or _is_count(v), "null or a count >= 1"),
     "fusion": (lambda v: v in FUSIONS, "local, global or fused"),
     "global_descriptor": (lambda v: v is None or v in _global_names(), "a whole-view descriptor name"),
+    "local_part": (lambda v: v is None or v == "auto" or any(v in d.part_columns() for d in LOCAL_DESCRIPTORS.values()),
+                   "null, auto or a part of a keypoint descriptor"),
     "global_part": (lambda v: v is None or v == "auto" or any(v in d.part_columns() for d in _global_names().values()),
                     "null, auto or a part of a whole-view descriptor"),
     "fusion_weight": (lambda v: v == "auto" or (_is_number(v) and 0 <= v <= 1), "auto or a number in [0, 1]"),

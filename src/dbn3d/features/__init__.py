@@ -27,20 +27,38 @@ __all__ = ["shot_lrf", "shot", "cshot", "fpfh", "SHOT_LENGTH", "CSHOT_LENGTH", "
            "global_descriptor", "LOCAL_DESCRIPTORS", "LocalDescriptor", "local_descriptor"]
 
 
+def _part_columns(parts) -> dict[str, slice]:
+    out, start = {}, 0
+    for name, length in parts:
+        out[name] = slice(start, start + length)
+        start += length
+    return out
+
+
 @dataclass(frozen=True)
 class LocalDescriptor:
     """A keypoint descriptor: ``function(surface, keypoints (K, 3), radius, normals=, search=) ->
-    (K, length)`` float32, a NaN row where it is undefined."""
+    (K, length)`` float32, a NaN row where it is undefined.
+
+    ``parts``: registered descriptors it begins with, names and lengths in order (CSHOT's first
+    352 values are SHOT's histogram, scaled with the colour part to one unit norm); a Recognizer
+    may use a part alone (its ``local_part``)."""
 
     name: str
     function: Callable
     length: int
     needs_color: bool
     summary: str
+    parts: tuple[tuple[str, int], ...] = ()
+
+    def part_columns(self) -> dict[str, slice]:
+        """Each part's columns of the descriptor, by name (empty without parts)."""
+        return _part_columns(self.parts)
 
 
 LOCAL_DESCRIPTORS = {
-    "cshot": LocalDescriptor("cshot", cshot, CSHOT_LENGTH, True, "SHOT-colour: shape + CIELab, PCL SHOTColorEstimation"),
+    "cshot": LocalDescriptor("cshot", cshot, CSHOT_LENGTH, True, "SHOT-colour: shape + CIELab, PCL SHOTColorEstimation",
+                             parts=(("shot", SHOT_LENGTH),)),
     "shot": LocalDescriptor("shot", shot, SHOT_LENGTH, False, "SHOT: signatures of normals, PCL SHOTEstimation"),
     "fpfh": LocalDescriptor("fpfh", fpfh, FPFH_LENGTH, False, "Fast Point Feature Histograms, PCL FPFHEstimation"),
 }
@@ -71,11 +89,7 @@ class GlobalDescriptor:
 
     def part_columns(self) -> dict[str, slice]:
         """Each part's columns of the descriptor, by name (empty without parts)."""
-        out, start = {}, 0
-        for name, length in self.parts:
-            out[name] = slice(start, start + length)
-            start += length
-        return out
+        return _part_columns(self.parts)
 
 
 GLOBAL_DESCRIPTORS = {
