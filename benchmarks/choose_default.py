@@ -62,7 +62,7 @@ def inner_split(train_store, train_idx, task, protocol, seed):
 def run_predictions(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget,
                     fusion="local"):
     """Train one candidate on the training views: (its labels for the test views, fit seconds,
-    the chosen (settings, weight[, whole-view part]) or None)."""
+    the chosen (settings, weight, keypoint part[, whole-view part]) or None)."""
     labels_train = train_store.labels(task)[train_idx]
     clf = factory()
     grid = "auto" if clf == "default-grid" else None
@@ -77,8 +77,9 @@ def run_predictions(train_store, train_idx, test_store, test_idx, task, protocol
     chosen = getattr(rec, "selection_", {}).get("chosen")
     pred = rec.labels_from_proba(rec.proba_from_descriptors(test_store.per_view(test_idx),
                                                             test_store.globals(test_idx) if whole else None))
-    return pred, fit_s, chosen and (chosen["params"], chosen["weight"], *([chosen["global_part"] or "whole"]
-                                                                          if whole else []))
+    parts = [] if chosen is None else [chosen.get(k) or "whole" for k in ("local_part", "global_part")
+                                       if k == "local_part" or whole]
+    return pred, fit_s, chosen and (chosen["params"], chosen["weight"], *parts)
 
 
 def run(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget, fusion="local"):
@@ -103,7 +104,7 @@ def main():
     stores = {k: FeatureStore(v) for k, v in (s.split("=", 1) for s in args.store)}
     jobs = [(name, p) for name in stores for p in args.protocol]
     jobs += [(pair, "cross-style") for pair in args.cross]
-    print(f"{'candidate':<22} {'data':<14} {'protocol':<13} {'test %':>10} {'fit s':>6}  chosen (settings, weight)", flush=True)
+    print(f"{'candidate':<22} {'data':<14} {'protocol':<13} {'test %':>10} {'fit s':>6}  chosen (settings, weight, parts)", flush=True)
     for spec in args.candidates:
         name, factory = build(spec, args.seed)
         for data, protocol in jobs:
