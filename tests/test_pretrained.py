@@ -32,6 +32,8 @@ def test_pretrained_is_a_10_category_model():
     assert sorted(str(c) for c in model.classes_) == sorted(CATEGORIES)
     assert model.fusion == "fused" and model.descriptor == "cshot"
     assert not model.classifier_.signed_sqrt  # built before the default's signed_sqrt; the build pins it
+    assert model.local_part_ is None and model.global_part_ is None  # all of CSHOT and of its shape descriptor
+    assert model.local_part is None and model.global_part is None  # a refit of the loaded model chooses none either
 
 
 def test_predict_without_a_model_uses_the_shipped_one(capsys):

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .learn.models import GLOBAL_MODEL, MODELS, make_model
+from .learn.models import DEFAULT_MODEL, GLOBAL_MODEL, MODELS, make_model
 from .pipeline import UNKNOWN, Recognizer
 from .protocols import make_splits, validation_groups
 
@@ -78,7 +78,10 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, s
     labels_train = store_train.labels(task)[train_idx]
     labels_test = store_test.labels(task)[test_idx]
     classifier = None if fusion == "global" else make_model(model_name, seed=seed, quick=quick)
+    # the default model gets the Recognizer's default choice of keypoint-descriptor columns; every other model
+    # reads whole descriptors, as in the paper's pipeline (each part would cost it one more validation fit)
     rec = Recognizer(descriptor=descriptor, classifier=classifier, fusion=fusion,
+                     local_part="auto" if model_name == DEFAULT_MODEL else None,
                      global_descriptor=store_train.features.get("global_descriptor") or "colour-shape",
                      max_descriptors_per_view=max_per_view, max_descriptors=max_descriptors, random_state=seed)
     # early stopping and the fusion weight hold out data by the protocol's rule, from the training views only

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-__all__ = ["MODELS", "ModelSpec", "make_model", "model_family", "GLOBAL_MODEL"]
+__all__ = ["MODELS", "ModelSpec", "make_model", "model_family", "GLOBAL_MODEL", "DEFAULT_MODEL"]
 
 GLOBAL_MODEL = "view-logreg"  # the model column of fusion="global" results: the view-level classifier
 
@@ -80,6 +80,10 @@ MODELS = {
     "random-forest": ModelSpec("random-forest", "baseline", _random_forest, "200 trees"),
     "knn": ModelSpec("knn", "baseline", _knn, "5 nearest neighbours"),
 }
+
+
+# the registered name of the Recognizer's default classifier (what `dbn3d evaluate` runs as the default)
+DEFAULT_MODEL = "dbn-regularized"
 
 
 def make_model(name: str, *, seed: int = 0, quick: bool = False):
