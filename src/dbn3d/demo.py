@@ -21,7 +21,7 @@ import numpy as np
 
 from .datasets.synthetic import generate
 from .datasets.synthetic.scenes import generate_scenes
-from .evaluate import evaluate_cross, evaluate_protocol, write_report
+from .evaluate import evaluate_cross, evaluate_protocol, n_splits, write_report
 from .store import extract
 
 FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors": 5000, "scenes": 4,
@@ -65,19 +65,28 @@ def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) ->
                                                   descriptor=descriptor, every=cfg["every"], workers=workers,
                                                   progress=not quick, **radius)
         timings[f"extract {descriptor.upper()}"] = time.perf_counter() - t
+    from tqdm.auto import tqdm
+
     results = []
+    per_model = {d: sum(n_splits(stores[d], p, seed=seed, n_trials=3) for p in PROTOCOLS) + 1 for d in cfg["models"]}
+    fused_runs = {d: 2 * (sum(n_splits(stores[d], p, seed=seed, n_trials=3) for p in ("lai-instance", "lai-category"))
+                          + 1) for d in cfg["fused"]}
+    total = sum(per_model[d] * len(m) for d, m in cfg["models"].items()) + \
+        sum(fused_runs[d] * len(m) for d, m in cfg["fused"].items())
+    # one bar over every train/test run of the evaluation (rate and ETA), labelled with the protocol and model
+    bar = tqdm(total=total, unit="run", desc="evaluating", file=sys.stderr, disable=quick, dynamic_ncols=True)
     for descriptor in cfg["models"]:
         for model in cfg["models"][descriptor]:
             t = time.perf_counter()
             for protocol in PROTOCOLS:
                 results.append(evaluate_protocol(stores[descriptor], protocol, model, seed=seed, quick=quick,
-                                                 max_descriptors=cfg["max_descriptors"], n_trials=3))
+                                                 max_descriptors=cfg["max_descriptors"], n_trials=3, progress=bar))
             results.append(evaluate_cross(stores[descriptor], stores[descriptor + "-shifted"], model, seed=seed,
-                                          quick=quick, max_descriptors=cfg["max_descriptors"]))
+                                          quick=quick, max_descriptors=cfg["max_descriptors"], progress=bar))
             timings[f"train + test {model} on {descriptor.upper()}"] = time.perf_counter() - t
             if not quick:
-                print(f"  {descriptor} {model}: {timings[f'train + test {model} on {descriptor.upper()}']:.0f} s",
-                      file=sys.stderr)
+                bar.write(f"  {descriptor} {model}: {timings[f'train + test {model} on {descriptor.upper()}']:.0f} s",
+                          file=sys.stderr)
     # the Recognizer's default, fused with the whole-view descriptor, and that descriptor alone,
     # where the random splits do not already saturate
     for descriptor, models in cfg["fused"].items():
@@ -87,10 +96,12 @@ def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) ->
                 for protocol in ("lai-instance", "lai-category"):
                     results.append(evaluate_protocol(stores[descriptor], protocol, model, seed=seed, quick=quick,
                                                      max_descriptors=cfg["max_descriptors"], n_trials=3,
-                                                     fusion=fusion))
+                                                     fusion=fusion, progress=bar))
                 results.append(evaluate_cross(stores[descriptor], stores[descriptor + "-shifted"], model, seed=seed,
-                                              quick=quick, max_descriptors=cfg["max_descriptors"], fusion=fusion))
+                                              quick=quick, max_descriptors=cfg["max_descriptors"], fusion=fusion,
+                                              progress=bar))
             timings[f"global + fused {model} on {descriptor.upper()}"] = time.perf_counter() - t
+    bar.close()
     # scenes: a category model of every generated view (the Recognizer's default, fused) finds,
     # labels and locates the objects of the generated tabletop scenes
     t = time.perf_counter()
