@@ -19,6 +19,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
@@ -69,6 +70,20 @@ def default_global_classifier():
     from sklearn.preprocessing import StandardScaler
 
     return make_pipeline(StandardScaler(), LogisticRegression(C=1.0, max_iter=5000))
+
+
+class _Candidate(NamedTuple):
+    """One (settings, keypoint part, weight, whole-view part) of :meth:`Recognizer._select`, scored
+    on the validation views."""
+
+    accuracy: float
+    log_likelihood: float
+    params: dict
+    local_part: str | None
+    weight: float
+    global_part: str | None
+    global_rank: int  # the whole-view part's place in the candidates (0: the whole descriptor)
+    confidence: np.ndarray  # the highest posterior of each validation view
 
 
 def _combine(log_local, log_global, w) -> np.ndarray:
@@ -452,7 +467,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         the whole) for descriptors ``width`` numbers long: ``"auto"`` has parts to offer only when
         that is the registered descriptor's length (not for descriptors of a caller's own making)."""
         part = getattr(self, f"{kind}_part", None)
-        if part is None or self.fusion == {"local": "global", "global": "local"}[kind]:
+        expert_unused = self.fusion == ("global" if kind == "local" else "local")
+        if part is None or expert_unused:
             return [None]
         entry = self._descriptor_entry(kind)
         fits = entry is not None and width == entry.length
@@ -635,27 +651,28 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                     conf = np.nanmax(fused[ok], axis=1) if ok.any() else np.zeros(0)
                     table.append({"params": params, "local_part": lpart, "weight": float(w), "global_part": part,
                                   "accuracy": acc})
-                    candidates.append((acc, ll, params, float(w), conf, part, rank, lpart))
-                    if best is None or (acc, ll) > best[:2]:
+                    candidates.append(_Candidate(acc, ll, params, lpart, float(w), part, rank, conf))
+                    if best is None or (acc, ll) > (best.accuracy, best.log_likelihood):
                         best = candidates[-1]
         if best is None:
             return no_choice
-        same = [c for c in candidates if c[2] == best[2] and c[7] == best[7]]
-        if len({c[0] for c in same}) > 1:  # the validation views tell weights apart: the one-SE rule
-            se = np.sqrt(best[0] * (1 - best[0]) / max(len(held), 1))
-            best = min((c for c in same if c[0] >= best[0] - se - 1e-12), key=lambda c: (c[3], -c[0], -c[1], c[6]))
+        same = [c for c in candidates if c.params == best.params and c.local_part == best.local_part]
+        if len({c.accuracy for c in same}) > 1:  # the validation views tell weights apart: the one-SE rule
+            se = np.sqrt(best.accuracy * (1 - best.accuracy) / max(len(held), 1))
+            best = min((c for c in same if c.accuracy >= best.accuracy - se - 1e-12),
+                       key=lambda c: (c.weight, -c.accuracy, -c.log_likelihood, c.global_rank))
         # else every weight is as accurate (often all 100 %: views of the training objects themselves, when a
         # class has one group): the split says nothing about the weight, and the likelihood decides
-        self.selection_ = {"n_validation_views": int(len(held)), "chosen": {"params": best[2], "weight": best[3],
-                                                                            "local_part": best[7],
-                                                                            "global_part": best[5],
-                                                                            "accuracy": best[0]}, "table": table}
-        if len(best[4]):  # the open-set threshold, kept with the model even when not applied
-            self.calibrated_threshold_ = float(np.quantile(best[4], UNKNOWN_QUANTILE))
+        self.selection_ = {"n_validation_views": int(len(held)),
+                           "chosen": {"params": best.params, "weight": best.weight, "local_part": best.local_part,
+                                      "global_part": best.global_part, "accuracy": best.accuracy},
+                           "table": table}
+        if len(best.confidence):  # the open-set threshold, kept with the model even when not applied
+            self.calibrated_threshold_ = float(np.quantile(best.confidence, UNKNOWN_QUANTILE))
             self.selection_["chosen"]["unknown_threshold"] = self.calibrated_threshold_
             if self.unknown_threshold == "auto":
                 self.unknown_threshold_ = self.calibrated_threshold_
-        return best[2], best[3], best[7], best[5]
+        return best.params, best.weight, best.local_part, best.global_part
 
     def _fit_local(self, per_view, labels, groups, progress, params=None, part=None):
         import inspect
