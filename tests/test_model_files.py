@@ -249,6 +249,16 @@ def test_train_global_part_flag_is_what_the_saved_model_reads(store, tmp_path, c
         Recognizer.load(tmp_path / "whole")
 
 
+def test_a_part_the_descriptor_does_not_have_is_a_clear_error(store, tmp_path, capsys):
+    from dbn3d.store import extract
+
+    shape_only = extract(store.meta["root"], tmp_path / "s", global_descriptor="shape", progress=False)
+    assert main(["train", str(shape_only.folder), "-o", str(tmp_path / "m"), "--model", "knn", "--global-part",
+                 "colour", "--quiet"]) == 2
+    assert "global_part must be None, 'auto' or a part of 'shape' (it has none), got 'colour'" in capsys.readouterr().err
+    assert not (tmp_path / "m" / "recognizer.json").exists()
+
+
 def test_baseline_flags_for_a_dbn_are_refused(store, tmp_path, capsys):
     assert main(["train", str(store.folder), "-o", str(tmp_path / "m"), "--model", "knn", "--epochs", "3"]) == 2
     assert "--model knn is not one" in capsys.readouterr().err
