@@ -235,10 +235,16 @@ def test_train_global_part_flag_is_what_the_saved_model_reads(store, tmp_path, c
     for flag, part in (("shape", "shape"), ("whole", None)):
         out = tmp_path / flag
         assert main(["train", str(store.folder), "-o", str(out), "--model", "knn", "--global-part", flag,
-                     "--local-part", "whole", "--quiet"]) == 0
+                     "--quiet"]) == 0
         model = Recognizer.load(out)
         assert model.global_part_ == part
         assert model.global_classifier_.n_features_in_ == (22 if part else 172)
+        assert model.local_part is None  # --local-part left out: a baseline reads whole descriptors, as evaluated
+    out = tmp_path / "default"  # the default model (the regularized DBN) chooses its keypoint part
+    assert main(["train", str(store.folder), "-o", str(out), "--hidden", "8", "--epochs", "1", "--pretrain-epochs", "1",
+                 "--quiet"]) == 0
+    model = Recognizer.load(out)
+    assert model.local_part == "auto" and model.local_part_ in (None, "shot")
     assert main(["info", str(tmp_path / "shape")]) == 0
     assert "(shape part)" in capsys.readouterr().out
     out = tmp_path / "shot"  # the keypoints' CSHOT read as SHOT alone

@@ -267,6 +267,17 @@ def _classifier_from_args(args):
     return preset(**overrides)
 
 
+def _local_part_from_args(args):
+    """``--local-part``; left out: ``auto`` for the default model, whole descriptors for any other (the rule of
+    ``dbn3d evaluate``, so that a trained model is the one its evaluation measured)."""
+    from .learn.models import DEFAULT_MODEL
+
+    part = args.local_part
+    if part is None:
+        part = "auto" if (args.model or f"dbn-{args.preset}") == DEFAULT_MODEL else "whole"
+    return None if part == "whole" else part
+
+
 def _threshold(text: str):
     if text == "auto":
         return "auto"
@@ -304,7 +315,7 @@ def cmd_train(args) -> int:
                                        max_descriptors_per_view=args.max_descriptors_per_view,
                                        max_descriptors=args.max_descriptors, random_state=args.seed, fusion=fusion,
                                        unknown_threshold=args.unknown_threshold,
-                                       local_part=None if args.local_part == "whole" else args.local_part,
+                                       local_part=_local_part_from_args(args),
                                        global_part=None if args.global_part == "whole" else args.global_part)
     recognizer.fit_descriptors(store.per_view(train), labels[train], groups=groups, progress=not args.quiet,
                                global_descriptors=store.globals(train) if fusion != "local" else None)
@@ -681,9 +692,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba")
     p.add_argument("--fusion", choices=["local", "global", "fused"], default=None,
                    help="what decides a view (default: fused when the store has global descriptors, else local)")
-    p.add_argument("--local-part", choices=["auto", "whole", *_part_names("local")], default="auto",
+    p.add_argument("--local-part", choices=["auto", "whole", *_part_names("local")], default=None,
                    help="the columns of the keypoint descriptor the classifier reads: whole, one part (CSHOT: shot, "
-                        "its shape values), or auto: chosen with the fusion weight on held-out training views")
+                        "its shape values), or auto: chosen with the fusion weight on held-out training views "
+                        "(default: auto for the default model, whole for any other, as dbn3d evaluate)")
     p.add_argument("--global-part", choices=["auto", "whole", *_part_names("global")], default="auto",
                    help="the columns of the whole-view descriptor its classifier reads: whole, one part (colour-shape: "
                         "colour, shape), or auto: chosen with the fusion weight on held-out training views")
