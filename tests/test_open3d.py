@@ -6,7 +6,9 @@ import pytest
 
 from conftest import PCL, SCENES, WASHINGTON
 
-o3d = pytest.importorskip("open3d")
+# Open3D's wheel links the system's libusb-1.0: where it is installed but cannot load, skip (with
+# the loader's message) rather than fail the suite on a machine without that library.
+o3d = pytest.importorskip("open3d", exc_type=ImportError)
 
 import dbn3d  # noqa: E402
 from dbn3d import PointCloud, read_cloud  # noqa: E402

@@ -228,8 +228,11 @@ class PointCloud:
         (needs Open3D: ``pip install 'dbn3d[open3d]'``)."""
         try:
             import open3d as o3d
-        except ImportError:  # pragma: no cover - only without the extra
+        except ModuleNotFoundError:  # pragma: no cover - only without the extra
             raise ImportError("to_open3d needs Open3D: pip install 'dbn3d[open3d]' (or open3d-cpu)") from None
+        except ImportError as err:  # installed, but a system library it links is missing
+            raise ImportError(f"to_open3d: Open3D is installed but cannot load ({err}); on Debian or Ubuntu "
+                              "its wheel needs libusb: apt install libusb-1.0-0") from None
         pcd = o3d.geometry.PointCloud()
         pcd.points = o3d.utility.Vector3dVector(self.xyz.astype(np.float64))
         if self.rgb is not None:
