@@ -98,6 +98,7 @@ def main():
     ap.add_argument("--candidates", nargs="+", required=True)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--budget", type=int, default=5000)
+    ap.add_argument("--trials", type=int, default=3, help="trials of lai-acf and lai-category (default 3, as the demo)")
     ap.add_argument("--fusion", default="local", choices=["local", "global", "fused"],
                     help="the Recognizer's fusion (default local: the candidates are local classifiers)")
     ap.add_argument("--local-part", default="auto", choices=["auto", "whole", "shot"],
@@ -123,7 +124,7 @@ def main():
                 store = stores[data]
                 results = [run(store, s.train, store, s.test, s.task, protocol, factory, args.seed, args.budget,
                                args.fusion, part)
-                           for s in make_splits(protocol, store.views, seed=args.seed, n_trials=3)]
+                           for s in make_splits(protocol, store.views, seed=args.seed, n_trials=args.trials)]
             acc = [r[0] for r in results]
             std = f" ± {100 * np.std(acc):.1f}" if len(acc) > 1 else ""
             val = ""
@@ -131,7 +132,7 @@ def main():
                 if protocol == "cross-style":
                     splits = [(tr, np.arange(len(tr)))]
                 else:
-                    splits = [(store, s.train) for s in make_splits(protocol, store.views, seed=args.seed, n_trials=3)]
+                    splits = [(store, s.train) for s in make_splits(protocol, store.views, seed=args.seed, n_trials=args.trials)]
                 task = "category" if protocol == "cross-style" else make_splits(protocol, splits[0][0].views,
                                                                                  seed=args.seed)[0].task
                 vals = []
