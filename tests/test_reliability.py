@@ -86,6 +86,27 @@ def test_read_only_output(small, read_only, capsys, command):
     _one_error_line(capsys, "Read-only file system")
 
 
+@pytest.fixture
+def full_disk(tmp_path):
+    mnt = tmp_path / "full"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4k", "tmpfs", str(mnt)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (not root)")
+    yield mnt
+    subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+@pytest.mark.parametrize("command", ["convert", "generate", "extract", "train", "evaluate", "scene"])
+def test_full_disk(small, full_disk, capsys, command):
+    """A disk that fills mid-write (a 4 KiB tmpfs: one page): the error names the output under it,
+    and no temporary file is left behind."""
+    assert main(_commands(small, full_disk)[command]) == 2
+    line = _one_error_line(capsys, "No space left on device", str(full_disk))
+    assert ".tmp" not in line, line
+    assert not [p for p in full_disk.rglob("*") if p.name.endswith(".tmp")]
+
+
 def test_train_checks_its_output_before_training(small, tmp_path, capsys, monkeypatch):
     def never(*args, **kwargs):
         raise AssertionError("trained before checking the output")

@@ -321,6 +321,19 @@ def test_unorganised_cloud_scene_has_no_image_box(generated, model):
     assert "box_2d" not in result.to_json()["objects"][0]
 
 
+def test_segment_pcd_of_the_washington_release_reads_as_a_frame_in_its_pixels():
+    """A Washington segment PCD (``HEIGHT 1``, ``imX imY`` per point): its (1, N) shape is an
+    unorganised cloud's; the frame's image is the 640x480 one its pixels index (was an IndexError)."""
+    from conftest import WASHINGTON
+
+    path = WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd"
+    frame = read_frame(path)
+    px = frame.cloud.pixels
+    assert frame.size[0] > px[:, 0].max() and frame.size[1] > px[:, 1].max()
+    assert frame.image.shape == (frame.size[1], frame.size[0], 3)
+    assert (frame.image[px[:, 1], px[:, 0]] == frame.cloud.rgb).all()
+
+
 @pytest.mark.slow
 def test_a_model_of_generated_views_labels_the_real_bowls_and_mugs(tmp_path_factory):
     """Issue 14: trained on generated views only (10 categories, 1 instance, 8 frames a video:

@@ -33,6 +33,13 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             tmp_path.unlink()
         raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(target)) from None
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp_path.unlink()
+        if exc.errno is None or exc.filename not in (None, str(tmp_path), tmp_path):
+            raise
+        # a full disk or a failing device mid-write (no file name, or the temporary one): name the target
+        raise OSError(exc.errno, exc.strerror or str(exc), str(target)) from exc
     except BaseException:
         with contextlib.suppress(OSError):
             tmp_path.unlink()

@@ -240,7 +240,7 @@ def read_frame(path: str | os.PathLike, *, up=None) -> SceneFrame:
         image = None
         if cloud.pixels is not None and len(cloud):
             header = read_pcd_header(p) if p.suffix.lower() == ".pcd" else None
-            if cloud.shape is not None:
+            if cloud.is_organized:  # a (1, N) shape is an unorganised cloud's, not a frame's
                 size = (int(cloud.shape[1]), int(cloud.shape[0]))
             elif header is not None and header.height > 1:  # organised, its NaN points dropped
                 size = (int(header.width), int(header.height))

@@ -56,14 +56,15 @@ def save_tensors(path, tensors: dict, meta: dict, *, fmt: str, version: str) -> 
     """Write named float arrays and string metadata to one ``.safetensors`` file, atomically,
     under ``format`` / ``format_version`` and a ``sha256`` (:func:`tensor_digest`) of both: the
     file format of any torch model of dbn3d (no pickle)."""
-    from safetensors.numpy import save_file
+    from safetensors.numpy import save
 
-    from .._atomic import atomic_path
+    from .._atomic import atomic_write_bytes
 
     meta = {"format": fmt, "format_version": version, **meta}
     meta["sha256"] = tensor_digest(tensors, meta)
-    with atomic_path(path) as tmp:
-        save_file(tensors, os.fspath(tmp), metadata=meta)
+    # serialised in memory, written by Python: a full disk is an OSError naming the file (safetensors'
+    # own writer raises its SafetensorError, without the path)
+    atomic_write_bytes(path, save(tensors, metadata=meta))
 
 
 def load_tensors(path, *, fmt: str, readable: tuple[str, ...], what: str,
