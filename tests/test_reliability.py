@@ -69,15 +69,18 @@ def test_output_under_a_regular_file(small, tmp_path, capsys, command):
     _one_error_line(capsys, "afile")
 
 
+def _tmpfs(folder, options, what):
+    folder.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(folder)],
+                      capture_output=True).returncode != 0:
+        pytest.skip(f"cannot mount {what} here (not root)")
+    yield folder
+    subprocess.run(["umount", str(folder)], capture_output=True)
+
+
 @pytest.fixture
 def read_only(tmp_path):
-    mnt = tmp_path / "ro"
-    mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m,ro", "tmpfs", str(mnt)],
-                      capture_output=True).returncode != 0:
-        pytest.skip("cannot mount a read-only tmpfs here (not root)")
-    yield mnt
-    subprocess.run(["umount", str(mnt)], capture_output=True)
+    yield from _tmpfs(tmp_path / "ro", "size=4m,ro", "a read-only tmpfs")
 
 
 @pytest.mark.parametrize("command", ["convert", "generate", "extract", "train", "evaluate", "scene"])
@@ -88,13 +91,7 @@ def test_read_only_output(small, read_only, capsys, command):
 
 @pytest.fixture
 def full_disk(tmp_path):
-    mnt = tmp_path / "full"
-    mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4k", "tmpfs", str(mnt)],
-                      capture_output=True).returncode != 0:
-        pytest.skip("cannot mount a small tmpfs here (not root)")
-    yield mnt
-    subprocess.run(["umount", str(mnt)], capture_output=True)
+    yield from _tmpfs(tmp_path / "full", "size=4k", "a small tmpfs")
 
 
 @pytest.mark.parametrize("command", ["convert", "generate", "extract", "train", "evaluate", "scene"])
