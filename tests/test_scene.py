@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from conftest import SCENES
+from conftest import SCENES, WASHINGTON
 from dbn3d import DBNClassifier, PointCloud
 from dbn3d.cli import main
 from dbn3d.datasets.scenes import (
@@ -323,9 +323,7 @@ def test_unorganised_cloud_scene_has_no_image_box(generated, model):
 
 def test_segment_pcd_of_the_washington_release_reads_as_a_frame_in_its_pixels():
     """A Washington segment PCD (``HEIGHT 1``, ``imX imY`` per point): its (1, N) shape is an
-    unorganised cloud's; the frame's image is the 640x480 one its pixels index (was an IndexError)."""
-    from conftest import WASHINGTON
-
+    unorganised cloud's; the frame's image spans the frame pixels its points index (was an IndexError)."""
     path = WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd"
     frame = read_frame(path)
     px = frame.cloud.pixels
