@@ -441,3 +441,28 @@ def test_metadata_edits_are_caught_by_the_checksum(tmp_path, digits):
     (tmp_path / "r" / "recognizer.json").write_text("[1, 2]")
     with pytest.raises(PipelineFormatError, match="not a dbn3d recognizer"):
         Recognizer.load(tmp_path / "r")
+
+
+@pytest.mark.parametrize("stage, params, message", [
+    ("pre-training", {"pretrain_epochs": 2, "pretrain_learning_rate": 50.0, "epochs": 1}, "pre-training layer 1/1"),
+    ("fine-tuning", {"pretrain_epochs": 0, "learning_rate": 1e30, "momentum": 0.0, "epochs": 3}, "fine-tuning"),
+])
+def test_a_diverging_fit_raises_instead_of_returning_a_nan_model(digits, stage, params, message):
+    # a learning rate far too high makes the weights overflow to inf / NaN; the fit must say so (the stage, the
+    # rate, what to lower) rather than return a model whose every probability is NaN (every view "unknown")
+    from dbn3d.errors import Dbn3dError
+    from dbn3d.learn import TrainingDivergedError
+
+    Xtr, _, ytr, _ = digits
+    X = Xtr * 1e3  # large inputs make a Gaussian RBM's step overflow at once
+    with pytest.raises(TrainingDivergedError, match=f"diverged in {message}.*use a lower") as err:
+        DBNClassifier((16,), visible="gaussian", standardize=False, random_state=0, device="cpu", **params).fit(X, ytr)
+    assert isinstance(err.value, Dbn3dError) and isinstance(err.value, ValueError)
+
+
+def test_a_diverging_rbm_raises_with_its_learning_rate():
+    from dbn3d.learn import TrainingDivergedError
+
+    X = np.random.default_rng(0).normal(0, 1, (256, 32)).astype(np.float32)
+    with pytest.raises(TrainingDivergedError, match="RBM diverged at epoch .*learning rate 10\\)"):
+        RBM(64, visible="gaussian", learning_rate=10.0, epochs=5, random_state=0, device="cpu").fit(X)

@@ -50,6 +50,12 @@ class SceneError(CloudFormatError):
     """
 
 
+class TrainingDivergedError(Dbn3dError, ValueError):
+    """Training produced non-finite numbers (a learning rate too high for the data or the layer
+    sizes); the message names the stage, layer, epoch and rate. Raised instead of returning a
+    model whose every prediction would be NaN."""
+
+
 class ModelFormatError(Dbn3dError, ValueError):
     """A saved model file is truncated, tampered with, or not a dbn3d model."""
 

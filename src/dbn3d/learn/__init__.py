@@ -5,9 +5,10 @@ Imported on first use (PEP 562): the registry's names are read by the command li
 loading torch or scikit-learn.
 """
 
-__all__ = ["RBM", "DBNClassifier", "ModelFormatError", "holdout_split"]
+__all__ = ["RBM", "DBNClassifier", "ModelFormatError", "TrainingDivergedError", "holdout_split"]
 
-_LAZY = {"RBM": ".rbm", "DBNClassifier": ".dbn", "ModelFormatError": ".dbn", "holdout_split": ".split"}
+_LAZY = {"RBM": ".rbm", "DBNClassifier": ".dbn", "ModelFormatError": ".dbn", "TrainingDivergedError": ".dbn",
+         "holdout_split": ".split"}
 
 
 def __getattr__(name):

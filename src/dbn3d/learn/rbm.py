@@ -28,6 +28,7 @@ import torch
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted, validate_data
 
+from ..errors import TrainingDivergedError
 from ._sampling import BernoulliSampler
 from ._torch import Batches, TorchStateMixin, make_generator, resolve_device, streaming_moments
 
@@ -314,8 +315,13 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
             for epoch in range(int(self.epochs)):
                 errors = [self._cd_step(self._take(batches, idx), self.learning_rate)
                           for idx in batches.epoch(int(self.batch_size), self._rng)]
+                error = float(torch.stack(errors).mean()) if errors else 0.0
+                if not np.isfinite(error):
+                    raise TrainingDivergedError(
+                        f"the RBM diverged at epoch {epoch + 1} (learning rate {self.learning_rate:.3g}): its "
+                        f"reconstruction error is {error}; use a lower learning_rate (for example "
+                        f"{float(self.learning_rate) / 4:.3g}) or fewer hidden units")
                 if self.verbose:
-                    error = float(torch.stack(errors).mean()) if errors else float("nan")
                     print(f"[RBM] epoch {epoch + 1}/{self.epochs} reconstruction error {error:.4f}")
         self._sync()
         return self
