@@ -5,7 +5,8 @@ the instance (ten a trial in the generated data). Both models are trained and te
 splits through the Recognizer (as ``choose_default.py`` does); the (trial, test group) blocks are
 then resampled with replacement and the difference of view accuracies A - B recomputed.
 
-    python benchmarks/paired_bootstrap.py --store STORE --protocol lai-category --a default --b knn
+    python benchmarks/paired_bootstrap.py --store STORE --protocol lai-category --a default --b knn \
+        [--fusion-a fused] [--trials 10]
 
 Candidates are written as in ``choose_default.py`` (``default``, a baseline name, or
 ``name={"json": ...}``). Prints both accuracies, the difference and its 95 % percentile interval.
@@ -32,18 +33,23 @@ def main():
     ap.add_argument("--resamples", type=int, default=10000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--budget", type=int, default=5000)
+    ap.add_argument("--trials", type=int, default=3, help="trials of the protocol (default 3, as the demo)")
+    for side in ("a", "b"):
+        ap.add_argument(f"--fusion-{side}", default="local", choices=["local", "global", "fused"],
+                        help=f"the Recognizer's fusion for model {side.upper()} (default local: the keypoint "
+                             "classifier alone; fused with --a default is the Recognizer's own default)")
     args = ap.parse_args()
     store = FeatureStore(args.store)
     names = store.labels("instance")
     if args.group == "video":
         names = np.array([f"{v.instance}_{v.video}" for v in store.views])
     blocks = []  # (views, right by A, right by B) per (trial, group)
-    for s in make_splits(args.protocol, store.views, seed=args.seed, n_trials=3):
+    for s in make_splits(args.protocol, store.views, seed=args.seed, n_trials=args.trials):
         right = []
-        for spec in (args.a, args.b):
+        for spec, fusion in ((args.a, args.fusion_a), (args.b, args.fusion_b)):
             _, factory = build(spec, args.seed)
             pred, _, _ = run_predictions(store, s.train, store, s.test, s.task, args.protocol, factory, args.seed,
-                                         args.budget)
+                                         args.budget, fusion=fusion)
             right.append(pred == store.labels(s.task)[s.test])
         for g in np.unique(names[s.test]):
             m = names[s.test] == g
