@@ -48,8 +48,10 @@ def main():
         right = []
         for spec, fusion in ((args.a, args.fusion_a), (args.b, args.fusion_b)):
             _, factory = build(spec, args.seed)
+            # as dbn3d evaluate does: the default model chooses its keypoint columns, the others read them all
+            part = "auto" if spec in ("default", "default-grid") else None
             pred, _, _ = run_predictions(store, s.train, store, s.test, s.task, args.protocol, factory, args.seed,
-                                         args.budget, fusion=fusion)
+                                         args.budget, fusion=fusion, local_part=part)
             right.append(pred == store.labels(s.task)[s.test])
         for g in np.unique(names[s.test]):
             m = names[s.test] == g
