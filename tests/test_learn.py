@@ -466,3 +466,21 @@ def test_a_diverging_rbm_raises_with_its_learning_rate():
     X = np.random.default_rng(0).normal(0, 1, (256, 32)).astype(np.float32)
     with pytest.raises(TrainingDivergedError, match="RBM diverged at epoch .*learning rate 10\\)"):
         RBM(64, visible="gaussian", learning_rate=10.0, epochs=5, random_state=0, device="cpu").fit(X)
+
+
+def test_auto_pretraining_rate_keeps_a_wide_gaussian_layer_finite():
+    # heavy-tailed histogram-like inputs (as SHOT bins are): a first layer of 1200 Gaussian-visible units
+    # overflows at the 600-unit rate 0.01; "auto" (the regularized() preset's) scales it by 600 / 1200
+    from dbn3d.learn import TrainingDivergedError
+
+    rng = np.random.default_rng(0)
+    X = np.abs(rng.standard_t(2, (2000, 352))).astype(np.float32)
+    y = np.arange(len(X)) % 3
+    kw = dict(hidden_layer_sizes=(1200,), epochs=0, pretrain_epochs=2, random_state=0, device="cpu")
+    with pytest.raises(TrainingDivergedError):
+        DBNClassifier.regularized(pretrain_learning_rate=0.01, **kw).fit(X, y)
+    clf = DBNClassifier.regularized(**kw).fit(X, y)
+    assert clf._pretrain_lr() == pytest.approx(0.005)
+    assert DBNClassifier.regularized()._pretrain_lr() == 0.01  # the preset's 600 units: the rate it was measured at
+    assert np.isfinite([h["reconstruction_error"] for h in clf.pretrain_history_]).all()
+    assert np.isfinite(clf.predict_proba(X[:5])).all()

@@ -40,8 +40,11 @@ __all__ = ["DBNClassifier", "ModelFormatError"]
 
 # DBNClassifier.regularized(): values chosen by benchmarks/choose_default.py (docs/accuracy.md, "Choosing the
 # default classifier")
+# "auto" pre-training rate for Gaussian visible units: GAUSSIAN_PRETRAIN_RATE up to GAUSSIAN_RATE_WIDTH hidden
+# units in the first layer, then in proportion to 1 / width (DBNClassifier._pretrain_lr)
+GAUSSIAN_PRETRAIN_RATE, GAUSSIAN_RATE_WIDTH = 0.01, 600
 REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation="sigmoid", pretrain_epochs=10,
-                   pretrain_learning_rate=0.01, learning_rate=0.1, learning_rate_decay=0.98, momentum=0.9,
+                   pretrain_learning_rate="auto", learning_rate=0.1, learning_rate_decay=0.98, momentum=0.9,
                    nesterov=True, l2=1e-4, epochs=50, dropout=0.0, input_dropout=0.0, early_stopping=False,
                    fine_tune="backprop", standardize=True, signed_sqrt=True)
 
@@ -76,7 +79,10 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         Epochs of CD-1 per RBM; 0 skips pre-training.
     pretrain_learning_rate : float or "auto", default="auto"
         Learning rate of pre-training (and of the up-down updates); "auto": 0.1 for Bernoulli
-        visible units, 0.01 for Gaussian ones (which diverge above about 0.02 on standardised data).
+        visible units, 0.01 for Gaussian ones (which diverge above about 0.02 on standardised data)
+        with up to 600 hidden units in the first layer, 0.01 x 600 / n with more (a wider first
+        layer diverges at 0.01: 1200 units on SHOT). A fit that diverges raises
+        :class:`~dbn3d.errors.TrainingDivergedError`.
     momentum : float, default=0.9
     nesterov : bool, default=True
     l2 : float, default=1e-4
@@ -232,7 +238,8 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         What differs from :meth:`paper`, each measured on the real balls and the generated
         protocols (docs/accuracy.md, "Choosing the default classifier"): Gaussian-Bernoulli RBMs on
         standardised inputs (Hinton 2012's recipe for real-valued data; Bernoulli units on
-        [0, 1]-scaled SHOT under-fit), 10 pre-training epochs at rate 0.01, and fine-tuning at
+        [0, 1]-scaled SHOT under-fit), 10 pre-training epochs at rate 0.01 (``"auto"``: less for a first
+        layer over 600 units), and fine-tuning at
         rate 0.1 decayed by 0.98 an epoch (the paper's 0.3 x 0.9 per epoch is 0.0015 by epoch 50:
         most of the run learns nothing); and the inputs square-rooted before they are z-scored
         (``signed_sqrt``: +5 points on the real balls' alternating frames with SHOT, +2.5 on
@@ -325,7 +332,13 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
 
     def _pretrain_lr(self) -> float:
         if self.pretrain_learning_rate == "auto":
-            return 0.1 if self.visible == "bernoulli" else 0.01
+            if self.visible == "bernoulli":
+                return 0.1
+            # a Gaussian visible unit's reconstruction sums over every hidden unit, so one step moves it in
+            # proportion to their number: 0.01 up to 600 of them (measured stable), then 0.01 x 600 / n
+            # (1200 hidden units diverged at 0.01 on SHOT and trained at 0.005; 2400 at 0.0025)
+            first = self._check_params()[0]
+            return GAUSSIAN_PRETRAIN_RATE * min(1.0, GAUSSIAN_RATE_WIDTH / first)
         return float(self.pretrain_learning_rate)
 
     def _pretrain(self, sizes, labels_on_top=False):
