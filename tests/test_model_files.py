@@ -262,7 +262,11 @@ def test_a_part_the_descriptor_does_not_have_is_a_clear_error(store, tmp_path, c
     assert main(["train", str(shape_only.folder), "-o", str(tmp_path / "m"), "--model", "knn", "--global-part",
                  "colour", "--quiet"]) == 2
     assert "global_part must be None, 'auto' or a part of 'shape' (it has none), got 'colour'" in capsys.readouterr().err
-    assert not (tmp_path / "m" / "recognizer.json").exists()
+    assert not (tmp_path / "m").exists()  # the folder train created for its output is removed with the failure
+    (tmp_path / "kept").mkdir()  # a folder the user made is left, as is anything written in one
+    assert main(["train", str(shape_only.folder), "-o", str(tmp_path / "kept" / "a" / "b"), "--model", "knn",
+                 "--global-part", "colour", "--quiet"]) == 2
+    assert (tmp_path / "kept").is_dir() and not (tmp_path / "kept" / "a").exists()
 
 
 def test_baseline_flags_for_a_dbn_are_refused(store, tmp_path, capsys):

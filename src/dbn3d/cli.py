@@ -49,6 +49,11 @@ _non_negative = _at_least(0)  # epochs
 
 
 # ----------------------------------------------------------------------------- info
+# folders that _output_folder created in this run, the deepest last: main() removes those still empty when the
+# command fails, so that a failed train / evaluate / scene leaves nothing behind
+_CREATED_FOLDERS: list[Path] = []
+
+
 def _output_folder(path) -> Path:
     """Create an output folder now and prove it writable, so that a long job (training, an
     evaluation) never fails at its very end on a read-only or missing place."""
@@ -57,7 +62,9 @@ def _output_folder(path) -> Path:
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise Dbn3dError(f"{p}: exists and is not a folder")
+    new = [q for q in (p, *p.parents) if not q.exists()][::-1]
     p.mkdir(parents=True, exist_ok=True)
+    _CREATED_FOLDERS.extend(new)
     probe = p / f".dbn3d-write-test-{os.getpid()}"
     try:
         probe.write_bytes(b"")
@@ -789,12 +796,16 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    _CREATED_FOLDERS.clear()
+    finished = False
     # degenerate inputs (a flat patch, identical points) make numpy warn about 0/0 on the way to a
     # handled NaN; the command line reports results and errors, not numpy's arithmetic
     try:
         with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"numpy(\.|$)")
-            return int(args.func(args) or 0)
+            code = int(args.func(args) or 0)
+        finished = True
+        return code
     except (Dbn3dError, ValueError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         print(f"dbn3d: error: {msg}", file=sys.stderr)
@@ -807,6 +818,19 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("dbn3d: interrupted", file=sys.stderr)
         return 130
+    finally:
+        if not finished:
+            _remove_empty_created_folders()
+
+
+def _remove_empty_created_folders() -> None:
+    """Remove the output folders this run created and left empty (a command that failed)."""
+    for folder in reversed(_CREATED_FOLDERS):
+        try:
+            folder.rmdir()  # only an empty folder: anything written stays
+        except OSError:
+            pass
+    _CREATED_FOLDERS.clear()
 
 
 if __name__ == "__main__":  # pragma: no cover
