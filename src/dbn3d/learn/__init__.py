@@ -7,7 +7,7 @@ loading torch or scikit-learn.
 
 __all__ = ["RBM", "DBNClassifier", "ModelFormatError", "TrainingDivergedError", "holdout_split"]
 
-_LAZY = {"RBM": ".rbm", "DBNClassifier": ".dbn", "ModelFormatError": ".dbn", "TrainingDivergedError": ".dbn",
+_LAZY = {"RBM": ".rbm", "DBNClassifier": ".dbn", "ModelFormatError": ".dbn", "TrainingDivergedError": ".rbm",
          "holdout_split": ".split"}
 
 

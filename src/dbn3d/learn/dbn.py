@@ -30,10 +30,10 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ..errors import ModelFormatError, TrainingDivergedError
+from ..errors import ModelFormatError
 from ._networks import FeedForward, UpDown, activate
 from ._torch import Batches, TorchStateMixin, make_generator, resolve_device, streaming_moments
-from .rbm import RBM
+from .rbm import RBM, check_finite
 from .split import holdout_split
 
 __all__ = ["DBNClassifier", "ModelFormatError"]
@@ -47,15 +47,6 @@ REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation
                    pretrain_learning_rate="auto", learning_rate=0.1, learning_rate_decay=0.98, momentum=0.9,
                    nesterov=True, l2=1e-4, epochs=50, dropout=0.0, input_dropout=0.0, early_stopping=False,
                    fine_tune="backprop", standardize=True, signed_sqrt=True)
-
-
-def _check_finite(value: float, stage: str, epoch: int, lr: float, setting: str) -> None:
-    """Raise :class:`TrainingDivergedError` when an epoch's loss or reconstruction error is not
-    finite: the weights are NaN or infinite from then on, and every prediction would be NaN."""
-    if not np.isfinite(value):
-        raise TrainingDivergedError(
-            f"the DBN diverged in {stage} at epoch {epoch} (learning rate {lr:.3g}): its error is {value}; "
-            f"use a lower {setting} (for example {lr / 4:.3g}), fewer hidden units, or standardised inputs")
 
 
 def _signed_sqrt(block: np.ndarray) -> np.ndarray:
@@ -369,8 +360,8 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                             v = torch.cat([v, self._one_hot(self._y[torch.from_numpy(idx).to(self._device)])], 1)
                         errors.append(rbm.step(v, lr))
                     error = float(torch.stack(errors).mean()) if errors else 0.0
-                    _check_finite(error, f"pre-training layer {i + 1}/{len(sizes)} ({n_out} hidden units, "
-                                         f"{visible} visible)", epoch + 1, lr, "pretrain_learning_rate")
+                    check_finite(error, "DBN", epoch + 1, lr, "pretrain_learning_rate",
+                                 f"pre-training layer {i + 1}/{len(sizes)} ({n_out} hidden units, {visible} visible)")
                     self.pretrain_history_.append({"layer": i, "epoch": epoch + 1, "reconstruction_error": error,
                                                    "seconds": time.perf_counter() - start})
                     if self.verbose:
@@ -437,7 +428,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                 seen += len(idx)
             record = {"epoch": epoch0 + epoch + 1, "loss": total / seen, "train_error": wrong / seen,
                       "learning_rate": lr, "seconds": time.perf_counter() - start}
-            _check_finite(record["loss"], "fine-tuning", record["epoch"], lr, "learning_rate")
+            check_finite(record["loss"], "DBN", record["epoch"], lr, "learning_rate", "fine-tuning")
             if validation is not None:
                 record["validation_loss"], record["validation_error"] = self._evaluate_rows(batches, y, validation)
             self.history_.append(record)
@@ -493,7 +484,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                 record = {"epoch": epoch + 1, "loss": float(-np.log(np.maximum(proba[np.arange(len(proba)), y],
                                                                                1e-12)).mean()),
                           "train_error": err, "learning_rate": lr, "seconds": time.perf_counter() - start}
-                _check_finite(record["loss"], "up-down fine-tuning", epoch + 1, lr, "pretrain_learning_rate")
+                check_finite(record["loss"], "DBN", epoch + 1, lr, "pretrain_learning_rate", "up-down fine-tuning")
                 self.history_.append(record)
                 if self.verbose:
                     progress.update(1)

@@ -37,6 +37,17 @@ __all__ = ["RBM"]
 _RELU_TERMS = 64  # copies of the tied binary unit summed in the ReLU free energy
 
 
+def check_finite(error: float, model: str, epoch: int, lr: float, setting: str, stage: str = "") -> None:
+    """Raise :class:`~dbn3d.errors.TrainingDivergedError` when an epoch's loss or reconstruction
+    error is not finite: the weights are NaN or infinite from then on, and every prediction would
+    be NaN. ``setting`` names the learning rate to lower; ``stage`` where it happened."""
+    if not np.isfinite(error):
+        where = f" in {stage}" if stage else ""
+        raise TrainingDivergedError(
+            f"the {model} diverged{where} at epoch {epoch} (learning rate {lr:.3g}): its error is {error}; "
+            f"use a lower {setting} (for example {lr / 4:.3g}) or fewer hidden units")
+
+
 class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
     """Restricted Boltzmann Machine with Bernoulli/Gaussian visible and Bernoulli/ReLU hidden units.
 
@@ -316,11 +327,7 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
                 errors = [self._cd_step(self._take(batches, idx), self.learning_rate)
                           for idx in batches.epoch(int(self.batch_size), self._rng)]
                 error = float(torch.stack(errors).mean()) if errors else 0.0
-                if not np.isfinite(error):
-                    raise TrainingDivergedError(
-                        f"the RBM diverged at epoch {epoch + 1} (learning rate {self.learning_rate:.3g}): its "
-                        f"reconstruction error is {error}; use a lower learning_rate (for example "
-                        f"{float(self.learning_rate) / 4:.3g}) or fewer hidden units")
+                check_finite(error, "RBM", epoch + 1, float(self.learning_rate), "learning_rate")
                 if self.verbose:
                     print(f"[RBM] epoch {epoch + 1}/{self.epochs} reconstruction error {error:.4f}")
         self._sync()
