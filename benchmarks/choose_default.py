@@ -60,7 +60,7 @@ def inner_split(train_store, train_idx, task, protocol, seed):
 
 
 def run_predictions(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget,
-                    fusion="local", local_part="auto"):
+                    fusion="local", local_part="auto", extra=None):
     """Train one candidate on the training views: (its labels for the test views, fit seconds,
     the chosen (settings, weight, keypoint part[, whole-view part]) or None)."""
     labels_train = train_store.labels(task)[train_idx]
@@ -68,7 +68,7 @@ def run_predictions(train_store, train_idx, test_store, test_idx, task, protocol
     grid = "auto" if clf == "default-grid" else None
     clf = None if isinstance(clf, str) else clf
     rec = Recognizer(classifier=clf, max_descriptors=budget, random_state=seed, fusion=fusion, classifier_grid=grid,
-                     local_part=local_part)
+                     local_part=local_part, **(extra or {}))
     groups = validation_groups(protocol, train_store.views, train_idx)
     whole = fusion != "local"
     t = time.perf_counter()
@@ -84,9 +84,9 @@ def run_predictions(train_store, train_idx, test_store, test_idx, task, protocol
 
 
 def run(train_store, train_idx, test_store, test_idx, task, protocol, factory, seed, budget, fusion="local",
-        local_part="auto"):
+        local_part="auto", extra=None):
     pred, fit_s, chosen = run_predictions(train_store, train_idx, test_store, test_idx, task, protocol, factory,
-                                          seed, budget, fusion, local_part)
+                                          seed, budget, fusion, local_part, extra)
     return float(np.mean(pred == test_store.labels(task)[test_idx])), fit_s, chosen
 
 
@@ -106,6 +106,8 @@ def main():
                          "dbn3d evaluate gives it to the default model only, the others read whole descriptors)")
     ap.add_argument("--validation", action="store_true",
                     help="also score each candidate on a validation split of the training views (the choice)")
+    ap.add_argument("--recognizer", type=json.loads, default={}, metavar="JSON",
+                    help='further Recognizer settings for every candidate, e.g. \'{"proba_floor": 1e-12}\'')
     args = ap.parse_args()
     part = None if args.local_part == "whole" else args.local_part
     stores = {k: FeatureStore(v) for k, v in (s.split("=", 1) for s in args.store)}
@@ -119,11 +121,11 @@ def main():
                 a, b = data.split(":")
                 tr, te = FeatureStore(a), FeatureStore(b)
                 results = [run(tr, np.arange(len(tr)), te, np.arange(len(te)), "category", protocol, factory,
-                               args.seed, args.budget, args.fusion, part)]
+                               args.seed, args.budget, args.fusion, part, args.recognizer)]
             else:
                 store = stores[data]
                 results = [run(store, s.train, store, s.test, s.task, protocol, factory, args.seed, args.budget,
-                               args.fusion, part)
+                               args.fusion, part, args.recognizer)
                            for s in make_splits(protocol, store.views, seed=args.seed, n_trials=args.trials)]
             acc = [r[0] for r in results]
             std = f" ± {100 * np.std(acc):.1f}" if len(acc) > 1 else ""
@@ -139,7 +141,7 @@ def main():
                 for st, train_idx in splits:
                     inner, held = inner_split(st, train_idx, task, protocol, args.seed)
                     vals.append(run(st, inner, st, held, task, protocol, factory, args.seed, args.budget,
-                                    args.fusion, part)[0])
+                                    args.fusion, part, args.recognizer)[0])
                 val = f"  validation {100 * np.mean(vals):.1f}"
             print(f"{name:<22} {data[-14:]:<14} {protocol:<13} {100 * np.mean(acc):>6.1f}{std:<7} "
                   f"{np.mean([r[1] for r in results]):>5.0f}  {[r[2] for r in results]}{val}", flush=True)

@@ -80,6 +80,7 @@ CONFIG_EDITS = {
     "negative budget": (lambda c: _params(c, max_descriptors=-3), "params.max_descriptors"),
     "classes renamed": (lambda c: {**c, "classes": ["HACKED", "marker"]}, "classes differ"),
     "fusion weight a string": (lambda c: {**c, "fusion_weight": "a"}, "fusion_weight"),
+    "probability floor 0": (lambda c: _params(c, proba_floor=0), "params.proba_floor"),
 }
 
 
@@ -110,6 +111,17 @@ def test_a_model_saved_with_a_setting_s_old_name_loads(saved, tmp_path):
     cloud = read_cloud(BOWL)
     assert rec.describe(cloud).n_points < Recognizer(voxel_leaf=None).describe(cloud).n_points
     assert rec.feature_params().voxel_leaf == 0.004
+
+
+def test_a_model_saved_before_the_probability_floor_keeps_its_answers(saved, tmp_path):
+    """``proba_floor`` is new: a file without it loads with the clip its model was measured with
+    (1e-12), not the new default, so a saved model answers as it did; a saved floor loads as saved."""
+    from dbn3d.pipeline import LEGACY_PROBA_FLOOR
+
+    folder = _copy(saved, tmp_path)
+    assert Recognizer.load(folder).proba_floor == Recognizer().proba_floor
+    _rewrite_config(folder, lambda c: {**c, "params": {k: v for k, v in c["params"].items() if k != "proba_floor"}})
+    assert Recognizer.load(folder).proba_floor == LEGACY_PROBA_FLOOR
 
 
 def _set_param(meta, **kw):

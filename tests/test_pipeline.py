@@ -63,6 +63,35 @@ def test_mean_log_proba_divides_out_the_descriptor_prior():
     assert balanced_accuracy(corrected) > 0.8
 
 
+class _FixedProba:
+    """A fitted stand-in classifier: descriptor value 0 -> (0.9, 0.1), value 1 -> (0, 1)."""
+
+    classes_ = np.array(["a", "b"])
+
+    def predict_proba(self, X):
+        return np.where(np.asarray(X)[:, :1] > 0.5, [[0.0, 1.0]], [[0.9, 0.1]])
+
+
+def test_one_keypoint_cannot_veto_a_class_the_others_agree_on():
+    # nine keypoints say "a" at 0.9 and one gives "a" a posterior of 0: the product of the ten
+    # posteriors is 0 for "a" without a floor; with the floor, the nine decide (Kittler et al. 1998)
+    view = [np.array([[0.0]] * 9 + [[1.0]])]
+
+    def proba(floor):
+        rec = Recognizer(fusion="local", proba_floor=floor)
+        rec.classifier_, rec.classes_, rec.descriptor_prior_ = _FixedProba(), _FixedProba.classes_, np.array([0.5, 0.5])
+        return rec.proba_from_descriptors(view)[0]
+    floor = Recognizer().proba_floor
+    floored = proba(floor)
+    expected = np.exp([np.mean(9 * [np.log(0.9)] + [np.log(floor)]), np.log(0.1) * 0.9])
+    np.testing.assert_allclose(floored, expected / expected.sum(), rtol=1e-9)
+    assert floored.argmax() == 0
+    assert proba(1e-12).argmax() == 1  # the old clip: one keypoint's zero overrules nine
+    for bad in (0, 1, -1e-3, "1e-4", True):
+        with pytest.raises(ValueError, match="proba_floor"):
+            Recognizer(proba_floor=bad).describe(PointCloud(np.zeros((40, 3))))
+
+
 def test_training_budget_spreads_evenly_over_the_views():
     from sklearn.linear_model import LogisticRegression
 
@@ -85,11 +114,12 @@ def test_global_aggregate_describes_each_view_once(dataset):
 def test_train_save_load_predict_from_the_store(store, tmp_path, dataset, capsys):
     model = tmp_path / "model"
     assert main(["train", str(store.folder), "-o", str(model), "--task", "category", "--split", "lai-instance",
-                 "--hidden", "64", "--epochs", "15", "--pretrain-epochs", "3", "--quiet"]) == 0
+                 "--hidden", "64", "--epochs", "15", "--pretrain-epochs", "3", "--proba-floor", "0.001", "--quiet"]) == 0
     line = capsys.readouterr().out
     accuracy = float(line.split("test accuracy ")[1].split()[0])
     assert accuracy > 0.7
     rec = Recognizer.load(model)
+    assert rec.proba_floor == 0.001  # the command's setting is the saved model's
     files = [str(p) for p in sorted(dataset.rglob("*_2_1.pcd"))]
     assert main(["predict", str(model), *files, "--json"]) == 0
     results = json.loads(capsys.readouterr().out)

@@ -285,6 +285,16 @@ def _local_part_from_args(args):
     return None if part == "whole" else part
 
 
+def _floor(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not 0 < value < 1:
+        raise argparse.ArgumentTypeError(f"must be a number in (0, 1), got {text!r}")
+    return value
+
+
 def _threshold(text: str):
     if text == "auto":
         return "auto"
@@ -322,6 +332,7 @@ def cmd_train(args) -> int:
                                        max_descriptors_per_view=args.max_descriptors_per_view,
                                        max_descriptors=args.max_descriptors, random_state=args.seed, fusion=fusion,
                                        unknown_threshold=args.unknown_threshold,
+                                       **({} if args.proba_floor is None else {"proba_floor": args.proba_floor}),
                                        local_part=_local_part_from_args(args),
                                        global_part=None if args.global_part == "whole" else args.global_part)
     recognizer.fit_descriptors(store.per_view(train), labels[train], groups=groups, progress=not args.quiet,
@@ -697,6 +708,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=_non_negative, default=None)
     p.add_argument("--pretrain-epochs", type=_non_negative, default=None)
     p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba")
+    p.add_argument("--proba-floor", type=_floor, default=None, metavar="P",
+                   help="mean_log_proba floors each keypoint's posterior at P, so that one keypoint cannot veto a "
+                        "class (default: the Recognizer's, 1e-4; 1e-12 is the plain product of the posteriors)")
     p.add_argument("--fusion", choices=["local", "global", "fused"], default=None,
                    help="what decides a view (default: fused when the store has global descriptors, else local)")
     p.add_argument("--local-part", choices=["auto", "whole", *_part_names("local")], default=None,

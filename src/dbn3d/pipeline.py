@@ -47,6 +47,10 @@ MIN_POINTS = 30
 MIN_EXTENT = 0.002  # metres: a view smaller than this along every axis is not an object
 MAX_RADIUS = 1.0  # metres: a larger normal or support radius is a unit mistake for an object
 PIPELINE_VERSION = 1
+# mean_log_proba floors each keypoint's posterior here before the logs, so that one keypoint cannot veto a
+# class (docs/accuracy.md, "One keypoint's veto"); models saved before the setting used the old clip
+DEFAULT_PROBA_FLOOR = 1e-4
+LEGACY_PROBA_FLOOR = 1e-12
 
 
 def default_classifier(random_state=None):
@@ -290,9 +294,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     aggregate : {"mean_log_proba", "vote", "global"}, default="mean_log_proba"
         How a view's keypoints decide its class. ``"mean_log_proba"``: the naive-Bayes product
         of the keypoints' posteriors with the training prior of *descriptors* divided out,
-        ``log p(c | view) = mean_i log p(c | x_i) - log prior(c)`` (up to a constant): without
-        the correction, classes whose views give many keypoints (a textured food bag) win the
-        views that give few. ``"vote"``: the majority of the keypoints' classes.
+        ``log p(c | view) = mean_i log max(p(c | x_i), proba_floor) - log prior(c)`` (up to a
+        constant): without the correction, classes whose views give many keypoints (a textured
+        food bag) win the views that give few. ``"vote"``: the majority of the keypoints' classes.
         ``"global"``: one descriptor per view (see :func:`describe`).
     voxel_leaf : float, optional
         Voxel-grid leaf (metres) applied to every cloud first (its old name, ``preprocess``, in
@@ -345,6 +349,14 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         class (the protocols' closed set). ``"auto"``: chosen on the validation split of the
         training views (as ``fusion_weight``) so that a fraction :data:`UNKNOWN_QUANTILE` (5 %)
         of the held-out views of known classes would be rejected.
+    proba_floor : float in (0, 1), default=1e-4
+        ``mean_log_proba`` floors each keypoint's posterior here before the logarithm, so that
+        one keypoint that gives a class (almost) no probability cannot veto the class the others
+        agree on: the product rule's weakness to near-zero estimates (Kittler, Hatef, Duin and
+        Matas, "On combining classifiers", TPAMI 1998). 1e-12 is the plain product (the rule of
+        models saved before this setting, which load with it). Measured in docs/accuracy.md
+        ("One keypoint's veto"): the keypoint DBN on the real balls' SHOT 92.0 -> 93.8 (held-out
+        video) and 93.8 -> 95.7 (alternating frames).
     random_state : int, optional
 
     Attributes
@@ -384,7 +396,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                  normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", voxel_leaf=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
                  local_part="auto", global_part="auto", global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
-                 random_state=None):
+                 proba_floor=DEFAULT_PROBA_FLOOR, random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
         self.support_radius = support_radius
@@ -402,6 +414,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.global_classifier = global_classifier
         self.fusion_weight = fusion_weight
         self.classifier_grid = classifier_grid
+        self.proba_floor = proba_floor
         self.unknown_threshold = unknown_threshold
         self.random_state = random_state
 
@@ -442,6 +455,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         w = self.fusion_weight
         if not (w == "auto" or (isinstance(w, int | float) and 0.0 <= float(w) <= 1.0)):
             raise ValueError(f"fusion_weight must be 'auto' or a number in [0, 1], got {w!r}")
+        f = self.proba_floor
+        if not (isinstance(f, int | float) and not isinstance(f, bool) and 0.0 < float(f) < 1.0):
+            raise ValueError(f"proba_floor must be a number in (0, 1), got {f!r}")
 
     def describe(self, cloud: PointCloud) -> Description:
         """The descriptors of one cloud with this recognizer's parameters."""
@@ -764,7 +780,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             if self.aggregate == "vote":
                 out[i] = np.bincount(p.argmax(1), minlength=p.shape[1]) / len(p)
             else:  # mean log-probability (a product of experts) over the descriptor prior, renormalised
-                logp = np.log(np.clip(p, 1e-12, 1.0)).mean(axis=0) - log_prior
+                logp = np.log(np.clip(p, self.proba_floor, 1.0)).mean(axis=0) - log_prior
                 logp -= logp.max()
                 out[i] = np.exp(logp) / np.exp(logp).sum()
         return out
@@ -859,6 +875,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         params.setdefault("fusion", "local")  # models saved before fusion existed
         params.setdefault("local_part", None)  # models saved before parts existed read whole descriptors
         params.setdefault("global_part", None)
+        params.setdefault("proba_floor", LEGACY_PROBA_FLOOR)  # models saved before the floor: their old clip
         fusion = params["fusion"]
         if fusion != "global" and not weights.exists():
             raise PipelineFormatError(f"{folder}: {weights.name} is missing")
@@ -948,6 +965,7 @@ _PARAM_RULES = {
     "classifier_grid": (lambda v: v is None or v == "auto" or isinstance(v, dict), "null, auto or an object"),
     "unknown_threshold": (lambda v: v is None or v == "auto" or (_is_number(v) and 0 <= v < 1),
                           "null, auto or a number in [0, 1)"),
+    "proba_floor": (lambda v: _is_number(v) and 0 < v < 1, "a number in (0, 1)"),
     "random_state": (lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool)), "null or an integer"),
 }
 
