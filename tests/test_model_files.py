@@ -114,14 +114,17 @@ def test_a_model_saved_with_a_setting_s_old_name_loads(saved, tmp_path):
 
 
 def test_a_model_saved_before_the_probability_floor_keeps_its_answers(saved, tmp_path):
-    """``proba_floor`` is new: a file without it loads with the clip its model was measured with
-    (1e-12), not the new default, so a saved model answers as it did; a saved floor loads as saved."""
+    """``proba_floor`` is new: a file without it loads with the rule its model was measured with
+    (1e-12, whatever the default becomes), so a saved model answers as it did; a saved floor loads
+    as saved, and the answers follow it."""
     from dbn3d.pipeline import LEGACY_PROBA_FLOOR
 
     folder = _copy(saved, tmp_path)
     assert Recognizer.load(folder).proba_floor == Recognizer().proba_floor
+    _rewrite_config(folder, lambda c: _params(c, proba_floor=0.3))
+    assert Recognizer.load(folder).proba_floor == 0.3
     _rewrite_config(folder, lambda c: {**c, "params": {k: v for k, v in c["params"].items() if k != "proba_floor"}})
-    assert Recognizer.load(folder).proba_floor == LEGACY_PROBA_FLOOR
+    assert Recognizer.load(folder).proba_floor == LEGACY_PROBA_FLOOR == 1e-12
 
 
 def _set_param(meta, **kw):

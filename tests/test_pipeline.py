@@ -81,12 +81,11 @@ def test_one_keypoint_cannot_veto_a_class_the_others_agree_on():
         rec = Recognizer(fusion="local", proba_floor=floor)
         rec.classifier_, rec.classes_, rec.descriptor_prior_ = _FixedProba(), _FixedProba.classes_, np.array([0.5, 0.5])
         return rec.proba_from_descriptors(view)[0]
-    floor = Recognizer().proba_floor
-    floored = proba(floor)
-    expected = np.exp([np.mean(9 * [np.log(0.9)] + [np.log(floor)]), np.log(0.1) * 0.9])
+    floored = proba(1e-4)
+    expected = np.exp([np.mean(9 * [np.log(0.9)] + [np.log(1e-4)]), np.log(0.1) * 0.9])
     np.testing.assert_allclose(floored, expected / expected.sum(), rtol=1e-9)
     assert floored.argmax() == 0
-    assert proba(1e-12).argmax() == 1  # the old clip: one keypoint's zero overrules nine
+    assert proba(Recognizer().proba_floor).argmax() == 1  # the default, plain product: one zero overrules nine
     for bad in (0, 1, -1e-3, "1e-4", True):
         with pytest.raises(ValueError, match="proba_floor"):
             Recognizer(proba_floor=bad).describe(PointCloud(np.zeros((40, 3))))

@@ -709,8 +709,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--pretrain-epochs", type=_non_negative, default=None)
     p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba")
     p.add_argument("--proba-floor", type=_floor, default=None, metavar="P",
-                   help="mean_log_proba floors each keypoint's posterior at P, so that one keypoint cannot veto a "
-                        "class (default: the Recognizer's, 1e-4; 1e-12 is the plain product of the posteriors)")
+                   help="mean_log_proba floors each keypoint's posterior at P (default: the Recognizer's, 1e-12, "
+                        "the plain product); 1e-4: no keypoint can veto a class, better with --fusion local")
     p.add_argument("--fusion", choices=["local", "global", "fused"], default=None,
                    help="what decides a view (default: fused when the store has global descriptors, else local)")
     p.add_argument("--local-part", choices=["auto", "whole", *_part_names("local")], default=None,

@@ -47,10 +47,11 @@ MIN_POINTS = 30
 MIN_EXTENT = 0.002  # metres: a view smaller than this along every axis is not an object
 MAX_RADIUS = 1.0  # metres: a larger normal or support radius is a unit mistake for an object
 PIPELINE_VERSION = 1
-# mean_log_proba floors each keypoint's posterior here before the logs, so that one keypoint cannot veto a
-# class (docs/accuracy.md, "One keypoint's veto"); models saved before the setting used the old clip
-DEFAULT_PROBA_FLOOR = 1e-4
-LEGACY_PROBA_FLOOR = 1e-12
+# mean_log_proba floors each keypoint's posterior here before the logs (1e-12: only to keep them finite).
+# 1e-4 lets no keypoint veto a class and helps the keypoint DBN alone, but shifts the fused weight's
+# scale (generated cross-style 94.1 -> 91.1): the default stays (docs/accuracy.md, "One keypoint's veto")
+DEFAULT_PROBA_FLOOR = 1e-12
+LEGACY_PROBA_FLOOR = 1e-12  # the rule of models saved before the setting existed
 
 
 def default_classifier(random_state=None):
@@ -349,14 +350,15 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         class (the protocols' closed set). ``"auto"``: chosen on the validation split of the
         training views (as ``fusion_weight``) so that a fraction :data:`UNKNOWN_QUANTILE` (5 %)
         of the held-out views of known classes would be rejected.
-    proba_floor : float in (0, 1), default=1e-4
-        ``mean_log_proba`` floors each keypoint's posterior here before the logarithm, so that
-        one keypoint that gives a class (almost) no probability cannot veto the class the others
-        agree on: the product rule's weakness to near-zero estimates (Kittler, Hatef, Duin and
-        Matas, "On combining classifiers", TPAMI 1998). 1e-12 is the plain product (the rule of
-        models saved before this setting, which load with it). Measured in docs/accuracy.md
-        ("One keypoint's veto"): the keypoint DBN on the real balls' SHOT 92.0 -> 93.8 (held-out
-        video) and 93.8 -> 95.7 (alternating frames).
+    proba_floor : float in (0, 1), default=1e-12
+        ``mean_log_proba`` floors each keypoint's posterior here before the logarithm. The
+        default only keeps the logarithm finite: the plain product, in which one keypoint that
+        gives a class (almost) no probability vetoes it (the product rule's weakness to near-zero
+        estimates; Kittler, Hatef, Duin and Matas, "On combining classifiers", TPAMI 1998). 1e-4
+        is better for ``fusion="local"`` (the keypoint DBN on the real balls' SHOT: 92.0 -> 93.8
+        on a held-out video, 93.8 -> 95.6 on alternating frames) but not for the fused default,
+        whose weight then means less of the keypoints (generated cross-style 94.1 -> 91.1);
+        docs/accuracy.md, "One keypoint's veto".
     random_state : int, optional
 
     Attributes
@@ -875,7 +877,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         params.setdefault("fusion", "local")  # models saved before fusion existed
         params.setdefault("local_part", None)  # models saved before parts existed read whole descriptors
         params.setdefault("global_part", None)
-        params.setdefault("proba_floor", LEGACY_PROBA_FLOOR)  # models saved before the floor: their old clip
+        params.setdefault("proba_floor", LEGACY_PROBA_FLOOR)  # models saved before the setting: their rule
         fusion = params["fusion"]
         if fusion != "global" and not weights.exists():
             raise PipelineFormatError(f"{folder}: {weights.name} is missing")
