@@ -8,7 +8,8 @@ on the inner training views, scored on the held-out group (the Recognizer's own
 one-standard-error rule, as ``Recognizer._select`` does; then both experts are trained on every
 training view and the test views are classified at that weight. ``cal``: each expert's
 log-posteriors divided first by a temperature fitted on the held-out views (least negative
-log-likelihood). Prints (chosen weight, test accuracy[, temperatures]) per rule.
+log-likelihood). ``joint``: the part and the weight chosen together, as the Recognizer does (its
+choice of keypoint part aside). Prints (chosen weight, test accuracy[, temperatures]) per rule.
 
     python benchmarks/fusion_study.py --cross TRAIN_STORE:TEST_STORE [--proba-floor 1e-12]
     python benchmarks/fusion_study.py --store STORE --protocol lai-category --trials 10
@@ -63,6 +64,17 @@ def one_se_weight(log_l, log_g, y):
     return WEIGHTS[np.flatnonzero(acc >= acc.max() - se - 1e-12)[0]]
 
 
+def joint_choice(val_l, val_g, y):
+    """The Recognizer's joint rule over (part, weight): every candidate within one standard error
+    of the best validation accuracy, then the smallest weight, the most accurate, the whole first."""
+    cand = [(np.mean(_combine(val_l, val_g[p], w).argmax(1) == y), w, rank, p)
+            for rank, p in enumerate(PARTS) for w in WEIGHTS]
+    best = max(c[0] for c in cand)
+    se = np.sqrt(best * (1 - best) / len(y))
+    acc, w, _, part = min((c for c in cand if c[0] >= best - se - 1e-12), key=lambda c: (c[1], -c[0], c[2]))
+    return part, w
+
+
 def study(train, train_idx, test, test_idx, task, protocol, floor):
     train_idx = np.asarray(train_idx)
     y_train = train.labels(task)[train_idx]
@@ -73,6 +85,13 @@ def study(train, train_idx, test, test_idx, task, protocol, floor):
     classes, test_l, test_g = experts(train, train_idx, test, test_idx, task, protocol, floor)
     y_test = np.searchsorted(classes, test.labels(task)[test_idx])
     out = {}
+    part, w = joint_choice(val_l, val_g, y_val)
+    out["raw joint"] = (part or "whole", float(w), round(100 * np.mean(_combine(test_l, test_g[part], w).argmax(1) == y_test), 1))
+    tl = temperature(val_l, y_val)
+    tg = {p: temperature(val_g[p], y_val) for p in PARTS}
+    part, w = joint_choice(log_softmax(val_l / tl), {p: log_softmax(val_g[p] / tg[p]) for p in PARTS}, y_val)
+    fused = _combine(log_softmax(test_l / tl), log_softmax(test_g[part] / tg[part]), w)
+    out["cal joint"] = (part or "whole", float(w), round(100 * np.mean(fused.argmax(1) == y_test), 1))
     for part in PARTS:
         name = part or "whole"
         w = one_se_weight(val_l, val_g[part], y_val)
