@@ -145,6 +145,27 @@ def test_evaluate_command_writes_the_report_of_each_protocol_and_model(store, tm
     assert not (tmp_path / "r2").exists()
 
 
+def test_evaluate_gives_every_model_the_probability_floor_asked_for(store, tmp_path, monkeypatch, capsys):
+    import dbn3d.evaluate
+
+    floors = []
+
+    class Recording(Recognizer):
+        def fit_descriptors(self, *args, **kwargs):
+            floors.append(self.proba_floor)
+            return super().fit_descriptors(*args, **kwargs)
+
+    monkeypatch.setattr(dbn3d.evaluate, "Recognizer", Recording)
+    args = ["evaluate", str(store.folder), "--protocol", "lai-instance", "--models", "knn", "linear-svm", "--quiet"]
+    assert main([*args, "-o", str(tmp_path / "a"), "--proba-floor", "0.001"]) == 0
+    assert floors == [0.001, 0.001]
+    assert main([*args, "-o", str(tmp_path / "b")]) == 0
+    assert floors[2:] == [Recognizer().proba_floor] * 2
+    with pytest.raises(SystemExit) as stop:
+        main([*args, "-o", str(tmp_path / "c"), "--proba-floor", "1"])
+    assert stop.value.code == 2 and "proba-floor" in capsys.readouterr().err
+
+
 def test_model_or_store_with_missing_parts_raise_clear_errors(store, tmp_path):
     with pytest.raises(PipelineFormatError, match="recognizer.json is missing"):
         Recognizer.load(tmp_path)

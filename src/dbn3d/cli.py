@@ -569,12 +569,14 @@ def cmd_evaluate(args) -> int:
         if protocol == "cross-style":
             results.append(evaluate_cross(store, FeatureStore(args.test_store), model, seed=args.seed,
                                           max_descriptors_per_view=args.max_descriptors_per_view,
-                                          max_descriptors=args.max_descriptors, progress=bar, fusion=fusion))
+                                          max_descriptors=args.max_descriptors, progress=bar, fusion=fusion,
+                                          proba_floor=args.proba_floor))
         else:
             results.append(evaluate_protocol(store, protocol, model, seed=args.seed, trials=trials,
                                              n_trials=args.n_trials,
                                              max_descriptors_per_view=args.max_descriptors_per_view,
-                                             max_descriptors=args.max_descriptors, progress=bar, fusion=fusion))
+                                             max_descriptors=args.max_descriptors, progress=bar, fusion=fusion,
+                                             proba_floor=args.proba_floor))
         s = results[-1].summary()
         bar.write(f"{protocol:<16} {s['descriptor']:<20} {s['model']:<20} {100 * s['accuracy']:.1f}%"
                   + (f" ± {100 * s['std']:.1f}" if s["std"] is not None else ""), file=sys.stdout)
@@ -793,6 +795,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fusion", nargs="+", choices=["local", "global", "fused"], default=["local"],
                    help="features deciding a view: local descriptors (default), the whole-view descriptor, or both")
+    p.add_argument("--proba-floor", type=_floor, default=None, metavar="P",
+                   help="every model's keypoint posteriors floored at P before the mean log-posterior (default: the "
+                        "Recognizer's, 1e-12)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
 
