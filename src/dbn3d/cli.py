@@ -285,26 +285,26 @@ def _local_part_from_args(args):
     return None if part == "whole" else part
 
 
-def _floor(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if not 0 < value < 1:
-        raise argparse.ArgumentTypeError(f"must be a number in (0, 1), got {text!r}")
-    return value
+def _fraction(*, zero: bool, auto: bool):
+    """An argparse type: a number in [0, 1) (``zero``) or (0, 1), or also "auto" (``auto``)."""
+    what = ("'auto' or " if auto else "") + f"a number in {'[' if zero else '('}0, 1)"
+
+    def parse(text: str):
+        if auto and text == "auto":
+            return "auto"
+        try:
+            value = float(text)
+        except ValueError:
+            value = -1.0
+        if not (0 <= value < 1 if zero else 0 < value < 1):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text!r}")
+        return value
+
+    return parse
 
 
-def _threshold(text: str):
-    if text == "auto":
-        return "auto"
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if not 0 <= value < 1:
-        raise argparse.ArgumentTypeError(f"must be 'auto' or a number in [0, 1), got {text!r}")
-    return value
+_threshold = _fraction(zero=True, auto=True)  # --unknown-threshold
+_floor = _fraction(zero=False, auto=False)  # --proba-floor
 
 
 def cmd_train(args) -> int:

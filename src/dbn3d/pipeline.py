@@ -457,9 +457,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         w = self.fusion_weight
         if not (w == "auto" or (isinstance(w, int | float) and 0.0 <= float(w) <= 1.0)):
             raise ValueError(f"fusion_weight must be 'auto' or a number in [0, 1], got {w!r}")
-        f = self.proba_floor
-        if not (isinstance(f, int | float) and not isinstance(f, bool) and 0.0 < float(f) < 1.0):
-            raise ValueError(f"proba_floor must be a number in (0, 1), got {f!r}")
+        ok, what = _PARAM_RULES["proba_floor"]  # the rule a saved file's floor is checked by
+        if not ok(self.proba_floor):
+            raise ValueError(f"proba_floor must be {what}, got {self.proba_floor!r}")
 
     def describe(self, cloud: PointCloud) -> Description:
         """The descriptors of one cloud with this recognizer's parameters."""
