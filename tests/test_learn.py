@@ -354,6 +354,25 @@ def test_regularized_fit_is_deterministic_for_a_seed(digits):
     assert not np.array_equal(a.predict_proba(Xte), c.predict_proba(Xte))
 
 
+def test_label_smoothing_trains_the_wrong_classes_toward_eps_over_k(digits):
+    """``dbn-smoothed`` (the registry's regularized() with label smoothing 0.05): cross-entropy against
+    targets of 1 - eps + eps/K and eps/K (Szegedy et al. 2016) keeps every wrong class near
+    eps/K = 0.005, so no keypoint's posterior sits at 1e-5 or below, the veto of the product rule;
+    the plain fit pushes them there. Both stay accurate."""
+    from dbn3d.learn.models import make_model
+
+    Xtr, Xte, ytr, yte = digits
+    kw = dict(hidden_layer_sizes=(64,), pretrain_epochs=2, epochs=20, device="cpu")
+    plain = DBNClassifier.regularized(random_state=0, **kw).fit(Xtr, ytr)
+    smooth = make_model("dbn-smoothed", seed=0).set_params(**kw).fit(Xtr, ytr)
+    assert smooth.label_smoothing == 0.05 and plain.label_smoothing == 0.0
+    wrong = ~np.eye(10, dtype=bool)[ytr]
+    assert 0.001 < np.median(smooth.predict_proba(Xtr)[wrong]) < 0.01
+    assert np.median(plain.predict_proba(Xtr)[wrong]) < 0.0005
+    assert smooth.predict_proba(Xte).min() > 100 * plain.predict_proba(Xte).min()
+    assert smooth.score(Xte, yte) > 0.95 and plain.score(Xte, yte) > 0.95
+
+
 def test_dropout_is_off_at_prediction_and_rejects_bad_rates(digits):
     Xtr, Xte, ytr, _ = digits
     clf = DBNClassifier((16,), epochs=2, pretrain_epochs=0, dropout=0.5, input_dropout=0.5, random_state=0).fit(Xtr, ytr)

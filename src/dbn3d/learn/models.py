@@ -73,6 +73,9 @@ MODELS = {
                                  "the Recognizer's default: Gaussian RBMs, backprop (DBNClassifier.regularized())"),
     "dbn-paper": ModelSpec("dbn-paper", "dbn", _dbn("paper"), "the paper's Table 1 (DBNClassifier.paper())"),
     "dbn-nolearn": ModelSpec("dbn-nolearn", "dbn", _dbn("nolearn"), "nolearn's DBN (DBNClassifier.nolearn())"),
+    "dbn-smoothed": ModelSpec("dbn-smoothed", "dbn", _dbn("regularized", label_smoothing=0.05),
+                              "regularized() with label smoothing 0.05: better on new objects, "
+                              "worse on a held-out video (docs/accuracy.md)"),
     "dbn-no-pretraining": ModelSpec("dbn-no-pretraining", "dbn", _dbn("paper", pretrain_epochs=0),
                                     "the paper's schedule without pre-training"),
     "linear-svm": ModelSpec("linear-svm", "baseline", _linear_svm, "LinearSVC (C = 1), softmax of its decision"),
