@@ -6,7 +6,7 @@ splits through the Recognizer (as ``choose_default.py`` does); the (trial, test 
 then resampled with replacement and the difference of view accuracies A - B recomputed.
 
     python benchmarks/paired_bootstrap.py --store STORE --protocol lai-category --a default --b knn \
-        [--fusion-a fused] [--trials 10]
+        [--fusion-a fused] [--local-part-a auto|whole|shot] [--trials 10]
 
 Candidates are written as in ``choose_default.py`` (``default``, a baseline name, or
 ``name={"json": ...}``). Prints both accuracies, the difference and its 95 % percentile interval.
@@ -38,6 +38,9 @@ def main():
         ap.add_argument(f"--fusion-{side}", default="local", choices=["local", "global", "fused"],
                         help=f"the Recognizer's fusion for model {side.upper()} (default local: the keypoint "
                              "classifier alone; fused with --a default is the Recognizer's own default)")
+        ap.add_argument(f"--local-part-{side}", default=None, choices=["auto", "whole", "shot"],
+                        help=f"the keypoint columns model {side.upper()} reads (default: as dbn3d evaluate, auto "
+                             "for the default model, whole for the others)")
     args = ap.parse_args()
     store = FeatureStore(args.store)
     names = store.labels("instance")
@@ -46,10 +49,14 @@ def main():
     blocks = []  # (views, right by A, right by B) per (trial, group)
     for s in make_splits(args.protocol, store.views, seed=args.seed, n_trials=args.trials):
         right = []
-        for spec, fusion in ((args.a, args.fusion_a), (args.b, args.fusion_b)):
+        sides = ((args.a, args.fusion_a, args.local_part_a), (args.b, args.fusion_b, args.local_part_b))
+        for spec, fusion, part in sides:
             _, factory = build(spec, args.seed)
-            # as dbn3d evaluate does: the default model chooses its keypoint columns, the others read them all
-            part = "auto" if spec in ("default", "default-grid") else None
+            # as dbn3d evaluate does unless told: the default model chooses its keypoint columns, the others
+            # read them all
+            if part is None:
+                part = "auto" if spec in ("default", "default-grid") else "whole"
+            part = None if part == "whole" else part
             pred, _, _ = run_predictions(store, s.train, store, s.test, s.task, args.protocol, factory, args.seed,
                                          args.budget, fusion=fusion, local_part=part)
             right.append(pred == store.labels(s.task)[s.test])
