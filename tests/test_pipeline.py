@@ -145,6 +145,33 @@ def test_evaluate_command_writes_the_report_of_each_protocol_and_model(store, tm
     assert not (tmp_path / "r2").exists()
 
 
+def test_evaluate_local_part_sets_the_columns_every_model_reads(store, tmp_path, monkeypatch):
+    """``dbn3d evaluate --local-part shot``: every model reads CSHOT's first 352 values (32 volumes x
+    11 cosine bins, SHOT's histogram); left out, the default model chooses and the others read all
+    1,344 values."""
+    import dbn3d.evaluate
+
+    widths = {}
+
+    class Recording(Recognizer):
+        def fit_descriptors(self, *args, **kwargs):
+            out = super().fit_descriptors(*args, **kwargs)
+            widths.setdefault(type(self.classifier_).__name__, []).append(self.classifier_.n_features_in_)
+            return out
+
+    monkeypatch.setattr(dbn3d.evaluate, "Recognizer", Recording)
+    args = ["evaluate", str(store.folder), "--protocol", "lai-instance", "--models", "knn", "random-forest", "--quiet"]
+    assert main([*args, "-o", str(tmp_path / "a"), "--local-part", "shot"]) == 0
+    assert widths == {"KNeighborsClassifier": [352], "RandomForestClassifier": [352]}
+    assert '"local_part": "shot"' in (tmp_path / "a" / "report.md").read_text()
+    widths.clear()
+    assert main([*args, "-o", str(tmp_path / "b")]) == 0
+    assert widths == {"KNeighborsClassifier": [1344], "RandomForestClassifier": [1344]}
+    with pytest.raises(SystemExit) as stop:
+        main([*args, "-o", str(tmp_path / "c"), "--local-part", "colour"])
+    assert stop.value.code == 2 and not (tmp_path / "c").exists()
+
+
 def test_evaluate_gives_every_model_the_probability_floor_asked_for(store, tmp_path, monkeypatch, capsys):
     import dbn3d.evaluate
 

@@ -275,13 +275,11 @@ def _classifier_from_args(args):
 
 
 def _local_part_from_args(args):
-    """``--local-part``; left out: ``auto`` for the default model, whole descriptors for any other (the rule of
+    """``--local-part``; left out: :func:`dbn3d.evaluate.default_local_part` of the model (the rule of
     ``dbn3d evaluate``, so that a trained model is the one its evaluation measured)."""
-    from .learn.models import DEFAULT_MODEL
+    from .evaluate import default_local_part
 
-    part = args.local_part
-    if part is None:
-        part = "auto" if (args.model or f"dbn-{args.preset}") == DEFAULT_MODEL else "whole"
+    part = args.local_part or default_local_part(args.model or f"dbn-{args.preset}")
     return None if part == "whole" else part
 
 
@@ -570,13 +568,13 @@ def cmd_evaluate(args) -> int:
             results.append(evaluate_cross(store, FeatureStore(args.test_store), model, seed=args.seed,
                                           max_descriptors_per_view=args.max_descriptors_per_view,
                                           max_descriptors=args.max_descriptors, progress=bar, fusion=fusion,
-                                          proba_floor=args.proba_floor))
+                                          proba_floor=args.proba_floor, local_part=args.local_part))
         else:
             results.append(evaluate_protocol(store, protocol, model, seed=args.seed, trials=trials,
                                              n_trials=args.n_trials,
                                              max_descriptors_per_view=args.max_descriptors_per_view,
                                              max_descriptors=args.max_descriptors, progress=bar, fusion=fusion,
-                                             proba_floor=args.proba_floor))
+                                             proba_floor=args.proba_floor, local_part=args.local_part))
         s = results[-1].summary()
         bar.write(f"{protocol:<16} {s['descriptor']:<20} {s['model']:<20} {100 * s['accuracy']:.1f}%"
                   + (f" ± {100 * s['std']:.1f}" if s["std"] is not None else ""), file=sys.stdout)
@@ -783,8 +781,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--protocol", nargs="+", required=True,
                    choices=["paper-instance", "paper-category", "lai-instance", "lai-acf", "lai-category", "cross-style"])
     p.add_argument("-o", "--output", required=True, metavar="REPORT")
-    p.add_argument("--models", nargs="+", default=None, help="default: every model (dbn-regularized, dbn-paper, "
-                   "dbn-nolearn, dbn-no-pretraining, linear-svm, rbf-svm, random-forest, knn)")
+    p.add_argument("--models", nargs="+", choices=list(MODELS), default=None, metavar="MODEL",
+                   help=f"default: every model ({', '.join(MODELS)})")
     p.add_argument("--test-store", default=None, help="for cross-style: the store to test on")
     p.add_argument("--trials", default=None, help="folder of trial_*.txt (the official lai-category trials)")
     p.add_argument("--n-trials", type=_count, default=3, help="seeded trials when --trials is not given")
@@ -798,6 +796,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--proba-floor", type=_floor, default=None, metavar="P",
                    help="every model's keypoint posteriors floored at P before the mean log-posterior (default: the "
                         "Recognizer's, 1e-12)")
+    p.add_argument("--local-part", choices=["auto", "whole", *_part_names("local")], default=None,
+                   help="the columns of the keypoint descriptor every model reads: whole, one part (CSHOT: shot), or "
+                        "auto: chosen on held-out training views (default: auto for the default model, whole for "
+                        "the others)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_evaluate)
 

@@ -20,7 +20,7 @@ from .pipeline import UNKNOWN, Recognizer
 from .protocols import make_splits, validation_groups
 
 __all__ = ["MODELS", "make_model", "evaluate_protocol", "evaluate_cross", "write_report", "PUBLISHED",
-           "wilson_interval", "class_table"]
+           "wilson_interval", "class_table", "default_local_part"]
 
 
 
@@ -73,15 +73,22 @@ def descriptor_label(store, fusion: str) -> str:
 
 
 
+def default_local_part(model_name: str) -> str:
+    """The keypoint-descriptor columns a registered model reads unless told: the Recognizer's choice
+    (``"auto"``) for the default model, ``"whole"`` descriptors for every other, as in the paper's
+    pipeline (each part would cost it one more validation fit). ``dbn3d evaluate`` and ``dbn3d train``
+    both follow it, so that a trained model is the one its evaluation measured."""
+    return "auto" if model_name == DEFAULT_MODEL else "whole"
+
+
 def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, seed, max_per_view, quick, descriptor,
-               max_descriptors=None, protocol=None, fusion="local", proba_floor=None):
+               max_descriptors=None, protocol=None, fusion="local", proba_floor=None, local_part=None):
     labels_train = store_train.labels(task)[train_idx]
     labels_test = store_test.labels(task)[test_idx]
     classifier = None if fusion == "global" else make_model(model_name, seed=seed, quick=quick)
-    # the default model gets the Recognizer's default choice of keypoint-descriptor columns; every other model
-    # reads whole descriptors, as in the paper's pipeline (each part would cost it one more validation fit)
+    local_part = local_part or default_local_part(model_name)
     rec = Recognizer(descriptor=descriptor, classifier=classifier, fusion=fusion,
-                     local_part="auto" if model_name == DEFAULT_MODEL else None,
+                     local_part=None if local_part == "whole" else local_part,
                      global_descriptor=store_train.features.get("global_descriptor") or "colour-shape",
                      max_descriptors_per_view=max_per_view, max_descriptors=max_descriptors, random_state=seed,
                      **({} if proba_floor is None else {"proba_floor": proba_floor}))
@@ -98,7 +105,7 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, s
     history = getattr(getattr(rec, "classifier_", None), "history_", None)
     return {"y_true": labels_test.tolist(), "y_pred": [str(p) for p in pred], "fit_s": fit_s, "predict_s": predict_s,
             "fusion_weight": getattr(rec, "fusion_weight_", None),
-            "global_part": getattr(rec, "global_part_", None),
+            "global_part": getattr(rec, "global_part_", None), "local_part": getattr(rec, "local_part_", None),
             "history": history, "n_train_views": len(train_idx), "n_train_descriptors": rec.n_descriptors_fit_}
 
 
@@ -110,12 +117,15 @@ def n_splits(store, protocol: str, *, seed=0, trials=None, n_trials=3) -> int:
 
 
 def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descriptors_per_view=None, max_descriptors=5000,
-                      quick=False, trials=None, n_trials=3, progress=None, fusion="local", proba_floor=None) -> Result:
+                      quick=False, trials=None, n_trials=3, progress=None, fusion="local", proba_floor=None,
+                      local_part=None) -> Result:
     """Train and test ``model`` under ``protocol`` on one feature store.
 
     ``progress``: a tqdm bar, advanced by one per split and labelled with the protocol, model
     and trial that runs. ``fusion``: the Recognizer's (``"global"`` ignores ``model``: the
     view-level classifier decides alone). ``proba_floor``: the Recognizer's (None: its default).
+    ``local_part``: the keypoint columns the model reads, ``"auto"``, ``"whole"`` or a part name
+    (None: :func:`default_local_part`).
     """
     splits = make_splits(protocol, store.views, seed=seed, trials=trials, n_trials=n_trials)
     model = GLOBAL_MODEL if fusion == "global" else model
@@ -124,7 +134,8 @@ def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descripto
         if progress is not None:
             progress.set_description(f"{protocol} {model} {k + 1}/{len(splits)}")
         out = _run_split(store, split.train, store, split.test, split.task, model, seed, max_descriptors_per_view,
-                         quick, store.features["descriptor"], max_descriptors, protocol, fusion, proba_floor)
+                         quick, store.features["descriptor"], max_descriptors, protocol, fusion, proba_floor,
+                         local_part)
         out["name"] = split.name
         result.splits.append(out)
         if progress is not None:
@@ -133,15 +144,17 @@ def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descripto
 
 
 def evaluate_cross(train_store, test_store, model: str, *, task="category", seed=0, max_descriptors_per_view=None,
-                   max_descriptors=5000, quick=False, progress=None, fusion="local", proba_floor=None) -> Result:
-    """``cross-style``: train on one dataset, test on another (the paper's Table 5)."""
+                   max_descriptors=5000, quick=False, progress=None, fusion="local", proba_floor=None,
+                   local_part=None) -> Result:
+    """``cross-style``: train on one dataset, test on another (the paper's Table 5); the settings as
+    :func:`evaluate_protocol`'s."""
     model = GLOBAL_MODEL if fusion == "global" else model
     result = Result("cross-style", descriptor_label(train_store, fusion), model, task)
     if progress is not None:
         progress.set_description(f"cross-style {model}")
     out = _run_split(train_store, np.arange(len(train_store)), test_store, np.arange(len(test_store)), task,
                      model, seed, max_descriptors_per_view, quick, train_store.features["descriptor"],
-                     max_descriptors, "cross-style", fusion, proba_floor)
+                     max_descriptors, "cross-style", fusion, proba_floor, local_part)
     out["name"] = "cross-style"
     result.splits.append(out)
     if progress is not None:
