@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import faulthandler
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -54,6 +55,29 @@ def test_predict_with_a_stray_point_a_kilometre_away(no_hang):
         far = describe(stray, global_descriptor="colour-shape")
     np.testing.assert_array_equal(far.descriptors, clean.descriptors)
     np.testing.assert_array_equal(far.global_descriptor, clean.global_descriptor)
+
+
+def test_predict_names_the_file_a_warning_is_about(no_hang, tmp_path, capsys):
+    """``dbn3d predict A B``: the stray-point warning says which file, as a ``dbn3d: warning:`` line
+    (not Python's module:line and source line) and in that file's JSON entry; the clean file has none."""
+    import json
+
+    from dbn3d import write_cloud
+    from dbn3d.cli import main
+
+    cloud = read_cloud(WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd")
+    stray = PointCloud(np.vstack([cloud.xyz, cloud.xyz[:1] + np.float32([1000.0, 0, 0])]),
+                       rgb=np.vstack([cloud.rgb, cloud.rgb[:1]]))
+    clean_file, stray_file = tmp_path / "clean.pcd", tmp_path / "stray.pcd"
+    write_cloud(clean_file, cloud)
+    write_cloud(stray_file, stray)
+    assert main(["predict", str(clean_file), str(stray_file), "--json"]) == 0
+    out = capsys.readouterr()
+    entries = {Path(e["file"]).name: e for e in json.loads(out.out)}
+    expected = f"{stray_file}: 1 stray point far from the object ignored"
+    assert f"dbn3d: warning: {expected}" in out.err and "Dbn3dWarning" not in out.err
+    assert entries["stray.pcd"]["warnings"][0].startswith(expected) and "warnings" not in entries["clean.pcd"]
+    assert entries["stray.pcd"]["label"] == entries["clean.pcd"]["label"]
 
 
 def test_cloud_in_millimetres_and_absurd_radii_are_named_unit_mistakes(no_hang):

@@ -9,12 +9,13 @@ from __future__ import annotations
 import argparse
 import sys
 from collections import Counter, defaultdict
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
-from .errors import Dbn3dError
+from .errors import Dbn3dError, Dbn3dWarning
 
 EXIT_USAGE = 2
 
@@ -373,11 +374,61 @@ def _model_and_inputs(args, inputs: str):
     return pretrained(), items
 
 
-def cmd_predict(args) -> int:
-    import json
+def _predict_file(model, path) -> dict:
+    """One file's ``dbn3d predict`` entry: label, confidence, top 3 and timings, or its error."""
     import time
 
     from .io import read_cloud
+
+    t0 = time.perf_counter()
+    try:
+        cloud = read_cloud(path)
+    except (Dbn3dError, ValueError) as exc:
+        return {"file": path, "error": str(exc).splitlines()[0]}
+    t_read = time.perf_counter() - t0
+    try:  # one file's problem (no colour for CSHOT, ...) is that file's result, not the batch's
+        desc = model.describe(cloud)
+        t = time.perf_counter()
+        whole = None if desc.global_descriptor is None else desc.global_descriptor[None]
+        proba = model.proba_from_descriptors([desc.descriptors], whole)[0]
+        t_classify = time.perf_counter() - t
+    except (Dbn3dError, ValueError) as exc:
+        return {"file": path, "error": str(exc).splitlines()[0]}
+    entry = {"file": path, "points": desc.n_points, "keypoints": desc.n_keypoints, "descriptors":
+             len(desc.descriptors), "seconds": {"read": t_read, **desc.seconds, "classifier": t_classify}}
+    if np.isnan(proba).any():
+        entry.update({"label": "unknown", "confidence": None, "top3": []})
+    else:
+        order = np.argsort(-proba)[:3]  # the label is the model's (unknown below its threshold, if it has one)
+        entry.update({"label": str(model.labels_from_proba(proba[None])[0]), "confidence": float(proba[order[0]]),
+                      "top3": [[str(model.classes_[i]), float(proba[i])] for i in order]})
+    return entry
+
+
+@contextmanager
+def _warnings_named(path, notes: list):
+    """dbn3d's warnings about one input, printed as ``dbn3d: warning: FILE: message`` (not Python's
+    ``module.py:181: Dbn3dWarning`` and a source line, which name neither the input nor the fix) and
+    kept in ``notes`` for the JSON output; any other warning shows as it would have."""
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", Dbn3dWarning)
+        try:
+            yield
+        finally:
+            for w in caught:
+                if not issubclass(w.category, Dbn3dWarning):
+                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+                    continue
+                msg = str(w.message)
+                msg = msg if str(path) in msg else f"{path}: {msg}"
+                notes.append(msg)
+                print(f"dbn3d: warning: {msg}", file=sys.stderr)
+
+
+def cmd_predict(args) -> int:
+    import json
 
     model, args.files = _model_and_inputs(args, "files")
     if args.min_confidence == "auto":  # the threshold calibrated when the model was trained
@@ -387,35 +438,15 @@ def cmd_predict(args) -> int:
         model.unknown_threshold_ = model.calibrated_threshold_
     elif args.min_confidence is not None:  # overrides the model's own rejection threshold
         model.unknown_threshold_ = args.min_confidence
-    results, failed = [], 0
+    results = []
     for path in args.files:
-        t0 = time.perf_counter()
-        try:
-            cloud = read_cloud(path)
-        except (Dbn3dError, ValueError) as exc:
-            failed += 1
-            results.append({"file": path, "error": str(exc).splitlines()[0]})
-            continue
-        t_read = time.perf_counter() - t0
-        try:  # one file's problem (no colour for CSHOT, ...) is that file's result, not the batch's
-            desc = model.describe(cloud)
-            t = time.perf_counter()
-            whole = None if desc.global_descriptor is None else desc.global_descriptor[None]
-            proba = model.proba_from_descriptors([desc.descriptors], whole)[0]
-            t_classify = time.perf_counter() - t
-        except (Dbn3dError, ValueError) as exc:
-            failed += 1
-            results.append({"file": path, "error": str(exc).splitlines()[0]})
-            continue
-        entry = {"file": path, "points": desc.n_points, "keypoints": desc.n_keypoints, "descriptors":
-                 len(desc.descriptors), "seconds": {"read": t_read, **desc.seconds, "classifier": t_classify}}
-        if np.isnan(proba).any():
-            entry.update({"label": "unknown", "confidence": None, "top3": []})
-        else:
-            order = np.argsort(-proba)[:3]  # the label is the model's (unknown below its threshold, if it has one)
-            entry.update({"label": str(model.labels_from_proba(proba[None])[0]), "confidence": float(proba[order[0]]),
-                          "top3": [[str(model.classes_[i]), float(proba[i])] for i in order]})
+        notes = []
+        with _warnings_named(path, notes):
+            entry = _predict_file(model, path)
+        if notes:
+            entry["warnings"] = notes
         results.append(entry)
+    failed = sum("error" in r for r in results)
     for r in results:
         if "error" in r:
             named = r["error"] if r["error"].startswith(str(r["file"])) else f"{r['file']}: {r['error']}"
@@ -468,9 +499,11 @@ def cmd_scene(args) -> int:
     instance_model = Recognizer.load(args.instance_model) if args.instance_model else None
     results, failed = [], 0
     for path in args.frames:
+        notes = []
         try:
-            frame = read_frame(path, up=args.up)
-            result = recognize_scene(frame, model, instance_model=instance_model, params=params)
+            with _warnings_named(path, notes):
+                frame = read_frame(path, up=args.up)
+                result = recognize_scene(frame, model, instance_model=instance_model, params=params)
         except (Dbn3dError, ValueError) as exc:
             failed += 1
             msg = str(exc).splitlines()[0]
@@ -479,6 +512,8 @@ def cmd_scene(args) -> int:
             results.append({"frame": str(path), "error": msg})
             continue
         entry = result.to_json()
+        if notes:
+            entry["warnings"] = notes
         results.append(entry)
         if out is not None:
             stem = Path(frame.path).stem
