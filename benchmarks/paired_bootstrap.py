@@ -19,6 +19,8 @@ import argparse
 import numpy as np
 from choose_default import build, run_predictions
 
+from dbn3d.evaluate import default_local_part
+from dbn3d.learn.models import DEFAULT_MODEL
 from dbn3d.protocols import make_splits
 from dbn3d.store import FeatureStore
 
@@ -52,10 +54,8 @@ def main():
         sides = ((args.a, args.fusion_a, args.local_part_a), (args.b, args.fusion_b, args.local_part_b))
         for spec, fusion, part in sides:
             _, factory = build(spec, args.seed)
-            # as dbn3d evaluate does unless told: the default model chooses its keypoint columns, the others
-            # read them all
-            if part is None:
-                part = "auto" if spec in ("default", "default-grid") else "whole"
+            if part is None:  # as dbn3d evaluate does unless told
+                part = default_local_part(DEFAULT_MODEL if spec in ("default", "default-grid") else spec)
             part = None if part == "whole" else part
             pred, _, _ = run_predictions(store, s.train, store, s.test, s.task, args.protocol, factory, args.seed,
                                          args.budget, fusion=fusion, local_part=part)

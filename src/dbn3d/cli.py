@@ -405,6 +405,11 @@ def _predict_file(model, path) -> dict:
     return entry
 
 
+def _named(path, message: str) -> str:
+    """``message`` about one input, with the input's path in front unless it already names it."""
+    return message if str(path) in message else f"{path}: {message}"
+
+
 @contextmanager
 def _warnings_named(path, notes: list):
     """dbn3d's warnings about one input, printed as ``dbn3d: warning: FILE: message`` (not Python's
@@ -421,8 +426,7 @@ def _warnings_named(path, notes: list):
                 if not issubclass(w.category, Dbn3dWarning):
                     warnings.showwarning(w.message, w.category, w.filename, w.lineno)
                     continue
-                msg = str(w.message)
-                msg = msg if str(path) in msg else f"{path}: {msg}"
+                msg = _named(path, str(w.message))
                 notes.append(msg)
                 print(f"dbn3d: warning: {msg}", file=sys.stderr)
 
@@ -449,9 +453,8 @@ def cmd_predict(args) -> int:
     failed = sum("error" in r for r in results)
     for r in results:
         if "error" in r:
-            named = r["error"] if r["error"].startswith(str(r["file"])) else f"{r['file']}: {r['error']}"
-            r["error"] = named
-            print(f"dbn3d: error: {named}", file=sys.stderr)
+            r["error"] = _named(r["file"], r["error"])
+            print(f"dbn3d: error: {r['error']}", file=sys.stderr)
     if args.json:
         print(json.dumps(results, indent=1))
     else:
@@ -506,8 +509,7 @@ def cmd_scene(args) -> int:
                 result = recognize_scene(frame, model, instance_model=instance_model, params=params)
         except (Dbn3dError, ValueError) as exc:
             failed += 1
-            msg = str(exc).splitlines()[0]
-            msg = msg if str(path) in msg else f"{path}: {msg}"
+            msg = _named(path, str(exc).splitlines()[0])
             print(f"dbn3d: error: {msg}", file=sys.stderr)
             results.append({"frame": str(path), "error": msg})
             continue
