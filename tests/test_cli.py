@@ -79,6 +79,8 @@ def test_console_script_help_and_version():
     ["generate", "OUT", "--instances", "0"],
     ["train", "S", "-o", "M", "--hidden", "0"],
     ["evaluate", "S", "--protocol", "lai-instance", "-o", "R", "--max-descriptors", "0"],
+    ["train", "S", "-o", "M", "--global-smoothing", "1"],
+    ["evaluate", "S", "--protocol", "lai-instance", "-o", "R", "--global-smoothing", "-0.1"],
 ])
 def test_absurd_arguments_are_refused_at_the_boundary(argv, capsys):
     """Radii must be finite and > 0, counts >= 1: exit 2 with one error line, nothing run."""

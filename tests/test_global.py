@@ -178,6 +178,39 @@ def test_fused_view_with_one_expert_missing_uses_the_other():
         Recognizer(fusion="fused").fit_descriptors(per_view, labels)
 
 
+def test_a_confidently_wrong_whole_view_cannot_veto_the_keypoints():
+    """global_smoothing: the fused product reads the whole-view posterior mixed with the uniform
+    one, (1 - s) p + s / K. A view whose keypoints plainly say "a" and whose whole-view descriptor
+    (far outside the training range) says "c" with certainty is "c" under the plain product
+    (s = 0: the whole view's near-zero p(a) vetoes it) and "a" with s = 0.1, where no class gets
+    less than s / K from the whole view; the fused posterior is the formula's."""
+    from sklearn.linear_model import LogisticRegression
+
+    from dbn3d.pipeline import _combine, Recognizer
+
+    per_view, labels, groups, G = _two_experts()
+    keypoints_say_a = [np.full((6, 3), 4.0, np.float32)]
+    whole_says_c = np.full((1, 4), 40.0, np.float32)
+    answers = {}
+    for s in (0.0, 0.1):
+        rec = Recognizer(classifier=LogisticRegression(), fusion="fused", fusion_weight=0.5, global_smoothing=s,
+                         random_state=0).fit_descriptors(per_view, labels, groups=groups, global_descriptors=G)
+        assert rec.labels_from_proba(rec.proba_from_descriptors(keypoints_say_a, None, expert="local"))[0] == "a"
+        p_g = rec._global_proba(whole_says_c)
+        assert rec.classes_[p_g.argmax()] == "c" and p_g[0, 0] < 1e-6
+        fused = rec.proba_from_descriptors(keypoints_say_a, whole_says_c)
+        p_l, p_g = (np.clip(p, 1e-12, 1) for p in (rec._local_proba(keypoints_say_a), p_g))  # the logs' guard
+        expected = _combine(np.log(p_l), np.log((1 - s) * p_g + s / 3), 0.5)
+        np.testing.assert_allclose(fused, expected, rtol=1e-9, atol=1e-12)
+        answers[s] = rec.labels_from_proba(fused)[0]
+        # the whole-view expert alone answers with its own posterior, smoothing or not
+        np.testing.assert_allclose(rec.proba_from_descriptors(keypoints_say_a, whole_says_c, expert="global"),
+                                   p_g)
+    assert answers == {0.0: "c", 0.1: "a"}
+    with pytest.raises(ValueError, match="global_smoothing"):
+        Recognizer(global_smoothing=1.0, fusion_weight=0.5).fit_descriptors(per_view, labels, global_descriptors=G)
+
+
 def test_default_recognizer_chooses_input_dropout_on_held_out_views():
     from dbn3d.pipeline import DEFAULT_CLASSIFIER_GRID, Recognizer
 

@@ -81,6 +81,7 @@ CONFIG_EDITS = {
     "classes renamed": (lambda c: {**c, "classes": ["HACKED", "marker"]}, "classes differ"),
     "fusion weight a string": (lambda c: {**c, "fusion_weight": "a"}, "fusion_weight"),
     "probability floor 0": (lambda c: _params(c, proba_floor=0), "params.proba_floor"),
+    "whole-view smoothing 1": (lambda c: _params(c, global_smoothing=1), "params.global_smoothing"),
 }
 
 
@@ -125,6 +126,20 @@ def test_a_model_saved_before_the_probability_floor_keeps_its_answers(saved, tmp
     assert Recognizer.load(folder).proba_floor == 0.3
     _rewrite_config(folder, lambda c: {**c, "params": {k: v for k, v in c["params"].items() if k != "proba_floor"}})
     assert Recognizer.load(folder).proba_floor == LEGACY_PROBA_FLOOR == 1e-12
+
+
+def test_a_model_saved_before_the_whole_view_smoothing_keeps_its_answers(saved, tmp_path):
+    """``global_smoothing`` is new: a file without it loads with the plain product it was
+    measured with (0), whatever the default; a saved value loads as saved."""
+    from dbn3d.pipeline import LEGACY_GLOBAL_SMOOTHING
+
+    folder = _copy(saved, tmp_path)
+    assert Recognizer.load(folder).global_smoothing == Recognizer().global_smoothing
+    _rewrite_config(folder, lambda c: _params(c, global_smoothing=0.3))
+    assert Recognizer.load(folder).global_smoothing == 0.3
+    _rewrite_config(folder, lambda c: {**c, "params": {k: v for k, v in c["params"].items()
+                                                       if k != "global_smoothing"}})
+    assert Recognizer.load(folder).global_smoothing == LEGACY_GLOBAL_SMOOTHING == 0.0
 
 
 def _set_param(meta, **kw):

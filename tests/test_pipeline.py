@@ -113,12 +113,13 @@ def test_global_aggregate_describes_each_view_once(dataset):
 def test_train_save_load_predict_from_the_store(store, tmp_path, dataset, capsys):
     model = tmp_path / "model"
     assert main(["train", str(store.folder), "-o", str(model), "--task", "category", "--split", "lai-instance",
-                 "--hidden", "64", "--epochs", "15", "--pretrain-epochs", "3", "--proba-floor", "0.001", "--quiet"]) == 0
+                 "--hidden", "64", "--epochs", "15", "--pretrain-epochs", "3", "--proba-floor", "0.001", "--global-smoothing", "0.2",
+                 "--quiet"]) == 0
     line = capsys.readouterr().out
     accuracy = float(line.split("test accuracy ")[1].split()[0])
     assert accuracy > 0.7
     rec = Recognizer.load(model)
-    assert rec.proba_floor == 0.001  # the command's setting is the saved model's
+    assert rec.proba_floor == 0.001 and rec.global_smoothing == 0.2  # the command's settings are the saved model's
     files = [str(p) for p in sorted(dataset.rglob("*_2_1.pcd"))]
     assert main(["predict", str(model), *files, "--json"]) == 0
     results = json.loads(capsys.readouterr().out)
@@ -173,21 +174,22 @@ def test_evaluate_local_part_sets_the_columns_every_model_reads(store, tmp_path,
 
 
 def test_evaluate_gives_every_model_the_probability_floor_asked_for(store, tmp_path, monkeypatch, capsys):
+    """--proba-floor and --global-smoothing reach every model's Recognizer; without them, its defaults."""
     import dbn3d.evaluate
 
     floors = []
 
     class Recording(Recognizer):
         def fit_descriptors(self, *args, **kwargs):
-            floors.append(self.proba_floor)
+            floors.append((self.proba_floor, self.global_smoothing))
             return super().fit_descriptors(*args, **kwargs)
 
     monkeypatch.setattr(dbn3d.evaluate, "Recognizer", Recording)
     args = ["evaluate", str(store.folder), "--protocol", "lai-instance", "--models", "knn", "linear-svm", "--quiet"]
-    assert main([*args, "-o", str(tmp_path / "a"), "--proba-floor", "0.001"]) == 0
-    assert floors == [0.001, 0.001]
+    assert main([*args, "-o", str(tmp_path / "a"), "--proba-floor", "0.001", "--global-smoothing", "0"]) == 0
+    assert floors == [(0.001, 0.0)] * 2
     assert main([*args, "-o", str(tmp_path / "b")]) == 0
-    assert floors[2:] == [Recognizer().proba_floor] * 2
+    assert floors[2:] == [(Recognizer().proba_floor, Recognizer().global_smoothing)] * 2
     with pytest.raises(SystemExit) as stop:
         main([*args, "-o", str(tmp_path / "c"), "--proba-floor", "1"])
     assert stop.value.code == 2 and "proba-floor" in capsys.readouterr().err

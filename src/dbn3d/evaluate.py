@@ -82,7 +82,8 @@ def default_local_part(model_name: str) -> str:
 
 
 def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, seed, max_per_view, quick, descriptor,
-               max_descriptors=None, protocol=None, fusion="local", proba_floor=None, local_part=None):
+               max_descriptors=None, protocol=None, fusion="local", proba_floor=None, local_part=None,
+               global_smoothing=None):
     labels_train = store_train.labels(task)[train_idx]
     labels_test = store_test.labels(task)[test_idx]
     classifier = None if fusion == "global" else make_model(model_name, seed=seed, quick=quick)
@@ -91,7 +92,8 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, s
                      local_part=None if local_part == "whole" else local_part,
                      global_descriptor=store_train.features.get("global_descriptor") or "colour-shape",
                      max_descriptors_per_view=max_per_view, max_descriptors=max_descriptors, random_state=seed,
-                     **({} if proba_floor is None else {"proba_floor": proba_floor}))
+                     **({} if proba_floor is None else {"proba_floor": proba_floor}),
+                     **({} if global_smoothing is None else {"global_smoothing": global_smoothing}))
     # early stopping and the fusion weight hold out data by the protocol's rule, from the training views only
     groups = validation_groups(protocol, store_train.views, train_idx) if protocol else None
     t = time.perf_counter()
@@ -118,14 +120,14 @@ def n_splits(store, protocol: str, *, seed=0, trials=None, n_trials=3) -> int:
 
 def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descriptors_per_view=None, max_descriptors=5000,
                       quick=False, trials=None, n_trials=3, progress=None, fusion="local", proba_floor=None,
-                      local_part=None) -> Result:
+                      local_part=None, global_smoothing=None) -> Result:
     """Train and test ``model`` under ``protocol`` on one feature store.
 
     ``progress``: a tqdm bar, advanced by one per split and labelled with the protocol, model
     and trial that runs. ``fusion``: the Recognizer's (``"global"`` ignores ``model``: the
     view-level classifier decides alone). ``proba_floor``: the Recognizer's (None: its default).
     ``local_part``: the keypoint columns the model reads, ``"auto"``, ``"whole"`` or a part name
-    (None: :func:`default_local_part`).
+    (None: :func:`default_local_part`). ``global_smoothing``: the Recognizer's (None: its default).
     """
     splits = make_splits(protocol, store.views, seed=seed, trials=trials, n_trials=n_trials)
     model = GLOBAL_MODEL if fusion == "global" else model
@@ -135,7 +137,7 @@ def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descripto
             progress.set_description(f"{protocol} {model} {k + 1}/{len(splits)}")
         out = _run_split(store, split.train, store, split.test, split.task, model, seed, max_descriptors_per_view,
                          quick, store.features["descriptor"], max_descriptors, protocol, fusion, proba_floor,
-                         local_part)
+                         local_part, global_smoothing)
         out["name"] = split.name
         result.splits.append(out)
         if progress is not None:
@@ -145,7 +147,7 @@ def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descripto
 
 def evaluate_cross(train_store, test_store, model: str, *, task="category", seed=0, max_descriptors_per_view=None,
                    max_descriptors=5000, quick=False, progress=None, fusion="local", proba_floor=None,
-                   local_part=None) -> Result:
+                   local_part=None, global_smoothing=None) -> Result:
     """``cross-style``: train on one dataset, test on another (the paper's Table 5); the settings as
     :func:`evaluate_protocol`'s."""
     model = GLOBAL_MODEL if fusion == "global" else model
@@ -154,7 +156,7 @@ def evaluate_cross(train_store, test_store, model: str, *, task="category", seed
         progress.set_description(f"cross-style {model}")
     out = _run_split(train_store, np.arange(len(train_store)), test_store, np.arange(len(test_store)), task,
                      model, seed, max_descriptors_per_view, quick, train_store.features["descriptor"],
-                     max_descriptors, "cross-style", fusion, proba_floor, local_part)
+                     max_descriptors, "cross-style", fusion, proba_floor, local_part, global_smoothing)
     out["name"] = "cross-style"
     result.splits.append(out)
     if progress is not None:

@@ -52,6 +52,11 @@ PIPELINE_VERSION = 1
 # scale (generated cross-style 94.1 -> 91.1): the default stays (docs/accuracy.md, "One keypoint's veto")
 DEFAULT_PROBA_FLOOR = 1e-12
 LEGACY_PROBA_FLOOR = 1e-12  # the rule of models saved before the setting existed
+# a fused model mixes the whole-view expert's posterior with the uniform one at this weight before the
+# product, so that a confidently wrong whole view cannot veto the keypoints' class (generated cross-style
+# 94.1 -> 98.9; docs/accuracy.md, "A whole view's veto"); models saved before the setting: none
+DEFAULT_GLOBAL_SMOOTHING = 0.1
+LEGACY_GLOBAL_SMOOTHING = 0.0
 
 
 def default_classifier(random_state=None):
@@ -91,12 +96,15 @@ class _Candidate(NamedTuple):
     confidence: np.ndarray  # the highest posterior of each validation view
 
 
-def _combine(log_local, log_global, w) -> np.ndarray:
+def _combine(log_local, log_global, w, global_smoothing=0.0) -> np.ndarray:
     """Weighted product of two experts' posteriors (log inputs, NaN rows where an expert has no
-    evidence: the other decides alone), renormalised; NaN where neither has any."""
-    w = float(w)
+    evidence: the other decides alone, with its own posterior), renormalised; NaN where neither
+    has any. In the product the whole view's posterior is mixed with the uniform one at weight
+    ``global_smoothing`` (the Recognizer's parameter)."""
+    w, s = float(w), float(global_smoothing)
     miss_l, miss_g = np.isnan(log_local).any(axis=1), np.isnan(log_global).any(axis=1)
-    logp = w * np.nan_to_num(log_local) + (1.0 - w) * np.nan_to_num(log_global)
+    log_mixed = log_global if s == 0.0 else np.log((1.0 - s) * np.exp(log_global) + s / log_global.shape[1])
+    logp = w * np.nan_to_num(log_local) + (1.0 - w) * np.nan_to_num(log_mixed)
     logp[miss_l & ~miss_g] = log_global[miss_l & ~miss_g]
     logp[miss_g & ~miss_l] = log_local[miss_g & ~miss_l]
     logp[miss_l & miss_g] = np.nan
@@ -359,6 +367,14 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         on a held-out video, 93.8 -> 95.6 on alternating frames) but not for the fused default,
         whose weight then means less of the keypoints (generated cross-style 94.1 -> 91.1);
         docs/accuracy.md, "One keypoint's veto".
+    global_smoothing : float in [0, 1), default=0.1
+        A fused model multiplies the keypoints' posterior with the whole view's mixed with the
+        uniform one, ``(1 - s) p_global + s / K``: a whole view that is confidently wrong (the
+        colour of an object never seen, under another light) gives no class less than s / K and
+        cannot veto the keypoints' answer alone -- the product rule's weakness again (Kittler et
+        al. 1998), here for the expert whose 22-172 numbers a view a logistic regression fits
+        most sharply. It applies to the fusion and to the choice of its weight; 0 is the plain
+        product (models saved before the setting). docs/accuracy.md, "A whole view's veto".
     random_state : int, optional
 
     Attributes
@@ -398,7 +414,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                  normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", voxel_leaf=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
                  local_part="auto", global_part="auto", global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
-                 proba_floor=DEFAULT_PROBA_FLOOR, random_state=None):
+                 proba_floor=DEFAULT_PROBA_FLOOR, global_smoothing=DEFAULT_GLOBAL_SMOOTHING, random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
         self.support_radius = support_radius
@@ -417,6 +433,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.fusion_weight = fusion_weight
         self.classifier_grid = classifier_grid
         self.proba_floor = proba_floor
+        self.global_smoothing = global_smoothing
         self.unknown_threshold = unknown_threshold
         self.random_state = random_state
 
@@ -457,9 +474,10 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         w = self.fusion_weight
         if not (w == "auto" or (isinstance(w, int | float) and 0.0 <= float(w) <= 1.0)):
             raise ValueError(f"fusion_weight must be 'auto' or a number in [0, 1], got {w!r}")
-        ok, what = _PARAM_RULES["proba_floor"]  # the rule a saved file's floor is checked by
-        if not ok(self.proba_floor):
-            raise ValueError(f"proba_floor must be {what}, got {self.proba_floor!r}")
+        for name in ("proba_floor", "global_smoothing"):
+            ok, what = _PARAM_RULES[name]  # the rule a saved file's value is checked by
+            if not ok(getattr(self, name)):
+                raise ValueError(f"{name} must be {what}, got {getattr(self, name)!r}")
 
     def describe(self, cloud: PointCloud) -> Description:
         """The descriptors of one cloud with this recognizer's parameters."""
@@ -662,7 +680,11 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 log_l = np.log(np.clip(sub._local_proba([per_view[i] for i in held]), 1e-12, 1.0))
             for rank, (part, log_g) in enumerate(log_gs.items()):
                 for w in weights:
-                    fused = _combine(log_l if log_l is not None else log_g, log_g if log_g is not None else log_l, w)
+                    if log_l is not None and log_g is not None:
+                        fused = _combine(log_l, log_g, w, self.global_smoothing)
+                    else:  # one expert: its own posterior
+                        one = log_l if log_l is not None else log_g
+                        fused = _combine(one, one, w)
                     ok = ~np.isnan(fused).any(axis=1)
                     acc = float(np.mean(fused[ok].argmax(1) == truth[ok])) if ok.any() else 0.0
                     ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
@@ -753,7 +775,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if fusion == "global":
             return np.exp(log_g)
         log_l = np.log(np.clip(self._local_proba(per_view), 1e-12, 1.0))
-        return _combine(log_l, log_g, self.fusion_weight_)
+        return _combine(log_l, log_g, self.fusion_weight_, getattr(self, "global_smoothing", LEGACY_GLOBAL_SMOOTHING))
 
     def _global_proba(self, G) -> np.ndarray:
         out = np.full((len(G), len(self.classes_)), np.nan)
@@ -878,6 +900,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         params.setdefault("local_part", None)  # models saved before parts existed read whole descriptors
         params.setdefault("global_part", None)
         params.setdefault("proba_floor", LEGACY_PROBA_FLOOR)  # models saved before the setting: their rule
+        params.setdefault("global_smoothing", LEGACY_GLOBAL_SMOOTHING)  # as proba_floor
         fusion = params["fusion"]
         if fusion != "global" and not weights.exists():
             raise PipelineFormatError(f"{folder}: {weights.name} is missing")
@@ -968,6 +991,7 @@ _PARAM_RULES = {
     "unknown_threshold": (lambda v: v is None or v == "auto" or (_is_number(v) and 0 <= v < 1),
                           "null, auto or a number in [0, 1)"),
     "proba_floor": (lambda v: _is_number(v) and 0 < v < 1, "a number in (0, 1)"),
+    "global_smoothing": (lambda v: _is_number(v) and 0 <= v < 1, "a number in [0, 1)"),
     "random_state": (lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool)), "null or an integer"),
 }
 
