@@ -173,6 +173,26 @@ def test_evaluate_local_part_sets_the_columns_every_model_reads(store, tmp_path,
     assert stop.value.code == 2 and not (tmp_path / "c").exists()
 
 
+def test_a_part_the_store_s_descriptor_lacks_is_refused_as_the_flag_s_error(dataset, tmp_path, capsys):
+    """--local-part shot on a SHOT store, --global-part colour on a store of the shape descriptor:
+    exit 2, one line naming the store, the flag and the parts there are; nothing written."""
+    small = tmp_path / "s"
+    assert main(["extract", str(dataset), "-o", str(small), "--descriptor", "shot", "--global-descriptor", "shape",
+                 "--limit", "8", "--quiet"]) == 0
+    capsys.readouterr()
+    cases = [(["train", str(small), "-o", str(tmp_path / "m"), "--local-part", "shot"], "--local-part shot",
+              "descriptor is shot; it has no parts"),
+             (["train", str(small), "-o", str(tmp_path / "m"), "--global-part", "colour"], "--global-part colour",
+              "descriptor is shape; it has no parts"),
+             (["evaluate", str(small), "--protocol", "lai-instance", "-o", str(tmp_path / "r"), "--local-part", "shot"],
+              "--local-part shot", "descriptor is shot")]
+    for argv, flag, why in cases:
+        assert main([*argv, "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert str(small) in err and flag in err and why in err and "Traceback" not in err
+    assert not (tmp_path / "m").exists() and not (tmp_path / "r").exists()
+
+
 def test_evaluate_gives_every_model_the_probability_floor_asked_for(store, tmp_path, monkeypatch, capsys):
     """--proba-floor and --global-smoothing reach every model's Recognizer; without them, its defaults."""
     import dbn3d.evaluate

@@ -313,6 +313,8 @@ def cmd_train(args) -> int:
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
+    _check_part_flag(store, "local", args.local_part)
+    _check_part_flag(store, "global", args.global_part)
     _output_folder(args.output)
     f = store.features
     labels = store.labels(args.task)
@@ -348,6 +350,23 @@ def cmd_train(args) -> int:
         line += f"; {args.split} test accuracy {np.mean(predicted == labels[test]):.4f} on {len(test)} views"
     print(line)
     return 0
+
+
+def _check_part_flag(store, kind: str, part) -> None:
+    """``--local-part`` / ``--global-part PART`` names a part of the store's keypoint / whole-view
+    descriptor: refused as the flag's error, before any work (the Recognizer's own check speaks
+    of its parameter)."""
+    if part in (None, "auto", "whole"):
+        return
+    from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
+
+    name = store.features["descriptor"] if kind == "local" else store.features.get("global_descriptor")
+    table = LOCAL_DESCRIPTORS if kind == "local" else GLOBAL_DESCRIPTORS
+    parts = list(table[name].part_columns()) if name in table else []
+    if part not in parts:
+        what = f"its parts are {', '.join(parts)}" if parts else "it has no parts: use whole or auto"
+        raise ValueError(f"{store.folder}: --{kind}-part {part}: the store's "
+                         f"{'keypoint' if kind == 'local' else 'whole-view'} descriptor is {name}; {what}")
 
 
 def _part_names(kind: str) -> list[str]:
@@ -585,6 +604,7 @@ def cmd_evaluate(args) -> int:
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
+    _check_part_flag(store, "local", args.local_part)
     models = args.models or list(MODELS)
     trials = None
     if args.trials:
