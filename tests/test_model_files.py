@@ -288,14 +288,19 @@ def test_train_global_part_flag_is_what_the_saved_model_reads(store, tmp_path, c
 def test_a_part_the_descriptor_does_not_have_is_a_clear_error(store, tmp_path, capsys):
     from dbn3d.store import extract
 
-    shape_only = extract(store.meta["root"], tmp_path / "s", global_descriptor="shape", progress=False)
+    shape_only = extract(store.meta["root"], tmp_path / "s", global_descriptor="shape", progress=False, limit=8)
     assert main(["train", str(shape_only.folder), "-o", str(tmp_path / "m"), "--model", "knn", "--global-part",
                  "colour", "--quiet"]) == 2
-    assert "global_part must be None, 'auto' or a part of 'shape' (it has none), got 'colour'" in capsys.readouterr().err
-    assert not (tmp_path / "m").exists()  # the folder train created for its output is removed with the failure
-    (tmp_path / "kept").mkdir()  # a folder the user made is left, as is anything written in one
-    assert main(["train", str(shape_only.folder), "-o", str(tmp_path / "kept" / "a" / "b"), "--model", "knn",
-                 "--global-part", "colour", "--quiet"]) == 2
+    assert "--global-part colour: the store's whole-view descriptor is shape; it has no parts" in capsys.readouterr().err
+    assert not (tmp_path / "m").exists()  # refused before any output folder is made
+    # a failure once train has made its output folder (fused, but the store has no whole-view descriptors):
+    # the folder train created is removed with the failure; a folder the user made is left
+    no_whole = extract(store.meta["root"], tmp_path / "n", global_descriptor=None, progress=False, limit=8)
+    for argv in (["-o", str(tmp_path / "m")], ["-o", str(tmp_path / "kept" / "a" / "b")]):
+        (tmp_path / "kept").mkdir(exist_ok=True)
+        assert main(["train", str(no_whole.folder), *argv, "--model", "knn", "--fusion", "fused", "--quiet"]) == 2
+        assert "needs global descriptors" in capsys.readouterr().err
+    assert not (tmp_path / "m").exists()
     assert (tmp_path / "kept").is_dir() and not (tmp_path / "kept" / "a").exists()
 
 
