@@ -186,7 +186,7 @@ def test_a_confidently_wrong_whole_view_cannot_veto_the_keypoints():
     less than s / K from the whole view; the fused posterior is the formula's."""
     from sklearn.linear_model import LogisticRegression
 
-    from dbn3d.pipeline import _combine, Recognizer
+    from dbn3d.pipeline import Recognizer, _combine
 
     per_view, labels, groups, G = _two_experts()
     keypoints_say_a = [np.full((6, 3), 4.0, np.float32)]

@@ -305,6 +305,14 @@ def _fraction(*, zero: bool, auto: bool):
 _threshold = _fraction(zero=True, auto=True)  # --unknown-threshold
 _floor = _fraction(zero=False, auto=False)  # --proba-floor
 _smoothing = _fraction(zero=True, auto=False)  # --global-smoothing
+_SMOOTHING_HELP = ("mixes {whose} whole-view posterior with the uniform one at weight S before the product, so a "
+                   "confidently wrong whole view cannot veto the keypoints (default: the Recognizer's "
+                   "global_smoothing; 0: the plain product)")
+
+
+def _given(**settings) -> dict:
+    """The settings given on the command line (None: left to the Recognizer's default)."""
+    return {k: v for k, v in settings.items() if v is not None}
 
 
 def cmd_train(args) -> int:
@@ -334,9 +342,7 @@ def cmd_train(args) -> int:
                                        max_descriptors_per_view=args.max_descriptors_per_view,
                                        max_descriptors=args.max_descriptors, random_state=args.seed, fusion=fusion,
                                        unknown_threshold=args.unknown_threshold,
-                                       **({} if args.proba_floor is None else {"proba_floor": args.proba_floor}),
-                                       **({} if args.global_smoothing is None
-                                          else {"global_smoothing": args.global_smoothing}),
+                                       **_given(proba_floor=args.proba_floor, global_smoothing=args.global_smoothing),
                                        local_part=_local_part_from_args(args),
                                        global_part=None if args.global_part == "whole" else args.global_part)
     recognizer.fit_descriptors(store.per_view(train), labels[train], groups=groups, progress=not args.quiet,
@@ -636,7 +642,7 @@ def cmd_evaluate(args) -> int:
                                              max_descriptors_per_view=args.max_descriptors_per_view,
                                              max_descriptors=args.max_descriptors, progress=bar, fusion=fusion,
                                              proba_floor=args.proba_floor, local_part=args.local_part,
-                                          global_smoothing=args.global_smoothing))
+                                             global_smoothing=args.global_smoothing))
         s = results[-1].summary()
         bar.write(f"{protocol:<16} {s['descriptor']:<20} {s['model']:<20} {100 * s['accuracy']:.1f}%"
                   + (f" ± {100 * s['std']:.1f}" if s["std"] is not None else ""), file=sys.stdout)
@@ -774,9 +780,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="mean_log_proba floors each keypoint's posterior at P (default: the Recognizer's, 1e-12, "
                         "the plain product); 1e-4: no keypoint can veto a class, better with --fusion local")
     p.add_argument("--global-smoothing", type=_smoothing, default=None, metavar="S",
-                   help="a fused model mixes the whole view's posterior with the uniform one at weight S before "
-                        "the product, so a confidently wrong whole view cannot veto the keypoints (default: the "
-                        "Recognizer's global_smoothing; 0: the plain product)")
+                   help=_SMOOTHING_HELP.format(whose="a fused model's"))
     p.add_argument("--fusion", choices=["local", "global", "fused"], default=None,
                    help="what decides a view (default: fused when the store has global descriptors, else local)")
     p.add_argument("--local-part", choices=["auto", "whole", *_part_names("local")], default=None,
@@ -863,9 +867,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="every model's keypoint posteriors floored at P before the mean log-posterior (default: the "
                         "Recognizer's, 1e-12)")
     p.add_argument("--global-smoothing", type=_smoothing, default=None, metavar="S",
-                   help="every fused model mixes the whole view's posterior with the uniform one at weight S before "
-                        "the product, so a confidently wrong whole view cannot veto the keypoints (default: the "
-                        "Recognizer's global_smoothing; 0: the plain product)")
+                   help=_SMOOTHING_HELP.format(whose="every fused model's"))
     p.add_argument("--local-part", choices=["auto", "whole", *_part_names("local")], default=None,
                    help="the columns of the keypoint descriptor every model reads: whole, one part (CSHOT: shot), or "
                         "auto: chosen on held-out training views (default: auto for the default model, whole for "

@@ -775,7 +775,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if fusion == "global":
             return np.exp(log_g)
         log_l = np.log(np.clip(self._local_proba(per_view), 1e-12, 1.0))
-        return _combine(log_l, log_g, self.fusion_weight_, getattr(self, "global_smoothing", LEGACY_GLOBAL_SMOOTHING))
+        return _combine(log_l, log_g, self.fusion_weight_, self.global_smoothing)
 
     def _global_proba(self, G) -> np.ndarray:
         out = np.full((len(G), len(self.classes_)), np.nan)
