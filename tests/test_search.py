@@ -80,6 +80,32 @@ def test_predict_names_the_file_a_warning_is_about(no_hang, tmp_path, capsys):
     assert entries["stray.pcd"]["label"] == entries["clean.pcd"]["label"]
 
 
+@pytest.mark.parametrize("workers", [1, 2])
+def test_extract_names_the_view_a_warning_is_about(no_hang, tmp_path, capsys, workers):
+    """``dbn3d extract``: a view's warning names that view's file, as one ``dbn3d: warning:`` line,
+    also when a Dask worker process described the view (its warnings were printed there, or lost,
+    and named no file: "store.py:124: Dbn3dWarning: 33 stray points ..."); the store is complete."""
+    from dbn3d import write_cloud
+    from dbn3d.cli import main
+
+    cloud = read_cloud(WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd")
+    stray = PointCloud(np.vstack([cloud.xyz, cloud.xyz[:1] + np.float32([1000.0, 0, 0])]),
+                       rgb=np.vstack([cloud.rgb, cloud.rgb[:1]]))
+    data = tmp_path / "d"
+    data.mkdir()
+    write_cloud(data / "bowl_2_1_1.pcd", cloud)
+    write_cloud(data / "bowl_2_1_2.pcd", stray)
+    assert main(["extract", str(data), "-o", str(tmp_path / "s"), "--quiet", "--workers", str(workers)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    lines = [e for e in err if "stray" in e]
+    assert lines == [f"dbn3d: warning: {data / 'bowl_2_1_2.pcd'}: 1 stray point far from the object ignored "
+                     "(over 1 m and 10x the object's size from its median point)"], err
+    assert not any("Dbn3dWarning" in e or "store.py" in e for e in err), err
+    from dbn3d.store import FeatureStore
+
+    assert len(FeatureStore(tmp_path / "s")) == 2
+
+
 def test_cloud_in_millimetres_and_absurd_radii_are_named_unit_mistakes(no_hang):
     from dbn3d.pipeline import describe
 

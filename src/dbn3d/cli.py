@@ -896,6 +896,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         with warnings.catch_warnings(), np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             warnings.filterwarnings("ignore", category=RuntimeWarning, module=r"numpy(\.|$)")
+            warnings.showwarning = _one_line_warning(warnings.showwarning)
             code = int(args.func(args) or 0)
         finished = True
         return code
@@ -914,6 +915,20 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if not finished:
             _remove_empty_created_folders()
+
+
+def _one_line_warning(show):
+    """``warnings.showwarning`` for the command line: a dbn3d warning (which names its input) as one
+    ``dbn3d: warning: ...`` line, written around any progress bar; any other through ``show``."""
+
+    def showwarning(message, category, filename, lineno, file=None, line=None):
+        if not issubclass(category, Dbn3dWarning):
+            return show(message, category, filename, lineno, file, line)
+        from tqdm.auto import tqdm
+
+        tqdm.write(f"dbn3d: warning: {str(message).splitlines()[0]}", file=sys.stderr)
+
+    return showwarning
 
 
 def _remove_empty_created_folders() -> None:

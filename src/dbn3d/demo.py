@@ -32,14 +32,13 @@ FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_desc
         "fused": {"cshot": ["dbn-regularized"]}}
 QUICK = {"instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000, "scenes": 1,
          "scene_frames": 2,
-         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"],
-                    "fpfh": ["linear-svm"]},
+         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]},
          "fused": {"cshot": ["dbn-regularized"]}}
 PROTOCOLS = ("paper-instance", "paper-category", "lai-instance", "lai-category")
-# FPFH at 3 cm, 2 cm in the quick run (its SPFH over every neighbour's neighbourhood grows with
-# the square of the radius)
+# FPFH at 3 cm (its SPFH over every neighbour's neighbourhood grows with the square of the radius).
+# The quick run leaves FPFH out: its extraction was a quarter of the quick run (53 of 229 s), and
+# tests/test_fpfh.py runs FPFH through the store and the Recognizer.
 SUPPORT_RADIUS = {"fpfh": 0.03}
-QUICK_SUPPORT_RADIUS = {"fpfh": 0.02}
 
 
 def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) -> int:
@@ -57,8 +56,7 @@ def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) ->
     stores = {}
     for descriptor in cfg["models"]:
         t = time.perf_counter()
-        radii = QUICK_SUPPORT_RADIUS if quick else SUPPORT_RADIUS
-        radius = {"support_radius": radii[descriptor]} if descriptor in radii else {}
+        radius = {"support_radius": SUPPORT_RADIUS[descriptor]} if descriptor in SUPPORT_RADIUS else {}
         stores[descriptor] = extract(data, out / "features" / descriptor, descriptor=descriptor, every=cfg["every"],
                                      workers=workers, progress=not quick, **radius)
         stores[descriptor + "-shifted"] = extract(shifted, out / "features" / f"{descriptor}-shifted",

@@ -23,6 +23,7 @@ import io
 import json
 import os
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,7 +31,7 @@ import numpy as np
 
 from ._atomic import atomic_path, atomic_write_bytes, atomic_write_text
 from .datasets.washington import View, load_view, scan
-from .errors import Dbn3dError, StoreError, StoreLockedError
+from .errors import Dbn3dError, Dbn3dWarning, StoreError, StoreLockedError
 from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
 from .pipeline import (
     DEFAULT_SUPPORT_RADIUS,
@@ -115,21 +116,42 @@ def _part_is_current(path: Path, view: View) -> bool:
         return False  # unreadable: computed again
 
 
-def _describe_view(view: View, params: dict, dtype: str):
-    """Worker: one view's descriptors as the bytes of its part file, or (None, reason)."""
-    try:
-        import numba
+def _view_file(view: View) -> Path:
+    """The file that holds a view's points (its PCD, else its depth image), to name it in messages."""
+    paths = view.paths
+    return Path(paths.get("pcd") or paths.get("depth") or next(iter(paths.values())))
 
-        numba.set_num_threads(1)
-        d = describe(load_view(view), **params)
-    except (Dbn3dError, ValueError, OSError) as exc:
-        return view, None, str(exc).splitlines()[0]
+
+def _named(view: View, message: str) -> str:
+    """``message`` about ``view`` with its file in front, unless the message names one of its files."""
+    return message if any(str(f) in message for f in view.paths.values()) else f"{_view_file(view)}: {message}"
+
+
+def _describe_view(view: View, params: dict, dtype: str):
+    """Worker: (view, its descriptors as the bytes of its part file or None, the reason when None,
+    dbn3d's warnings about it). The warnings travel back as text (a Dask worker's would otherwise
+    be printed in its own process, or lost) and the driver issues them naming the view's file."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", Dbn3dWarning)
+        try:
+            import numba
+
+            numba.set_num_threads(1)
+            d = describe(load_view(view), **params)
+        except (Dbn3dError, ValueError, OSError) as exc:
+            d, error = None, str(exc).splitlines()[0]
+    for w in caught:  # anything else (a library's own warning) shows as it would have
+        if not issubclass(w.category, Dbn3dWarning):
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    notes = [str(w.message).splitlines()[0] for w in caught if issubclass(w.category, Dbn3dWarning)]
+    if d is None:
+        return view, None, error, notes
     data = d.descriptors.astype(dtype)
     buf = io.BytesIO()
     extra = {} if d.global_descriptor is None else {"global": np.asarray(d.global_descriptor, np.float32)}
     np.savez(buf, descriptors=data, counts=np.array([d.n_points, d.n_keypoints, d.n_nan], np.int64),
              source=np.array(_source_signature(view)), **extra)
-    return view, buf.getvalue(), None
+    return view, buf.getvalue(), None, notes
 
 
 def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius=DEFAULT_SUPPORT_RADIUS, normal_radius=0.01,
@@ -201,14 +223,14 @@ def _extract(root, store, views, params, meta, dtype, workers, scheduler, strict
 
         bar = tqdm(total=len(views), initial=len(views) - len(todo), unit="view", desc="extracting",
                    disable=not progress, smoothing=0.05)
-        for view, data, error in _run(todo, params, dtype, workers, scheduler):
+        for view, data, error, notes in _run(todo, params, dtype, workers, scheduler):
+            for note in notes:
+                warnings.warn(_named(view, note), Dbn3dWarning, stacklevel=3)
             if data is None:
                 failures.append((view, error))
                 if strict:
                     bar.close()
-                    named = error if any(str(f) in error for f in view.paths.values()) else \
-                        f"{next(iter(view.paths.values()))}: {error}"
-                    raise PipelineFormatError(f"view {view.name}: {named}")
+                    raise PipelineFormatError(f"view {view.name}: {_named(view, error)}")
             else:
                 atomic_write_bytes(parts / _part_name(view), data)
             bar.update(1)
@@ -221,7 +243,8 @@ def _extract(root, store, views, params, meta, dtype, workers, scheduler, strict
 
 
 def _run(todo, params, dtype, workers, scheduler):
-    """Yield (view, part bytes, error) for every view: in process, on a local Dask cluster, or remote."""
+    """Yield (view, part bytes, error, warnings) for every view: in process, on a local Dask cluster,
+    or remote."""
     if scheduler is None and int(workers) <= 1:
         for view in todo:
             yield _describe_view(view, params, dtype)
