@@ -495,7 +495,7 @@ def test_auto_pretraining_rate_keeps_a_wide_gaussian_layer_finite():
     rng = np.random.default_rng(0)
     X = np.abs(rng.standard_t(2, (2000, 352))).astype(np.float32)
     y = np.arange(len(X)) % 3
-    kw = dict(hidden_layer_sizes=(1200,), epochs=0, pretrain_epochs=2, random_state=0, device="cpu")
+    kw = dict(hidden_layer_sizes=(1200,), epochs=1, pretrain_epochs=2, random_state=0, device="cpu")
     with pytest.raises(TrainingDivergedError):
         DBNClassifier.regularized(pretrain_learning_rate=0.01, **kw).fit(X, y)
     clf = DBNClassifier.regularized(**kw).fit(X, y)

@@ -180,6 +180,33 @@ def test_a_crop_without_its_mask_is_read_with_a_warning(tmp_path):
     assert len(cloud) > 0
 
 
+def test_train_refuses_a_model_that_cannot_learn_or_cannot_be_tested(small, tmp_path, capsys):
+    """Each was a model or an error that hid the cause: ``--epochs 0`` saved a network whose output
+    layer was its random initial weights ("trained on 4 views"); an instance model on a split that
+    tests on left-out instances has no right answer to give; a split leaving one class failed deep
+    in the whole-view classifier ("fewer than two classes have views with a global descriptor")."""
+    store, out = str(small["store"]), tmp_path / "m"
+    with pytest.raises(SystemExit) as stop:  # argparse's own usage error
+        main(["train", store, "-o", str(out), "--quiet", "--epochs", "0"])
+    assert stop.value.code == 2 and "--epochs: must be >= 1" in capsys.readouterr().err and not out.exists()
+    for split in ("lai-category", "paper-category"):
+        assert main(["train", store, "-o", str(out), "--quiet", "--task", "instance", "--split", split]) == 2
+        _one_error_line(capsys, f"--split {split} tests on instances left out", "use --task category")
+        assert not out.exists()
+    # two categories of one instance each: lai-category's training part has one category
+    assert main(["train", store, "-o", str(tmp_path / "m"), "--task", "category", "--split", "lai-category",
+                 "--quiet"]) == 2
+    line = _one_error_line(capsys, store, "training part of --split lai-category", "a model needs views of two")
+    assert not (tmp_path / "m").exists(), line
+    assert main(["evaluate", store, "--protocol", "lai-category", "--models", "knn", "-o", str(tmp_path / "r"),
+                 "--quiet"]) == 2
+    _one_error_line(capsys, store, "lai-category split leaves 0 training views of 0 categories; a model needs")
+    with pytest.raises(ValueError, match="epochs must be >= 1"):
+        DBNClassifier((4,), epochs=0).fit(np.eye(4), [0, 1, 0, 1])
+    with pytest.raises(ValueError, match=r"3 training views of 1 class \(bowl\); a recognizer needs views of two"):
+        Recognizer(fusion="local").fit_descriptors([np.ones((2, 352), np.float32)] * 3, ["bowl"] * 3)
+
+
 def test_strict_extraction_names_the_file(small, tmp_path, capsys):
     data = tmp_path / "d"
     data.mkdir()

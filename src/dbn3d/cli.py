@@ -46,7 +46,7 @@ def _at_least(minimum: int):
 
 
 _count = _at_least(1)  # views, workers, layer sizes, budgets
-_non_negative = _at_least(0)  # epochs
+_non_negative = _at_least(0)  # pre-training epochs, scenes
 
 
 # ----------------------------------------------------------------------------- info
@@ -317,7 +317,7 @@ def _given(**settings) -> dict:
 
 def cmd_train(args) -> int:
     from .pipeline import Recognizer
-    from .protocols import make_splits, task_groups, validation_groups
+    from .protocols import make_splits, task_groups, task_of, validation_groups
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
@@ -334,9 +334,19 @@ def cmd_train(args) -> int:
         train, test = np.arange(len(store)), np.array([], dtype=int)
         groups = task_groups(args.task, store.views, train)
     else:
+        if args.task == "instance" and task_of(args.split) == "category":
+            raise ValueError(f"--split {args.split} tests on instances left out of training, which an instance "
+                             "model cannot name; use --task category")
         split = make_splits(args.split, store.views, seed=args.seed)[0]
         train, test = split.train, split.test
         groups = validation_groups(args.split, store.views, train)
+    kinds = np.unique(labels[train])
+    if len(kinds) < 2:
+        where = "" if args.split == "all" else f" (the training part of --split {args.split})"
+        name = args.task if len(kinds) == 1 else {"instance": "instances", "category": "categories"}[args.task]
+        raise ValueError(f"{args.store}: {len(train)} training views{where} of {len(kinds)} {name}"
+                         f"{' (' + ', '.join(map(str, kinds)) + ')' if len(kinds) else ''}; "
+                         "a model needs views of two or more")
     recognizer = Recognizer.from_store(store, aggregate=args.aggregate if f["aggregate"] != "global" else "global",
                                        classifier=_classifier_from_args(args),
                                        max_descriptors_per_view=args.max_descriptors_per_view,
@@ -773,7 +783,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="DBN preset (default regularized: the Recognizer's default; paper and nolearn reproduce "
                         "the paper's Table 1 and nolearn's DBN)")
     p.add_argument("--hidden", type=_count, nargs="+", default=None, help="hidden layer sizes (default 600 600)")
-    p.add_argument("--epochs", type=_non_negative, default=None)
+    p.add_argument("--epochs", type=_count, default=None, help="fine-tuning epochs (>= 1: without any, the "
+                   "output layer is its random initial weights)")
     p.add_argument("--pretrain-epochs", type=_non_negative, default=None)
     p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba")
     p.add_argument("--proba-floor", type=_floor, default=None, metavar="P",

@@ -96,6 +96,12 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, s
                      **({} if global_smoothing is None else {"global_smoothing": global_smoothing}))
     # early stopping and the fusion weight hold out data by the protocol's rule, from the training views only
     groups = validation_groups(protocol, store_train.views, train_idx) if protocol else None
+    if len(np.unique(labels_train)) < 2:  # the Recognizer would say so without naming the store or protocol
+        kinds = np.unique(labels_train)
+        raise ValueError(f"{store_train.folder}: {protocol or 'the'} split leaves {len(train_idx)} training views of "
+                         f"{len(kinds)} {task if len(kinds) == 1 else {'instance': 'instances', 'category': 'categories'}[task]}"
+                         f"{' (' + ', '.join(map(str, kinds)) + ')' if len(kinds) else ''}; "
+                         "a model needs views of two or more")
     t = time.perf_counter()
     rec.fit_descriptors(store_train.per_view(train_idx), labels_train, groups=groups,
                         global_descriptors=store_train.globals(train_idx) if fusion != "local" else None)

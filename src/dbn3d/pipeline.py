@@ -577,6 +577,10 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             if len(global_descriptors) != len(labels):
                 raise ValueError(f"{len(global_descriptors)} global descriptors for {len(labels)} views")
         self.classes_ = np.unique(labels)
+        if len(self.classes_) < 2:
+            raise ValueError(f"{len(labels)} training views of {len(self.classes_)} class"
+                             f"{'' if len(self.classes_) == 1 else 'es'} ({', '.join(map(str, self.classes_)) or 'none'}); "
+                             "a recognizer needs views of two or more")
         weight = {"local": 1.0, "global": 0.0}.get(self.fusion, self.fusion_weight)
         grid = self._grid() if self.fusion != "global" else [{}]
         params = grid[0]

@@ -33,6 +33,10 @@ class Split:
     task: str  # "instance" or "category"
     name: str = ""
 
+    def __post_init__(self):  # integer indices, also when a part is empty (np.array([]) is float)
+        self.train = np.asarray(self.train, dtype=np.intp)
+        self.test = np.asarray(self.test, dtype=np.intp)
+
 
 def _by(views, key):
     groups = defaultdict(list)

@@ -65,7 +65,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
     learning_rate_decay : float, default=0.9
         Factor applied to the learning rate after every fine-tuning epoch.
     epochs : int, default=50
-        Fine-tuning epochs.
+        Fine-tuning epochs (at least 1).
     pretrain_epochs : int, default=50
         Epochs of CD-1 per RBM; 0 skips pre-training.
     pretrain_learning_rate : float or "auto", default="auto"
@@ -260,9 +260,10 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
-        for name in ("epochs", "pretrain_epochs"):
-            if int(getattr(self, name)) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if int(self.epochs) < 1:  # no fine-tuning epoch leaves the output layer at its random initial weights
+            raise ValueError(f"epochs must be >= 1, got {self.epochs!r}")
+        if int(self.pretrain_epochs) < 0:
+            raise ValueError(f"pretrain_epochs must be >= 0, got {self.pretrain_epochs!r}")
         if int(self.batch_size) < 1:
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size!r}")
         if not self.learning_rate > 0:
