@@ -207,6 +207,14 @@ def test_train_refuses_a_model_that_cannot_learn_or_cannot_be_tested(small, tmp_
         Recognizer(fusion="local").fit_descriptors([np.ones((2, 352), np.float32)] * 3, ["bowl"] * 3)
 
 
+def test_a_dataset_root_that_is_missing_or_a_file_says_which(tmp_path, capsys):
+    (tmp_path / "a.pcd").write_text("x\n")
+    for root, problem in ((tmp_path / "typo", "no such folder"), (tmp_path / "a.pcd", "dataset root is not a folder")):
+        assert main(["extract", str(root), "-o", str(tmp_path / "s"), "--quiet"]) == 2
+        assert _one_error_line(capsys) == f"dbn3d: error: {root}: {problem}"
+        assert not (tmp_path / "s").exists()
+
+
 def test_strict_extraction_names_the_file(small, tmp_path, capsys):
     data = tmp_path / "d"
     data.mkdir()

@@ -47,7 +47,7 @@ def scan(root: str | os.PathLike, *, every: int = 1, kinds: tuple[str, ...] | No
     """
     root = Path(root)
     if not root.is_dir():
-        raise CloudFormatError(root, "dataset root is not a folder")
+        raise CloudFormatError(root, "dataset root is not a folder" if root.exists() else "no such folder")
     if every < 1:
         raise ValueError(f"scan: every must be >= 1, got {every}")
     # files grouped by (folder, view name, release); a "_loc.txt" belongs to the crop or
