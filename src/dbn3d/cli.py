@@ -317,7 +317,13 @@ def _given(**settings) -> dict:
 
 def cmd_train(args) -> int:
     from .pipeline import Recognizer
-    from .protocols import make_splits, task_groups, task_of, validation_groups
+    from .protocols import (
+        check_training_classes,
+        make_splits,
+        task_groups,
+        task_of,
+        validation_groups,
+    )
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
@@ -340,13 +346,8 @@ def cmd_train(args) -> int:
         split = make_splits(args.split, store.views, seed=args.seed)[0]
         train, test = split.train, split.test
         groups = validation_groups(args.split, store.views, train)
-    kinds = np.unique(labels[train])
-    if len(kinds) < 2:
-        where = "" if args.split == "all" else f" (the training part of --split {args.split})"
-        name = args.task if len(kinds) == 1 else {"instance": "instances", "category": "categories"}[args.task]
-        raise ValueError(f"{args.store}: {len(train)} training views{where} of {len(kinds)} {name}"
-                         f"{' (' + ', '.join(map(str, kinds)) + ')' if len(kinds) else ''}; "
-                         "a model needs views of two or more")
+    check_training_classes(labels[train], args.task, args.store if args.split == "all" else
+                           f"{args.store} (the training part of --split {args.split})")
     recognizer = Recognizer.from_store(store, aggregate=args.aggregate if f["aggregate"] != "global" else "global",
                                        classifier=_classifier_from_args(args),
                                        max_descriptors_per_view=args.max_descriptors_per_view,

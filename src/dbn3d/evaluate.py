@@ -17,7 +17,7 @@ import numpy as np
 
 from .learn.models import DEFAULT_MODEL, GLOBAL_MODEL, MODELS, make_model
 from .pipeline import UNKNOWN, Recognizer
-from .protocols import make_splits, validation_groups
+from .protocols import check_training_classes, make_splits, validation_groups
 
 __all__ = ["MODELS", "make_model", "evaluate_protocol", "evaluate_cross", "write_report", "PUBLISHED",
            "wilson_interval", "class_table", "default_local_part"]
@@ -96,12 +96,8 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, s
                      **({} if global_smoothing is None else {"global_smoothing": global_smoothing}))
     # early stopping and the fusion weight hold out data by the protocol's rule, from the training views only
     groups = validation_groups(protocol, store_train.views, train_idx) if protocol else None
-    if len(np.unique(labels_train)) < 2:  # the Recognizer would say so without naming the store or protocol
-        kinds = np.unique(labels_train)
-        raise ValueError(f"{store_train.folder}: {protocol or 'the'} split leaves {len(train_idx)} training views of "
-                         f"{len(kinds)} {task if len(kinds) == 1 else {'instance': 'instances', 'category': 'categories'}[task]}"
-                         f"{' (' + ', '.join(map(str, kinds)) + ')' if len(kinds) else ''}; "
-                         "a model needs views of two or more")
+    # the Recognizer would refuse too, without naming the store or the protocol
+    check_training_classes(labels_train, task, f"{store_train.folder} (the training part of {protocol or 'the split'})")
     t = time.perf_counter()
     rec.fit_descriptors(store_train.per_view(train_idx), labels_train, groups=groups,
                         global_descriptors=store_train.globals(train_idx) if fusion != "local" else None)
