@@ -43,6 +43,19 @@ def test_predict_without_a_model_uses_the_shipped_one(capsys):
     assert main(["predict", "pretrained", str(BOWL)]) == 0
 
 
+def test_a_cloud_without_colour_is_named_with_what_reads_it(tmp_path, capsys):
+    """The shipped model reads CSHOT: a depth-only cloud is that file's error, exit 2, and the hint
+    is one a command-line user can follow (it was only ``use descriptor='shot'``, an API argument)."""
+    from dbn3d import PointCloud, read_cloud, write_cloud
+
+    grey = tmp_path / "grey.pcd"
+    write_cloud(grey, PointCloud(read_cloud(BOWL).xyz))
+    assert main(["predict", str(grey), "--json"]) == 2
+    (result,) = json.loads(capsys.readouterr().out)
+    assert result["error"].startswith(f"{grey}: descriptor 'cshot' needs colour; this cloud has none")
+    assert "dbn3d extract --descriptor shot" in result["error"]
+
+
 def test_scene_without_a_model(tmp_path, capsys):
     frame = SCENES / "table" / "table_1" / "table_1_26.png"
     assert main(["scene", str(frame), "-o", str(tmp_path), "--json"]) == 0

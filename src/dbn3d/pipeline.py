@@ -231,9 +231,11 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     if voxel_leaf:
         cloud = voxel_grid(cloud, float(voxel_leaf))
     if spec.needs_color and not cloud.has_color:
-        raise ValueError(f"descriptor={descriptor!r} needs colour; this cloud has none (use descriptor='shot')")
+        raise ValueError(f"descriptor {descriptor!r} needs colour; this cloud has none (a model of SHOT reads clouds "
+                         "without colour: Recognizer(descriptor='shot'), dbn3d extract --descriptor shot)")
     if whole is not None and whole.needs_color and not cloud.has_color:
-        raise ValueError(f"global descriptor {whole.name!r} needs colour; this cloud has none (use 'shape')")
+        raise ValueError(f"global descriptor {whole.name!r} needs colour; this cloud has none (global_descriptor="
+                         "'shape', dbn3d extract --global-descriptor shape)")
     n_points = len(cloud)
     # a cloud with no extent (every point on one spot, a glitch) has no shape to describe: no
     # descriptor, so the view is "unknown" instead of getting some label
