@@ -889,7 +889,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="run the main job on the embedded default data and print a report")
     p.add_argument("--out", default="demo-out", help="output folder (default demo-out)")
-    p.add_argument("--quick", action="store_true", help="a small dataset and small models (about 2 minutes)")
+    p.add_argument("--quick", action="store_true", help="a small dataset and small models (about 3 minutes)")
     p.add_argument("--workers", type=_count, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_demo)

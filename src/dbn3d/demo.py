@@ -7,7 +7,7 @@ trials) and ``cross-style`` with the DBNs and the baselines, then the default Re
 with the whole-view descriptor (and that descriptor alone) on the last three; then renders
 generated tabletop scenes, trains a category model on every view and scores the scene step
 (detection recall, precision and AP at IoU >= 0.5); writes the report and prints the headline table. ``quick`` runs the
-same pipeline on a small dataset with small models (about two minutes; ``make test`` runs it).
+same pipeline on a small dataset with small models (CSHOT and SHOT, about three minutes; ``make test`` runs it).
 """
 
 from __future__ import annotations
