@@ -43,3 +43,18 @@ def keypoint_array(keypoints, where: str) -> np.ndarray:
     if not np.isfinite(arr).all():
         raise ValueError(f"{where}: keypoints must be finite")
     return arr
+
+
+_PLURALS = {"class": "classes", "instance": "instances", "category": "categories"}
+
+
+def check_training_classes(labels, *, task: str = "class", where: str = "", model: str = "a model") -> None:
+    """ValueError when the training ``labels`` hold fewer than two classes (of ``task``: ``"instance"``
+    or ``"category"``), naming ``where`` (a store and its split) when given: nothing can be learnt."""
+    kinds = np.unique(np.asarray(labels))
+    if len(kinds) >= 2:
+        return
+    noun = task if len(kinds) == 1 else _PLURALS.get(task, task)
+    names = f" ({', '.join(map(str, kinds))})" if len(kinds) else ""
+    raise ValueError(f"{where}{': ' if where else ''}{len(labels)} training views of {len(kinds)} {noun}{names}; "
+                     f"{model} needs views of two or more")

@@ -316,14 +316,9 @@ def _given(**settings) -> dict:
 
 
 def cmd_train(args) -> int:
+    from ._validation import check_training_classes
     from .pipeline import Recognizer
-    from .protocols import (
-        check_training_classes,
-        make_splits,
-        task_groups,
-        task_of,
-        validation_groups,
-    )
+    from .protocols import make_splits, task_groups, task_of, validation_groups
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
@@ -346,7 +341,7 @@ def cmd_train(args) -> int:
         split = make_splits(args.split, store.views, seed=args.seed)[0]
         train, test = split.train, split.test
         groups = validation_groups(args.split, store.views, train)
-    check_training_classes(labels[train], args.task, args.store if args.split == "all" else
+    check_training_classes(labels[train], task=args.task, where=args.store if args.split == "all" else
                            f"{args.store} (the training part of --split {args.split})")
     recognizer = Recognizer.from_store(store, aggregate=args.aggregate if f["aggregate"] != "global" else "global",
                                        classifier=_classifier_from_args(args),

@@ -15,9 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ._validation import check_training_classes
 from .learn.models import DEFAULT_MODEL, GLOBAL_MODEL, MODELS, make_model
 from .pipeline import UNKNOWN, Recognizer
-from .protocols import check_training_classes, make_splits, validation_groups
+from .protocols import make_splits, validation_groups
 
 __all__ = ["MODELS", "make_model", "evaluate_protocol", "evaluate_cross", "write_report", "PUBLISHED",
            "wilson_interval", "class_table", "default_local_part"]
@@ -97,7 +98,8 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, s
     # early stopping and the fusion weight hold out data by the protocol's rule, from the training views only
     groups = validation_groups(protocol, store_train.views, train_idx) if protocol else None
     # the Recognizer would refuse too, without naming the store or the protocol
-    check_training_classes(labels_train, task, f"{store_train.folder} (the training part of {protocol or 'the split'})")
+    check_training_classes(labels_train, task=task,
+                           where=f"{store_train.folder} (the training part of {protocol or 'the split'})")
     t = time.perf_counter()
     rec.fit_descriptors(store_train.per_view(train_idx), labels_train, groups=groups,
                         global_descriptors=store_train.globals(train_idx) if fusion != "local" else None)

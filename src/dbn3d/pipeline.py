@@ -25,6 +25,7 @@ import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
 from ._atomic import atomic_write_text
+from ._validation import check_training_classes
 from .cloud import PointCloud
 from .errors import Dbn3dWarning, PipelineFormatError
 from .features import LOCAL_DESCRIPTORS
@@ -579,10 +580,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             if len(global_descriptors) != len(labels):
                 raise ValueError(f"{len(global_descriptors)} global descriptors for {len(labels)} views")
         self.classes_ = np.unique(labels)
-        if len(self.classes_) < 2:
-            raise ValueError(f"{len(labels)} training views of {len(self.classes_)} class"
-                             f"{'' if len(self.classes_) == 1 else 'es'} ({', '.join(map(str, self.classes_)) or 'none'}); "
-                             "a recognizer needs views of two or more")
+        check_training_classes(labels, model="a recognizer")
         weight = {"local": 1.0, "global": 0.0}.get(self.fusion, self.fusion_weight)
         grid = self._grid() if self.fusion != "global" else [{}]
         params = grid[0]

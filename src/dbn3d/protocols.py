@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Split", "PROTOCOLS", "make_splits", "task_of", "validation_groups", "task_groups", "check_training_classes",
-           "ProtocolSplit", "LeaveSequenceOut", "LeaveInstanceOut"]
+__all__ = ["Split", "PROTOCOLS", "make_splits", "task_of", "validation_groups", "task_groups", "ProtocolSplit",
+           "LeaveSequenceOut", "LeaveInstanceOut"]
 
 
 @dataclass
@@ -135,18 +135,6 @@ def make_splits(protocol: str, views, **options) -> list[Split]:
 def task_of(protocol: str) -> str:
     return {"paper-instance": "instance", "paper-category": "category", "lai-instance": "instance",
             "lai-acf": "instance", "lai-category": "category", "cross-style": "category"}[protocol]
-
-
-def check_training_classes(labels, task: str, where: str) -> None:
-    """Raise ValueError, naming ``where`` (a store and the split), when the training ``labels``
-    hold fewer than two classes of ``task``: no model can be trained on them."""
-    kinds = np.unique(np.asarray(labels))
-    if len(kinds) >= 2:
-        return
-    noun = task if len(kinds) == 1 else {"instance": "instances", "category": "categories"}.get(task, task)
-    names = f" ({', '.join(map(str, kinds))})" if len(kinds) else ""
-    raise ValueError(f"{where}: {len(labels)} training views of {len(kinds)} {noun}{names}; "
-                     "a model needs views of two or more")
 
 
 def validation_groups(protocol: str, views, indices=None):
