@@ -186,27 +186,27 @@ def test_a_confidently_wrong_whole_view_cannot_veto_the_keypoints():
     less than s / K from the whole view; the fused posterior is the formula's."""
     from sklearn.linear_model import LogisticRegression
 
-    from dbn3d.pipeline import Recognizer, _combine
+    from dbn3d.pipeline import Recognizer, fuse_log_posteriors
 
     per_view, labels, groups, G = _two_experts()
     keypoints_say_a = [np.full((6, 3), 4.0, np.float32)]
     whole_says_c = np.full((1, 4), 40.0, np.float32)
-    answers = {}
+    answers, whole_alone = {}, {}
     for s in (0.0, 0.1):
         rec = Recognizer(classifier=LogisticRegression(), fusion="fused", fusion_weight=0.5, global_smoothing=s,
                          random_state=0).fit_descriptors(per_view, labels, groups=groups, global_descriptors=G)
         assert rec.labels_from_proba(rec.proba_from_descriptors(keypoints_say_a, None, expert="local"))[0] == "a"
-        p_g = rec._global_proba(whole_says_c)
+        p_g = rec.proba_from_descriptors(keypoints_say_a, whole_says_c, expert="global")
         assert rec.classes_[p_g.argmax()] == "c" and p_g[0, 0] < 1e-6
         fused = rec.proba_from_descriptors(keypoints_say_a, whole_says_c)
-        p_l, p_g = (np.clip(p, 1e-12, 1) for p in (rec._local_proba(keypoints_say_a), p_g))  # the logs' guard
-        expected = _combine(np.log(p_l), np.log((1 - s) * p_g + s / 3), 0.5)
+        p_l = np.clip(rec.proba_from_descriptors(keypoints_say_a, None, expert="local"), 1e-12, 1)  # the logs' guard
+        expected = fuse_log_posteriors(np.log(p_l), np.log((1 - s) * p_g + s / 3), 0.5)
         np.testing.assert_allclose(fused, expected, rtol=1e-9, atol=1e-12)
         answers[s] = rec.labels_from_proba(fused)[0]
-        # the whole-view expert alone answers with its own posterior, smoothing or not
-        np.testing.assert_allclose(rec.proba_from_descriptors(keypoints_say_a, whole_says_c, expert="global"),
-                                   p_g)
+        whole_alone[s] = p_g
     assert answers == {0.0: "c", 0.1: "a"}
+    # the whole-view expert alone answers with its own posterior, smoothing or not
+    np.testing.assert_allclose(whole_alone[0.0], whole_alone[0.1])
     with pytest.raises(ValueError, match="global_smoothing"):
         Recognizer(global_smoothing=1.0, fusion_weight=0.5).fit_descriptors(per_view, labels, global_descriptors=G)
 

@@ -36,7 +36,8 @@ from .keypoints import sift_keypoints, uniform_keypoints, voxel_keypoints
 from .normals import estimate_normals
 from .search import RadiusSearch
 
-__all__ = ["Recognizer", "Description", "describe", "UNKNOWN", "DEFAULT_SIFT", "PipelineFormatError"]
+__all__ = ["Recognizer", "Description", "describe", "fuse_log_posteriors", "UNKNOWN", "DEFAULT_SIFT",
+           "PipelineFormatError"]
 
 UNKNOWN = "unknown"
 # unknown_threshold="auto" rejects this fraction of the held-out training views of known classes
@@ -97,11 +98,28 @@ class _Candidate(NamedTuple):
     confidence: np.ndarray  # the highest posterior of each validation view
 
 
-def _combine(log_local, log_global, w, global_smoothing=0.0) -> np.ndarray:
-    """Weighted product of two experts' posteriors (log inputs, NaN rows where an expert has no
-    evidence: the other decides alone, with its own posterior), renormalised; NaN where neither
-    has any. In the product the whole view's posterior is mixed with the uniform one at weight
-    ``global_smoothing`` (the Recognizer's parameter)."""
+def fuse_log_posteriors(log_local, log_global, w, global_smoothing=0.0) -> np.ndarray:
+    """The fused Recognizer's rule: a weighted product of two experts' posteriors.
+
+    ``p(c | view) ∝ p_local(c)^w · p_global'(c)^(1 - w)``, with the whole view's posterior
+    mixed with the uniform one first, ``p_global' = (1 - s) p_global + s / K``
+    (``s = global_smoothing``), so that it cannot veto a class the keypoints are sure of.
+
+    Parameters
+    ----------
+    log_local, log_global : ndarray of shape (n_views, n_classes)
+        The two experts' log-posteriors; a NaN row where an expert has no evidence (the other
+        then decides alone, with its own posterior).
+    w : float in [0, 1]
+        The keypoints' weight (``Recognizer.fusion_weight_``).
+    global_smoothing : float in [0, 1), default=0.0
+        ``s`` above (``Recognizer.global_smoothing``).
+
+    Returns
+    -------
+    ndarray of shape (n_views, n_classes)
+        Renormalised posteriors; NaN rows where neither expert has evidence.
+    """
     w, s = float(w), float(global_smoothing)
     miss_l, miss_g = np.isnan(log_local).any(axis=1), np.isnan(log_global).any(axis=1)
     log_mixed = log_global if s == 0.0 else np.log((1.0 - s) * np.exp(log_global) + s / log_global.shape[1])
@@ -685,10 +703,10 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             for rank, (part, log_g) in enumerate(log_gs.items()):
                 for w in weights:
                     if log_l is not None and log_g is not None:
-                        fused = _combine(log_l, log_g, w, self.global_smoothing)
+                        fused = fuse_log_posteriors(log_l, log_g, w, self.global_smoothing)
                     else:  # one expert: its own posterior
                         one = log_l if log_l is not None else log_g
-                        fused = _combine(one, one, w)
+                        fused = fuse_log_posteriors(one, one, w)
                     ok = ~np.isnan(fused).any(axis=1)
                     acc = float(np.mean(fused[ok].argmax(1) == truth[ok])) if ok.any() else 0.0
                     ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
@@ -779,7 +797,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if fusion == "global":
             return np.exp(log_g)
         log_l = np.log(np.clip(self._local_proba(per_view), 1e-12, 1.0))
-        return _combine(log_l, log_g, self.fusion_weight_, self.global_smoothing)
+        return fuse_log_posteriors(log_l, log_g, self.fusion_weight_, self.global_smoothing)
 
     def _global_proba(self, G) -> np.ndarray:
         out = np.full((len(G), len(self.classes_)), np.nan)
