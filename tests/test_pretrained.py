@@ -56,6 +56,31 @@ def test_a_cloud_without_colour_is_named_with_what_reads_it(tmp_path, capsys):
     assert "dbn3d extract --descriptor shot" in result["error"]
 
 
+def test_a_cloud_with_nothing_to_describe_is_unknown_and_says_why(tmp_path, capsys):
+    """A file that reads but holds no object (no points, three points, every point on one spot) is
+    answered ``unknown`` with the reason in the table and the JSON -- not a bare ``unknown``, and not
+    "needs colour" for an empty file without a colour field."""
+    import numpy as np
+
+    from dbn3d import PointCloud, write_cloud
+
+    red = lambda n: np.tile(np.array([[200, 30, 20]], np.uint8), (n, 1))  # noqa: E731
+    files = {"empty.pcd": PointCloud(np.zeros((0, 3), np.float32)),
+             "three.pcd": PointCloud(np.array([[0, 0, 1], [0.01, 0, 1], [0, 0.01, 1]], np.float32), rgb=red(3)),
+             "spot.pcd": PointCloud(np.full((500, 3), [0.1, 0.2, 0.8], np.float32), rgb=red(500))}
+    for name, cloud in files.items():
+        write_cloud(tmp_path / name, cloud)
+    paths = [str(tmp_path / name) for name in files]
+    assert main(["predict", *paths, "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)
+    assert [r["label"] for r in results] == ["unknown"] * 3
+    assert [r["reason"] for r in results] == [
+        "0 valid points, fewer than the 30 a view needs", "3 valid points, fewer than the 30 a view needs",
+        "its 500 points lie within 2 mm of each other: no shape to describe"]
+    assert main(["predict", paths[1]]) == 0
+    assert "unknown" in (out := capsys.readouterr().out) and "(3 valid points, fewer than the 30" in out
+
+
 def test_scene_without_a_model(tmp_path, capsys):
     frame = SCENES / "table" / "table_1" / "table_1_26.png"
     assert main(["scene", str(frame), "-o", str(tmp_path), "--json"]) == 0

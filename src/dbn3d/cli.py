@@ -430,8 +430,11 @@ def _predict_file(model, path) -> dict:
         return {"file": path, "error": str(exc).splitlines()[0]}
     entry = {"file": path, "points": desc.n_points, "keypoints": desc.n_keypoints, "descriptors":
              len(desc.descriptors), "seconds": {"read": t_read, **desc.seconds, "classifier": t_classify}}
-    if np.isnan(proba).any():
-        entry.update({"label": "unknown", "confidence": None, "top3": []})
+    if np.isnan(proba).any():  # no evidence: say why
+        reason = desc.reason or "no evidence"
+        if desc.n_keypoints and desc.global_descriptor is not None:  # fused: the whole view had none either
+            reason += "; nor a whole-view descriptor"
+        entry.update({"label": "unknown", "confidence": None, "top3": [], "reason": reason})
     else:
         order = np.argsort(-proba)[:3]  # the label is the model's (unknown below its threshold, if it has one)
         entry.update({"label": str(model.labels_from_proba(proba[None])[0]), "confidence": float(proba[order[0]]),
@@ -498,7 +501,7 @@ def cmd_predict(args) -> int:
                 print(f"{Path(r['file']).name:<40} error: {r['error']}")
                 continue
             conf = "" if r["confidence"] is None else f"{r['confidence']:.3f}"
-            top3 = ", ".join(f"{c} {p:.2f}" for c, p in r["top3"])
+            top3 = ", ".join(f"{c} {p:.2f}" for c, p in r["top3"]) or f"({r.get('reason', '')})"
             print(f"{Path(r['file']).name:<40} {r['label']:<16} {conf:>6}  {top3}")
     return 2 if failed else 0
 

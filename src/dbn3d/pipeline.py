@@ -218,6 +218,7 @@ class Description:
     n_nan: int = 0
     seconds: dict = field(default_factory=dict)
     global_descriptor: np.ndarray | None = None  # (G,) float32 when asked for; NaN if the view is too small
+    reason: str | None = None  # why it has no descriptor (too few points, no keypoint, ...); None if it has
 
 
 
@@ -249,20 +250,23 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
                       "(over 1 m and 10x the object's size from its median point)", Dbn3dWarning, stacklevel=2)
     if voxel_leaf:
         cloud = voxel_grid(cloud, float(voxel_leaf))
+    n_points = len(cloud)
+    # too few points, or no extent (every point on one spot, a glitch): no shape to describe, whatever
+    # the colour; no descriptor, so the view is "unknown" (the reason says why) instead of some label
+    flat = n_points >= MIN_POINTS and float(np.ptp(cloud.xyz, axis=0).max()) < MIN_EXTENT
+    if n_points < MIN_POINTS or flat:
+        empty = None if whole is None else np.full(whole.length, np.nan, np.float32)
+        reason = (f"its {n_points} points lie within {MIN_EXTENT * 1000:g} mm of each other: no shape to describe"
+                  if flat else f"{n_points} valid point{'s' if n_points != 1 else ''}, fewer than the {MIN_POINTS} "
+                  "a view needs")
+        return Description(np.empty((0, length), np.float32), n_points, 0, 0, {"total": time.perf_counter() - t0},
+                           empty, reason)
     if spec.needs_color and not cloud.has_color:
         raise ValueError(f"descriptor {descriptor!r} needs colour; this cloud has none (a model of SHOT reads clouds "
                          "without colour: Recognizer(descriptor='shot'), dbn3d extract --descriptor shot)")
     if whole is not None and whole.needs_color and not cloud.has_color:
         raise ValueError(f"global descriptor {whole.name!r} needs colour; this cloud has none (global_descriptor="
                          "'shape', dbn3d extract --global-descriptor shape)")
-    n_points = len(cloud)
-    # a cloud with no extent (every point on one spot, a glitch) has no shape to describe: no
-    # descriptor, so the view is "unknown" instead of getting some label
-    flat = n_points >= MIN_POINTS and float(np.ptp(cloud.xyz, axis=0).max()) < MIN_EXTENT
-    if n_points < MIN_POINTS or flat:
-        empty = None if whole is None else np.full(whole.length, np.nan, np.float32)
-        return Description(np.empty((0, length), np.float32), n_points, 0, 0, {"total": time.perf_counter() - t0},
-                           empty)
     # one grid for normals and descriptors: cells of the smaller radius, rings reach the larger
     search = RadiusSearch(cloud.xyz, min(normal_radius, support_radius))
     t = time.perf_counter()
@@ -273,7 +277,8 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
         g = np.asarray(whole.function(cloud, normals), dtype=np.float32) if whole is not None else None
         seconds["global"] = time.perf_counter() - t
         seconds["total"] = time.perf_counter() - t0
-        return Description(np.empty((0, length), np.float32), n_points, 0, 0, seconds, g)
+        reason = None if g is None or np.isfinite(g).all() else "its whole-view descriptor could not be computed"
+        return Description(np.empty((0, length), np.float32), n_points, 0, 0, seconds, g, reason)
     t = time.perf_counter()
     radius = support_radius
     if aggregate == "global":
@@ -303,7 +308,11 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
         g = np.asarray(whole.function(cloud, normals), dtype=np.float32)
         seconds["global"] = time.perf_counter() - t
     seconds["total"] = time.perf_counter() - t0
-    return Description(np.ascontiguousarray(desc[ok]), n_points, len(kps), int((~ok).sum()), seconds, g)
+    reason = None
+    if not ok.any():
+        reason = (f"none of its {len(kps)} keypoints has a descriptor (too few neighbours within the support radius)"
+                  if len(kps) else f"no keypoint found among its {n_points} points")
+    return Description(np.ascontiguousarray(desc[ok]), n_points, len(kps), int((~ok).sum()), seconds, g, reason)
 
 
 class Recognizer(ClassifierMixin, BaseEstimator):
