@@ -89,6 +89,22 @@ def test_image_pair_of_different_sizes_raises(tmp_path):
         load_view(view)
 
 
+def test_an_8_bit_depth_image_is_refused_not_read_as_millimetres(tmp_path):
+    """A depth PNG saved as 8-bit greyscale (a picture of the depth, scaled for the eye) would read
+    as objects at most 25.5 cm away; it is refused, naming the file."""
+    from PIL import Image
+
+    folder = tmp_path / "apple" / "apple_1"
+    folder.mkdir(parents=True)
+    Image.fromarray(np.zeros((10, 12, 3), np.uint8)).save(folder / "apple_1_1_1_crop.png")
+    Image.fromarray(np.full((10, 12), 200, np.uint8)).save(folder / "apple_1_1_1_depthcrop.png")
+    (folder / "apple_1_1_1_loc.txt").write_text("100,100")
+    (view,) = scan(tmp_path)
+    with pytest.raises(CloudFormatError, match="apple_1_1_1_depthcrop.png: depth image is 8-bit greyscale; "
+                                               "depth must be 16-bit greyscale in millimetres"):
+        load_view(view)
+
+
 def test_corrupt_image_raises_cloud_format_error(tmp_path):
     folder = tmp_path / "apple" / "apple_1"
     folder.mkdir(parents=True)

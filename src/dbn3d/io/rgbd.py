@@ -42,9 +42,15 @@ def read_image(path: str | os.PathLike, kind: str) -> np.ndarray:
             if kind == "rgb":
                 arr = np.asarray(im.convert("RGB"))
             elif kind == "depth":
-                if mode not in ("I;16", "I;16B", "I;16L", "I", "L"):
+                if mode == "L":  # a picture of the depth (scaled for the eye), not millimetres
+                    raise CloudFormatError(path, "depth image is 8-bit greyscale; depth must be 16-bit greyscale "
+                                                 "in millimetres (as the Kinect and the Washington dataset save it)")
+                if mode not in ("I;16", "I;16B", "I;16L", "I"):
                     raise CloudFormatError(path, f"depth image must be 16-bit greyscale, got mode {mode}")
-                arr = np.asarray(im).astype(np.uint16)
+                arr = np.asarray(im)
+                if arr.size and (arr.min() < 0 or arr.max() > np.iinfo(np.uint16).max):
+                    raise CloudFormatError(path, f"depth values {arr.min()}..{arr.max()} are not 16-bit millimetres")
+                arr = arr.astype(np.uint16)
             elif kind == "mask":
                 arr = np.asarray(im.convert("L")) > 0
             else:
