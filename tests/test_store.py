@@ -75,9 +75,14 @@ def test_unreadable_views_are_listed_and_do_not_stop_the_run(dataset, tmp_path, 
     shutil.copytree(dataset / "marker", broken / "marker")
     victim = sorted((broken / "marker").rglob("*.pcd"))[0]
     victim.write_text("VERSION 0.7\nFIELDS x y z\n")
+    from dbn3d import PointCloud, write_cloud
+
+    blank = sorted((broken / "marker").rglob("*.pcd"))[1]  # reads, but holds no point: named with its counts
+    write_cloud(blank, PointCloud(np.zeros((0, 3), np.float32)))
     assert main(["extract", str(broken), "-o", str(tmp_path / "s"), "--quiet"]) == 0
     out = capsys.readouterr().out
     assert "1 unreadable view(s)" in out and victim.stem in out
+    assert "1 view without descriptor" in out and f"without descriptor: {blank.stem} (0 points, 0 keypoints)" in out
     assert main(["extract", str(broken), "-o", str(tmp_path / "s2"), "--quiet", "--strict"]) == 2
 
 

@@ -233,10 +233,13 @@ def cmd_extract(args) -> int:
                     scheduler=args.scheduler, dtype=args.dtype, strict=args.strict, progress=not args.quiet,
                     limit=args.limit, global_descriptor=None if args.global_descriptor == "none" else args.global_descriptor)
     rows = store.descriptors.shape[0]
-    empty = sum(1 for v in store.views if v.count == 0)
+    empty = [v for v in store.views if v.count == 0]
     rate = f"{store.n_extracted / store.extraction_seconds:.2f} views/s" if store.n_extracted else "nothing new"
     print(f"{args.output}: {len(store)} views, {rows} descriptors ({store.features['descriptor']}), "
-          f"{empty} views without descriptor; {rate}")
+          f"{len(empty)} view{'' if len(empty) == 1 else 's'} without descriptor; {rate}")
+    if empty:  # which, and what they hold (dbn3d predict on one says why in words)
+        shown = ", ".join(f"{v.name} ({v.points} points, {v.keypoints} keypoints)" for v in empty[:5])
+        print(f"  without descriptor: {shown}{f' and {len(empty) - 5} more' if len(empty) > 5 else ''}")
     failures = store.failures()
     if failures:
         print(f"{len(failures)} unreadable view(s):")
