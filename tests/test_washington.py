@@ -76,15 +76,22 @@ def test_read_trials_gives_one_held_out_instance_per_category():
     assert all(len(t) == 51 for t in trials)
 
 
-def test_image_pair_of_different_sizes_raises(tmp_path):
+def _crop_set(root, depth: np.ndarray):
+    """One Washington crop set ``apple_1_1_1`` under ``root``: a black 12 x 10 crop, ``depth`` as
+    its depth crop; returns its view."""
     from PIL import Image
 
-    folder = tmp_path / "apple" / "apple_1"
+    folder = root / "apple" / "apple_1"
     folder.mkdir(parents=True)
     Image.fromarray(np.zeros((10, 12, 3), np.uint8)).save(folder / "apple_1_1_1_crop.png")
-    Image.fromarray(np.full((11, 12), 800, np.uint16)).save(folder / "apple_1_1_1_depthcrop.png")
+    Image.fromarray(depth).save(folder / "apple_1_1_1_depthcrop.png")
     (folder / "apple_1_1_1_loc.txt").write_text("100,100")
-    (view,) = scan(tmp_path)
+    (view,) = scan(root)
+    return view
+
+
+def test_image_pair_of_different_sizes_raises(tmp_path):
+    view = _crop_set(tmp_path, np.full((11, 12), 800, np.uint16))
     with pytest.raises(CloudFormatError, match="apple_1_1_1_crop.png: image is 12x10 but depth image"):
         load_view(view)
 
@@ -92,14 +99,7 @@ def test_image_pair_of_different_sizes_raises(tmp_path):
 def test_an_8_bit_depth_image_is_refused_not_read_as_millimetres(tmp_path):
     """A depth PNG saved as 8-bit greyscale (a picture of the depth, scaled for the eye) would read
     as objects at most 25.5 cm away; it is refused, naming the file."""
-    from PIL import Image
-
-    folder = tmp_path / "apple" / "apple_1"
-    folder.mkdir(parents=True)
-    Image.fromarray(np.zeros((10, 12, 3), np.uint8)).save(folder / "apple_1_1_1_crop.png")
-    Image.fromarray(np.full((10, 12), 200, np.uint8)).save(folder / "apple_1_1_1_depthcrop.png")
-    (folder / "apple_1_1_1_loc.txt").write_text("100,100")
-    (view,) = scan(tmp_path)
+    view = _crop_set(tmp_path, np.full((10, 12), 200, np.uint8))
     with pytest.raises(CloudFormatError, match="apple_1_1_1_depthcrop.png: depth image is 8-bit greyscale; "
                                                "depth must be 16-bit greyscale in millimetres"):
         load_view(view)
