@@ -285,3 +285,11 @@ def test_predict_gives_each_file_its_result_or_its_named_error(store, tmp_path, 
     err = captured.err.strip().splitlines()
     assert len(err) == 2 and all(line.startswith("dbn3d: error: ") for line in err)
     assert str(colourless) in err[0] and str(empty) in err[1]
+
+
+def test_predict_with_a_feature_store_for_a_model_says_to_train_it(store, dataset, capsys):
+    good = str(sorted(dataset.rglob("*_1_1.pcd"))[0])
+    assert main(["predict", str(store.folder), good]) == 2
+    err = capsys.readouterr().err
+    assert f"{store.folder}: a feature store, not a model; train one from it first (dbn3d train {store.folder}" in err
+    assert "Traceback" not in err

@@ -124,6 +124,11 @@ def _dataset_summary(root: Path, every: int) -> list[str]:
     return lines
 
 
+def _is_feature_store(path: Path) -> bool:
+    """Whether ``path`` looks like a feature store folder (written by ``dbn3d extract``)."""
+    return (path / "meta.json").exists() and (path / "views.csv").exists()
+
+
 def _store_summary(path: Path) -> list[str]:
     from .store import FeatureStore
 
@@ -157,7 +162,7 @@ def cmd_info(args) -> int:
             raise FileNotFoundError(2, "no such file or folder", str(path))
         if (path / "recognizer.json").exists():
             lines = _model_summary(path)
-        elif (path / "meta.json").exists() and (path / "views.csv").exists():
+        elif _is_feature_store(path):
             lines = _store_summary(path)
         elif path.is_dir():
             lines = _dataset_summary(path, args.every)
@@ -407,6 +412,9 @@ def _model_and_inputs(args, inputs: str):
         if len(items) < 2:
             raise ValueError(f"{items[0]}: give the {inputs} after the model (or leave the model out for the "
                              "shipped one)")
+        if not (first / "recognizer.json").exists() and _is_feature_store(first):
+            raise ValueError(f"{first}: a feature store, not a model; train one from it first "
+                             f"(dbn3d train {first} -o MODEL --task category)")
         return Recognizer.load(first), items[1:]
     return pretrained(), items
 
