@@ -76,6 +76,24 @@ def test_read_trials_gives_one_held_out_instance_per_category():
     assert all(len(t) == 51 for t in trials)
 
 
+def test_read_trials_reads_the_datasets_own_testinstance_ids_file(tmp_path):
+    """The dataset ships its ten trials as one ``testinstance_ids.txt``, each under a title line of
+    asterisks; it reads as the folder of ``trial_N.txt`` with the same instances does."""
+    folder = read_trials(WASHINGTON / "trials")
+    text = "".join(f"***************Trial {i}****************\n" + "\n".join(t.values()) + "\n\n"
+                   for i, t in enumerate(folder, 1))
+    (tmp_path / "testinstance_ids.txt").write_text(text)
+    assert read_trials(tmp_path / "testinstance_ids.txt") == folder
+    (tmp_path / "bad.txt").write_text("apple_1\n******Trial 1******\napple_2\n")
+    with pytest.raises(CloudFormatError, match="bad.txt: line 1: expected a trial title"):
+        read_trials(tmp_path / "bad.txt")
+    (tmp_path / "none.txt").write_text("******Trial 1******\n\n******Trial 2******\napple_2\n")
+    with pytest.raises(CloudFormatError, match="none.txt: trial 'Trial 1' names no instance"):
+        read_trials(tmp_path / "none.txt")
+    with pytest.raises(CloudFormatError, match="no such file or folder"):
+        read_trials(tmp_path / "missing")
+
+
 def _crop_set(root, depth: np.ndarray):
     """One Washington crop set ``apple_1_1_1`` under ``root``: a black 12 x 10 crop, ``depth`` as
     its depth crop; returns its view."""

@@ -875,7 +875,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--models", nargs="+", choices=list(MODELS), default=None, metavar="MODEL",
                    help=f"default: every model ({', '.join(MODELS)})")
     p.add_argument("--test-store", default=None, help="for cross-style: the store to test on")
-    p.add_argument("--trials", default=None, help="folder of trial_*.txt (the official lai-category trials)")
+    p.add_argument("--trials", default=None, help="the official lai-category trials: the dataset's "
+                   "testinstance_ids.txt, or a folder of trial_*.txt")
     p.add_argument("--n-trials", type=_count, default=3, help="seeded trials when --trials is not given")
     p.add_argument("--max-descriptors-per-view", type=_count, default=None,
                    help="descriptors of each training view (default: all, or as --max-descriptors allows)")

@@ -84,8 +84,10 @@ def scan(root: str | os.PathLike, *, every: int = 1, kinds: tuple[str, ...] | No
     return sorted(views)
 
 
-def read_trials(folder: str | os.PathLike) -> list[dict[str, str]]:
-    """Read the category-recognition trials (``trial_1.txt`` ... ``trial_10.txt``).
+def read_trials(path: str | os.PathLike) -> list[dict[str, str]]:
+    """Read the category-recognition trials: the dataset's ``testinstance_ids.txt`` (one file, each
+    trial under a title line such as ``******Trial 1******``) or a folder of ``trial_1.txt`` ...
+    ``trial_10.txt`` (one held-out instance a line).
 
     Returns
     -------
@@ -93,20 +95,47 @@ def read_trials(folder: str | os.PathLike) -> list[dict[str, str]]:
         One dict per trial, in trial order, mapping each category to its held-out instance
         (``{"apple": "apple_3", ...}``).
     """
-    folder = Path(folder)
-    files = sorted(folder.glob("trial_*.txt"), key=lambda p: int(re.sub(r"\D", "", p.stem) or 0))
+    path = Path(path)
+    if path.is_file():
+        return _read_trials_file(path)
+    if not path.exists():
+        raise CloudFormatError(path, "no such file or folder (give testinstance_ids.txt or a folder of trial_*.txt)")
+    files = sorted(path.glob("trial_*.txt"), key=lambda p: int(re.sub(r"\D", "", p.stem) or 0))
     if not files:
-        raise CloudFormatError(folder, "no trial_*.txt files")
-    trials = []
-    for path in files:
-        trial = {}
-        for line_no, line in enumerate(path.read_text(encoding="ascii", errors="replace").splitlines(), 1):
-            name = line.strip()
-            if not name:
-                continue
-            m = re.fullmatch(r"([a-z][a-z_]*?)_(\d+)", name)
-            if not m:
-                raise CloudFormatError(path, f"line {line_no}: expected '<category>_<instance>', got {name[:40]!r}")
-            trial[m[1]] = name
-        trials.append(trial)
+        raise CloudFormatError(path, "no trial_*.txt files (give testinstance_ids.txt or a folder of trial_*.txt)")
+    return [_trial(path_, path_.read_text(encoding="ascii", errors="replace").splitlines()) for path_ in files]
+
+
+def _trial(path: Path, lines, first_line: int = 1) -> dict[str, str]:
+    """{category: held-out instance} from ``lines`` of instance names (blank lines skipped)."""
+    trial = {}
+    for line_no, line in enumerate(lines, first_line):
+        name = line.strip()
+        if not name:
+            continue
+        m = re.fullmatch(r"([a-z][a-z_]*?)_(\d+)", name)
+        if not m:
+            raise CloudFormatError(path, f"line {line_no}: expected '<category>_<instance>', got {name[:40]!r}")
+        trial[m[1]] = name
+    return trial
+
+
+_TRIAL_TITLE = re.compile(r"\*{3,}\s*([^*]*?)\s*\*{3,}")
+
+
+def _read_trials_file(path: Path) -> list[dict[str, str]]:
+    """The trials of one ``testinstance_ids.txt``: a title line of asterisks around ``Trial N``
+    starts each trial; the instance names follow it."""
+    lines = path.read_text(encoding="ascii", errors="replace").splitlines()
+    starts = [(i, m[1]) for i, line in enumerate(lines) if (m := _TRIAL_TITLE.fullmatch(line.strip()))]
+    if not starts:
+        raise CloudFormatError(path, "no trial title line (such as '******Trial 1******') in the file")
+    if any(line.strip() for line in lines[:starts[0][0]]):
+        raise CloudFormatError(path, f"line 1: expected a trial title such as '******Trial 1******', got "
+                                     f"{lines[0].strip()[:40]!r}")
+    bounds = [i for i, _ in starts] + [len(lines)]
+    trials = [_trial(path, lines[a + 1:b], a + 2) for a, b in zip(bounds[:-1], bounds[1:], strict=False)]
+    if not all(trials):
+        empty = next(title for (_, title), t in zip(starts, trials, strict=True) if not t)
+        raise CloudFormatError(path, f"trial {empty!r} names no instance")
     return trials
