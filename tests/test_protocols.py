@@ -150,3 +150,15 @@ def test_grid_search_and_cross_val_score_over_a_recognizer_are_honest(tmp_path):
     assert search.best_estimator_.global_descriptor == search.best_params_["global_descriptor"]
     assert search.best_score_ == max(search.cv_results_["mean_test_score"])
     assert search.best_score_ > 1 / len(set(labels))  # better than chance on a held-out video
+
+
+def test_a_validation_split_of_too_few_samples_says_how_many_it_needs():
+    """Two classes of two views each, no groups: 20 % of a class rounds to none; the error gives the
+    count it has and the count it needs (it was 'needs at least two samples', which it had)."""
+    from dbn3d.learn import holdout_split
+
+    with pytest.raises(ValueError, match="the largest of the 2 classes has 2, and holding out 0.2 of a class "
+                                         "needs at least 3"):
+        holdout_split(np.array(["a", "a", "b", "b"]))
+    train, held = holdout_split(np.array(["a", "a", "a", "b", "b"]))  # three views: one held out
+    assert len(held) == 1 and len(train) == 4

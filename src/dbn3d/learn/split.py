@@ -48,5 +48,10 @@ def holdout_split(y, groups=None, *, fraction: float = 0.2, rng=None) -> tuple[n
             if len(rows) >= 2 and n_val >= 1:
                 held[rng.choice(rows, n_val, replace=False)] = True
     if not held.any() or held.all():
-        raise ValueError("a validation split needs at least two samples of a class to hold one out")
+        largest = max((int(np.sum(y == c)) for c in classes), default=0)
+        need = next((k for k in range(2, 100_000) if round(k * float(fraction)) >= 1), None)  # the rule above
+        need = f"at least {need}" if need else "more"
+        raise ValueError(f"too few training samples to hold any out for validation: the largest of the {len(classes)} "
+                         f"classes has {largest}, and holding out {fraction:g} of a class needs {need} "
+                         "(or two groups of one class)")
     return np.flatnonzero(~held), np.flatnonzero(held)
