@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import re
 from collections import defaultdict
+from itertools import pairwise
 from pathlib import Path
 
 from ..errors import CloudFormatError
@@ -103,7 +104,7 @@ def read_trials(path: str | os.PathLike) -> list[dict[str, str]]:
     files = sorted(path.glob("trial_*.txt"), key=lambda p: int(re.sub(r"\D", "", p.stem) or 0))
     if not files:
         raise CloudFormatError(path, "no trial_*.txt files (give testinstance_ids.txt or a folder of trial_*.txt)")
-    return [_trial(path_, path_.read_text(encoding="ascii", errors="replace").splitlines()) for path_ in files]
+    return [_trial(f, f.read_text(encoding="ascii", errors="replace").splitlines()) for f in files]
 
 
 def _trial(path: Path, lines, first_line: int = 1) -> dict[str, str]:
@@ -133,9 +134,10 @@ def _read_trials_file(path: Path) -> list[dict[str, str]]:
     if any(line.strip() for line in lines[:starts[0][0]]):
         raise CloudFormatError(path, f"line 1: expected a trial title such as '******Trial 1******', got "
                                      f"{lines[0].strip()[:40]!r}")
-    bounds = [i for i, _ in starts] + [len(lines)]
-    trials = [_trial(path, lines[a + 1:b], a + 2) for a, b in zip(bounds[:-1], bounds[1:], strict=False)]
-    if not all(trials):
-        empty = next(title for (_, title), t in zip(starts, trials, strict=True) if not t)
-        raise CloudFormatError(path, f"trial {empty!r} names no instance")
+    trials = []
+    for (start, title), (end, _) in pairwise([*starts, (len(lines), "")]):
+        trial = _trial(path, lines[start + 1:end], start + 2)
+        if not trial:
+            raise CloudFormatError(path, f"trial {title!r} names no instance")
+        trials.append(trial)
     return trials
