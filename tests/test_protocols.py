@@ -162,3 +162,35 @@ def test_a_validation_split_of_too_few_samples_says_how_many_it_needs():
         holdout_split(np.array(["a", "a", "b", "b"]))
     train, held = holdout_split(np.array(["a", "a", "a", "b", "b"]))  # three views: one held out
     assert len(held) == 1 and len(train) == 4
+
+
+def test_a_split_the_views_cannot_hold_is_refused_before_training_and_says_why():
+    """Was: `dbn3d evaluate --protocol lai-instance` on views of video 1 only trained every model and
+    reported nan %; lai-category on one instance a category said "0 training views of 0 categories"."""
+    from dbn3d.protocols import check_split
+
+    for split in make_splits("lai-acf", _views(), seed=1) + make_splits("lai-category", _views(), seed=1):
+        check_split(split, _views(), where="S")  # the usual layout passes
+    only_video_1 = [v for v in _views() if v.video == 1]
+    (split,) = make_splits("lai-instance", only_video_1)
+    with pytest.raises(ValueError, match=r"^S \(lai-instance\): no test views: lai-instance tests on video 2 .* "
+                                         r"the views are of video 1$"):
+        check_split(split, only_video_1, where="S")
+    # bowl_2 was recorded at 45 degrees only: no training view of it
+    views = [v for v in _views() if v.instance != "bowl_2" or v.video == 2]
+    (split,) = make_splits("lai-instance", views)
+    with pytest.raises(ValueError, match=r"1 test instance without any training view \(bowl_2\): .* video 2 only"):
+        check_split(split, views, where="S")
+    one_each = [v for v in _views() if v.instance.endswith("_1")]
+    with pytest.raises(ValueError, match=r"\(lai-category trial 1\): 3 test categories without any training view "
+                                         r"\(apple, bowl, cell_phone\): each held-out instance is the only one"):
+        check_split(make_splits("lai-category", one_each)[0], one_each, where="S")
+    # two frames of a video are two chunks, both held out
+    short = [v for v in _views() if v.instance != "apple_3" or (v.video == 1 and v.frame <= 2)]
+    bad = make_splits("lai-acf", short, seed=0, n_trials=3)
+    with pytest.raises(ValueError, match=r"\(apple_3\): lai-acf holds out two of each object's frame chunks"):
+        for s in bad:
+            check_split(s, short, where="S")
+    one_instance = _views(categories=("apple",), instances=1)
+    with pytest.raises(ValueError, match=r"training views of 1 instance \(apple_1\); a model needs views of two"):
+        check_split(make_splits("lai-instance", one_instance)[0], one_instance)

@@ -200,7 +200,8 @@ def test_train_refuses_a_model_that_cannot_learn_or_cannot_be_tested(small, tmp_
     assert not (tmp_path / "m").exists(), line
     assert main(["evaluate", store, "--protocol", "lai-category", "--models", "knn", "-o", str(tmp_path / "r"),
                  "--quiet"]) == 2
-    _one_error_line(capsys, f"{store} (the training part of lai-category): 0 training views of 0 categories")
+    _one_error_line(capsys, f"{store} (lai-category trial 1): 2 test categories without any training view",
+                    "the only one of its category", "two or more instances of every category")
     with pytest.raises(ValueError, match="epochs must be >= 1"):
         DBNClassifier((4,), epochs=0).fit(np.eye(4), [0, 1, 0, 1])
     with pytest.raises(ValueError, match=r"3 training views of 1 class \(bowl\); a recognizer needs views of two"):

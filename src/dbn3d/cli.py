@@ -626,7 +626,14 @@ def cmd_demo(args) -> int:
 def cmd_evaluate(args) -> int:
     import shlex
 
-    from .evaluate import MODELS, evaluate_cross, evaluate_protocol, n_splits, write_report
+    from .evaluate import (
+        MODELS,
+        check_protocol,
+        evaluate_cross,
+        evaluate_protocol,
+        n_splits,
+        write_report,
+    )
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
@@ -639,6 +646,8 @@ def cmd_evaluate(args) -> int:
         trials = read_trials(args.trials)
     if "cross-style" in args.protocol and not args.test_store:
         raise ValueError("--protocol cross-style needs --test-store STORE")
+    for protocol in args.protocol:  # every protocol the store cannot hold fails now, not after the others' fits
+        check_protocol(store, protocol, seed=args.seed, trials=trials, n_trials=args.n_trials)
     _output_folder(args.output)
     from tqdm.auto import tqdm
 

@@ -18,7 +18,7 @@ import numpy as np
 from ._validation import check_training_classes
 from .learn.models import DEFAULT_MODEL, GLOBAL_MODEL, MODELS, make_model
 from .pipeline import UNKNOWN, Recognizer
-from .protocols import make_splits, validation_groups
+from .protocols import check_split, make_splits, validation_groups
 
 __all__ = ["MODELS", "make_model", "evaluate_protocol", "evaluate_cross", "write_report", "PUBLISHED",
            "wilson_interval", "class_table", "default_local_part"]
@@ -115,6 +115,16 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, s
             "history": history, "n_train_views": len(train_idx), "n_train_descriptors": rec.n_descriptors_fit_}
 
 
+def check_protocol(store, protocol: str, *, seed=0, trials=None, n_trials=3) -> None:
+    """ValueError naming the store and the split when one of ``protocol``'s splits of ``store`` cannot
+    measure anything (:func:`dbn3d.protocols.check_split`): ``dbn3d evaluate`` checks every protocol it
+    was given before the first fit."""
+    if protocol == "cross-style":
+        return
+    for split in make_splits(protocol, store.views, seed=seed, trials=trials, n_trials=n_trials):
+        check_split(split, store.views, where=str(store.folder))
+
+
 def n_splits(store, protocol: str, *, seed=0, trials=None, n_trials=3) -> int:
     """How many train/test runs ``evaluate_protocol`` makes (for a progress bar's total)."""
     if protocol == "cross-style":
@@ -134,6 +144,8 @@ def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descripto
     (None: :func:`default_local_part`). ``global_smoothing``: the Recognizer's (None: its default).
     """
     splits = make_splits(protocol, store.views, seed=seed, trials=trials, n_trials=n_trials)
+    for split in splits:
+        check_split(split, store.views, where=str(store.folder))
     model = GLOBAL_MODEL if fusion == "global" else model
     result = Result(protocol, descriptor_label(store, fusion), model, splits[0].task)
     for k, split in enumerate(splits):

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Split", "PROTOCOLS", "make_splits", "task_of", "validation_groups", "task_groups", "ProtocolSplit",
-           "LeaveSequenceOut", "LeaveInstanceOut"]
+__all__ = ["Split", "PROTOCOLS", "make_splits", "check_split", "task_of", "validation_groups", "task_groups",
+           "ProtocolSplit", "LeaveSequenceOut", "LeaveInstanceOut"]
 
 
 @dataclass
@@ -130,6 +130,59 @@ def make_splits(protocol: str, views, **options) -> list[Split]:
     if protocol not in PROTOCOLS:
         raise ValueError(f"unknown protocol {protocol!r}; choose from {', '.join(PROTOCOLS)} (or cross-style)")
     return PROTOCOLS[protocol](views, **options)
+
+
+_PLURAL = {"category": "categories", "instance": "instances"}
+
+
+def _label(view, task: str) -> str:
+    return view.category if task == "category" else view.instance
+
+
+def check_split(split: Split, views, *, where: str = "") -> None:
+    """ValueError, naming ``where`` (a store) and the split, when ``split`` cannot measure anything:
+    no test view, a training part of fewer than two classes, or test views of a class the training
+    part has no view of (every one of them would be wrong whatever the model). Checked before any
+    training, so that a protocol the data cannot hold fails at once and not after the fits.
+
+    Parameters
+    ----------
+    split : Split
+        One split of :func:`make_splits` over ``views``.
+    views : sequence of view records
+        Anything with ``category``, ``instance`` and ``video``.
+    """
+    name = split.name or "the split"
+    at = f"{where} ({name})" if where else name
+    task = split.task
+    videos = sorted({int(v.video) for v in views})
+    if not len(split.test):
+        hint = ""
+        if name.startswith("lai-instance"):
+            hint = (f": lai-instance tests on video 2 and trains on videos 1 and 4; the views are of video"
+                    f"{'s' if len(videos) > 1 else ''} {', '.join(map(str, videos))}")
+        raise ValueError(f"{at}: no test views{hint}")
+    train = {_label(views[i], task) for i in split.train}
+    unseen = sorted({_label(views[i], task) for i in split.test} - train)
+    if unseen:
+        shown = ", ".join(unseen[:5]) + (f" and {len(unseen) - 5} more" if len(unseen) > 5 else "")
+        one = len(unseen) == 1
+        if task == "category":
+            why = (f"{'the' if one else 'each'} held-out instance is the only one of its category; category "
+                   "recognition needs two or more instances of every category")
+        elif name.startswith("lai-instance"):
+            why = f"lai-instance trains on videos 1 and 4, and {'it has' if one else 'they have'} views of video 2 only"
+        elif name.startswith("lai-acf"):
+            why = ("lai-acf holds out two of each object's frame chunks (the thirds of each video), and "
+                   f"{'it has' if one else 'they have'} no third chunk left to train on")
+        else:
+            why = f"every view of {'it' if one else 'them'} is in the test part"
+        raise ValueError(f"{at}: {len(unseen)} test {task if one else _PLURAL[task]} without any training view "
+                         f"({shown}): {why}")
+    if len(train) < 2:
+        noun = task if len(train) == 1 else _PLURAL[task]
+        raise ValueError(f"{at}: {len(split.train)} training views of {len(train)} {noun}"
+                         f"{' (' + ', '.join(sorted(train)) + ')' if train else ''}; a model needs views of two or more")
 
 
 def task_of(protocol: str) -> str:
