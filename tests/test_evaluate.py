@@ -71,3 +71,59 @@ def test_quick_demo_runs_end_to_end_and_writes_the_report(tmp_path, capsys):
     assert protocols == {"paper-instance", "paper-category", "lai-instance", "lai-category", "cross-style"}
     best = max(s["accuracy"] for s in metrics["summaries"] if s["protocol"] == "paper-category")
     assert best > 0.8  # the pipeline learns something real even at smoke-test size
+
+
+def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_one(store, tmp_path, monkeypatch,
+                                                                                     capsys):
+    """`dbn3d evaluate` on the real dataset runs for hours; stopped part-way it kept nothing and,
+    started again, trained every model again. Every finished run is now kept in REPORT/runs: the
+    same store, split, model and settings are not trained again, and the report is the one an
+    uninterrupted evaluation writes. Runs of other settings are not taken (and are pruned)."""
+    import json
+
+    from dbn3d import evaluate as ev
+    from dbn3d.cli import main
+
+    def accuracies(folder):
+        return {(r["protocol"], r["model"]): r["accuracy"]
+                for r in json.loads((folder / "metrics.json").read_text())["summaries"]}
+
+    argv = ["evaluate", str(store.folder), "--protocol", "lai-instance", "lai-acf", "--n-trials", "2", "--models", "knn",
+            "dbn-nolearn", "--quiet", "--max-descriptors", "1500"]  # 6 runs: 2 models x (1 + 2 splits)
+    assert main([*argv, "-o", str(tmp_path / "whole")]) == 0
+    whole = accuracies(tmp_path / "whole")
+
+    fits = []
+    run_split = ev._run_split
+
+    def counted(*args, **kwargs):
+        fits.append(args[5])  # the model
+        if kill_at and len(fits) == kill_at:
+            raise KeyboardInterrupt
+        return run_split(*args, **kwargs)
+
+    monkeypatch.setattr(ev, "_run_split", counted)
+    out = tmp_path / "stopped"
+    kill_at = 5  # lai-acf trial 1 of the DBN: 4 runs done
+    assert main([*argv, "-o", str(out)]) == 130
+    assert len(list((out / "runs").glob("*.json"))) == 4
+    fits.clear()
+    kill_at = None
+    capsys.readouterr()
+    assert main([*argv, "-o", str(out)]) == 0
+    assert fits == ["dbn-nolearn", "dbn-nolearn"]
+    assert f"4 of 6 runs reused from {out / 'runs'}" in capsys.readouterr().out
+    assert accuracies(out) == whole
+
+    # another setting is another run: nothing reused, and the folder keeps this report's runs only
+    fits.clear()
+    other = [*argv[:argv.index("dbn-nolearn")], "--quiet", "--max-descriptors", "1000", "-o", str(out)]
+    assert main(other) == 0
+    assert fits == ["knn"] * 3 and len(list((out / "runs").glob("*.json"))) == 3
+    # a run edited by hand (its labels changed, the file still valid JSON) is made again, with a warning
+    victim = sorted((out / "runs").glob("*.json"))[0]
+    victim.write_text(victim.read_text().replace('"y_pred": ["', '"y_pred": ["x'))
+    fits.clear()
+    capsys.readouterr()
+    assert main(other) == 0
+    assert fits == ["knn"] and f"dbn3d: warning: {victim}: not a finished run" in capsys.readouterr().err

@@ -628,6 +628,7 @@ def cmd_evaluate(args) -> int:
 
     from .evaluate import (
         MODELS,
+        RunCache,
         check_protocol,
         evaluate_cross,
         evaluate_protocol,
@@ -656,6 +657,8 @@ def cmd_evaluate(args) -> int:
     total = n_models * sum(n_splits(store, p, seed=args.seed, trials=trials, n_trials=args.n_trials)
                            for p in args.protocol)
     bar = tqdm(total=total, unit="run", file=sys.stderr, disable=args.quiet, dynamic_ncols=True)
+    # every finished run is kept in OUT/runs: an evaluation stopped part-way resumes where it stopped
+    cache = RunCache(Path(args.output) / "runs")
     results = []
     runs = [(p, fu, m) for p in args.protocol for fu in fusions for m in (models if fu != "global" else [None])]
     for protocol, fusion, model in runs:
@@ -664,21 +667,23 @@ def cmd_evaluate(args) -> int:
                                           max_descriptors_per_view=args.max_descriptors_per_view,
                                           max_descriptors=args.max_descriptors, progress=bar, fusion=fusion,
                                           proba_floor=args.proba_floor, local_part=args.local_part,
-                                          global_smoothing=args.global_smoothing))
+                                          global_smoothing=args.global_smoothing, cache=cache))
         else:
             results.append(evaluate_protocol(store, protocol, model, seed=args.seed, trials=trials,
                                              n_trials=args.n_trials,
                                              max_descriptors_per_view=args.max_descriptors_per_view,
                                              max_descriptors=args.max_descriptors, progress=bar, fusion=fusion,
                                              proba_floor=args.proba_floor, local_part=args.local_part,
-                                             global_smoothing=args.global_smoothing))
+                                             global_smoothing=args.global_smoothing, cache=cache))
         s = results[-1].summary()
         bar.write(f"{protocol:<16} {s['descriptor']:<20} {s['model']:<20} {100 * s['accuracy']:.1f}%"
                   + (f" ± {100 * s['std']:.1f}" if s["std"] is not None else ""), file=sys.stdout)
     bar.close()
     report = write_report(results, args.output, command="dbn3d " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                           parameters=vars(args) | {"func": None})
-    print(f"report: {report}")
+    cache.prune()  # the runs of other settings or stores: the folder keeps this report's runs only
+    print(f"report: {report}" + (f" ({cache.reused} of {len(cache.used)} runs reused from {cache.folder})"
+                                 if cache.reused else ""))
     return 0
 
 

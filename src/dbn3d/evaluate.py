@@ -9,19 +9,25 @@ here) writes ``report.md``, a self-contained ``report.html``, ``metrics.json`` a
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from ._atomic import atomic_write_text
 from ._validation import check_training_classes
+from .errors import Dbn3dWarning
 from .learn.models import DEFAULT_MODEL, GLOBAL_MODEL, MODELS, make_model
 from .pipeline import UNKNOWN, Recognizer
 from .protocols import check_split, make_splits, validation_groups
 
 __all__ = ["MODELS", "make_model", "evaluate_protocol", "evaluate_cross", "write_report", "PUBLISHED",
-           "wilson_interval", "class_table", "default_local_part"]
+           "wilson_interval", "class_table", "default_local_part", "RunCache", "check_protocol"]
 
 
 
@@ -63,6 +69,126 @@ class Result:
                 "predict_seconds": float(sum(s["predict_s"] for s in self.splits))}
 
 
+class RunCache:
+    """The finished train/test runs of an evaluation, one JSON file each in ``folder``, so that an
+    evaluation stopped part-way (killed, out of time, an error in a later model) resumes where it
+    stopped and gives the numbers of an uninterrupted one.
+
+    A run is filed under a key of everything that decides its result: both stores' contents
+    (:meth:`dbn3d.store.FeatureStore.fingerprint`), the split (its name and its train and test
+    views), the model, the fusion, every setting and the dbn3d version. A file whose key, format or
+    test labels do not match, or whose run was edited (each file holds its run's SHA-256), is ignored
+    with a warning and the run is made again.
+
+    Parameters
+    ----------
+    folder : path
+        Where the runs are kept (``dbn3d evaluate`` uses ``REPORT/runs``); created on the first write.
+    """
+
+    FORMAT = "dbn3d-evaluation-run"
+
+    def __init__(self, folder):
+        self.folder = Path(folder)
+        self.used: set[str] = set()
+        self.reused = 0
+        self._fingerprints: dict[str, str] = {}
+
+    def key(self, train_store, test_store, split_name: str, train_idx, test_idx, **settings) -> str:
+        """The key of one run: a SHA-256 hex digest."""
+        from . import __version__
+
+        def fp(store):
+            folder = str(Path(store.folder).resolve())
+            if folder not in self._fingerprints:
+                self._fingerprints[folder] = store.fingerprint()
+            return self._fingerprints[folder]
+
+        h = hashlib.sha256(json.dumps({"version": __version__, "train": fp(train_store), "test": fp(test_store),
+                                       "split": split_name, "settings": settings}, sort_keys=True,
+                                      default=str).encode())
+        for idx in (train_idx, test_idx):
+            h.update(np.asarray(idx, dtype=np.int64).tobytes())
+            h.update(b"|")
+        return h.hexdigest()
+
+    def _path(self, key: str) -> Path:
+        return self.folder / f"{key[:32]}.json"
+
+    def has(self, key: str) -> bool:
+        return self._path(key).exists()
+
+    def get(self, key: str, y_true) -> dict | None:
+        """The run filed under ``key`` if it is there and its test labels are ``y_true``, else None."""
+        path = self._path(key)
+        if not path.exists():
+            return None
+        try:
+            data = json.loads(path.read_text())
+            ok = (isinstance(data, dict) and data.get("format") == self.FORMAT and data.get("key") == key
+                  and isinstance(data.get("run"), dict) and data.get("sha256") == _digest(data["run"])
+                  and data["run"].get("y_true") == list(map(str, y_true))
+                  and len(data["run"].get("y_pred", ())) == len(y_true))
+        except (OSError, ValueError, UnicodeDecodeError):
+            ok = False
+        if not ok:
+            warnings.warn(f"{path}: not a finished run of this evaluation; it is made again", Dbn3dWarning,
+                          stacklevel=2)
+            return None
+        self.used.add(key)
+        self.reused += 1
+        return data["run"]
+
+    def put(self, key: str, run: dict) -> None:
+        """File ``run`` under ``key`` (atomically: a run stopped while writing leaves no file)."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        run = json.loads(json.dumps(run, default=_json_number))  # as it will read back
+        atomic_write_text(self._path(key), json.dumps({"format": self.FORMAT, "key": key, "sha256": _digest(run),
+                                                       "run": run}) + "\n")
+        self.used.add(key)
+
+    def prune(self) -> int:
+        """Remove the runs this evaluation did not use (of other settings or stores); how many."""
+        keep = {self._path(k).name for k in self.used}
+        gone = 0
+        for path in self.folder.glob("*.json") if self.folder.is_dir() else ():
+            if path.name not in keep:
+                path.unlink(missing_ok=True)
+                gone += 1
+        return gone
+
+
+def _digest(run: dict) -> str:
+    return hashlib.sha256(json.dumps(run, sort_keys=True).encode()).hexdigest()
+
+
+def _json_number(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"{type(value).__name__} is not JSON")
+
+
+def _cached_run(cache, train_store, test_store, split_name, train_idx, test_idx, task, settings, compute, progress):
+    """``compute()``'s run of one split, or the one ``cache`` holds for the same inputs. ``progress``
+    (a tqdm bar) advances by a run made, and drops a run found from its total, so that its rate and
+    time left are those of the runs still to make."""
+    run = None
+    if cache is not None:
+        key = cache.key(train_store, test_store, split_name, train_idx, test_idx, task=task, **settings)
+        run = cache.get(key, test_store.labels(task)[test_idx])
+        if run is not None:
+            if progress is not None and progress.total:
+                progress.total -= 1
+                progress.refresh()
+            return run
+    run = compute()
+    if cache is not None:
+        cache.put(key, run)
+    if progress is not None:
+        progress.update(1)
+    return run
+
+
 def descriptor_label(store, fusion: str) -> str:
     """How a result names its features: ``cshot``, ``colour-shape`` or ``cshot + colour-shape``."""
     local, whole = store.features["descriptor"], store.features.get("global_descriptor")
@@ -80,6 +206,15 @@ def default_local_part(model_name: str) -> str:
     pipeline (each part would cost it one more validation fit). ``dbn3d evaluate`` and ``dbn3d train``
     both follow it, so that a trained model is the one its evaluation measured."""
     return "auto" if model_name == DEFAULT_MODEL else "whole"
+
+
+def _settings(model, seed, max_per_view, quick, max_descriptors, protocol, fusion, proba_floor, local_part,
+              global_smoothing) -> dict:
+    """Every setting of a run, as the run cache keys it (None: the Recognizer's default, which the
+    version in the key pins)."""
+    return {"model": model, "seed": seed, "max_descriptors_per_view": max_per_view, "quick": quick,
+            "max_descriptors": max_descriptors, "protocol": protocol, "fusion": fusion, "proba_floor": proba_floor,
+            "local_part": local_part or default_local_part(model), "global_smoothing": global_smoothing}
 
 
 def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, seed, max_per_view, quick, descriptor,
@@ -134,7 +269,7 @@ def n_splits(store, protocol: str, *, seed=0, trials=None, n_trials=3) -> int:
 
 def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descriptors_per_view=None, max_descriptors=5000,
                       quick=False, trials=None, n_trials=3, progress=None, fusion="local", proba_floor=None,
-                      local_part=None, global_smoothing=None) -> Result:
+                      local_part=None, global_smoothing=None, cache: RunCache | None = None) -> Result:
     """Train and test ``model`` under ``protocol`` on one feature store.
 
     ``progress``: a tqdm bar, advanced by one per split and labelled with the protocol, model
@@ -142,41 +277,53 @@ def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descripto
     view-level classifier decides alone). ``proba_floor``: the Recognizer's (None: its default).
     ``local_part``: the keypoint columns the model reads, ``"auto"``, ``"whole"`` or a part name
     (None: :func:`default_local_part`). ``global_smoothing``: the Recognizer's (None: its default).
+    ``cache``: a :class:`RunCache`; a split it holds a run of is not trained again.
     """
     splits = make_splits(protocol, store.views, seed=seed, trials=trials, n_trials=n_trials)
     for split in splits:
         check_split(split, store.views, where=str(store.folder))
     model = GLOBAL_MODEL if fusion == "global" else model
     result = Result(protocol, descriptor_label(store, fusion), model, splits[0].task)
+    settings = _settings(model, seed, max_descriptors_per_view, quick, max_descriptors, protocol, fusion, proba_floor,
+                         local_part, global_smoothing)
     for k, split in enumerate(splits):
         if progress is not None:
             progress.set_description(f"{protocol} {model} {k + 1}/{len(splits)}")
-        out = _run_split(store, split.train, store, split.test, split.task, model, seed, max_descriptors_per_view,
-                         quick, store.features["descriptor"], max_descriptors, protocol, fusion, proba_floor,
-                         local_part, global_smoothing)
-        out["name"] = split.name
-        result.splits.append(out)
-        if progress is not None:
-            progress.update(1)
+
+        def compute(split=split):
+            out = _run_split(store, split.train, store, split.test, split.task, model, seed,
+                             max_descriptors_per_view, quick, store.features["descriptor"], max_descriptors,
+                             protocol, fusion, proba_floor, local_part, global_smoothing)
+            out["name"] = split.name
+            return out
+
+        result.splits.append(_cached_run(cache, store, store, split.name, split.train, split.test, split.task,
+                                         settings, compute, progress))
     return result
 
 
 def evaluate_cross(train_store, test_store, model: str, *, task="category", seed=0, max_descriptors_per_view=None,
                    max_descriptors=5000, quick=False, progress=None, fusion="local", proba_floor=None,
-                   local_part=None, global_smoothing=None) -> Result:
+                   local_part=None, global_smoothing=None, cache: RunCache | None = None) -> Result:
     """``cross-style``: train on one dataset, test on another (the paper's Table 5); the settings as
     :func:`evaluate_protocol`'s."""
     model = GLOBAL_MODEL if fusion == "global" else model
     result = Result("cross-style", descriptor_label(train_store, fusion), model, task)
     if progress is not None:
         progress.set_description(f"cross-style {model}")
-    out = _run_split(train_store, np.arange(len(train_store)), test_store, np.arange(len(test_store)), task,
-                     model, seed, max_descriptors_per_view, quick, train_store.features["descriptor"],
-                     max_descriptors, "cross-style", fusion, proba_floor, local_part, global_smoothing)
-    out["name"] = "cross-style"
-    result.splits.append(out)
-    if progress is not None:
-        progress.update(1)
+    train_idx, test_idx = np.arange(len(train_store)), np.arange(len(test_store))
+
+    def compute():
+        out = _run_split(train_store, train_idx, test_store, test_idx, task, model, seed, max_descriptors_per_view,
+                         quick, train_store.features["descriptor"], max_descriptors, "cross-style", fusion,
+                         proba_floor, local_part, global_smoothing)
+        out["name"] = "cross-style"
+        return out
+
+    settings = _settings(model, seed, max_descriptors_per_view, quick, max_descriptors, "cross-style", fusion,
+                         proba_floor, local_part, global_smoothing)
+    result.splits.append(_cached_run(cache, train_store, test_store, "cross-style", train_idx, test_idx, task,
+                                     settings, compute, progress))
     return result
 
 

@@ -432,6 +432,23 @@ class FeatureStore:
     def __len__(self):
         return len(self.views)
 
+    def fingerprint(self) -> str:
+        """A SHA-256 hex digest that changes whenever the store's contents may have: its
+        ``meta.json``, ``views.csv`` and whole-view descriptors byte for byte, and the size and
+        modification time of ``descriptors.npy`` (rewritten by every extraction, never in place).
+        A copy made without keeping modification times gets another fingerprint (a cache then
+        misses; it is never wrong)."""
+        import hashlib
+
+        h = hashlib.sha256()
+        for name in ("meta.json", "views.csv"):
+            h.update((self.folder / name).read_bytes())
+        if self.global_descriptors is not None:
+            h.update(np.ascontiguousarray(self.global_descriptors).tobytes())
+        st = (self.folder / "descriptors.npy").stat()
+        h.update(f"{st.st_size} {st.st_mtime_ns}".encode())
+        return h.hexdigest()
+
     def view_descriptors(self, index: int) -> np.ndarray:
         v = self.views[index]
         return np.asarray(self.descriptors[v.offset:v.offset + v.count], dtype=np.float32)
