@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -107,3 +108,37 @@ def test_the_shipped_model_names_more_than_half_of_the_real_sample_views():
     predicted = pretrained().predict([load_view(v) for v in views])
     right = sum(p == v.category for p, v in zip(predicted, views, strict=True))
     assert right / len(views) > 0.5, list(zip([v.name for v in views], predicted, strict=True))
+
+
+@pytest.mark.filterwarnings("ignore:.*stray points")
+def test_predict_and_scene_read_a_folder_of_inputs(tmp_path, capsys):
+    """`dbn3d predict FOLDER` took the folder for a model ("give the files after the model") and
+    `dbn3d predict pretrained FOLDER` said "unknown extension"; a folder is now its clouds: one file
+    per Washington view (a view in several releases once, as extract takes it) and any other
+    PCD / PLY; for `scene`, every X.png beside an X_depth.png."""
+    from dbn3d.datasets.washington import scan
+    from dbn3d.store import pick_views
+
+    assert main(["predict", str(WASHINGTON), "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    names = sorted(Path(r["file"]).name.split(".")[0].removesuffix("_depthcrop").removesuffix("_depth")
+                   for r in rows)
+    assert names == sorted(v.name for v in pick_views(scan(WASHINGTON)))  # the 11 views, each once
+    one = next(r for r in rows if r["file"].endswith("bowl_2_1_1.pcd"))
+    assert main(["predict", "pretrained", str(BOWL), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)[0]["top3"] == one["top3"]
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for f in ("table_1_26.png", "table_1_26_depth.png", "table_1_1.png", "table_1_1_depth.png"):
+        (frames / f).write_bytes((SCENES / "table" / "table_1" / f).read_bytes())
+    (frames / "notes.png").write_bytes((SCENES / "table" / "table_1" / "table_1_1.png").read_bytes())  # no depth
+    assert main(["scene", str(frames), "--json"]) == 0
+    assert [Path(r["frame"]).name for r in json.loads(capsys.readouterr().out)] == ["table_1_1.png",
+                                                                                     "table_1_26.png"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["predict", "pretrained", str(empty)]) == 2
+    assert f"{empty}: a folder without PCD, PLY or Washington views" in capsys.readouterr().err
+    assert main(["predict", str(empty)]) == 2
+    assert f"{empty}: neither a model folder (no recognizer.json) nor a folder of clouds" in capsys.readouterr().err

@@ -407,16 +407,66 @@ def _model_and_inputs(args, inputs: str):
     items = [args.model, *getattr(args, inputs)]
     first = Path(items[0])
     if items[0] == "pretrained":
-        return pretrained(), items[1:]
+        return pretrained(), _expand_inputs(items[1:], inputs)
+    if first.is_dir() and not (first / "recognizer.json").exists() and not _is_feature_store(first) \
+            and _folder_inputs(first, inputs):  # dbn3d predict FOLDER: the folder's clouds, the shipped model
+        return pretrained(), _expand_inputs(items, inputs)
     if (first / "recognizer.json").exists() or first.is_dir() or first.suffix.lower() not in (".pcd", ".ply", ".png", ".txt"):
         if len(items) < 2:
+            if first.is_dir() and not (first / "recognizer.json").exists() and not _is_feature_store(first):
+                raise ValueError(f"{first}: neither a model folder (no recognizer.json) nor a folder of "
+                                 f"{'frames' if inputs == 'frames' else 'clouds'}")
             raise ValueError(f"{items[0]}: give the {inputs} after the model (or leave the model out for the "
                              "shipped one)")
         if not (first / "recognizer.json").exists() and _is_feature_store(first):
             raise ValueError(f"{first}: a feature store, not a model; train one from it first "
                              f"(dbn3d train {first} -o MODEL --task category)")
-        return Recognizer.load(first), items[1:]
-    return pretrained(), items
+        return Recognizer.load(first), _expand_inputs(items[1:], inputs)
+    return pretrained(), _expand_inputs(items, inputs)
+
+
+def _natural(path: Path):
+    """Sort key: ``table_1_2`` before ``table_1_10``."""
+    import re
+
+    return [(0, int(t), "") if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", str(path))]
+
+
+def _folder_inputs(folder: Path, inputs: str) -> list[str]:
+    """What ``dbn3d predict`` (``inputs="files"``) or ``dbn3d scene`` (``"frames"``) reads of a folder,
+    in natural order: for predict one file per Washington view under it (its PCD, else its crop, else
+    its full frame) and every other ``.pcd`` / ``.ply``; for scene every image frame (``X.png`` beside
+    ``X_depth.png``) and every ``.pcd`` / ``.ply``."""
+    from .datasets.washington import scan
+    from .store import pick_views
+
+    clouds = [p for p in folder.rglob("*") if p.suffix.lower() in (".pcd", ".ply") and p.is_file()]
+    if inputs == "frames":
+        frames = [p for p in folder.rglob("*.png") if not p.stem.endswith("_depth")
+                  and p.with_name(p.stem + "_depth.png").is_file()]
+        return [str(p) for p in sorted(frames + clouds, key=_natural)]
+    views = scan(folder)
+    taken = {f for v in views for f in v.paths.values()}
+    files = [v.paths.get("pcd") or v.paths["depth"] for v in pick_views(views)]
+    return [str(p) for p in sorted(files + [p for p in clouds if p not in taken], key=_natural)]
+
+
+def _expand_inputs(items, inputs: str) -> list[str]:
+    """``items`` with every folder replaced by its inputs (:func:`_folder_inputs`); a folder with none
+    is an error naming it."""
+    out = []
+    for item in items:
+        p = Path(item)
+        if p.is_dir():
+            found = _folder_inputs(p, inputs)
+            if not found:
+                what = "image frames (X.png + X_depth.png), PCD or PLY files" if inputs == "frames" else \
+                    "PCD, PLY or Washington views"
+                raise ValueError(f"{p}: a folder without {what}")
+            out.extend(found)
+        else:
+            out.append(item)
+    return out
 
 
 def _predict_file(model, path) -> dict:
@@ -491,7 +541,11 @@ def cmd_predict(args) -> int:
     elif args.min_confidence is not None:  # overrides the model's own rejection threshold
         model.unknown_threshold_ = args.min_confidence
     results = []
-    for path in args.files:
+    from tqdm.auto import tqdm
+
+    # a folder of a whole dataset is hours of work: a bar on stderr once a run takes over 2 s
+    for path in tqdm(args.files, desc="predicting", unit="file", file=sys.stderr, delay=2, leave=False,
+                     disable=len(args.files) < 2):
         notes = []
         with _warnings_named(path, notes):
             entry = _predict_file(model, path)
@@ -549,7 +603,10 @@ def cmd_scene(args) -> int:
     model, args.frames = _model_and_inputs(args, "frames")
     instance_model = Recognizer.load(args.instance_model) if args.instance_model else None
     results, failed = [], 0
-    for path in args.frames:
+    from tqdm.auto import tqdm
+
+    for path in tqdm(args.frames, desc="scenes", unit="frame", file=sys.stderr, delay=2, leave=False,
+                     disable=len(args.frames) < 2):
         notes = []
         try:
             with _warnings_named(path, notes):
@@ -837,7 +894,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("predict", help="label, confidence and top-3 of clouds (PCD, PLY, Washington crops)",
                        description="MODEL: a model folder, or 'pretrained' / left out for the shipped 10-category "
-                       "model (trained on generated data only; see docs/shipped-model.md).")
+                       "model (trained on generated data only; see docs/shipped-model.md). FILE: a PCD, PLY or "
+                       "Washington view file, or a folder: its PCD/PLY files and Washington views, one file a view.")
     p.add_argument("model", metavar="[MODEL]")
     p.add_argument("files", nargs="*", metavar="FILE")
     p.add_argument("--json", action="store_true", help="JSON output with per-stage times")
@@ -849,7 +907,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("scene", help="find, label and locate every object on a table in RGB-D frames",
                        description="Support plane, objects on it, each labelled by MODEL: label, confidence, "
-                       "top-3, 3D centroid and box (metres), image box. FRAME: X.png (+ X_depth.png), or a PCD/PLY.")
+                       "top-3, 3D centroid and box (metres), image box. FRAME: X.png (+ X_depth.png), or a PCD/PLY, "
+                       "or a folder of them.")
     p.add_argument("model", metavar="[MODEL]", help="a category model (dbn3d train --task category); "
                    "'pretrained' or left out: the shipped one")
     p.add_argument("frames", nargs="*", metavar="FRAME")
