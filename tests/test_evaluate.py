@@ -127,3 +127,19 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
     capsys.readouterr()
     assert main(other) == 0
     assert fits == ["knn"] and f"dbn3d: warning: {victim}: not a finished run" in capsys.readouterr().err
+
+
+def test_cross_style_with_test_categories_the_training_store_lacks_is_refused():
+    """Trained on one store and tested on another of other categories, every such view was a sure
+    error reported as an accuracy."""
+    from types import SimpleNamespace
+
+    from dbn3d.evaluate import check_cross
+
+    def fake(folder, categories):
+        return SimpleNamespace(folder=folder, labels=lambda task: np.array(categories))
+
+    check_cross(fake("A", ["bowl", "mug", "bowl"]), fake("B", ["mug"]))
+    with pytest.raises(ValueError, match=r"^B \(the test store of cross-style\): 2 categories without any view "
+                                         r"in A \(apple, tomato\)$"):
+        check_cross(fake("A", ["bowl", "mug"]), fake("B", ["tomato", "bowl", "apple"]))

@@ -704,8 +704,9 @@ def cmd_evaluate(args) -> int:
         trials = read_trials(args.trials)
     if "cross-style" in args.protocol and not args.test_store:
         raise ValueError("--protocol cross-style needs --test-store STORE")
+    test_store = FeatureStore(args.test_store) if args.test_store else None
     for protocol in args.protocol:  # every protocol the store cannot hold fails now, not after the others' fits
-        check_protocol(store, protocol, seed=args.seed, trials=trials, n_trials=args.n_trials)
+        check_protocol(store, protocol, seed=args.seed, trials=trials, n_trials=args.n_trials, test_store=test_store)
     _output_folder(args.output)
     from tqdm.auto import tqdm
 
@@ -720,7 +721,7 @@ def cmd_evaluate(args) -> int:
     runs = [(p, fu, m) for p in args.protocol for fu in fusions for m in (models if fu != "global" else [None])]
     for protocol, fusion, model in runs:
         if protocol == "cross-style":
-            results.append(evaluate_cross(store, FeatureStore(args.test_store), model, seed=args.seed,
+            results.append(evaluate_cross(store, test_store, model, seed=args.seed,
                                           max_descriptors_per_view=args.max_descriptors_per_view,
                                           max_descriptors=args.max_descriptors, progress=bar, fusion=fusion,
                                           proba_floor=args.proba_floor, local_part=args.local_part,

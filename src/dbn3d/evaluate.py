@@ -27,7 +27,7 @@ from .pipeline import UNKNOWN, Recognizer
 from .protocols import check_split, make_splits, validation_groups
 
 __all__ = ["MODELS", "make_model", "evaluate_protocol", "evaluate_cross", "write_report", "PUBLISHED",
-           "wilson_interval", "class_table", "default_local_part", "RunCache", "check_protocol"]
+           "wilson_interval", "class_table", "default_local_part", "RunCache", "check_protocol", "check_cross"]
 
 
 
@@ -250,14 +250,27 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, s
             "history": history, "n_train_views": len(train_idx), "n_train_descriptors": rec.n_descriptors_fit_}
 
 
-def check_protocol(store, protocol: str, *, seed=0, trials=None, n_trials=3) -> None:
+def check_protocol(store, protocol: str, *, seed=0, trials=None, n_trials=3, test_store=None) -> None:
     """ValueError naming the store and the split when one of ``protocol``'s splits of ``store`` cannot
-    measure anything (:func:`dbn3d.protocols.check_split`): ``dbn3d evaluate`` checks every protocol it
-    was given before the first fit."""
+    measure anything (:func:`dbn3d.protocols.check_split`; ``cross-style``: :func:`check_cross` with
+    ``test_store``): ``dbn3d evaluate`` checks every protocol it was given before the first fit."""
     if protocol == "cross-style":
+        if test_store is not None:
+            check_cross(store, test_store)
         return
     for split in make_splits(protocol, store.views, seed=seed, trials=trials, n_trials=n_trials):
         check_split(split, store.views, where=str(store.folder))
+
+
+def check_cross(train_store, test_store, task: str = "category") -> None:
+    """ValueError naming both stores when ``test_store`` holds views of a class (``task``) that
+    ``train_store`` has no view of: every one of them would be wrong, whatever the model."""
+    unseen = sorted(set(test_store.labels(task)) - set(train_store.labels(task)))
+    if unseen:
+        shown = ", ".join(unseen[:5]) + (f" and {len(unseen) - 5} more" if len(unseen) > 5 else "")
+        raise ValueError(f"{test_store.folder} (the test store of cross-style): {len(unseen)} "
+                         f"{task if len(unseen) == 1 else {'category': 'categories'}.get(task, task + 's')} "
+                         f"without any view in {train_store.folder} ({shown})")
 
 
 def n_splits(store, protocol: str, *, seed=0, trials=None, n_trials=3) -> int:
@@ -307,6 +320,7 @@ def evaluate_cross(train_store, test_store, model: str, *, task="category", seed
                    local_part=None, global_smoothing=None, cache: RunCache | None = None) -> Result:
     """``cross-style``: train on one dataset, test on another (the paper's Table 5); the settings as
     :func:`evaluate_protocol`'s."""
+    check_cross(train_store, test_store, task)
     model = GLOBAL_MODEL if fusion == "global" else model
     result = Result("cross-style", descriptor_label(train_store, fusion), model, task)
     if progress is not None:
