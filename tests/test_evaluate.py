@@ -71,6 +71,11 @@ def test_quick_demo_runs_end_to_end_and_writes_the_report(tmp_path, capsys):
     assert protocols == {"paper-instance", "paper-category", "lai-instance", "lai-category", "cross-style"}
     best = max(s["accuracy"] for s in metrics["summaries"] if s["protocol"] == "paper-category")
     assert best > 0.8  # the pipeline learns something real even at smoke-test size
+    # run again (as after a stop): the data, the stores and every evaluation run are reused
+    assert main(["demo", "--quick", "--out", str(tmp_path / "demo")]) == 0
+    again = json.loads((tmp_path / "demo" / "report" / "metrics.json").read_text())
+    assert again["summaries"] == metrics["summaries"]
+    assert all("runs reused" in k for k in again["timings"] if k.startswith(("train + test", "global + fused")))
 
 
 def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_one(store, tmp_path, monkeypatch,

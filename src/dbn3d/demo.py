@@ -21,7 +21,7 @@ import numpy as np
 
 from .datasets.synthetic import generate
 from .datasets.synthetic.scenes import generate_scenes
-from .evaluate import evaluate_cross, evaluate_protocol, n_splits, write_report
+from .evaluate import RunCache, evaluate_cross, evaluate_protocol, n_splits, write_report
 from .store import extract
 
 FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors": 5000, "scenes": 4,
@@ -73,32 +73,40 @@ def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) ->
         sum(fused_runs[d] * len(m) for d, m in cfg["fused"].items())
     # one bar over every train/test run of the evaluation (rate and ETA), labelled with the protocol and model
     bar = tqdm(total=total, unit="run", desc="evaluating", file=sys.stderr, disable=quick, dynamic_ncols=True)
+    # finished runs are kept: a demo stopped part-way and started again trains only what is left
+    cache = RunCache(out / "report" / "runs")
+
+    def timed(name, t, reused_before):
+        reused = cache.reused - reused_before
+        timings[name + (f" ({reused} runs reused)" if reused else "")] = time.perf_counter() - t
+
     for descriptor in cfg["models"]:
         for model in cfg["models"][descriptor]:
-            t = time.perf_counter()
+            t, r = time.perf_counter(), cache.reused
             for protocol in PROTOCOLS:
                 results.append(evaluate_protocol(stores[descriptor], protocol, model, seed=seed, quick=quick,
-                                                 max_descriptors=cfg["max_descriptors"], n_trials=3, progress=bar))
+                                                 max_descriptors=cfg["max_descriptors"], n_trials=3, progress=bar,
+                                                 cache=cache))
             results.append(evaluate_cross(stores[descriptor], stores[descriptor + "-shifted"], model, seed=seed,
-                                          quick=quick, max_descriptors=cfg["max_descriptors"], progress=bar))
-            timings[f"train + test {model} on {descriptor.upper()}"] = time.perf_counter() - t
+                                          quick=quick, max_descriptors=cfg["max_descriptors"], progress=bar,
+                                          cache=cache))
+            timed(f"train + test {model} on {descriptor.upper()}", t, r)
             if not quick:
-                bar.write(f"  {descriptor} {model}: {timings[f'train + test {model} on {descriptor.upper()}']:.0f} s",
-                          file=sys.stderr)
+                bar.write(f"  {descriptor} {model}: {time.perf_counter() - t:.0f} s", file=sys.stderr)
     # the Recognizer's default, fused with the whole-view descriptor, and that descriptor alone,
     # where the random splits do not already saturate
     for descriptor, models in cfg["fused"].items():
         for model in models:
-            t = time.perf_counter()
+            t, r = time.perf_counter(), cache.reused
             for fusion in ("global", "fused"):
                 for protocol in ("lai-instance", "lai-category"):
                     results.append(evaluate_protocol(stores[descriptor], protocol, model, seed=seed, quick=quick,
                                                      max_descriptors=cfg["max_descriptors"], n_trials=3,
-                                                     fusion=fusion, progress=bar))
+                                                     fusion=fusion, progress=bar, cache=cache))
                 results.append(evaluate_cross(stores[descriptor], stores[descriptor + "-shifted"], model, seed=seed,
                                               quick=quick, max_descriptors=cfg["max_descriptors"], fusion=fusion,
-                                              progress=bar))
-            timings[f"global + fused {model} on {descriptor.upper()}"] = time.perf_counter() - t
+                                              progress=bar, cache=cache))
+            timed(f"global + fused {model} on {descriptor.upper()}", t, r)
     bar.close()
     # scenes: a category model of every generated view (the Recognizer's default, fused) finds,
     # labels and locates the objects of the generated tabletop scenes
@@ -114,6 +122,7 @@ def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) ->
                           timings=timings, parameters={**{k: v for k, v in cfg.items() if k != "models"},
                                                        "models": cfg["models"], "seed": seed, "workers": workers},
                           data_note=note, scenes=scenes)
+    cache.prune()
     print(_headline(results))
     s = scenes.summary()
     print(f"\nscenes ({s['frames']} generated frames): recall {s['recall']:.3f}, precision {s['precision']:.3f}, "

@@ -2,7 +2,8 @@
 
 Layout of a store folder::
 
-    meta.json          feature parameters, dbn3d version, state ("extracting" / "complete")
+    meta.json          feature parameters, dbn3d version, state ("extracting" / "complete"), and
+                       the SHA-256 of the descriptor rows (the store's fingerprint reads it)
     parts/<view>.npz   one finished view: descriptors (n, D) and its counts, written atomically
     descriptors.npy    all rows, float32 or float16 (memory-mappable: training reads it lazily)
     views.csv          per view: name, category, instance, video, frame, kind, points, keypoints,
@@ -19,6 +20,7 @@ view order, so the store is identical to an uninterrupted run's.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import os
@@ -295,8 +297,11 @@ def _consolidate(store: Path, views: list[View], failures, meta, dtype) -> Featu
                   "shape": (offset, width)}
         np.lib.format.write_array_header_1_0(fh, header)
         pos = 0
+        digest = hashlib.sha256()  # of the rows as written: the store's contents, whatever its mtime
         for d, view, counts in blocks:
-            fh.write(np.ascontiguousarray(d, dtype=dtype).tobytes())
+            row_bytes = np.ascontiguousarray(d, dtype=dtype).tobytes()
+            fh.write(row_bytes)
+            digest.update(row_bytes)
             rows.append([view.name, view.category, view.instance, view.video, view.frame, view.kind,
                          int(counts[0]), int(counts[1]), int(counts[2]), pos, len(d)])
             pos += len(d)
@@ -320,7 +325,8 @@ def _consolidate(store: Path, views: list[View], failures, meta, dtype) -> Featu
         fw.writerow([view.name, " ".join(str(p) for p in view.paths.values()), reason])
     atomic_write_text(store / "failures.csv", fbuf.getvalue())
     atomic_write_text(store / "meta.json", json.dumps({**meta, "state": "complete", "n_views": len(rows),
-                                                       "n_rows": pos, "n_failed": len(failed)}, indent=1) + "\n")
+                                                       "n_rows": pos, "n_failed": len(failed),
+                                                       "descriptors_sha256": digest.hexdigest()}, indent=1) + "\n")
     return FeatureStore(store)
 
 
@@ -433,20 +439,20 @@ class FeatureStore:
         return len(self.views)
 
     def fingerprint(self) -> str:
-        """A SHA-256 hex digest that changes whenever the store's contents may have: its
-        ``meta.json``, ``views.csv`` and whole-view descriptors byte for byte, and the size and
-        modification time of ``descriptors.npy`` (rewritten by every extraction, never in place).
-        A copy made without keeping modification times gets another fingerprint (a cache then
-        misses; it is never wrong)."""
-        import hashlib
-
+        """A SHA-256 hex digest of the store's contents: its ``meta.json`` (which records the SHA-256
+        of the descriptor rows, computed as they were written), ``views.csv`` and whole-view
+        descriptors, byte for byte. The same views extracted again give the same fingerprint. For a
+        store written before dbn3d recorded that digest, the size and modification time of
+        ``descriptors.npy`` stand in for it (a copy that did not keep them then gets another
+        fingerprint: a cache misses, it is never wrong)."""
         h = hashlib.sha256()
         for name in ("meta.json", "views.csv"):
             h.update((self.folder / name).read_bytes())
         if self.global_descriptors is not None:
             h.update(np.ascontiguousarray(self.global_descriptors).tobytes())
-        st = (self.folder / "descriptors.npy").stat()
-        h.update(f"{st.st_size} {st.st_mtime_ns}".encode())
+        if not self.meta.get("descriptors_sha256"):
+            st = (self.folder / "descriptors.npy").stat()
+            h.update(f"{st.st_size} {st.st_mtime_ns}".encode())
         return h.hexdigest()
 
     def view_descriptors(self, index: int) -> np.ndarray:
