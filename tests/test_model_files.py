@@ -302,6 +302,10 @@ def test_a_part_the_descriptor_does_not_have_is_a_clear_error(store, tmp_path, c
         assert "needs global descriptors" in capsys.readouterr().err
     assert not (tmp_path / "m").exists()
     assert (tmp_path / "kept").is_dir() and not (tmp_path / "kept" / "a").exists()
+    # evaluate finds it before the first fit, not after every local run (the fused ones came last)
+    assert main(["evaluate", str(no_whole.folder), "--protocol", "lai-instance", "--models", "knn", "--fusion",
+                 "local", "fused", "-o", str(tmp_path / "r"), "--quiet"]) == 2
+    assert "needs global descriptors" in capsys.readouterr().err and not (tmp_path / "r").exists()
 
 
 def test_baseline_flags_for_a_dbn_are_refused(store, tmp_path, capsys):
