@@ -9,6 +9,7 @@ here) writes ``report.md``, a self-contained ``report.html``, ``metrics.json`` a
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -76,9 +77,10 @@ class RunCache:
 
     A run is filed under a key of everything that decides its result: both stores' contents
     (:meth:`dbn3d.store.FeatureStore.fingerprint`), the split (its name and its train and test
-    views), the model, the fusion, every setting and the dbn3d version. A file whose key, format or
-    test labels do not match, or whose run was edited (each file holds its run's SHA-256), is ignored
-    with a warning and the run is made again.
+    views), the model, the fusion, every setting, the dbn3d version and its source files (so a run
+    of other code is never taken). A file whose key, format or test labels do not match, or whose
+    run was edited (each file holds its run's SHA-256), is ignored with a warning and the run is
+    made again.
 
     Parameters
     ----------
@@ -104,9 +106,9 @@ class RunCache:
                 self._fingerprints[folder] = store.fingerprint()
             return self._fingerprints[folder]
 
-        h = hashlib.sha256(json.dumps({"version": __version__, "train": fp(train_store), "test": fp(test_store),
-                                       "split": split_name, "settings": settings}, sort_keys=True,
-                                      default=str).encode())
+        h = hashlib.sha256(json.dumps({"version": __version__, "code": _code_digest(), "train": fp(train_store),
+                                       "test": fp(test_store), "split": split_name, "settings": settings},
+                                      sort_keys=True, default=str).encode())
         for idx in (train_idx, test_idx):
             h.update(np.asarray(idx, dtype=np.int64).tobytes())
             h.update(b"|")
@@ -156,6 +158,17 @@ class RunCache:
                 path.unlink(missing_ok=True)
                 gone += 1
         return gone
+
+
+@functools.cache
+def _code_digest() -> str:
+    """SHA-256 of dbn3d's own source files: a run made by other code (a development checkout between
+    two commits has the same version number) is never taken for this code's."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(root.rglob("*.py")):
+        h.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 def _digest(run: dict) -> str:
