@@ -132,6 +132,9 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
     capsys.readouterr()
     assert main(other) == 0
     assert fits == ["knn"] and f"dbn3d: warning: {victim}: not a finished run" in capsys.readouterr().err
+    fits.clear()
+    assert main([*other, "--fresh"]) == 0  # every run made again, and kept
+    assert fits == ["knn"] * 3 and len(list((out / "runs").glob("*.json"))) == 3
 
 
 def test_cross_style_with_test_categories_the_training_store_lacks_is_refused():

@@ -720,7 +720,7 @@ def cmd_evaluate(args) -> int:
                            for p in args.protocol)
     bar = tqdm(total=total, unit="run", file=sys.stderr, disable=args.quiet, dynamic_ncols=True)
     # every finished run is kept in OUT/runs: an evaluation stopped part-way resumes where it stopped
-    cache = RunCache(Path(args.output) / "runs")
+    cache = RunCache(Path(args.output) / "runs", reuse=not args.fresh)
     results = []
     runs = [(p, fu, m) for p in args.protocol for fu in fusions for m in (models if fu != "global" else [None])]
     for protocol, fusion, model in runs:
@@ -973,6 +973,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "auto: chosen on held-out training views (default: auto for the default model, whole for "
                         "the others)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--fresh", action="store_true", help="make every run again (the runs kept in OUT/runs of an "
+                   "earlier, stopped evaluation are replaced, not reused)")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("demo", help="run the main job on the embedded default data and print a report")

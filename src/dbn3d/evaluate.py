@@ -86,12 +86,15 @@ class RunCache:
     ----------
     folder : path
         Where the runs are kept (``dbn3d evaluate`` uses ``REPORT/runs``); created on the first write.
+    reuse : bool, default=True
+        False: make every run again (and file it), as ``dbn3d evaluate --fresh``.
     """
 
     FORMAT = "dbn3d-evaluation-run"
 
-    def __init__(self, folder):
+    def __init__(self, folder, *, reuse: bool = True):
         self.folder = Path(folder)
+        self.reuse = reuse
         self.used: set[str] = set()
         self.reused = 0
         self._fingerprints: dict[str, str] = {}
@@ -123,7 +126,7 @@ class RunCache:
     def get(self, key: str, y_true) -> dict | None:
         """The run filed under ``key`` if it is there and its test labels are ``y_true``, else None."""
         path = self._path(key)
-        if not path.exists():
+        if not self.reuse or not path.exists():
             return None
         try:
             data = json.loads(path.read_text())
