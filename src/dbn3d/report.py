@@ -211,7 +211,7 @@ def write_report(results: list, out, *, command: str = "", timings: dict | None 
         add_image("scenes_worst.png", scenes.worst_frames_png())
     # figures
     for r in results:
-        if r.model == "dbn-paper" or r.protocol == "cross-style":
+        if (r.model == "dbn-paper" or r.protocol == "cross-style") and r.splits and r.splits[0]["y_true"]:
             s = r.splits[0]
             name = f"confusion_{r.protocol}_{r.descriptor}_{r.model}.png".replace(" ", "_")
             add_image(name, _confusion_png(s["y_true"], s["y_pred"], f"{r.protocol} {r.descriptor} {r.model}"))
