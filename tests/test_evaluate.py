@@ -151,3 +151,26 @@ def test_cross_style_with_test_categories_the_training_store_lacks_is_refused():
     with pytest.raises(ValueError, match=r"^B \(the test store of cross-style\): 2 categories without any view "
                                          r"in A \(apple, tomato\)$"):
         check_cross(fake("A", ["bowl", "mug"]), fake("B", ["tomato", "bowl", "apple"]))
+
+
+def test_runs_made_on_dask_workers_equal_the_serial_ones(store, tmp_path, capsys):
+    """`dbn3d evaluate --workers 2`: the runs the cache lacks are made side by side on a local Dask
+    cluster (one torch thread each), filed, and the report is the serial one's, prediction for
+    prediction; a serial rerun finds them all."""
+    import json
+
+    from dbn3d.cli import main
+
+    argv = ["evaluate", str(store.folder), "--protocol", "lai-instance", "--models", "knn", "dbn-nolearn", "--quiet",
+            "--max-descriptors", "1500"]
+    assert main([*argv, "-o", str(tmp_path / "serial")]) == 0
+    assert main([*argv, "-o", str(tmp_path / "par"), "--workers", "2"]) == 0
+
+    def predictions(folder):
+        return [[s["y_pred"] for s in r["splits"]] for r in json.loads((folder / "metrics.json").read_text())["results"]]
+
+    assert predictions(tmp_path / "par") == predictions(tmp_path / "serial")
+    assert len(list((tmp_path / "par" / "runs").glob("*.json"))) == 2
+    capsys.readouterr()
+    assert main([*argv, "-o", str(tmp_path / "par")]) == 0
+    assert "2 of 2 runs reused" in capsys.readouterr().out

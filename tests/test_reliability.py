@@ -114,9 +114,12 @@ def test_train_checks_its_output_before_training(small, tmp_path, capsys, monkey
     _one_error_line(capsys, "afile")
 
 
-def test_unreachable_scheduler_is_one_clear_error(small, tmp_path):
+def test_unreachable_scheduler_is_one_clear_error(small, tmp_path, capsys):
     with pytest.raises(StoreError, match="cannot reach the Dask scheduler tcp://127.0.0.1:1"):
         extract(small["data"], tmp_path / "s", scheduler="tcp://127.0.0.1:1", progress=False)
+    assert main(["evaluate", str(small["store"]), "--protocol", "lai-instance", "--models", "knn", "-o",
+                 str(tmp_path / "r"), "--scheduler", "tcp://127.0.0.1:1", "--quiet"]) == 2
+    _one_error_line(capsys, "cannot reach the Dask scheduler tcp://127.0.0.1:1")
 
 
 def test_convert_onto_a_folder_names_the_folder_not_a_temporary_file(tmp_path, capsys):

@@ -689,6 +689,7 @@ def cmd_evaluate(args) -> int:
         check_protocol,
         evaluate_cross,
         evaluate_protocol,
+        make_planned_runs,
         n_splits,
         write_report,
     )
@@ -718,29 +719,38 @@ def cmd_evaluate(args) -> int:
     n_models = sum(1 if fu == "global" else len(models) for fu in fusions)
     total = n_models * sum(n_splits(store, p, seed=args.seed, trials=trials, n_trials=args.n_trials)
                            for p in args.protocol)
-    bar = tqdm(total=total, unit="run", file=sys.stderr, disable=args.quiet, dynamic_ncols=True)
     # every finished run is kept in OUT/runs: an evaluation stopped part-way resumes where it stopped
     cache = RunCache(Path(args.output) / "runs", reuse=not args.fresh)
-    results = []
     runs = [(p, fu, m) for p in args.protocol for fu in fusions for m in (models if fu != "global" else [None])]
-    for protocol, fusion, model in runs:
+
+    def evaluate(protocol, fusion, model, bar):
+        common = dict(seed=args.seed, max_descriptors_per_view=args.max_descriptors_per_view,
+                      max_descriptors=args.max_descriptors, progress=bar, fusion=fusion, proba_floor=args.proba_floor,
+                      local_part=args.local_part, global_smoothing=args.global_smoothing, cache=cache)
         if protocol == "cross-style":
-            results.append(evaluate_cross(store, test_store, model, seed=args.seed,
-                                          max_descriptors_per_view=args.max_descriptors_per_view,
-                                          max_descriptors=args.max_descriptors, progress=bar, fusion=fusion,
-                                          proba_floor=args.proba_floor, local_part=args.local_part,
-                                          global_smoothing=args.global_smoothing, cache=cache))
-        else:
-            results.append(evaluate_protocol(store, protocol, model, seed=args.seed, trials=trials,
-                                             n_trials=args.n_trials,
-                                             max_descriptors_per_view=args.max_descriptors_per_view,
-                                             max_descriptors=args.max_descriptors, progress=bar, fusion=fusion,
-                                             proba_floor=args.proba_floor, local_part=args.local_part,
-                                             global_smoothing=args.global_smoothing, cache=cache))
+            return evaluate_cross(store, test_store, model, **common)
+        return evaluate_protocol(store, protocol, model, trials=trials, n_trials=args.n_trials, **common)
+
+    parallel = args.workers > 1 or args.scheduler is not None
+    if parallel:  # the runs the cache lacks, made on Dask workers and filed; the loop below then finds them all
+        cache.plan()
+        for protocol, fusion, model in runs:
+            evaluate(protocol, fusion, model, None)
+        reused = cache.reused
+        bar = tqdm(total=len(cache.planned), unit="run", desc=f"runs on {args.scheduler or f'{args.workers} workers'}",
+                   file=sys.stderr, disable=args.quiet, dynamic_ncols=True)
+        make_planned_runs(cache, workers=args.workers, scheduler=args.scheduler, progress=bar)
+        bar.close()
+    bar = tqdm(total=total, unit="run", file=sys.stderr, disable=args.quiet or parallel, dynamic_ncols=True)
+    results = []
+    for protocol, fusion, model in runs:
+        results.append(evaluate(protocol, fusion, model, bar))
         s = results[-1].summary()
         bar.write(f"{protocol:<16} {s['descriptor']:<20} {s['model']:<20} {100 * s['accuracy']:.1f}%"
                   + (f" ± {100 * s['std']:.1f}" if s["std"] is not None else ""), file=sys.stdout)
     bar.close()
+    if parallel:
+        cache.reused = reused  # the runs made on the workers were found again above: they are not reused ones
     report = write_report(results, args.output, command="dbn3d " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                           parameters=vars(args) | {"func": None})
     cache.prune()  # the runs of other settings or stores: the folder keeps this report's runs only
@@ -975,6 +985,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--fresh", action="store_true", help="make every run again (the runs kept in OUT/runs of an "
                    "earlier, stopped evaluation are replaced, not reused)")
+    p.add_argument("--workers", type=_count, default=1,
+                   help="local processes making the runs side by side (a Dask LocalCluster when > 1; one torch "
+                        "thread each)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="make the runs on a Dask scheduler's workers, e.g. tcp://host:8786 (the stores on a shared "
+                        "file system)")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("demo", help="run the main job on the embedded default data and print a report")

@@ -28,7 +28,8 @@ from .pipeline import UNKNOWN, Recognizer
 from .protocols import check_split, make_splits, validation_groups
 
 __all__ = ["MODELS", "make_model", "evaluate_protocol", "evaluate_cross", "write_report", "PUBLISHED",
-           "wilson_interval", "class_table", "default_local_part", "RunCache", "check_protocol", "check_cross"]
+           "wilson_interval", "class_table", "default_local_part", "RunCache", "make_planned_runs", "check_protocol",
+           "check_cross"]
 
 
 
@@ -95,6 +96,7 @@ class RunCache:
     def __init__(self, folder, *, reuse: bool = True):
         self.folder = Path(folder)
         self.reuse = reuse
+        self.planned: list | None = None  # while planning: the runs to make (make_planned_runs)
         self.used: set[str] = set()
         self.reused = 0
         self._fingerprints: dict[str, str] = {}
@@ -116,6 +118,11 @@ class RunCache:
             h.update(np.asarray(idx, dtype=np.int64).tobytes())
             h.update(b"|")
         return h.hexdigest()
+
+    def plan(self) -> None:
+        """Start planning: until :func:`make_planned_runs`, the evaluation functions given this cache
+        record the runs it does not hold instead of making them (and return placeholders)."""
+        self.planned = []
 
     def _path(self, key: str) -> Path:
         return self.folder / f"{key[:32]}.json"
@@ -184,25 +191,63 @@ def _json_number(value):
     raise TypeError(f"{type(value).__name__} is not JSON")
 
 
-def _cached_run(cache, train_store, test_store, split_name, train_idx, test_idx, task, settings, compute, progress):
-    """``compute()``'s run of one split, or the one ``cache`` holds for the same inputs. ``progress``
+def _one_run(store_train, store_test, name, train_idx, test_idx, task, rest) -> dict:
+    """One train/test run: :func:`_run_split`'s result, named."""
+    return {**_run_split(store_train, train_idx, store_test, test_idx, task, *rest), "name": name}
+
+
+def _remote_run(key, train_folder, test_folder, name, train_idx, test_idx, task, rest):
+    """A run on a Dask worker: the stores opened there (by path: they must be on a shared file
+    system), one torch thread (a worker is one thread). Returns (key, run)."""
+    import torch
+
+    from .store import FeatureStore
+
+    torch.set_num_threads(1)
+    train = FeatureStore(train_folder)
+    test = train if Path(test_folder) == Path(train_folder) else FeatureStore(test_folder)
+    return key, _one_run(train, test, name, train_idx, test_idx, task, rest)
+
+
+def _cached_run(cache, store_train, store_test, name, train_idx, test_idx, task, settings, rest, progress):
+    """The run of one split, made now or the one ``cache`` holds for the same inputs. ``progress``
     (a tqdm bar) advances by a run made, and drops a run found from its total, so that its rate and
-    time left are those of the runs still to make."""
-    run = None
-    if cache is not None:
-        key = cache.key(train_store, test_store, split_name, train_idx, test_idx, task=task, **settings)
-        run = cache.get(key, test_store.labels(task)[test_idx])
+    time left are those of the runs still to make. A cache that is planning (:meth:`RunCache.plan`)
+    records the runs it does not hold instead of making them."""
+    if cache is None:
+        run = _one_run(store_train, store_test, name, train_idx, test_idx, task, rest)
+    else:
+        key = cache.key(store_train, store_test, name, train_idx, test_idx, task=task, **settings)
+        labels = store_test.labels(task)[test_idx]
+        run = cache.get(key, labels)
         if run is not None:
             if progress is not None and progress.total:
                 progress.total -= 1
                 progress.refresh()
             return run
-    run = compute()
-    if cache is not None:
+        if cache.planned is not None:  # made later, in parallel (make_planned_runs)
+            cache.planned.append((key, str(store_train.folder), str(store_test.folder), name, train_idx, test_idx,
+                                  task, rest))
+            return {"y_true": labels.tolist(), "y_pred": labels.tolist(), "name": name, "planned": True}
+        run = _one_run(store_train, store_test, name, train_idx, test_idx, task, rest)
         cache.put(key, run)
     if progress is not None:
         progress.update(1)
     return run
+
+
+def make_planned_runs(cache: RunCache, *, workers: int = 1, scheduler: str | None = None, progress=None) -> int:
+    """Make the runs a planning ``cache`` recorded (:meth:`RunCache.plan`), on ``workers`` local Dask
+    processes or at ``scheduler``, filing each as it completes (a stopped evaluation keeps them);
+    afterwards the same evaluation calls find every run in the cache. Returns how many were made."""
+    from ._parallel import run_tasks
+
+    tasks, cache.planned = cache.planned or [], None
+    for key, run in run_tasks(_remote_run, tasks, workers=workers, scheduler=scheduler):
+        cache.put(key, run)
+        if progress is not None:
+            progress.update(1)
+    return len(tasks)
 
 
 def descriptor_label(store, fusion: str) -> str:
@@ -315,19 +360,13 @@ def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descripto
     result = Result(protocol, descriptor_label(store, fusion), model, splits[0].task)
     settings = _settings(model, seed, max_descriptors_per_view, quick, max_descriptors, protocol, fusion, proba_floor,
                          local_part, global_smoothing)
+    rest = (model, seed, max_descriptors_per_view, quick, store.features["descriptor"], max_descriptors, protocol,
+            fusion, proba_floor, local_part, global_smoothing)
     for k, split in enumerate(splits):
         if progress is not None:
             progress.set_description(f"{protocol} {model} {k + 1}/{len(splits)}")
-
-        def compute(split=split):
-            out = _run_split(store, split.train, store, split.test, split.task, model, seed,
-                             max_descriptors_per_view, quick, store.features["descriptor"], max_descriptors,
-                             protocol, fusion, proba_floor, local_part, global_smoothing)
-            out["name"] = split.name
-            return out
-
         result.splits.append(_cached_run(cache, store, store, split.name, split.train, split.test, split.task,
-                                         settings, compute, progress))
+                                         settings, rest, progress))
     return result
 
 
@@ -342,18 +381,12 @@ def evaluate_cross(train_store, test_store, model: str, *, task="category", seed
     if progress is not None:
         progress.set_description(f"cross-style {model}")
     train_idx, test_idx = np.arange(len(train_store)), np.arange(len(test_store))
-
-    def compute():
-        out = _run_split(train_store, train_idx, test_store, test_idx, task, model, seed, max_descriptors_per_view,
-                         quick, train_store.features["descriptor"], max_descriptors, "cross-style", fusion,
-                         proba_floor, local_part, global_smoothing)
-        out["name"] = "cross-style"
-        return out
-
+    rest = (model, seed, max_descriptors_per_view, quick, train_store.features["descriptor"], max_descriptors,
+            "cross-style", fusion, proba_floor, local_part, global_smoothing)
     settings = _settings(model, seed, max_descriptors_per_view, quick, max_descriptors, "cross-style", fusion,
                          proba_floor, local_part, global_smoothing)
     result.splits.append(_cached_run(cache, train_store, test_store, "cross-style", train_idx, test_idx, task,
-                                     settings, compute, progress))
+                                     settings, rest, progress))
     return result
 
 

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ._atomic import atomic_path, atomic_write_bytes, atomic_write_text
+from ._parallel import run_tasks
 from .datasets.washington import View, load_view, scan
 from .errors import Dbn3dError, Dbn3dWarning, StoreError, StoreLockedError
 from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
@@ -46,7 +47,6 @@ from .pipeline import (
 __all__ = ["extract", "FeatureStore", "StoreError", "StoreLockedError", "STORE_VERSION"]
 
 STORE_VERSION = 1
-SCHEDULER_TIMEOUT = 5  # seconds to reach a remote Dask scheduler
 KIND_PREFERENCE = ("pcd", "crop", "full")
 STORE_DTYPES = ("float32", "float16")  # what a store's descriptor rows may be
 VIEW_FIELDS = ["name", "category", "instance", "video", "frame", "kind", "points", "keypoints", "nan_rows",
@@ -247,31 +247,8 @@ def _extract(root, store, views, params, meta, dtype, workers, scheduler, strict
 def _run(todo, params, dtype, workers, scheduler):
     """Yield (view, part bytes, error, warnings) for every view: in process, on a local Dask cluster,
     or remote."""
-    if scheduler is None and int(workers) <= 1:
-        for view in todo:
-            yield _describe_view(view, params, dtype)
-        return
-    from distributed import Client, LocalCluster, as_completed
-
-    cluster = None
-    if scheduler is None:
-        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
-        client = Client(cluster)
-    else:
-        try:  # a few seconds, not distributed's 30 s: an unreachable scheduler is a typo or a stopped one
-            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
-        except (OSError, TimeoutError, ValueError) as exc:
-            raise StoreError(f"cannot reach the Dask scheduler {scheduler} within {SCHEDULER_TIMEOUT} s "
-                             f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
-    try:
-        futures = [client.submit(_describe_view, view, params, dtype, pure=False) for view in todo]
-        for future in as_completed(futures):
-            yield future.result()
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    yield from run_tasks(_describe_view, [(view, params, dtype) for view in todo], workers=workers,
+                         scheduler=scheduler)
 
 
 def _consolidate(store: Path, views: list[View], failures, meta, dtype) -> FeatureStore:
