@@ -127,9 +127,6 @@ class RunCache:
     def _path(self, key: str) -> Path:
         return self.folder / f"{key[:32]}.json"
 
-    def has(self, key: str) -> bool:
-        return self._path(key).exists()
-
     def get(self, key: str, y_true) -> dict | None:
         """The run filed under ``key`` if it is there and its test labels are ``y_true``, else None."""
         path = self._path(key)
@@ -186,8 +183,8 @@ def _digest(run: dict) -> str:
 
 
 def _json_number(value):
-    if isinstance(value, np.generic):
-        return value.item()
+    if isinstance(value, np.generic | np.ndarray):
+        return value.tolist()
     raise TypeError(f"{type(value).__name__} is not JSON")
 
 
