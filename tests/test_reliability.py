@@ -199,7 +199,8 @@ def test_train_refuses_a_model_that_cannot_learn_or_cannot_be_tested(small, tmp_
     # two categories of one instance each: lai-category's training part has one category
     assert main(["train", store, "-o", str(tmp_path / "m"), "--task", "category", "--split", "lai-category",
                  "--quiet"]) == 2
-    line = _one_error_line(capsys, store, "training part of --split lai-category", "a model needs views of two")
+    line = _one_error_line(capsys, f"{store} (lai-category trial 1): 2 test categories without any training view",
+                           "the only one of its category")
     assert not (tmp_path / "m").exists(), line
     assert main(["evaluate", store, "--protocol", "lai-category", "--models", "knn", "-o", str(tmp_path / "r"),
                  "--quiet"]) == 2

@@ -326,7 +326,7 @@ def _given(**settings) -> dict:
 def cmd_train(args) -> int:
     from ._validation import check_training_classes
     from .pipeline import Recognizer
-    from .protocols import make_splits, task_groups, task_of, validation_groups
+    from .protocols import Split, check_split, make_splits, task_groups, task_of, validation_groups
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
@@ -347,6 +347,9 @@ def cmd_train(args) -> int:
             raise ValueError(f"--split {args.split} tests on instances left out of training, which an instance "
                              "model cannot name; use --task category")
         split = make_splits(args.split, store.views, seed=args.seed)[0]
+        # test classes no training view has would make the test accuracy it reports a false one
+        check_split(Split(split.train, split.test, args.task, split.name), store.views, where=args.store,
+                    need_test=False)
         train, test = split.train, split.test
         groups = validation_groups(args.split, store.views, train)
     check_training_classes(labels[train], task=args.task, where=args.store if args.split == "all" else

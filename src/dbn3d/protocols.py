@@ -139,7 +139,7 @@ def _label(view, task: str) -> str:
     return view.category if task == "category" else view.instance
 
 
-def check_split(split: Split, views, *, where: str = "") -> None:
+def check_split(split: Split, views, *, where: str = "", need_test: bool = True) -> None:
     """ValueError, naming ``where`` (a store) and the split, when ``split`` cannot measure anything:
     no test view, a training part of fewer than two classes, or test views of a class the training
     part has no view of (every one of them would be wrong whatever the model). Checked before any
@@ -151,12 +151,14 @@ def check_split(split: Split, views, *, where: str = "") -> None:
         One split of :func:`make_splits` over ``views``.
     views : sequence of view records
         Anything with ``category``, ``instance`` and ``video``.
+    need_test : bool, default=True
+        False: a split without test views passes (``dbn3d train --split`` then only trains).
     """
     name = split.name or "the split"
     at = f"{where} ({name})" if where else name
     task = split.task
     videos = sorted({int(v.video) for v in views})
-    if not len(split.test):
+    if not len(split.test) and need_test:
         hint = ""
         if name.startswith("lai-instance"):
             hint = (f": lai-instance tests on video 2 and trains on videos 1 and 4; the views are of video"
