@@ -57,6 +57,15 @@ def test_report_has_tables_figures_published_marks_and_metrics(tmp_path):
     metrics = json.loads((tmp_path / "rep" / "metrics.json").read_text())
     assert len(metrics["summaries"]) == 4 and metrics["summaries"][0]["ci95"][0] <= metrics["summaries"][0]["accuracy"]
     assert (tmp_path / "rep" / "figures" / "accuracy_per_protocol.png").stat().st_size > 1000
+    assert {p.name for p in (tmp_path / "rep" / "figures").glob("confusion_*")} == {
+        "confusion_paper-instance_cshot_dbn-paper.png", "confusion_paper-category_cshot_dbn-paper.png"}
+    # an evaluation of baselines only still gets its confusion matrices: the most accurate model's
+    for r, acc in zip(results[2:], (0.5, 1.0), strict=True):
+        r.splits[0]["y_pred"] = [t if i < acc * len(truth) else "x" for i, t in enumerate(truth)]
+    write_report(results[2:] + [Result("paper-instance", "cshot", "knn", "instance", [dict(results[2].splits[0],
+                                y_pred=truth)])], tmp_path / "base")
+    assert {p.name for p in (tmp_path / "base" / "figures").glob("confusion_*")} == {
+        "confusion_paper-instance_cshot_knn.png", "confusion_paper-category_cshot_linear-svm.png"}
 
 
 @pytest.mark.slow

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ._atomic import atomic_write_bytes, atomic_write_text
-from .learn.models import GLOBAL_MODEL, MODELS, model_family
+from .learn.models import DEFAULT_MODEL, GLOBAL_MODEL, MODELS, model_family
 from .pipeline import UNKNOWN
 from .render import figure_png, pyplot
 
@@ -53,6 +53,21 @@ def md_table(rows, cols, fmt=None) -> str:
 
 
 # -------------------------------------------------------------------------- figures
+def _confusion_runs(results) -> list:
+    """The runs whose confusion matrix (of the first split) the report draws: for every protocol and
+    descriptor, the default model's and the paper's DBN (``dbn-paper``) where they ran, else the
+    most accurate model's, so that every evaluation has its pictures, whichever models it ran."""
+    groups: dict = {}
+    for r in results:
+        if r.splits and r.splits[0]["y_true"]:
+            groups.setdefault((r.protocol, r.descriptor), []).append(r)
+    chosen = []
+    for runs in groups.values():
+        named = [r for r in runs if r.model in (DEFAULT_MODEL, "dbn-paper")]
+        chosen += named or [max(runs, key=lambda r: r.summary()["accuracy"])]
+    return chosen
+
+
 def _confusion_png(y_true, y_pred, title) -> bytes:
     plt = pyplot()
     classes = sorted(set(y_true) | (set(y_pred) - {UNKNOWN}))
@@ -210,11 +225,10 @@ def write_report(results: list, out, *, command: str = "", timings: dict | None 
         md += ["", scenes.markdown()]
         add_image("scenes_worst.png", scenes.worst_frames_png())
     # figures
-    for r in results:
-        if (r.model == "dbn-paper" or r.protocol == "cross-style") and r.splits and r.splits[0]["y_true"]:
-            s = r.splits[0]
-            name = f"confusion_{r.protocol}_{r.descriptor}_{r.model}.png".replace(" ", "_")
-            add_image(name, _confusion_png(s["y_true"], s["y_pred"], f"{r.protocol} {r.descriptor} {r.model}"))
+    for r in _confusion_runs(results):
+        s = r.splits[0]
+        name = f"confusion_{r.protocol}_{r.descriptor}_{r.model}.png".replace(" ", "_")
+        add_image(name, _confusion_png(s["y_true"], s["y_pred"], f"{r.protocol} {r.descriptor} {r.model}"))
     add_image("accuracy_per_protocol.png", _bars_png(summaries))
     add_image("training_curves.png", _curves_png(results))
     md += ["## Figures", ""] + [f"![{n}](figures/{n})" for n in images] + [""]
