@@ -183,3 +183,18 @@ def test_runs_made_on_dask_workers_equal_the_serial_ones(store, tmp_path, capsys
     capsys.readouterr()
     assert main([*argv, "-o", str(tmp_path / "par")]) == 0
     assert "2 of 2 runs reused" in capsys.readouterr().out
+
+
+def test_planned_runs_made_in_this_process_leave_its_torch_threads_alone(store, tmp_path):
+    import torch
+
+    from dbn3d.evaluate import RunCache, evaluate_protocol, make_planned_runs
+
+    cache = RunCache(tmp_path / "runs")
+    cache.plan()
+    evaluate_protocol(store, "lai-instance", "knn", cache=cache, max_descriptors=500)
+    assert len(cache.planned) == 1 and not (tmp_path / "runs").exists()  # recorded, not made
+    threads = torch.get_num_threads()
+    assert make_planned_runs(cache) == 1 and torch.get_num_threads() == threads
+    result = evaluate_protocol(store, "lai-instance", "knn", cache=cache, max_descriptors=500)
+    assert cache.reused == 1 and len(result.splits[0]["y_pred"]) == len(result.splits[0]["y_true"])

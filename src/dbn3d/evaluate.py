@@ -196,11 +196,17 @@ def _one_run(store_train, store_test, name, train_idx, test_idx, task, rest) -> 
 def _remote_run(key, train_folder, test_folder, name, train_idx, test_idx, task, rest):
     """A run on a Dask worker: the stores opened there (by path: they must be on a shared file
     system), one torch thread (a worker is one thread). Returns (key, run)."""
-    import torch
-
     from .store import FeatureStore
 
-    torch.set_num_threads(1)
+    try:  # on a Dask worker (one thread each): one torch thread, or the workers of a machine fight for its cores
+        from distributed import get_worker
+
+        get_worker()
+        import torch
+
+        torch.set_num_threads(1)
+    except ValueError:  # in this process (make_planned_runs with workers=1): its threads stay as they are
+        pass
     train = FeatureStore(train_folder)
     test = train if Path(test_folder) == Path(train_folder) else FeatureStore(test_folder)
     return key, _one_run(train, test, name, train_idx, test_idx, task, rest)
