@@ -690,6 +690,7 @@ def cmd_evaluate(args) -> int:
         MODELS,
         RunCache,
         check_protocol,
+        descriptor_label,
         evaluate_cross,
         evaluate_protocol,
         make_planned_runs,
@@ -709,8 +710,6 @@ def cmd_evaluate(args) -> int:
     if "cross-style" in args.protocol and not args.test_store:
         raise ValueError("--protocol cross-style needs --test-store STORE")
     test_store = FeatureStore(args.test_store) if args.test_store else None
-    from .evaluate import descriptor_label
-
     for fusion in args.fusion:  # a fusion the store cannot feed fails now too
         descriptor_label(store, fusion)
     for protocol in args.protocol:  # every protocol the store cannot hold fails now, not after the others' fits
