@@ -126,7 +126,9 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
     capsys.readouterr()
     assert main([*argv, "-o", str(out)]) == 0
     assert fits == ["dbn-nolearn", "dbn-nolearn"]
-    assert f"4 of 6 runs reused from {out / 'runs'}" in capsys.readouterr().out
+    said = capsys.readouterr()
+    assert f"resuming: 4 of 6 runs are kept in {out / 'runs'}" in said.err  # at the start
+    assert f"4 of 6 runs reused from {out / 'runs'}" in said.out
     assert accuracies(out) == whole
 
     # another setting is another run: nothing reused, and the folder keeps this report's runs only
@@ -140,7 +142,7 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
     fits.clear()
     capsys.readouterr()
     assert main(other) == 0
-    assert fits == ["knn"] and f"dbn3d: warning: {victim}: not a finished run" in capsys.readouterr().err
+    assert fits == ["knn"] and capsys.readouterr().err.count(f"dbn3d: warning: {victim}: not a finished run") == 1
     fits.clear()
     assert main([*other, "--fresh"]) == 0  # every run made again, and kept
     assert fits == ["knn"] * 3 and len(list((out / "runs").glob("*.json"))) == 3

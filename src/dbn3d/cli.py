@@ -733,16 +733,19 @@ def cmd_evaluate(args) -> int:
             return evaluate_cross(store, test_store, model, **common)
         return evaluate_protocol(store, protocol, model, trials=trials, n_trials=args.n_trials, **common)
 
+    cache.plan()  # which runs are kept already (said now, not at the end), and which are to make
+    for protocol, fusion, model in runs:
+        evaluate(protocol, fusion, model, None)
+    reused = cache.reused
+    if reused:
+        print(f"resuming: {reused} of {reused + len(cache.planned)} runs are kept in {cache.folder}", file=sys.stderr)
     parallel = args.workers > 1 or args.scheduler is not None
     if parallel:  # the runs the cache lacks, made on Dask workers and filed; the loop below then finds them all
-        cache.plan()
-        for protocol, fusion, model in runs:
-            evaluate(protocol, fusion, model, None)
-        reused = cache.reused
         bar = tqdm(total=len(cache.planned), unit="run", desc=f"runs on {args.scheduler or f'{args.workers} workers'}",
                    file=sys.stderr, disable=args.quiet, dynamic_ncols=True)
         make_planned_runs(cache, workers=args.workers, scheduler=args.scheduler, progress=bar)
         bar.close()
+    cache.planned = None
     bar = tqdm(total=total, unit="run", file=sys.stderr, disable=args.quiet or parallel, dynamic_ncols=True)
     results = []
     for protocol, fusion, model in runs:
@@ -751,8 +754,7 @@ def cmd_evaluate(args) -> int:
         bar.write(f"{protocol:<16} {s['descriptor']:<20} {s['model']:<20} {100 * s['accuracy']:.1f}%"
                   + (f" ± {100 * s['std']:.1f}" if s["std"] is not None else ""), file=sys.stdout)
     bar.close()
-    if parallel:
-        cache.reused = reused  # the runs made on the workers were found again above: they are not reused ones
+    cache.reused = reused  # the loop found them again (and the runs made on workers): count those of the start
     report = write_report(results, args.output, command="dbn3d " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                           parameters=vars(args) | {"func": None})
     cache.prune()  # the runs of other settings or stores: the folder keeps this report's runs only

@@ -100,6 +100,7 @@ class RunCache:
         self.used: set[str] = set()
         self.reused = 0
         self._fingerprints: dict[str, str] = {}
+        self._bad: set[str] = set()
 
     def key(self, train_store, test_store, split_name: str, train_idx, test_idx, **settings) -> str:
         """The key of one run: a SHA-256 hex digest."""
@@ -130,7 +131,7 @@ class RunCache:
     def get(self, key: str, y_true) -> dict | None:
         """The run filed under ``key`` if it is there and its test labels are ``y_true``, else None."""
         path = self._path(key)
-        if not self.reuse or not path.exists():
+        if not self.reuse or key in self._bad or not path.exists():
             return None
         try:
             data = json.loads(path.read_text())
@@ -141,6 +142,7 @@ class RunCache:
         except (OSError, ValueError, UnicodeDecodeError):
             ok = False
         if not ok:
+            self._bad.add(key)  # said once, though a planning pass and the evaluation both look
             warnings.warn(f"{path}: not a finished run of this evaluation; it is made again", Dbn3dWarning,
                           stacklevel=2)
             return None
@@ -155,6 +157,7 @@ class RunCache:
         atomic_write_text(self._path(key), json.dumps({"format": self.FORMAT, "key": key, "sha256": _digest(run),
                                                        "run": run}) + "\n")
         self.used.add(key)
+        self._bad.discard(key)
 
     def prune(self) -> int:
         """Remove the runs this evaluation did not use (of other settings or stores); how many."""
