@@ -103,7 +103,7 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
                 for r in json.loads((folder / "metrics.json").read_text())["summaries"]}
 
     argv = ["evaluate", str(store.folder), "--protocol", "lai-instance", "lai-acf", "--n-trials", "2", "--models", "knn",
-            "dbn-nolearn", "--quiet", "--max-descriptors", "1500"]  # 6 runs: 2 models x (1 + 2 splits)
+            "linear-svm", "--quiet", "--max-descriptors", "1500"]  # 6 runs: 2 models x (1 + 2 splits)
     assert main([*argv, "-o", str(tmp_path / "whole")]) == 0
     whole = accuracies(tmp_path / "whole")
 
@@ -118,14 +118,14 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
 
     monkeypatch.setattr(ev, "_run_split", counted)
     out = tmp_path / "stopped"
-    kill_at = 5  # lai-acf trial 1 of the DBN: 4 runs done
+    kill_at = 5  # lai-acf trial 1 of the linear SVM: 4 runs done
     assert main([*argv, "-o", str(out)]) == 130
     assert len(list((out / "runs").glob("*.json"))) == 4
     fits.clear()
     kill_at = None
     capsys.readouterr()
     assert main([*argv, "-o", str(out)]) == 0
-    assert fits == ["dbn-nolearn", "dbn-nolearn"]
+    assert fits == ["linear-svm", "linear-svm"]
     said = capsys.readouterr()
     assert f"resuming: 4 of 6 runs are kept in {out / 'runs'}" in said.err  # at the start
     assert f"4 of 6 runs reused from {out / 'runs'}" in said.out
@@ -133,7 +133,7 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
 
     # another setting is another run: nothing reused, and the folder keeps this report's runs only
     fits.clear()
-    other = [*argv[:argv.index("dbn-nolearn")], "--quiet", "--max-descriptors", "1000", "-o", str(out)]
+    other = [*argv[:argv.index("linear-svm")], "--quiet", "--max-descriptors", "1000", "-o", str(out)]
     assert main(other) == 0
     assert fits == ["knn"] * 3 and len(list((out / "runs").glob("*.json"))) == 3
     # a run edited by hand (its labels changed, the file still valid JSON) is made again, with a warning
