@@ -332,25 +332,15 @@ def test_segment_pcd_of_the_washington_release_reads_as_a_frame_in_its_pixels():
     assert (frame.image[px[:, 1], px[:, 0]] == frame.cloud.rgb).all()
 
 
-@pytest.mark.slow
-def test_a_model_of_generated_views_labels_the_real_bowls_and_mugs(tmp_path_factory):
-    """Issue 14: trained on generated views only (10 categories, 1 instance, 8 frames a video:
-    240 views, the Recognizer's defaults with the command line's 5,000-descriptor budget), the
-    category model finds the real table_1 objects and names the real bowls and mugs it finds (9
-    in the 5 frames; all 10,329 descriptors give the same: recall 0.926, 9 found, all 9 named
-    right, at twice the training time)."""
-    from dbn3d.protocols import task_groups
-    from dbn3d.store import extract
+def test_a_model_of_generated_views_labels_the_real_bowls_and_mugs():
+    """Issue 14: a category model trained on generated views only (the shipped one: the demo's
+    720 views, CSHOT fused with the shape descriptor) finds the real table_1 objects and names the real bowls
+    and mugs it finds (9 in the 5 frames, all named right; recall 0.926). A model trained here on
+    240 generated views with the 5,000-descriptor budget measured the same (recall 0.926, 9 found,
+    9 right), at 160 s of this suite; the training path itself is the demo's test."""
+    from dbn3d.pretrained_model import pretrained
 
-    root = tmp_path_factory.mktemp("gen10")
-    generate(root / "d", instances=1, frames=8, seed=0, workers=2, progress=False)
-    store = extract(root / "d", root / "s", progress=False)
-    everything = np.arange(len(store))
-    model = Recognizer.from_store(store, random_state=0, max_descriptors=5000)
-    model.fit_descriptors(store.per_view(everything), store.labels("category"),
-                          groups=task_groups("category", store.views, everything),
-                          global_descriptors=store.globals(everything))
-    ev = evaluate_scenes(scan_scenes(SCENES), model)
+    ev = evaluate_scenes(scan_scenes(SCENES), pretrained())
     assert ev.metrics["class_agnostic"]["recall"] >= 0.8
     known = {r["category"]: r for r in ev.metrics["per_category"]}
     assert known["bowl"]["n_truth"] == 4 and known["coffee_mug"]["n_truth"] == 6
