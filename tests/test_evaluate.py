@@ -111,7 +111,7 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
     run_split = ev._run_split
 
     def counted(*args, **kwargs):
-        fits.append(args[5])  # the model
+        fits.append(args[5].model)  # the settings: its model
         if kill_at and len(fits) == kill_at:
             raise KeyboardInterrupt
         return run_split(*args, **kwargs)

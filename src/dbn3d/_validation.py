@@ -45,7 +45,16 @@ def keypoint_array(keypoints, where: str) -> np.ndarray:
     return arr
 
 
-_PLURALS = {"class": "classes", "instance": "instances", "category": "categories"}
+def class_noun(task: str, n: int) -> str:
+    """The word for ``n`` classes of ``task``: ``class`` / ``classes``, ``category`` / ``categories``,
+    ``instance`` / ``instances``: how every error counts classes."""
+    return task if n == 1 else {"class": "classes", "category": "categories"}.get(task, task + "s")
+
+
+def shown_names(names) -> str:
+    """The first five of ``names``, comma-separated, and how many more: how an error lists classes."""
+    names = [str(n) for n in names]
+    return ", ".join(names[:5]) + (f" and {len(names) - 5} more" if len(names) > 5 else "")
 
 
 def check_training_classes(labels, *, task: str = "class", where: str = "", model: str = "a model") -> None:
@@ -54,7 +63,7 @@ def check_training_classes(labels, *, task: str = "class", where: str = "", mode
     kinds = np.unique(np.asarray(labels))
     if len(kinds) >= 2:
         return
-    noun = task if len(kinds) == 1 else _PLURALS.get(task, task)
-    names = f" ({', '.join(map(str, kinds))})" if len(kinds) else ""
-    raise ValueError(f"{where}{': ' if where else ''}{len(labels)} training views of {len(kinds)} {noun}{names}; "
+    names = f" ({shown_names(kinds)})" if len(kinds) else ""
+    raise ValueError(f"{where}{': ' if where else ''}{len(labels)} training views of {len(kinds)} "
+                     f"{class_noun(task, len(kinds))}{names}; "
                      f"{model} needs views of two or more")

@@ -15,13 +15,13 @@ import json
 import math
 import time
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ._atomic import atomic_write_text
-from ._validation import check_training_classes
+from ._validation import check_training_classes, class_noun, shown_names
 from .errors import Dbn3dWarning
 from .learn.models import DEFAULT_MODEL, GLOBAL_MODEL, MODELS, make_model
 from .pipeline import UNKNOWN, Recognizer
@@ -191,12 +191,12 @@ def _json_number(value):
     raise TypeError(f"{type(value).__name__} is not JSON")
 
 
-def _one_run(store_train, store_test, name, train_idx, test_idx, task, rest) -> dict:
+def _one_run(store_train, store_test, name, train_idx, test_idx, task, settings) -> dict:
     """One train/test run: :func:`_run_split`'s result, named."""
-    return {**_run_split(store_train, train_idx, store_test, test_idx, task, *rest), "name": name}
+    return {**_run_split(store_train, train_idx, store_test, test_idx, task, settings), "name": name}
 
 
-def _remote_run(key, train_folder, test_folder, name, train_idx, test_idx, task, rest):
+def _remote_run(key, train_folder, test_folder, name, train_idx, test_idx, task, settings):
     """A run on a Dask worker: the stores opened there (by path: they must be on a shared file
     system), one torch thread (a worker is one thread). Returns (key, run)."""
     from .store import FeatureStore
@@ -212,18 +212,18 @@ def _remote_run(key, train_folder, test_folder, name, train_idx, test_idx, task,
         pass
     train = FeatureStore(train_folder)
     test = train if Path(test_folder) == Path(train_folder) else FeatureStore(test_folder)
-    return key, _one_run(train, test, name, train_idx, test_idx, task, rest)
+    return key, _one_run(train, test, name, train_idx, test_idx, task, settings)
 
 
-def _cached_run(cache, store_train, store_test, name, train_idx, test_idx, task, settings, rest, progress):
+def _cached_run(cache, store_train, store_test, name, train_idx, test_idx, task, settings, progress):
     """The run of one split, made now or the one ``cache`` holds for the same inputs. ``progress``
     (a tqdm bar) advances by a run made, and drops a run found from its total, so that its rate and
     time left are those of the runs still to make. A cache that is planning (:meth:`RunCache.plan`)
     records the runs it does not hold instead of making them."""
     if cache is None:
-        run = _one_run(store_train, store_test, name, train_idx, test_idx, task, rest)
+        run = _one_run(store_train, store_test, name, train_idx, test_idx, task, settings)
     else:
-        key = cache.key(store_train, store_test, name, train_idx, test_idx, task=task, **settings)
+        key = cache.key(store_train, store_test, name, train_idx, test_idx, task=task, **settings.key())
         labels = store_test.labels(task)[test_idx]
         run = cache.get(key, labels)
         if run is not None:
@@ -233,9 +233,9 @@ def _cached_run(cache, store_train, store_test, name, train_idx, test_idx, task,
             return run
         if cache.planned is not None:  # made later, in parallel (make_planned_runs)
             cache.planned.append((key, str(store_train.folder), str(store_test.folder), name, train_idx, test_idx,
-                                  task, rest))
+                                  task, settings))
             return {"y_true": labels.tolist(), "y_pred": labels.tolist(), "name": name, "planned": True}
-        run = _one_run(store_train, store_test, name, train_idx, test_idx, task, rest)
+        run = _one_run(store_train, store_test, name, train_idx, test_idx, task, settings)
         cache.put(key, run)
     if progress is not None:
         progress.update(1)
@@ -275,28 +275,41 @@ def default_local_part(model_name: str) -> str:
     return "auto" if model_name == DEFAULT_MODEL else "whole"
 
 
-def _settings(model, seed, max_per_view, quick, max_descriptors, protocol, fusion, proba_floor, local_part,
-              global_smoothing) -> dict:
-    """Every setting of a run, as the run cache keys it (None: the Recognizer's default, which the
-    version in the key pins)."""
-    return {"model": model, "seed": seed, "max_descriptors_per_view": max_per_view, "quick": quick,
-            "max_descriptors": max_descriptors, "protocol": protocol, "fusion": fusion, "proba_floor": proba_floor,
-            "local_part": local_part or default_local_part(model), "global_smoothing": global_smoothing}
+@dataclass(frozen=True)
+class RunSettings:
+    """Every setting of one train/test run: what :func:`_run_split` trains with, and (by
+    :meth:`key`) what the run cache files it under. None: the Recognizer's default, which the
+    dbn3d version in the cache key pins; ``local_part`` None: :func:`default_local_part`."""
+
+    model: str
+    seed: int = 0
+    max_descriptors_per_view: int | None = None
+    quick: bool = False
+    max_descriptors: int | None = 5000
+    protocol: str | None = None
+    fusion: str = "local"
+    proba_floor: float | None = None
+    local_part: str | None = None
+    global_smoothing: float | None = None
+
+    def key(self) -> dict:
+        return {**asdict(self), "local_part": self.local_part or default_local_part(self.model)}
 
 
-def _run_split(store_train, train_idx, store_test, test_idx, task, model_name, seed, max_per_view, quick, descriptor,
-               max_descriptors=None, protocol=None, fusion="local", proba_floor=None, local_part=None,
-               global_smoothing=None):
+def _run_split(store_train, train_idx, store_test, test_idx, task, settings: RunSettings):
+    st = settings
     labels_train = store_train.labels(task)[train_idx]
     labels_test = store_test.labels(task)[test_idx]
-    classifier = None if fusion == "global" else make_model(model_name, seed=seed, quick=quick)
-    local_part = local_part or default_local_part(model_name)
-    rec = Recognizer(descriptor=descriptor, classifier=classifier, fusion=fusion,
+    classifier = None if st.fusion == "global" else make_model(st.model, seed=st.seed, quick=st.quick)
+    local_part = st.key()["local_part"]
+    rec = Recognizer(descriptor=store_train.features["descriptor"], classifier=classifier, fusion=st.fusion,
                      local_part=None if local_part == "whole" else local_part,
                      global_descriptor=store_train.features.get("global_descriptor") or "colour-shape",
-                     max_descriptors_per_view=max_per_view, max_descriptors=max_descriptors, random_state=seed,
-                     **({} if proba_floor is None else {"proba_floor": proba_floor}),
-                     **({} if global_smoothing is None else {"global_smoothing": global_smoothing}))
+                     max_descriptors_per_view=st.max_descriptors_per_view, max_descriptors=st.max_descriptors,
+                     random_state=st.seed,
+                     **({} if st.proba_floor is None else {"proba_floor": st.proba_floor}),
+                     **({} if st.global_smoothing is None else {"global_smoothing": st.global_smoothing}))
+    protocol, fusion = st.protocol, st.fusion
     # early stopping and the fusion weight hold out data by the protocol's rule, from the training views only
     groups = validation_groups(protocol, store_train.views, train_idx) if protocol else None
     # the Recognizer would refuse too, without naming the store or the protocol
@@ -334,10 +347,9 @@ def check_cross(train_store, test_store, task: str = "category") -> None:
     ``train_store`` has no view of: every one of them would be wrong, whatever the model."""
     unseen = sorted(set(test_store.labels(task)) - set(train_store.labels(task)))
     if unseen:
-        shown = ", ".join(unseen[:5]) + (f" and {len(unseen) - 5} more" if len(unseen) > 5 else "")
         raise ValueError(f"{test_store.folder} (the test store of cross-style): {len(unseen)} "
-                         f"{task if len(unseen) == 1 else {'category': 'categories'}.get(task, task + 's')} "
-                         f"without any view in {train_store.folder} ({shown})")
+                         f"{class_noun(task, len(unseen))} without any view in {train_store.folder} "
+                         f"({shown_names(unseen)})")
 
 
 def n_splits(store, protocol: str, *, seed=0, trials=None, n_trials=3) -> int:
@@ -364,15 +376,13 @@ def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descripto
         check_split(split, store.views, where=str(store.folder))
     model = GLOBAL_MODEL if fusion == "global" else model
     result = Result(protocol, descriptor_label(store, fusion), model, splits[0].task)
-    settings = _settings(model, seed, max_descriptors_per_view, quick, max_descriptors, protocol, fusion, proba_floor,
-                         local_part, global_smoothing)
-    rest = (model, seed, max_descriptors_per_view, quick, store.features["descriptor"], max_descriptors, protocol,
-            fusion, proba_floor, local_part, global_smoothing)
+    settings = RunSettings(model, seed, max_descriptors_per_view, quick, max_descriptors, protocol, fusion, proba_floor,
+                           local_part, global_smoothing)
     for k, split in enumerate(splits):
         if progress is not None:
             progress.set_description(f"{protocol} {model} {k + 1}/{len(splits)}")
         result.splits.append(_cached_run(cache, store, store, split.name, split.train, split.test, split.task,
-                                         settings, rest, progress))
+                                         settings, progress))
     return result
 
 
@@ -387,12 +397,10 @@ def evaluate_cross(train_store, test_store, model: str, *, task="category", seed
     if progress is not None:
         progress.set_description(f"cross-style {model}")
     train_idx, test_idx = np.arange(len(train_store)), np.arange(len(test_store))
-    rest = (model, seed, max_descriptors_per_view, quick, train_store.features["descriptor"], max_descriptors,
-            "cross-style", fusion, proba_floor, local_part, global_smoothing)
-    settings = _settings(model, seed, max_descriptors_per_view, quick, max_descriptors, "cross-style", fusion,
-                         proba_floor, local_part, global_smoothing)
+    settings = RunSettings(model, seed, max_descriptors_per_view, quick, max_descriptors, "cross-style", fusion,
+                           proba_floor, local_part, global_smoothing)
     result.splits.append(_cached_run(cache, train_store, test_store, "cross-style", train_idx, test_idx, task,
-                                     settings, rest, progress))
+                                     settings, progress))
     return result
 
 

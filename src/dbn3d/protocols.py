@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._validation import class_noun, shown_names
+
 __all__ = ["Split", "PROTOCOLS", "make_splits", "check_split", "task_of", "validation_groups", "task_groups",
            "ProtocolSplit", "LeaveSequenceOut", "LeaveInstanceOut"]
 
@@ -132,7 +134,6 @@ def make_splits(protocol: str, views, **options) -> list[Split]:
     return PROTOCOLS[protocol](views, **options)
 
 
-_PLURAL = {"category": "categories", "instance": "instances"}
 
 
 def _label(view, task: str) -> str:
@@ -167,7 +168,6 @@ def check_split(split: Split, views, *, where: str = "", need_test: bool = True)
     train = {_label(views[i], task) for i in split.train}
     unseen = sorted({_label(views[i], task) for i in split.test} - train)
     if unseen:
-        shown = ", ".join(unseen[:5]) + (f" and {len(unseen) - 5} more" if len(unseen) > 5 else "")
         one = len(unseen) == 1
         if task == "category":
             why = (f"{'the' if one else 'each'} held-out instance is the only one of its category; category "
@@ -179,11 +179,10 @@ def check_split(split: Split, views, *, where: str = "", need_test: bool = True)
                    f"{'it has' if one else 'they have'} no third chunk left to train on")
         else:
             why = f"every view of {'it' if one else 'them'} is in the test part"
-        raise ValueError(f"{at}: {len(unseen)} test {task if one else _PLURAL[task]} without any training view "
-                         f"({shown}): {why}")
+        raise ValueError(f"{at}: {len(unseen)} test {class_noun(task, len(unseen))} without any training view "
+                         f"({shown_names(unseen)}): {why}")
     if len(train) < 2:
-        noun = task if len(train) == 1 else _PLURAL[task]
-        raise ValueError(f"{at}: {len(split.train)} training views of {len(train)} {noun}"
+        raise ValueError(f"{at}: {len(split.train)} training views of {len(train)} {class_noun(task, len(train))}"
                          f"{' (' + ', '.join(sorted(train)) + ')' if train else ''}; a model needs views of two or more")
 
 
