@@ -130,6 +130,11 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
     assert f"resuming: 4 of 6 runs are kept in {out / 'runs'}" in said.err  # at the start
     assert f"4 of 6 runs reused from {out / 'runs'}" in said.out
     assert accuracies(out) == whole
+    # again, with the bar on: every run is kept, nothing is made, and no bar is drawn (it showed "0run")
+    assert main([a for a in argv if a != "--quiet"] + ["-o", str(out)]) == 0
+    said = capsys.readouterr()
+    assert fits == ["linear-svm", "linear-svm"] and "resuming: 6 of 6 runs" in said.err
+    assert "0run" not in said.err and "run/s" not in said.err and "s/run" not in said.err
 
     # another setting is another run: nothing reused, and the folder keeps this report's runs only
     fits.clear()

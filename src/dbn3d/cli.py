@@ -736,7 +736,7 @@ def cmd_evaluate(args) -> int:
     cache.plan()  # which runs are kept already (said now, not at the end), and which are to make
     for protocol, fusion, model in runs:
         evaluate(protocol, fusion, model, None)
-    reused = cache.reused
+    reused, left = cache.reused, len(cache.planned)
     if reused:
         print(f"resuming: {reused} of {reused + len(cache.planned)} runs are kept in {cache.folder}", file=sys.stderr)
     parallel = args.workers > 1 or args.scheduler is not None
@@ -746,7 +746,8 @@ def cmd_evaluate(args) -> int:
         make_planned_runs(cache, workers=args.workers, scheduler=args.scheduler, progress=bar)
         bar.close()
     cache.planned = None
-    bar = tqdm(total=total, unit="run", file=sys.stderr, disable=args.quiet or parallel, dynamic_ncols=True)
+    # no bar when every run is kept (it showed "0run" while the report was written)
+    bar = tqdm(total=total, unit="run", file=sys.stderr, disable=args.quiet or parallel or not left, dynamic_ncols=True)
     results = []
     for protocol, fusion, model in runs:
         results.append(evaluate(protocol, fusion, model, bar))
