@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -246,3 +247,26 @@ def test_a_cloud_of_identical_points_is_unknown(small, tmp_path, capsys):
     assert main(["predict", str(small["model"]), str(tmp_path / "same.pcd"), "--json"]) == 0
     (result,) = __import__("json").loads(capsys.readouterr().out)
     assert result["label"] == "unknown" and result["descriptors"] == 0
+
+
+@pytest.mark.parametrize("command", ["evaluate", "extract"])
+def test_a_second_run_into_a_folder_another_run_writes_is_one_line(small, tmp_path, capsys, command):
+    """Two `dbn3d evaluate` into one report folder at once pruned each other's kept runs and
+    overwrote each other's report; two extractions of one store mixed their parts. The second is
+    refused, naming the folder and the other process, and leaves its lock alone; once that
+    process is gone, its stale lock is taken over."""
+    argv = _commands(small, tmp_path)[command]
+    out = Path(argv[argv.index("-o") + 1])
+    out.mkdir()
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (out / ".lock").write_text(str(other.pid))
+        assert main(argv) == 2
+        _one_error_line(capsys, str(out), f"(pid {other.pid})", "another dbn3d evaluate is writing this report"
+                        if command == "evaluate" else "another extraction is writing this store")
+        assert (out / ".lock").read_text() == str(other.pid)
+    finally:
+        other.kill()
+        other.wait()
+    assert main(argv) == 0  # the owner is gone: its lock is stale
+    assert not (out / ".lock").exists()

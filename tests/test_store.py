@@ -17,7 +17,7 @@ from dbn3d.cli import main
 from dbn3d.datasets.synthetic import generate
 from dbn3d.datasets.washington import scan
 from dbn3d.pipeline import PipelineFormatError, Recognizer
-from dbn3d.store import FeatureStore, StoreLockedError, _Lock, extract
+from dbn3d.store import FeatureStore, StoreLockedError, extract
 
 
 def test_store_indexes_every_view_with_its_counts(store, dataset):
@@ -54,8 +54,10 @@ def test_killed_extraction_resumes_to_an_identical_store(dataset, store, tmp_pat
 def test_a_second_run_on_a_locked_store_refuses(dataset, tmp_path):
     target = tmp_path / "locked"
     target.mkdir()
-    with _Lock(target), pytest.raises(StoreLockedError, match="another extraction"):
+    (target / ".lock").write_text(str(os.getppid()))  # another live process owns it
+    with pytest.raises(StoreLockedError, match=rf"another extraction is writing this store \(pid {os.getppid()}\)"):
         extract(dataset, target, progress=False)
+    assert (target / ".lock").exists()  # not ours to remove
 
 
 def test_store_with_other_parameters_is_refused(dataset, store):

@@ -1,4 +1,5 @@
-"""Atomic file writes: a temporary file in the target folder, then ``os.replace``."""
+"""Atomic file writes (a temporary file in the target folder, then ``os.replace``) and the lock of
+an output folder one run owns at a time."""
 
 from __future__ import annotations
 
@@ -61,3 +62,37 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+class FolderLock:
+    """``folder/.lock`` holding this process's id while a run owns ``folder``: a second run into
+    the same folder raises ``error`` naming the folder and the pid (``doing``: what the other run
+    does, e.g. "another extraction is writing this store"). A lock left by a killed run (its pid
+    gone) is taken over."""
+
+    def __init__(self, folder: str | os.PathLike, *, error: type[Exception], doing: str):
+        self.path = Path(folder) / ".lock"
+        self.error, self.doing = error, doing
+
+    def __enter__(self):
+        for _ in range(2):
+            try:
+                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+                os.write(fd, str(os.getpid()).encode())
+                os.close(fd)
+                return self
+            except FileExistsError:
+                try:
+                    pid = int(self.path.read_text().strip() or 0)
+                    os.kill(pid, 0)
+                except (ValueError, ProcessLookupError, FileNotFoundError):
+                    self.path.unlink(missing_ok=True)  # a stale lock of a killed run
+                    continue
+                except PermissionError:
+                    pass
+                raise self.error(f"{self.path.parent}: {self.doing} (pid {pid}); wait for it, or remove "
+                                 f"{self.path.name} if it is gone") from None
+        raise self.error(f"{self.path.parent}: cannot take the lock {self.path}")
+
+    def __exit__(self, *exc):
+        self.path.unlink(missing_ok=True)

@@ -19,8 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ._atomic import FolderLock
 from .datasets.synthetic import generate
 from .datasets.synthetic.scenes import generate_scenes
+from .errors import OutputLockedError
 from .evaluate import RunCache, evaluate_cross, evaluate_protocol, n_splits, write_report
 from .store import extract
 
@@ -42,8 +44,15 @@ SUPPORT_RADIUS = {"fpfh": 0.03}
 
 
 def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) -> int:
-    cfg = QUICK if quick else FULL
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    # one demo a folder: two would write the same data, stores and report at once
+    with FolderLock(out, error=OutputLockedError, doing="another dbn3d demo is writing this folder"):
+        return _run_demo(out, quick, workers, seed)
+
+
+def _run_demo(out: Path, quick: bool, workers: int, seed: int) -> int:
+    cfg = QUICK if quick else FULL
     timings = {}
     t = time.perf_counter()
     data, shifted = out / "data", out / "data-shifted"

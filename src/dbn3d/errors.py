@@ -68,7 +68,11 @@ class StoreError(Dbn3dError):
     """A feature store cannot be built: an unreachable scheduler, an unusable output."""
 
 
-class StoreLockedError(StoreError):
+class OutputLockedError(Dbn3dError):
+    """Another dbn3d run is writing this output folder (its ``.lock`` names the process)."""
+
+
+class StoreLockedError(StoreError, OutputLockedError):
     """Another run is writing this feature store."""
 
 

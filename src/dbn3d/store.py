@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._atomic import atomic_path, atomic_write_bytes, atomic_write_text
+from ._atomic import FolderLock, atomic_path, atomic_write_bytes, atomic_write_text
 from ._parallel import run_tasks
 from .datasets.washington import View, load_view, scan
 from .errors import Dbn3dError, Dbn3dWarning, StoreError, StoreLockedError
@@ -67,34 +67,6 @@ def pick_views(views: list[View], kinds=KIND_PREFERENCE) -> list[View]:
         if v.name not in best or rank[v.kind] < rank[best[v.name].kind]:
             best[v.name] = v
     return sorted(best.values())
-
-
-class _Lock:
-    def __init__(self, folder: Path):
-        self.path = folder / ".lock"
-
-    def __enter__(self):
-        for _ in range(2):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-                os.write(fd, str(os.getpid()).encode())
-                os.close(fd)
-                return self
-            except FileExistsError:
-                try:
-                    pid = int(self.path.read_text().strip() or 0)
-                    os.kill(pid, 0)
-                except (ValueError, ProcessLookupError, FileNotFoundError):
-                    self.path.unlink(missing_ok=True)  # a stale lock of a killed run
-                    continue
-                except PermissionError:
-                    pass
-                raise StoreLockedError(f"{self.path.parent}: another extraction (pid {pid}) is writing this store; "
-                                       "wait for it or remove .lock if it is gone") from None
-        raise StoreLockedError(f"{self.path.parent}: cannot take the store lock")
-
-    def __exit__(self, *exc):
-        self.path.unlink(missing_ok=True)
 
 
 def _source_signature(view: View) -> str:
@@ -198,7 +170,7 @@ def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius
 
 def _extract(root, store, views, params, meta, dtype, workers, scheduler, strict, progress):
     store.mkdir(parents=True, exist_ok=True)
-    with _Lock(store):
+    with FolderLock(store, error=StoreLockedError, doing="another extraction is writing this store"):
         meta_path = store / "meta.json"
         if meta_path.exists():
             old = json.loads(meta_path.read_text())
