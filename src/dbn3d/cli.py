@@ -741,10 +741,10 @@ def cmd_evaluate(args) -> int:
             evaluate(protocol, fusion, model, None)
         reused, left = cache.reused, len(cache.planned)
         if reused:
-            print(f"resuming: {reused} of {reused + len(cache.planned)} runs are kept in {cache.folder}", file=sys.stderr)
+            print(f"resuming: {reused} of {reused + left} runs are kept in {cache.folder}", file=sys.stderr)
         parallel = args.workers > 1 or args.scheduler is not None
         if parallel:  # the runs the cache lacks, made on Dask workers and filed; the loop below then finds them all
-            bar = tqdm(total=len(cache.planned), unit="run", desc=f"runs on {args.scheduler or f'{args.workers} workers'}",
+            bar = tqdm(total=left, unit="run", desc=f"runs on {args.scheduler or f'{args.workers} workers'}",
                        file=sys.stderr, disable=args.quiet, dynamic_ncols=True)
             make_planned_runs(cache, workers=args.workers, scheduler=args.scheduler, progress=bar)
             bar.close()

@@ -292,36 +292,38 @@ class RunSettings:
     local_part: str | None = None
     global_smoothing: float | None = None
 
+    @property
+    def part(self) -> str:
+        """The keypoint columns the model reads: ``local_part``, or the model's default."""
+        return self.local_part or default_local_part(self.model)
+
     def key(self) -> dict:
-        return {**asdict(self), "local_part": self.local_part or default_local_part(self.model)}
+        return {**asdict(self), "local_part": self.part}
 
 
-def _run_split(store_train, train_idx, store_test, test_idx, task, settings: RunSettings):
-    st = settings
+def _run_split(store_train, train_idx, store_test, test_idx, task, st: RunSettings):
     labels_train = store_train.labels(task)[train_idx]
     labels_test = store_test.labels(task)[test_idx]
     classifier = None if st.fusion == "global" else make_model(st.model, seed=st.seed, quick=st.quick)
-    local_part = st.key()["local_part"]
     rec = Recognizer(descriptor=store_train.features["descriptor"], classifier=classifier, fusion=st.fusion,
-                     local_part=None if local_part == "whole" else local_part,
+                     local_part=None if st.part == "whole" else st.part,
                      global_descriptor=store_train.features.get("global_descriptor") or "colour-shape",
                      max_descriptors_per_view=st.max_descriptors_per_view, max_descriptors=st.max_descriptors,
                      random_state=st.seed,
                      **({} if st.proba_floor is None else {"proba_floor": st.proba_floor}),
                      **({} if st.global_smoothing is None else {"global_smoothing": st.global_smoothing}))
-    protocol, fusion = st.protocol, st.fusion
     # early stopping and the fusion weight hold out data by the protocol's rule, from the training views only
-    groups = validation_groups(protocol, store_train.views, train_idx) if protocol else None
+    groups = validation_groups(st.protocol, store_train.views, train_idx) if st.protocol else None
     # the Recognizer would refuse too, without naming the store or the protocol
     check_training_classes(labels_train, task=task,
-                           where=f"{store_train.folder} (the training part of {protocol or 'the split'})")
+                           where=f"{store_train.folder} (the training part of {st.protocol or 'the split'})")
     t = time.perf_counter()
     rec.fit_descriptors(store_train.per_view(train_idx), labels_train, groups=groups,
-                        global_descriptors=store_train.globals(train_idx) if fusion != "local" else None)
+                        global_descriptors=store_train.globals(train_idx) if st.fusion != "local" else None)
     fit_s = time.perf_counter() - t
     t = time.perf_counter()
     pred = rec.labels_from_proba(rec.proba_from_descriptors(
-        store_test.per_view(test_idx), store_test.globals(test_idx) if fusion != "local" else None))
+        store_test.per_view(test_idx), store_test.globals(test_idx) if st.fusion != "local" else None))
     predict_s = time.perf_counter() - t
     history = getattr(getattr(rec, "classifier_", None), "history_", None)
     return {"y_true": labels_test.tolist(), "y_pred": [str(p) for p in pred], "fit_s": fit_s, "predict_s": predict_s,
