@@ -80,8 +80,6 @@ def run_predictions(train_store, train_idx, test_store, test_idx, task, protocol
                                                             test_store.globals(test_idx) if whole else None))
     parts = [] if chosen is None else [chosen.get(k) or "whole" for k in ("local_part", "global_part")
                                        if k == "local_part" or whole]
-    if chosen is not None and chosen.get("global_keypoints"):
-        parts[-1] += " + keypoint statistics"
     return pred, fit_s, chosen and (chosen["params"], chosen["weight"], *parts)
 
 

@@ -138,8 +138,7 @@ def test_fused_beats_either_expert_and_chooses_its_weight_on_training_views():
 
     acc = {}
     for fusion in ("local", "global", "fused"):
-        # the two experts as given (the keypoint statistics would hand the whole-view expert the keypoints' evidence)
-        rec = Recognizer(classifier=LogisticRegression(), fusion=fusion, global_keypoints=False, random_state=0)
+        rec = Recognizer(classifier=LogisticRegression(), fusion=fusion, random_state=0)
         rec.fit_descriptors(per_view, labels, groups=groups, global_descriptors=G)
         acc[fusion] = np.mean(rec.labels_from_proba(rec.proba_from_descriptors(test_views, test_G)) == test_labels)
         if fusion == "fused":
@@ -172,8 +171,8 @@ def test_fused_view_with_one_expert_missing_uses_the_other():
     empty = np.empty((0, 3), np.float32)
     nan_g = np.full(4, np.nan, np.float32)
     proba = rec.proba_from_descriptors([empty, per_view[0], empty], np.stack([G[0], nan_g, nan_g]))
-    np.testing.assert_allclose(proba[0], rec.proba_from_descriptors([empty], G[:1], expert="global")[0])
-    np.testing.assert_allclose(proba[1], rec.proba_from_descriptors(per_view[:1], None, expert="local")[0])
+    np.testing.assert_allclose(proba[0], rec._global_proba(G[:1])[0])
+    np.testing.assert_allclose(proba[1], rec._local_proba(per_view[:1])[0])
     assert np.isnan(proba[2]).all() and rec.labels_from_proba(proba)[2] == UNKNOWN
     with pytest.raises(ValueError, match="global descriptors"):
         Recognizer(fusion="fused").fit_descriptors(per_view, labels)
@@ -223,7 +222,7 @@ def test_default_recognizer_chooses_input_dropout_on_held_out_views():
     rec.fit_descriptors(per_view, labels, groups=groups, global_descriptors=G)
     assert rec.classifier_params_ in ({"input_dropout": 0.0}, {"input_dropout": 0.5})
     assert rec.classifier_.input_dropout == rec.classifier_params_["input_dropout"]
-    assert len(rec.selection_["table"]) == 2 * 11 * 2  # settings x weights x (without, with the keypoint statistics)
+    assert len(rec.selection_["table"]) == 2 * 11
     again = Recognizer(classifier=small, classifier_grid=DEFAULT_CLASSIFIER_GRID, random_state=0)
     again.fit_descriptors(per_view, labels, groups=groups, global_descriptors=G)
     np.testing.assert_array_equal(again.proba_from_descriptors(per_view, G), rec.proba_from_descriptors(per_view, G))
@@ -400,85 +399,3 @@ def test_open_set_threshold_is_chosen_on_held_out_views_and_rejects_what_is_betw
     assert closed.unknown_threshold_ is None
     with pytest.raises(ValueError, match="unknown_threshold"):
         Recognizer(unknown_threshold=1.5).fit_descriptors(per_view, labels)
-
-
-def test_keypoint_statistics_are_the_mean_and_spread_of_the_square_rooted_descriptors():
-    from dbn3d.features import LOCAL_DESCRIPTORS, keypoint_statistics
-
-    d = np.array([[1.0, 4.0, 100.0], [9.0, 16.0, 100.0], [np.nan, 1.0, 1.0]])  # the NaN row is an undefined one
-    np.testing.assert_allclose(keypoint_statistics(d, slice(0, 2)), [2.0, 3.0, 1.0, 1.0])  # sqrt: (1, 2), (3, 4)
-    np.testing.assert_allclose(keypoint_statistics(-d[:2, :1]), [-2.0, 1.0])  # signed
-    assert np.isnan(keypoint_statistics(np.empty((0, 352)))).all() and keypoint_statistics(np.empty((0, 352))).shape == (704,)
-    assert LOCAL_DESCRIPTORS["cshot"].shape_columns() == slice(0, 352)  # CSHOT pools its SHOT part
-    assert LOCAL_DESCRIPTORS["shot"].shape_columns() == slice(0, 352)
-
-
-def _spread_keypoints(seed, n_views=10):
-    """2 categories x 3 objects x 2 videos: each keypoint's SHOT-long descriptor is centred noise
-    whose *spread* is the category's (0.5 or 1.5), so that no keypoint alone, and no linear
-    classifier of keypoints, tells the categories apart, while the spread of a view's keypoints
-    does; the whole-view colour-shape descriptor is each object's own colour and noise."""
-    rng = np.random.default_rng(seed)
-    per_view, G, cats, objects, videos = [], [], [], [], []
-    for c, cat in enumerate(("cup", "box")):
-        for k in range(3):
-            colour = rng.normal(0.0, 1.0, 150)
-            for v in range(n_views):
-                per_view.append(rng.normal(0.0, 1.5 if c else 0.5, (12, 352)).astype(np.float32))
-                G.append(np.r_[colour + rng.normal(0.0, 0.1, 150), rng.normal(0.0, 1.0, 22)])
-                cats.append(cat)
-                objects.append(f"{cat}_{seed}_{k}")
-                videos.append(str(v % 2))
-    return per_view, np.asarray(G, np.float32), np.array(cats), np.array(objects), np.array(videos)
-
-
-def test_global_keypoints_auto_reads_the_keypoint_statistics_when_only_they_carry_over(tmp_path):
-    """global_keypoints="auto": the held-out object shows that the view's keypoint statistics carry the
-    category where neither the keypoints one by one nor the whole-view descriptor do; they are chosen,
-    and are then what classifies objects never seen. On an instance task the object's own colour
-    decides and the statistics are not taken (a tie prefers the whole-view descriptor alone). The
-    choice, and the mean statistics a view without keypoints reads, are saved with the model and
-    checked on load."""
-    from sklearn.linear_model import LogisticRegression
-
-    from dbn3d.pipeline import PipelineFormatError, Recognizer, _config_checksum
-
-    per_view, G, cats, objects, videos = _spread_keypoints(0)
-    test_views, test_G, test_cats, _, _ = _spread_keypoints(1)
-    acc = {}
-    for keys in ("auto", False):
-        rec = Recognizer(descriptor="shot", classifier=LogisticRegression(C=0.01), global_keypoints=keys,
-                         random_state=0).fit_descriptors(per_view, cats, groups=objects, global_descriptors=G)
-        acc[keys] = np.mean(rec.labels_from_proba(rec.proba_from_descriptors(test_views, test_G)) == test_cats)
-        if keys == "auto":
-            assert rec.global_keypoints_ and rec.selection_["chosen"]["global_keypoints"]
-            assert {r["global_keypoints"] for r in rec.selection_["table"]} == {False, True}
-            width = 172 if rec.global_part_ is None else {"colour": 150, "shape": 22}[rec.global_part_]
-            assert rec.global_classifier_.n_features_in_ == width + 704
-            model = rec
-        else:
-            assert not rec.global_keypoints_ and rec.global_classifier_.n_features_in_ <= 172
-    assert acc["auto"] > 0.9 and acc[False] < 0.75, acc
-
-    no_keypoints = [np.empty((0, 352), np.float32)] + test_views[1:]  # read with the training views' mean
-    proba = model.proba_from_descriptors(no_keypoints, test_G)
-    assert np.isfinite(proba).all()
-    model.save(tmp_path / "m")
-    back = Recognizer.load(tmp_path / "m")
-    assert back.global_keypoints_
-    np.testing.assert_allclose(back.proba_from_descriptors(no_keypoints, test_G), proba, atol=1e-6)
-    cfg = json.loads((tmp_path / "m" / "recognizer.json").read_text())
-    for key, edit, message in (("keypoint_fill", [0.0] * 10, "keypoint_fill' has 10 numbers, the keypoint statistics of its 'shot' descriptors 704"),
-                               ("keypoint_fill", None, "keypoint_fill' must be a list"),
-                               ("global_keypoints", "yes", "global_keypoints' must be true or false")):
-        bad = {**cfg, key: edit}
-        bad["sha256"] = _config_checksum(bad)  # an adversary who recomputes the checksum
-        (tmp_path / "m" / "recognizer.json").write_text(json.dumps(bad))
-        with pytest.raises(PipelineFormatError, match=message):
-            Recognizer.load(tmp_path / "m")
-
-    rec = Recognizer(descriptor="shot", classifier=LogisticRegression(C=0.01), random_state=0)
-    rec.fit_descriptors(per_view, objects, groups=videos, global_descriptors=G)  # instance task
-    assert not rec.global_keypoints_
-    with pytest.raises(ValueError, match="global_keypoints"):
-        Recognizer(global_keypoints="yes").fit_descriptors(per_view, cats, global_descriptors=G)

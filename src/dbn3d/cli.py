@@ -152,7 +152,6 @@ def _model_summary(path: Path) -> list[str]:
             f"  features: {model.descriptor.upper()} at {model.keypoints} keypoints, support {model.support_radius} m; "
             f"fusion {model.fusion} (weight {model.fusion_weight_:.2f}), whole-view {model.global_descriptor}"
             + (f" ({model.global_part_} part)" if getattr(model, "global_part_", None) else "")
-            + (" + keypoint statistics" if getattr(model, "global_keypoints_", False) else "")
             + (f"; keypoints read the {model.local_part_} part" if getattr(model, "local_part_", None) else ""),
             f"  trained:  {model.n_descriptors_fit_} descriptors"]
 
@@ -363,8 +362,7 @@ def cmd_train(args) -> int:
                                        unknown_threshold=args.unknown_threshold,
                                        **_given(proba_floor=args.proba_floor, global_smoothing=args.global_smoothing),
                                        local_part=_local_part_from_args(args),
-                                       global_part=None if args.global_part == "whole" else args.global_part,
-                                       global_keypoints={"yes": True, "no": False}.get(args.global_keypoints, "auto"))
+                                       global_part=None if args.global_part == "whole" else args.global_part)
     recognizer.fit_descriptors(store.per_view(train), labels[train], groups=groups, progress=not args.quiet,
                                global_descriptors=store.globals(train) if fusion != "local" else None)
     recognizer.save(args.output)
@@ -907,10 +905,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--global-part", choices=["auto", "whole", *_part_names("global")], default="auto",
                    help="the columns of the whole-view descriptor its classifier reads: whole, one part (colour-shape: "
                         "colour, shape), or auto: chosen with the fusion weight on held-out training views")
-    p.add_argument("--global-keypoints", choices=["auto", "yes", "no"], default="auto",
-                   help="whether the whole-view classifier of a fused model also reads the view's keypoint statistics "
-                        "(the mean and spread of its keypoints' shape descriptors); auto: chosen with the whole-view "
-                        "part and the fusion weight on held-out training views")
     p.add_argument("--unknown-threshold", type=_threshold, default=None, metavar="T|auto",
                    help="open set: answer 'unknown' below this highest posterior; auto = chosen on held-out "
                         "training views so that 5%% of the known views are rejected (default: always a class)")

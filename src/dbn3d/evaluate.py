@@ -329,7 +329,6 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, st: RunSettin
     return {"y_true": labels_test.tolist(), "y_pred": [str(p) for p in pred], "fit_s": fit_s, "predict_s": predict_s,
             "fusion_weight": getattr(rec, "fusion_weight_", None),
             "global_part": getattr(rec, "global_part_", None), "local_part": getattr(rec, "local_part_", None),
-            "global_keypoints": getattr(rec, "global_keypoints_", None),
             "history": history, "n_train_views": len(train_idx), "n_train_descriptors": rec.n_descriptors_fit_}
 
 

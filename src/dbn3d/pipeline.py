@@ -28,7 +28,7 @@ from ._atomic import atomic_write_text
 from ._validation import check_training_classes
 from .cloud import PointCloud
 from .errors import Dbn3dWarning, PipelineFormatError
-from .features import LOCAL_DESCRIPTORS, keypoint_statistics
+from .features import LOCAL_DESCRIPTORS
 from .features import global_descriptor as features_global
 from .features import local_descriptor as features_local
 from .filters import check_object_scale, remove_nan, remove_strays, voxel_grid
@@ -94,8 +94,7 @@ class _Candidate(NamedTuple):
     local_part: str | None
     weight: float
     global_part: str | None
-    global_rank: int  # the whole-view input's place in the candidates (0: the whole descriptor alone)
-    global_keypoints: bool  # the view-level classifier also reads the keypoint statistics
+    global_rank: int  # the whole-view part's place in the candidates (0: the whole descriptor)
     confidence: np.ndarray  # the highest posterior of each validation view
 
 
@@ -369,17 +368,6 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         the same validation split (the held-out instance of a category task tells whether colour
         carries over to new objects; on generated categories it does not, docs/accuracy.md).
         A descriptor without parts is always used whole.
-    global_keypoints : bool or "auto", default="auto"
-        Whether the view-level classifier of a ``"fused"`` model also reads the view's keypoint
-        statistics (:func:`dbn3d.features.keypoint_statistics`: the mean and spread over its
-        keypoints of their square-rooted shape descriptors, 704 numbers for SHOT and CSHOT's SHOT
-        part): the keypoints' shape seen as one distribution, where the keypoint classifier
-        multiplies their one-by-one votes. ``"auto"``: each whole-view part with and without
-        them, chosen with ``global_part`` and ``fusion_weight`` on the validation split
-        (logistic-regression fits only). On generated new objects and a new rendering style they
-        are the stronger whole-view expert; on new views of known objects colour is
-        (docs/accuracy.md, "The keypoints as one whole-view descriptor"). A view without keypoint
-        descriptors reads the training views' mean statistics.
     global_classifier : estimator, optional
         The view-level classifier; default a standardised multinomial logistic regression.
     fusion_weight : float in [0, 1] or "auto", default="auto"
@@ -432,10 +420,6 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         The part of the keypoint descriptor the local classifier reads (None: all of it).
     global_part_ : str or None
         The part of the whole-view descriptor it reads (None: all of it).
-    global_keypoints_ : bool
-        Whether it also reads the keypoint statistics.
-    keypoint_fill_ : ndarray of shape (2 d,)
-        The training views' mean keypoint statistics (read for a view without keypoints).
     fusion_weight_ : float
         The local expert's weight used (1 for ``"local"``, 0 for ``"global"``).
     classifier_params_ : dict
@@ -459,8 +443,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS,
                  normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", voxel_leaf=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
-                 local_part="auto", global_part="auto", global_keypoints="auto", global_classifier=None,
-                 fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
+                 local_part="auto", global_part="auto", global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
                  proba_floor=DEFAULT_PROBA_FLOOR, global_smoothing=DEFAULT_GLOBAL_SMOOTHING, random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
@@ -476,7 +459,6 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.global_descriptor = global_descriptor
         self.local_part = local_part
         self.global_part = global_part
-        self.global_keypoints = global_keypoints
         self.global_classifier = global_classifier
         self.fusion_weight = fusion_weight
         self.classifier_grid = classifier_grid
@@ -519,9 +501,6 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             if not (part is None or part == "auto" or (isinstance(part, str) and part in cols)):
                 raise ValueError(f"{kind}_part must be None, 'auto' or a part of {name!r} "
                                  f"({', '.join(cols) or 'it has none'}), got {part!r}")
-        k = getattr(self, "global_keypoints", False)
-        if not _PARAM_RULES["global_keypoints"][0](k):
-            raise ValueError(f"global_keypoints must be True, False or 'auto', got {k!r}")
         w = self.fusion_weight
         if not (w == "auto" or (isinstance(w, int | float) and 0.0 <= float(w) <= 1.0)):
             raise ValueError(f"fusion_weight must be 'auto' or a number in [0, 1], got {w!r}")
@@ -570,39 +549,6 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     def _part(self, X, part, kind: str = "global"):
         """The columns of descriptors ``X`` (n, length) that ``part`` names (all for None)."""
         return X if part is None else X[:, self._part_columns(kind)[part]]
-
-    def _keypoint_options(self) -> list[bool]:
-        """Whether the view-level classifier may read the keypoint statistics: the choices."""
-        k = getattr(self, "global_keypoints", False)
-        if self.fusion != "fused" or k is False:
-            return [False]
-        return [False, True] if k == "auto" else [True]
-
-    def _keypoint_stats(self, per_view) -> np.ndarray:
-        """(n_views, 2 d) :func:`keypoint_statistics` of each view's descriptors (their shape columns
-        when they have the registered length); NaN rows for views without a descriptor."""
-        entry = self._descriptor_entry("local")
-        widths = {np.shape(d)[1] for d in per_view if len(d) and np.ndim(d) == 2}
-        width = widths.pop() if len(widths) == 1 else None
-        cols = entry.shape_columns() if entry is not None and width == entry.length else slice(None)
-        d = len(range(width)[cols]) if width is not None else len(getattr(self, "keypoint_fill_", ())) // 2
-        out = np.full((len(per_view), 2 * d), np.nan, dtype=np.float32)
-        for i, v in enumerate(per_view):
-            if len(v):
-                out[i] = keypoint_statistics(v, cols)
-        return out
-
-    def _global_input(self, G, part, K=None):
-        """What the view-level classifier reads: ``part`` of the whole-view descriptors (n, G),
-        and the keypoint statistics ``K`` (n, 2 d) beside them when given (NaN rows: the fill)."""
-        X = self._part(G, part)
-        if K is None:
-            return X
-        if K.shape[1] != len(self.keypoint_fill_):
-            raise ValueError(f"this model reads keypoint statistics of {len(self.keypoint_fill_)} numbers; these "
-                             f"keypoint descriptors give {K.shape[1]}")
-        K = np.where(np.isnan(K).any(axis=1, keepdims=True), self.keypoint_fill_, K)
-        return np.concatenate([X, K.astype(X.dtype)], axis=1)
 
     @staticmethod
     def _globals(descs):
@@ -670,20 +616,12 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         widths = {np.shape(d)[1] for d in per_view if len(d) and np.ndim(d) == 2}
         lparts = self._parts("local", widths.pop() if len(widths) == 1 else None)
         gparts = self._parts("global", None if global_descriptors is None else global_descriptors.shape[1])
-        kopts = self._keypoint_options()
-        ginputs = [(part, k) for k in kopts for part in gparts]
-        K = None
-        if kopts != [False]:
-            K = self._keypoint_stats(per_view)
-            self.keypoint_fill_ = np.nanmean(K, axis=0) if np.isfinite(K).all(axis=1).any() else np.zeros(K.shape[1])
-        lpart, (gpart, gkeys) = lparts[0], ginputs[0]
-        if weight == "auto" or len(grid) > 1 or len(lparts) > 1 or len(ginputs) > 1 or self.unknown_threshold == "auto":
-            params, weight, lpart, (gpart, gkeys) = self._select(per_view, labels, groups, global_descriptors, grid,
-                                                                 weight, lparts, ginputs, progress, K)
+        lpart, gpart = lparts[0], gparts[0]
+        if weight == "auto" or len(grid) > 1 or len(lparts) > 1 or len(gparts) > 1 or self.unknown_threshold == "auto":
+            params, weight, lpart, gpart = self._select(per_view, labels, groups, global_descriptors, grid, weight,
+                                                        lparts, gparts, progress)
         self.fusion_weight_ = float(weight)
-        self.local_part_, self.global_part_, self.global_keypoints_ = lpart, gpart, bool(gkeys)
-        if not gkeys:
-            self.__dict__.pop("keypoint_fill_", None)
+        self.local_part_, self.global_part_ = lpart, gpart
         self.classifier_params_ = params
         if self.fusion != "global":
             self._fit_local(per_view, labels, groups, progress, params, lpart)
@@ -692,14 +630,14 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             self.n_unknown_fit_ = 0
             self.n_descriptors_fit_ = 0
         if self.fusion != "local":
-            self.global_classifier_ = self._fit_global(global_descriptors, labels, gpart, K if gkeys else None)
+            self.global_classifier_ = self._fit_global(global_descriptors, labels, gpart)
         return self
 
-    def _fit_global(self, G, labels, part=None, K=None):
+    def _fit_global(self, G, labels, part=None):
         from sklearn.base import clone
 
-        ok = np.isfinite(self._part(G, part)).all(axis=1)
-        G = self._global_input(G, part, K)
+        G = self._part(G, part)
+        ok = np.isfinite(G).all(axis=1)
         if len(np.unique(labels[ok])) < 2:
             raise ValueError("fewer than two classes have views with a global descriptor")
         clf = clone(self.global_classifier) if self.global_classifier is not None else default_global_classifier()
@@ -716,12 +654,11 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
         return list(ParameterGrid(grid))
 
-    def _select(self, per_view, labels, groups, G, grid, weight, lparts=(None,), ginputs=((None, False),),
-                progress=False, K=None) -> tuple[dict, float, str | None, tuple[str | None, bool]]:
-        """(classifier settings, local weight, keypoint-descriptor part, whole-view input) chosen on
+    def _select(self, per_view, labels, groups, G, grid, weight, lparts=(None,), gparts=(None,),
+                progress=False) -> tuple[dict, float, str | None, str | None]:
+        """(classifier settings, local weight, keypoint-descriptor part, whole-view part) chosen on
         a validation split of the training views: one whole group of each class held out
-        (:func:`dbn3d.learn.holdout_split`). A whole-view input is (part, with the keypoint
-        statistics ``K``), in the order of preference of a tie (``ginputs``).
+        (:func:`dbn3d.learn.holdout_split`).
 
         The settings and the keypoint part (each pair a fit of the local classifier) are those of
         the best view accuracy (ties: mean log-likelihood of the true class). The weight and the
@@ -741,22 +678,20 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
         fixed_w = None if weight == "auto" else float(weight)
         inner, held = holdout_split(labels, groups, rng=np.random.default_rng(self.random_state))
-        no_choice = grid[0], 0.5 if fixed_w is None else float(fixed_w), lparts[0], ginputs[0]
+        no_choice = grid[0], 0.5 if fixed_w is None else float(fixed_w), lparts[0], gparts[0]
         if len(np.unique(labels[inner])) != len(self.classes_):
             return no_choice  # a class would be missing: no choice
         sub_views = [per_view[i] for i in inner]
         sub_groups = None if groups is None else np.asarray(groups)[inner]
         truth = np.searchsorted(self.classes_, labels[held])
-        log_gs = {(None, False): None}
+        log_gs = {None: None}
         if self.fusion != "local":
             log_gs = {}
-            for part, keys in ginputs:
+            for part in gparts:
                 sub = clone(self)
                 sub.classes_, sub.global_part_ = self.classes_, part
-                if keys:
-                    sub.keypoint_fill_ = self.keypoint_fill_
-                sub.global_classifier_ = self._fit_global(G[inner], labels[inner], part, K[inner] if keys else None)
-                log_gs[part, keys] = np.log(np.clip(sub._global_proba(G[held], K[held] if keys else None), 1e-12, 1.0))
+                sub.global_classifier_ = self._fit_global(G[inner], labels[inner], part)
+                log_gs[part] = np.log(np.clip(sub._global_proba(G[held]), 1e-12, 1.0))
         weights = np.linspace(0.0, 1.0, 11) if fixed_w is None else [float(fixed_w)]
         table, candidates, best = [], [], None
         settings = [(params, lpart) for params in (grid if self.fusion != "global" else [grid[0]]) for lpart in lparts]
@@ -774,7 +709,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 if not np.array_equal(sub.classes_, self.classes_):
                     continue
                 log_l = np.log(np.clip(sub._local_proba([per_view[i] for i in held]), 1e-12, 1.0))
-            for rank, ((part, keys), log_g) in enumerate(log_gs.items()):
+            for rank, (part, log_g) in enumerate(log_gs.items()):
                 for w in weights:
                     if log_l is not None and log_g is not None:
                         fused = fuse_log_posteriors(log_l, log_g, w, self.global_smoothing)
@@ -786,8 +721,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                     ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
                     conf = np.nanmax(fused[ok], axis=1) if ok.any() else np.zeros(0)
                     table.append({"params": params, "local_part": lpart, "weight": float(w), "global_part": part,
-                                  "global_keypoints": keys, "accuracy": acc})
-                    candidates.append(_Candidate(acc, ll, params, lpart, float(w), part, rank, bool(keys), conf))
+                                  "accuracy": acc})
+                    candidates.append(_Candidate(acc, ll, params, lpart, float(w), part, rank, conf))
                     if best is None or (acc, ll) > (best.accuracy, best.log_likelihood):
                         best = candidates[-1]
         if best is None:
@@ -801,15 +736,14 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         # class has one group): the split says nothing about the weight, and the likelihood decides
         self.selection_ = {"n_validation_views": int(len(held)),
                            "chosen": {"params": best.params, "weight": best.weight, "local_part": best.local_part,
-                                      "global_part": best.global_part, "global_keypoints": best.global_keypoints,
-                                      "accuracy": best.accuracy},
+                                      "global_part": best.global_part, "accuracy": best.accuracy},
                            "table": table}
         if len(best.confidence):  # the open-set threshold, kept with the model even when not applied
             self.calibrated_threshold_ = float(np.quantile(best.confidence, UNKNOWN_QUANTILE))
             self.selection_["chosen"]["unknown_threshold"] = self.calibrated_threshold_
             if self.unknown_threshold == "auto":
                 self.unknown_threshold_ = self.calibrated_threshold_
-        return best.params, best.weight, best.local_part, (best.global_part, best.global_keypoints)
+        return best.params, best.weight, best.local_part, best.global_part
 
     def _fit_local(self, per_view, labels, groups, progress, params=None, part=None):
         import inspect
@@ -868,18 +802,17 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if global_descriptors is None:
             raise ValueError(f"fusion={fusion!r} needs the views' global descriptors")
         G = np.asarray(global_descriptors, dtype=np.float32).reshape(len(per_view), -1)
-        K = self._keypoint_stats(per_view) if getattr(self, "global_keypoints_", False) else None
-        log_g = np.log(np.clip(self._global_proba(G, K), 1e-12, 1.0))
+        log_g = np.log(np.clip(self._global_proba(G), 1e-12, 1.0))
         if fusion == "global":
             return np.exp(log_g)
         log_l = np.log(np.clip(self._local_proba(per_view), 1e-12, 1.0))
         return fuse_log_posteriors(log_l, log_g, self.fusion_weight_, self.global_smoothing)
 
-    def _global_proba(self, G, K=None) -> np.ndarray:
+    def _global_proba(self, G) -> np.ndarray:
         out = np.full((len(G), len(self.classes_)), np.nan)
         ok = np.isfinite(G).all(axis=1)
         if ok.any():
-            part = self._global_input(G[ok], getattr(self, "global_part_", None), None if K is None else K[ok])
+            part = self._part(G[ok], getattr(self, "global_part_", None))
             proba = np.asarray(self.global_classifier_.predict_proba(part), dtype=np.float64)
             cols = np.searchsorted(self.classes_, self.global_classifier_.classes_)
             out[ok] = 1e-12
@@ -952,9 +885,6 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                   "classes": self.classes_.tolist(), "fusion_weight": float(getattr(self, "fusion_weight_", 1.0)),
                   "local_part": getattr(self, "local_part_", None),
                   "global_part": getattr(self, "global_part_", None),
-                  "global_keypoints": bool(getattr(self, "global_keypoints_", False)),
-                  "keypoint_fill": ([float(x) for x in self.keypoint_fill_]
-                                    if getattr(self, "global_keypoints_", False) else None),
                   "unknown_threshold": getattr(self, "unknown_threshold_", None),
                   "calibrated_threshold": getattr(self, "calibrated_threshold_", None),
                   "global_classifier": whole,
@@ -1000,7 +930,6 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         params.setdefault("fusion", "local")  # models saved before fusion existed
         params.setdefault("local_part", None)  # models saved before parts existed read whole descriptors
         params.setdefault("global_part", None)
-        params.setdefault("global_keypoints", False)  # models saved before the keypoint statistics
         params.setdefault("proba_floor", LEGACY_PROBA_FLOOR)  # models saved before the setting: their rule
         params.setdefault("global_smoothing", LEGACY_GLOBAL_SMOOTHING)  # as proba_floor
         fusion = params["fusion"]
@@ -1020,10 +949,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             model.classes_ = np.asarray(config.get("classes", []))
         model.fusion_weight_ = float(config.get("fusion_weight", 1.0))
         model.global_part_ = config.get("global_part")
-        model.global_keypoints_ = config.get("global_keypoints", False)
         if fusion != "local":
             model.global_classifier_ = _global_from_json(config.get("global_classifier"), cfg_path)
-            _check_part(model, "global", model.global_classifier_, cfg_path, config.get("keypoint_fill"))
+            _check_part(model, "global", model.global_classifier_, cfg_path)
             if fusion == "global":
                 model.classes_ = np.asarray(model.global_classifier_.classes_)
             elif not np.array_equal(np.asarray(model.global_classifier_.classes_).astype(str),
@@ -1045,55 +973,21 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
 
 
-def _check_part(model, kind, classifier, path, keypoint_fill=None) -> None:
+def _check_part(model, kind, classifier, path) -> None:
     """A loaded model's ``local_part_`` / ``global_part_`` is a part of its descriptor, and its
-    classifier reads as many numbers as that part has (and, for a view-level classifier that reads
-    the keypoint statistics, as many more as ``keypoint_fill`` holds, two per shape column of the
-    keypoint descriptor): an edited file must not read other columns than the ones it was fitted on."""
+    classifier reads as many numbers as that part has: an edited file must not read other columns
+    than the ones it was fitted on."""
     part, cols = getattr(model, f"{kind}_part_"), model._part_columns(kind)
     name = model.descriptor if kind == "local" else model.global_descriptor
-    extra = 0
-    if kind == "global":
-        keys = getattr(model, "global_keypoints_", False)
-        if not isinstance(keys, bool):
-            raise PipelineFormatError(f"{path}: 'global_keypoints' must be true or false")
-        if keys:
-            if not (isinstance(keypoint_fill, list) and keypoint_fill and all(_is_number(x) for x in keypoint_fill)):
-                raise PipelineFormatError(f"{path}: 'keypoint_fill' must be a list of numbers (the model reads the "
-                                          "keypoint statistics)")
-            expected = _keypoint_statistics_length(model)
-            if expected is not None and len(keypoint_fill) != expected:
-                raise PipelineFormatError(f"{path}: 'keypoint_fill' has {len(keypoint_fill)} numbers, the keypoint "
-                                          f"statistics of its {model.descriptor!r} descriptors {expected}")
-            model.keypoint_fill_ = np.asarray(keypoint_fill, dtype=np.float32)
-            extra = len(keypoint_fill)
-    if part is None:  # the whole descriptor (of any length: a caller's own): more numbers than the statistics
-        n = getattr(classifier, "n_features_in_", None)
-        if extra and n is not None and n <= extra:
-            raise PipelineFormatError(f"{path}: the {kind} classifier reads {n} numbers, the keypoint statistics "
-                                      f"alone have {extra}")
+    if part is None:
         return
     if not (isinstance(part, str) and part in cols):
         raise PipelineFormatError(f"{path}: {kind}_part {part!r} is not a part of {name!r} "
                                   f"({', '.join(cols) or 'it has none'})")
-    n, width = getattr(classifier, "n_features_in_", None), cols[part].stop - cols[part].start + extra
+    n, width = getattr(classifier, "n_features_in_", None), cols[part].stop - cols[part].start
     if n is not None and n != width:
         raise PipelineFormatError(f"{path}: the {kind} classifier reads {n} numbers, the {part} part of {name!r} "
-                                  f"{'and the keypoint statistics have' if extra else 'has'} {width}")
-
-
-def _keypoint_statistics_length(model) -> int | None:
-    """How many numbers :meth:`Recognizer._keypoint_stats` gives for the descriptors a loaded model's
-    keypoint classifier reads (None: unknown): two per shape column of a registered descriptor, two
-    per column of a caller's own."""
-    n = getattr(getattr(model, "classifier_", None), "n_features_in_", None)
-    entry = model._descriptor_entry("local")
-    if n is None or entry is None:
-        return None
-    if getattr(model, "local_part_", None) is not None or n == entry.length:
-        cols = entry.shape_columns()
-        return 2 * (cols.stop - cols.start)
-    return 2 * n
+                                  f"has {width}")
 
 
 def _is_number(v) -> bool:
@@ -1123,7 +1017,6 @@ _PARAM_RULES = {
                    "null, auto or a part of a keypoint descriptor"),
     "global_part": (lambda v: v is None or v == "auto" or any(v in d.part_columns() for d in _global_names().values()),
                     "null, auto or a part of a whole-view descriptor"),
-    "global_keypoints": (lambda v: v == "auto" or isinstance(v, bool), "true, false or auto"),
     "fusion_weight": (lambda v: v == "auto" or (_is_number(v) and 0 <= v <= 1), "auto or a number in [0, 1]"),
     "classifier_grid": (lambda v: v is None or v == "auto" or isinstance(v, dict), "null, auto or an object"),
     "unknown_threshold": (lambda v: v is None or v == "auto" or (_is_number(v) and 0 <= v < 1),

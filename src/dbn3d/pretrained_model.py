@@ -68,11 +68,10 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
                     global_descriptor=p["global_descriptor"], workers=workers, progress=progress)
     everything = np.arange(len(store))
     # the shipped model predates the default's square-rooted inputs (signed_sqrt), descriptor parts (local_part,
-    # global_part), the keypoint statistics (global_keypoints) and the whole-view smoothing (global_smoothing): pinned, so that a rebuild gives its weights and
+    # global_part) and the whole-view smoothing (global_smoothing): pinned, so that a rebuild gives its weights and
     # weight (the file's parameter list gains those names) and docs/shipped-model.md stays its measurement
     model = Recognizer.from_store(store, fusion=p["fusion"], max_descriptors=p["max_descriptors"],
-                                  random_state=p["seed"], local_part=None, global_part=None, global_keypoints=False,
-                                  global_smoothing=0.0,
+                                  random_state=p["seed"], local_part=None, global_part=None, global_smoothing=0.0,
                                   classifier=DBNClassifier.regularized(verbose=0, random_state=p["seed"],
                                                                        signed_sqrt=False))
     model.fit_descriptors(store.per_view(everything), store.labels(p["task"]),

@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 from .fpfh import FPFH_LENGTH, fpfh
 from .lrf import shot_lrf
-from .pooling import keypoint_statistics
 from .shot import CSHOT_LENGTH, SHOT_LENGTH, cshot, shot
 from .vfh import VFH_LENGTH, vfh
 from .whole import (
@@ -25,7 +24,7 @@ from .whole import (
 
 __all__ = ["shot_lrf", "shot", "cshot", "fpfh", "SHOT_LENGTH", "CSHOT_LENGTH", "FPFH_LENGTH", "lab_histogram",
            "shape_statistics", "colour_shape", "vfh", "VFH_LENGTH", "GLOBAL_DESCRIPTORS", "GlobalDescriptor",
-           "global_descriptor", "LOCAL_DESCRIPTORS", "LocalDescriptor", "local_descriptor", "keypoint_statistics"]
+           "global_descriptor", "LOCAL_DESCRIPTORS", "LocalDescriptor", "local_descriptor"]
 
 
 def _part_columns(parts) -> dict[str, slice]:
@@ -43,8 +42,7 @@ class LocalDescriptor:
 
     ``parts``: registered descriptors it begins with, names and lengths in order (CSHOT's first
     352 values are SHOT's histogram, scaled with the colour part to one unit norm); a Recognizer
-    may use a part alone (its ``local_part``). ``shape_part``: the part that describes shape
-    alone (None: all of the descriptor does), which :func:`keypoint_statistics` pools."""
+    may use a part alone (its ``local_part``)."""
 
     name: str
     function: Callable
@@ -52,20 +50,15 @@ class LocalDescriptor:
     needs_color: bool
     summary: str
     parts: tuple[tuple[str, int], ...] = ()
-    shape_part: str | None = None
 
     def part_columns(self) -> dict[str, slice]:
         """Each part's columns of the descriptor, by name (empty without parts)."""
         return _part_columns(self.parts)
 
-    def shape_columns(self) -> slice:
-        """The columns that describe shape alone (``shape_part``'s, or all)."""
-        return self.part_columns()[self.shape_part] if self.shape_part else slice(0, self.length)
-
 
 LOCAL_DESCRIPTORS = {
     "cshot": LocalDescriptor("cshot", cshot, CSHOT_LENGTH, True, "SHOT-colour: shape + CIELab, PCL SHOTColorEstimation",
-                             parts=(("shot", SHOT_LENGTH),), shape_part="shot"),
+                             parts=(("shot", SHOT_LENGTH),)),
     "shot": LocalDescriptor("shot", shot, SHOT_LENGTH, False, "SHOT: signatures of normals, PCL SHOTEstimation"),
     "fpfh": LocalDescriptor("fpfh", fpfh, FPFH_LENGTH, False, "Fast Point Feature Histograms, PCL FPFHEstimation"),
 }
