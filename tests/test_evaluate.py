@@ -85,6 +85,8 @@ def test_quick_demo_runs_end_to_end_and_writes_the_report(tmp_path, capsys):
     again = json.loads((tmp_path / "demo" / "report" / "metrics.json").read_text())
     assert again["summaries"] == metrics["summaries"]
     assert all("runs reused" in k for k in again["timings"] if k.startswith(("train + test", "global + fused")))
+    assert "scenes: category model reused + segment and label" in again["timings"]  # not trained again
+    assert again["scenes"]["metrics"] == metrics["scenes"]["metrics"]  # the saved model finds what it found
 
 
 def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_one(store, tmp_path, monkeypatch,
@@ -205,3 +207,26 @@ def test_planned_runs_made_in_this_process_leave_its_torch_threads_alone(store, 
     assert make_planned_runs(cache) == 1 and torch.get_num_threads() == threads
     result = evaluate_protocol(store, "lai-instance", "knn", cache=cache, max_descriptors=500)
     assert cache.reused == 1 and len(result.splits[0]["y_pred"]) == len(result.splits[0]["y_true"])
+
+
+def test_the_demo_s_scene_model_is_reused_only_for_the_same_store_settings_and_an_intact_file(store, tmp_path):
+    """A demo run again (or resumed after a stop) loaded every evaluation run but trained its scene
+    model again. It is now saved with the run cache's key and reused when the key and the files
+    are the ones it was saved with; other settings, or a damaged file, train it again."""
+    from dbn3d.demo import _scene_model
+    from dbn3d.evaluate import RunCache
+
+    cache = RunCache(tmp_path / "runs")
+    folder = tmp_path / "models" / "scene"
+    first, reused = _scene_model(store, folder, 0, True, cache)
+    assert not reused and (folder / "KEY").is_file()
+    idx = np.arange(len(store))
+    expected = first.proba_from_descriptors(store.per_view(idx), store.globals(idx))
+    again, reused = _scene_model(store, folder, 0, True, cache)
+    assert reused
+    np.testing.assert_allclose(again.proba_from_descriptors(store.per_view(idx), store.globals(idx)), expected,
+                               atol=1e-6)
+    assert not _scene_model(store, folder, 1, True, cache)[1]  # another seed: trained again (and saved)
+    weights = folder / "classifier.safetensors"
+    weights.write_bytes(weights.read_bytes()[:-8] + b"12345678")  # damaged: its checksum no longer matches
+    assert not _scene_model(store, folder, 1, True, cache)[1]

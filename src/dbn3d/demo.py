@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._atomic import FolderLock
+from ._atomic import FolderLock, atomic_write_text
 from .datasets.synthetic import generate
 from .datasets.synthetic.scenes import generate_scenes
 from .errors import OutputLockedError
@@ -120,8 +120,10 @@ def _run_demo(out: Path, quick: bool, workers: int, seed: int) -> int:
     # scenes: a category model of every generated view (the Recognizer's default, fused) finds,
     # labels and locates the objects of the generated tabletop scenes
     t = time.perf_counter()
-    scenes = _scene_evaluation(stores["cshot"], data / "scenes", seed, quick)
-    timings["scenes: train category model + segment and label"] = time.perf_counter() - t
+    model, reused = _scene_model(stores["cshot"], out / "models" / "scene", seed, quick, cache)
+    scenes = _scene_evaluation(model, data / "scenes")
+    timings[f"scenes: {'category model reused' if reused else 'train category model'} + segment and label"] = \
+        time.perf_counter() - t
     n_views = len(stores["cshot"])
     note = (f"Data: the generated Washington-style dataset ({n_views} views used: 10 categories x "
             f"{cfg['instances']} instances x 3 videos x {cfg['frames'] // cfg['every']} frames), and for cross-style "
@@ -141,19 +143,41 @@ def _run_demo(out: Path, quick: bool, workers: int, seed: int) -> int:
     return 0
 
 
-def _scene_evaluation(store, scenes_root, seed, quick):
-    from .datasets.scenes import scan_scenes
-    from .detection import evaluate_scenes
+def _scene_model(store, folder: Path, seed: int, quick: bool, cache: RunCache):
+    """The scene step's category model (the default fused Recognizer trained on every view of
+    ``store``) and whether it was reused: a demo stopped after training it, or run again, loads the
+    one saved in ``folder`` when its ``KEY`` file holds the run cache's key of the same store,
+    settings and dbn3d code; otherwise (or if that model does not load) it is trained and saved,
+    the key written last."""
+    from .errors import PipelineFormatError
     from .evaluate import make_model
     from .pipeline import Recognizer
     from .protocols import task_groups
 
     everything = np.arange(len(store))
+    key = cache.key(store, store, "scene-model", everything, [], model="dbn-regularized", fusion="fused", seed=seed,
+                    quick=quick)
+    stamp = folder / "KEY"
+    if stamp.is_file() and stamp.read_text().strip() == key:
+        try:
+            return Recognizer.load(folder), True
+        except PipelineFormatError:
+            pass  # damaged since: trained again
+    stamp.unlink(missing_ok=True)  # a model half rewritten is never taken for the key's
     model = Recognizer.from_store(store, classifier=make_model("dbn-regularized", seed=seed, quick=quick),
                                   fusion="fused", random_state=seed)
     model.fit_descriptors(store.per_view(everything), store.labels("category"),
                           groups=task_groups("category", store.views, everything),
                           global_descriptors=store.globals(everything))
+    model.save(folder)
+    atomic_write_text(stamp, key + "\n")
+    return model, False
+
+
+def _scene_evaluation(model, scenes_root):
+    from .datasets.scenes import scan_scenes
+    from .detection import evaluate_scenes
+
     return evaluate_scenes(scan_scenes(scenes_root), model, source="the generated tabletop scenes")
 
 
