@@ -275,7 +275,7 @@ def default_local_part(model_name: str) -> str:
     return "auto" if model_name == DEFAULT_MODEL else "whole"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class RunSettings:
     """Every setting of one train/test run: what :func:`_run_split` trains with, and (by
     :meth:`key`) what the run cache files it under. None: the Recognizer's default, which the
@@ -378,8 +378,9 @@ def evaluate_protocol(store, protocol: str, model: str, *, seed=0, max_descripto
         check_split(split, store.views, where=str(store.folder))
     model = GLOBAL_MODEL if fusion == "global" else model
     result = Result(protocol, descriptor_label(store, fusion), model, splits[0].task)
-    settings = RunSettings(model, seed, max_descriptors_per_view, quick, max_descriptors, protocol, fusion, proba_floor,
-                           local_part, global_smoothing)
+    settings = RunSettings(model=model, seed=seed, max_descriptors_per_view=max_descriptors_per_view, quick=quick,
+                           max_descriptors=max_descriptors, protocol=protocol, fusion=fusion, proba_floor=proba_floor,
+                           local_part=local_part, global_smoothing=global_smoothing)
     for k, split in enumerate(splits):
         if progress is not None:
             progress.set_description(f"{protocol} {model} {k + 1}/{len(splits)}")
@@ -399,8 +400,9 @@ def evaluate_cross(train_store, test_store, model: str, *, task="category", seed
     if progress is not None:
         progress.set_description(f"cross-style {model}")
     train_idx, test_idx = np.arange(len(train_store)), np.arange(len(test_store))
-    settings = RunSettings(model, seed, max_descriptors_per_view, quick, max_descriptors, "cross-style", fusion,
-                           proba_floor, local_part, global_smoothing)
+    settings = RunSettings(model=model, seed=seed, max_descriptors_per_view=max_descriptors_per_view, quick=quick,
+                           max_descriptors=max_descriptors, protocol="cross-style", fusion=fusion,
+                           proba_floor=proba_floor, local_part=local_part, global_smoothing=global_smoothing)
     result.splits.append(_cached_run(cache, train_store, test_store, "cross-style", train_idx, test_idx, task,
                                      settings, progress))
     return result
