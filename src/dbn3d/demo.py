@@ -20,8 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from ._atomic import FolderLock, atomic_write_text
+from .datasets.scenes import scan_scenes
 from .datasets.synthetic import generate
 from .datasets.synthetic.scenes import generate_scenes
+from .detection import evaluate_scenes
 from .errors import OutputLockedError
 from .evaluate import RunCache, evaluate_cross, evaluate_protocol, n_splits, write_report
 from .store import extract
@@ -121,7 +123,7 @@ def _run_demo(out: Path, quick: bool, workers: int, seed: int) -> int:
     # labels and locates the objects of the generated tabletop scenes
     t = time.perf_counter()
     model, reused = _scene_model(stores["cshot"], out / "models" / "scene", seed, quick, cache)
-    scenes = _scene_evaluation(model, data / "scenes")
+    scenes = evaluate_scenes(scan_scenes(data / "scenes"), model, source="the generated tabletop scenes")
     timings[f"scenes: {'category model reused' if reused else 'train category model'} + segment and label"] = \
         time.perf_counter() - t
     n_views = len(stores["cshot"])
@@ -143,6 +145,9 @@ def _run_demo(out: Path, quick: bool, workers: int, seed: int) -> int:
     return 0
 
 
+SCENE_MODEL = {"model": "dbn-regularized", "fusion": "fused"}  # the scene step's category model (and its key's)
+
+
 def _scene_model(store, folder: Path, seed: int, quick: bool, cache: RunCache):
     """The scene step's category model (the default fused Recognizer trained on every view of
     ``store``) and whether it was reused: a demo stopped after training it, or run again, loads the
@@ -155,8 +160,7 @@ def _scene_model(store, folder: Path, seed: int, quick: bool, cache: RunCache):
     from .protocols import task_groups
 
     everything = np.arange(len(store))
-    key = cache.key(store, store, "scene-model", everything, [], model="dbn-regularized", fusion="fused", seed=seed,
-                    quick=quick)
+    key = cache.key(store, store, "scene-model", everything, [], **SCENE_MODEL, seed=seed, quick=quick)
     stamp = folder / "KEY"
     if stamp.is_file() and stamp.read_text().strip() == key:
         try:
@@ -164,21 +168,14 @@ def _scene_model(store, folder: Path, seed: int, quick: bool, cache: RunCache):
         except PipelineFormatError:
             pass  # damaged since: trained again
     stamp.unlink(missing_ok=True)  # a model half rewritten is never taken for the key's
-    model = Recognizer.from_store(store, classifier=make_model("dbn-regularized", seed=seed, quick=quick),
-                                  fusion="fused", random_state=seed)
+    model = Recognizer.from_store(store, classifier=make_model(SCENE_MODEL["model"], seed=seed, quick=quick),
+                                  fusion=SCENE_MODEL["fusion"], random_state=seed)
     model.fit_descriptors(store.per_view(everything), store.labels("category"),
                           groups=task_groups("category", store.views, everything),
                           global_descriptors=store.globals(everything))
     model.save(folder)
     atomic_write_text(stamp, key + "\n")
     return model, False
-
-
-def _scene_evaluation(model, scenes_root):
-    from .datasets.scenes import scan_scenes
-    from .detection import evaluate_scenes
-
-    return evaluate_scenes(scan_scenes(scenes_root), model, source="the generated tabletop scenes")
 
 
 def _headline(results) -> str:
