@@ -373,6 +373,30 @@ def test_label_smoothing_trains_the_wrong_classes_toward_eps_over_k(digits):
     assert smooth.score(Xte, yte) > 0.95 and plain.score(Xte, yte) > 0.95
 
 
+def test_a_sparsity_target_holds_the_hidden_units_mean_activation_near_it(digits):
+    """Lee et al. 2008 / Hinton 2010 (section 11): with a target p, every hidden unit's mean
+    activation over the data ends near p (the digits' free units sit near 0.5), and the DBN
+    passes the target to each RBM it pre-trains; 0 is no penalty (the same fit as before)."""
+    Xtr, _, ytr, _ = digits
+    X01 = (Xtr - Xtr.min(0)) / np.maximum(np.ptp(Xtr, axis=0), 1e-8)
+    free = RBM(32, epochs=10, learning_rate=0.05, random_state=0).fit(X01)
+    sparse = RBM(32, epochs=10, learning_rate=0.05, sparsity_target=0.05, sparsity_cost=1.0, random_state=0).fit(X01)
+    assert free.transform(X01).mean() > 0.3
+    per_unit = sparse.transform(X01).mean(axis=0)
+    assert abs(per_unit.mean() - 0.05) < 0.02 and per_unit.max() < 0.25
+    off = RBM(32, epochs=2, random_state=0, sparsity_target=0.0).fit(X01)
+    np.testing.assert_array_equal(off.components_, RBM(32, epochs=2, random_state=0).fit(X01).components_)
+    kw = dict(hidden_layer_sizes=(32,), pretrain_epochs=3, epochs=1, device="cpu", random_state=0)
+    a = DBNClassifier.regularized(**kw).fit(Xtr, ytr)
+    b = DBNClassifier.regularized(sparsity_target=0.05, sparsity_cost=1.0, **kw).fit(Xtr, ytr)
+    assert not np.array_equal(a.predict_proba(Xtr), b.predict_proba(Xtr))
+    for bad in (dict(sparsity_target=1.0), dict(sparsity_target=-0.1), dict(sparsity_cost=-1.0)):
+        with pytest.raises(ValueError, match="sparsity"):
+            RBM(4, **bad).fit(X01[:10])
+        with pytest.raises(ValueError, match="sparsity"):
+            DBNClassifier(**bad).fit(Xtr[:20], ytr[:20])
+
+
 def test_dropout_is_off_at_prediction_and_rejects_bad_rates(digits):
     Xtr, Xte, ytr, _ = digits
     clf = DBNClassifier((16,), epochs=2, pretrain_epochs=0, dropout=0.5, input_dropout=0.5, random_state=0).fit(Xtr, ytr)

@@ -107,6 +107,11 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         Fine-tuning targets put this mass evenly on all classes (Szegedy et al. 2016): the
         network's per-descriptor posteriors stay away from 0 and 1, so a few confident keypoints
         do not decide a view's product of posteriors alone.
+    sparsity_target : float, default=0.0
+        Pre-training keeps each hidden unit's mean activation near this target (0: no penalty;
+        :class:`~dbn3d.learn.RBM`'s ``sparsity_target``; Lee, Ekanadham and Ng 2008).
+    sparsity_cost : float, default=0.1
+        The weight of that penalty.
     early_stopping : bool, default=False
         Hold out validation rows of the training data, fine-tune until their error (ties: their
         log-loss) has not improved for ``n_iter_no_change`` epochs (at most ``epochs``), and keep
@@ -163,7 +168,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
                  pretrain_epochs=50, pretrain_learning_rate="auto", momentum=0.9, nesterov=True, l2=1e-4,
                  batch_size=64, activation="sigmoid", visible="gaussian", fine_tune="backprop", standardize=True,
                  init_scale="glorot", minibatches="shuffle", dropout=0.0, input_dropout=0.0, label_smoothing=0.0,
-                 early_stopping=False, signed_sqrt=False,
+                 sparsity_target=0.0, sparsity_cost=0.1, early_stopping=False, signed_sqrt=False,
                  validation_fraction=0.2, n_iter_no_change=5, refit=True, device="auto", random_state=None,
                  verbose=0):
         self.hidden_layer_sizes = hidden_layer_sizes
@@ -185,6 +190,8 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         self.dropout = dropout
         self.input_dropout = input_dropout
         self.label_smoothing = label_smoothing
+        self.sparsity_target = sparsity_target
+        self.sparsity_cost = sparsity_cost
         self.early_stopping = early_stopping
         self.signed_sqrt = signed_sqrt
         self.validation_fraction = validation_fraction
@@ -268,9 +275,11 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size!r}")
         if not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
-        for name in ("dropout", "input_dropout", "label_smoothing"):
+        for name in ("dropout", "input_dropout", "label_smoothing", "sparsity_target"):
             if not 0.0 <= float(getattr(self, name)) < 1.0:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)!r}")
+        if not float(self.sparsity_cost) >= 0.0:
+            raise ValueError(f"sparsity_cost must be >= 0, got {self.sparsity_cost!r}")
         if not 0.0 < float(self.validation_fraction) < 1.0:
             raise ValueError(f"validation_fraction must be in (0, 1), got {self.validation_fraction!r}")
         if int(self.n_iter_no_change) < 1:
@@ -344,8 +353,8 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             top_with_labels = labels_on_top and i == len(sizes) - 1
             visible = self.visible if i == 0 else ("gaussian" if self.activation == "relu" else "bernoulli")
             rbm = RBM(n_out, visible=visible, hidden="relu" if self.activation == "relu" else "bernoulli",
-                      learning_rate=lr, momentum=0.5, l2=self.l2,
-                      batch_size=self.batch_size, epochs=self.pretrain_epochs, device=str(self._device))
+                      learning_rate=lr, momentum=0.5, l2=self.l2, sparsity_target=self.sparsity_target,
+                      sparsity_cost=self.sparsity_cost, batch_size=self.batch_size, epochs=self.pretrain_epochs, device=str(self._device))
             rbm.start(n_in + (len(self.classes_) if top_with_labels else 0), device=self._device, rng=self._rng,
                       gen=self._gen)
             below = layers[:]

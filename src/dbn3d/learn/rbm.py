@@ -2,7 +2,8 @@
 
 Units: Bernoulli or Gaussian (unit variance) visible units; Bernoulli or noisy rectified
 linear hidden units (Nair & Hinton 2010, as gdbn uses them). Training: CD-k (Hinton 2002) or
-persistent CD (Tieleman 2008), minibatch SGD with momentum and L2 weight decay.
+persistent CD (Tieleman 2008), minibatch SGD with momentum, L2 weight decay and, optionally, a
+sparsity target for the hidden units (Lee, Ekanadham and Ng 2008; Hinton 2010, section 11).
 
 Energies (visible v, hidden h, weights W, visible bias b, hidden bias c):
 
@@ -19,6 +20,8 @@ References
 Hinton, G. E. (2002). Training products of experts by minimizing contrastive divergence.
 Tieleman, T. (2008). Training RBMs using approximations to the likelihood gradient.
 Nair, V. and Hinton, G. E. (2010). Rectified linear units improve RBMs.
+Lee, H., Ekanadham, C. and Ng, A. Y. (2008). Sparse deep belief net model for visual area V2.
+Hinton, G. E. (2010). A practical guide to training restricted Boltzmann machines. UTML TR 2010-003.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from ._torch import Batches, TorchStateMixin, make_generator, resolve_device, st
 __all__ = ["RBM"]
 
 _RELU_TERMS = 64  # copies of the tied binary unit summed in the ReLU free energy
+_SPARSITY_DECAY = 0.95  # of the running mean activation q of each hidden unit (Hinton 2010: 0.9-0.99)
 
 
 def check_finite(error: float, model: str, epoch: int, lr: float, setting: str, stage: str = "") -> None:
@@ -67,6 +71,13 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
     momentum : float, default=0.5
     l2 : float, default=1e-4
         Weight decay on W.
+    sparsity_target : float, default=0.0
+        Target mean activation p of each hidden unit, in (0, 1); 0 for no sparsity penalty. Each
+        step keeps a running mean q of every hidden unit's activation (decay 0.95) and moves its
+        bias and incoming weights by ``sparsity_cost * (p - q)`` (per unit of input for the
+        weights): the gradient of the cross-entropy between p and q (Hinton 2010, section 11.2).
+    sparsity_cost : float, default=0.1
+        Weight of the sparsity penalty against the CD gradient, >= 0.
     batch_size : int, default=64
     epochs : int, default=10
     random_state : int, Generator or None
@@ -96,11 +107,11 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
     """
 
     _TRANSIENT = ("_W", "_b", "_c", "_W_prev", "_vel_b", "_vel_c", "_chain", "_workspaces", "_sampler", "_gen",
-                  "_device")
+                  "_device", "_q")
 
     def __init__(self, n_hidden: int = 256, *, visible: str = "bernoulli", hidden: str = "bernoulli", k: int = 1,
                  persistent: bool = False, learning_rate: float = 0.01, momentum: float = 0.5, l2: float = 1e-4,
-                 batch_size: int = 64, epochs: int = 10, random_state=None, device: str = "auto", verbose: int = 0):
+                 sparsity_target: float = 0.0, sparsity_cost: float = 0.1, batch_size: int = 64, epochs: int = 10, random_state=None, device: str = "auto", verbose: int = 0):
         self.n_hidden = n_hidden
         self.visible = visible
         self.hidden = hidden
@@ -109,6 +120,8 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
         self.learning_rate = learning_rate
         self.momentum = momentum
         self.l2 = l2
+        self.sparsity_target = sparsity_target
+        self.sparsity_cost = sparsity_cost
         self.batch_size = batch_size
         self.epochs = epochs
         self.random_state = random_state
@@ -126,6 +139,10 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
         if int(self.epochs) < 0:
             raise ValueError(f"epochs must be >= 0, got {self.epochs!r}")
+        if not 0.0 <= float(self.sparsity_target) < 1.0:
+            raise ValueError(f"sparsity_target must be in [0, 1), got {self.sparsity_target!r}")
+        if not float(self.sparsity_cost) >= 0.0:
+            raise ValueError(f"sparsity_cost must be >= 0, got {self.sparsity_cost!r}")
 
     def _validate(self, X, reset):
         return validate_data(self, X, reset=reset, dtype=[np.float32, np.float64], ensure_min_samples=1)
@@ -166,6 +183,7 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
         self._vel_b = torch.zeros_like(self._b)
         self._vel_c = torch.zeros_like(self._c)
         self._chain = None
+        self._q = None
         self._workspaces = {}
         self._sampler = BernoulliSampler(int(self._rng.integers(0, 2**63 - 1)), self._gen)
 
@@ -257,12 +275,24 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
         grad_c = h_pos.sum(dim=0) - h_neg.sum(dim=0)
         h_neg.neg_()
         m, decay, alpha = float(self.momentum), lr * float(self.l2), lr / n
+        sparse = float(self.sparsity_target) > 0.0 and float(self.sparsity_cost) > 0.0
+        if sparse:
+            q = h_pos.mean(dim=0)
+            if self._q is None:
+                self._q = q.clone()
+            else:
+                self._q.mul_(_SPARSITY_DECAY).add_(q, alpha=1.0 - _SPARSITY_DECAY)
+            penalty = (float(self.sparsity_target) - self._q) * float(self.sparsity_cost)
+            grad_c.add_(penalty, alpha=float(n))  # scaled back by alpha = lr / n below
+            v_mean = v_pos.mean(dim=0)
         if self._W_prev is None:  # plain SGD: W <- (1 - lr l2) W + (lr/n) G, all inside the product
             torch.addmm(self._W, V.T, H, beta=1.0 - decay, alpha=alpha, out=self._W)
         else:
             torch.addmm(self._W_prev, V.T, H, beta=-m, alpha=alpha, out=self._W_prev)
             self._W_prev.add_(self._W, alpha=1.0 + m - decay)
             self._W, self._W_prev = self._W_prev, self._W
+        if sparse:
+            self._W.addr_(v_mean, penalty, alpha=lr)
         self._vel_b.mul_(m).add_(grad_b, alpha=alpha)
         self._vel_c.mul_(m).add_(grad_c, alpha=alpha)
         self._b.add_(self._vel_b)
