@@ -34,11 +34,13 @@ from dbn3d.detection import (
     evaluate_scenes,
     match_detections,
 )
+from dbn3d.io.rgbd import read_image
 from dbn3d.pipeline import Recognizer
 from dbn3d.scene import (
     SceneError,
     SceneParams,
     annotate,
+    frame_from_rgbd,
     read_frame,
     recognize_scene,
     segment_scene,
@@ -144,6 +146,93 @@ def test_frame_26_bowl_is_one_object_with_its_box():
     dets = _boxes(frame, objects)
     best = max(box_iou(d["box"], (303, 414, 45, 207)) for d in dets)
     assert best > 0.75
+
+
+def _frame_26_images():
+    return read_image(FRAME_26.with_name("table_1_26_depth.png"), "depth"), read_image(FRAME_26, "rgb")
+
+
+def test_a_camera_s_own_images_make_the_frame_read_frame_makes_of_their_files():
+    """A robot's camera gives arrays, not files: ``frame_from_rgbd`` of the real frame's depth
+    (uint16 mm, a ROS 16UC1 image) and colour is ``read_frame`` of its PNGs, point for point, and
+    segments into the same objects; the same depth in float32 metres with NaN holes (32FC1,
+    ``depth_scale=1``) gives the same points."""
+    depth, rgb = _frame_26_images()
+    ref = read_frame(FRAME_26)
+    frame = frame_from_rgbd(depth, rgb, name="camera")
+    np.testing.assert_array_equal(frame.cloud.xyz, ref.cloud.xyz)
+    np.testing.assert_array_equal(frame.cloud.pixels, ref.cloud.pixels)
+    np.testing.assert_array_equal(frame.image, ref.image)
+    assert frame.size == ref.size == (640, 480) and frame.path == "camera"
+    assert [len(g) for g in segment_scene(frame)[1]] == [len(g) for g in segment_scene(ref)[1]]
+    metres = np.where(depth > 0, depth / 1000.0, np.nan).astype(np.float32)
+    np.testing.assert_array_equal(frame_from_rgbd(metres, rgb, depth_scale=1.0).cloud.xyz, ref.cloud.xyz)
+
+
+def test_another_camera_s_intrinsics_place_its_pixels_by_the_pinhole_model():
+    """A camera of other intrinsics: the real frame with every other column dropped is a 320 x 480
+    image with fx = 570.3 / 2 and cx = 160 but fy and cy unchanged (non-square pixels). With those
+    intrinsics each of its pixels lands on the 3D point of the full frame's pixel it came from (the
+    pinhole model, x = (u - cx) y / fx, z = (cy - v) y / fy); Kinect's defaults scaled to the width
+    would stretch z by 2. Its objects are still the dataset's: the hand-drawn boxes of frame 26,
+    their columns halved, are found."""
+    depth, rgb = _frame_26_images()
+    ref = read_frame(FRAME_26)
+    full = {(int(u), int(v)): p for (u, v), p in zip(ref.cloud.pixels, ref.cloud.xyz, strict=True)}
+    narrow = frame_from_rgbd(depth[:, ::2], rgb[:, ::2], intrinsics=(570.3 / 2, 570.3, 160.0, 240.0))
+    assert narrow.size == (320, 480)
+    want = np.array([full[(2 * int(u), int(v))] for u, v in narrow.cloud.pixels])
+    np.testing.assert_allclose(narrow.cloud.xyz, want, rtol=0, atol=1e-6)
+    stretched = frame_from_rgbd(depth[:, ::2], rgb[:, ::2])  # fy = fx = 570.3 / 2
+    np.testing.assert_allclose(np.ptp(stretched.cloud.xyz[:, 2]), 2 * np.ptp(narrow.cloud.xyz[:, 2]), rtol=1e-5)
+    truth = [(b.top, b.bottom, (b.left + 1) // 2, b.right // 2) for b in read_scene_labels(TABLE / "table_1.mat")[26]]
+    _, objects = segment_scene(narrow)
+    m = detection_metrics([(_boxes(narrow, objects), [SceneBox("object", 1, *t) for t in truth])])
+    assert m["class_agnostic"]["recall"] >= 0.8
+
+
+def test_camera_images_that_cannot_be_a_frame_are_one_clear_error():
+    depth, rgb = _frame_26_images()
+    with pytest.raises(SceneError, match="cam: the depth image's median depth is 1.+ m at depth_scale 1 "):
+        frame_from_rgbd(depth, rgb, depth_scale=1.0, name="cam")  # millimetres read as metres
+    with pytest.raises(SceneError, match="cam: colour image is 320x240 but the depth image is 640x480"):
+        frame_from_rgbd(depth, rgb[::2, ::2], name="cam")
+    with pytest.raises(SceneError, match="cam: the depth image must be a 2-D array"):
+        frame_from_rgbd(np.dstack([depth, depth]), name="cam")
+    with pytest.raises(SceneError, match="cam: the colour image must be"):
+        frame_from_rgbd(depth, rgb.astype(np.float32), name="cam")
+    with pytest.raises(SceneError, match="cam: the frame has no valid depth"):
+        frame_from_rgbd(np.zeros_like(depth), name="cam")
+    for bad in ((570.3, 570.3, 320.0), (0.0, 570.3, 320.0, 240.0), (570.3, np.nan, 320.0, 240.0), "fx"):
+        with pytest.raises(ValueError, match="intrinsics must be"):
+            frame_from_rgbd(depth, intrinsics=bad)
+    with pytest.raises(ValueError, match="depth_scale"):
+        frame_from_rgbd(depth, depth_scale=0.0)
+    with pytest.raises(ValueError, match="intrinsics are for image pairs"):
+        read_frame(WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd", intrinsics=(1, 1, 0, 0))
+
+
+def test_cli_scene_reads_image_pairs_of_another_camera_with_its_intrinsics(tmp_path, capsys):
+    """``dbn3d scene --intrinsics``: the half-width frame (as above) locates frame 26's bowl where
+    the full frame does (its centroid within 1 cm) only with the camera's own intrinsics."""
+    depth, rgb = _frame_26_images()
+    narrow = _write_frame(tmp_path, depth[:, ::2], rgb[:, ::2], name="narrow")
+    bowl = (303, 414, 45, 207)  # the dataset's box of the bowl, as in the test above
+
+    def bowl_centroid(args, box):
+        assert main(["scene", "pretrained", *args, "--json"]) == 0
+        objects = json.loads(capsys.readouterr().out)[0]["objects"]
+        best = max(objects, key=lambda o: box_iou(tuple(o["box_2d"].values()), box))
+        assert box_iou(tuple(best["box_2d"].values()), box) > 0.7
+        return np.array(best["centroid_m"])
+
+    want = bowl_centroid([str(FRAME_26)], bowl)
+    half = (bowl[0], bowl[1], (bowl[2] + 1) // 2, bowl[3] // 2)
+    got = bowl_centroid([str(narrow), "--intrinsics", "285.15,570.3,160,240"], half)
+    assert np.abs(got - want).max() < 0.01
+    with pytest.raises(SystemExit) as stop:  # argparse's usage error
+        main(["scene", "pretrained", str(narrow), "--intrinsics", "285.15,570.3", "--json"])
+    assert stop.value.code == 2 and "expected intrinsics fx,fy,cx,cy" in capsys.readouterr().err
 
 
 def test_pcl_cluttered_kinect_scene_in_its_own_axes(data_dir):

@@ -593,6 +593,17 @@ def _direction(text: str):
     return values
 
 
+def _intrinsics(text: str):
+    parts = text.replace(",", " ").split()
+    try:
+        values = [float(v) for v in parts]
+    except ValueError:
+        values = []
+    if len(values) != 4 or not all(np.isfinite(values)) or values[0] <= 0 or values[1] <= 0:
+        raise argparse.ArgumentTypeError(f"expected intrinsics fx,fy,cx,cy in pixels (fx, fy > 0), got {text!r}")
+    return values
+
+
 def cmd_scene(args) -> int:
     import json
 
@@ -614,7 +625,8 @@ def cmd_scene(args) -> int:
         notes = []
         try:
             with _warnings_named(path, notes):
-                frame = read_frame(path, up=args.up)
+                frame = read_frame(path, up=args.up,
+                                   intrinsics=args.intrinsics if str(path).lower().endswith(".png") else None)
                 result = recognize_scene(frame, model, instance_model=instance_model, params=params)
         except (Dbn3dError, ValueError) as exc:
             failed += 1
@@ -940,6 +952,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-confidence", type=float, default=0.5, help="below this an object is 'unknown' (default 0.5)")
     p.add_argument("--up", type=_direction, default=None, metavar="X,Y,Z",
                    help="the camera's up in a cloud file's axes (image frames: 0,0,1, the Washington axes)")
+    p.add_argument("--intrinsics", type=_intrinsics, default=None, metavar="FX,FY,CX,CY",
+                   help="the depth camera's intrinsics in pixels for image frames (default: Kinect v1's, "
+                        "570.3,570.3,320,240 at 640x480, the Washington and RGB-D Scenes camera); depth PNGs are "
+                        "16-bit millimetres")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_scene)
 

@@ -21,8 +21,10 @@ The tabletop pipeline of PCL's tutorials and of Lai et al.'s RGB-D Scenes work, 
    ``"unknown"`` where the model's confidence is below ``min_confidence``.
 
 Frames are read by :func:`read_frame`: an RGB-D Scenes or Washington full frame (``X.png`` +
-``X_depth.png``, depth in mm, Kinect v1 intrinsics; the Washington axes y forward, z up), or
-a PCD/PLY file (organised or not; in its own axes).
+``X_depth.png``, depth in mm, Kinect v1 intrinsics unless others are given; the Washington axes
+y forward, z up), or a PCD/PLY file (organised or not; in its own axes). A camera's own images
+(a ROS ``16UC1`` / ``32FC1`` depth image, a RealSense or Azure Kinect frame) become a frame by
+:func:`frame_from_rgbd`, with that camera's intrinsics.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ from .io.pcd import read_pcd_header
 from .io.rgbd import KINECT_CENTER, KINECT_FOCAL, depth_to_cloud, read_image
 from .search import find_root
 
-__all__ = ["SceneError", "SceneFrame", "SceneParams", "SceneObject", "SceneResult", "read_frame",
+__all__ = ["SceneError", "SceneFrame", "SceneParams", "SceneObject", "SceneResult", "read_frame", "frame_from_rgbd",
            "find_support_plane", "segment_scene", "recognize_scene", "annotate", "frame_paths", "UP_WASHINGTON"]
 
 UP_WASHINGTON = (0.0, 0.0, 1.0)  # the camera's up in the Washington axes (y forward, z up)
@@ -201,7 +203,103 @@ def frame_paths(path: str | os.PathLike) -> tuple[Path, Path]:
     return p, p.with_name(stem + "_depth" + p.suffix)
 
 
-def read_frame(path: str | os.PathLike, *, up=None) -> SceneFrame:
+def _intrinsics(intrinsics, width: int, height: int) -> tuple[float, float, float, float]:
+    """(fx, fy, cx, cy) in pixels; None: Kinect v1's (the Washington and RGB-D Scenes camera),
+    scaled to a frame of another resolution."""
+    if intrinsics is None:
+        sx, sy = width / 640.0, height / 480.0
+        return KINECT_FOCAL * sx, KINECT_FOCAL * sx, KINECT_CENTER[0] * sx, KINECT_CENTER[1] * sy
+    try:
+        values = tuple(float(v) for v in intrinsics)
+    except (TypeError, ValueError):
+        values = ()
+    if len(values) != 4 or not all(np.isfinite(values)) or values[0] <= 0 or values[1] <= 0:
+        raise ValueError(f"intrinsics must be (fx, fy, cx, cy) in pixels, fx and fy > 0, got {intrinsics!r}")
+    return values
+
+
+def frame_from_rgbd(depth, colour=None, *, intrinsics=None, depth_scale: float = 1000.0, up=UP_WASHINGTON,
+                    name: str = "<rgbd frame>") -> SceneFrame:
+    """A frame from a camera's depth (and colour) image, for :func:`recognize_scene`.
+
+    Parameters
+    ----------
+    depth : ndarray of shape (H, W)
+        Depth image, ``depth_scale`` values a metre: ``uint16`` millimetres as Kinect, RealSense
+        and Azure Kinect drivers publish it (a ROS ``16UC1`` image), or ``float32`` metres
+        (``32FC1``) with ``depth_scale=1``. 0, negative or NaN = no reading.
+    colour : ndarray of shape (H, W, 3), uint8, optional
+        The colour image registered to the depth image (RGB order).
+    intrinsics : (fx, fy, cx, cy), optional
+        The depth camera's pinhole intrinsics in pixels (a ROS ``CameraInfo``'s ``K[0], K[4],
+        K[2], K[5]``; Open3D's ``intrinsic_matrix``). Default: Kinect v1's (focal 570.3, centre
+        (320, 240)) scaled to the image size, the camera of the Washington and RGB-D Scenes data.
+    depth_scale : float, default=1000.0
+        Depth values a metre (Open3D's ``depth_scale``).
+    up : array-like of shape (3,) or None, default=(0, 0, 1)
+        The camera's up in the frame's axes; (0, 0, 1) is a camera held level, and the support
+        plane may tilt from it by ``SceneParams.max_tilt``. None: unknown.
+    name : str
+        Named in errors and in the result (``SceneResult.path``).
+
+    Returns
+    -------
+    SceneFrame
+        Points in metres in the Washington axes (x right, y forward along the optical axis, z
+        up): a camera's optical frame (x right, y down, z forward) has ``(x, -z, y)``.
+
+    Raises
+    ------
+    SceneError
+        Images of different sizes, no valid depth, or depth whose median lies beyond 20 m or
+        within 5 cm of the camera (``depth_scale`` does not match the image's units).
+    ValueError
+        Bad ``intrinsics``, ``depth_scale`` or ``up``.
+    """
+    depth = np.asarray(depth)
+    if depth.ndim != 2 or depth.dtype.kind not in "uif" or min(depth.shape) < 1:
+        raise SceneError(name, f"the depth image must be a 2-D array of numbers, got shape {depth.shape} "
+                               f"of {depth.dtype}")
+    h, w = depth.shape
+    image = None
+    if colour is not None:
+        image = np.asarray(colour)
+        if image.ndim != 3 or image.shape[2] < 3 or image.dtype != np.uint8:
+            raise SceneError(name, f"the colour image must be (H, W, 3) uint8, got shape {image.shape} of {image.dtype}")
+        image = np.ascontiguousarray(image[:, :, :3])
+        if image.shape[:2] != depth.shape:
+            raise SceneError(name, f"colour image is {image.shape[1]}x{image.shape[0]} but the depth image is "
+                                   f"{w}x{h}")
+    if not (np.isfinite(depth_scale) and depth_scale > 0):
+        raise ValueError(f"depth_scale must be a positive number of depth values a metre, got {depth_scale!r}")
+    fx, fy, cx, cy = _intrinsics(intrinsics, w, h)
+    cloud = depth_to_cloud(depth, image, focal=(fx, fy), center=(cx, cy), depth_scale=float(depth_scale))
+    if len(cloud):
+        median = float(np.median(cloud.xyz[:, 1]))
+        if not 0.05 <= median <= 20.0:
+            raise SceneError(name, f"the depth image's median depth is {median:.4g} m at depth_scale {depth_scale:g} "
+                                   "(depth values a metre: 1000 for millimetres, 1 for metres); no table scene lies "
+                                   "there")
+    return _checked(SceneFrame(cloud, image, (w, h), None if up is None else np.asarray(up, float), str(name)), up)
+
+
+def _checked(frame: SceneFrame, up) -> SceneFrame:
+    """The frame with a unit ``up`` and only its finite points; a frame without any is refused."""
+    if frame.up is not None:
+        norm = np.linalg.norm(frame.up) if frame.up.shape == (3,) else np.nan
+        if not (np.isfinite(norm) and norm > 0):
+            raise ValueError(f"up must be a non-zero direction (x, y, z), got {up!r}")
+        frame.up = frame.up / norm
+    xyz = frame.cloud.xyz
+    finite = np.isfinite(xyz).all(axis=1) if len(xyz) else np.zeros(0, bool)
+    if not finite.any():
+        raise SceneError(frame.path, "the frame has no valid depth (every point is missing or NaN)")
+    if not finite.all():
+        frame.cloud = frame.cloud.select(finite)
+    return frame
+
+
+def read_frame(path: str | os.PathLike, *, up=None, intrinsics=None) -> SceneFrame:
     """Read one frame: an RGB-D image pair (``X.png`` + ``X_depth.png``) or a PCD/PLY cloud.
 
     Parameters
@@ -211,6 +309,9 @@ def read_frame(path: str | os.PathLike, *, up=None) -> SceneFrame:
     up : array-like of shape (3,), optional
         The camera's up direction in the cloud's axes. Image pairs are read in the Washington
         axes, where it is (0, 0, 1); for a cloud file it is unknown unless given.
+    intrinsics : (fx, fy, cx, cy), optional
+        An image pair's camera intrinsics in pixels (:func:`frame_from_rgbd`); default Kinect
+        v1's, the Washington and RGB-D Scenes camera. Depth PNGs are 16-bit millimetres.
 
     Raises
     ------
@@ -227,41 +328,25 @@ def read_frame(path: str | os.PathLike, *, up=None) -> SceneFrame:
         if image is not None and image.shape[:2] != depth.shape:
             raise SceneError(rgb_path, f"colour image is {image.shape[1]}x{image.shape[0]} but depth image "
                              f"{depth_path.name} is {depth.shape[1]}x{depth.shape[0]}")
-        h, w = depth.shape
-        # Kinect v1 intrinsics, scaled for a frame of another resolution
-        scale = w / 640.0
-        centre = (KINECT_CENTER[0] * scale, KINECT_CENTER[1] * h / 480.0)
-        focal = KINECT_FOCAL * scale
-        cloud = depth_to_cloud(depth, image, focal=focal, center=centre)
-        frame = SceneFrame(cloud, image, (w, h), np.array(UP_WASHINGTON if up is None else up, float), str(rgb_path))
-    else:
-        cloud = read_cloud(p)
-        size = None
-        image = None
-        if cloud.pixels is not None and len(cloud):
-            header = read_pcd_header(p) if p.suffix.lower() == ".pcd" else None
-            if cloud.is_organized:  # a (1, N) shape is an unorganised cloud's, not a frame's
-                size = (int(cloud.shape[1]), int(cloud.shape[0]))
-            elif header is not None and header.height > 1:  # organised, its NaN points dropped
-                size = (int(header.width), int(header.height))
-            else:
-                size = (int(cloud.pixels[:, 0].max()) + 1, int(cloud.pixels[:, 1].max()) + 1)
-            if cloud.has_color:
-                image = np.zeros((size[1], size[0], 3), np.uint8)
-                image[cloud.pixels[:, 1], cloud.pixels[:, 0]] = cloud.rgb
-        frame = SceneFrame(cloud, image, size, None if up is None else np.asarray(up, float), str(p))
-    if frame.up is not None:
-        norm = np.linalg.norm(frame.up)
-        if not (np.isfinite(norm) and norm > 0):
-            raise ValueError(f"read_frame: up must be a non-zero direction, got {up!r}")
-        frame.up = frame.up / norm
-    xyz = frame.cloud.xyz
-    finite = np.isfinite(xyz).all(axis=1) if len(xyz) else np.zeros(0, bool)
-    if not finite.any():
-        raise SceneError(frame.path, "the frame has no valid depth (every point is missing or NaN)")
-    if not finite.all():
-        frame.cloud = frame.cloud.select(finite)
-    return frame
+        return frame_from_rgbd(depth, image, intrinsics=intrinsics, up=UP_WASHINGTON if up is None else up,
+                               name=str(rgb_path))
+    if intrinsics is not None:
+        raise ValueError(f"read_frame: intrinsics are for image pairs; {p.name} is a cloud, already in metres")
+    cloud = read_cloud(p)
+    size = None
+    image = None
+    if cloud.pixels is not None and len(cloud):
+        header = read_pcd_header(p) if p.suffix.lower() == ".pcd" else None
+        if cloud.is_organized:  # a (1, N) shape is an unorganised cloud's, not a frame's
+            size = (int(cloud.shape[1]), int(cloud.shape[0]))
+        elif header is not None and header.height > 1:  # organised, its NaN points dropped
+            size = (int(header.width), int(header.height))
+        else:
+            size = (int(cloud.pixels[:, 0].max()) + 1, int(cloud.pixels[:, 1].max()) + 1)
+        if cloud.has_color:
+            image = np.zeros((size[1], size[0], 3), np.uint8)
+            image[cloud.pixels[:, 1], cloud.pixels[:, 0]] = cloud.rgb
+    return _checked(SceneFrame(cloud, image, size, None if up is None else np.asarray(up, float), str(p)), up)
 
 
 # ------------------------------------------------------------------------------- plane

@@ -89,22 +89,32 @@ def depth_to_cloud(
     mask: np.ndarray | None = None,
     *,
     offset: tuple[int, int] = (0, 0),
-    focal: float = KINECT_FOCAL,
+    focal: float | tuple[float, float] = KINECT_FOCAL,
     center: tuple[float, float] = KINECT_CENTER,
+    depth_scale: float = 1000.0,
 ) -> PointCloud:
-    """Back-project a depth image to a cloud in the Washington axes.
+    """Back-project a depth image to a cloud in the Washington axes (pinhole model).
+
+    Pixel (u, v) at depth ``d / depth_scale`` metres goes to ``x = (u - cx) y / fx``,
+    ``y = d / depth_scale``, ``z = (cy - v) y / fy``.
 
     Parameters
     ----------
-    depth_mm : ndarray of shape (H, W), integer
-        Depth in millimetres, 0 = no reading (dropped).
+    depth_mm : ndarray of shape (H, W)
+        Depth, ``depth_scale`` values a metre (millimetres by default); 0, negative or
+        non-finite = no reading (dropped).
     rgb : ndarray of shape (H, W, 3), uint8, optional
     mask : ndarray of shape (H, W), bool, optional
         Object mask; pixels outside are dropped.
     offset : (int, int)
         0-based frame column and row of pixel (0, 0) of the images (a crop's position).
-    focal, center : float, (float, float)
-        Pinhole intrinsics in pixels.
+    focal : float or (float, float)
+        Focal length in pixels, or (fx, fy).
+    center : (float, float)
+        Principal point (cx, cy) in pixels.
+    depth_scale : float, default=1000.0
+        Depth values a metre, as Open3D's ``depth_scale``: 1000 for millimetres (Kinect,
+        RealSense at its default unit, a ROS ``16UC1`` image), 1 for metres (``32FC1``).
 
     Returns
     -------
@@ -112,18 +122,22 @@ def depth_to_cloud(
         ``xyz`` in metres (y forward, x right, z up), ``rgb`` and ``pixels`` (frame pixels).
     """
     depth = np.asarray(depth_mm)
-    valid = depth > 0
+    fx, fy = (float(focal), float(focal)) if np.ndim(focal) == 0 else (float(focal[0]), float(focal[1]))
+    with np.errstate(invalid="ignore"):
+        valid = depth > 0
+    if depth.dtype.kind == "f":
+        valid &= np.isfinite(depth)
     if mask is not None:
         valid &= mask
     rows, cols = np.nonzero(valid)
     u = cols.astype(np.int64) + offset[0]
     v = rows.astype(np.int64) + offset[1]
     # y rounded to float32 first, as the release's own writer did (y = 0.766 -> 0.76599997)
-    y = (depth[rows, cols].astype(np.float64) / 1000.0).astype(np.float32).astype(np.float64)
+    y = (depth[rows, cols].astype(np.float64) / float(depth_scale)).astype(np.float32).astype(np.float64)
     xyz = np.empty((len(u), 3), dtype=np.float32)
-    xyz[:, 0] = (u - center[0]) * y / focal
+    xyz[:, 0] = (u - center[0]) * y / fx
     xyz[:, 1] = y
-    xyz[:, 2] = (center[1] - v) * y / focal
+    xyz[:, 2] = (center[1] - v) * y / fy
     colors = None if rgb is None else rgb[rows, cols]
     return PointCloud(xyz, rgb=colors, pixels=np.stack([u, v], axis=1).astype(np.int32))
 
