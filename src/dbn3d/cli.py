@@ -84,7 +84,8 @@ def _file_summary(path: Path) -> list[str]:
     if suffix == ".pcd":
         header = read_pcd_header(path)
         fmt = "PCD (no header: Washington layout)" if header is None else (
-            f"PCD v{header.version or '?'} DATA {header.data}, {header.width}x{header.height}"
+            f"PCD {'v' + header.version if header.version else '(no VERSION line)'} DATA {header.data}, "
+            f"{header.width}x{header.height}"
         )
     cloud_all = read_cloud(path, keep_invalid=True)
     n_invalid = int((~cloud_all.finite_mask()).sum())
