@@ -583,24 +583,25 @@ def _scene_params(args):
     return SceneParams(min_confidence=args.min_confidence)
 
 
-def _direction(text: str):
-    parts = text.replace(",", " ").split()
+def _finite_numbers(text: str, n: int) -> list[float] | None:
+    """``n`` finite numbers separated by commas or spaces, or None."""
     try:
-        values = [float(v) for v in parts]
+        values = [float(v) for v in text.replace(",", " ").split()]
     except ValueError:
-        values = []
-    if len(values) != 3 or not all(np.isfinite(values)) or not any(values):
+        return None
+    return values if len(values) == n and all(np.isfinite(values)) else None
+
+
+def _direction(text: str):
+    values = _finite_numbers(text, 3)
+    if values is None or not any(values):
         raise argparse.ArgumentTypeError(f"expected a direction x,y,z, got {text!r}")
     return values
 
 
 def _intrinsics(text: str):
-    parts = text.replace(",", " ").split()
-    try:
-        values = [float(v) for v in parts]
-    except ValueError:
-        values = []
-    if len(values) != 4 or not all(np.isfinite(values)) or values[0] <= 0 or values[1] <= 0:
+    values = _finite_numbers(text, 4)
+    if values is None or values[0] <= 0 or values[1] <= 0:
         raise argparse.ArgumentTypeError(f"expected intrinsics fx,fy,cx,cy in pixels (fx, fy > 0), got {text!r}")
     return values
 
