@@ -233,6 +233,9 @@ def test_cli_scene_reads_image_pairs_of_another_camera_with_its_intrinsics(tmp_p
     with pytest.raises(SystemExit) as stop:  # argparse's usage error
         main(["scene", "pretrained", str(narrow), "--intrinsics", "285.15,570.3", "--json"])
     assert stop.value.code == 2 and "expected intrinsics fx,fy,cx,cy" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:
+        main(["scene", "pretrained", str(narrow), "--up", "0,0,0"])
+    assert stop.value.code == 2 and "expected a direction x,y,z" in capsys.readouterr().err
 
 
 def test_pcl_cluttered_kinect_scene_in_its_own_axes(data_dir):
