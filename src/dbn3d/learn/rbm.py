@@ -275,24 +275,21 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
         grad_c = h_pos.sum(dim=0) - h_neg.sum(dim=0)
         h_neg.neg_()
         m, decay, alpha = float(self.momentum), lr * float(self.l2), lr / n
-        sparse = float(self.sparsity_target) > 0.0 and float(self.sparsity_cost) > 0.0
-        if sparse:
-            q = h_pos.mean(dim=0)
-            if self._q is None:
-                self._q = q.clone()
-            else:
-                self._q.mul_(_SPARSITY_DECAY).add_(q, alpha=1.0 - _SPARSITY_DECAY)
-            penalty = (float(self.sparsity_target) - self._q) * float(self.sparsity_cost)
-            grad_c.add_(penalty, alpha=float(n))  # scaled back by alpha = lr / n below
-            v_mean = v_pos.mean(dim=0)
         if self._W_prev is None:  # plain SGD: W <- (1 - lr l2) W + (lr/n) G, all inside the product
             torch.addmm(self._W, V.T, H, beta=1.0 - decay, alpha=alpha, out=self._W)
         else:
             torch.addmm(self._W_prev, V.T, H, beta=-m, alpha=alpha, out=self._W_prev)
             self._W_prev.add_(self._W, alpha=1.0 + m - decay)
             self._W, self._W_prev = self._W_prev, self._W
-        if sparse:
-            self._W.addr_(v_mean, penalty, alpha=lr)
+        if float(self.sparsity_target) > 0.0 and float(self.sparsity_cost) > 0.0:
+            q = h_pos.mean(dim=0)  # V and H's positive half are not touched by the weight update
+            if self._q is None:
+                self._q = q.clone()
+            else:
+                self._q.mul_(_SPARSITY_DECAY).add_(q, alpha=1.0 - _SPARSITY_DECAY)
+            penalty = (float(self.sparsity_target) - self._q) * float(self.sparsity_cost)
+            grad_c.add_(penalty, alpha=float(n))  # scaled back by alpha = lr / n below
+            self._W.addr_(v_pos.mean(dim=0), penalty, alpha=lr)
         self._vel_b.mul_(m).add_(grad_b, alpha=alpha)
         self._vel_c.mul_(m).add_(grad_c, alpha=alpha)
         self._b.add_(self._vel_b)
