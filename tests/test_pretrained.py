@@ -142,3 +142,16 @@ def test_predict_and_scene_read_a_folder_of_inputs(tmp_path, capsys):
     assert f"{empty}: a folder without PCD, PLY or Washington views" in capsys.readouterr().err
     assert main(["predict", str(empty)]) == 2
     assert f"{empty}: neither a model folder (no recognizer.json) nor a folder of clouds" in capsys.readouterr().err
+
+
+def test_predict_and_scene_name_a_file_of_an_unread_kind(tmp_path, capsys):
+    """`dbn3d predict bun0.pcd.gz` took the one file for a model and asked for "the files after
+    the model"; a file is never a model (a model is a folder): the reader's error names it."""
+    packed = tmp_path / "bun0.pcd.gz"
+    packed.write_bytes(b"\x1f\x8b not a cloud")
+    for command in ("predict", "scene"):
+        assert main([command, str(packed)]) == 2
+        captured = capsys.readouterr()
+        assert f"{packed}: unknown extension '.gz'" in captured.err + captured.out
+        assert "after the model" not in captured.err
+        assert (".png beside its _depth.png" in captured.err) == (command == "scene")

@@ -421,6 +421,8 @@ def _model_and_inputs(args, inputs: str):
             if first.is_dir() and not (first / "recognizer.json").exists() and not _is_feature_store(first):
                 raise ValueError(f"{first}: neither a model folder (no recognizer.json) nor a folder of "
                                  f"{'frames' if inputs == 'frames' else 'clouds'}")
+            if first.is_file():  # one file of a kind dbn3d does not read: the reader's error names it
+                return pretrained(), _expand_inputs(items, inputs)
             raise ValueError(f"{items[0]}: give the {inputs} after the model (or leave the model out for the "
                              "shipped one)")
         if not (first / "recognizer.json").exists() and _is_feature_store(first):

@@ -332,6 +332,9 @@ def read_frame(path: str | os.PathLike, *, up=None, intrinsics=None) -> SceneFra
                                name=str(rgb_path))
     if intrinsics is not None:
         raise ValueError(f"read_frame: intrinsics are for image pairs; {p.name} is a cloud, already in metres")
+    if p.suffix.lower() not in (".pcd", ".ply"):
+        raise SceneError(p, f"unknown extension {p.suffix or '(none)'!r}: a frame is a .png beside its _depth.png, "
+                         "or a .pcd or .ply cloud")
     cloud = read_cloud(p)
     size = None
     image = None
