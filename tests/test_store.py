@@ -196,3 +196,36 @@ def test_a_store_written_with_a_setting_s_old_name_opens_and_resumes(dataset, st
     assert "preprocess" not in opened.features and opened.features["voxel_leaf"] is None
     assert Recognizer.from_store(opened).feature_params() == Recognizer.from_store(store).feature_params()
     assert extract(dataset, old, progress=False).n_extracted == 0
+
+
+def test_a_store_whose_rows_were_edited_is_refused_before_any_work(dataset, store, tmp_path, capsys):
+    """meta.json records the SHA-256 of the rows as extracted, and evaluate keyed its kept runs by
+    that record without reading the rows: a descriptors.npy edited in place (or swapped for another
+    of the same shape) trained and evaluated as if it were the extracted store, and an evaluation
+    run before the edit was reused for it. train, evaluate and the fingerprint now check the rows;
+    extracting again rebuilds them from the kept per-view parts."""
+    import shutil
+
+    copy = tmp_path / "edited"
+    shutil.copytree(store.folder, copy)
+    FeatureStore(copy).verify()  # an untouched copy passes
+    rows = np.load(copy / "descriptors.npy", mmap_mode="r+")
+    rows[5, 3] += np.float32(0.25)  # one number of one keypoint
+    rows.flush()
+    del rows
+    edited = FeatureStore(copy)  # opening stays cheap: nothing is read yet
+    with pytest.raises(PipelineFormatError, match=r"descriptors\.npy: its descriptor rows are not the ones"):
+        edited.fingerprint()
+    for argv in (["train", str(copy), "-o", str(tmp_path / "model"), "--task", "category", "--quiet"],
+                 ["evaluate", str(copy), "--protocol", "lai-instance", "--models", "knn", "-o",
+                  str(tmp_path / "report"), "--quiet"],
+                 ["evaluate", str(store.folder), "--test-store", str(copy), "--protocol", "cross-style",
+                  "--models", "knn", "-o", str(tmp_path / "report"), "--quiet"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert f"{copy / 'descriptors.npy'}: its descriptor rows are not the ones the extraction recorded" in err
+        assert err.count("\n") == 1  # one line, no traceback
+    assert not (tmp_path / "model").exists() and not (tmp_path / "report").exists()
+    extract(dataset, copy, progress=False)  # the parts are intact: the rows are written again
+    FeatureStore(copy).verify()
+    assert (copy / "descriptors.npy").read_bytes() == (store.folder / "descriptors.npy").read_bytes()

@@ -533,13 +533,17 @@ def _scene_model(seed: int = 0):
 def bench_scene(data: Path = DEFAULT_DATA, repeats: int = 3, model=None) -> str:
     """The scene step on the real RGB-D Scenes frames (640x480, tests/data/rgbd-scenes): where the
     time of a frame goes, per stage, with the default category model's architecture (or ``model``,
-    a fitted Recognizer or a saved model's folder). Median over ``repeats`` runs of each frame."""
+    a fitted Recognizer, a saved model's folder or ``"pretrained"``). Median over ``repeats`` runs of each frame."""
     from .datasets.scenes import scan_scenes
     from .pipeline import Recognizer
     from .scene import read_frame, recognize_scene
 
     if model is None:
         model = _scene_model()
+    elif str(model) == "pretrained":  # the shipped model, as the CLI names it
+        from .pretrained_model import pretrained
+
+        model = pretrained()
     elif not hasattr(model, "classes_"):
         model = Recognizer.load(model)
     records = scan_scenes(Path(data) / "rgbd-scenes")

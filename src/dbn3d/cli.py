@@ -332,6 +332,7 @@ def cmd_train(args) -> int:
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
+    store.verify()  # a model must not say it was trained on rows the store no longer holds
     _check_part_flag(store, "local", args.local_part)
     _check_part_flag(store, "global", args.global_part)
     _output_folder(args.output)
@@ -727,6 +728,9 @@ def cmd_evaluate(args) -> int:
     if "cross-style" in args.protocol and not args.test_store:
         raise ValueError("--protocol cross-style needs --test-store STORE")
     test_store = FeatureStore(args.test_store) if args.test_store else None
+    for opened in (store, test_store):  # before any fit: the kept runs are keyed by what the stores say they hold
+        if opened is not None:
+            opened.verify()
     for fusion in args.fusion:  # a fusion the store cannot feed fails now too
         descriptor_label(store, fusion)
     for protocol in args.protocol:  # every protocol the store cannot hold fails now, not after the others' fits

@@ -383,6 +383,32 @@ class FeatureStore:
                 raise PipelineFormatError(f"{path}: {self.global_descriptors.shape} rows for {len(self.views)} views")
         self.extraction_seconds = None
         self.n_extracted = None
+        self._verified = False
+
+    def verify(self) -> None:
+        """Check that ``descriptors.npy`` still holds the rows the extraction wrote: their SHA-256
+        against the one ``meta.json`` recorded (a store written before dbn3d recorded it is not
+        checked). Reads the file once (about 0.2 s for 150 MB here); later calls return at once.
+
+        Raises
+        ------
+        PipelineFormatError
+            The rows were edited, replaced or damaged since the extraction.
+        """
+        recorded = self.meta.get("descriptors_sha256")
+        if self._verified or not recorded:
+            return
+        path = self.folder / "descriptors.npy"
+        digest = hashlib.sha256()
+        with open(path, "rb") as fh:
+            fh.seek(self.descriptors.offset)  # the rows, after the .npy header
+            while chunk := fh.read(1 << 24):
+                digest.update(chunk)
+        if digest.hexdigest() != recorded:
+            raise PipelineFormatError(f"{path}: its descriptor rows are not the ones the extraction recorded in "
+                                      "meta.json (SHA-256 differs: the file was edited, replaced or damaged); "
+                                      "extract the dataset again")
+        self._verified = True
 
     def __len__(self):
         return len(self.views)
@@ -393,7 +419,8 @@ class FeatureStore:
         descriptors, byte for byte. The same views extracted again give the same fingerprint. For a
         store written before dbn3d recorded that digest, the size and modification time of
         ``descriptors.npy`` stand in for it (a copy that did not keep them then gets another
-        fingerprint: a cache misses, it is never wrong)."""
+        fingerprint: a cache misses, it is never wrong). Calls :meth:`verify` first."""
+        self.verify()  # the recorded digest stands for the rows only while they are those rows
         h = hashlib.sha256()
         for name in ("meta.json", "views.csv"):
             h.update((self.folder / name).read_bytes())
