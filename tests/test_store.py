@@ -202,8 +202,8 @@ def test_a_store_whose_rows_were_edited_is_refused_before_any_work(dataset, stor
     """meta.json records the SHA-256 of the rows as extracted, and evaluate keyed its kept runs by
     that record without reading the rows: a descriptors.npy edited in place (or swapped for another
     of the same shape) trained and evaluated as if it were the extracted store, and an evaluation
-    run before the edit was reused for it. train, evaluate and the fingerprint now check the rows;
-    extracting again rebuilds them from the kept per-view parts."""
+    run before the edit was reused for it. train, evaluate and the fingerprint now check the rows
+    (and the whole-view descriptors); extracting again rebuilds them from the kept per-view parts."""
     import shutil
 
     copy = tmp_path / "edited"
@@ -229,3 +229,8 @@ def test_a_store_whose_rows_were_edited_is_refused_before_any_work(dataset, stor
     extract(dataset, copy, progress=False)  # the parts are intact: the rows are written again
     FeatureStore(copy).verify()
     assert (copy / "descriptors.npy").read_bytes() == (store.folder / "descriptors.npy").read_bytes()
+    whole = np.load(copy / "global.npy")
+    whole[0, 0] += np.float32(0.25)
+    np.save(copy / "global.npy", whole)
+    assert main(["train", str(copy), "-o", str(tmp_path / "model"), "--task", "category", "--quiet"]) == 2
+    assert f"{copy / 'global.npy'}: its whole-view descriptors are not the ones" in capsys.readouterr().err

@@ -254,6 +254,7 @@ def _consolidate(store: Path, views: list[View], failures, meta, dtype) -> Featu
             rows.append([view.name, view.category, view.instance, view.video, view.frame, view.kind,
                          int(counts[0]), int(counts[1]), int(counts[2]), pos, len(d)])
             pos += len(d)
+    checks = {"descriptors_sha256": digest.hexdigest()}
     if meta["features"].get("global_descriptor"):
         if any(g is None for g in globals_):
             raise PipelineFormatError(f"{store}: a part has no global descriptor; remove parts/ and extract again")
@@ -262,6 +263,7 @@ def _consolidate(store: Path, views: list[View], failures, meta, dtype) -> Featu
         buf_g = io.BytesIO()
         np.save(buf_g, table)
         atomic_write_bytes(store / "global.npy", buf_g.getvalue())
+        checks["global_sha256"] = hashlib.sha256(table.tobytes()).hexdigest()
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(VIEW_FIELDS)
@@ -274,9 +276,16 @@ def _consolidate(store: Path, views: list[View], failures, meta, dtype) -> Featu
         fw.writerow([view.name, " ".join(str(p) for p in view.paths.values()), reason])
     atomic_write_text(store / "failures.csv", fbuf.getvalue())
     atomic_write_text(store / "meta.json", json.dumps({**meta, "state": "complete", "n_views": len(rows),
-                                                       "n_rows": pos, "n_failed": len(failed),
-                                                       "descriptors_sha256": digest.hexdigest()}, indent=1) + "\n")
+                                                       "n_rows": pos, "n_failed": len(failed), **checks},
+                                                      indent=1) + "\n")
     return FeatureStore(store)
+
+
+def _check_digest(path: Path, what: str, digest: str, recorded: str) -> None:
+    if digest != recorded:
+        raise PipelineFormatError(f"{path}: its {what} are not the ones the extraction recorded in meta.json "
+                                  "(SHA-256 differs: the file was edited, replaced or damaged); extract the "
+                                  "dataset again")
 
 
 @dataclass
@@ -386,28 +395,29 @@ class FeatureStore:
         self._verified = False
 
     def verify(self) -> None:
-        """Check that ``descriptors.npy`` still holds the rows the extraction wrote: their SHA-256
-        against the one ``meta.json`` recorded (a store written before dbn3d recorded it is not
-        checked). Reads the file once (about 0.2 s for 150 MB here); later calls return at once.
+        """Check that ``descriptors.npy`` and ``global.npy`` still hold what the extraction wrote:
+        their SHA-256 against the ones ``meta.json`` recorded (a store written before dbn3d recorded
+        them is not checked). Reads the file once (about 0.2 s for 150 MB here); later calls return at once.
 
         Raises
         ------
         PipelineFormatError
             The rows were edited, replaced or damaged since the extraction.
         """
-        recorded = self.meta.get("descriptors_sha256")
-        if self._verified or not recorded:
+        if self._verified:
             return
-        path = self.folder / "descriptors.npy"
-        digest = hashlib.sha256()
-        with open(path, "rb") as fh:
-            fh.seek(self.descriptors.offset)  # the rows, after the .npy header
-            while chunk := fh.read(1 << 24):
-                digest.update(chunk)
-        if digest.hexdigest() != recorded:
-            raise PipelineFormatError(f"{path}: its descriptor rows are not the ones the extraction recorded in "
-                                      "meta.json (SHA-256 differs: the file was edited, replaced or damaged); "
-                                      "extract the dataset again")
+        recorded = self.meta.get("descriptors_sha256")
+        if recorded:
+            digest = hashlib.sha256()
+            with open(self.folder / "descriptors.npy", "rb") as fh:
+                fh.seek(self.descriptors.offset)  # the rows, after the .npy header
+                while chunk := fh.read(1 << 24):
+                    digest.update(chunk)
+            _check_digest(self.folder / "descriptors.npy", "descriptor rows", digest.hexdigest(), recorded)
+        recorded = self.meta.get("global_sha256")
+        if recorded and self.global_descriptors is not None:
+            digest = hashlib.sha256(np.ascontiguousarray(self.global_descriptors).tobytes()).hexdigest()
+            _check_digest(self.folder / "global.npy", "whole-view descriptors", digest, recorded)
         self._verified = True
 
     def __len__(self):
