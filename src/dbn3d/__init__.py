@@ -18,7 +18,7 @@ _LAZY = {
     "sift_keypoints": ".keypoints", "uniform_keypoints": ".keypoints", "voxel_keypoints": ".keypoints",
     "RBM": ".learn", "DBNClassifier": ".learn", "ModelFormatError": ".learn",
     "estimate_normals": ".normals", "RadiusSearch": ".search", "Recognizer": ".pipeline",
-    "read_frame": ".scene", "frame_from_rgbd": ".scene", "segment_scene": ".scene", "recognize_scene": ".scene",
+    "read_frame": ".scene", "frame_from_rgbd": ".scene", "frame_from_cloud": ".scene", "segment_scene": ".scene", "recognize_scene": ".scene",
     "SceneParams": ".scene",
     "pretrained": ".pretrained_model",
 }
@@ -47,6 +47,6 @@ __all__ = [
     "estimate_normals", "shot_lrf", "shot", "cshot", "SHOT_LENGTH", "CSHOT_LENGTH", "RadiusSearch",
     "sift_keypoints", "uniform_keypoints", "voxel_keypoints",
     "RBM", "DBNClassifier", "ModelFormatError", "Recognizer",
-    "read_frame", "frame_from_rgbd", "segment_scene", "recognize_scene", "SceneParams", "pretrained",
+    "read_frame", "frame_from_rgbd", "frame_from_cloud", "segment_scene", "recognize_scene", "SceneParams", "pretrained",
     "__version__",
 ]

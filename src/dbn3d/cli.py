@@ -162,8 +162,15 @@ def cmd_info(args) -> int:
         path = Path(raw)
         if not path.exists():
             raise FileNotFoundError(2, "no such file or folder", str(path))
+        from .io.ros import is_recording, pointcloud2_topics
+
         if (path / "recognizer.json").exists():
             lines = _model_summary(path)
+        elif is_recording(path):
+            topics = pointcloud2_topics(path)
+            lines = [f"{path}: ROS recording, {len(topics)} PointCloud2 topic{'s' if len(topics) != 1 else ''}"
+                     + (" (dbn3d scene reads these)" if topics else "")]
+            lines += [f"  {t}: {n} messages" for t, n in sorted(topics.items())]
         elif _is_feature_store(path):
             lines = _store_summary(path)
         elif path.is_dir():
@@ -407,6 +414,7 @@ def _part_names(kind: str) -> list[str]:
 def _model_and_inputs(args, inputs: str):
     """MODEL may be a model folder, the word ``pretrained``, or left out: then the first argument is
     already an input and the shipped model is used (``dbn3d predict FILE``)."""
+    from .io.ros import is_recording
     from .pipeline import Recognizer
     from .pretrained_model import pretrained
 
@@ -414,6 +422,8 @@ def _model_and_inputs(args, inputs: str):
     first = Path(items[0])
     if items[0] == "pretrained":
         return pretrained(), _expand_inputs(items[1:], inputs)
+    if inputs == "frames" and is_recording(first):  # dbn3d scene RECORDING --topic T: the shipped model
+        return pretrained(), _expand_inputs(items, inputs)
     if first.is_dir() and not (first / "recognizer.json").exists() and not _is_feature_store(first) \
             and _folder_inputs(first, inputs):  # dbn3d predict FOLDER: the folder's clouds, the shipped model
         return pretrained(), _expand_inputs(items, inputs)
@@ -462,10 +472,12 @@ def _folder_inputs(folder: Path, inputs: str) -> list[str]:
 def _expand_inputs(items, inputs: str) -> list[str]:
     """``items`` with every folder replaced by its inputs (:func:`_folder_inputs`); a folder with none
     is an error naming it."""
+    from .io.ros import is_recording
+
     out = []
     for item in items:
         p = Path(item)
-        if p.is_dir():
+        if p.is_dir() and not (inputs == "frames" and is_recording(p)):  # a ROS 2 bag is one input
             found = _folder_inputs(p, inputs)
             if not found:
                 what = "image frames (X.png + X_depth.png), PCD or PLY files" if inputs == "frames" else \
@@ -615,6 +627,7 @@ def cmd_scene(args) -> int:
     from PIL import Image
 
     from ._atomic import atomic_write_bytes, atomic_write_text
+    from .io.ros import is_recording
     from .pipeline import Recognizer
     from .scene import annotate, read_frame, recognize_scene
 
@@ -625,26 +638,55 @@ def cmd_scene(args) -> int:
     results, failed = [], 0
     from tqdm.auto import tqdm
 
-    for path in tqdm(args.frames, desc="scenes", unit="frame", file=sys.stderr, delay=2, leave=False,
-                     disable=len(args.frames) < 2):
+    def frames():
+        """(frame, stem of its output files, extra JSON) of every input, or (None, name, error)."""
+        from .io.ros import read_recording, up_of_frame
+        from .scene import frame_from_cloud
+
+        for path in args.frames:
+            if not is_recording(path):
+                try:
+                    frame = read_frame(path, up=args.up,
+                                       intrinsics=args.intrinsics if str(path).lower().endswith(".png") else None)
+                except (Dbn3dError, ValueError) as exc:
+                    yield None, str(path), exc
+                    continue
+                yield frame, Path(frame.path).stem, {}
+                continue
+            try:
+                for index, stamp, frame_id, cloud in read_recording(path, args.topic, every=args.every):
+                    name = f"{path}:{args.topic or ''}#{index}"
+                    up = args.up if args.up is not None else up_of_frame(frame_id)
+                    try:
+                        frame = frame_from_cloud(cloud, up=up, name=name)
+                    except (Dbn3dError, ValueError) as exc:
+                        yield None, name, exc
+                        continue
+                    yield frame, f"{Path(path).stem}_{index:06d}", {"stamp_ns": stamp, "frame_id": frame_id}
+            except (Dbn3dError, ValueError) as exc:  # the recording itself: no such topic, damaged
+                yield None, str(path), exc
+
+    bar = tqdm(desc="scenes", unit="frame", file=sys.stderr, delay=2, leave=False,
+               disable=len(args.frames) < 2 and not any(is_recording(p) for p in args.frames))
+    for frame, stem, extra in frames():
+        bar.update()
         notes = []
         try:
-            with _warnings_named(path, notes):
-                frame = read_frame(path, up=args.up,
-                                   intrinsics=args.intrinsics if str(path).lower().endswith(".png") else None)
+            if frame is None:
+                raise extra
+            with _warnings_named(frame.path, notes):
                 result = recognize_scene(frame, model, instance_model=instance_model, params=params)
         except (Dbn3dError, ValueError) as exc:
             failed += 1
-            msg = _named(path, str(exc).splitlines()[0])
+            msg = _named(stem if frame is None else frame.path, str(exc).splitlines()[0])
             print(f"dbn3d: error: {msg}", file=sys.stderr)
-            results.append({"frame": str(path), "error": msg})
+            results.append({"frame": stem if frame is None else frame.path, "error": msg})
             continue
-        entry = result.to_json()
+        entry = {**result.to_json(), **extra}
         if notes:
             entry["warnings"] = notes
         results.append(entry)
         if out is not None:
-            stem = Path(frame.path).stem
             atomic_write_text(out / f"{stem}.json", json.dumps(entry, indent=1) + "\n")
             if frame.size is not None:
                 import io
@@ -652,6 +694,7 @@ def cmd_scene(args) -> int:
                 buf = io.BytesIO()
                 Image.fromarray(annotate(frame, result)).save(buf, format="PNG")
                 atomic_write_bytes(out / f"{stem}.png", buf.getvalue())
+    bar.close()
     if args.json:
         print(json.dumps(results, indent=1))
     else:
@@ -951,7 +994,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("scene", help="find, label and locate every object on a table in RGB-D frames",
                        description="Support plane, objects on it, each labelled by MODEL: label, confidence, "
                        "top-3, 3D centroid and box (metres), image box. FRAME: X.png (+ X_depth.png), or a PCD/PLY, "
-                       "or a folder of them.")
+                       "or a folder of them, or a ROS recording (a ROS 1 .bag or a ROS 2 bag folder) whose "
+                       "PointCloud2 messages on --topic are the frames.")
     p.add_argument("model", metavar="[MODEL]", help="a category model (dbn3d train --task category); "
                    "'pretrained' or left out: the shipped one")
     p.add_argument("frames", nargs="*", metavar="FRAME")
@@ -964,6 +1008,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the depth camera's intrinsics in pixels for image frames (default: Kinect v1's, "
                         "570.3,570.3,320,240 at 640x480, the Washington and RGB-D Scenes camera); depth PNGs are "
                         "16-bit millimetres")
+    p.add_argument("--topic", default=None, metavar="TOPIC",
+                   help="a recording's PointCloud2 topic (e.g. /camera/depth_registered/points); may be left out "
+                        "when it has one; the camera's up follows REP 103 from each message's frame_id "
+                        "(*_optical_frame: 0,-1,0; other frames: 0,0,1) unless --up is given")
+    p.add_argument("--every", type=_count, default=1, metavar="N",
+                   help="a recording's every N-th message (default 1: all)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_scene)
 

@@ -31,6 +31,11 @@ class CloudFormatError(Dbn3dError, ValueError):
         super().__init__(f"{self.path}: {problem}" if self.path else problem)
 
 
+class MissingDependencyError(Dbn3dError, ImportError):
+    """An optional dependency a feature needs is not installed; the message says what to install
+    (``pip install 'dbn3d[ros]'``). An ``ImportError`` too, for callers that catch those."""
+
+
 class Dbn3dWarning(UserWarning):
     """A recoverable oddity in the input (for example a PCD file without header)."""
 

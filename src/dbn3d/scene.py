@@ -38,7 +38,7 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 
-from .cloud import PointCloud
+from .cloud import PointCloud, as_cloud
 from .errors import SceneError
 from .filters import euclidean_clusters
 from .io import read_cloud
@@ -337,19 +337,57 @@ def read_frame(path: str | os.PathLike, *, up=None, intrinsics=None) -> SceneFra
                          "or a .pcd or .ply cloud")
     cloud = read_cloud(p)
     size = None
+    if cloud.pixels is not None and len(cloud) and not cloud.is_organized and p.suffix.lower() == ".pcd":
+        header = read_pcd_header(p)
+        if header is not None and header.height > 1:  # organised, its NaN points dropped
+            size = (int(header.width), int(header.height))
+    return frame_from_cloud(cloud, up=up, size=size, name=str(p))
+
+
+def frame_from_cloud(cloud, *, up=None, size=None, name: str = "<cloud>") -> SceneFrame:
+    """A frame from a cloud of a whole scene, for :func:`recognize_scene`: a PCD or PLY file's
+    cloud, Open3D's, or a robot's ``sensor_msgs/PointCloud2`` through
+    :func:`dbn3d.io.ros.from_pointcloud2`.
+
+    Parameters
+    ----------
+    cloud : PointCloud or (N, 3) array
+        Points in metres. An organised cloud (``shape`` (H, W)), or one whose points carry their
+        ``pixels``, is also an image: touching objects are then split at depth edges and the
+        result has image boxes.
+    up : array-like of shape (3,), optional
+        The camera's up direction in the cloud's axes: (0, -1, 0) in a camera's optical frame
+        (x right, y down, z forward; a ROS ``*_optical_frame``), (0, 0, 1) in the Washington
+        axes. Unknown when not given: the support plane is then the largest plane, of any tilt.
+    size : (int, int), optional
+        The image's width and height, when the cloud's invalid points were dropped and its
+        ``pixels`` do not reach the last row or column; by default from its ``shape`` or pixels.
+    name : str
+        Named in errors and in the result.
+
+    Raises
+    ------
+    SceneError
+        A cloud without a single finite point.
+    """
+    cloud = as_cloud(cloud, name)
     image = None
-    if cloud.pixels is not None and len(cloud):
-        header = read_pcd_header(p) if p.suffix.lower() == ".pcd" else None
+    if cloud.pixels is None or not len(cloud):
+        size = None
+    elif size is None:
         if cloud.is_organized:  # a (1, N) shape is an unorganised cloud's, not a frame's
             size = (int(cloud.shape[1]), int(cloud.shape[0]))
-        elif header is not None and header.height > 1:  # organised, its NaN points dropped
-            size = (int(header.width), int(header.height))
         else:
             size = (int(cloud.pixels[:, 0].max()) + 1, int(cloud.pixels[:, 1].max()) + 1)
+    if size is not None:
+        size = (int(size[0]), int(size[1]))
         if cloud.has_color:
             image = np.zeros((size[1], size[0], 3), np.uint8)
+            inside = (cloud.pixels[:, 0] < size[0]) & (cloud.pixels[:, 1] < size[1]) & (cloud.pixels >= 0).all(axis=1)
+            if not inside.all():
+                raise SceneError(name, f"points lie at pixels outside the {size[0]}x{size[1]} image")
             image[cloud.pixels[:, 1], cloud.pixels[:, 0]] = cloud.rgb
-    return _checked(SceneFrame(cloud, image, size, None if up is None else np.asarray(up, float), str(p)), up)
+    return _checked(SceneFrame(cloud, image, size, None if up is None else np.asarray(up, float), str(name)), up)
 
 
 # ------------------------------------------------------------------------------- plane

@@ -9,8 +9,10 @@ from ..cloud import PointCloud, as_cloud
 from ..errors import CloudFormatError
 from .pcd import read_pcd, write_pcd
 from .ply import read_ply, write_ply
+from .ros import from_pointcloud2, to_pointcloud2
 
-__all__ = ["read_cloud", "write_cloud", "read_pcd", "write_pcd", "read_ply", "write_ply"]
+__all__ = ["read_cloud", "write_cloud", "read_pcd", "write_pcd", "read_ply", "write_ply", "from_pointcloud2",
+           "to_pointcloud2"]
 
 
 def read_cloud(path: str | os.PathLike, *, keep_invalid: bool = False) -> PointCloud:

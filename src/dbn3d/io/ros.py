@@ -1,0 +1,272 @@
+"""ROS ``sensor_msgs/PointCloud2`` in and out, without ROS.
+
+A robot's driver publishes its clouds as PointCloud2 messages (``openni_launch``,
+``realsense2_camera``, ``azure_kinect_ros_driver``, PCL's ``toROSMsg``); a node converts one with
+:func:`from_pointcloud2` and publishes objects back with :func:`to_pointcloud2`. Neither imports
+ROS: a message is read through its fields (``height``, ``width``, ``fields`` with ``name``,
+``offset``, ``datatype``, ``count``, ``is_bigendian``, ``point_step``, ``row_step``, ``data``,
+``is_dense``), so a ``rospy`` or ``rclpy`` message, a ``rosbags`` message or a ``dict`` of the
+same keys all work.
+
+The field names are PCL's (``x y z rgb rgba intensity normal_x ...``, as in a PCD file) and are
+mapped to a :class:`PointCloud` by the PCD reader's own rules; the layout is the message
+definition's (sensor_msgs/msg/PointField.msg: datatypes INT8 = 1 ... FLOAT64 = 8; each point
+``point_step`` bytes, each row ``row_step`` bytes, fields at their ``offset``, padding anywhere).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from ..cloud import PointCloud, as_cloud
+from ..errors import CloudFormatError, MissingDependencyError
+from .pcd import PcdHeader, _columns_to_cloud, _unique_names
+
+__all__ = ["from_pointcloud2", "to_pointcloud2", "POINTFIELD_DATATYPES", "read_recording", "pointcloud2_topics",
+           "is_recording", "up_of_frame"]
+
+#: PointField datatype constants -> (numpy type code, PCD TYPE letter)
+POINTFIELD_DATATYPES = {1: ("i1", "I"), 2: ("u1", "U"), 3: ("i2", "I"), 4: ("u2", "U"),
+                        5: ("i4", "I"), 6: ("u4", "U"), 7: ("f4", "F"), 8: ("f8", "F")}
+_DATATYPE_OF = {np.dtype(code).newbyteorder("<"): key for key, (code, _) in POINTFIELD_DATATYPES.items()}
+
+
+def _get(msg, key, where):
+    try:
+        return msg[key] if isinstance(msg, Mapping) else getattr(msg, key)
+    except (KeyError, AttributeError):
+        raise CloudFormatError(where, f"not a PointCloud2 message: it has no {key!r}") from None
+
+
+def _count(value, key, where, minimum=0) -> int:
+    try:
+        number = int(value)
+    except (TypeError, ValueError):
+        raise CloudFormatError(where, f"{key} must be an integer, got {value!r}") from None
+    if number != value or number < minimum:
+        raise CloudFormatError(where, f"{key} must be an integer >= {minimum}, got {value!r}")
+    return number
+
+
+def from_pointcloud2(msg, *, keep_invalid: bool = False, name: str = "<PointCloud2>") -> PointCloud:
+    """A cloud from a ``sensor_msgs/PointCloud2`` message (or a mapping of its fields).
+
+    Parameters
+    ----------
+    msg : PointCloud2 message or mapping
+        ``data`` may be ``bytes``, ``bytearray``, ``memoryview``, ``array.array('B')`` (rclpy),
+        a uint8 ndarray or a list of ints.
+    keep_invalid : bool, default=False
+        Keep points with a NaN or infinite coordinate, so that an organised cloud (``height >
+        1``) keeps its ``shape``; by default they are dropped and each kept point keeps its pixel
+        (column, row) in ``pixels``, as :func:`dbn3d.io.read_pcd` does.
+    name : str
+        Named in errors (a topic, a bag file).
+
+    Returns
+    -------
+    PointCloud
+        Points in the message's frame and unit (metres in ROS); colour from a packed ``rgb``
+        (FLOAT32 or UINT32, 0x00RRGGBB) or ``rgba`` field, or from ``r g b``; normals,
+        curvature and intensity when present; any other field in ``extra``.
+
+    Raises
+    ------
+    CloudFormatError
+        A message without x, y, z, an unknown datatype, a field outside ``point_step``, or
+        ``data`` shorter than ``height * row_step``.
+    """
+    height = _count(_get(msg, "height", name), "height", name)
+    width = _count(_get(msg, "width", name), "width", name)
+    point_step = _count(_get(msg, "point_step", name), "point_step", name)
+    row_step = _count(_get(msg, "row_step", name), "row_step", name)
+    big = bool(_get(msg, "is_bigendian", name))
+    raw = _get(msg, "data", name)
+    data = np.asarray(raw, dtype=np.uint8) if isinstance(raw, list | tuple) else np.frombuffer(raw, dtype=np.uint8)
+    names, formats, offsets, sizes, types, counts = [], [], [], [], [], []
+    for f in _get(msg, "fields", name):
+        field_name = str(_get(f, "name", name))
+        datatype = _get(f, "datatype", name)
+        if datatype not in POINTFIELD_DATATYPES:
+            raise CloudFormatError(name, f"field {field_name!r} has PointField datatype {datatype!r}; "
+                                         "known: 1-8 (INT8 ... FLOAT64)")
+        code, letter = POINTFIELD_DATATYPES[datatype]
+        count = _count(_get(f, "count", name), f"field {field_name!r} count", name, minimum=1)
+        offset = _count(_get(f, "offset", name), f"field {field_name!r} offset", name)
+        size = np.dtype(code).itemsize
+        if offset + size * count > point_step:
+            raise CloudFormatError(name, f"field {field_name!r} (offset {offset}, {count} x {size} bytes) lies "
+                                         f"beyond point_step {point_step}")
+        names.append(field_name)
+        formats.append(((">" if big else "<") + code, (count,)) if count > 1 else (">" if big else "<") + code)
+        offsets.append(offset)
+        sizes.append(size)
+        types.append(letter)
+        counts.append(count)
+    if width and height and row_step < width * point_step:
+        raise CloudFormatError(name, f"row_step {row_step} is less than width {width} x point_step {point_step}")
+    if data.size < height * row_step:
+        raise CloudFormatError(name, f"data holds {data.size} bytes; height {height} x row_step {row_step} "
+                                     f"needs {height * row_step}")
+    keys = _unique_names(names)
+    dtype = np.dtype({"names": keys, "formats": formats, "offsets": offsets, "itemsize": point_step})
+    rows = data[:height * row_step].reshape(height, row_step)[:, :width * point_step]
+    table = np.ascontiguousarray(rows).reshape(-1).view(dtype) if width and height else np.zeros(0, dtype)
+    columns = {}
+    for key in keys:
+        column = table[key]
+        if column.dtype.byteorder == ">":  # bits kept: a packed rgb read as float must not be converted
+            column = column.byteswap().view(column.dtype.newbyteorder("<"))
+        columns[key] = column
+    header = PcdHeader(fields=keys, sizes=sizes, types=types, counts=counts, width=width, height=height,
+                       points=width * height, data="binary")
+    return _columns_to_cloud(columns, header, name, keep_invalid)
+
+
+def to_pointcloud2(cloud) -> dict:
+    """The fields of a ``sensor_msgs/PointCloud2`` message holding ``cloud``.
+
+    Returns
+    -------
+    dict
+        ``height``, ``width`` (the cloud's ``shape`` when organised, else 1 x N), ``fields`` (a list
+        of dicts ``name, offset, datatype, count``), ``is_bigendian`` (False), ``point_step``,
+        ``row_step``, ``data`` (bytes) and ``is_dense``: FLOAT32 ``x y z``, then ``rgb`` packed
+        0x00RRGGBB in a FLOAT32 (PCL's and RViz's convention), ``intensity``, ``normal_x y z`` and
+        ``curvature`` when the cloud has them. Fill a message with it::
+
+            d = to_pointcloud2(cloud)
+            msg = PointCloud2(header=header, fields=[PointField(**f) for f in d.pop("fields")], **d)
+    """
+    cloud = as_cloud(cloud, "to_pointcloud2")
+    n = len(cloud)
+    columns = [("x", cloud.xyz[:, 0]), ("y", cloud.xyz[:, 1]), ("z", cloud.xyz[:, 2])]
+    if cloud.has_color:
+        rgb = cloud.rgb.astype(np.uint32)
+        columns.append(("rgb", ((rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]).view(np.float32)))
+    if cloud.intensity is not None:
+        columns.append(("intensity", cloud.intensity))
+    if cloud.normals is not None:
+        columns += [(f"normal_{a}", cloud.normals[:, i]) for i, a in enumerate("xyz")]
+    if cloud.curvature is not None:
+        columns.append(("curvature", cloud.curvature))
+    table = np.empty(n, dtype=[(key, "<f4") for key, _ in columns])
+    for key, values in columns:
+        table[key] = values
+    height, width = (int(cloud.shape[0]), int(cloud.shape[1])) if cloud.is_organized else (1, n)
+    step = table.dtype.itemsize
+    fields = [{"name": key, "offset": 4 * i, "datatype": _DATATYPE_OF[np.dtype("<f4")], "count": 1}
+              for i, (key, _) in enumerate(columns)]
+    return {"height": height, "width": width, "fields": fields, "is_bigendian": False, "point_step": step,
+            "row_step": step * width, "data": table.tobytes(), "is_dense": bool(np.isfinite(cloud.xyz).all())}
+
+
+# ------------------------------------------------------------------------ recordings
+POINTCLOUD2_TYPES = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/PointCloud2")
+
+
+def is_recording(path) -> bool:
+    """Whether ``path`` is a ROS recording: a ROS 1 ``.bag`` file or a ROS 2 bag folder (its
+    ``metadata.yaml`` beside the ``.db3`` / ``.mcap`` files)."""
+    from pathlib import Path
+
+    p = Path(path)
+    return (p.suffix.lower() == ".bag" and p.is_file()) or (p.is_dir() and (p / "metadata.yaml").is_file())
+
+
+def _reader(path):
+    try:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise MissingDependencyError("reading ROS recordings needs rosbags: pip install 'dbn3d[ros]'") from None
+    return AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+
+
+def pointcloud2_topics(path) -> dict[str, int]:
+    """The PointCloud2 topics of a ROS recording and their message counts."""
+    from pathlib import Path
+
+    try:
+        with _reader(Path(path)) as reader:
+            counts: dict[str, int] = {}
+            for c in reader.connections:
+                if c.msgtype in POINTCLOUD2_TYPES:
+                    counts[c.topic] = counts.get(c.topic, 0) + int(c.msgcount)
+            return counts
+    except MissingDependencyError:
+        raise
+    except Exception as exc:  # rosbags' own errors (a damaged bag, an unknown version) name no file
+        raise CloudFormatError(path, f"not a readable ROS recording ({exc})") from None
+
+
+def read_recording(path, topic: str | None = None, *, every: int = 1):
+    """The PointCloud2 messages of one topic of a ROS recording, every ``every``-th.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ROS 1 ``.bag`` file or a ROS 2 bag folder (read with ``rosbags``: ``pip install
+        'dbn3d[ros]'``; no ROS installation needed).
+    topic : str, optional
+        The topic (``/camera/depth_registered/points``); may be left out when the recording
+        has one PointCloud2 topic.
+    every : int, default=1
+        Keep the 1st, (1 + every)-th, ... message (a 30 Hz camera gives 30 frames a second).
+
+    Yields
+    ------
+    index : int
+        The message's place on its topic (0-based, before ``every``).
+    stamp_ns : int
+        Its header stamp in nanoseconds (the recording time where the stamp is 0).
+    frame_id : str
+        Its header's frame.
+    cloud : PointCloud
+        :func:`from_pointcloud2` of it, invalid points kept (an organised cloud keeps its
+        ``shape``: :func:`dbn3d.scene.frame_from_cloud` takes the image size from it).
+
+    Raises
+    ------
+    CloudFormatError
+        No such topic (the PointCloud2 topics there are named), a topic of another type, a
+        damaged recording or message.
+    """
+    from pathlib import Path
+
+    path = Path(path)
+    if int(every) < 1:
+        raise ValueError(f"every must be >= 1, got {every!r}")
+    topics = pointcloud2_topics(path)
+    if topic is None:
+        if len(topics) != 1:
+            raise CloudFormatError(path, "give the topic (--topic): its PointCloud2 topics are "
+                                         f"{', '.join(sorted(topics)) or 'none'}")
+        topic = next(iter(topics))
+    elif topic not in topics:
+        raise CloudFormatError(path, f"no PointCloud2 topic {topic!r}; its PointCloud2 topics are "
+                                     f"{', '.join(sorted(topics)) or 'none'}")
+    with _reader(path) as reader:
+        connections = [c for c in reader.connections if c.topic == topic]
+        for index, (connection, timestamp, raw) in enumerate(reader.messages(connections=connections)):
+            if index % int(every):
+                continue
+            where = f"{path}:{topic}#{index}"
+            try:
+                msg = reader.deserialize(raw, connection.msgtype)
+            except Exception as exc:  # a truncated or corrupt message
+                raise CloudFormatError(where, f"not a readable PointCloud2 message ({exc})") from None
+            stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+            yield (index, stamp or int(timestamp), str(msg.header.frame_id),
+                   from_pointcloud2(msg, keep_invalid=True, name=where))
+
+
+def up_of_frame(frame_id: str):
+    """The camera's up in a ROS frame's axes by REP 103: (0, -1, 0) in an optical frame (``*_optical_frame``:
+    x right, y down, z forward), (0, 0, 1) in any other named frame (x forward, y left, z up);
+    None for an empty name."""
+    if not frame_id:
+        return None
+    return (0.0, -1.0, 0.0) if frame_id.rstrip("/").endswith("optical_frame") else (0.0, 0.0, 1.0)
