@@ -122,6 +122,18 @@ def test_to_pointcloud2_is_the_layout_rviz_reads_and_round_trips(frame_26):
     assert (d["height"], d["width"], d["point_step"], d["row_step"]) == (1, len(cloud), 16, 16 * len(cloud))
     back = from_pointcloud2(d)
     assert np.array_equal(back.xyz, cloud.xyz) and np.array_equal(back.rgb, cloud.rgb)
+    pytest.importorskip("rosbags")  # the dict fills a real message, which serialises and reads back
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+    fields = [T["sensor_msgs/msg/PointField"](**f) for f in d.pop("fields")]
+    msg = T["sensor_msgs/msg/PointCloud2"](header=T["std_msgs/msg/Header"](
+        stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="map"), fields=fields,
+        **{**d, "data": np.frombuffer(d["data"], np.uint8)})
+    kind = "sensor_msgs/msg/PointCloud2"
+    again = from_pointcloud2(store.deserialize_cdr(store.serialize_cdr(msg, kind), kind))
+    assert np.array_equal(again.xyz, cloud.xyz) and np.array_equal(again.rgb, cloud.rgb)
     organised = from_pointcloud2(_pcl_layout(frame_26, optical=False), keep_invalid=True)
     d = to_pointcloud2(organised)
     assert (d["height"], d["width"], d["is_dense"]) == (480, 640, False)
