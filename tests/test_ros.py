@@ -21,6 +21,7 @@ from conftest import SCENES
 from dbn3d.cli import main
 from dbn3d.errors import CloudFormatError
 from dbn3d.io import from_pointcloud2, to_pointcloud2
+from dbn3d.io.rgbd import read_image
 from dbn3d.io.ros import read_recording, up_of_frame
 from dbn3d.pretrained_model import pretrained
 from dbn3d.scene import frame_from_cloud, read_frame, recognize_scene
@@ -205,7 +206,8 @@ def test_dbn3d_scene_reads_a_recording_s_pointcloud2_topic(tmp_path, capsys, fra
     assert main(["info", str(bag)]) == 0
     assert capsys.readouterr().out.splitlines()[1:] == [f"  {TOPIC}: 2 messages"]
     assert main(["scene", str(bag), "--topic", "/notes"]) == 2
-    assert f"{bag}: no PointCloud2 topic '/notes'; its PointCloud2 topics are {TOPIC}" in capsys.readouterr().err
+    assert f"{bag}: no PointCloud2 or Image topic '/notes'; its PointCloud2 and Image topics are {TOPIC}" \
+        in capsys.readouterr().err
 
 
 def test_a_damaged_recording_or_a_missing_rosbags_is_one_line(tmp_path, capsys, monkeypatch):
@@ -218,3 +220,77 @@ def test_a_damaged_recording_or_a_missing_rosbags_is_one_line(tmp_path, capsys, 
     for argv in (["scene", str(bag)], ["info", str(bag)]):
         assert main(argv) == 2
         assert "reading ROS recordings needs rosbags: pip install 'dbn3d[ros]'" in capsys.readouterr().err
+
+
+DEPTH = "/camera/aligned_depth_to_color/image_raw"
+COLOUR = "/camera/color/image_raw"
+
+
+def _write_image_recording(path, names, *, info=True, colour_shift_ns=0):
+    """A ROS 2 recording as realsense2_camera publishes aligned depth: 16UC1 depth in mm, bgr8
+    colour (rows padded by 64 bytes), and the depth topic's camera_info (Kinect v1's K here)."""
+    pytest.importorskip("rosbags")
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    T = store.types
+    Image, Info, Header, Time = (T["sensor_msgs/msg/Image"], T["sensor_msgs/msg/CameraInfo"],
+                                 T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"])
+    Roi = T["sensor_msgs/msg/RegionOfInterest"]
+
+    def header(t):
+        return Header(stamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id="camera_color_optical_frame")
+
+    with Writer(path, version=9) as writer:
+        depth_c = writer.add_connection(DEPTH, Image.__msgtype__, typestore=store)
+        colour_c = writer.add_connection(COLOUR, Image.__msgtype__, typestore=store)
+        info_c = writer.add_connection(DEPTH.rsplit("/", 1)[0] + "/camera_info", Info.__msgtype__, typestore=store)
+        for i, name in enumerate(names):
+            t = (1700000000 + i) * 10**9
+            depth = read_image(TABLE / f"{name}_depth.png", "depth")
+            rgb = read_image(TABLE / f"{name}.png", "rgb")
+            h, w = depth.shape
+            bgr = np.zeros((h, w * 3 + 64), np.uint8)
+            bgr[:, :w * 3] = rgb[:, :, ::-1].reshape(h, -1)
+            if info and i == 0:
+                k = np.array([570.3, 0, 320.0, 0, 570.3, 240.0, 0, 0, 1], np.float64)
+                writer.write(info_c, t, store.serialize_cdr(Info(
+                    header=header(t), height=h, width=w, distortion_model="plumb_bob", d=np.zeros(5), k=k,
+                    r=np.eye(3).reshape(-1), p=np.zeros(12), binning_x=0, binning_y=0,
+                    roi=Roi(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)), Info.__msgtype__))
+            writer.write(colour_c, t + colour_shift_ns, store.serialize_cdr(Image(
+                header=header(t + colour_shift_ns), height=h, width=w, encoding="bgr8", is_bigendian=0,
+                step=w * 3 + 64, data=bgr.reshape(-1)), Image.__msgtype__))
+            writer.write(depth_c, t, store.serialize_cdr(Image(
+                header=header(t), height=h, width=w, encoding="16UC1", is_bigendian=0, step=w * 2,
+                data=depth.reshape(-1).view(np.uint8)), Image.__msgtype__))
+
+
+def test_dbn3d_scene_reads_a_recording_s_depth_and_colour_images(tmp_path, capsys, frame_26):
+    bag = tmp_path / "realsense"
+    _write_image_recording(bag, ["table_1_26", "table_1_1"])
+    argv = ["scene", str(bag), "--topic", DEPTH, "--colour-topic", COLOUR, "--json"]
+    assert main(argv) == 0
+    rows = json.loads(capsys.readouterr().out)
+    model = pretrained()
+    for row, frame in zip(rows, (frame_26, read_frame(TABLE / "table_1_1.png")), strict=True):
+        # the same pixels through the same pinhole model as the PNG pair: the same objects, bit for bit
+        assert row["objects"] == [o.to_json() for o in recognize_scene(frame, model).objects]
+        assert row["frame_id"] == "camera_color_optical_frame"
+
+    no_info = tmp_path / "no-info"
+    _write_image_recording(no_info, ["table_1_26"], info=False)
+    assert main(argv[:1] + [str(no_info)] + argv[2:]) == 2
+    assert "no camera_info beside the depth topic (or --info-topic): give the depth camera's intrinsics" \
+        in capsys.readouterr().err
+    assert main(argv[:1] + [str(no_info)] + argv[2:] + ["--intrinsics", "570.3,570.3,320,240"]) == 0
+    assert json.loads(capsys.readouterr().out)[0]["objects"] == rows[0]["objects"]
+
+    late = tmp_path / "late"  # colour 50 ms after its depth image: no pair within 20 ms
+    _write_image_recording(late, ["table_1_26", "table_1_1"], colour_shift_ns=50_000_000)
+    assert main(argv[:1] + [str(late)] + argv[2:]) == 2
+    captured = capsys.readouterr()
+    assert captured.err.count(f"no colour image on {COLOUR} within 0.02 s of it") == 2
+    assert main(["scene", str(late), "--topic", COLOUR]) == 2  # the colour topic is no depth
+    assert "image encoding 'bgr8' is not depth" in capsys.readouterr().err

@@ -640,8 +640,7 @@ def cmd_scene(args) -> int:
 
     def frames():
         """(frame, stem of its output files, extra JSON) of every input, or (None, name, error)."""
-        from .io.ros import read_recording, up_of_frame
-        from .scene import frame_from_cloud
+        from .scene import recording_frames
 
         for path in args.frames:
             if not is_recording(path):
@@ -654,15 +653,14 @@ def cmd_scene(args) -> int:
                 yield frame, Path(frame.path).stem, {}
                 continue
             try:
-                for index, stamp, frame_id, cloud in read_recording(path, args.topic, every=args.every):
-                    name = f"{path}:{args.topic or ''}#{index}"
-                    up = args.up if args.up is not None else up_of_frame(frame_id)
-                    try:
-                        frame = frame_from_cloud(cloud, up=up, name=name)
-                    except (Dbn3dError, ValueError) as exc:
-                        yield None, name, exc
-                        continue
-                    yield frame, f"{Path(path).stem}_{index:06d}", {"stamp_ns": stamp, "frame_id": frame_id}
+                for index, stamp, frame_id, frame in recording_frames(
+                        path, args.topic, colour_topic=args.colour_topic, info_topic=args.info_topic,
+                        every=args.every, up=args.up, intrinsics=args.intrinsics, skip_errors=True):
+                    stem = f"{Path(path).stem}_{index:06d}"
+                    if isinstance(frame, Exception):  # this message makes no frame; the others are read
+                        yield None, stem, frame
+                    else:
+                        yield frame, stem, {"stamp_ns": stamp, "frame_id": frame_id}
             except (Dbn3dError, ValueError) as exc:  # the recording itself: no such topic, damaged
                 yield None, str(path), exc
 
@@ -1009,9 +1007,15 @@ def build_parser() -> argparse.ArgumentParser:
                         "570.3,570.3,320,240 at 640x480, the Washington and RGB-D Scenes camera); depth PNGs are "
                         "16-bit millimetres")
     p.add_argument("--topic", default=None, metavar="TOPIC",
-                   help="a recording's PointCloud2 topic (e.g. /camera/depth_registered/points); may be left out "
-                        "when it has one; the camera's up follows REP 103 from each message's frame_id "
-                        "(*_optical_frame: 0,-1,0; other frames: 0,0,1) unless --up is given")
+                   help="a recording's PointCloud2 topic (e.g. /camera/depth_registered/points; may be left out "
+                        "when it has one: the camera's up then follows REP 103 from each message's frame_id, "
+                        "*_optical_frame: 0,-1,0, other frames: 0,0,1, unless --up is given) or depth Image topic "
+                        "(e.g. /camera/aligned_depth_to_color/image_raw, 16UC1 mm or 32FC1 m; with --colour-topic)")
+    p.add_argument("--colour-topic", default=None, metavar="TOPIC",
+                   help="with a depth Image --topic: the colour Image topic registered to it (each depth image "
+                        "takes the colour image nearest in time, within 20 ms)")
+    p.add_argument("--info-topic", default=None, metavar="TOPIC",
+                   help="with a depth Image --topic: its CameraInfo (default: camera_info beside it)")
     p.add_argument("--every", type=_count, default=1, metavar="N",
                    help="a recording's every N-th message (default 1: all)")
     p.add_argument("--json", action="store_true")

@@ -39,7 +39,7 @@ import numba as nb
 import numpy as np
 
 from .cloud import PointCloud, as_cloud
-from .errors import SceneError
+from .errors import CloudFormatError, SceneError
 from .filters import euclidean_clusters
 from .io import read_cloud
 from .io.pcd import read_pcd_header
@@ -388,6 +388,66 @@ def frame_from_cloud(cloud, *, up=None, size=None, name: str = "<cloud>") -> Sce
                 raise SceneError(name, f"points lie at pixels outside the {size[0]}x{size[1]} image")
             image[cloud.pixels[:, 1], cloud.pixels[:, 0]] = cloud.rgb
     return _checked(SceneFrame(cloud, image, size, None if up is None else np.asarray(up, float), str(name)), up)
+
+
+def recording_frames(path, topic: str | None = None, *, colour_topic: str | None = None,
+                     info_topic: str | None = None, every: int = 1, up=None, intrinsics=None,
+                     skip_errors: bool = False):
+    """The frames of a ROS recording (a ROS 1 ``.bag`` or a ROS 2 bag folder), for
+    :func:`recognize_scene`: one a ``PointCloud2`` message, or one a depth ``Image`` with its
+    colour image (:func:`dbn3d.io.ros.read_recording` reads them; ``pip install 'dbn3d[ros]'``).
+
+    Parameters
+    ----------
+    path, topic, colour_topic, info_topic, every
+        As :func:`dbn3d.io.ros.read_recording`.
+    up : array-like of shape (3,), optional
+        The camera's up. Default: for PointCloud2 messages by REP 103 from each message's
+        ``frame_id`` (:func:`dbn3d.io.ros.up_of_frame`: points stay in the message's frame); for
+        depth images (0, 0, 1), a level camera in the Washington axes the points are put in (x
+        right, y forward, z up), as for image pairs.
+    intrinsics : (fx, fy, cx, cy), optional
+        For depth images when the recording has no ``CameraInfo`` beside the depth topic (or to
+        override it).
+    skip_errors : bool, default=False
+        A message that makes no frame (malformed, no valid point, no colour image near a depth
+        image) raises; with True its error is yielded in place of the frame and the rest is read.
+
+    Yields
+    ------
+    index, stamp_ns, frame_id : int, int, str
+        The message's place on its topic, its stamp (ns) and frame.
+    frame : SceneFrame
+        Named ``<path>:<topic>#<index>``.
+
+    Raises
+    ------
+    CloudFormatError
+        As :func:`dbn3d.io.ros.read_recording`; depth images without intrinsics.
+    """
+    from .io.ros import read_recording, up_of_frame
+
+    for index, stamp, frame_id, data in read_recording(path, topic, every=every, colour_topic=colour_topic,
+                                                       info_topic=info_topic, skip_errors=skip_errors):
+        name = f"{path}:{topic or ''}#{index}"
+        try:
+            if isinstance(data, Exception):
+                raise data
+            if isinstance(data, PointCloud):
+                frame = frame_from_cloud(data, up=up if up is not None else up_of_frame(frame_id), name=name)
+            else:
+                camera = intrinsics if intrinsics is not None else data["intrinsics"]
+                if camera is None:
+                    raise SceneError(path, "no camera_info beside the depth topic (or --info-topic): give the "
+                                           "depth camera's intrinsics (--intrinsics FX,FY,CX,CY)")
+                frame = frame_from_rgbd(data["depth"], data["colour"], intrinsics=camera,
+                                        depth_scale=data["depth_scale"], up=UP_WASHINGTON if up is None else up,
+                                        name=name)
+        except (CloudFormatError, ValueError) as exc:
+            if not skip_errors or str(exc).startswith(f"{path}: no camera_info"):
+                raise
+            frame = exc
+        yield index, stamp, frame_id, frame
 
 
 # ------------------------------------------------------------------------------- plane

@@ -25,7 +25,7 @@ from ..errors import CloudFormatError, MissingDependencyError
 from .pcd import PcdHeader, _columns_to_cloud, _unique_names
 
 __all__ = ["from_pointcloud2", "to_pointcloud2", "POINTFIELD_DATATYPES", "read_recording", "pointcloud2_topics",
-           "is_recording", "up_of_frame"]
+           "recording_topics", "is_recording", "up_of_frame", "image_from_msg", "camera_intrinsics"]
 
 #: PointField datatype constants -> (numpy type code, PCD TYPE letter)
 POINTFIELD_DATATYPES = {1: ("i1", "I"), 2: ("u1", "U"), 3: ("i2", "I"), 4: ("u2", "U"),
@@ -185,25 +185,105 @@ def _reader(path):
     return AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
 
 
-def pointcloud2_topics(path) -> dict[str, int]:
-    """The PointCloud2 topics of a ROS recording and their message counts."""
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/Image")
+CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo", "sensor_msgs/CameraInfo")
+#: Image encodings read as depth: (numpy type, values a metre)
+DEPTH_ENCODINGS = {"16UC1": ("u2", 1000.0), "mono16": ("u2", 1000.0), "32FC1": ("f4", 1.0)}
+#: Image encodings read as colour: (channels, order of R, G, B)
+COLOUR_ENCODINGS = {"rgb8": (3, (0, 1, 2)), "bgr8": (3, (2, 1, 0)), "rgba8": (4, (0, 1, 2)),
+                    "bgra8": (4, (2, 1, 0)), "mono8": (1, (0, 0, 0))}
+
+
+def recording_topics(path) -> dict[str, tuple[str, int]]:
+    """Every topic of a ROS recording: its message type and count."""
     from pathlib import Path
 
     try:
         with _reader(Path(path)) as reader:
-            counts: dict[str, int] = {}
+            topics: dict[str, tuple[str, int]] = {}
             for c in reader.connections:
-                if c.msgtype in POINTCLOUD2_TYPES:
-                    counts[c.topic] = counts.get(c.topic, 0) + int(c.msgcount)
-            return counts
+                kind, n = topics.get(c.topic, (c.msgtype, 0))
+                topics[c.topic] = (kind, n + int(c.msgcount))
+            return topics
     except MissingDependencyError:
         raise
     except Exception as exc:  # rosbags' own errors (a damaged bag, an unknown version) name no file
         raise CloudFormatError(path, f"not a readable ROS recording ({exc})") from None
 
 
-def read_recording(path, topic: str | None = None, *, every: int = 1):
-    """The PointCloud2 messages of one topic of a ROS recording, every ``every``-th.
+def pointcloud2_topics(path) -> dict[str, int]:
+    """The PointCloud2 topics of a ROS recording and their message counts."""
+    return {t: n for t, (kind, n) in recording_topics(path).items() if kind in POINTCLOUD2_TYPES}
+
+
+def _frame_topics(topics) -> str:
+    names = sorted(t for t, (kind, _) in topics.items() if kind in POINTCLOUD2_TYPES + IMAGE_TYPES)
+    return ", ".join(names) or "none"
+
+
+def _stamp(msg, timestamp) -> int:
+    stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+    return stamp or int(timestamp)
+
+
+def _messages(reader, path, topic, kind_name):
+    """(index, receive time, message) of one topic, deserialised; a corrupt message names itself."""
+    connections = [c for c in reader.connections if c.topic == topic]
+    for index, (connection, timestamp, raw) in enumerate(reader.messages(connections=connections)):
+        try:
+            msg = reader.deserialize(raw, connection.msgtype)
+        except Exception as exc:  # a truncated or corrupt message
+            raise CloudFormatError(f"{path}:{topic}#{index}", f"not a readable {kind_name} message ({exc})") from None
+        yield index, timestamp, msg
+
+
+def image_from_msg(msg, *, name: str = "<Image>") -> np.ndarray:
+    """The array of a ``sensor_msgs/Image``: (H, W) uint16 or float32 for a depth encoding
+    (:data:`DEPTH_ENCODINGS`), (H, W, 3) uint8 RGB for a colour one (:data:`COLOUR_ENCODINGS`;
+    ``mono8`` repeated in the three channels). Rows may be padded (``step``)."""
+    encoding = str(_get(msg, "encoding", name))
+    height = _count(_get(msg, "height", name), "height", name)
+    width = _count(_get(msg, "width", name), "width", name)
+    step = _count(_get(msg, "step", name), "step", name)
+    raw = _get(msg, "data", name)
+    data = np.asarray(raw, dtype=np.uint8) if isinstance(raw, list | tuple) else np.frombuffer(raw, dtype=np.uint8)
+    if encoding in DEPTH_ENCODINGS:
+        code, channels = DEPTH_ENCODINGS[encoding][0], 1
+        dtype = np.dtype((">" if _get(msg, "is_bigendian", name) else "<") + code)
+    elif encoding in COLOUR_ENCODINGS:
+        dtype, channels = np.dtype(np.uint8), COLOUR_ENCODINGS[encoding][0]
+    else:
+        raise CloudFormatError(name, f"image encoding {encoding!r}; dbn3d reads depth as "
+                                     f"{', '.join(DEPTH_ENCODINGS)} and colour as {', '.join(COLOUR_ENCODINGS)}")
+    row = width * channels * dtype.itemsize
+    if step < row or data.size < height * step:
+        raise CloudFormatError(name, f"a {width}x{height} {encoding} image needs step >= {row} and "
+                                     f"{height} x step bytes; it has step {step} and {data.size} bytes")
+    rows = np.ascontiguousarray(data[:height * step].reshape(height, step)[:, :row])
+    image = rows.view(dtype).reshape(height, width, channels).astype(dtype.newbyteorder("="))
+    if encoding in DEPTH_ENCODINGS:
+        return image[:, :, 0]
+    return np.ascontiguousarray(image[:, :, list(COLOUR_ENCODINGS[encoding][1])])
+
+
+def camera_intrinsics(msg, *, name: str = "<CameraInfo>") -> tuple[float, float, float, float]:
+    """(fx, fy, cx, cy) of a ``sensor_msgs/CameraInfo`` (its ``k``, ROS 1's ``K``)."""
+    k = None
+    for key in ("k", "K"):
+        try:
+            k = _get(msg, key, name)
+            break
+        except CloudFormatError:
+            continue
+    k = np.asarray(k if k is not None else [], dtype=np.float64).reshape(-1)
+    if k.size != 9 or not np.isfinite(k).all() or k[0] <= 0 or k[4] <= 0:
+        raise CloudFormatError(name, f"camera_info has no usable K (fx, fy > 0): {k.tolist()}")
+    return float(k[0]), float(k[4]), float(k[2]), float(k[5])
+
+
+def read_recording(path, topic: str | None = None, *, every: int = 1, colour_topic: str | None = None,
+                   info_topic: str | None = None, max_offset: float = 0.02, skip_errors: bool = False):
+    """The frames of one topic of a ROS recording, every ``every``-th message.
 
     Parameters
     ----------
@@ -211,10 +291,23 @@ def read_recording(path, topic: str | None = None, *, every: int = 1):
         A ROS 1 ``.bag`` file or a ROS 2 bag folder (read with ``rosbags``: ``pip install
         'dbn3d[ros]'``; no ROS installation needed).
     topic : str, optional
-        The topic (``/camera/depth_registered/points``); may be left out when the recording
-        has one PointCloud2 topic.
+        A ``PointCloud2`` topic (``/camera/depth_registered/points``), or a depth ``Image``
+        topic (``/camera/aligned_depth_to_color/image_raw``: 16UC1 millimetres or 32FC1
+        metres). May be left out when the recording has one PointCloud2 topic.
     every : int, default=1
         Keep the 1st, (1 + every)-th, ... message (a 30 Hz camera gives 30 frames a second).
+    colour_topic : str, optional
+        With a depth topic: the colour ``Image`` topic registered to it
+        (``/camera/color/image_raw``); each depth image takes the colour image nearest in time,
+        within ``max_offset`` seconds.
+    info_topic : str, optional
+        With a depth topic: its ``CameraInfo`` (default: ``camera_info`` beside the depth topic,
+        as ROS drivers publish it).
+    max_offset : float, default=0.02
+        Seconds between a depth image's stamp and its colour image's.
+    skip_errors : bool, default=False
+        A message that gives no frame (malformed, or a depth image without a colour image near
+        it) raises; with True its error is yielded in place of its data and the rest is read.
 
     Yields
     ------
@@ -224,43 +317,110 @@ def read_recording(path, topic: str | None = None, *, every: int = 1):
         Its header stamp in nanoseconds (the recording time where the stamp is 0).
     frame_id : str
         Its header's frame.
-    cloud : PointCloud
-        :func:`from_pointcloud2` of it, invalid points kept (an organised cloud keeps its
-        ``shape``: :func:`dbn3d.scene.frame_from_cloud` takes the image size from it).
+    data : PointCloud or dict
+        For a PointCloud2 topic, :func:`from_pointcloud2` of it, invalid points kept (an
+        organised cloud keeps its ``shape``: :func:`dbn3d.scene.frame_from_cloud` takes the image
+        size from it). For a depth topic, ``{"depth": (H, W) array, "depth_scale": values a
+        metre, "colour": (H, W, 3) uint8 or None, "intrinsics": (fx, fy, cx, cy) or None}``, the
+        arguments of :func:`dbn3d.scene.frame_from_rgbd`.
 
     Raises
     ------
     CloudFormatError
-        No such topic (the PointCloud2 topics there are named), a topic of another type, a
-        damaged recording or message.
+        No such topic (the frame topics there are named), a topic of another type, a depth image
+        without a colour image near it, a damaged recording or message.
     """
     from pathlib import Path
 
     path = Path(path)
     if int(every) < 1:
         raise ValueError(f"every must be >= 1, got {every!r}")
-    topics = pointcloud2_topics(path)
+    topics = recording_topics(path)
     if topic is None:
-        if len(topics) != 1:
-            raise CloudFormatError(path, "give the topic (--topic): its PointCloud2 topics are "
-                                         f"{', '.join(sorted(topics)) or 'none'}")
-        topic = next(iter(topics))
-    elif topic not in topics:
-        raise CloudFormatError(path, f"no PointCloud2 topic {topic!r}; its PointCloud2 topics are "
-                                     f"{', '.join(sorted(topics)) or 'none'}")
+        clouds = [t for t, (kind, _) in topics.items() if kind in POINTCLOUD2_TYPES]
+        if len(clouds) != 1:
+            raise CloudFormatError(path, f"give the topic (--topic): its PointCloud2 and Image topics are "
+                                         f"{_frame_topics(topics)}")
+        topic = clouds[0]
+    if topics.get(topic, ("",))[0] not in POINTCLOUD2_TYPES + IMAGE_TYPES:
+        raise CloudFormatError(path, f"no PointCloud2 or Image topic {topic!r}; its PointCloud2 and Image topics "
+                                     f"are {_frame_topics(topics)}")
+    for extra, kinds in ((colour_topic, IMAGE_TYPES), (info_topic, CAMERA_INFO_TYPES)):
+        if extra is not None and topics.get(extra, ("",))[0] not in kinds:
+            raise CloudFormatError(path, f"no {kinds[0].rsplit('/', 1)[-1]} topic {extra!r}")
     with _reader(path) as reader:
-        connections = [c for c in reader.connections if c.topic == topic]
-        for index, (connection, timestamp, raw) in enumerate(reader.messages(connections=connections)):
-            if index % int(every):
+        if topics[topic][0] in POINTCLOUD2_TYPES:
+            for index, timestamp, msg in _messages(reader, path, topic, "PointCloud2"):
+                if index % int(every):
+                    continue
+                try:
+                    data = from_pointcloud2(msg, keep_invalid=True, name=f"{path}:{topic}#{index}")
+                except CloudFormatError as exc:
+                    if not skip_errors:
+                        raise
+                    data = exc
+                yield index, _stamp(msg, timestamp), str(msg.header.frame_id), data
+            return
+        intrinsics = None
+        info_topic = info_topic or topic.rsplit("/", 1)[0] + "/camera_info"
+        if topics.get(info_topic, ("",))[0] in CAMERA_INFO_TYPES:
+            for index, _, msg in _messages(reader, path, info_topic, "CameraInfo"):
+                intrinsics = camera_intrinsics(msg, name=f"{path}:{info_topic}#{index}")
+                break
+        yield from _depth_frames(reader, path, topic, colour_topic, intrinsics, int(every), float(max_offset),
+                                 skip_errors)
+
+
+def _depth_frames(reader, path, topic, colour_topic, intrinsics, every, max_offset, skip_errors):
+    """Depth images in time order, each with the nearest colour image (the last before it or the
+    first after it) when ``colour_topic`` is given."""
+    wanted = [c for c in reader.connections if c.topic in (topic, colour_topic)]
+    pending, before = [], None  # depth messages waiting for the next colour one; the last colour one
+
+    def emit(index, stamp, msg, colour):
+        where = f"{path}:{topic}#{index}"
+        try:
+            depth = image_from_msg(msg, name=where)
+            if str(msg.encoding) not in DEPTH_ENCODINGS:
+                raise CloudFormatError(where, f"image encoding {msg.encoding!r} is not depth "
+                                              f"({', '.join(DEPTH_ENCODINGS)}); is it the colour topic?")
+            image = None
+            if colour_topic is not None:
+                near = [c for c in colour if c is not None and abs(c[0] - stamp) <= max_offset * 1e9]
+                if not near:
+                    raise CloudFormatError(where, f"no colour image on {colour_topic} within {max_offset} s of it")
+                image = image_from_msg(min(near, key=lambda c: abs(c[0] - stamp))[1], name=f"{path}:{colour_topic}")
+                if image.ndim != 3:
+                    raise CloudFormatError(f"{path}:{colour_topic}", "a depth encoding on the colour topic")
+        except CloudFormatError as exc:
+            if not skip_errors:
+                raise
+            return index, stamp, str(msg.header.frame_id), exc
+        return (index, stamp, str(msg.header.frame_id),
+                {"depth": depth, "depth_scale": DEPTH_ENCODINGS[str(msg.encoding)][1], "colour": image,
+                 "intrinsics": intrinsics})
+
+    count = 0
+    for connection, timestamp, raw in reader.messages(connections=wanted):
+        try:
+            msg = reader.deserialize(raw, connection.msgtype)
+        except Exception as exc:  # a truncated or corrupt message
+            raise CloudFormatError(f"{path}:{connection.topic}", f"not a readable Image message ({exc})") from None
+        if connection.topic == topic:
+            index, count = count, count + 1
+            if index % every:
                 continue
-            where = f"{path}:{topic}#{index}"
-            try:
-                msg = reader.deserialize(raw, connection.msgtype)
-            except Exception as exc:  # a truncated or corrupt message
-                raise CloudFormatError(where, f"not a readable PointCloud2 message ({exc})") from None
-            stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
-            yield (index, stamp or int(timestamp), str(msg.header.frame_id),
-                   from_pointcloud2(msg, keep_invalid=True, name=where))
+            if colour_topic is None:
+                yield emit(index, _stamp(msg, timestamp), msg, [])
+            else:
+                pending.append((index, _stamp(msg, timestamp), msg, before))
+        else:
+            colour = (_stamp(msg, timestamp), msg)
+            for index, stamp, depth_msg, last in pending:
+                yield emit(index, stamp, depth_msg, [last, colour])
+            pending, before = [], colour
+    for index, stamp, depth_msg, last in pending:
+        yield emit(index, stamp, depth_msg, [last])
 
 
 def up_of_frame(frame_id: str):
