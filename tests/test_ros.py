@@ -294,3 +294,6 @@ def test_dbn3d_scene_reads_a_recording_s_depth_and_colour_images(tmp_path, capsy
     assert captured.err.count(f"no colour image on {COLOUR} within 0.02 s of it") == 2
     assert main(["scene", str(late), "--topic", COLOUR]) == 2  # the colour topic is no depth
     assert "image encoding 'bgr8' is not depth" in capsys.readouterr().err
+    assert main(["scene", str(TABLE / "table_1_26.png"), "--topic", DEPTH]) == 2
+    assert "--topic: for ROS recordings (a .bag file or a ROS 2 bag folder); no input is one" in \
+        capsys.readouterr().err

@@ -634,6 +634,11 @@ def cmd_scene(args) -> int:
     params = _scene_params(args)
     out = _output_folder(args.output) if args.output else None
     model, args.frames = _model_and_inputs(args, "frames")
+    flags = [f for f, v in (("--topic", args.topic), ("--colour-topic", args.colour_topic),
+                            ("--info-topic", args.info_topic), ("--every", args.every != 1)) if v]
+    if flags and not any(is_recording(p) for p in args.frames):
+        raise ValueError(f"{' and '.join(flags)}: for ROS recordings (a .bag file or a ROS 2 bag folder); "
+                         "no input is one")
     instance_model = Recognizer.load(args.instance_model) if args.instance_model else None
     results, failed = [], 0
     from tqdm.auto import tqdm
