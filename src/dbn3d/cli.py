@@ -669,8 +669,22 @@ def cmd_scene(args) -> int:
             except (Dbn3dError, ValueError) as exc:  # the recording itself: no such topic, damaged
                 yield None, str(path), exc
 
+    def n_frames(path) -> int | None:  # a recording's frames, for the bar's ETA (None: it tells its own error)
+        if not is_recording(path):
+            return 1
+        from .io.ros import POINTCLOUD2_TYPES, recording_topics
+
+        try:
+            topics = recording_topics(path)
+        except (Dbn3dError, ValueError):
+            return None
+        clouds = [n for kind, n in topics.values() if kind in POINTCLOUD2_TYPES]
+        n = topics[args.topic][1] if args.topic in topics else (clouds[0] if len(clouds) == 1 else None)
+        return None if n is None else -(-n // args.every)
+
+    counts = [n_frames(p) for p in args.frames]
     bar = tqdm(desc="scenes", unit="frame", file=sys.stderr, delay=2, leave=False,
-               disable=len(args.frames) < 2 and not any(is_recording(p) for p in args.frames))
+               total=None if None in counts else sum(counts), disable=sum(c or 2 for c in counts) < 2)
     for frame, stem, extra in frames():
         bar.update()
         notes = []
@@ -998,7 +1012,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Support plane, objects on it, each labelled by MODEL: label, confidence, "
                        "top-3, 3D centroid and box (metres), image box. FRAME: X.png (+ X_depth.png), or a PCD/PLY, "
                        "or a folder of them, or a ROS recording (a ROS 1 .bag or a ROS 2 bag folder) whose "
-                       "PointCloud2 messages on --topic are the frames.")
+                       "PointCloud2 messages, or depth and colour images, on --topic are the frames.")
     p.add_argument("model", metavar="[MODEL]", help="a category model (dbn3d train --task category); "
                    "'pretrained' or left out: the shipped one")
     p.add_argument("frames", nargs="*", metavar="FRAME")
