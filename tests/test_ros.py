@@ -275,9 +275,15 @@ def test_dbn3d_scene_reads_a_recording_s_depth_and_colour_images(tmp_path, capsy
     rows = json.loads(capsys.readouterr().out)
     model = pretrained()
     for row, frame in zip(rows, (frame_26, read_frame(TABLE / "table_1_1.png")), strict=True):
-        # the same pixels through the same pinhole model as the PNG pair: the same objects, bit for bit
-        assert row["objects"] == [o.to_json() for o in recognize_scene(frame, model).objects]
+        # the PNG pair's pixels through the same pinhole model, in the image's optical frame: its objects
         assert row["frame_id"] == "camera_color_optical_frame"
+        expected = recognize_scene(frame, model).objects
+        assert [(o["label"], o["n_points"], o["box_2d"]) for o in row["objects"]] == \
+            [(e.label, e.n_points, e.to_json()["box_2d"]) for e in expected]
+        for o, e in zip(row["objects"], expected, strict=True):
+            x, y, z = o["centroid_m"]
+            assert np.allclose((x, z, -y), e.centroid, atol=1e-4)  # 4 decimals in the JSON
+            assert abs(o["confidence"] - e.confidence) < 0.05  # SIFT's voxel grid lies along other axes
 
     no_info = tmp_path / "no-info"
     _write_image_recording(no_info, ["table_1_26"], info=False)

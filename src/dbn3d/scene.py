@@ -402,10 +402,11 @@ def recording_frames(path, topic: str | None = None, *, colour_topic: str | None
     path, topic, colour_topic, info_topic, every
         As :func:`dbn3d.io.ros.read_recording`.
     up : array-like of shape (3,), optional
-        The camera's up. Default: for PointCloud2 messages by REP 103 from each message's
-        ``frame_id`` (:func:`dbn3d.io.ros.up_of_frame`: points stay in the message's frame); for
-        depth images (0, 0, 1), a level camera in the Washington axes the points are put in (x
-        right, y forward, z up), as for image pairs.
+        The camera's up in the message's frame, whose axes the points, centroids and boxes are
+        in. Default: for PointCloud2 messages by REP 103 from each message's ``frame_id``
+        (:func:`dbn3d.io.ros.up_of_frame`); for depth images, whose points are put in the image's
+        optical frame (x right, y down, z forward, its ``frame_id``'s by REP 103), (0, -1, 0): a
+        level camera.
     intrinsics : (fx, fy, cx, cy), optional
         For depth images when the recording has no ``CameraInfo`` beside the depth topic (or to
         override it).
@@ -441,8 +442,11 @@ def recording_frames(path, topic: str | None = None, *, colour_topic: str | None
                     raise SceneError(path, "no camera_info beside the depth topic (or --info-topic): give the "
                                            "depth camera's intrinsics (--intrinsics FX,FY,CX,CY)")
                 frame = frame_from_rgbd(data["depth"], data["colour"], intrinsics=camera,
-                                        depth_scale=data["depth_scale"], up=UP_WASHINGTON if up is None else up,
-                                        name=name)
+                                        depth_scale=data["depth_scale"], name=name)
+                c = frame.cloud  # into the image's optical frame (x right, y down, z forward), as its frame_id
+                frame.cloud = PointCloud(np.c_[c.xyz[:, 0], -c.xyz[:, 2], c.xyz[:, 1]], rgb=c.rgb, pixels=c.pixels)
+                frame.up = np.array([0.0, -1.0, 0.0]) if up is None else np.asarray(up, float)  # None: level
+                frame = _checked(frame, up)
         except (CloudFormatError, ValueError) as exc:
             if not skip_errors or str(exc).startswith(f"{path}: no camera_info"):
                 raise
