@@ -1,4 +1,4 @@
-"""ROS ``sensor_msgs/PointCloud2`` in and out, without ROS.
+"""ROS ``sensor_msgs/PointCloud2`` in and out, and ROS recordings, without ROS.
 
 A robot's driver publishes its clouds as PointCloud2 messages (``openni_launch``,
 ``realsense2_camera``, ``azure_kinect_ros_driver``, PCL's ``toROSMsg``); a node converts one with
@@ -12,11 +12,18 @@ The field names are PCL's (``x y z rgb rgba intensity normal_x ...``, as in a PC
 mapped to a :class:`PointCloud` by the PCD reader's own rules; the layout is the message
 definition's (sensor_msgs/msg/PointField.msg: datatypes INT8 = 1 ... FLOAT64 = 8; each point
 ``point_step`` bytes, each row ``row_step`` bytes, fields at their ``offset``, padding anywhere).
+
+Recordings (a ROS 1 ``.bag``, a ROS 2 bag folder) are read with ``rosbags`` (``pip install
+'dbn3d[ros]'``, imported only when a recording is opened): :func:`read_recording` gives the frames
+of a PointCloud2 topic, or of a depth ``Image`` topic with its colour topic and ``CameraInfo``
+(:func:`image_from_msg`, :func:`camera_intrinsics`); :func:`dbn3d.scene.recording_frames` makes
+scene frames of them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 
@@ -165,13 +172,18 @@ def to_pointcloud2(cloud) -> dict:
 
 # ------------------------------------------------------------------------ recordings
 POINTCLOUD2_TYPES = ("sensor_msgs/msg/PointCloud2", "sensor_msgs/PointCloud2")
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/Image")
+CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo", "sensor_msgs/CameraInfo")
+#: Image encodings read as depth: (numpy type, values a metre)
+DEPTH_ENCODINGS = {"16UC1": ("u2", 1000.0), "mono16": ("u2", 1000.0), "32FC1": ("f4", 1.0)}
+#: Image encodings read as colour: (channels, order of R, G, B)
+COLOUR_ENCODINGS = {"rgb8": (3, (0, 1, 2)), "bgr8": (3, (2, 1, 0)), "rgba8": (4, (0, 1, 2)),
+                    "bgra8": (4, (2, 1, 0)), "mono8": (1, (0, 0, 0))}
 
 
 def is_recording(path) -> bool:
     """Whether ``path`` is a ROS recording: a ROS 1 ``.bag`` file or a ROS 2 bag folder (its
     ``metadata.yaml`` beside the ``.db3`` / ``.mcap`` files)."""
-    from pathlib import Path
-
     p = Path(path)
     return (p.suffix.lower() == ".bag" and p.is_file()) or (p.is_dir() and (p / "metadata.yaml").is_file())
 
@@ -185,19 +197,8 @@ def _reader(path):
     return AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
 
 
-IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/Image")
-CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo", "sensor_msgs/CameraInfo")
-#: Image encodings read as depth: (numpy type, values a metre)
-DEPTH_ENCODINGS = {"16UC1": ("u2", 1000.0), "mono16": ("u2", 1000.0), "32FC1": ("f4", 1.0)}
-#: Image encodings read as colour: (channels, order of R, G, B)
-COLOUR_ENCODINGS = {"rgb8": (3, (0, 1, 2)), "bgr8": (3, (2, 1, 0)), "rgba8": (4, (0, 1, 2)),
-                    "bgra8": (4, (2, 1, 0)), "mono8": (1, (0, 0, 0))}
-
-
 def recording_topics(path) -> dict[str, tuple[str, int]]:
     """Every topic of a ROS recording: its message type and count."""
-    from pathlib import Path
-
     try:
         with _reader(Path(path)) as reader:
             topics: dict[str, tuple[str, int]] = {}
@@ -330,8 +331,6 @@ def read_recording(path, topic: str | None = None, *, every: int = 1, colour_top
         No such topic (the frame topics there are named), a topic of another type, a depth image
         without a colour image near it, a damaged recording or message.
     """
-    from pathlib import Path
-
     path = Path(path)
     if int(every) < 1:
         raise ValueError(f"every must be >= 1, got {every!r}")
