@@ -204,7 +204,7 @@ def test_dbn3d_scene_reads_a_recording_s_pointcloud2_topic(tmp_path, capsys, fra
     assert len(json.loads(capsys.readouterr().out)) == 1
 
     assert main(["info", str(bag)]) == 0
-    assert capsys.readouterr().out.splitlines()[1:] == [f"  {TOPIC}: 2 messages"]
+    assert capsys.readouterr().out.splitlines()[1:] == [f"  {TOPIC}: 2 messages (PointCloud2)"]
     assert main(["scene", str(bag), "--topic", "/notes"]) == 2
     assert f"{bag}: no PointCloud2 or Image topic '/notes'; its PointCloud2 and Image topics are {TOPIC}" \
         in capsys.readouterr().err
@@ -300,6 +300,10 @@ def test_dbn3d_scene_reads_a_recording_s_depth_and_colour_images(tmp_path, capsy
     assert captured.err.count(f"no colour image on {COLOUR} within 0.02 s of it") == 2
     assert main(["scene", str(late), "--topic", COLOUR]) == 2  # the colour topic is no depth
     assert "image encoding 'bgr8' is not depth" in capsys.readouterr().err
+    assert main(["info", str(late)]) == 0
+    assert capsys.readouterr().out.splitlines()[1:] == [
+        f"  {DEPTH.rsplit('/', 1)[0]}/camera_info: 1 message (CameraInfo)", f"  {DEPTH}: 2 messages (Image)",
+        f"  {COLOUR}: 2 messages (Image)"]
     assert main(["scene", str(TABLE / "table_1_26.png"), "--topic", DEPTH]) == 2
     assert "--topic: for ROS recordings (a .bag file or a ROS 2 bag folder); no input is one" in \
         capsys.readouterr().err

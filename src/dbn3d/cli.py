@@ -158,19 +158,27 @@ def _model_summary(path: Path) -> list[str]:
 
 
 def cmd_info(args) -> int:
+    from .io.ros import (
+        CAMERA_INFO_TYPES,
+        IMAGE_TYPES,
+        POINTCLOUD2_TYPES,
+        is_recording,
+        recording_topics,
+    )
+
     for raw in args.paths:
         path = Path(raw)
         if not path.exists():
             raise FileNotFoundError(2, "no such file or folder", str(path))
-        from .io.ros import is_recording, pointcloud2_topics
-
         if (path / "recognizer.json").exists():
             lines = _model_summary(path)
         elif is_recording(path):
-            topics = pointcloud2_topics(path)
-            lines = [f"{path}: ROS recording, {len(topics)} PointCloud2 topic{'s' if len(topics) != 1 else ''}"
-                     + (" (dbn3d scene reads these)" if topics else "")]
-            lines += [f"  {t}: {n} messages" for t, n in sorted(topics.items())]
+            readable = POINTCLOUD2_TYPES + IMAGE_TYPES + CAMERA_INFO_TYPES
+            topics = {t: v for t, v in recording_topics(path).items() if v[0] in readable}
+            lines = [f"{path}: ROS recording, {len(topics)} topic{'s' if len(topics) != 1 else ''} dbn3d scene "
+                     "reads (--topic: a PointCloud2 or depth Image one; --colour-topic, --info-topic)"]
+            lines += [f"  {t}: {n} message{'s' if n != 1 else ''} ({kind.rsplit('/', 1)[-1]})"
+                      for t, (kind, n) in sorted(topics.items())]
         elif _is_feature_store(path):
             lines = _store_summary(path)
         elif path.is_dir():
