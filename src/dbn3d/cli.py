@@ -680,15 +680,12 @@ def cmd_scene(args) -> int:
     def n_frames(path) -> int | None:  # a recording's frames, for the bar's ETA (None: it tells its own error)
         if not is_recording(path):
             return 1
-        from .io.ros import POINTCLOUD2_TYPES, recording_topics
+        from .io.ros import frame_count
 
         try:
-            topics = recording_topics(path)
+            return frame_count(path, args.topic, every=args.every)
         except (Dbn3dError, ValueError):
             return None
-        clouds = [n for kind, n in topics.values() if kind in POINTCLOUD2_TYPES]
-        n = topics[args.topic][1] if args.topic in topics else (clouds[0] if len(clouds) == 1 else None)
-        return None if n is None else -(-n // args.every)
 
     counts = [n_frames(p) for p in args.frames]
     bar = tqdm(desc="scenes", unit="frame", file=sys.stderr, delay=2, leave=False,

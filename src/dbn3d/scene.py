@@ -431,16 +431,16 @@ def recording_frames(path, topic: str | None = None, *, colour_topic: str | None
     for index, stamp, frame_id, data in read_recording(path, topic, every=every, colour_topic=colour_topic,
                                                        info_topic=info_topic, skip_errors=skip_errors):
         name = f"{path}:{topic or ''}#{index}"
+        camera = data["intrinsics"] if isinstance(data, dict) and intrinsics is None else intrinsics
+        if isinstance(data, dict) and camera is None:  # the recording's problem, not one message's
+            raise SceneError(path, "no camera_info beside the depth topic (or --info-topic): give the "
+                                   "depth camera's intrinsics (--intrinsics FX,FY,CX,CY)")
         try:
             if isinstance(data, Exception):
                 raise data
             if isinstance(data, PointCloud):
                 frame = frame_from_cloud(data, up=up if up is not None else up_of_frame(frame_id), name=name)
             else:
-                camera = intrinsics if intrinsics is not None else data["intrinsics"]
-                if camera is None:
-                    raise SceneError(path, "no camera_info beside the depth topic (or --info-topic): give the "
-                                           "depth camera's intrinsics (--intrinsics FX,FY,CX,CY)")
                 frame = frame_from_rgbd(data["depth"], data["colour"], intrinsics=camera,
                                         depth_scale=data["depth_scale"], name=name)
                 c = frame.cloud  # into the image's optical frame (x right, y down, z forward), as its frame_id
@@ -448,7 +448,7 @@ def recording_frames(path, topic: str | None = None, *, colour_topic: str | None
                 frame.up = np.array([0.0, -1.0, 0.0]) if up is None else np.asarray(up, float)  # None: level
                 frame = _checked(frame, up)
         except (CloudFormatError, ValueError) as exc:
-            if not skip_errors or str(exc).startswith(f"{path}: no camera_info"):
+            if not skip_errors:
                 raise
             frame = exc
         yield index, stamp, frame_id, frame

@@ -32,12 +32,17 @@ from ..errors import CloudFormatError, MissingDependencyError
 from .pcd import PcdHeader, _columns_to_cloud, _unique_names
 
 __all__ = ["from_pointcloud2", "to_pointcloud2", "POINTFIELD_DATATYPES", "read_recording", "pointcloud2_topics",
-           "recording_topics", "is_recording", "up_of_frame", "image_from_msg", "camera_intrinsics"]
+           "recording_topics", "frame_count", "is_recording", "up_of_frame", "image_from_msg", "camera_intrinsics"]
 
 #: PointField datatype constants -> (numpy type code, PCD TYPE letter)
 POINTFIELD_DATATYPES = {1: ("i1", "I"), 2: ("u1", "U"), 3: ("i2", "I"), 4: ("u2", "U"),
                         5: ("i4", "I"), 6: ("u4", "U"), 7: ("f4", "F"), 8: ("f8", "F")}
-_DATATYPE_OF = {np.dtype(code).newbyteorder("<"): key for key, (code, _) in POINTFIELD_DATATYPES.items()}
+_FLOAT32 = 7
+
+
+def _bytes(raw) -> np.ndarray:
+    """A message's ``data`` as uint8: bytes, bytearray, memoryview, array.array, an ndarray or a list."""
+    return np.asarray(raw, dtype=np.uint8) if isinstance(raw, list | tuple) else np.frombuffer(raw, dtype=np.uint8)
 
 
 def _get(msg, key, where):
@@ -90,8 +95,7 @@ def from_pointcloud2(msg, *, keep_invalid: bool = False, name: str = "<PointClou
     point_step = _count(_get(msg, "point_step", name), "point_step", name)
     row_step = _count(_get(msg, "row_step", name), "row_step", name)
     big = bool(_get(msg, "is_bigendian", name))
-    raw = _get(msg, "data", name)
-    data = np.asarray(raw, dtype=np.uint8) if isinstance(raw, list | tuple) else np.frombuffer(raw, dtype=np.uint8)
+    data = _bytes(_get(msg, "data", name))
     names, formats, offsets, sizes, types, counts = [], [], [], [], [], []
     for f in _get(msg, "fields", name):
         field_name = str(_get(f, "name", name))
@@ -107,7 +111,8 @@ def from_pointcloud2(msg, *, keep_invalid: bool = False, name: str = "<PointClou
             raise CloudFormatError(name, f"field {field_name!r} (offset {offset}, {count} x {size} bytes) lies "
                                          f"beyond point_step {point_step}")
         names.append(field_name)
-        formats.append(((">" if big else "<") + code, (count,)) if count > 1 else (">" if big else "<") + code)
+        typed = (">" if big else "<") + code
+        formats.append((typed, (count,)) if count > 1 else typed)
         offsets.append(offset)
         sizes.append(size)
         types.append(letter)
@@ -164,7 +169,7 @@ def to_pointcloud2(cloud) -> dict:
         table[key] = values
     height, width = (int(cloud.shape[0]), int(cloud.shape[1])) if cloud.is_organized else (1, n)
     step = table.dtype.itemsize
-    fields = [{"name": key, "offset": 4 * i, "datatype": _DATATYPE_OF[np.dtype("<f4")], "count": 1}
+    fields = [{"name": key, "offset": 4 * i, "datatype": _FLOAT32, "count": 1}
               for i, (key, _) in enumerate(columns)]
     return {"height": height, "width": width, "fields": fields, "is_bigendian": False, "point_step": step,
             "row_step": step * width, "data": table.tobytes(), "is_dense": bool(np.isfinite(cloud.xyz).all())}
@@ -222,6 +227,26 @@ def _frame_topics(topics) -> str:
     return ", ".join(names) or "none"
 
 
+def _frame_topic(path, topics, topic):
+    """The topic whose messages are the frames: ``topic``, or the one PointCloud2 topic there is."""
+    if topic is None:
+        clouds = [t for t, (kind, _) in topics.items() if kind in POINTCLOUD2_TYPES]
+        if len(clouds) != 1:
+            raise CloudFormatError(path, f"give the topic (--topic): its PointCloud2 and Image topics are "
+                                         f"{_frame_topics(topics)}")
+        topic = clouds[0]
+    if topics.get(topic, ("",))[0] not in POINTCLOUD2_TYPES + IMAGE_TYPES:
+        raise CloudFormatError(path, f"no PointCloud2 or Image topic {topic!r}; its PointCloud2 and Image topics "
+                                     f"are {_frame_topics(topics)}")
+    return topic
+
+
+def frame_count(path, topic: str | None = None, *, every: int = 1) -> int:
+    """How many frames :func:`read_recording` gives for these arguments (from the recording's index)."""
+    topics = recording_topics(path)
+    return -(-topics[_frame_topic(path, topics, topic)][1] // int(every))
+
+
 def _stamp(msg, timestamp) -> int:
     stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
     return stamp or int(timestamp)
@@ -246,8 +271,7 @@ def image_from_msg(msg, *, name: str = "<Image>") -> np.ndarray:
     height = _count(_get(msg, "height", name), "height", name)
     width = _count(_get(msg, "width", name), "width", name)
     step = _count(_get(msg, "step", name), "step", name)
-    raw = _get(msg, "data", name)
-    data = np.asarray(raw, dtype=np.uint8) if isinstance(raw, list | tuple) else np.frombuffer(raw, dtype=np.uint8)
+    data = _bytes(_get(msg, "data", name))
     if encoding in DEPTH_ENCODINGS:
         code, channels = DEPTH_ENCODINGS[encoding][0], 1
         dtype = np.dtype((">" if _get(msg, "is_bigendian", name) else "<") + code)
@@ -335,15 +359,7 @@ def read_recording(path, topic: str | None = None, *, every: int = 1, colour_top
     if int(every) < 1:
         raise ValueError(f"every must be >= 1, got {every!r}")
     topics = recording_topics(path)
-    if topic is None:
-        clouds = [t for t, (kind, _) in topics.items() if kind in POINTCLOUD2_TYPES]
-        if len(clouds) != 1:
-            raise CloudFormatError(path, f"give the topic (--topic): its PointCloud2 and Image topics are "
-                                         f"{_frame_topics(topics)}")
-        topic = clouds[0]
-    if topics.get(topic, ("",))[0] not in POINTCLOUD2_TYPES + IMAGE_TYPES:
-        raise CloudFormatError(path, f"no PointCloud2 or Image topic {topic!r}; its PointCloud2 and Image topics "
-                                     f"are {_frame_topics(topics)}")
+    topic = _frame_topic(path, topics, topic)
     for extra, kinds in ((colour_topic, IMAGE_TYPES), (info_topic, CAMERA_INFO_TYPES)):
         if extra is not None and topics.get(extra, ("",))[0] not in kinds:
             raise CloudFormatError(path, f"no {kinds[0].rsplit('/', 1)[-1]} topic {extra!r}")
