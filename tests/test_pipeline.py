@@ -293,3 +293,25 @@ def test_predict_with_a_feature_store_for_a_model_says_to_train_it(store, datase
     err = capsys.readouterr().err
     assert f"{store.folder}: a feature store, not a model; train one from it first (dbn3d train {store.folder}" in err
     assert "Traceback" not in err
+
+
+def test_the_default_recognizer_fits_on_one_view_a_class_with_a_warning_and_predicts(store):
+    """Teaching a robot new objects from one scan each: nothing can be held out to choose the
+    fusion weight or the parts, so the fit uses fixed settings and says so, never an exception."""
+    import warnings
+
+    from dbn3d.errors import Dbn3dWarning
+
+    labels = store.labels("category")
+    one = [int(np.flatnonzero(labels == c)[0]) for c in np.unique(labels)]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        rec = Recognizer(random_state=0).fit_descriptors(store.per_view(one), labels[one],
+                                                         global_descriptors=store.globals(one))
+    said = [str(w.message) for w in caught if issubclass(w.category, Dbn3dWarning)]
+    assert any("single training view" in m and "bowl" in m for m in said)
+    assert any("fixed settings" in m and "keypoint weight 0.5" in m for m in said)
+    assert rec.fusion_weight_ == 0.5 and rec.unknown_threshold_ is None
+    rest = np.setdiff1d(np.arange(len(store)), one)
+    pred = rec.labels_from_proba(rec.proba_from_descriptors(store.per_view(rest), store.globals(rest)))
+    assert np.mean(pred == labels[rest]) > 0.5  # 4 categories: chance is 0.25

@@ -25,7 +25,7 @@ import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
 from ._atomic import atomic_write_text
-from ._validation import check_training_classes
+from ._validation import check_training_classes, shown_names
 from .cloud import PointCloud
 from .errors import Dbn3dWarning, PipelineFormatError
 from .features import LOCAL_DESCRIPTORS
@@ -49,6 +49,8 @@ MIN_POINTS = 30
 MIN_EXTENT = 0.002  # metres: a view smaller than this along every axis is not an object
 MAX_RADIUS = 1.0  # metres: a larger normal or support radius is a unit mistake for an object
 PIPELINE_VERSION = 1
+# the keypoints' weight of a fused model fitted on too few views to choose one on held-out views
+FEW_SHOT_FUSION_WEIGHT = 0.5
 # mean_log_proba floors each keypoint's posterior here before the logs (1e-12: only to keep them finite).
 # 1e-4 lets no keypoint veto a class and helps the keypoint DBN alone, but shifts the fused weight's
 # scale (generated cross-style 94.1 -> 91.1): the default stays (docs/accuracy.md, "One keypoint's veto")
@@ -608,6 +610,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 raise ValueError(f"{len(global_descriptors)} global descriptors for {len(labels)} views")
         self.classes_ = np.unique(labels)
         check_training_classes(labels, model="a recognizer")
+        _warn_few_views(labels)
         weight = {"local": 1.0, "global": 0.0}.get(self.fusion, self.fusion_weight)
         grid = self._grid() if self.fusion != "global" else [{}]
         params = grid[0]
@@ -677,8 +680,17 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         from .learn import holdout_split
 
         fixed_w = None if weight == "auto" else float(weight)
-        inner, held = holdout_split(labels, groups, rng=np.random.default_rng(self.random_state))
-        no_choice = grid[0], 0.5 if fixed_w is None else float(fixed_w), lparts[0], gparts[0]
+        no_choice = grid[0], FEW_SHOT_FUSION_WEIGHT if fixed_w is None else float(fixed_w), lparts[0], gparts[0]
+        try:
+            inner, held = holdout_split(labels, groups, rng=np.random.default_rng(self.random_state))
+        except ValueError as exc:  # one or two views a class: nothing to validate on
+            import warnings
+
+            warnings.warn(f"{exc}: nothing chosen on held-out views; the recognizer uses fixed settings "
+                          f"(keypoint weight {no_choice[1]:g}, keypoint part {no_choice[2] or 'whole'}, "
+                          f"whole-view part {no_choice[3] or 'whole'}, the classifier's defaults, "
+                          f"no open-set threshold calibrated)", Dbn3dWarning, stacklevel=3)
+            return no_choice
         if len(np.unique(labels[inner])) != len(self.classes_):
             return no_choice  # a class would be missing: no choice
         sub_views = [per_view[i] for i in inner]
@@ -971,6 +983,19 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             model.descriptor_prior_ = np.asarray(prior, dtype=np.float64)
         return model
 
+
+
+def _warn_few_views(labels) -> None:
+    """A warning naming the classes taught from a single view: one view of an object is one
+    side of it, and its class may claim any object that looks like that side."""
+    classes, counts = np.unique(labels, return_counts=True)
+    single = classes[counts == 1]
+    if len(single):
+        import warnings
+
+        warnings.warn(f"{len(single)} of {len(classes)} classes have a single training view ({shown_names(single)}): "
+                      "a class taught from one view knows one side of its object; teach it from several views",
+                      Dbn3dWarning, stacklevel=3)
 
 
 def _check_part(model, kind, classifier, path) -> None:
