@@ -105,7 +105,7 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
                 for r in json.loads((folder / "metrics.json").read_text())["summaries"]}
 
     argv = ["evaluate", str(store.folder), "--protocol", "lai-instance", "lai-acf", "--n-trials", "2", "--models", "knn",
-            "linear-svm", "--quiet", "--max-descriptors", "1500"]  # 6 runs: 2 models x (1 + 2 splits)
+            "linear-svm", "--quiet", "--max-descriptors", "500"]  # 6 runs: 2 models x (1 + 2 splits)
     assert main([*argv, "-o", str(tmp_path / "whole")]) == 0
     whole = accuracies(tmp_path / "whole")
 
@@ -180,7 +180,7 @@ def test_runs_made_on_dask_workers_equal_the_serial_ones(store, tmp_path, capsys
     from dbn3d.cli import main
 
     argv = ["evaluate", str(store.folder), "--protocol", "lai-instance", "--models", "knn", "dbn-nolearn", "--quiet",
-            "--max-descriptors", "1500"]
+            "--max-descriptors", "500"]
     assert main([*argv, "-o", str(tmp_path / "serial")]) == 0
     assert main([*argv, "-o", str(tmp_path / "par"), "--workers", "2"]) == 0
 
@@ -209,12 +209,19 @@ def test_planned_runs_made_in_this_process_leave_its_torch_threads_alone(store, 
     assert cache.reused == 1 and len(result.splits[0]["y_pred"]) == len(result.splits[0]["y_true"])
 
 
-def test_the_demo_s_scene_model_is_reused_only_for_the_same_store_settings_and_an_intact_file(store, tmp_path):
+def test_the_demo_s_scene_model_is_reused_only_for_the_same_store_settings_and_an_intact_file(store, tmp_path,
+                                                                                             monkeypatch):
     """A demo run again (or resumed after a stop) loaded every evaluation run but trained its scene
     model again. It is now saved with the run cache's key and reused when the key and the files
     are the ones it was saved with; other settings, or a damaged file, train it again."""
+    from dbn3d import evaluate
     from dbn3d.demo import _scene_model
     from dbn3d.evaluate import RunCache
+    from dbn3d.learn import DBNClassifier
+
+    # what is tested is the reuse, not the model: a small DBN of the registered kind trains in seconds
+    monkeypatch.setattr(evaluate, "make_model", lambda name, *, seed=0, quick=False: DBNClassifier(
+        (32,), epochs=5, pretrain_epochs=2, random_state=seed))
 
     cache = RunCache(tmp_path / "runs")
     folder = tmp_path / "models" / "scene"

@@ -315,3 +315,24 @@ def test_the_default_recognizer_fits_on_one_view_a_class_with_a_warning_and_pred
     rest = np.setdiff1d(np.arange(len(store)), one)
     pred = rec.labels_from_proba(rec.proba_from_descriptors(store.per_view(rest), store.globals(rest)))
     assert np.mean(pred == labels[rest]) > 0.5  # 4 categories: chance is 0.25
+
+
+def test_evaluate_models_default_runs_the_recognizer_s_default_and_marks_its_row(store, tmp_path, monkeypatch):
+    """``--models default`` names whatever classifier the Recognizer uses by default; the report's
+    table marks that row, so a reader sees which of the models a plain ``Recognizer()`` is."""
+    import dbn3d.evaluate
+    from dbn3d.learn.models import DEFAULT_MODEL
+
+    made = []
+
+    def small(name, *, seed=0, quick=False):  # the run's name is what is tested, not the DBN's training
+        made.append(name)
+        return _small_dbn()
+
+    monkeypatch.setattr(dbn3d.evaluate, "make_model", small)
+    assert main(["evaluate", str(store.folder), "--protocol", "lai-instance", "--models", "default", "--quiet",
+                 "--max-descriptors", "500", "-o", str(tmp_path / "r")]) == 0
+    assert made == [DEFAULT_MODEL]
+    metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
+    assert [s["model"] for s in metrics["summaries"]] == [DEFAULT_MODEL]
+    assert f"| {DEFAULT_MODEL} (default) |" in (tmp_path / "r" / "report.md").read_text()

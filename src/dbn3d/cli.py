@@ -762,7 +762,7 @@ def cmd_evaluate_scenes(args) -> int:
 def cmd_demo(args) -> int:
     from .demo import run_demo
 
-    return run_demo(out=_output_folder(args.out), quick=args.quick, workers=args.workers, seed=args.seed)
+    return run_demo(out=_output_folder(args.out), size=args.size, workers=args.workers, seed=args.seed)
 
 
 # ------------------------------------------------------------------------- evaluate
@@ -784,7 +784,10 @@ def cmd_evaluate(args) -> int:
 
     store = FeatureStore(args.store)
     _check_part_flag(store, "local", args.local_part)
-    models = args.models or list(MODELS)
+    from .learn.models import DEFAULT_MODEL
+
+    # "default": the Recognizer's default classifier, by the registry's name for it
+    models = list(dict.fromkeys(DEFAULT_MODEL if m == "default" else m for m in (args.models or list(MODELS))))
     trials = None
     if args.trials:
         from .datasets.washington import read_trials
@@ -897,7 +900,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .datasets import CATEGORIES
     from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
-    from .learn.models import MODELS
+    from .learn.models import DEFAULT_MODEL, MODELS
     from .store import STORE_DTYPES
 
     p = sub.add_parser("generate", help="generate a synthetic Washington-style RGB-D dataset",
@@ -1070,8 +1073,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--protocol", nargs="+", required=True,
                    choices=["paper-instance", "paper-category", "lai-instance", "lai-acf", "lai-category", "cross-style"])
     p.add_argument("-o", "--output", required=True, metavar="REPORT")
-    p.add_argument("--models", nargs="+", choices=list(MODELS), default=None, metavar="MODEL",
-                   help=f"default: every model ({', '.join(MODELS)})")
+    p.add_argument("--models", nargs="+", choices=["default", *MODELS], default=None, metavar="MODEL",
+                   help=f"'default' (the Recognizer's default classifier, {DEFAULT_MODEL}) or registered models "
+                        f"(default: every model: {', '.join(MODELS)})")
     p.add_argument("--test-store", default=None, help="for cross-style: the store to test on")
     p.add_argument("--trials", default=None, help="the official lai-category trials: the dataset's "
                    "testinstance_ids.txt, or a folder of trial_*.txt")
@@ -1105,7 +1109,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="run the main job on the embedded default data and print a report")
     p.add_argument("--out", default="demo-out", help="output folder (default demo-out)")
-    p.add_argument("--quick", action="store_true", help="a small dataset and small models (about 3 minutes)")
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--quick", dest="size", action="store_const", const="quick", default="standard",
+                      help="a smoke run: a small dataset and small models (about 3 minutes)")
+    size.add_argument("--full", dest="size", action="store_const", const="full",
+                      help="every model on SHOT, CSHOT and FPFH at full size (about 35 minutes; default: every stage "
+                           "on a dataset sized to finish in about 6 minutes)")
     p.add_argument("--workers", type=_count, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_demo)

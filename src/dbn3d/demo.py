@@ -1,13 +1,17 @@
 """``dbn3d demo``: the main job on the embedded default data, ending in a report.
 
 Generates the default synthetic dataset (and a ``shifted``-style one for cross-style testing)
-if absent, extracts SHOT, CSHOT and FPFH (and the colour-shape whole-view descriptor) at every 3rd
-frame, runs ``paper-instance``, ``paper-category``, ``lai-instance``, ``lai-category`` (3 seeded
-trials) and ``cross-style`` with the DBNs and the baselines, then the default Recognizer fused
-with the whole-view descriptor (and that descriptor alone) on the last three; then renders
-generated tabletop scenes, trains a category model on every view and scores the scene step
-(detection recall, precision and AP at IoU >= 0.5); writes the report and prints the headline table. ``quick`` runs the
-same pipeline on a small dataset with small models (CSHOT and SHOT, about three minutes; ``make test`` runs it).
+if absent, extracts the keypoint descriptors (and the colour-shape whole-view descriptor), runs
+``paper-instance``, ``paper-category``, ``lai-instance``, ``lai-category`` (3 seeded trials) and
+``cross-style`` with the DBNs and the baselines, then the default Recognizer fused with the
+whole-view descriptor (and that descriptor alone) on the last three; then renders generated
+tabletop scenes, trains a category model on every view and scores the scene step (detection
+recall, precision and AP at IoU >= 0.5); writes the report and prints the headline table.
+
+Three sizes (:data:`SIZES`), the same stages in each: ``standard`` (``dbn3d demo``, ``make
+demo``: every stage on a dataset sized to finish in about six minutes on two cores),
+``quick`` (a smoke run of about three minutes; ``make test`` runs it) and ``full`` (every model
+on SHOT, CSHOT and FPFH at the sizes of docs/demo.md: about 35 minutes).
 """
 
 from __future__ import annotations
@@ -28,16 +32,24 @@ from .errors import OutputLockedError
 from .evaluate import RunCache, evaluate_cross, evaluate_protocol, n_splits, write_report
 from .store import extract
 
-FULL = {"instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors": 5000, "scenes": 4,
+FULL = {"small_models": False, "instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors": 5000, "scenes": 4,
         "scene_frames": 5,
         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "rbf-svm", "random-forest", "knn"],
                    "shot": ["dbn-regularized", "dbn-paper", "linear-svm", "random-forest", "knn"],
                    "fpfh": ["dbn-regularized", "random-forest", "knn"]},
         "fused": {"cshot": ["dbn-regularized"]}}
-QUICK = {"instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000, "scenes": 1,
+# the default: full-size data of 3 instances a category, small DBNs (quick=True models), the default
+# Recognizer and the baselines on CSHOT and SHOT
+STANDARD = {"small_models": True, "instances": 3, "frames": 8, "shifted_frames": 4, "every": 2, "max_descriptors": 2000,
+            "scenes": 2, "scene_frames": 3,
+            "models": {"cshot": ["dbn-regularized", "dbn-paper", "rbf-svm", "random-forest", "knn"],
+                       "shot": ["dbn-regularized", "random-forest", "knn"]},
+            "fused": {"cshot": ["dbn-regularized"]}}
+QUICK = {"small_models": True, "instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000, "scenes": 1,
          "scene_frames": 2,
          "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]},
          "fused": {"cshot": ["dbn-regularized"]}}
+SIZES = {"quick": QUICK, "standard": STANDARD, "full": FULL}
 PROTOCOLS = ("paper-instance", "paper-category", "lai-instance", "lai-category")
 # FPFH at 3 cm (its SPFH over every neighbour's neighbourhood grows with the square of the radius).
 # The quick run leaves FPFH out: its extraction was a quarter of the quick run (53 of 229 s), and
@@ -45,34 +57,39 @@ PROTOCOLS = ("paper-instance", "paper-category", "lai-instance", "lai-category")
 SUPPORT_RADIUS = {"fpfh": 0.03}
 
 
-def run_demo(out: Path, quick: bool = False, workers: int = 2, seed: int = 0) -> int:
+def run_demo(out: Path, size: str = "standard", workers: int = 2, seed: int = 0) -> int:
+    """Run the demo of ``size`` (a key of :data:`SIZES`) into ``out``; returns the exit code."""
+    if size not in SIZES:
+        raise ValueError(f"size must be one of {', '.join(SIZES)}, got {size!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     # one demo a folder: two would write the same data, stores and report at once
     with FolderLock(out, error=OutputLockedError, doing="another dbn3d demo is writing this folder"):
-        return _run_demo(out, quick, workers, seed)
+        return _run_demo(out, size, workers, seed)
 
 
-def _run_demo(out: Path, quick: bool, workers: int, seed: int) -> int:
-    cfg = QUICK if quick else FULL
+def _run_demo(out: Path, size: str, workers: int, seed: int) -> int:
+    cfg = SIZES[size]
+    quiet = size == "quick"  # the smoke run shows no bars
+    quick = cfg["small_models"]
     timings = {}
     t = time.perf_counter()
     data, shifted = out / "data", out / "data-shifted"
-    generate(data, instances=cfg["instances"], frames=cfg["frames"], seed=seed, workers=workers, progress=not quick)
+    generate(data, instances=cfg["instances"], frames=cfg["frames"], seed=seed, workers=workers, progress=not quiet)
     generate(shifted, instances=cfg["instances"], frames=cfg["shifted_frames"], seed=seed + 1, style="shifted",
-             workers=workers, progress=not quick)
+             workers=workers, progress=not quiet)
     generate_scenes(data / "scenes", scenes=cfg["scenes"], frames=cfg["scene_frames"], instances=cfg["instances"],
-                    seed=seed, progress=not quick)
+                    seed=seed, progress=not quiet)
     timings["generate datasets"] = time.perf_counter() - t
     stores = {}
     for descriptor in cfg["models"]:
         t = time.perf_counter()
         radius = {"support_radius": SUPPORT_RADIUS[descriptor]} if descriptor in SUPPORT_RADIUS else {}
         stores[descriptor] = extract(data, out / "features" / descriptor, descriptor=descriptor, every=cfg["every"],
-                                     workers=workers, progress=not quick, **radius)
+                                     workers=workers, progress=not quiet, **radius)
         stores[descriptor + "-shifted"] = extract(shifted, out / "features" / f"{descriptor}-shifted",
                                                   descriptor=descriptor, every=cfg["every"], workers=workers,
-                                                  progress=not quick, **radius)
+                                                  progress=not quiet, **radius)
         timings[f"extract {descriptor.upper()}"] = time.perf_counter() - t
     from tqdm.auto import tqdm
 
@@ -83,7 +100,7 @@ def _run_demo(out: Path, quick: bool, workers: int, seed: int) -> int:
     total = sum(per_model[d] * len(m) for d, m in cfg["models"].items()) + \
         sum(fused_runs[d] * len(m) for d, m in cfg["fused"].items())
     # one bar over every train/test run of the evaluation (rate and ETA), labelled with the protocol and model
-    bar = tqdm(total=total, unit="run", desc="evaluating", file=sys.stderr, disable=quick, dynamic_ncols=True)
+    bar = tqdm(total=total, unit="run", desc="evaluating", file=sys.stderr, disable=quiet, dynamic_ncols=True)
     # finished runs are kept: a demo stopped part-way and started again trains only what is left
     cache = RunCache(out / "report" / "runs")
 
@@ -102,7 +119,7 @@ def _run_demo(out: Path, quick: bool, workers: int, seed: int) -> int:
                                           quick=quick, max_descriptors=cfg["max_descriptors"], progress=bar,
                                           cache=cache))
             timed(f"train + test {model} on {descriptor.upper()}", t, r)
-            if not quick:
+            if not quiet:
                 bar.write(f"  {descriptor} {model}: {time.perf_counter() - t:.0f} s", file=sys.stderr)
     # the Recognizer's default, fused with the whole-view descriptor, and that descriptor alone,
     # where the random splits do not already saturate
@@ -133,7 +150,8 @@ def _run_demo(out: Path, quick: bool, workers: int, seed: int) -> int:
             "published figures only as a check of the pipeline, not of the method on real objects.")
     report = write_report(results, out / "report", command="dbn3d demo " + " ".join(shlex.quote(a) for a in sys.argv[2:]),
                           timings=timings, parameters={**{k: v for k, v in cfg.items() if k != "models"},
-                                                       "models": cfg["models"], "seed": seed, "workers": workers},
+                                                       "models": cfg["models"], "size": size, "seed": seed,
+                                                       "workers": workers},
                           data_note=note, scenes=scenes)
     cache.prune()
     print(_headline(results))

@@ -159,8 +159,9 @@ def write_report(results: list, out, *, command: str = "", timings: dict | None 
         md += [data_note, ""]
     md += ["## Accuracy per protocol, descriptor and model", "",
            "Accuracies in %, with the 95% Wilson interval over test views; trial protocols give mean ± std "
-           "over trials. `unknown`: test views without any descriptor (counted as errors).", ""]
-    rows = [{**s, "accuracy %": 100 * s["accuracy"], "± std": None if s["std"] is None else 100 * s["std"],
+           f"over trials. (default): the Recognizer's default classifier ({DEFAULT_MODEL}). `unknown`: test views without any descriptor (counted as errors).", ""]
+    rows = [{**s, "model": s["model"] + (" (default)" if s["model"] == DEFAULT_MODEL else ""),
+             "accuracy %": 100 * s["accuracy"], "± std": None if s["std"] is None else 100 * s["std"],
              "95% CI": f"{100 * s['ci95'][0]:.1f}–{100 * s['ci95'][1]:.1f}", "views": s["n_test_views"],
              "unknown": s["n_unknown"], "fit s": s["fit_seconds"]} for s in summaries]
     md.append(md_table(rows, ["protocol", "descriptor", "model", "accuracy %", "± std", "95% CI", "views", "unknown",
