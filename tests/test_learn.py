@@ -75,6 +75,15 @@ def test_cd_update_points_along_the_exact_likelihood_gradient():
     assert cosine > 0.7
 
 
+@pytest.mark.parametrize(("init_scale", "expected"), [(0.01, 0.01), ("glorot", np.sqrt(2.0 / (300 + 200)))])
+def test_rbm_weights_start_at_the_scale_asked_for(init_scale, expected):
+    X = np.random.default_rng(0).random((10, 300)).astype(np.float32)
+    rbm = RBM(200, init_scale=init_scale, epochs=0, random_state=0, device="cpu").fit(X)
+    assert np.std(rbm.components_) == pytest.approx(expected, rel=0.02)
+    with pytest.raises(ValueError, match="init_scale"):
+        RBM(4, init_scale=-1.0, epochs=0).fit(X)
+
+
 def test_momentum_and_weight_decay_follow_the_textbook_velocity_update():
     # the step keeps W_{t-2} instead of a velocity; it must equal v_t = m v_{t-1} + lr (G_t / n
     # - l2 W_{t-1}), W_t = W_{t-1} + v_t, here with mean-field "samples" so both sides are exact
@@ -306,11 +315,16 @@ EXPECTED_FAILED_CHECKS = {
 
 
 @pytest.mark.slow
-def test_passes_scikit_learn_check_estimator():
+@pytest.mark.parametrize("preset", ["regularized", "nolearn"])
+def test_passes_scikit_learn_check_estimator(preset):
+    """scikit-learn's own estimator checks on the full-size presets (two layers of 600), among
+    them check_classifiers_train: 3 overlapping Gaussian blobs in 2 dimensions, which a
+    pre-trained stack whose RBMs start from 0.01-scale weights could not fit (the hidden units
+    near 0.5 for every input); the RBMs start from Glorot-scaled weights."""
     from sklearn.utils.estimator_checks import check_estimator
 
-    small = DBNClassifier((16,), epochs=20, pretrain_epochs=1, random_state=0, device="cpu")
-    results = check_estimator(small, on_fail=None, expected_failed_checks=EXPECTED_FAILED_CHECKS)
+    model = getattr(DBNClassifier, preset)(random_state=0, device="cpu", verbose=0)
+    results = check_estimator(model, on_fail=None, expected_failed_checks=EXPECTED_FAILED_CHECKS)
     failures = [(r["check_name"], str(r["exception"])[:200]) for r in results if r["status"] == "failed"]
     assert failures == []
 

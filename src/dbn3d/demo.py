@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ._atomic import FolderLock, atomic_write_text
+from .datasets import CATEGORIES
 from .datasets.scenes import scan_scenes
 from .datasets.synthetic import generate
 from .datasets.synthetic.scenes import generate_scenes
@@ -45,7 +46,9 @@ STANDARD = {"small_models": True, "instances": 3, "frames": 8, "shifted_frames":
             "models": {"cshot": ["dbn-regularized", "dbn-paper", "rbf-svm", "random-forest", "knn"],
                        "shot": ["dbn-regularized", "random-forest", "knn"]},
             "fused": {"cshot": ["dbn-regularized"]}}
-QUICK = {"small_models": True, "instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000, "scenes": 1,
+# the smoke run: 5 categories (apple and tomato alike in shape), 2 instances, small models
+QUICK = {"small_models": True, "categories": ("apple", "bowl", "coffee_mug", "food_box", "tomato"), "instances": 2,
+         "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000, "scenes": 1,
          "scene_frames": 2,
          "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]},
          "fused": {"cshot": ["dbn-regularized"]}}
@@ -75,11 +78,13 @@ def _run_demo(out: Path, size: str, workers: int, seed: int) -> int:
     timings = {}
     t = time.perf_counter()
     data, shifted = out / "data", out / "data-shifted"
-    generate(data, instances=cfg["instances"], frames=cfg["frames"], seed=seed, workers=workers, progress=not quiet)
-    generate(shifted, instances=cfg["instances"], frames=cfg["shifted_frames"], seed=seed + 1, style="shifted",
+    categories = list(cfg.get("categories", CATEGORIES))
+    generate(data, categories=categories, instances=cfg["instances"], frames=cfg["frames"], seed=seed,
              workers=workers, progress=not quiet)
+    generate(shifted, categories=categories, instances=cfg["instances"], frames=cfg["shifted_frames"], seed=seed + 1,
+             style="shifted", workers=workers, progress=not quiet)
     generate_scenes(data / "scenes", scenes=cfg["scenes"], frames=cfg["scene_frames"], instances=cfg["instances"],
-                    seed=seed, progress=not quiet)
+                    categories=categories, seed=seed, progress=not quiet)
     timings["generate datasets"] = time.perf_counter() - t
     stores = {}
     for descriptor in cfg["models"]:
@@ -144,7 +149,7 @@ def _run_demo(out: Path, size: str, workers: int, seed: int) -> int:
     timings[f"scenes: {'category model reused' if reused else 'train category model'} + segment and label"] = \
         time.perf_counter() - t
     n_views = len(stores["cshot"])
-    note = (f"Data: the generated Washington-style dataset ({n_views} views used: 10 categories x "
+    note = (f"Data: the generated Washington-style dataset ({n_views} views used: {len(categories)} categories x "
             f"{cfg['instances']} instances x 3 videos x {cfg['frames'] // cfg['every']} frames), and for cross-style "
             f"a 'shifted' one ({len(stores['cshot-shifted'])} views). These are synthetic views: compare with the "
             "published figures only as a check of the pipeline, not of the method on real objects.")

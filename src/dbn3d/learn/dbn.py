@@ -93,9 +93,11 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         histograms. SHOT's bins are cosines and counts near 0 with a few large ones; the square
         root evens their spread, so that rare large bins do not dominate the z-scored inputs.
     init_scale : float or "glorot", default="glorot"
-        Standard deviation of the initial weights of layers that are not pre-trained;
-        "glorot": sqrt(2 / (n_in + n_out)) per layer (Glorot and Bengio 2010), without which a
-        sigmoid stack of this depth does not train from scratch under the paper's schedule.
+        Standard deviation of the initial weights of layers that are not pre-trained, and of
+        each RBM's weights before its pre-training; "glorot": sqrt(2 / (n_in + n_out)) per layer
+        (Glorot and Bengio 2010), without which a sigmoid stack of this depth does not train from
+        scratch under the paper's schedule, and a short pre-training on few inputs leaves every
+        hidden unit near 0.5 whatever the input.
     minibatches : {"shuffle", "replacement"}, default="shuffle"
         Each epoch visits a permutation, or draws n / batch_size minibatches with replacement (gdbn).
     dropout : float, default=0.0
@@ -354,7 +356,8 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             visible = self.visible if i == 0 else ("gaussian" if self.activation == "relu" else "bernoulli")
             rbm = RBM(n_out, visible=visible, hidden="relu" if self.activation == "relu" else "bernoulli",
                       learning_rate=lr, momentum=0.5, l2=self.l2, sparsity_target=self.sparsity_target,
-                      sparsity_cost=self.sparsity_cost, batch_size=self.batch_size, epochs=self.pretrain_epochs, device=str(self._device))
+                      sparsity_cost=self.sparsity_cost, batch_size=self.batch_size, epochs=self.pretrain_epochs,
+                      init_scale=self.init_scale, device=str(self._device))
             rbm.start(n_in + (len(self.classes_) if top_with_labels else 0), device=self._device, rng=self._rng,
                       gen=self._gen)
             below = layers[:]

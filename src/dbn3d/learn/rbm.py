@@ -80,6 +80,12 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
         Weight of the sparsity penalty against the CD gradient, >= 0.
     batch_size : int, default=64
     epochs : int, default=10
+    init_scale : float or "glorot", default=0.01
+        Standard deviation of the initial weights: 0.01 (Hinton 2010, section 8), or "glorot",
+        ``sqrt(2 / (n_visible + n_hidden))`` (Glorot and Bengio 2010, the scale of the
+        deeplearning.net DBN tutorial's RBMs): 0.01 carries almost nothing of a few inputs to the
+        hidden units (2 inputs x 0.01: every hidden unit near 0.5 for every input), and a short
+        pre-training does not grow it.
     random_state : int, Generator or None
     device : str, default="auto"
         ``"auto"`` uses CUDA when present, else the CPU.
@@ -111,7 +117,8 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
 
     def __init__(self, n_hidden: int = 256, *, visible: str = "bernoulli", hidden: str = "bernoulli", k: int = 1,
                  persistent: bool = False, learning_rate: float = 0.01, momentum: float = 0.5, l2: float = 1e-4,
-                 sparsity_target: float = 0.0, sparsity_cost: float = 0.1, batch_size: int = 64, epochs: int = 10, random_state=None, device: str = "auto", verbose: int = 0):
+                 sparsity_target: float = 0.0, sparsity_cost: float = 0.1, batch_size: int = 64, epochs: int = 10,
+                 init_scale=0.01, random_state=None, device: str = "auto", verbose: int = 0):
         self.n_hidden = n_hidden
         self.visible = visible
         self.hidden = hidden
@@ -124,6 +131,7 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
         self.sparsity_cost = sparsity_cost
         self.batch_size = batch_size
         self.epochs = epochs
+        self.init_scale = init_scale
         self.random_state = random_state
         self.device = device
         self.verbose = verbose
@@ -143,6 +151,9 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
             raise ValueError(f"sparsity_target must be in [0, 1), got {self.sparsity_target!r}")
         if not float(self.sparsity_cost) >= 0.0:
             raise ValueError(f"sparsity_cost must be >= 0, got {self.sparsity_cost!r}")
+        if self.init_scale != "glorot" and not (isinstance(self.init_scale, int | float | np.floating)
+                                                 and float(self.init_scale) > 0):
+            raise ValueError(f"init_scale must be 'glorot' or a positive number, got {self.init_scale!r}")
 
     def _validate(self, X, reset):
         return validate_data(self, X, reset=reset, dtype=[np.float32, np.float64], ensure_min_samples=1)
@@ -162,10 +173,11 @@ class RBM(TorchStateMixin, TransformerMixin, BaseEstimator):
         self._setup(d, device, rng, gen)
 
     def _setup(self, n_features: int, device: torch.device, rng: np.random.Generator, gen: torch.Generator):
-        """Fresh parameters (W ~ N(0, 0.01^2), zero biases) and training state for ``n_features``
-        inputs on ``device``; the DBN calls it for each layer it pre-trains."""
+        """Fresh parameters (W ~ N(0, init_scale^2), zero biases) and training state for
+        ``n_features`` inputs on ``device``; the DBN calls it for each layer it pre-trains."""
         self._device, self._rng, self._gen = device, rng, gen
-        self._W = torch.randn(n_features, int(self.n_hidden), generator=gen, device=device) * 0.01
+        scale = np.sqrt(2.0 / (n_features + int(self.n_hidden))) if self.init_scale == "glorot" else self.init_scale
+        self._W = torch.randn(n_features, int(self.n_hidden), generator=gen, device=device) * float(scale)
         self._b = torch.zeros(n_features, device=device)
         self._c = torch.zeros(int(self.n_hidden), device=device)
         self._reset_training_state()
