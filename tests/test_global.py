@@ -220,7 +220,7 @@ def test_default_recognizer_chooses_input_dropout_on_held_out_views():
     small = DBNClassifier.regularized(hidden_layer_sizes=(16,), pretrain_epochs=1, epochs=3, random_state=0)
     rec = Recognizer(classifier=small, classifier_grid=DEFAULT_CLASSIFIER_GRID, random_state=0)
     rec.fit_descriptors(per_view, labels, groups=groups, global_descriptors=G)
-    assert rec.classifier_params_ in ({"input_dropout": 0.0}, {"input_dropout": 0.5})
+    assert rec.classifier_params_ in ({"input_dropout": 0.0}, {"input_dropout": 0.2})
     assert rec.classifier_.input_dropout == rec.classifier_params_["input_dropout"]
     assert len(rec.selection_["table"]) == 2 * 11
     again = Recognizer(classifier=small, classifier_grid=DEFAULT_CLASSIFIER_GRID, random_state=0)

@@ -72,7 +72,7 @@ def default_classifier(random_state=None):
 
 FUSIONS = ("local", "global", "fused")
 # what classifier_grid="auto" searches for the default classifier (docs/accuracy.md: choosing the default classifier)
-DEFAULT_CLASSIFIER_GRID = {"input_dropout": [0.0, 0.5]}
+DEFAULT_CLASSIFIER_GRID = {"input_dropout": [0.0, 0.2]}
 
 
 def default_global_classifier():
@@ -382,8 +382,10 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         Settings of the classifier to choose from (as scikit-learn's ``param_grid``), on the
         same validation split as ``fusion_weight`` and jointly with it; the chosen one is then
         trained on all training views. ``"auto"``: for the default classifier, its input
-        dropout, 0 or 0.5. Not the default: on the generated data's three instances a
-        category, one held-out instance chose the wrong rate in every trial (docs/accuracy.md).
+        dropout, 0 or 0.2 (:data:`DEFAULT_CLASSIFIER_GRID`): on real apples and balls with CSHOT
+        it takes the keypoint DBN from 93.3 to 96.6 % on a held-out video (its choice: 0.2) and
+        from 92.0 to 93.4 % on alternating frames, where on SHOT alone it costs 2.5 points
+        (docs/accuracy.md, "Real apples"). Not the default: it trains the validation fits twice.
     unknown_threshold : float in [0, 1), "auto" or None, default=None
         Open set: :meth:`predict` answers ``"unknown"`` for a view whose highest posterior is
         below it (a view of none of the training classes). None: every classifiable view gets a
