@@ -89,3 +89,21 @@ def test_absurd_arguments_are_refused_at_the_boundary(argv, capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("dbn3d ") and "error: argument" in err[-1]
+
+
+def test_demo_sizes_reach_run_demo_and_exclude_each_other(monkeypatch, capsys, tmp_path):
+    """``dbn3d demo`` runs the standard size, ``--quick`` and ``--full`` the others; both at once
+    is a usage error."""
+    import dbn3d.demo
+
+    run_demo, asked = dbn3d.demo.run_demo, []
+    monkeypatch.setattr(dbn3d.demo, "run_demo", lambda out, size, workers, seed: asked.append(size) or 0)
+    out = ["--out", str(tmp_path / "demo")]
+    for argv, size in ((["demo"], "standard"), (["demo", "--quick"], "quick"), (["demo", "--full"], "full")):
+        assert main(argv + out) == 0 and asked[-1] == size
+    with pytest.raises(SystemExit) as stop:
+        main(["demo", "--quick", "--full", *out])
+    assert stop.value.code == 2 and "not allowed with" in capsys.readouterr().err
+    assert set(dbn3d.demo.SIZES) == {"quick", "standard", "full"}
+    with pytest.raises(ValueError, match="size must be one of"):
+        run_demo(tmp_path / "other", size="huge")

@@ -9,8 +9,8 @@ tabletop scenes, trains a category model on every view and scores the scene step
 recall, precision and AP at IoU >= 0.5); writes the report and prints the headline table.
 
 Three sizes (:data:`SIZES`), the same stages in each: ``standard`` (``dbn3d demo``, ``make
-demo``: every stage on a dataset sized to finish in about six minutes on two cores),
-``quick`` (a smoke run of about three minutes; ``make test`` runs it) and ``full`` (every model
+demo``: every stage on a dataset sized to finish in about four minutes on two cores),
+``quick`` (a smoke run of about one and a half minutes; ``make test`` runs it) and ``full`` (every model
 on SHOT, CSHOT and FPFH at the sizes of docs/demo.md: about 35 minutes).
 """
 
