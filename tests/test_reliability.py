@@ -270,3 +270,35 @@ def test_a_second_run_into_a_folder_another_run_writes_is_one_line(small, tmp_pa
         other.wait()
     assert main(argv) == 0  # the owner is gone: its lock is stale
     assert not (out / ".lock").exists()
+
+
+def test_numba_caches_kernels_in_a_private_temp_folder_when_neither_the_sources_nor_home_can_be_written(tmp_path):
+    """A container's ``--user`` or ``nobody``: the installation is another user's and HOME cannot
+    be written, and numba refused every kernel ("cannot cache function ...: no locator
+    available"), so every command died on import. Without a writable place numba's own way,
+    dbn3d points it at a private folder under the temporary directory."""
+    import os
+    import subprocess
+    import sys
+
+    from dbn3d._numba_cache import fallback_cache_dir
+
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__pycache__").write_text("a file where numba wants its folder")
+    (pkg / "kern.py").write_text("import numba\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    home = tmp_path / "home"
+    home.write_text("not a folder: nothing under it can be created")
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME")}
+    env.update(HOME=str(home), TMPDIR=str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    run = [sys.executable, "-c", "import kern; print(kern.twice(21))"]
+    bare = subprocess.run(run, cwd=pkg, env=env, capture_output=True, text=True)
+    assert bare.returncode != 0 and "no locator available" in bare.stderr  # numba alone
+    configured = "from pathlib import Path; from dbn3d._numba_cache import configure; configure(Path('.').resolve()); "
+    fixed = subprocess.run([sys.executable, "-c", configured + "import kern; print(kern.twice(21))"], cwd=pkg, env=env,
+                           capture_output=True, text=True)
+    assert fixed.returncode == 0 and fixed.stdout.strip() == "42", fixed.stderr
+    cache = tmp_path / "tmp" / f"dbn3d-numba-cache-{os.getuid()}"
+    assert any(cache.rglob("*.nbi")) and oct(cache.stat().st_mode & 0o777) == "0o700"
+    assert fallback_cache_dir(pkg, environ={"NUMBA_CACHE_DIR": "/chosen"}) is None  # the user's choice stands

@@ -7,8 +7,12 @@ Network -> object class, with PCL-compatible features and a scikit-learn-style c
 from __future__ import annotations
 
 from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path as _Path
 
+from ._numba_cache import configure as _configure_numba_cache
 from .errors import CloudFormatError, Dbn3dError, Dbn3dWarning
+
+_configure_numba_cache(_Path(__file__).parent)  # before any kernel is compiled
 
 # Everything else is imported on first use (PEP 562): `dbn3d --version`, `info` and `convert`
 # need neither torch nor scikit-learn nor the numba kernels, and start in a fraction of a second.
