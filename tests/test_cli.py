@@ -61,6 +61,12 @@ def test_convert_of_malformed_file_leaves_no_output(tmp_path, capsys):
 def test_console_script_help_and_version():
     out = subprocess.run([sys.executable, "-m", "dbn3d.cli", "--version"], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.startswith("dbn3d ")
+    # --version answers before the parser: none of the libraries behind its choices is imported
+    probe = ("import sys; from dbn3d.cli import main; main(['--version']); "
+             "print([m for m in ('torch', 'sklearn', 'scipy', 'numba') if m in sys.modules])")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    lines = out.stdout.splitlines()
+    assert out.returncode == 0 and lines[0].startswith("dbn3d ") and lines[1] == "[]"
     for cmd in ("info", "convert", "demo"):
         res = subprocess.run([sys.executable, "-m", "dbn3d.cli", cmd, "--help"], capture_output=True, text=True)
         assert res.returncode == 0 and "usage: dbn3d " + cmd in res.stdout

@@ -1124,6 +1124,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     import warnings
 
+    if (sys.argv[1:] if argv is None else list(argv)) == ["--version"]:
+        print(f"dbn3d {__version__}")  # before the parser, whose choices import the registries (about 1 s)
+        return 0
     parser = build_parser()
     args = parser.parse_args(argv)
     _CREATED_FOLDERS.clear()
