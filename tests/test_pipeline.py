@@ -336,3 +336,25 @@ def test_evaluate_models_default_runs_the_recognizer_s_default_and_marks_its_row
     metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())
     assert [s["model"] for s in metrics["summaries"]] == [DEFAULT_MODEL]
     assert f"| {DEFAULT_MODEL} (default) |" in (tmp_path / "r" / "report.md").read_text()
+
+
+def test_a_cloud_larger_than_a_view_is_voxel_filtered_with_a_warning():
+    """A scan of millions of points took minutes (its cost grows with every point); past
+    MAX_VIEW_POINTS the cloud is voxel-filtered from SIFT's smallest scale, and the warning says so."""
+    import warnings
+
+    from dbn3d.errors import Dbn3dWarning
+    from dbn3d.pipeline import MAX_VIEW_POINTS, describe
+
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(MAX_VIEW_POINTS + 50_000, 3))
+    xyz = (d / np.linalg.norm(d, axis=1, keepdims=True) * 0.06 + [0, 0, 0.8]).astype(np.float32)
+    cloud = PointCloud(xyz, rgb=rng.integers(0, 256, (len(xyz), 3), dtype=np.uint8))  # SIFT reads the luma
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        desc = describe(cloud)
+    said = [str(w.message) for w in caught if issubclass(w.category, Dbn3dWarning)]
+    assert said == [f"{len(xyz)} points, more than a view needs ({MAX_VIEW_POINTS}): voxel-filtered at a 3 mm leaf "
+                    f"to {desc.n_points} points"]
+    # a 6 cm sphere at 3 mm: about its area over a leaf's face, far below the cap
+    assert 2_000 < desc.n_points < 10_000 and len(desc.descriptors) > 10

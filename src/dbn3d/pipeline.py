@@ -46,6 +46,9 @@ DEFAULT_SIFT = {"min_scale": 0.003, "n_octaves": 4, "n_scales_per_octave": 3, "m
 DEFAULT_SUPPORT_RADIUS = 0.05  # metres; benchmarks/sweep_defaults.py and docs/benchmarks.md say why
 DEFAULT_LEAF = 0.01
 MIN_POINTS = 30
+# a cloud of more points is voxel-filtered first, from SIFT's smallest scale up (a Kinect object
+# view at 0.6-1 m has 5,000-40,000; a 640x480 frame 307,200)
+MAX_VIEW_POINTS = 200_000
 MIN_EXTENT = 0.002  # metres: a view smaller than this along every axis is not an object
 MAX_RADIUS = 1.0  # metres: a larger normal or support radius is a unit mistake for an object
 PIPELINE_VERSION = 1
@@ -252,6 +255,14 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
                       "(over 1 m and 10x the object's size from its median point)", Dbn3dWarning, stacklevel=2)
     if voxel_leaf:
         cloud = voxel_grid(cloud, float(voxel_leaf))
+    if len(cloud) > MAX_VIEW_POINTS:  # a scan, not a view: its cost would grow with every point
+        before, leaf = len(cloud), float((keypoint_params or {}).get("min_scale", DEFAULT_SIFT["min_scale"]))
+        cloud = voxel_grid(cloud, leaf)
+        while len(cloud) > MAX_VIEW_POINTS:
+            leaf *= 2.0
+            cloud = voxel_grid(cloud, leaf)
+        warnings.warn(f"{before} points, more than a view needs ({MAX_VIEW_POINTS}): voxel-filtered at a "
+                      f"{leaf * 1000:g} mm leaf to {len(cloud)} points", Dbn3dWarning, stacklevel=2)
     n_points = len(cloud)
     # too few points, or no extent (every point on one spot, a glitch): no shape to describe, whatever
     # the colour; no descriptor, so the view is "unknown" (the reason says why) instead of some label
