@@ -201,3 +201,15 @@ def test_no_warnings_on_well_formed_files():
         warnings.simplefilter("error")
         for path in ALL_PCD:
             read_cloud(path)
+
+
+@pytest.mark.parametrize(("value", "kind"), [("300", "U 1"), ("-1", "U 1"), ("2.5", "I 4"), ("70000", "I 2")])
+def test_an_ascii_integer_its_type_cannot_hold_is_refused_naming_field_and_line(tmp_path, value, kind):
+    """A ``TYPE U SIZE 1`` value of 300 read back as 44 (wrapped): an integer field's value must
+    fit its type, or the file is refused naming the field, the value and its line."""
+    t, size = kind.split()
+    path = tmp_path / "label.pcd"
+    path.write_text("VERSION 0.7\nFIELDS x y z label\nSIZE 4 4 4 " + size + "\nTYPE F F F " + t + "\nCOUNT 1 1 1 1\n"
+                    "WIDTH 2\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 2\nDATA ascii\n0 0 0.8 3\n0.1 0 0.8 " + value + "\n")
+    with pytest.raises(CloudFormatError, match=rf"'label' \(TYPE {t} SIZE {size}\) holds {value} on line 12"):
+        read_cloud(path)

@@ -204,11 +204,24 @@ def _decode_ascii(raw: bytes, header: PcdHeader, path) -> dict[str, np.ndarray]:
             finite = np.isfinite(block)
             if not finite.all():
                 raise CloudFormatError(path, f"integer field {name!r} holds a non-finite value")
+            info = np.iinfo(dt)
+            outside = (block < info.min) | (block > info.max) | (block != np.round(block))
+            if outside.any():
+                row = int(np.flatnonzero(outside.any(axis=1))[0])
+                value = block[row][outside[row]][0]
+                raise CloudFormatError(path, f"integer field {name!r} ({_type_name(dt)}) holds {value:g} on line "
+                                             f"{header.header_lines + row + 1}, outside {info.min}..{info.max} "
+                                             "or not an integer")
             block = block.astype(dt)
         else:
             block = block.astype(dt)
         columns[name] = block[:, 0] if c == 1 else block
     return columns
+
+
+def _type_name(dt: np.dtype) -> str:
+    """A PCD header's name of an integer dtype: ``TYPE U SIZE 1``."""
+    return f"TYPE {'U' if dt.kind == 'u' else 'I'} SIZE {dt.itemsize}"
 
 
 def _raise_bad_token(text: str, header: PcdHeader, path):
