@@ -438,3 +438,23 @@ def test_a_model_of_generated_views_labels_the_real_bowls_and_mugs():
     assert known["bowl"]["n_truth"] == 4 and known["coffee_mug"]["n_truth"] == 6
     assert ev.metrics["n_known_found"] >= 8
     assert ev.metrics["label_accuracy"] >= 0.75
+
+
+def test_cli_scene_gives_two_inputs_of_one_name_their_own_outputs(generated, model, tmp_path, capsys):
+    """``scene a/x.png b/x.png -o OUT`` wrote both results to OUT/x.json, the second over the first."""
+    import shutil
+
+    model.save(tmp_path / "model")
+    first = scan_scenes(generated / "scenes")[0]
+    inputs = []
+    for folder in ("a", "b"):
+        (tmp_path / folder).mkdir()
+        for f in (first.rgb, first.depth):
+            shutil.copy(f, tmp_path / folder / f.name)
+        inputs.append(str(tmp_path / folder / first.rgb.name))
+    assert main(["scene", str(tmp_path / "model"), *inputs, "-o", str(tmp_path / "out"), "--json"]) == 0
+    capsys.readouterr()
+    stem = first.rgb.stem
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(
+        [f"{stem}.json", f"{stem}.png", f"{stem}_2.json", f"{stem}_2.png"])
+    assert [json.loads((tmp_path / "out" / f"{s}.json").read_text())["frame"] for s in (stem, f"{stem}_2")] == inputs

@@ -690,6 +690,16 @@ def cmd_scene(args) -> int:
     counts = [n_frames(p) for p in args.frames]
     bar = tqdm(desc="scenes", unit="frame", file=sys.stderr, delay=2, leave=False,
                total=None if None in counts else sum(counts), disable=sum(c or 2 for c in counts) < 2)
+    written = set()  # output stems of this run: two inputs of one name (a/x.png, b/x.png) get x and x_2
+
+    def unique(stem: str) -> str:
+        name, k = stem, 1
+        while name in written:
+            k += 1
+            name = f"{stem}_{k}"
+        written.add(name)
+        return name
+
     for frame, stem, extra in frames():
         bar.update()
         notes = []
@@ -709,6 +719,7 @@ def cmd_scene(args) -> int:
             entry["warnings"] = notes
         results.append(entry)
         if out is not None:
+            stem = unique(stem)
             atomic_write_text(out / f"{stem}.json", json.dumps(entry, indent=1) + "\n")
             if frame.size is not None:
                 import io
