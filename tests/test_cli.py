@@ -113,3 +113,14 @@ def test_demo_sizes_reach_run_demo_and_exclude_each_other(monkeypatch, capsys, t
     assert set(dbn3d.demo.SIZES) == {"quick", "standard", "full"}
     with pytest.raises(ValueError, match="size must be one of"):
         run_demo(tmp_path / "other", size="huge")
+
+
+@pytest.mark.parametrize(("name", "content"), [("empty.txt", ""), ("header.csv", "x,y,z\n"), ("two.txt", "0.1 0.2\n0.3 0.4\n"),
+                                               ("words.txt", "0.1 0.2 zero\n")])
+def test_show_with_an_unreadable_keypoint_file_is_one_line_naming_it(tmp_path, capsys, name, content):
+    (tmp_path / name).write_text(content)
+    out = tmp_path / "picture.png"
+    assert main(["show", str(PCL / "milk_color.pcd"), "-o", str(out), "--keypoints", str(tmp_path / name)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(f"dbn3d: error: {tmp_path / name}: ") and "Traceback" not in err
+    assert not out.exists()

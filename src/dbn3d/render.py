@@ -50,19 +50,39 @@ def project(xyz: np.ndarray, axes: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def load_keypoints(path) -> np.ndarray:
-    """Keypoint positions (k, 3) from .npy, .csv/.txt (first three columns) or a cloud file."""
+    """Keypoint positions (k, 3) from .npy, .csv/.txt (first three columns) or a cloud file.
+
+    Raises
+    ------
+    CloudFormatError
+        Naming the file: no keypoint in it, fewer than three columns, or values that are not
+        numbers.
+    """
+    from .errors import CloudFormatError
+
     p = Path(path)
     if p.suffix == ".npy":
-        arr = np.load(p, allow_pickle=False)
+        try:
+            arr = np.load(p, allow_pickle=False)
+        except ValueError as exc:
+            raise CloudFormatError(p, f"not a numeric .npy array ({str(exc).splitlines()[0]})") from None
     elif p.suffix in (".csv", ".txt"):
-        text = p.read_text().splitlines()
+        text = [line for line in p.read_text(errors="replace").splitlines() if line.strip()]
         skip = 1 if text and any(c.isalpha() for c in text[0]) else 0
-        arr = np.loadtxt(p, delimiter="," if "," in text[skip] else None, skiprows=skip, ndmin=2)
+        if len(text) <= skip:
+            raise CloudFormatError(p, "no keypoint in the file (a header line at most)")
+        try:
+            arr = np.loadtxt(text[skip:], delimiter="," if "," in text[skip] else None, ndmin=2)
+        except ValueError as exc:
+            raise CloudFormatError(p, f"keypoints must be numbers, x y z a line ({str(exc).splitlines()[0]})") from None
     else:
         from .io import read_cloud
 
         arr = read_cloud(p).xyz
-    return np.asarray(arr, dtype=np.float32)[:, :3]
+    arr = np.asarray(arr)
+    if arr.dtype.kind not in "iuf" or arr.ndim != 2 or arr.shape[1] < 3:
+        raise CloudFormatError(p, f"keypoints must be rows of x y z; the file holds an array of shape {arr.shape}")
+    return arr.astype(np.float32)[:, :3]
 
 
 def render_cloud(cloud: PointCloud, output, *, color: str = "rgb", keypoints=None, title: str | None = None,
