@@ -97,6 +97,25 @@ def test_edited_recognizer_json_is_refused_on_load(saved, tmp_path, capsys, name
     assert "recognizer.json" in err and "Traceback" not in err
 
 
+def test_a_deeply_nested_recognizer_json_or_store_meta_is_one_line(saved, store, tmp_path, capsys):
+    """JSON nested deeper than the interpreter's stack raised RecursionError with a traceback."""
+    import shutil
+
+    nested = "[" * 200_000 + "]" * 200_000
+    folder = _copy(saved, tmp_path)
+    (folder / "recognizer.json").write_text(nested)
+    with pytest.raises(PipelineFormatError, match="recognizer.json: unreadable"):
+        Recognizer.load(folder)
+    assert main(["predict", str(folder), str(BOWL)]) == 2
+    assert "nested too deeply" in capsys.readouterr().err
+    copy = tmp_path / "store"
+    shutil.copytree(store.folder, copy)
+    (copy / "meta.json").write_text(nested)
+    assert main(["info", str(copy)]) == 2
+    err = capsys.readouterr().err
+    assert "meta.json: not readable JSON (nested too deeply)" in err and "Traceback" not in err
+
+
 def test_a_model_saved_with_a_setting_s_old_name_loads(saved, tmp_path):
     """``preprocess`` is ``voxel_leaf`` now (RENAMED_PARAMS): a file with the old name loads
     with the new one, its value kept, and the model describes clouds with it."""

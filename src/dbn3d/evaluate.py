@@ -139,7 +139,7 @@ class RunCache:
                   and isinstance(data.get("run"), dict) and data.get("sha256") == _digest(data["run"])
                   and data["run"].get("y_true") == list(map(str, y_true))
                   and len(data["run"].get("y_pred", ())) == len(y_true))
-        except (OSError, ValueError, UnicodeDecodeError):
+        except (OSError, ValueError, RecursionError):
             ok = False
         if not ok:
             self._bad.add(key)  # said once, though a planning pass and the evaluation both look

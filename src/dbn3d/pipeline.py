@@ -931,6 +931,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             config = json.loads(cfg_path.read_text())
         except ValueError as exc:
             raise PipelineFormatError(f"{cfg_path}: unreadable ({exc})") from None
+        except RecursionError:  # nested deeper than the interpreter's stack: no model file is
+            raise PipelineFormatError(f"{cfg_path}: unreadable (nested too deeply)") from None
         if not isinstance(config, dict) or config.get("format") != "dbn3d-recognizer":
             raise PipelineFormatError(f"{cfg_path}: not a dbn3d recognizer")
         if not isinstance(config.get("params"), dict):

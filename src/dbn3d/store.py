@@ -356,6 +356,8 @@ class FeatureStore:
             self.meta = json.loads(meta_path.read_text())
         except (ValueError, UnicodeDecodeError) as exc:
             raise PipelineFormatError(f"{meta_path}: not readable JSON ({exc})") from None
+        except RecursionError:
+            raise PipelineFormatError(f"{meta_path}: not readable JSON (nested too deeply)") from None
         if not isinstance(self.meta, dict) or self.meta.get("format") != "dbn3d-feature-store":
             raise PipelineFormatError(f"{meta_path}: not a dbn3d feature store")
         if self.meta.get("version") != STORE_VERSION:

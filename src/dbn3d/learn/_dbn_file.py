@@ -58,8 +58,8 @@ def read_dbn(cls, path):
         if model.fine_tune == "up-down":
             model.label_bias_ = tensors["label_bias"]
         model.history_ = json.loads(meta.get("history", "[]"))
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ModelFormatError(f"{path}: model file is missing a part ({exc})") from None
+    except (KeyError, TypeError, ValueError, RecursionError) as exc:
+        raise ModelFormatError(f"{path}: model file is missing a part ({exc or 'nested too deeply'})") from None
     check_structure(model, tensors, path)
     return model
 
