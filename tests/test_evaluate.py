@@ -94,7 +94,7 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
     """`dbn3d evaluate` on the real dataset runs for hours; stopped part-way it kept nothing and,
     started again, trained every model again. Every finished run is now kept in REPORT/runs: the
     same store, split, model and settings are not trained again, and the report is the one an
-    uninterrupted evaluation writes. Runs of other settings are not taken (and are pruned)."""
+    uninterrupted evaluation writes. Runs of other settings are not taken, and kept for them."""
     import json
 
     from dbn3d import evaluate as ev
@@ -138,13 +138,15 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
     assert fits == ["linear-svm", "linear-svm"] and "resuming: 6 of 6 runs" in said.err
     assert "0run" not in said.err and "run/s" not in said.err and "s/run" not in said.err
 
-    # another setting is another run: nothing reused, and the folder keeps this report's runs only
+    # another setting is another run: nothing reused, and the runs of the first settings are kept for them
     fits.clear()
     other = [*argv[:argv.index("linear-svm")], "--quiet", "--max-descriptors", "1000", "-o", str(out)]
+    before = set((out / "runs").glob("*.json"))
     assert main(other) == 0
-    assert fits == ["knn"] * 3 and len(list((out / "runs").glob("*.json"))) == 3
+    theirs = set((out / "runs").glob("*.json")) - before
+    assert fits == ["knn"] * 3 and len(theirs) == 3 and before <= set((out / "runs").glob("*.json"))
     # a run edited by hand (its labels changed, the file still valid JSON) is made again, with a warning
-    victim = sorted((out / "runs").glob("*.json"))[0]
+    victim = sorted(theirs)[0]
     victim.write_text(victim.read_text().replace('"y_pred": ["', '"y_pred": ["x'))
     fits.clear()
     capsys.readouterr()
@@ -152,7 +154,14 @@ def test_a_stopped_evaluation_resumes_and_gives_the_numbers_of_an_uninterrupted_
     assert fits == ["knn"] and capsys.readouterr().err.count(f"dbn3d: warning: {victim}: not a finished run") == 1
     fits.clear()
     assert main([*other, "--fresh"]) == 0  # every run made again, and kept
-    assert fits == ["knn"] * 3 and len(list((out / "runs").glob("*.json"))) == 3
+    assert fits == ["knn"] * 3 and len(list((out / "runs").glob("*.json"))) == 9
+    # the first settings again: their 6 runs were kept, nothing is trained; a run of other dbn3d code or
+    # other stores (its context not this evaluation's) can never be used again and is removed
+    stale = sorted(theirs)[1]
+    stale.write_text(stale.read_text().replace('"context": "', '"context": "0'))
+    fits.clear()
+    assert main([*argv, "-o", str(out)]) == 0
+    assert fits == [] and not stale.exists() and len(list((out / "runs").glob("*.json"))) == 8
 
 
 def test_cross_style_with_test_categories_the_training_store_lacks_is_refused():

@@ -860,7 +860,7 @@ def cmd_evaluate(args) -> int:
         cache.reused = reused  # the loop found them again (and the runs made on workers): count those of the start
         report = write_report(results, args.output, command="dbn3d " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                               parameters=vars(args) | {"func": None})
-        cache.prune()  # the runs of other settings or stores: the folder keeps this report's runs only
+        cache.prune()  # runs of other dbn3d code or store contents; those of other models or settings stay
         print(f"report: {report}" + (f" ({cache.reused} of {len(cache.used)} runs reused from {cache.folder})"
                                      if cache.reused else ""))
         return 0

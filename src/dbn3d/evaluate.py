@@ -101,6 +101,7 @@ class RunCache:
         self.reused = 0
         self._fingerprints: dict[str, str] = {}
         self._bad: set[str] = set()
+        self._context: dict[str, str] = {}  # key -> the digest of its code and stores (what prune keeps)
 
     def key(self, train_store, test_store, split_name: str, train_idx, test_idx, **settings) -> str:
         """The key of one run: a SHA-256 hex digest."""
@@ -112,13 +113,15 @@ class RunCache:
                 self._fingerprints[folder] = store.fingerprint()
             return self._fingerprints[folder]
 
-        h = hashlib.sha256(json.dumps({"version": __version__, "code": _code_digest(), "train": fp(train_store),
-                                       "test": fp(test_store), "split": split_name, "settings": settings},
+        context = {"version": __version__, "code": _code_digest(), "train": fp(train_store), "test": fp(test_store)}
+        h = hashlib.sha256(json.dumps({**context, "split": split_name, "settings": settings},
                                       sort_keys=True, default=str).encode())
         for idx in (train_idx, test_idx):
             h.update(np.asarray(idx, dtype=np.int64).tobytes())
             h.update(b"|")
-        return h.hexdigest()
+        key = h.hexdigest()
+        self._context[key] = hashlib.sha256(json.dumps(context, sort_keys=True).encode()).hexdigest()
+        return key
 
     def plan(self) -> None:
         """Start planning: until :func:`make_planned_runs`, the evaluation functions given this cache
@@ -155,16 +158,26 @@ class RunCache:
         self.folder.mkdir(parents=True, exist_ok=True)
         run = json.loads(json.dumps(run, default=_json_number))  # as it will read back
         atomic_write_text(self._path(key), json.dumps({"format": self.FORMAT, "key": key, "sha256": _digest(run),
-                                                       "run": run}) + "\n")
+                                                       "context": self._context.get(key), "run": run}) + "\n")
         self.used.add(key)
         self._bad.discard(key)
 
     def prune(self) -> int:
-        """Remove the runs this evaluation did not use (of other settings or stores); how many."""
+        """Remove the runs that no evaluation can use again: those made by other dbn3d code or on
+        stores of other contents than this evaluation's; how many. Runs of other models,
+        protocols or settings on the same stores and code stay (an evaluation of fewer models
+        into the same report keeps the others' runs for the next one)."""
         keep = {self._path(k).name for k in self.used}
+        current = set(self._context.values())
         gone = 0
         for path in self.folder.glob("*.json") if self.folder.is_dir() else ():
-            if path.name not in keep:
+            if path.name in keep:
+                continue
+            try:
+                context = json.loads(path.read_text()).get("context")
+            except (OSError, ValueError, RecursionError, AttributeError):
+                context = None
+            if context is None or context not in current:
                 path.unlink(missing_ok=True)
                 gone += 1
         return gone
