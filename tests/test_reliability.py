@@ -115,6 +115,13 @@ def test_train_checks_its_output_before_training(small, tmp_path, capsys, monkey
     _one_error_line(capsys, "afile")
 
 
+def test_train_refuses_layers_too_wide_for_the_memory_before_training(small, tmp_path, capsys):
+    assert main(["train", str(small["store"]), "-o", str(tmp_path / "m"), "--quiet", "--hidden", "100000",
+                 "100000"]) == 2
+    _one_error_line(capsys, "hidden layers (100000, 100000)", "GiB to train", "use narrower layers")
+    assert not (tmp_path / "m").exists()
+
+
 def test_unreachable_scheduler_is_one_clear_error(small, tmp_path, capsys):
     with pytest.raises(StoreError, match="cannot reach the Dask scheduler tcp://127.0.0.1:1"):
         extract(small["data"], tmp_path / "s", scheduler="tcp://127.0.0.1:1", progress=False)

@@ -61,6 +61,11 @@ class TrainingDivergedError(Dbn3dError, ValueError):
     model whose every prediction would be NaN."""
 
 
+class ModelTooLargeError(Dbn3dError, ValueError):
+    """A network whose weights and training state would not fit in this machine's memory,
+    refused before any training."""
+
+
 class ModelFormatError(Dbn3dError, ValueError):
     """A saved model file is truncated, tampered with, or not a dbn3d model."""
 

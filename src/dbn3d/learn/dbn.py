@@ -30,7 +30,7 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ..errors import ModelFormatError
+from ..errors import ModelFormatError, ModelTooLargeError
 from ._networks import FeedForward, UpDown, activate
 from ._torch import Batches, TorchStateMixin, make_generator, resolve_device, streaming_moments
 from .rbm import RBM, check_finite
@@ -515,6 +515,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         """
         sizes = self._check_params()
         X, y = self._validate_xy(X, y, reset=True)
+        check_memory(X.shape[1], sizes, len(np.unique(y)))
         y_idx = self._setup(X, y, sizes)
         up_down = self.fine_tune == "up-down"
         pretrained = self._pretrain(sizes, labels_on_top=up_down) if self.pretrain_epochs > 0 else None
@@ -637,6 +638,36 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         from ._dbn_file import read_dbn
 
         return read_dbn(cls, path)
+
+
+# float32 copies of every weight a fit holds at once: the weights, their gradients and momentum, and
+# the RBM's previous weights and its update while a layer is pre-trained
+TRAINING_COPIES = 4
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux: MemAvailable), None where unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_memory(n_features: int, sizes, n_classes: int, available: int | None = None) -> None:
+    """Refuse, before any work, a network whose weights and training state exceed the memory
+    available (``available`` bytes; default: the machine's)."""
+    widths = [int(n_features), *map(int, sizes), int(n_classes)]
+    n_weights = sum(a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
+    need = TRAINING_COPIES * 4 * n_weights
+    available = available_memory() if available is None else available
+    if available is not None and need > available:
+        raise ModelTooLargeError(f"hidden layers {tuple(int(s) for s in sizes)} on {n_features} inputs hold "
+                                 f"{n_weights:,} weights: about {need / 2**30:.1f} GiB to train, and "
+                                 f"{available / 2**30:.1f} GiB are available; use narrower layers")
 
 
 class _NoProgress:
