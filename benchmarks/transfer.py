@@ -1,4 +1,4 @@
-"""Does a model trained on generated views recognise real ones? (issue 13)
+"""Does a model trained on generated views recognise real ones?
 
 Trains the default fused category Recognizer on a generated dataset (or loads a saved model) and
 tests it on every real view in ``shared/data``:

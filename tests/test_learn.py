@@ -329,7 +329,7 @@ def test_passes_scikit_learn_check_estimator(preset):
     assert failures == []
 
 
-# ------------------------------------------------------------------ regularised preset (issue 12)
+# ------------------------------------------------------------------ regularised preset
 def _grouped(digits):
     """Digits with a group per row: four 'videos' of each class, as a protocol's groups."""
     Xtr, Xte, ytr, yte = digits

@@ -1,6 +1,6 @@
 """Saved models edited by hand or by an adversary, their checksums recomputed: every field is
 validated on load, so the answer is one clear ``PipelineFormatError`` / ``ModelFormatError``
-naming the file, never a traceback later in ``predict`` (issue 15 items 3 and 5)."""
+naming the file, never a traceback later in ``predict``."""
 
 from __future__ import annotations
 

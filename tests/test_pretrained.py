@@ -99,7 +99,7 @@ def test_a_model_without_inputs_is_one_clear_error(argv, capsys):
 @pytest.mark.filterwarnings("ignore:.*stray points")  # a real crop keeps a few far background pixels
 def test_the_shipped_model_names_more_than_half_of_the_real_sample_views():
     """Trained on generated views only, it must still name most real Washington views of the
-    sample (issue 13's bar; benchmarks/transfer.py measured 9 of 11, README)."""
+    sample (benchmarks/transfer.py measures 9 of 11, README)."""
     from dbn3d.datasets.washington import load_view, scan
     from dbn3d.store import pick_views
 

@@ -1,5 +1,5 @@
 """Faults a real user meets, through the command line: read-only and unusable outputs on every
-write path, an unreachable scheduler, and the smaller items of issue 15 (item 3 and item 8).
+write path, an unreachable scheduler, locks, memory, caches and malformed inputs.
 
 Each asserts one line ``dbn3d: error: <path>: <problem>``, exit code 2, no traceback and no
 temporary file left behind."""

@@ -127,7 +127,7 @@ def test_metrics_count_unknown_categories_as_found_but_not_as_right():
 
 # ----------------------------------------------------------------------- real frames
 def test_real_frames_objects_are_found_against_the_dataset_boxes():
-    """Done-when of issue 14: class-agnostic recall >= 0.8 at IoU >= 0.5 on the real table_1 frames."""
+    """Class-agnostic recall >= 0.8 at IoU >= 0.5 on the real table_1 frames."""
     frames = []
     for rec in scan_scenes(SCENES):
         frame = read_frame(rec.rgb)
@@ -425,7 +425,7 @@ def test_segment_pcd_of_the_washington_release_reads_as_a_frame_in_its_pixels():
 
 
 def test_a_model_of_generated_views_labels_the_real_bowls_and_mugs():
-    """Issue 14: a category model trained on generated views only (the shipped one: the demo's
+    """A category model trained on generated views only (the shipped one: the demo's
     720 views, CSHOT fused with the shape descriptor) finds the real table_1 objects and names the real bowls
     and mugs it finds (9 in the 5 frames, all named right; recall 0.926). A model trained here on
     240 generated views with the 5,000-descriptor budget measured the same (recall 0.926, 9 found,

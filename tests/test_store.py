@@ -90,7 +90,7 @@ def test_unreadable_views_are_listed_and_do_not_stop_the_run(dataset, tmp_path, 
 
 
 def test_store_refuses_another_dataset_and_redescribes_changed_views(tmp_path, capsys):
-    """Issue 15 item 1: a store knows which files it describes."""
+    """A store knows which files it describes."""
     a, b, s = tmp_path / "A", tmp_path / "B", tmp_path / "S"
     generate(a, categories=["bowl", "marker"], instances=1, frames=2, seed=0, workers=1, progress=False)
     generate(b, categories=["bowl", "marker"], instances=1, frames=2, seed=1, workers=1, progress=False)
@@ -114,7 +114,7 @@ def test_store_refuses_another_dataset_and_redescribes_changed_views(tmp_path, c
 
 
 def test_full_disk_during_extraction_is_one_line_no_sigbus_and_resumable(dataset, store, tmp_path):
-    """Issue 15 item 2, on a real full filesystem: a tmpfs with room for the parts but not for
+    """On a real full filesystem: a tmpfs with room for the parts but not for
     descriptors.npy. Skipped where tmpfs cannot be mounted (not root)."""
     parts = sum(f.stat().st_size for f in (store.folder / "parts").iterdir())
     mnt = tmp_path / "small"

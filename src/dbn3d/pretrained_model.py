@@ -5,8 +5,8 @@ Built from generated data only by ``python -m dbn3d.pretrained_model --build``: 
 (``dbn3d generate``, seed 0, 10 categories x 3 instances x 3 videos x 24 frames, every 3rd frame);
 CSHOT at SIFT keypoints fused with the *shape* whole-view descriptor (sizes and D2: the generated
 colours are procedural and do not transfer to real objects, docs/shipped-model.md); the default
-fused Recognizer with a 30,000-descriptor budget, seed 0 (its DBN without ``signed_sqrt``, which
-came later). ``BUILD.json`` beside it
+fused Recognizer with a 30,000-descriptor budget, seed 0 (its DBN without ``signed_sqrt`` and with
+0.01-scaled RBM weights, which the default's came later). ``BUILD.json`` beside it
 records the command, the seed, the dbn3d and generator versions, and the SHA-256 of both files, and
 a test checks the shipped files against it. Torch's CPU training is deterministic for a given
 machine and thread count, so a rebuild there gives the same bytes; elsewhere the last float digits
@@ -67,13 +67,14 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     store = extract(work / "data", work / "store", descriptor=p["descriptor"], every=p["every"],
                     global_descriptor=p["global_descriptor"], workers=workers, progress=progress)
     everything = np.arange(len(store))
-    # the shipped model predates the default's square-rooted inputs (signed_sqrt), descriptor parts (local_part,
-    # global_part) and the whole-view smoothing (global_smoothing): pinned, so that a rebuild gives its weights and
-    # weight (the file's parameter list gains those names) and docs/shipped-model.md stays its measurement
+    # the shipped model predates the default's square-rooted inputs (signed_sqrt), RBMs started from Glorot-scaled
+    # weights (init_scale 0.01: the RBMs' 0.01 and the same 0.01 softmax layer over them), descriptor parts
+    # (local_part, global_part) and the whole-view smoothing (global_smoothing): pinned, so that a rebuild gives its
+    # weights and weight (the file's parameter list gains those names) and docs/shipped-model.md stays its measurement
     model = Recognizer.from_store(store, fusion=p["fusion"], max_descriptors=p["max_descriptors"],
                                   random_state=p["seed"], local_part=None, global_part=None, global_smoothing=0.0,
                                   classifier=DBNClassifier.regularized(verbose=0, random_state=p["seed"],
-                                                                       signed_sqrt=False))
+                                                                       signed_sqrt=False, init_scale=0.01))
     model.fit_descriptors(store.per_view(everything), store.labels(p["task"]),
                           groups=task_groups(p["task"], store.views, everything),
                           global_descriptors=store.globals(everything), progress=progress)
