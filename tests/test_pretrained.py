@@ -155,3 +155,14 @@ def test_predict_and_scene_name_a_file_of_an_unread_kind(tmp_path, capsys):
         assert f"{packed}: unknown extension '.gz'" in captured.err + captured.out
         assert "after the model" not in captured.err
         assert (".png beside its _depth.png" in captured.err) == (command == "scene")
+
+
+def test_info_pretrained_describes_the_shipped_model(capsys, tmp_path, monkeypatch):
+    """``predict pretrained`` and ``scene pretrained`` name the shipped model by that word; ``info``
+    does too (it said "no such file or folder"), unless a file of that name is in the folder."""
+    from dbn3d.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["info", "pretrained"]) == 0
+    out = capsys.readouterr().out
+    assert "dbn3d model, 10 classes: apple, bowl" in out and str(pretrained_path()) in out

@@ -168,6 +168,10 @@ def cmd_info(args) -> int:
 
     for raw in args.paths:
         path = Path(raw)
+        if raw == "pretrained" and not path.exists():  # the shipped model, as predict and scene name it
+            from .pretrained_model import pretrained_path
+
+            path = pretrained_path()
         if not path.exists():
             raise FileNotFoundError(2, "no such file or folder", str(path))
         if (path / "recognizer.json").exists():
