@@ -1126,7 +1126,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="demo-out", help="output folder (default demo-out)")
     size = p.add_mutually_exclusive_group()
     size.add_argument("--quick", dest="size", action="store_const", const="quick", default="standard",
-                      help="a smoke run: a small dataset and small models (about 1.5 minutes)")
+                      help="a smoke run: a small dataset and small models (about 1 minute)")
     size.add_argument("--full", dest="size", action="store_const", const="full",
                       help="every model on SHOT, CSHOT and FPFH at full size (about 35 minutes; default: every stage "
                            "on a dataset sized to finish in about 4 minutes)")

@@ -10,7 +10,7 @@ recall, precision and AP at IoU >= 0.5); writes the report and prints the headli
 
 Three sizes (:data:`SIZES`), the same stages in each: ``standard`` (``dbn3d demo``, ``make
 demo``: every stage on a dataset sized to finish in about four minutes on two cores),
-``quick`` (a smoke run of about one and a half minutes; ``make test`` runs it) and ``full`` (every model
+``quick`` (a smoke run of about a minute; ``make test`` runs it) and ``full`` (every model
 on SHOT, CSHOT and FPFH at the sizes of docs/demo.md: about 35 minutes).
 """
 
@@ -46,17 +46,17 @@ STANDARD = {"small_models": True, "instances": 3, "frames": 8, "shifted_frames":
             "models": {"cshot": ["dbn-regularized", "dbn-paper", "rbf-svm", "random-forest", "knn"],
                        "shot": ["dbn-regularized", "random-forest", "knn"]},
             "fused": {"cshot": ["dbn-regularized"]}}
-# the smoke run: 5 categories (apple and tomato alike in shape), 2 instances, small models
+# the smoke run: 5 categories (apple and tomato alike in shape), 2 instances, CSHOT, small models
 QUICK = {"small_models": True, "categories": ("apple", "bowl", "coffee_mug", "food_box", "tomato"), "instances": 2,
          "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000, "scenes": 1,
          "scene_frames": 2,
-         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "knn"], "shot": ["dbn-paper", "linear-svm"]},
+         "models": {"cshot": ["dbn-regularized", "linear-svm", "knn"]},
          "fused": {"cshot": ["dbn-regularized"]}}
 SIZES = {"quick": QUICK, "standard": STANDARD, "full": FULL}
 PROTOCOLS = ("paper-instance", "paper-category", "lai-instance", "lai-category")
 # FPFH at 3 cm (its SPFH over every neighbour's neighbourhood grows with the square of the radius).
-# The quick run leaves FPFH out: its extraction was a quarter of the quick run (53 of 229 s), and
-# tests/test_fpfh.py runs FPFH through the store and the Recognizer.
+# The quick run describes CSHOT alone (SHOT is its first 352 values; tests/test_fpfh.py runs FPFH
+# through the store and the Recognizer).
 SUPPORT_RADIUS = {"fpfh": 0.03}
 
 
