@@ -406,3 +406,32 @@ def test_train_with_an_unknown_threshold_saves_it_and_predict_answers_unknown_be
     with pytest.raises(SystemExit) as exc:
         main(["train", str(store.folder), "-o", str(out), "--unknown-threshold", "1.5", "--quiet"])
     assert exc.value.code == 2 and "must be 'auto' or a number in [0, 1)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("removed", [("sha256",), ("classifier_sha256",), ("sha256", "classifier_sha256")])
+def test_a_model_without_its_checksums_is_refused_unless_trusted(saved, tmp_path, capsys, removed):
+    """Deleting the checksum keys of recognizer.json turned every check off: a swapped classifier
+    or an edited fusion weight then loaded silently. Without them a model is refused; trusted
+    explicitly, it loads with a warning (its fields still validated)."""
+    import warnings
+
+    from dbn3d.errors import Dbn3dWarning
+
+    folder = _copy(saved, tmp_path)
+    config = json.loads((folder / "recognizer.json").read_text())
+    for key in removed:
+        config.pop(key)
+    config["fusion_weight"] = 0.77  # an edit the checksums would have caught
+    if "sha256" in config:  # an editor who recomputed the configuration's own checksum
+        config["sha256"] = _config_checksum(config)
+    (folder / "recognizer.json").write_text(json.dumps(config))
+    with pytest.raises(PipelineFormatError, match=f"carries no {' or '.join(removed)} checksum"):
+        Recognizer.load(folder)
+    assert main(["predict", str(folder), str(BOWL)]) == 2
+    assert "--trust-unverified" in capsys.readouterr().err
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        model = Recognizer.load(folder, trust_unverified=True)
+    assert model.fusion_weight_ == 0.77
+    assert any(issubclass(w.category, Dbn3dWarning) and "trust_unverified" in str(w.message) for w in caught)
+    assert main(["predict", str(folder), str(BOWL), "--trust-unverified"]) == 0

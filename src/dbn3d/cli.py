@@ -147,7 +147,7 @@ def _store_summary(path: Path) -> list[str]:
 def _model_summary(path: Path) -> list[str]:
     from .pipeline import Recognizer
 
-    model = Recognizer.load(path)
+    model = Recognizer.load(path, trust_unverified=True)  # inspected, not used: a missing checksum is a warning
     classes = [str(c) for c in model.classes_]
     return [f"{path}: dbn3d model, {len(classes)} classes: {', '.join(classes[:12])}{' ...' if len(classes) > 12 else ''}",
             f"  features: {model.descriptor.upper()} at {model.keypoints} keypoints, support {model.support_radius} m; "
@@ -451,7 +451,7 @@ def _model_and_inputs(args, inputs: str):
         if not (first / "recognizer.json").exists() and _is_feature_store(first):
             raise ValueError(f"{first}: a feature store, not a model; train one from it first "
                              f"(dbn3d train {first} -o MODEL --task category)")
-        return Recognizer.load(first), _expand_inputs(items[1:], inputs)
+        return Recognizer.load(first, trust_unverified=args.trust_unverified), _expand_inputs(items[1:], inputs)
     return pretrained(), _expand_inputs(items, inputs)
 
 
@@ -651,7 +651,8 @@ def cmd_scene(args) -> int:
     if flags and not any(is_recording(p) for p in args.frames):
         raise ValueError(f"{' and '.join(flags)}: for ROS recordings (a .bag file or a ROS 2 bag folder); "
                          "no input is one")
-    instance_model = Recognizer.load(args.instance_model) if args.instance_model else None
+    instance_model = (Recognizer.load(args.instance_model, trust_unverified=args.trust_unverified)
+                      if args.instance_model else None)
     results, failed = [], 0
     from tqdm.auto import tqdm
 
@@ -759,7 +760,8 @@ def cmd_evaluate_scenes(args) -> int:
     from .pretrained_model import pretrained
 
     records = scan_scenes(args.scenes)
-    model = pretrained() if args.model == "pretrained" else Recognizer.load(args.model)
+    model = pretrained() if args.model == "pretrained" else Recognizer.load(args.model,
+                                                                             trust_unverified=args.trust_unverified)
     _output_folder(args.output)
     evaluation = evaluate_scenes(records, model, params=_scene_params(args), progress=not args.quiet,
                                  source=str(args.scenes))
@@ -887,6 +889,13 @@ def cmd_bench(args) -> int:
 
 
 # ---------------------------------------------------------------------------- parser
+def _trust_flag(p) -> None:
+    """``--trust-unverified`` of the commands that load a model (Recognizer.load's trust_unverified)."""
+    p.add_argument("--trust-unverified", action="store_true",
+                   help="load a model whose recognizer.json carries no checksums (with a warning); only for models "
+                        "from a source you trust")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dbn3d",
@@ -1029,6 +1038,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="answer 'unknown' when the highest posterior is below T; auto: the threshold calibrated "
                         "on held-out training views (5%% of them rejected) (default: the model's own, dbn3d "
                         "train --unknown-threshold; none for the shipped model)")
+    _trust_flag(p)
     p.set_defaults(func=cmd_predict)
 
     p = sub.add_parser("scene", help="find, label and locate every object on a table in RGB-D frames",
@@ -1061,6 +1071,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--every", type=_count, default=1, metavar="N",
                    help="a recording's every N-th message (default 1: all)")
     p.add_argument("--json", action="store_true")
+    _trust_flag(p)
     p.set_defaults(func=cmd_scene)
 
     p = sub.add_parser("evaluate-scenes", help="detection precision, recall and AP on labelled RGB-D Scenes frames",
@@ -1071,6 +1082,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", required=True, metavar="REPORT")
     p.add_argument("--min-confidence", type=float, default=0.5)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _trust_flag(p)
     p.set_defaults(func=cmd_evaluate_scenes)
 
     p = sub.add_parser("bench", help="benchmarks side by side with PCL (pclref), as ratios",

@@ -919,8 +919,13 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         atomic_write_text(folder / "recognizer.json", json.dumps(config, indent=1) + "\n")
 
     @classmethod
-    def load(cls, folder) -> Recognizer:
-        """Read a Recognizer written by :meth:`save` (no pickle; clear errors for missing parts)."""
+    def load(cls, folder, *, trust_unverified: bool = False) -> Recognizer:
+        """Read a Recognizer written by :meth:`save` (no pickle; clear errors for missing parts).
+
+        ``recognizer.json`` must carry the checksums :meth:`save` records (of itself and of the
+        classifier's file): a file without them cannot be told from one edited after saving,
+        and is refused unless ``trust_unverified`` (then loaded with a warning; every field is
+        still validated)."""
         from .learn.persist import FORMATS, load_classifier
 
         folder = Path(folder)
@@ -944,13 +949,23 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if not isinstance(fmt, str) or fmt not in FORMATS:
             raise PipelineFormatError(f"{cfg_path}: unknown classifier_format {fmt!r}")
         weights = folder / FORMATS[fmt]
-        if "sha256" in config:  # models saved before dbn3d 0.2 have none
-            if config["sha256"] != _config_checksum(config):
-                raise PipelineFormatError(f"{cfg_path}: does not match its checksum (file modified or corrupt)")
-            expected = config.get("classifier_sha256")
-            if expected is not None and (not weights.exists() or _file_checksum(weights) != expected):
-                raise PipelineFormatError(f"{folder}: {weights.name} is not the file this model was saved "
-                                          "with (missing, replaced or modified)")
+        missing = [k for k in ("sha256", "classifier_sha256") if config.get(k) is None
+                   and not (k == "classifier_sha256" and config["params"].get("fusion") == "global")]
+        if missing and not trust_unverified:
+            raise PipelineFormatError(f"{cfg_path}: carries no {' or '.join(missing)} checksum, so it cannot be told "
+                                      "from a file edited after saving; load it with trust_unverified=True "
+                                      "(--trust-unverified) only if you trust where it came from")
+        if missing:
+            import warnings
+
+            warnings.warn(f"{cfg_path}: loaded without its {' and '.join(missing)} checksum (trust_unverified)",
+                          Dbn3dWarning, stacklevel=2)
+        if config.get("sha256") is not None and config["sha256"] != _config_checksum(config):
+            raise PipelineFormatError(f"{cfg_path}: does not match its checksum (file modified or corrupt)")
+        expected = config.get("classifier_sha256")
+        if expected is not None and (not weights.exists() or _file_checksum(weights) != expected):
+            raise PipelineFormatError(f"{folder}: {weights.name} is not the file this model was saved "
+                                      "with (missing, replaced or modified)")
         config = {**config, "params": renamed_params(config["params"])}
         _validate_config(config, cfg_path)
         params = dict(config["params"])
