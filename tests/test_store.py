@@ -234,3 +234,29 @@ def test_a_store_whose_rows_were_edited_is_refused_before_any_work(dataset, stor
     np.save(copy / "global.npy", whole)
     assert main(["train", str(copy), "-o", str(tmp_path / "model"), "--task", "category", "--quiet"]) == 2
     assert f"{copy / 'global.npy'}: its whole-view descriptors are not the ones" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("edit", ["label", "offset", "support_radius"])
+def test_a_store_whose_views_or_settings_were_edited_is_refused(store, tmp_path, capsys, edit):
+    """The rows' digest did not cover views.csv or meta.json: an edited label, row offset or
+    support radius trained silently. Both are checked against what the extraction recorded."""
+    import shutil
+
+    copy = tmp_path / "edited"
+    shutil.copytree(store.folder, copy)
+    if edit == "support_radius":
+        meta = json.loads((copy / "meta.json").read_text())
+        meta["features"]["support_radius"] = 0.07
+        (copy / "meta.json").write_text(json.dumps(meta, indent=1))
+        named = f"{copy / 'meta.json'}: its settings and counts are not the ones"
+    else:
+        lines = (copy / "views.csv").read_text().splitlines()
+        head, first = lines[0].split(","), lines[1].split(",")
+        column = head.index("category" if edit == "label" else "offset")
+        first[column] = "marker" if edit == "label" and first[column] != "marker" else (
+            "bowl" if edit == "label" else str(int(first[column]) + 1))
+        (copy / "views.csv").write_text("\n".join([lines[0], ",".join(first), *lines[2:]]) + "\n")
+        named = f"{copy / 'views.csv'}: its views (labels, offsets, counts) are not the ones"
+    assert main(["train", str(copy), "-o", str(tmp_path / "model"), "--task", "category", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert named in err and err.count("\n") == 1 and not (tmp_path / "model").exists()

@@ -269,16 +269,24 @@ def _consolidate(store: Path, views: list[View], failures, meta, dtype) -> Featu
     writer.writerow(VIEW_FIELDS)
     writer.writerows(rows)
     atomic_write_text(store / "views.csv", buf.getvalue())
+    checks["views_sha256"] = hashlib.sha256(buf.getvalue().encode()).hexdigest()
     fbuf = io.StringIO()
     fw = csv.writer(fbuf, lineterminator="\n")
     fw.writerow(["view", "files", "reason"])
     for view, reason in failures:
         fw.writerow([view.name, " ".join(str(p) for p in view.paths.values()), reason])
     atomic_write_text(store / "failures.csv", fbuf.getvalue())
-    atomic_write_text(store / "meta.json", json.dumps({**meta, "state": "complete", "n_views": len(rows),
-                                                       "n_rows": pos, "n_failed": len(failed), **checks},
-                                                      indent=1) + "\n")
+    final = {**meta, "state": "complete", "n_views": len(rows), "n_rows": pos, "n_failed": len(failed), **checks}
+    final["meta_sha256"] = _meta_digest(final)
+    atomic_write_text(store / "meta.json", json.dumps(final, indent=1) + "\n")
     return FeatureStore(store)
+
+
+def _meta_digest(meta: dict) -> str:
+    """SHA-256 of a store's meta.json contents but its own digest: its settings, counts and the
+    digests of its rows, views and whole-view descriptors."""
+    body = {k: v for k, v in meta.items() if k != "meta_sha256"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
 
 def _check_digest(path: Path, what: str, digest: str, recorded: str) -> None:
@@ -397,9 +405,10 @@ class FeatureStore:
         self._verified = False
 
     def verify(self) -> None:
-        """Check that ``descriptors.npy`` and ``global.npy`` still hold what the extraction wrote:
-        their SHA-256 against the ones ``meta.json`` recorded (a store written before dbn3d recorded
-        them is not checked). Reads the file once (about 0.2 s for 150 MB here); later calls return at once.
+        """Check that ``meta.json`` (settings, counts), ``views.csv`` (labels, row offsets),
+        ``descriptors.npy`` and ``global.npy`` still hold what the extraction wrote: their SHA-256
+        against the ones ``meta.json`` recorded (a store written before dbn3d recorded them is not
+        checked). Reads the file once (about 0.2 s for 150 MB here); later calls return at once.
 
         Raises
         ------
@@ -408,6 +417,12 @@ class FeatureStore:
         """
         if self._verified:
             return
+        raw = json.loads((self.folder / "meta.json").read_text())  # as written, before any renaming
+        if raw.get("meta_sha256") is not None:
+            _check_digest(self.folder / "meta.json", "settings and counts", _meta_digest(raw), raw["meta_sha256"])
+        if raw.get("views_sha256") is not None:
+            digest = hashlib.sha256((self.folder / "views.csv").read_bytes()).hexdigest()
+            _check_digest(self.folder / "views.csv", "views (labels, offsets, counts)", digest, raw["views_sha256"])
         recorded = self.meta.get("descriptors_sha256")
         if recorded:
             digest = hashlib.sha256()
