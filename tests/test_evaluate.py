@@ -246,3 +246,17 @@ def test_the_demo_s_scene_model_is_reused_only_for_the_same_store_settings_and_a
     weights = folder / "classifier.safetensors"
     weights.write_bytes(weights.read_bytes()[:-8] + b"12345678")  # damaged: its checksum no longer matches
     assert not _scene_model(store, folder, 1, True, cache)[1]
+
+
+def test_cross_style_between_stores_of_other_feature_settings_is_refused(dataset, store, tmp_path, capsys):
+    """A test store of other normal radii was evaluated silently (and FPFH against CSHOT ended in
+    scikit-learn's "X has 33 features"): the two stores' feature settings must agree."""
+    from dbn3d.cli import main
+    from dbn3d.store import extract
+
+    other = extract(dataset, tmp_path / "other", normal_radius=0.015, limit=8, progress=False)
+    assert main(["evaluate", str(store.folder), "--test-store", str(other.folder), "--protocol", "cross-style",
+                 "--models", "knn", "-o", str(tmp_path / "report"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert f"{other.folder} (the test store of cross-style) was extracted with other feature settings than " \
+           f"{store.folder}: normal_radius 0.01 / 0.015" in err and not (tmp_path / "report").exists()

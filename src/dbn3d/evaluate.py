@@ -358,8 +358,16 @@ def check_protocol(store, protocol: str, *, seed=0, trials=None, n_trials=3, tes
 
 
 def check_cross(train_store, test_store, task: str = "category") -> None:
-    """ValueError naming both stores when ``test_store`` holds views of a class (``task``) that
-    ``train_store`` has no view of: every one of them would be wrong, whatever the model."""
+    """ValueError naming both stores when they were extracted with other feature settings (a
+    model of one reads other numbers than the other holds), or when ``test_store`` holds views of
+    a class (``task``) that ``train_store`` has no view of: every one of them would be wrong,
+    whatever the model."""
+    a, b = getattr(train_store, "features", None), getattr(test_store, "features", None)
+    if a is not None and b is not None and a != b:
+        differ = sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+        shown = ", ".join(f"{k} {a.get(k)!r} / {b.get(k)!r}" for k in differ)
+        raise ValueError(f"{test_store.folder} (the test store of cross-style) was extracted with other feature "
+                         f"settings than {train_store.folder}: {shown}; extract both alike")
     unseen = sorted(set(test_store.labels(task)) - set(train_store.labels(task)))
     if unseen:
         raise ValueError(f"{test_store.folder} (the test store of cross-style): {len(unseen)} "
