@@ -358,3 +358,21 @@ def test_a_cloud_larger_than_a_view_is_voxel_filtered_with_a_warning():
                     f"to {desc.n_points} points"]
     # a 6 cm sphere at 3 mm: about its area over a leaf's face, far below the cap
     assert 2_000 < desc.n_points < 10_000 and len(desc.descriptors) > 10
+
+
+def test_normals_in_the_file_that_are_not_finite_are_estimated_again_with_a_warning():
+    """NaN normals stored in the input gave 0 descriptors without a reason or a warning."""
+    import warnings
+
+    from dbn3d.errors import Dbn3dWarning
+    from dbn3d.pipeline import describe
+
+    cloud = read_cloud(WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd")
+    plain = describe(cloud)
+    normals = np.full((len(cloud), 3), np.nan, np.float32)
+    with_nan = PointCloud(cloud.xyz, rgb=cloud.rgb, normals=normals)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        desc = describe(with_nan)
+    assert any(issubclass(w.category, Dbn3dWarning) and "normals are not finite" in str(w.message) for w in caught)
+    assert len(desc.descriptors) == len(plain.descriptors) > 0

@@ -283,7 +283,14 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     # one grid for normals and descriptors: cells of the smaller radius, rings reach the larger
     search = RadiusSearch(cloud.xyz, min(normal_radius, support_radius))
     t = time.perf_counter()
-    normals = cloud.normals if cloud.normals is not None else estimate_normals(cloud, normal_radius, search=search)[0]
+    normals = cloud.normals
+    if normals is not None and not np.isfinite(normals).all():  # NaN normals would describe nothing, silently
+        bad = int((~np.isfinite(normals).all(axis=1)).sum())
+        warnings.warn(f"{bad} of the file's {len(normals)} normals are not finite: normals estimated instead",
+                      Dbn3dWarning, stacklevel=2)
+        normals = None
+    if normals is None:
+        normals = estimate_normals(cloud, normal_radius, search=search)[0]
     seconds["normals"] = time.perf_counter() - t
     if not local:
         t = time.perf_counter()
