@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import pytest
@@ -49,6 +50,29 @@ def store(dataset, tmp_path_factory):
     from dbn3d.store import extract
 
     return extract(dataset, tmp_path_factory.mktemp("store") / "s", progress=False)
+
+
+@contextlib.contextmanager
+def lock_held_by_another_process(folder: Path):
+    """A live process holding ``folder/.lock`` as a dbn3d run does (flock, its pid in the file);
+    yields its pid."""
+    import subprocess
+    import sys
+    import time
+
+    path = Path(folder) / ".lock"
+    code = ("import fcntl, os, sys, time; fd = os.open(sys.argv[1], os.O_CREAT | os.O_RDWR); "
+            "fcntl.flock(fd, fcntl.LOCK_EX); os.write(fd, str(os.getpid()).encode()); time.sleep(120)")
+    other = subprocess.Popen([sys.executable, "-c", code, str(path)])
+    try:
+        for _ in range(500):  # until it holds the lock
+            if path.exists() and path.read_text().strip() == str(other.pid):
+                break
+            time.sleep(0.01)
+        yield other.pid
+    finally:
+        other.kill()
+        other.wait()
 
 
 # the pclref fixture records (after the paths above, which that module reads)

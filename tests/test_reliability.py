@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import WASHINGTON
+from conftest import WASHINGTON, lock_held_by_another_process
 from dbn3d import DBNClassifier
 from dbn3d.cli import main
 from dbn3d.datasets.synthetic import generate
@@ -265,18 +265,26 @@ def test_a_second_run_into_a_folder_another_run_writes_is_one_line(small, tmp_pa
     argv = _commands(small, tmp_path)[command]
     out = Path(argv[argv.index("-o") + 1])
     out.mkdir()
-    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
-    try:
-        (out / ".lock").write_text(str(other.pid))
+    with lock_held_by_another_process(out) as pid:
         assert main(argv) == 2
-        _one_error_line(capsys, str(out), f"(pid {other.pid})", "another dbn3d evaluate is writing this report"
+        _one_error_line(capsys, str(out), f"(pid {pid})", "another dbn3d evaluate is writing this report"
                         if command == "evaluate" else "another extraction is writing this store")
-        assert (out / ".lock").read_text() == str(other.pid)
-    finally:
-        other.kill()
-        other.wait()
-    assert main(argv) == 0  # the owner is gone: its lock is stale
+        assert (out / ".lock").read_text() == str(pid)
+    assert (out / ".lock").exists()  # the owner is gone and its file left: the lock died with it
+    assert main(argv) == 0
     assert not (out / ".lock").exists()
+
+
+@pytest.mark.parametrize("content", ["", "1"])
+def test_a_lock_file_no_process_holds_is_taken_over(small, tmp_path, capsys, content):
+    """An empty .lock (a full disk before the pid was written) refused every later run "(pid 0)",
+    and one naming a live but unrelated process (pid 1, init) was never taken over: the lock is
+    the flock of a live run, which dies with it, not the file."""
+    argv = _commands(small, tmp_path)["evaluate"]
+    out = Path(argv[argv.index("-o") + 1])
+    out.mkdir()
+    (out / ".lock").write_text(content)
+    assert main(argv) == 0 and not (out / ".lock").exists()
 
 
 def test_numba_caches_kernels_in_a_private_temp_folder_when_neither_the_sources_nor_home_can_be_written(tmp_path):

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import CATS
+from conftest import CATS, lock_held_by_another_process
 from dbn3d.cli import main
 from dbn3d.datasets.synthetic import generate
 from dbn3d.datasets.washington import scan
@@ -54,10 +54,10 @@ def test_killed_extraction_resumes_to_an_identical_store(dataset, store, tmp_pat
 def test_a_second_run_on_a_locked_store_refuses(dataset, tmp_path):
     target = tmp_path / "locked"
     target.mkdir()
-    (target / ".lock").write_text(str(os.getppid()))  # another live process owns it
-    with pytest.raises(StoreLockedError, match=rf"another extraction is writing this store \(pid {os.getppid()}\)"):
-        extract(dataset, target, progress=False)
-    assert (target / ".lock").exists()  # not ours to remove
+    with lock_held_by_another_process(target) as pid:  # another live extraction owns it
+        with pytest.raises(StoreLockedError, match=rf"another extraction is writing this store \(pid {pid}\)"):
+            extract(dataset, target, progress=False)
+        assert (target / ".lock").read_text() == str(pid)  # not ours to remove
 
 
 def test_store_with_other_parameters_is_refused(dataset, store):

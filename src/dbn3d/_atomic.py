@@ -65,34 +65,49 @@ def atomic_write_text(path: str | os.PathLike, text: str) -> None:
 
 
 class FolderLock:
-    """``folder/.lock`` holding this process's id while a run owns ``folder``: a second run into
-    the same folder raises ``error`` naming the folder and the pid (``doing``: what the other run
-    does, e.g. "another extraction is writing this store"). A lock left by a killed run (its pid
-    gone) is taken over."""
+    """``folder/.lock``, held with an exclusive ``flock`` while a run owns ``folder``: a second run
+    into the same folder raises ``error`` naming the folder and the owner's pid (written into the
+    file; ``doing``: what the other run does, e.g. "another extraction is writing this store").
+    The lock dies with its process, so a file left by a killed run, an empty one (a full disk
+    before the pid was written) or one naming a live but unrelated pid is simply taken over."""
 
     def __init__(self, folder: str | os.PathLike, *, error: type[Exception], doing: str):
         self.path = Path(folder) / ".lock"
         self.error, self.doing = error, doing
+        self._fd: int | None = None
 
     def __enter__(self):
-        for _ in range(2):
+        import fcntl
+
+        for _ in range(5):
+            fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
             try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-                os.write(fd, str(os.getpid()).encode())
-                os.close(fd)
-                return self
-            except FileExistsError:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
                 try:
-                    pid = int(self.path.read_text().strip() or 0)
-                    os.kill(pid, 0)
-                except (ValueError, ProcessLookupError, FileNotFoundError):
-                    self.path.unlink(missing_ok=True)  # a stale lock of a killed run
-                    continue
-                except PermissionError:
-                    pass
-                raise self.error(f"{self.path.parent}: {self.doing} (pid {pid}); wait for it, or remove "
-                                 f"{self.path.name} if it is gone") from None
+                    pid = os.read(fd, 32).decode(errors="replace").strip() or "unknown"
+                finally:
+                    os.close(fd)
+                raise self.error(f"{self.path.parent}: {self.doing} (pid {pid}); wait for it, or stop "
+                                 "that process") from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:  # its owner removed the file between our open and our lock: take the new one
+                os.close(fd)
+                continue
+            self._fd = fd
+            try:  # the owner's pid, for the message of a second run; the flock is the lock itself
+                os.ftruncate(fd, 0)
+                os.write(fd, str(os.getpid()).encode())
+            except OSError:
+                pass  # a full disk: the lock holds all the same
+            return self
         raise self.error(f"{self.path.parent}: cannot take the lock {self.path}")
 
     def __exit__(self, *exc):
         self.path.unlink(missing_ok=True)
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
