@@ -417,12 +417,13 @@ class FeatureStore:
         """
         if self._verified:
             return
-        raw = json.loads((self.folder / "meta.json").read_text())  # as written, before any renaming
-        if raw.get("meta_sha256") is not None:
-            _check_digest(self.folder / "meta.json", "settings and counts", _meta_digest(raw), raw["meta_sha256"])
-        if raw.get("views_sha256") is not None:
+        recorded = self.meta.get("meta_sha256")  # self.meta is meta.json as read (features are renamed apart)
+        if recorded is not None:
+            _check_digest(self.folder / "meta.json", "settings and counts", _meta_digest(self.meta), recorded)
+        recorded = self.meta.get("views_sha256")
+        if recorded is not None:
             digest = hashlib.sha256((self.folder / "views.csv").read_bytes()).hexdigest()
-            _check_digest(self.folder / "views.csv", "views (labels, offsets, counts)", digest, raw["views_sha256"])
+            _check_digest(self.folder / "views.csv", "views (labels, offsets, counts)", digest, recorded)
         recorded = self.meta.get("descriptors_sha256")
         if recorded:
             digest = hashlib.sha256()
