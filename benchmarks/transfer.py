@@ -3,11 +3,13 @@
 Trains the default fused category Recognizer on a generated dataset (or loads a saved model) and
 tests it on every real view in ``shared/data``:
 
-* the real views of the 10 categories (``washington-sample``: crops and PCDs, one per view name):
-  category accuracy of the local expert (CSHOT at SIFT keypoints), the whole-view expert and the
-  fused model, per category and per view;
-* real views of other objects (``washington-other-categories``, 31 PCDs of 25 categories, and the
-  383 real ball views of ``washington-balls``): how many the model rejects as ``unknown``;
+* the real views of the model's categories (``washington-sample``: crops and PCDs, one per view
+  name; the views of ``washington-other-categories`` whose category the model knows; the 371 real
+  apple views of ``washington-apples``): category accuracy of the local expert (CSHOT at SIFT
+  keypoints), the whole-view expert and the fused model, per category and per view;
+* real views of categories the model does not know (the rest of ``washington-other-categories``,
+  31 PCDs of 25 categories, and the 383 real ball views of ``washington-balls``): what it calls
+  them and how many it rejects as ``unknown``;
 * a realism measure: a classifier two-sample test per category (a random forest told to separate
   real from generated CSHOT descriptors of the same category, 5-fold cross-validated accuracy on
   balanced samples: 50 % = indistinguishable, 100 % = always told apart), beside the statistics a
@@ -36,6 +38,7 @@ SCENES = Path(__file__).resolve().parents[1] / "tests" / "data" / "rgbd-scenes"
 REAL_SETS = {  # name -> (root, kinds)
     "sample": ("washington-sample", ("pcd", "crop")),
     "others": ("washington-other-categories", ("pcd",)),
+    "apples": ("washington-apples", ("crop",)),
     "balls": ("washington-balls", ("crop", "pcd")),
 }
 
@@ -146,13 +149,19 @@ def main(argv=None) -> int:
     S = real["sample"]
     idx = list(range(len(S)))  # extract keeps one release of each view name (store.pick_views)
     truth = np.array([S.views[i].category for i in idx])
+    known = set(map(str, model.classes_)) if model is not None else set()
+    # every real view of a category the model knows (store, index), and of the others
+    taught = [(st, i) for name in ("sample", "others", "apples") for st in [real[name]]
+              for i in range(len(st)) if st.views[i].category in known]
+    untaught = {name: [i for i in range(len(real[name])) if real[name].views[i].category not in known]
+                for name in ("others", "balls")}
     f = train.features
     lines = [f"# Transfer: trained on `{train.meta.get('root')}`, tested on the real views of `shared/data`", "",
              f"Training set: {len(train)} generated views ({f['descriptor']} + {f.get('global_descriptor')})" +
              (f", fusion weight {model.fusion_weight_:.2f}." if model is not None else "."), ""]
     summary = {}
     if model is not None:
-        summary.update(accuracy_section(lines, model, S, idx, truth, real))
+        summary.update(accuracy_section(lines, model, taught, untaught, real))
     summary["two_sample"] = realism_section(lines, train, S, idx, truth, args.seed)
     lines += ["", f"({time.perf_counter() - t0:.0f} s; `python benchmarks/transfer.py {' '.join(argv or sys.argv[1:])}`)"]
     out = Path(args.out or work / "transfer.md")
@@ -162,25 +171,39 @@ def main(argv=None) -> int:
     return 0
 
 
-def accuracy_section(lines, model, S, idx, truth, real) -> dict:
-    """Category accuracy per expert on the real sample and the scene objects; the open set."""
+def _rows(views):
+    """Per-view descriptor lists and whole-view descriptors of (store, index) pairs."""
+    per_view = [st.per_view([i])[0] for st, i in views]
+    G = np.vstack([st.globals([i]) for st, i in views]) if views else None
+    return per_view, G
+
+
+def accuracy_section(lines, model, taught, untaught, real) -> dict:
+    """Category accuracy per expert on the real views of the model's categories and the scene
+    objects; what it calls the others (the open set)."""
     experts = ("local", "global", "fused") if model.fusion == "fused" else (model.fusion,)
+    per_view, G = _rows(taught)
+    truth = np.array([st.views[i].category for st, i in taught])
     preds, conf = {}, {}
     for e in experts:
-        P = model.proba_from_descriptors(S.per_view(idx), S.globals(idx), expert=e)
+        P = model.proba_from_descriptors(per_view, G, expert=e)
         preds[e] = _closed_set(model, P)  # accuracy is the closed set's; rejection is measured below
         conf[e] = _confidence(P)
     cats = sorted(set(truth))
-    lines += ["## Real views of the 10 categories (category accuracy %)", "",
+    lines += [f"## Real views of the model's {len(model.classes_)} categories (category accuracy %)", "",
               "| category (views) | " + " | ".join(experts) + " |", "|---|" + "---|" * len(experts)]
     for c in cats:
         m = truth == c
         lines.append(f"| {c} ({m.sum()}) | " + " | ".join(f"{100 * np.mean(preds[e][m] == c):.0f}" for e in experts) + " |")
     lines.append(f"| **all ({len(truth)})** | " + " | ".join(f"**{100 * np.mean(preds[e] == truth):.1f}**"
                                                            for e in experts) + " |")
+    per_cat = np.mean([np.mean(preds[model.fusion][truth == c] == c) for c in cats])
+    lines += ["", f"Mean over the categories (each category counts once): **{100 * per_cat:.1f} %**."]
     lines += ["", "| view | truth | " + " | ".join(experts) + " |", "|---|---|" + "---|" * len(experts)]
-    for k, i in enumerate(idx):
-        lines.append(f"| {S.views[i].name} ({S.views[i].kind}) | {truth[k]} | " +
+    for k, (st, i) in enumerate(taught):
+        if st.views[i].category == "apple":
+            continue  # 371 rows of one category: in the table above
+        lines.append(f"| {st.views[i].name} ({st.views[i].kind}) | {truth[k]} | " +
                      " | ".join(f"{preds[e][k]} ({conf[e][k]:.2f})" for e in experts) + " |")
 
     # real objects on a table (RGB-D Scenes table_1 frames in the repository's test data)
@@ -192,20 +215,23 @@ def accuracy_section(lines, model, S, idx, truth, real) -> dict:
     n_scene, right_scene = m["n_known_found"], round(m["label_accuracy"] * m["n_known_found"])
     n_all = len(truth) + n_scene
     right_all = int(np.sum(preds[model.fusion] == truth)) + right_scene
-    lines += ["", f"RGB-D Scenes `table_1` (5 frames): {n_scene} objects of the 10 categories found (bowls, mugs), "
-              f"**{right_scene}/{n_scene}** labelled right by the {model.fusion} model. All real views of the 10 "
+    lines += ["", f"RGB-D Scenes `table_1` (5 frames): {n_scene} objects of the model's categories found, "
+              f"**{right_scene}/{n_scene}** labelled right by the {model.fusion} model. All real views of its "
               f"categories: **{right_all}/{n_all} ({100 * right_all / n_all:.1f} %)**."]
 
     # open set
     main_e = model.fusion
     lines += ["", "## Objects of other categories (open set)", "",
               "Confidence = the model's highest posterior. Rejected = below the threshold.", ""]
-    sets = {f"real views of the 10 ({len(truth)})": conf[main_e],
+    sets = {f"real views of its categories ({len(truth)})": conf[main_e],
             f"of those, right ({int(np.sum(preds[main_e] == truth))})": conf[main_e][preds[main_e] == truth]}
-    for name in ("others", "balls"):
+    called = {}
+    for name, ii in untaught.items():
         st = real[name]
-        ii = np.arange(len(st))
-        sets[f"{name} ({len(ii)})"] = _confidence(model.proba_from_descriptors(st.per_view(ii), st.globals(ii)))
+        P = model.proba_from_descriptors(st.per_view(ii), st.globals(ii))
+        sets[f"{name}, categories it does not know ({len(ii)})"] = _confidence(P)
+        for c, label in zip((st.views[i].category for i in ii), _closed_set(model, P), strict=True):
+            called.setdefault(c, []).append(str(label))
     thresholds = (0.5, 0.6, 0.7, 0.8, 0.9)
     lines += ["| views | median confidence | " + " | ".join(f"rejected at {t}" for t in thresholds) + " |",
               "|---|---|" + "---|" * len(thresholds)]
@@ -215,7 +241,11 @@ def accuracy_section(lines, model, S, idx, truth, real) -> dict:
     if thr is not None:
         lines += ["", f"The model's calibrated threshold (chosen on generated views): {thr:.3f}; rejected: " +
                   ", ".join(f"{name} {100 * np.mean(c < thr):.0f} %" for name, c in sets.items())]
-    return {"accuracy": {e: float(np.mean(preds[e] == truth)) for e in experts},
+    lines += ["", "What it calls them (closed set): " + "; ".join(
+        f"{c} → " + ", ".join(f"{lab} {n}" for lab, n in sorted(
+            ((lab, labels.count(lab)) for lab in set(labels)), key=lambda t: -t[1]))
+        for c, labels in sorted(called.items()))]
+    return {"accuracy": {e: float(np.mean(preds[e] == truth)) for e in experts}, "mean_per_category": float(per_cat),
             "scenes": [right_scene, n_scene], "all_real": [right_all, n_all]}
 
 

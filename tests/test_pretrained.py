@@ -10,7 +10,7 @@ import pytest
 
 from conftest import SCENES, WASHINGTON
 from dbn3d.cli import main
-from dbn3d.datasets import CATEGORIES
+from dbn3d.datasets import CATEGORIES, SCENE_CATEGORIES
 from dbn3d.learn.persist import file_sha256
 from dbn3d.pretrained_model import BUILD_PARAMS, pretrained, pretrained_path
 
@@ -28,9 +28,10 @@ def test_the_shipped_files_are_the_ones_its_build_recorded():
     assert (folder / "classifier.safetensors").stat().st_size < 8_000_000
 
 
-def test_pretrained_is_a_10_category_model():
+def test_pretrained_knows_the_paper_s_10_and_every_category_of_the_rgbd_scenes_tables():
     model = pretrained()
-    assert sorted(str(c) for c in model.classes_) == sorted(CATEGORIES)
+    assert sorted(str(c) for c in model.classes_) == sorted(CATEGORIES + SCENE_CATEGORIES)
+    assert model.fusion_weight_ == 0.1  # pinned by the build (docs/shipped-model.md)
     assert model.fusion == "fused" and model.descriptor == "cshot"
     assert not model.classifier_.signed_sqrt  # built before the default's signed_sqrt; the build pins it
     assert model.local_part_ is None and model.global_part_ is None  # all of CSHOT and of its shape descriptor
@@ -40,7 +41,7 @@ def test_pretrained_is_a_10_category_model():
 def test_predict_without_a_model_uses_the_shipped_one(capsys):
     assert main(["predict", str(BOWL), "--json"]) == 0
     (result,) = json.loads(capsys.readouterr().out)
-    assert result["label"] in CATEGORIES and len(result["top3"]) == 3
+    assert result["label"] in CATEGORIES + SCENE_CATEGORIES + ("unknown",) and len(result["top3"]) == 3
     assert main(["predict", "pretrained", str(BOWL)]) == 0
 
 
@@ -165,4 +166,35 @@ def test_info_pretrained_describes_the_shipped_model(capsys, tmp_path, monkeypat
     monkeypatch.chdir(tmp_path)
     assert main(["info", "pretrained"]) == 0
     out = capsys.readouterr().out
-    assert "dbn3d model, 10 classes: apple, bowl" in out and str(pretrained_path()) in out
+    assert "dbn3d model, 14 classes: apple, bowl, calculator, cap" in out and str(pretrained_path()) in out
+
+
+def test_predict_scene_and_the_api_share_one_open_set_rule(tmp_path, capsys):
+    """A view below the model's threshold is ``unknown`` in ``Recognizer.predict``, ``dbn3d predict``
+    and ``dbn3d scene`` alike: the shipped model applies its calibrated threshold by default, and
+    ``--min-confidence`` / ``min_confidence`` moves it in all three the same way."""
+    from dbn3d import read_cloud
+    from dbn3d.scene import SceneParams, read_frame, recognize_scene
+
+    model = pretrained()
+    threshold = model.rejection_threshold()
+    assert threshold == model.calibrated_threshold_ and 0.3 < threshold < 0.9  # applied without asking
+    frame = read_frame(SCENES / "table" / "table_1" / "table_1_26.png")
+    objects = recognize_scene(frame, model).objects
+    assert len(objects) >= 6
+    assert [o.label == "unknown" for o in objects] == [o.confidence < threshold for o in objects]
+    assert "unknown" not in {o.label for o in recognize_scene(frame, model, params=SceneParams(min_confidence=0)).objects}
+    assert main(["scene", str(frame.path), "--json", "--min-confidence", "0.999"]) == 0
+    (scene,) = json.loads(capsys.readouterr().out)
+    assert [o["label"] == "unknown" for o in scene["objects"]] == [o["confidence"] < 0.999 for o in scene["objects"]]
+    assert sum(o["label"] == "unknown" for o in scene["objects"]) > sum(o.label == "unknown" for o in objects)
+    bowl = read_cloud(BOWL)
+    conf = float(model.predict_proba([bowl]).max())
+    for t in (None, 0.0, 0.999, "auto"):
+        api = str(model.predict([bowl], min_confidence=t)[0])
+        assert main(["predict", str(BOWL), "--json"] + ([] if t is None else ["--min-confidence", str(t)])) == 0
+        (cli,) = json.loads(capsys.readouterr().out)
+        limit = model.rejection_threshold(t)
+        assert api == cli["label"] and (api == "unknown") == (limit is not None and conf < limit), t
+    with pytest.raises(ValueError, match="min_confidence must be None, 'auto' or a number in"):
+        model.predict([bowl], min_confidence=1.5)

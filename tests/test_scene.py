@@ -424,20 +424,24 @@ def test_segment_pcd_of_the_washington_release_reads_as_a_frame_in_its_pixels():
     assert (frame.image[px[:, 1], px[:, 0]] == frame.cloud.rgb).all()
 
 
-def test_a_model_of_generated_views_labels_the_real_bowls_and_mugs():
-    """A category model trained on generated views only (the shipped one: the demo's
-    720 views, CSHOT fused with the shape descriptor) finds the real table_1 objects and names the real bowls
-    and mugs it finds (9 in the 5 frames, all named right; recall 0.926). A model trained here on
-    240 generated views with the 5,000-descriptor budget measured the same (recall 0.926, 9 found,
-    9 right), at 160 s of this suite; the training path itself is the demo's test."""
+def test_a_model_of_generated_views_knows_and_labels_the_real_table():
+    """The shipped category model, trained on generated views only (14 categories: the paper's 10
+    and the tables' caps, cereal boxes, soda cans and flashlights), knows every category labelled
+    on the real table_1 frames and names most of the objects it finds (benchmarks/transfer.py:
+    17 of 25; bowls 4/4, mugs 5/5, cans 2/2, flashlights 2/2, caps 3/8, cereal boxes 1/4), where
+    the 10-category model could name only the 9 bowls and mugs among them."""
     from dbn3d.pretrained_model import pretrained
 
-    ev = evaluate_scenes(scan_scenes(SCENES), pretrained())
+    model = pretrained()
+    records = scan_scenes(SCENES)
+    assert {b.category for r in records for b in r.boxes} <= {str(c) for c in model.classes_}
+    ev = evaluate_scenes(records, model)
     assert ev.metrics["class_agnostic"]["recall"] >= 0.8
     known = {r["category"]: r for r in ev.metrics["per_category"]}
     assert known["bowl"]["n_truth"] == 4 and known["coffee_mug"]["n_truth"] == 6
-    assert ev.metrics["n_known_found"] >= 8
-    assert ev.metrics["label_accuracy"] >= 0.75
+    assert known["bowl"]["tp"] + known["coffee_mug"]["tp"] >= 8
+    assert ev.metrics["n_known_found"] >= 22
+    assert ev.metrics["label_accuracy"] >= 0.6
 
 
 def test_cli_scene_gives_two_inputs_of_one_name_their_own_outputs(generated, model, tmp_path, capsys):

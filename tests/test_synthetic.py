@@ -179,3 +179,23 @@ def test_synthetic_views_resemble_the_real_ones(small, view_id):
     for s in stats:
         assert 0.6 <= s[2][0] and s[2][1] <= 0.9
     assert 1 / 3 <= noise_syn / noise_real <= 3
+
+
+# The published dimensions the four RGB-D Scenes families are drawn from (shapes.py's docstring),
+# as sorted extents (smallest first, metres): a cap's height, its width (brim or crown), its length
+# crown and brim; a cereal carton's depth, width, height; a can's diameter (twice) and height; a
+# flashlight's body or head diameter (twice) and length.
+PUBLISHED_SIZES = {"cap": ((0.09, 0.15, 0.22), (0.125, 0.19, 0.27)),
+                   "cereal_box": ((0.055, 0.17, 0.24), (0.085, 0.23, 0.32)),
+                   "soda_can": ((0.058, 0.058, 0.115), (0.068, 0.068, 0.147)),
+                   "flashlight": ((0.025, 0.025, 0.12), (0.072, 0.072, 0.24))}
+
+
+@pytest.mark.parametrize("category", sorted(PUBLISHED_SIZES))
+def test_the_scene_categories_have_their_products_sizes(category):
+    from dbn3d.datasets.synthetic.generate import instance_shape
+
+    lo, hi = (np.array(b) for b in PUBLISHED_SIZES[category])
+    sizes = np.array([np.sort(instance_shape(0, category, i, "washington").mesh.extents) for i in range(1, 9)])
+    assert (sizes >= lo - 1e-3).all() and (sizes <= hi + 1e-3).all(), sizes
+    assert np.ptp(sizes, axis=0).max() > 0.005  # instances differ

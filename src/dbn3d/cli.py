@@ -565,13 +565,7 @@ def cmd_predict(args) -> int:
     import json
 
     model, args.files = _model_and_inputs(args, "files")
-    if args.min_confidence == "auto":  # the threshold calibrated when the model was trained
-        if getattr(model, "calibrated_threshold_", None) is None:
-            raise ValueError("--min-confidence auto: this model has no calibrated threshold (trained without a "
-                             "validation split); give a number")
-        model.unknown_threshold_ = model.calibrated_threshold_
-    elif args.min_confidence is not None:  # overrides the model's own rejection threshold
-        model.unknown_threshold_ = args.min_confidence
+    model.unknown_threshold_ = model.rejection_threshold(args.min_confidence)  # the option overrides the model's
     results = []
     from tqdm.auto import tqdm
 
@@ -922,7 +916,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-invalid", action="store_true", help="keep non-finite points (organised clouds)")
     p.set_defaults(func=cmd_convert)
 
-    from .datasets import CATEGORIES
+    from .datasets import CATEGORIES, SCENE_CATEGORIES
     from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
     from .learn.models import DEFAULT_MODEL, MODELS
     from .store import STORE_DTYPES
@@ -932,7 +926,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "model and write the cropped and PCD releases of the Washington dataset.")
     p.add_argument("out", metavar="OUT")
     p.add_argument("--categories", nargs="+", default=list(CATEGORIES), metavar="CATEGORY",
-                   help="default: the paper's 10 categories")
+                   help="default: the paper's 10 categories; the generator also draws "
+                        f"{', '.join(SCENE_CATEGORIES)} (the RGB-D Scenes tables' other objects)")
     p.add_argument("--instances", type=_count, default=3, help="instances per category (default 3)")
     p.add_argument("--frames", type=_count, default=24, help="frames per video, spread over 360 degrees (default 24)")
     p.add_argument("--seed", type=int, default=0)
@@ -1037,7 +1032,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--min-confidence", type=_threshold, default=None, metavar="T|auto",
                    help="answer 'unknown' when the highest posterior is below T; auto: the threshold calibrated "
                         "on held-out training views (5%% of them rejected) (default: the model's own, dbn3d "
-                        "train --unknown-threshold; none for the shipped model)")
+                        "train --unknown-threshold; the shipped model's is its calibrated one)")
     _trust_flag(p)
     p.set_defaults(func=cmd_predict)
 
@@ -1051,7 +1046,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("frames", nargs="*", metavar="FRAME")
     p.add_argument("-o", "--output", default=None, metavar="OUT", help="write <frame>.json and an annotated <frame>.png")
     p.add_argument("--instance-model", default=None, metavar="MODEL", help="also name each object's instance")
-    p.add_argument("--min-confidence", type=float, default=0.5, help="below this an object is 'unknown' (default 0.5)")
+    p.add_argument("--min-confidence", type=_threshold, default=None, metavar="T|auto",
+                   help="below this highest posterior an object is 'unknown'; auto: the model's calibrated "
+                        "threshold (default: the model's own, as dbn3d predict; the shipped model's is its "
+                        "calibrated one)")
     p.add_argument("--up", type=_direction, default=None, metavar="X,Y,Z",
                    help="the camera's up in a cloud file's axes (image frames: 0,0,1, the Washington axes)")
     p.add_argument("--intrinsics", type=_intrinsics, default=None, metavar="FX,FY,CX,CY",
@@ -1080,7 +1078,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("model", metavar="MODEL")
     p.add_argument("scenes", metavar="SCENES")
     p.add_argument("-o", "--output", required=True, metavar="REPORT")
-    p.add_argument("--min-confidence", type=float, default=0.5)
+    p.add_argument("--min-confidence", type=_threshold, default=None, metavar="T|auto",
+                   help="as dbn3d scene (default: the model's own threshold)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _trust_flag(p)
     p.set_defaults(func=cmd_evaluate_scenes)

@@ -872,11 +872,36 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 out[i] = np.exp(logp) / np.exp(logp).sum()
         return out
 
-    def labels_from_proba(self, proba: np.ndarray) -> np.ndarray:
-        """The class of each posterior row; :data:`UNKNOWN` for NaN rows and, with a rejection
-        threshold (``unknown_threshold_``), for rows whose highest posterior is below it."""
+    def rejection_threshold(self, min_confidence=None) -> float | None:
+        """The open-set threshold a prediction applies: the one rule that ``predict``, ``dbn3d
+        predict``, ``dbn3d scene`` and :func:`dbn3d.scene.recognize_scene` share.
+
+        Parameters
+        ----------
+        min_confidence : None, "auto" or float in [0, 1)
+            None: the model's own (``unknown_threshold_``: the shipped model's is its calibrated
+            threshold; a model trained with ``unknown_threshold=None`` has none). ``"auto"``: the
+            threshold calibrated on the held-out training views (``calibrated_threshold_``). A
+            number: that threshold (0: the closed set, a class for every classifiable view).
+        """
+        if min_confidence is None:
+            return getattr(self, "unknown_threshold_", None)
+        if isinstance(min_confidence, str) and min_confidence == "auto":
+            threshold = getattr(self, "calibrated_threshold_", None)
+            if threshold is None:
+                raise ValueError("min_confidence='auto': this model has no calibrated threshold (trained without "
+                                 "a validation split); give a number")
+            return float(threshold)
+        if not (_is_number(min_confidence) and 0 <= min_confidence < 1):
+            raise ValueError(f"min_confidence must be None, 'auto' or a number in [0, 1), got {min_confidence!r}")
+        return float(min_confidence)
+
+    def labels_from_proba(self, proba: np.ndarray, min_confidence=None) -> np.ndarray:
+        """The class of each posterior row; :data:`UNKNOWN` for NaN rows and for rows whose highest
+        posterior is below the rejection threshold (:meth:`rejection_threshold` of
+        ``min_confidence``)."""
         unknown = np.isnan(proba).any(axis=1)
-        threshold = getattr(self, "unknown_threshold_", None)
+        threshold = self.rejection_threshold(min_confidence)
         if threshold is not None:
             unknown |= np.nanmax(np.where(np.isnan(proba), -1.0, proba), axis=1) < threshold
         labels = np.empty(len(proba), dtype=object)
@@ -891,9 +916,10 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         descs = self._describe_all(clouds)
         return self.proba_from_descriptors([d.descriptors for d in descs], self._globals(descs))
 
-    def predict(self, clouds) -> np.ndarray:
-        """The class of each cloud, or ``"unknown"`` for a view that cannot be classified."""
-        return self.labels_from_proba(self.predict_proba(clouds))
+    def predict(self, clouds, min_confidence=None) -> np.ndarray:
+        """The class of each cloud, or ``"unknown"`` for a view that cannot be classified or whose
+        highest posterior is below the rejection threshold (:meth:`rejection_threshold`)."""
+        return self.labels_from_proba(self.predict_proba(clouds), min_confidence)
 
     def score(self, clouds, labels) -> float:
         """Accuracy; an ``"unknown"`` answer counts as wrong."""

@@ -2,7 +2,8 @@
 ``dbn3d scene FRAME`` without a model of your own.
 
 Built from generated data only by ``python -m dbn3d.pretrained_model --build``: the demo's dataset
-(``dbn3d generate``, seed 0, 10 categories x 3 instances x 3 videos x 24 frames, every 3rd frame);
+(``dbn3d generate``, seed 0, the paper's 10 categories and the RGB-D Scenes tables' other four (cap,
+cereal box, soda can, flashlight) x 3 instances x 3 videos x 24 frames, every 3rd frame);
 CSHOT at SIFT keypoints fused with the *shape* whole-view descriptor (sizes and D2: the generated
 colours are procedural and do not transfer to real objects, docs/shipped-model.md); the default
 fused Recognizer with a 30,000-descriptor budget, seed 0 (its DBN without ``signed_sqrt`` and with
@@ -23,10 +24,14 @@ import sys
 import time
 from pathlib import Path
 
+from .datasets import CATEGORIES, SCENE_CATEGORIES
+
 __all__ = ["pretrained", "pretrained_path", "build", "BUILD_PARAMS"]
 
-BUILD_PARAMS = {"seed": 0, "style": "washington", "instances": 3, "frames": 24, "every": 3, "descriptor": "cshot",
-                "global_descriptor": "shape", "task": "category", "fusion": "fused", "max_descriptors": 30000}
+BUILD_PARAMS = {"seed": 0, "style": "washington", "categories": [*CATEGORIES, *SCENE_CATEGORIES], "instances": 3,
+                "frames": 24, "every": 3, "descriptor": "cshot",
+                "global_descriptor": "shape", "task": "category", "fusion": "fused", "fusion_weight": 0.1,
+                "max_descriptors": 30000}
 
 
 def pretrained_path() -> Path:
@@ -35,7 +40,7 @@ def pretrained_path() -> Path:
 
 
 def pretrained():
-    """The shipped 10-category :class:`~dbn3d.pipeline.Recognizer` (loaded and validated like any
+    """The shipped 14-category :class:`~dbn3d.pipeline.Recognizer` (loaded and validated like any
     saved model; no pickle)."""
     from .errors import PipelineFormatError
     from .pipeline import Recognizer
@@ -62,8 +67,8 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     p = BUILD_PARAMS
     work, out = Path(work), Path(out or pretrained_path())
     t = time.perf_counter()
-    generate(work / "data", instances=p["instances"], frames=p["frames"], seed=p["seed"], style=p["style"],
-             workers=workers, progress=progress)
+    generate(work / "data", categories=p["categories"], instances=p["instances"], frames=p["frames"],
+             seed=p["seed"], style=p["style"], workers=workers, progress=progress)
     store = extract(work / "data", work / "store", descriptor=p["descriptor"], every=p["every"],
                     global_descriptor=p["global_descriptor"], workers=workers, progress=progress)
     everything = np.arange(len(store))
@@ -71,7 +76,12 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     # weights (init_scale 0.01: the RBMs' 0.01 and the same 0.01 softmax layer over them), descriptor parts
     # (local_part, global_part) and the whole-view smoothing (global_smoothing): pinned, so that a rebuild gives its
     # weights and weight (the file's parameter list gains those names) and docs/shipped-model.md stays its measurement
+    # the fusion weight is pinned at 0.1, the one the one-standard-error rule chose for the paper's 10: with the
+    # four scene categories it picks 0.4 on the generated validation views, but the keypoint expert names 17 % of
+    # the real views alone and 0.4 loses real views the whole view names (docs/shipped-model.md); the open-set
+    # threshold is calibrated on the held-out generated instances and applied (unknown_threshold="auto")
     model = Recognizer.from_store(store, fusion=p["fusion"], max_descriptors=p["max_descriptors"],
+                                  fusion_weight=p["fusion_weight"], unknown_threshold="auto",
                                   random_state=p["seed"], local_part=None, global_part=None, global_smoothing=0.0,
                                   classifier=DBNClassifier.regularized(verbose=0, random_state=p["seed"],
                                                                        signed_sqrt=False, init_scale=0.01))

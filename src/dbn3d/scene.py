@@ -18,7 +18,7 @@ The tabletop pipeline of PCL's tutorials and of Lai et al.'s RGB-D Scenes work, 
    cloud; the result holds label, confidence, top-3, point count, 3D centroid and oriented box
    (metres, frame axes: the box's third axis is the table normal), and the 2D image box in
    pixels (top, bottom, left, right; 1-based and inclusive, as RGB-D Scenes stores them).
-   ``"unknown"`` where the model's confidence is below ``min_confidence``.
+   ``"unknown"`` where the model's confidence is below its open-set threshold (or ``min_confidence``).
 
 Frames are read by :func:`read_frame`: an RGB-D Scenes or Washington full frame (``X.png`` +
 ``X_depth.png``, depth in mm, Kinect v1 intrinsics unless others are given; the Washington axes
@@ -80,8 +80,9 @@ class SceneParams:
         visible table).
     max_depth : float
         Points farther than this from the camera are ignored.
-    min_confidence : float
-        Below this model confidence an object is labelled ``"unknown"``.
+    min_confidence : None, "auto" or float in [0, 1)
+        The open-set threshold: below it an object is labelled ``"unknown"``. None: the model's
+        own (:meth:`dbn3d.Recognizer.rejection_threshold`, the rule ``predict`` applies too).
     plane_iterations, seed : int
         RANSAC hypotheses and seed.
     """
@@ -96,7 +97,7 @@ class SceneParams:
     max_extent: float = 0.6
     table_margin: float = 0.05
     max_depth: float = 3.0
-    min_confidence: float = 0.5
+    min_confidence: float | str | None = None
     plane_iterations: int = 300
     seed: int = 0
 
@@ -110,8 +111,9 @@ class SceneParams:
             raise ValueError(f"SceneParams: max_tilt must be in (0, 90] degrees, got {self.max_tilt!r}")
         if not 0 <= self.edge_jump < 1:
             raise ValueError(f"SceneParams: edge_jump must be in [0, 1), got {self.edge_jump!r}")
-        if not 0 <= self.min_confidence <= 1:
-            raise ValueError(f"SceneParams: min_confidence must be in [0, 1], got {self.min_confidence!r}")
+        m = self.min_confidence
+        if not (m is None or m == "auto" or (isinstance(m, (int, float)) and 0 <= m < 1)):
+            raise ValueError(f"SceneParams: min_confidence must be None, 'auto' or a number in [0, 1), got {m!r}")
         if self.min_height >= self.max_height:
             raise ValueError("SceneParams: min_height must be below max_height")
         if int(self.min_points) < 3 or int(self.plane_iterations) < 1:
@@ -766,16 +768,17 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
         inst_proba = instance_model.predict_proba(clouds)
         seconds["instance"] = time.perf_counter() - t
     classes = [str(c) for c in model.classes_]
+    labels = model.labels_from_proba(proba, params.min_confidence) if clouds else []
     objects = []
     for i, g in enumerate(groups):
         p = proba[i]
+        label = str(labels[i])
         if np.isnan(p).any():
-            label, conf, top3 = "unknown", 0.0, []
+            conf, top3 = 0.0, []
         else:
             order = np.argsort(-p)[:3]
             top3 = [(classes[j], float(p[j])) for j in order]
             conf = float(p[order[0]])
-            label = top3[0][0] if conf >= params.min_confidence else "unknown"
         box_c, box_axes, box_size = _oriented_box(cloud.xyz[g], plane[0])
         image_box = None
         if cloud.pixels is not None:

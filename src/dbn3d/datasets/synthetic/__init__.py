@@ -1,6 +1,6 @@
 """The embedded default: a synthetic Washington-style RGB-D dataset (shapes, camera, sensor)."""
 
 from .generate import GENERATOR_VERSION, VIDEOS, GeneratorError, generate
-from .shapes import CATEGORIES
+from .shapes import CATEGORIES, GENERATED_CATEGORIES
 
-__all__ = ["generate", "GeneratorError", "CATEGORIES", "VIDEOS", "GENERATOR_VERSION"]
+__all__ = ["generate", "GeneratorError", "CATEGORIES", "GENERATED_CATEGORIES", "VIDEOS", "GENERATOR_VERSION"]

@@ -26,7 +26,7 @@ from ...errors import GeneratorError
 from ...io.rgbd import depth_to_cloud
 from .camera import HEIGHT, WIDTH, turntable_camera
 from .sensor import STYLES, measure_depth, randomize_sensor, shade
-from .shapes import CATEGORIES, make_shape, randomize_instance
+from .shapes import CATEGORIES, GENERATED_CATEGORIES, make_shape, randomize_instance
 
 __all__ = ["generate", "GeneratorError", "VIDEOS", "GENERATOR_VERSION"]
 
@@ -182,7 +182,7 @@ def _view_paths(root: Path, category: str, instance: int, video: int, frame: int
 def instance_shape(seed: int, category: str, instance: int, style: str):
     """The mesh and albedo of one instance of a dataset (the object views and the scenes of one
     seed and style show the same objects)."""
-    ci = CATEGORIES.index(category)
+    ci = GENERATED_CATEGORIES.index(category)
     colour_stream = "colour-shifted" if style == "shifted" else "colour"
     shape = make_shape(category, _seed(seed, "shape", ci, instance), _seed(seed, colour_stream, ci, instance))
     if STYLES[style].randomize:
@@ -199,7 +199,7 @@ def _render_task(args) -> int:
     todo = [(p, f) for p, f in paths if not p["pcd"].exists()]
     if not todo:
         return 0
-    ci = CATEGORIES.index(category)
+    ci = GENERATED_CATEGORIES.index(category)
     shape = instance_shape(seed, category, instance, style)
     intersector = RayMeshIntersector(shape.mesh)
     for p, frame in todo:
@@ -215,10 +215,10 @@ def _render_task(args) -> int:
 
 # ---------------------------------------------------------------------- orchestration
 def _check_args(categories, instances, frames, seed, style, workers):
-    unknown = [c for c in categories if c not in CATEGORIES]
+    unknown = [c for c in categories if c not in GENERATED_CATEGORIES]
     if unknown:
         raise GeneratorError(f"unknown categor{'y' if len(unknown) == 1 else 'ies'} {', '.join(unknown)}; "
-                             f"choose from {', '.join(CATEGORIES)}")
+                             f"choose from {', '.join(GENERATED_CATEGORIES)}")
     if not categories:
         raise GeneratorError("at least one category is needed")
     for name, value in (("instances", instances), ("frames", frames), ("workers", workers)):
@@ -269,7 +269,7 @@ def generate(out, *, categories=CATEGORIES, instances: int = 3, frames: int = 24
                     raise GeneratorError(f"{root}: holds another dataset (different parameters in dataset.json);"
                                          " use --overwrite to replace it, or another folder")
                 for child in root.iterdir():
-                    if child.is_dir() and child.name in CATEGORIES:
+                    if child.is_dir() and child.name in GENERATED_CATEGORIES:
                         shutil.rmtree(child)
                     elif child.name in ("dataset.json", "overview.png"):
                         child.unlink()

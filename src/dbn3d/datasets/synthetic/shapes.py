@@ -6,7 +6,14 @@ random generator, so instances of one category are alike but distinguishable. Co
 procedural albedo of the object-frame position (and part), standing in for the printed or
 painted texture of the real object (keypads, screens, box prints, apple streaks).
 Sizes follow the real Washington views (spans: cell phone ~0.11 m, bowl ~0.19 m, notebook
-~0.27 m, calculator ~0.15 m, food bag ~0.24 m).
+~0.27 m, calculator ~0.15 m, food bag ~0.24 m). The four further categories of the RGB-D Scenes
+tables take their sizes from the products' published dimensions: a baseball cap's crown from adult
+head sizes (circumference 0.54-0.61 m: a crown 0.18-0.21 m long, 0.15-0.17 m wide, 0.09-0.12 m
+high) and a brim of 0.065-0.08 m; a cereal box from the US cartons (e.g. 0.19 x 0.064 x 0.27 m for
+12 oz up to 0.23 x 0.08 x 0.32 m for family sizes), standing; a soda can from the beverage-can
+standards (the 12 oz "211 x 413" can: 66 mm across, 122 mm high; 330 ml slim cans 58 x 146 mm; its
+neck narrows to a 54 mm lid); a flashlight lying on the table, 0.12-0.24 m long, its body 25-40 mm
+across and its head up to 1.8 times as wide (AA to D-cell torches).
 """
 
 from __future__ import annotations
@@ -16,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
-from .. import CATEGORIES
+from .. import CATEGORIES, SCENE_CATEGORIES
 
 
 @dataclass
@@ -213,20 +220,116 @@ def notebook(rng, crng):
     return Shape(mesh, part, _panel_albedo(size, cover, panels), {"size": size})
 
 
-def food_box(rng, crng):
-    size = (rng.uniform(0.06, 0.1), rng.uniform(0.035, 0.07), rng.uniform(0.11, 0.2))
-    mesh, part = _combine([_box(size)])
+def _printed_carton(size, crng, cells=4):
+    """A standing carton's print: two colours in blocks over its sides (``cells`` x ``cells``)."""
     base = _jitter_color(crng, crng.uniform(0.1, 0.9, 3), 0.0)
     second = _jitter_color(crng, crng.uniform(0.1, 0.9, 3), 0.0)
-    blocks = crng.uniform(0, 1, (4, 4))
+    blocks = crng.uniform(0, 1, (cells, cells))
 
     def albedo(p, _part):
         fz = np.clip(p[:, 2] / size[2], 0, 0.999)
         fx = np.clip((p[:, 0] + p[:, 1]) / (size[0] + size[1]) + 0.5, 0, 0.999)
-        cells = blocks[(fz * 4).astype(int), (fx * 4).astype(int)]
-        return np.where((cells > 0.55)[:, None], second, base)
+        c = blocks[(fz * cells).astype(int), (fx * cells).astype(int)]
+        return np.where((c > 0.55)[:, None], second, base)
 
-    return Shape(mesh, part, albedo, {"size": size})
+    return albedo
+
+
+def food_box(rng, crng):
+    size = (rng.uniform(0.06, 0.1), rng.uniform(0.035, 0.07), rng.uniform(0.11, 0.2))
+    mesh, part = _combine([_box(size)])
+    return Shape(mesh, part, _printed_carton(size, crng), {"size": size})
+
+
+def cereal_box(rng, crng):
+    size = (rng.uniform(0.17, 0.23), rng.uniform(0.055, 0.085), rng.uniform(0.24, 0.32))
+    mesh, part = _combine([_box(size)])
+    return Shape(mesh, part, _printed_carton(size, crng, cells=int(crng.integers(3, 7))), {"size": size})
+
+
+def soda_can(rng, crng):
+    radius = rng.uniform(0.029, 0.034)
+    height = rng.uniform(0.115, 0.147)
+    neck = rng.uniform(0.01, 0.015)
+    lid = 0.027 / 0.033 * radius
+    profile = [[0, 0], [radius * 0.85, 0], [radius, 0.006], [radius, height - neck], [lid, height - 0.002],
+               [lid, height], [0, height - 0.004]]
+    mesh, part = _combine([_revolve(profile)])
+    brand = _jitter_color(crng, crng.choice([(0.8, 0.05, 0.08), (0.1, 0.2, 0.6), (0.1, 0.5, 0.2), (0.9, 0.9, 0.9),
+                                            (0.95, 0.6, 0.1), (0.1, 0.1, 0.1)]))
+    stripe = _jitter_color(crng, crng.choice([(0.95, 0.95, 0.95), (0.85, 0.75, 0.2), (0.6, 0.62, 0.65)]))
+    freq, turns, phase = crng.uniform(40, 90), int(crng.integers(1, 4)), crng.uniform(0, 2 * np.pi)
+    metal = np.array([0.62, 0.63, 0.66])
+
+    def albedo(p, _part):  # a band winding round the can in the stripe colour, metal neck and foot
+        wave = np.sin(freq * p[:, 2] + turns * np.arctan2(p[:, 1], p[:, 0]) + phase)
+        col = np.where((wave > 0.5)[:, None], stripe, brand)
+        col[(p[:, 2] > height - neck) | (p[:, 2] < 0.006)] = metal
+        return col
+
+    return Shape(mesh, part, albedo, {"radius": radius, "height": height})
+
+
+def flashlight(rng, crng):
+    radius = rng.uniform(0.0125, 0.02)
+    length = rng.uniform(0.12, 0.24)
+    head_r = radius * rng.uniform(1.15, 1.8)
+    head_len = rng.uniform(0.03, 0.055)
+    body_len = length - head_len
+    profile = [[0, 0], [radius * 0.9, 0], [radius, 0.004], [radius, body_len], [head_r, body_len + head_len * 0.6],
+               [head_r, length], [0, length]]
+    torch_mesh = _revolve(profile, sections=32)
+    torch_mesh.apply_translation([0, 0, -length / 2])
+    # lying on the table, axis along x
+    torch_mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [0, 1, 0]))
+    mesh, part = _combine([torch_mesh])
+    body = _jitter_color(crng, crng.choice([(0.08, 0.08, 0.09), (0.6, 0.6, 0.62), (0.7, 0.1, 0.1), (0.15, 0.25, 0.6),
+                                           (0.9, 0.75, 0.1)]))
+    ring = _jitter_color(crng, crng.choice([(0.08, 0.08, 0.09), (0.75, 0.75, 0.78)]))
+    lens = np.array([0.85, 0.87, 0.9])
+    x_head = -length / 2 + body_len  # the head's end is at +length / 2 along x
+
+    def albedo(p, _part):
+        col = np.tile(body, (len(p), 1))
+        col[p[:, 0] > x_head] = ring
+        col[p[:, 0] > length / 2 - 1e-3] = lens
+        return col
+
+    return Shape(mesh, part, albedo, {"radius": radius, "length": length})
+
+
+def cap(rng, crng):
+    crown_l, crown_w = rng.uniform(0.18, 0.21), rng.uniform(0.15, 0.17)
+    crown_h = rng.uniform(0.09, 0.12)
+    brim_l, brim_w = rng.uniform(0.065, 0.08), rng.uniform(0.16, 0.19)
+    dome = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    v = dome.vertices.copy()
+    v[:, 2] = np.maximum(v[:, 2], 0.0) ** rng.uniform(0.8, 1.0)  # a flat opening on the table, a rounded crown
+    dome.vertices = v * np.array([crown_w / 2, crown_l / 2, crown_h])
+    button = trimesh.creation.icosphere(subdivisions=1, radius=0.007)
+    button.apply_translation([0, 0, crown_h])
+    brim = trimesh.creation.cylinder(radius=1.0, height=0.004, sections=32)
+    brim.vertices = brim.vertices * np.array([brim_w / 2, brim_l, 1.0])
+    # the brim's back half lies under the crown; its front droops a little towards the table
+    droop = rng.uniform(0.0, 0.25)
+    brim.apply_transform(trimesh.transformations.rotation_matrix(droop, [1, 0, 0]))
+    brim.apply_translation([0, crown_l / 2 * 0.8, 0.004 + np.sin(droop) * brim_l])
+    mesh, part = _combine([dome, button, brim])
+    colour = _jitter_color(crng, crng.choice([(0.1, 0.12, 0.3), (0.75, 0.1, 0.1), (0.08, 0.08, 0.08), (0.9, 0.9, 0.88),
+                                             (0.75, 0.68, 0.5), (0.15, 0.4, 0.2)]))
+    brim_col = colour if crng.uniform() < 0.6 else _jitter_color(crng, 1 - colour, 0.1)
+    logo = _jitter_color(crng, crng.uniform(0.1, 0.95, 3), 0.0)
+    logo_w = crng.uniform(0.03, 0.06)
+
+    def albedo(p, part_idx):
+        col = np.tile(colour, (len(p), 1))
+        col[part_idx == 2] = brim_col
+        front = (part_idx == 0) & (p[:, 1] > 0.3 * crown_l / 2) & (np.abs(p[:, 0]) < logo_w) \
+            & (p[:, 2] > 0.3 * crown_h) & (p[:, 2] < 0.75 * crown_h)
+        col[front] = logo
+        return col
+
+    return Shape(mesh, part, albedo, {"crown": (crown_w, crown_l, crown_h), "brim": (brim_w, brim_l)})
 
 
 def food_bag(rng, crng):
@@ -272,13 +375,17 @@ def marker(rng, crng):
 
 FAMILIES = {"apple": apple, "bowl": bowl, "calculator": calculator, "cell_phone": cell_phone,
             "coffee_mug": coffee_mug, "tomato": tomato, "food_bag": food_bag, "food_box": food_box,
-            "marker": marker, "notebook": notebook}
+            "marker": marker, "notebook": notebook,
+            "cap": cap, "cereal_box": cereal_box, "soda_can": soda_can, "flashlight": flashlight}
+# every category the generator draws: the paper's 10, then the RGB-D Scenes' others
+GENERATED_CATEGORIES = CATEGORIES + SCENE_CATEGORIES
+assert tuple(FAMILIES) == GENERATED_CATEGORIES
 
 
 def make_shape(category: str, rng: np.random.Generator, colour_rng: np.random.Generator) -> Shape:
     """Draw one instance of ``category``: its shape from ``rng``, its colours from ``colour_rng``."""
     if category not in FAMILIES:
-        raise ValueError(f"unknown category {category!r}; choose from {', '.join(CATEGORIES)}")
+        raise ValueError(f"unknown category {category!r}; choose from {', '.join(GENERATED_CATEGORIES)}")
     return FAMILIES[category](rng, colour_rng)
 
 
