@@ -113,6 +113,10 @@ def main(argv=None) -> int:
     ap.add_argument("--max-descriptors", type=int, default=None, help="the Recognizer's training budget")
     ap.add_argument("--realism-only", action="store_true", help="only the realism measure (no model)")
     ap.add_argument("--shared", default=str(SHARED), help="the shared data folder (default: %(default)s)")
+    ap.add_argument("--heldout", default=None, help="a store of generated views of other instances (another seed) "
+                    "for the calibration section")
+    ap.add_argument("--reliability-png", default=None, help="where to write the reliability diagram "
+                    "(default WORK/reliability.png)")
     args = ap.parse_args(argv)
 
     from dbn3d.pipeline import Recognizer
@@ -162,6 +166,9 @@ def main(argv=None) -> int:
     summary = {}
     if model is not None:
         summary.update(accuracy_section(lines, model, taught, untaught, real))
+        held = FeatureStore(args.heldout) if args.heldout else None
+        png = Path(args.reliability_png or work / "reliability.png")
+        summary["ece"] = calibration_section(lines, model, taught, held, png)
     summary["two_sample"] = realism_section(lines, train, S, idx, truth, args.seed)
     lines += ["", f"({time.perf_counter() - t0:.0f} s; `python benchmarks/transfer.py {' '.join(argv or sys.argv[1:])}`)"]
     out = Path(args.out or work / "transfer.md")
@@ -247,6 +254,32 @@ def accuracy_section(lines, model, taught, untaught, real) -> dict:
         for c, labels in sorted(called.items()))]
     return {"accuracy": {e: float(np.mean(preds[e] == truth)) for e in experts}, "mean_per_category": float(per_cat),
             "scenes": [right_scene, n_scene], "all_real": [right_all, n_all]}
+
+
+def calibration_section(lines, model, taught, held, png: Path) -> dict:
+    """ECE and the reliability diagram of the fused model's confidence on the real views of its
+    categories (and on generated views of held-out instances, when given)."""
+    from dbn3d.calibration import expected_calibration_error, reliability_png
+
+    sets = {}
+    per_view, G = _rows(taught)
+    P = model.proba_from_descriptors(per_view, G)
+    truth = np.array([st.views[i].category for st, i in taught])
+    sets["real views of its categories"] = (_confidence(P), _closed_set(model, P) == truth)
+    if held is not None:
+        ii = [i for i in range(len(held)) if held.views[i].category in set(map(str, model.classes_))]
+        Ph = model.proba_from_descriptors(held.per_view(ii), held.globals(ii))
+        sets["generated, held-out instances"] = (_confidence(Ph),
+                                                 _closed_set(model, Ph) == np.array([held.views[i].category for i in ii]))
+    png.parent.mkdir(parents=True, exist_ok=True)
+    png.write_bytes(reliability_png(sets, title="The shipped model's confidence"))
+    lines += ["", "## Calibration", "", "Expected calibration error of the highest posterior (10 equal bins; "
+              f"diagram: `{png}`):", "", "| views | n | accuracy | mean confidence | ECE |", "|---|---|---|---|---|"]
+    out = {}
+    for name, (c, ok) in sets.items():
+        out[name] = expected_calibration_error(c, ok)
+        lines.append(f"| {name} | {len(c)} | {100 * ok.mean():.1f} % | {c.mean():.3f} | **{out[name]:.3f}** |")
+    return out
 
 
 def realism_section(lines, train, S, idx, truth, seed) -> float:

@@ -123,6 +123,14 @@ def test_metrics_count_unknown_categories_as_found_but_not_as_right():
     bowl = next(r for r in m["per_category"] if r["category"] == "bowl")
     assert (bowl["tp"], bowl["n_detections"], bowl["n_truth"]) == (1, 2, 1)
     assert m["label_accuracy"] == 1.0 and m["n_known_found"] == 1
+    ow = m["open_world"]  # the cap (untaught) was called bowl; the stray marker is clutter, named
+    assert [(r["category"], r["known"], r["found"], r["right"], r["unknown"], r["other"]) for r in ow["labels"]] == [
+        ("bowl", True, 1, 1, 0, 0), ("cap", False, 1, 0, 0, 1)]
+    assert ow["right_answers"] == {"fraction": 0.5, "n": 1, "of": 2}
+    assert ow["untaught_rejected"]["n"] == 0 and ow["clutter_rejected"] == {"fraction": 0.0, "n": 0, "of": 1}
+    dets[1]["label"] = dets[2]["label"] = "unknown"  # the answers a user can act on
+    ow = detection_metrics([(dets, truths)], known=["bowl", "marker"])["open_world"]
+    assert ow["right_answers"]["fraction"] == 1.0 and ow["clutter_rejected"]["fraction"] == 1.0
 
 
 # ----------------------------------------------------------------------- real frames

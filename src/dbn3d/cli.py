@@ -764,7 +764,9 @@ def cmd_evaluate_scenes(args) -> int:
     s = evaluation.summary()
     print(f"{s['frames']} frames: recall {s['recall']:.3f}, precision {s['precision']:.3f}, AP {s['ap']:.3f} "
           f"(class-agnostic, IoU >= 0.5); label accuracy on found objects of known categories "
-          f"{s['label_accuracy']:.3f}; {1000 * s['seconds_per_frame']:.0f} ms a frame")
+          f"{s['label_accuracy']:.3f}; right answers (own label, or unknown for an untaught category) "
+          f"{s['right_answers']:.3f}; clutter called unknown {s['clutter_rejected']:.3f}; "
+          f"{1000 * s['seconds_per_frame']:.0f} ms a frame")
     print(f"report: {report} (and scenes.json, figures/scenes_worst.png)")
     return 0
 

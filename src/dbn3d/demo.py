@@ -33,7 +33,7 @@ from .errors import OutputLockedError
 from .evaluate import RunCache, evaluate_cross, evaluate_protocol, n_splits, write_report
 from .store import extract
 
-FULL = {"small_models": False, "instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors": 5000, "scenes": 4,
+FULL = {"small_models": False, "n_trials": 3, "instances": 3, "frames": 24, "shifted_frames": 9, "every": 3, "max_descriptors": 5000, "scenes": 4,
         "scene_frames": 5,
         "models": {"cshot": ["dbn-regularized", "dbn-paper", "linear-svm", "rbf-svm", "random-forest", "knn"],
                    "shot": ["dbn-regularized", "dbn-paper", "linear-svm", "random-forest", "knn"],
@@ -41,14 +41,15 @@ FULL = {"small_models": False, "instances": 3, "frames": 24, "shifted_frames": 9
         "fused": {"cshot": ["dbn-regularized"]}}
 # the default: full-size data of 3 instances a category, small DBNs (quick=True models), the default
 # Recognizer and the baselines on CSHOT and SHOT
-STANDARD = {"small_models": True, "instances": 3, "frames": 8, "shifted_frames": 4, "every": 2, "max_descriptors": 2000,
+STANDARD = {"small_models": True, "n_trials": 3, "instances": 3, "frames": 8, "shifted_frames": 4, "every": 2, "max_descriptors": 2000,
             "scenes": 2, "scene_frames": 3,
             "models": {"cshot": ["dbn-regularized", "dbn-paper", "rbf-svm", "random-forest", "knn"],
                        "shot": ["dbn-regularized", "random-forest", "knn"]},
             "fused": {"cshot": ["dbn-regularized"]}}
-# the smoke run: 5 categories (apple and tomato alike in shape), 2 instances, CSHOT, small models
-QUICK = {"small_models": True, "categories": ("apple", "bowl", "coffee_mug", "food_box", "tomato"), "instances": 2,
-         "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 1000, "scenes": 1,
+# the smoke run: 5 categories (apple and tomato alike in shape), 2 instances, CSHOT, small models, one
+# trial of the trial protocols
+QUICK = {"small_models": True, "n_trials": 1, "categories": ("apple", "bowl", "coffee_mug", "food_box", "tomato"),
+         "instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 600, "scenes": 1,
          "scene_frames": 2,
          "models": {"cshot": ["dbn-regularized", "linear-svm", "knn"]},
          "fused": {"cshot": ["dbn-regularized"]}}
@@ -99,8 +100,8 @@ def _run_demo(out: Path, size: str, workers: int, seed: int) -> int:
     from tqdm.auto import tqdm
 
     results = []
-    per_model = {d: sum(n_splits(stores[d], p, seed=seed, n_trials=3) for p in PROTOCOLS) + 1 for d in cfg["models"]}
-    fused_runs = {d: 2 * (sum(n_splits(stores[d], p, seed=seed, n_trials=3) for p in ("lai-instance", "lai-category"))
+    per_model = {d: sum(n_splits(stores[d], p, seed=seed, n_trials=cfg["n_trials"]) for p in PROTOCOLS) + 1 for d in cfg["models"]}
+    fused_runs = {d: 2 * (sum(n_splits(stores[d], p, seed=seed, n_trials=cfg["n_trials"]) for p in ("lai-instance", "lai-category"))
                           + 1) for d in cfg["fused"]}
     total = sum(per_model[d] * len(m) for d, m in cfg["models"].items()) + \
         sum(fused_runs[d] * len(m) for d, m in cfg["fused"].items())
@@ -118,7 +119,7 @@ def _run_demo(out: Path, size: str, workers: int, seed: int) -> int:
             t, r = time.perf_counter(), cache.reused
             for protocol in PROTOCOLS:
                 results.append(evaluate_protocol(stores[descriptor], protocol, model, seed=seed, quick=quick,
-                                                 max_descriptors=cfg["max_descriptors"], n_trials=3, progress=bar,
+                                                 max_descriptors=cfg["max_descriptors"], n_trials=cfg["n_trials"], progress=bar,
                                                  cache=cache))
             results.append(evaluate_cross(stores[descriptor], stores[descriptor + "-shifted"], model, seed=seed,
                                           quick=quick, max_descriptors=cfg["max_descriptors"], progress=bar,
@@ -134,7 +135,7 @@ def _run_demo(out: Path, size: str, workers: int, seed: int) -> int:
             for fusion in ("global", "fused"):
                 for protocol in ("lai-instance", "lai-category"):
                     results.append(evaluate_protocol(stores[descriptor], protocol, model, seed=seed, quick=quick,
-                                                     max_descriptors=cfg["max_descriptors"], n_trials=3,
+                                                     max_descriptors=cfg["max_descriptors"], n_trials=cfg["n_trials"],
                                                      fusion=fusion, progress=bar, cache=cache))
                 results.append(evaluate_cross(stores[descriptor], stores[descriptor + "-shifted"], model, seed=seed,
                                               quick=quick, max_descriptors=cfg["max_descriptors"], fusion=fusion,

@@ -13,6 +13,11 @@ precision is the area under the monotone precision envelope at every recall step
   its confidence; one row per category the model knows.
 * **label accuracy**: of the boxes of known categories found class-agnostically, the fraction
   whose detection carries the right label.
+* **open world**: per labelled category (known or not), the found objects named right, named
+  ``unknown`` and named something else; the found objects of categories the model does not know
+  and the detections that match no box (clutter: a robot arm, a window sill) that come out
+  ``unknown``; and the *right answers*: of the found objects, those with their own label (a
+  known category) or ``unknown`` (a category the model cannot know).
 """
 
 from __future__ import annotations
@@ -106,12 +111,18 @@ def detection_metrics(frames, *, known=(), iou: float = 0.5) -> dict:
     -------
     dict with ``class_agnostic`` (precision, recall, ap, tp, n_detections, n_truth),
     ``per_category`` (one dict per known category), ``label_accuracy`` and ``n_known_found``,
-    and ``frames`` (per frame: tp, n_detections, n_truth, recall).
+    ``open_world`` (``labels``: per labelled category, found / right / unknown / other;
+    ``untaught_rejected``, ``clutter_rejected`` and ``right_answers`` as fractions with their
+    counts) and ``frames`` (per frame: tp, n_detections, n_truth, recall).
     """
+    from .pipeline import UNKNOWN
+
     known = sorted(set(known))
     agn_scores, agn_true, n_truth, per_frame = [], [], 0, []
     cat = {c: {"scores": [], "true": [], "n_truth": 0} for c in known}
     right = found_known = 0
+    labels = {}  # truth category -> found, right, unknown, other
+    clutter = clutter_unknown = 0
     for detections, truths in frames:
         boxes = [d["box"] for d in detections]
         gt = [t.as_tuple() for t in truths]
@@ -120,9 +131,18 @@ def detection_metrics(frames, *, known=(), iou: float = 0.5) -> dict:
         agn_true += list(m >= 0)
         n_truth += len(gt)
         for i, j in enumerate(m):
-            if j >= 0 and truths[j].category in cat:
+            if j < 0:
+                clutter += 1
+                clutter_unknown += detections[i]["label"] == UNKNOWN
+                continue
+            c, said = truths[j].category, detections[i]["label"]
+            row = labels.setdefault(c, {"category": c, "known": c in cat, "found": 0, "right": 0, "unknown": 0,
+                                        "other": 0})
+            row["found"] += 1
+            row["right" if said == c else "unknown" if said == UNKNOWN else "other"] += 1
+            if c in cat:
                 found_known += 1
-                right += detections[i]["label"] == truths[j].category
+                right += said == c
         tp = int((m >= 0).sum())
         per_frame.append({"tp": tp, "n_detections": len(detections), "n_truth": len(gt),
                           "recall": tp / len(gt) if gt else float("nan")})
@@ -147,9 +167,19 @@ def detection_metrics(frames, *, known=(), iou: float = 0.5) -> dict:
                      "precision": ctp / len(s["true"]) if s["true"] else float("nan"),
                      "recall": ctp / s["n_truth"] if s["n_truth"] else float("nan"),
                      "ap": average_precision(s["scores"], s["true"], s["n_truth"])})
+    rows_l = [labels[c] for c in sorted(labels)]
+    untaught = sum(r["found"] for r in rows_l if not r["known"])
+    untaught_unknown = sum(r["unknown"] for r in rows_l if not r["known"])
+    good = right + untaught_unknown
+
+    def frac(a, b):
+        return {"fraction": a / b if b else float("nan"), "n": int(a), "of": int(b)}
+
+    open_world = {"labels": rows_l, "untaught_rejected": frac(untaught_unknown, untaught),
+                  "clutter_rejected": frac(clutter_unknown, clutter), "right_answers": frac(good, found_known + untaught)}
     return {"iou": iou, "class_agnostic": agnostic, "per_category": rows,
             "label_accuracy": right / found_known if found_known else float("nan"),
-            "n_known_found": found_known, "frames": per_frame}
+            "n_known_found": found_known, "open_world": open_world, "frames": per_frame}
 
 
 # ------------------------------------------------------------------------ evaluation
@@ -166,8 +196,11 @@ class ScenesEvaluation:
 
     def summary(self) -> dict:
         a = self.metrics["class_agnostic"]
+        ow = self.metrics["open_world"]
         return {"frames": len(self.names), "recall": a["recall"], "precision": a["precision"], "ap": a["ap"],
-                "label_accuracy": self.metrics["label_accuracy"], "seconds_per_frame": self.seconds_per_frame}
+                "label_accuracy": self.metrics["label_accuracy"],
+                "right_answers": ow["right_answers"]["fraction"], "clutter_rejected": ow["clutter_rejected"]["fraction"],
+                "seconds_per_frame": self.seconds_per_frame}
 
     def markdown(self, title: str = "Scenes: detection at IoU >= 0.5") -> str:
         from .report import md_table
@@ -190,6 +223,21 @@ class ScenesEvaluation:
               md_table(self.metrics["per_category"], ["category", "n_truth", "n_detections", "tp", "recall",
                                                       "precision", "ap"],
                        {"recall": "{:.3f}", "precision": "{:.3f}", "ap": "{:.3f}"}), ""]
+        ow = self.metrics.get("open_world")
+        if ow:
+            def said(f):
+                return f"{f['n']} of {f['of']}" + (f" ({100 * f['fraction']:.0f} %)" if f["of"] else "")
+
+            md += ["### Labels of the objects found (open world)", "",
+                   "Per labelled category: the found objects named right, `unknown`, or something else. A category "
+                   "the model does not know can only be answered right with `unknown`.", "",
+                   md_table([{**r, "known": "yes" if r["known"] else "no"} for r in ow["labels"]],
+                            ["category", "known", "found", "right", "unknown", "other"]), "",
+                   f"- right answers (own label, or `unknown` for a category it does not know): "
+                   f"**{said(ow['right_answers'])}**",
+                   f"- objects of categories it does not know called `unknown`: {said(ow['untaught_rejected'])}",
+                   f"- detections of no labelled object (clutter) called `unknown`: {said(ow['clutter_rejected'])}",
+                   ""]
         return "\n".join(md)
 
     def worst_frames_png(self, n: int = 4) -> bytes | None:

@@ -81,27 +81,55 @@ def _lab_histogram_kernel(lab, bins, lo, hi, out):
         out[n_hist + 3 + a] = math.sqrt(var / n)
 
 
-@nb.njit(cache=True, inline="always")
-def _lerp(part, virtual):
-    """numpy's ``percentile`` method "linear" at ``virtual`` = q (n - 1), same lerp."""
+@nb.njit(cache=True, nogil=True)
+def _select(a, k):
+    """Reorder ``a`` in place so that ``a[k]`` is its k-th smallest value, none before it larger
+    and none after it smaller (Hoare's FIND, as in Wirth, "Algorithms + Data Structures =
+    Programs", 1976); returns ``a[k]``. numba's ``np.partition`` does the same but takes 10 s
+    to compile."""
+    lo, hi = 0, a.shape[0] - 1
+    while lo < hi:
+        pivot = a[k]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while pivot < a[j]:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if j < k:
+            lo = i
+        if k < i:
+            hi = j
+    return a[k]
+
+
+@nb.njit(cache=True, nogil=True)
+def _at(a, virtual):
+    """numpy's ``percentile`` method "linear" at ``virtual`` = q (n - 1) of ``a`` (reordered)."""
+    n = a.shape[0]
     below = int(math.floor(virtual))
-    above = min(below + 1, part.shape[0] - 1)
+    x = _select(a, below)
+    y = x
+    if below + 1 < n:  # the next order statistic: the smallest of what lies after a[below]
+        y = a[below + 1]
+        for p in range(below + 2, n):
+            if a[p] < y:
+                y = a[p]
     gamma = virtual - below
-    a, b = part[below], part[above]
-    diff = b - a
-    return b - diff * (1.0 - gamma) if gamma >= 0.5 else a + diff * gamma
+    diff = y - x
+    return y - diff * (1.0 - gamma) if gamma >= 0.5 else x + diff * gamma
 
 
 @nb.njit(cache=True, nogil=True)
 def _percentile_range(values, q_lo, q_hi):
-    """``percentile(values, q_hi) - percentile(values, q_lo)`` of a 1-d float64 array by one
-    selection (numpy's method "linear")."""
+    """``percentile(values, q_hi) - percentile(values, q_lo)`` of a 1-d float64 array (numpy's
+    method "linear", the same lerp) by selection; ``values`` is reordered."""
     n = values.shape[0]
-    lo, hi = q_lo / 100.0 * (n - 1), q_hi / 100.0 * (n - 1)
-    kth = np.array([int(math.floor(lo)), min(int(math.floor(lo)) + 1, n - 1),
-                    int(math.floor(hi)), min(int(math.floor(hi)) + 1, n - 1)])
-    part = np.partition(values, kth)
-    return _lerp(part, hi) - _lerp(part, lo)
+    return _at(values, q_hi / 100.0 * (n - 1)) - _at(values, q_lo / 100.0 * (n - 1))
 
 
 @nb.njit(cache=True, nogil=True)
