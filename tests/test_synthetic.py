@@ -110,6 +110,7 @@ def test_randomized_style_draws_a_sensor_per_view_and_an_instance_per_seed(small
 
 @pytest.mark.parametrize("kwargs, message", [
     ({"categories": ["banana"]}, "unknown category banana"),
+    ({"categories": ["bowl", "cap", "bowl"]}, "category bowl given more than once"),
     ({"instances": 0}, "--instances must be at least 1"),
     ({"frames": -2}, "--frames must be at least 1"),
     ({"style": "fancy"}, "--style must be one of"),
@@ -199,3 +200,11 @@ def test_the_scene_categories_have_their_products_sizes(category):
     sizes = np.array([np.sort(instance_shape(0, category, i, "washington").mesh.extents) for i in range(1, 9)])
     assert (sizes >= lo - 1e-3).all() and (sizes <= hi + 1e-3).all(), sizes
     assert np.ptp(sizes, axis=0).max() > 0.005  # instances differ
+
+
+def test_generate_refuses_bad_scene_limits_before_rendering_any_view(tmp_path, capsys):
+    from dbn3d.cli import main
+
+    assert main(["generate", str(tmp_path / "out"), "--scenes", "3", "--scene-frames", "5000"]) == 2
+    assert "--scene-frames 5000: too many" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

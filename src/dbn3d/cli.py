@@ -206,7 +206,10 @@ def cmd_convert(args) -> int:
 # ------------------------------------------------------------------------- generate
 def cmd_generate(args) -> int:
     from .datasets.synthetic import generate
+    from .datasets.synthetic.scenes import check_scene_args
 
+    if args.scenes:
+        check_scene_args(args.scenes, args.scene_frames)  # before hours of object views
     record = generate(args.out, categories=args.categories, instances=args.instances, frames=args.frames,
                       seed=args.seed, style=args.style, workers=args.workers, overwrite=args.overwrite,
                       progress=not args.quiet)

@@ -221,6 +221,9 @@ def _check_args(categories, instances, frames, seed, style, workers):
                              f"choose from {', '.join(GENERATED_CATEGORIES)}")
     if not categories:
         raise GeneratorError("at least one category is needed")
+    twice = sorted({c for c in categories if list(categories).count(c) > 1})
+    if twice:
+        raise GeneratorError(f"categor{'y' if len(twice) == 1 else 'ies'} {', '.join(twice)} given more than once")
     for name, value in (("instances", instances), ("frames", frames), ("workers", workers)):
         if int(value) < 1:
             raise GeneratorError(f"--{name} must be at least 1, got {value}")

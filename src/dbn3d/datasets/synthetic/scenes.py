@@ -32,7 +32,7 @@ from .generate import TABLE_ALBEDO, GeneratorError, _check_args, _png, _seed, in
 from .sensor import STYLES, measure_depth, randomize_sensor, shade
 from .shapes import CATEGORIES
 
-__all__ = ["generate_scenes", "render_scene_frame", "MIN_VISIBLE", "SCENES_VERSION"]
+__all__ = ["generate_scenes", "check_scene_args", "render_scene_frame", "MIN_VISIBLE", "SCENES_VERSION"]
 
 SCENES_VERSION = 1
 MIN_VISIBLE = 150  # pixels: smaller glimpses are not labelled
@@ -178,6 +178,17 @@ def _scene_objects(seed, instances, categories, rng, style):
     return objects
 
 
+def check_scene_args(scenes, frames) -> None:
+    """Raise :class:`GeneratorError` unless ``scenes`` scenes of ``frames`` frames can be made
+    (checked before any work: ``dbn3d generate --scenes`` asks before the object views)."""
+    for name, value in (("scenes", scenes), ("scene-frames", frames)):
+        if int(value) < 1:
+            raise GeneratorError(f"--{name} must be at least 1, got {value}")
+    if int(scenes) > 10000 or int(frames) > 1000:
+        raise GeneratorError(f"--scenes {scenes} x --scene-frames {frames}: too many (at most 10000 scenes of 1000 "
+                             "frames)")
+
+
 def generate_scenes(out, *, scenes: int = 3, frames: int = 5, instances: int = 3, categories=CATEGORIES,
                     seed: int = 0, style: str = "washington", progress: bool = True) -> dict:
     """Render (or complete) ``scenes`` tabletop scenes of ``frames`` frames each into ``out``.
@@ -187,12 +198,7 @@ def generate_scenes(out, *, scenes: int = 3, frames: int = 5, instances: int = 3
     """
     categories = list(categories)
     _check_args(categories, instances, 1, seed, style, 1)  # what the object generator checks too
-    for name, value in (("scenes", scenes), ("scene-frames", frames)):
-        if int(value) < 1:
-            raise GeneratorError(f"--{name} must be at least 1, got {value}")
-    if int(scenes) > 10000 or int(frames) > 1000:
-        raise GeneratorError(f"--scenes {scenes} x --scene-frames {frames}: too many (at most 10000 scenes of 1000 "
-                             "frames)")
+    check_scene_args(scenes, frames)
     root = Path(out)
     record = {"generator": "dbn3d.datasets.synthetic.scenes", "version": SCENES_VERSION, "seed": int(seed),
               "style": style, "scenes": int(scenes), "frames": int(frames), "instances": int(instances),
