@@ -470,3 +470,13 @@ def test_cli_scene_gives_two_inputs_of_one_name_their_own_outputs(generated, mod
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(
         [f"{stem}.json", f"{stem}.png", f"{stem}_2.json", f"{stem}_2.png"])
     assert [json.loads((tmp_path / "out" / f"{s}.json").read_text())["frame"] for s in (stem, f"{stem}_2")] == inputs
+
+
+def test_scene_output_says_nothing_was_written_when_every_frame_failed(tmp_path, capsys):
+    bad = tmp_path / "broken.pcd"
+    bad.write_text("not a point cloud\n")
+    assert main(["scene", str(bad), "-o", str(tmp_path / "out")]) == 2
+    captured = capsys.readouterr()
+    assert "written:" not in captured.out
+    assert f"nothing written to {tmp_path / 'out'}: every frame failed" in captured.err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())

@@ -743,8 +743,10 @@ def cmd_scene(args) -> int:
                 c = o["centroid_m"]
                 print(f"  {o['label']:<14} {o['confidence']:.2f}  {o['n_points']:>6} pts  "
                       f"at ({c[0]:+.3f}, {c[1]:+.3f}, {c[2]:+.3f}) m  {where}")
-        if out is not None:
-            print(f"written: {out}/<frame>.json and <frame>.png")
+        if out is not None and written:
+            print(f"written: {len(written)} of {len(results)} frames to {out}/<frame>.json and <frame>.png")
+        elif out is not None:
+            print(f"nothing written to {out}: every frame failed", file=sys.stderr)
     return 2 if failed else 0
 
 
