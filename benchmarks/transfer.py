@@ -18,7 +18,10 @@ tests it on every real view in ``shared/data``:
 Usage::
 
     python benchmarks/transfer.py --train GENERATED_ROOT --work DIR [--out transfer.md]
-    python benchmarks/transfer.py --model pretrained --train-store STORE --work DIR
+    python benchmarks/transfer.py --model pretrained --train-store STORE --work DIR [--heldout HELD_STORE]
+
+``--heldout``: a store of generated views of instances the model never saw (another seed), for
+the calibration section (ECE and the reliability diagram, beside the real views').
 
 ``--train`` is a ``dbn3d generate`` folder (extracted into ``DIR/train``; reused when there).
 """
