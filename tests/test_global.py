@@ -399,3 +399,47 @@ def test_open_set_threshold_is_chosen_on_held_out_views_and_rejects_what_is_betw
     assert closed.unknown_threshold_ is None
     with pytest.raises(ValueError, match="unknown_threshold"):
         Recognizer(unknown_threshold=1.5).fit_descriptors(per_view, labels)
+
+
+def test_temperature_calibration_is_fitted_on_held_out_views_and_lowers_the_calibration_error(tmp_path):
+    """calibration="temperature": the mean log-posterior over a view's keypoints (a geometric
+    mean of their posteriors) is under-confident when every keypoint says a little; the
+    temperature fitted on the validation split sharpens it (T < 1), the argmax of every view
+    stays, the ECE of new views drops, and it is saved."""
+    import json
+
+    from sklearn.linear_model import LogisticRegression
+
+    from dbn3d.calibration import expected_calibration_error
+    from dbn3d.errors import PipelineFormatError
+    from dbn3d.pipeline import Recognizer
+
+    def views(seed, n):
+        rng = np.random.default_rng(seed)
+        labels = np.array(["a", "b", "c"] * n)
+        means = {"a": 0.35, "b": 0.0, "c": -0.35}
+        per_view = [rng.normal(means[y], 1.0, (8, 3)).astype(np.float32) for y in labels]
+        return per_view, labels, np.array([str(i % 4) for i in range(len(labels))])
+
+    per_view, labels, groups = views(0, 80)
+    fits = {c: Recognizer(classifier=LogisticRegression(), fusion="local", calibration=c, random_state=0)
+            .fit_descriptors(per_view, labels, groups=groups) for c in (None, "temperature")}
+    plain, scaled = fits[None], fits["temperature"]
+    assert plain.temperature_ == 1.0 and 0.05 < scaled.temperature_ < 0.8
+    assert scaled.selection_["chosen"]["temperature"] == scaled.temperature_
+    test, truth, _ = views(1, 200)
+    P, Q = plain.proba_from_descriptors(test), scaled.proba_from_descriptors(test)
+    np.testing.assert_array_equal(P.argmax(1), Q.argmax(1))
+    ece = {k: expected_calibration_error(R.max(1), plain.classes_[R.argmax(1)] == truth) for k, R in (("p", P), ("q", Q))}
+    assert ece["q"] < ece["p"] / 2, ece
+    np.testing.assert_array_equal(scaled.proba_from_descriptors(test, expert="local"), P)  # an expert's own: unscaled
+    scaled.save(tmp_path / "m")
+    np.testing.assert_array_equal(Recognizer.load(tmp_path / "m").proba_from_descriptors(test), Q)
+    cfg = json.loads((tmp_path / "m" / "recognizer.json").read_text())
+    assert cfg["temperature"] == scaled.temperature_ and cfg["params"]["calibration"] == "temperature"
+    cfg["temperature"] = -1.0
+    (tmp_path / "m" / "recognizer.json").write_text(json.dumps(cfg))
+    with pytest.raises(PipelineFormatError, match="temperature"):
+        Recognizer.load(tmp_path / "m", trust_unverified=True)
+    with pytest.raises(ValueError, match="calibration must be None or 'temperature'"):
+        Recognizer(calibration="isotonic").fit_descriptors(per_view, labels, groups=groups)

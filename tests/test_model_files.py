@@ -403,6 +403,10 @@ def test_train_with_an_unknown_threshold_saves_it_and_predict_answers_unknown_be
     assert main(["predict", str(out), str(BOWL), "--json", "--min-confidence", "auto"]) == 0
     (result,) = json.loads(capsys.readouterr().out)
     assert (result["label"] == "unknown") == (result["confidence"] < calibrated)
+    assert main(["train", str(store.folder), "-o", str(tmp_path / "t"), "--model", "random-forest", "--calibration",
+                 "temperature", "--unknown-threshold", "auto", "--quiet"]) == 0
+    cfg = json.loads((tmp_path / "t" / "recognizer.json").read_text())
+    assert cfg["params"]["calibration"] == "temperature" and cfg["temperature"] != 1.0
     with pytest.raises(SystemExit) as exc:
         main(["train", str(store.folder), "-o", str(out), "--unknown-threshold", "1.5", "--quiet"])
     assert exc.value.code == 2 and "must be 'auto' or a number in [0, 1)" in capsys.readouterr().err

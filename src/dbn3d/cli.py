@@ -384,6 +384,7 @@ def cmd_train(args) -> int:
                                        max_descriptors_per_view=args.max_descriptors_per_view,
                                        max_descriptors=args.max_descriptors, random_state=args.seed, fusion=fusion,
                                        unknown_threshold=args.unknown_threshold,
+                                       calibration=None if args.calibration == "none" else args.calibration,
                                        **_given(proba_floor=args.proba_floor, global_smoothing=args.global_smoothing),
                                        local_part=_local_part_from_args(args),
                                        global_part=None if args.global_part == "whole" else args.global_part)
@@ -1022,6 +1023,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--unknown-threshold", type=_threshold, default=None, metavar="T|auto",
                    help="open set: answer 'unknown' below this highest posterior; auto = chosen on held-out "
                         "training views so that 5%% of the known views are rejected (default: always a class)")
+    p.add_argument("--calibration", choices=("none", "temperature"), default="none",
+                   help="temperature: scale the posteriors by a temperature fitted on held-out training views, "
+                        "so that the printed confidence follows the accuracy (default none)")
     p.add_argument("--max-descriptors-per-view", type=_count, default=None)
     p.add_argument("--max-descriptors", type=_count, default=None,
                    help="training budget: at most ceil(N / training views) descriptors of each view")

@@ -101,6 +101,8 @@ class _Candidate(NamedTuple):
     global_part: str | None
     global_rank: int  # the whole-view part's place in the candidates (0: the whole descriptor)
     confidence: np.ndarray  # the highest posterior of each validation view
+    posteriors: np.ndarray  # (validation views with evidence, K) fused posteriors
+    truth: np.ndarray  # their true class columns
 
 
 def fuse_log_posteriors(log_local, log_global, w, global_smoothing=0.0) -> np.ndarray:
@@ -410,6 +412,12 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         class (the protocols' closed set). ``"auto"``: chosen on the validation split of the
         training views (as ``fusion_weight``) so that a fraction :data:`UNKNOWN_QUANTILE` (5 %)
         of the held-out views of known classes would be rejected.
+    calibration : None or "temperature", default=None
+        ``"temperature"``: the posteriors are temperature-scaled (their log divided by T, then
+        renormalised; Guo et al., ICML 2017), T fitted by likelihood on the validation split of
+        the training views (as ``fusion_weight``), before the open-set threshold is chosen on
+        them. The argmax of every view stays; the printed confidence moves towards the
+        accuracy. None: no scaling (T = 1).
     proba_floor : float in (0, 1), default=1e-12
         ``mean_log_proba`` floors each keypoint's posterior here before the logarithm. The
         default only keeps the logarithm finite: the plain product, in which one keypoint that
@@ -454,6 +462,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     calibrated_threshold_ : float or None
         The threshold ``"auto"`` chooses, computed whenever a validation split was made (also when
         it is not applied); ``dbn3d predict --min-confidence auto`` applies it.
+    temperature_ : float
+        The temperature applied to the posteriors (1.0 unless ``calibration="temperature"``).
 
     Notes
     -----
@@ -466,7 +476,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                  normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", voxel_leaf=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
                  local_part="auto", global_part="auto", global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
-                 proba_floor=DEFAULT_PROBA_FLOOR, global_smoothing=DEFAULT_GLOBAL_SMOOTHING, random_state=None):
+                 calibration=None, proba_floor=DEFAULT_PROBA_FLOOR, global_smoothing=DEFAULT_GLOBAL_SMOOTHING, random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
         self.support_radius = support_radius
@@ -487,6 +497,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.proba_floor = proba_floor
         self.global_smoothing = global_smoothing
         self.unknown_threshold = unknown_threshold
+        self.calibration = calibration
         self.random_state = random_state
 
     # ---------------------------------------------------------------- features
@@ -518,6 +529,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         t = getattr(self, "unknown_threshold", None)
         if not _PARAM_RULES["unknown_threshold"][0](t):  # the rule a saved model is checked by
             raise ValueError(f"unknown_threshold must be None, 'auto' or a number in [0, 1), got {t!r}")
+        if not _PARAM_RULES["calibration"][0](getattr(self, "calibration", None)):
+            raise ValueError(f"calibration must be None or 'temperature', got {self.calibration!r}")
         for kind, name in (("local", self.descriptor), ("global", self.global_descriptor)):
             part, cols = getattr(self, f"{kind}_part", None), self._part_columns(kind)
             if not (part is None or part == "auto" or (isinstance(part, str) and part in cols)):
@@ -636,11 +649,13 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         params = grid[0]
         self.unknown_threshold_ = None if self.unknown_threshold == "auto" else self.unknown_threshold
         self.calibrated_threshold_ = None
+        self.temperature_ = 1.0
         widths = {np.shape(d)[1] for d in per_view if len(d) and np.ndim(d) == 2}
         lparts = self._parts("local", widths.pop() if len(widths) == 1 else None)
         gparts = self._parts("global", None if global_descriptors is None else global_descriptors.shape[1])
         lpart, gpart = lparts[0], gparts[0]
-        if weight == "auto" or len(grid) > 1 or len(lparts) > 1 or len(gparts) > 1 or self.unknown_threshold == "auto":
+        if weight == "auto" or len(grid) > 1 or len(lparts) > 1 or len(gparts) > 1 or self.unknown_threshold == "auto" \
+                or getattr(self, "calibration", None) == "temperature":
             params, weight, lpart, gpart = self._select(per_view, labels, groups, global_descriptors, grid, weight,
                                                         lparts, gparts, progress)
         self.fusion_weight_ = float(weight)
@@ -732,7 +747,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             if self.fusion != "global":
                 base = self.classifier if self.classifier is not None else default_classifier(self.random_state)
                 sub = clone(self).set_params(fusion="local", classifier_grid=None, unknown_threshold=None,
-                                             local_part=lpart, classifier=clone(base).set_params(**params))
+                                             calibration=None, local_part=lpart, classifier=clone(base).set_params(**params))
                 if progress:
                     part = f", {lpart} part" if lpart else ""
                     print(f"[Recognizer] validation fit {params or 'default'}{part} on {len(inner)} of the "
@@ -754,7 +769,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                     conf = np.nanmax(fused[ok], axis=1) if ok.any() else np.zeros(0)
                     table.append({"params": params, "local_part": lpart, "weight": float(w), "global_part": part,
                                   "accuracy": acc})
-                    candidates.append(_Candidate(acc, ll, params, lpart, float(w), part, rank, conf))
+                    candidates.append(_Candidate(acc, ll, params, lpart, float(w), part, rank, conf, fused[ok],
+                                                 truth[ok]))
                     if best is None or (acc, ll) > (best.accuracy, best.log_likelihood):
                         best = candidates[-1]
         if best is None:
@@ -770,8 +786,15 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                            "chosen": {"params": best.params, "weight": best.weight, "local_part": best.local_part,
                                       "global_part": best.global_part, "accuracy": best.accuracy},
                            "table": table}
-        if len(best.confidence):  # the open-set threshold, kept with the model even when not applied
-            self.calibrated_threshold_ = float(np.quantile(best.confidence, UNKNOWN_QUANTILE))
+        confidence = best.confidence
+        if getattr(self, "calibration", None) == "temperature" and len(best.truth) >= 2:
+            from .learn.proba import apply_temperature, fit_temperature
+
+            self.temperature_ = fit_temperature(best.posteriors, best.truth)
+            confidence = apply_temperature(best.posteriors, self.temperature_).max(axis=1)
+            self.selection_["chosen"]["temperature"] = self.temperature_
+        if len(confidence):  # the open-set threshold, kept with the model even when not applied
+            self.calibrated_threshold_ = float(np.quantile(confidence, UNKNOWN_QUANTILE))
             self.selection_["chosen"]["unknown_threshold"] = self.calibrated_threshold_
             if self.unknown_threshold == "auto":
                 self.unknown_threshold_ = self.calibrated_threshold_
@@ -829,16 +852,17 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             if expert not in FUSIONS or (fusion != "fused" and expert != fusion):
                 raise ValueError(f"expert must be one of the model's experts ({fusion!r} model), got {expert!r}")
             fusion = expert
+        T = getattr(self, "temperature_", 1.0) if expert is None else 1.0  # the model's own output is calibrated
         if fusion == "local":
-            return self._local_proba(per_view)
+            return _tempered(self._local_proba(per_view), T)
         if global_descriptors is None:
             raise ValueError(f"fusion={fusion!r} needs the views' global descriptors")
         G = np.asarray(global_descriptors, dtype=np.float32).reshape(len(per_view), -1)
         log_g = np.log(np.clip(self._global_proba(G), 1e-12, 1.0))
         if fusion == "global":
-            return np.exp(log_g)
+            return _tempered(np.exp(log_g), T)
         log_l = np.log(np.clip(self._local_proba(per_view), 1e-12, 1.0))
-        return fuse_log_posteriors(log_l, log_g, self.fusion_weight_, self.global_smoothing)
+        return _tempered(fuse_log_posteriors(log_l, log_g, self.fusion_weight_, self.global_smoothing), T)
 
     def _global_proba(self, G) -> np.ndarray:
         out = np.full((len(G), len(self.classes_)), np.nan)
@@ -945,6 +969,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                   "global_part": getattr(self, "global_part_", None),
                   "unknown_threshold": getattr(self, "unknown_threshold_", None),
                   "calibrated_threshold": getattr(self, "calibrated_threshold_", None),
+                  "temperature": float(getattr(self, "temperature_", 1.0)),
                   "global_classifier": whole,
                   "classifier_format": None if saved is None else saved["format"],
                   "classifier_sha256": None if saved is None else saved["sha256"]}
@@ -1036,6 +1061,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             raise PipelineFormatError(f"{cfg_path}: fusion_weight {model.fusion_weight_!r} is not in [0, 1]")
         model.unknown_threshold_ = config.get("unknown_threshold")
         model.calibrated_threshold_ = config.get("calibrated_threshold")
+        model.temperature_ = float(config.get("temperature", 1.0))  # models saved before calibration: none
         model.n_unknown_fit_ = config.get("n_unknown_fit", 0)
         model.n_descriptors_fit_ = config.get("n_descriptors_fit", 0)
         prior = config.get("descriptor_prior")
@@ -1078,6 +1104,15 @@ def _check_part(model, kind, classifier, path) -> None:
                                   f"has {width}")
 
 
+def _tempered(proba, temperature):
+    """``proba`` temperature-scaled (NaN rows kept), or itself when the temperature is 1."""
+    if temperature == 1.0:
+        return proba
+    from .learn.proba import apply_temperature
+
+    return apply_temperature(proba, temperature)
+
+
 def _is_number(v) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
 
@@ -1111,6 +1146,7 @@ _PARAM_RULES = {
                           "null, auto or a number in [0, 1)"),
     "proba_floor": (lambda v: _is_number(v) and 0 < v < 1, "a number in (0, 1)"),
     "global_smoothing": (lambda v: _is_number(v) and 0 <= v < 1, "a number in [0, 1)"),
+    "calibration": (lambda v: v is None or v == "temperature", "null or \"temperature\""),
     "random_state": (lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool)), "null or an integer"),
 }
 
@@ -1156,6 +1192,9 @@ def _validate_config(config: dict, path) -> None:
         t = config.get(key)
         if t is not None and not (_is_number(t) and 0 <= t <= 1):
             raise PipelineFormatError(f"{path}: '{key}' must be null or a number in [0, 1]")
+    t = config.get("temperature", 1.0)
+    if not (_is_number(t) and 0.01 <= t <= 100):
+        raise PipelineFormatError(f"{path}: 'temperature' must be a number in [0.01, 100]")
     for key in ("n_unknown_fit", "n_descriptors_fit"):
         v = config.get(key, 0)
         if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):

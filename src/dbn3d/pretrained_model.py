@@ -31,7 +31,7 @@ __all__ = ["pretrained", "pretrained_path", "build", "BUILD_PARAMS"]
 BUILD_PARAMS = {"seed": 0, "style": "washington", "categories": [*CATEGORIES, *SCENE_CATEGORIES], "instances": 3,
                 "frames": 24, "every": 3, "descriptor": "cshot",
                 "global_descriptor": "shape", "task": "category", "fusion": "fused", "fusion_weight": 0.1,
-                "max_descriptors": 30000}
+                "calibration": "temperature", "max_descriptors": 30000}
 
 
 def pretrained_path() -> Path:
@@ -79,9 +79,11 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     # the fusion weight is pinned at 0.1, the one the one-standard-error rule chose for the paper's 10: with the
     # four scene categories it picks 0.4 on the generated validation views, but the keypoint expert names 17 % of
     # the real views alone and 0.4 loses real views the whole view names (docs/shipped-model.md); the open-set
-    # threshold is calibrated on the held-out generated instances and applied (unknown_threshold="auto")
+    # threshold is calibrated on the held-out generated instances and applied (unknown_threshold="auto"), on the
+    # posteriors temperature-scaled on those instances (calibration: the real views' confidence means more)
     model = Recognizer.from_store(store, fusion=p["fusion"], max_descriptors=p["max_descriptors"],
                                   fusion_weight=p["fusion_weight"], unknown_threshold="auto",
+                                  calibration=p["calibration"],
                                   random_state=p["seed"], local_part=None, global_part=None, global_smoothing=0.0,
                                   classifier=DBNClassifier.regularized(verbose=0, random_state=p["seed"],
                                                                        signed_sqrt=False, init_scale=0.01))

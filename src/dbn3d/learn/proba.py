@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
-__all__ = ["ProbaFromDecision", "rbf_svc_decision_function"]
+__all__ = ["ProbaFromDecision", "rbf_svc_decision_function", "fit_temperature", "apply_temperature"]
 
 
 class ProbaFromDecision(ClassifierMixin, BaseEstimator):
@@ -74,3 +74,34 @@ def rbf_svc_decision_function(svc, X, chunk: int = 1024) -> np.ndarray:
                 p += 1
         out.append(_ovr_decision_function(dec < 0, -dec, n_classes))
     return np.concatenate(out) if out else np.empty((0, n_classes))
+
+
+def apply_temperature(proba: np.ndarray, temperature: float) -> np.ndarray:
+    """Posteriors ``proba`` (n, K) with their log divided by ``temperature`` and renormalised
+    (temperature scaling; Guo, Pleiss, Sun and Weinberger, ICML 2017): the argmax of every row
+    stays, T < 1 sharpens, T > 1 softens. NaN rows stay NaN."""
+    proba = np.asarray(proba, dtype=np.float64)
+    if temperature == 1.0 or proba.size == 0:
+        return proba
+    logp = np.log(np.clip(proba, 1e-300, 1.0)) / float(temperature)
+    logp -= np.max(logp, axis=1, keepdims=True)
+    e = np.exp(logp)
+    return e / e.sum(axis=1, keepdims=True)
+
+
+def fit_temperature(proba: np.ndarray, truth: np.ndarray, bounds=(0.05, 20.0)) -> float:
+    """The temperature that maximises the likelihood of the true classes ``truth`` (n,) (column
+    indices) under :func:`apply_temperature` of held-out posteriors ``proba`` (n, K); 1.0 when
+    there is nothing to fit on. A bounded one-dimensional search over log T."""
+    from scipy.optimize import minimize_scalar
+
+    proba, truth = np.asarray(proba, dtype=np.float64), np.asarray(truth, dtype=np.int64)
+    if len(proba) < 2:
+        return 1.0
+    rows = np.arange(len(truth))
+
+    def nll(log_t):
+        return -float(np.mean(np.log(np.clip(apply_temperature(proba, np.exp(log_t))[rows, truth], 1e-300, 1.0))))
+
+    res = minimize_scalar(nll, bounds=np.log(bounds), method="bounded", options={"xatol": 1e-4})
+    return float(np.exp(res.x)) if res.success and nll(res.x) < nll(0.0) else 1.0
