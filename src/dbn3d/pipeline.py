@@ -100,7 +100,6 @@ class _Candidate(NamedTuple):
     weight: float
     global_part: str | None
     global_rank: int  # the whole-view part's place in the candidates (0: the whole descriptor)
-    confidence: np.ndarray  # the highest posterior of each validation view
     posteriors: np.ndarray  # (validation views with evidence, K) fused posteriors
     truth: np.ndarray  # their true class columns
 
@@ -766,11 +765,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                     ok = ~np.isnan(fused).any(axis=1)
                     acc = float(np.mean(fused[ok].argmax(1) == truth[ok])) if ok.any() else 0.0
                     ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
-                    conf = np.nanmax(fused[ok], axis=1) if ok.any() else np.zeros(0)
                     table.append({"params": params, "local_part": lpart, "weight": float(w), "global_part": part,
                                   "accuracy": acc})
-                    candidates.append(_Candidate(acc, ll, params, lpart, float(w), part, rank, conf, fused[ok],
-                                                 truth[ok]))
+                    candidates.append(_Candidate(acc, ll, params, lpart, float(w), part, rank, fused[ok], truth[ok]))
                     if best is None or (acc, ll) > (best.accuracy, best.log_likelihood):
                         best = candidates[-1]
         if best is None:
@@ -786,7 +783,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                            "chosen": {"params": best.params, "weight": best.weight, "local_part": best.local_part,
                                       "global_part": best.global_part, "accuracy": best.accuracy},
                            "table": table}
-        confidence = best.confidence
+        confidence = best.posteriors.max(axis=1) if len(best.posteriors) else np.zeros(0)
         if getattr(self, "calibration", None) == "temperature" and len(best.truth) >= 2:
             from .learn.proba import apply_temperature, fit_temperature
 
