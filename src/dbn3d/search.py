@@ -134,7 +134,7 @@ def sqdist(ax, ay, az, bx, by, bz):
     return nb.float32(nb.float32(nb.float32(dx * dx) + nb.float32(dy * dy)) + nb.float32(dz * dz))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _lower_bound(keys, value):
     lo = 0
     hi = keys.shape[0]
@@ -147,7 +147,7 @@ def _lower_bound(keys, value):
     return lo
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def query_cell(qx, qy, qz, origin, cell):
     """Integer cell coordinates of a query point (may lie outside the grid)."""
     cx = np.int64(math.floor((np.float64(qx) - origin[0]) / cell))
@@ -156,7 +156,7 @@ def query_cell(qx, qy, qz, origin, cell):
     return cx, cy, cz
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def row_range(cell_keys, cell_start, dims, cx, iy, iz, ring):
     """Sorted-point range [start, end) of the cells (cx-ring..cx+ring, iy, iz)."""
     if iy < 0 or iy >= dims[1] or iz < 0 or iz >= dims[2]:
@@ -171,7 +171,7 @@ def row_range(cell_keys, cell_start, dims, cx, iy, iz, ring):
     return cell_start[a], cell_start[b]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def count_within(qx, qy, qz, r2, ring, pts, cell_keys, cell_start, origin, cell, dims):
     """Number of points strictly within the radius of (qx, qy, qz)."""
     cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
@@ -218,7 +218,7 @@ def _fill_kernel(q, r2, ring, pts, order, cell_keys, cell_start, origin, cell, d
             dists[a:b] = dists[a:b][perm]
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _keep_nearest(best_d, best_j, m, kk, d, j):
     """Insert candidate ``j`` at squared distance ``d`` into the ``m`` best so far (ascending,
     at most ``kk``; after equal distances: stable). Returns the new count."""

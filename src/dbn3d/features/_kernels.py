@@ -158,7 +158,7 @@ def lrf_kernel(kps, radius, r2, ring, pts, order, cell_keys, cell_start, origin,
 
 
 # ------------------------------------------------------------------------ colour
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def rgb_to_lab(r, g, b, srgb_lut, xyz_lut):
     """PCL's ``SHOTColorEstimation::RGB2CIELAB`` (float32 tables, D65), normalised L, a, b."""
     fr = srgb_lut[r]
@@ -202,7 +202,7 @@ def lab_kernel(rgb, srgb_lut, xyz_lut, out):
 
 
 # --------------------------------------------------------------------------- SHOT
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _volume(x, y, z, distance, radius1_2):
     """PCL's spatial volume index (0..31) of a neighbour in the frame (x, y, z)."""
     bit4 = 1 if (y > 0 or (y == 0.0 and x < 0)) else 0
@@ -220,7 +220,7 @@ def _volume(x, y, z, distance, radius1_2):
     return desc_index
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _local_coordinates(px, py, pz, qx, qy, qz, fx0, fx1, fx2, fy0, fy1, fy2, fz0, fz1, fz2):
     """A neighbour's coordinates in the keypoint's frame, float32 dot products widened to
     float64, values below 1e-30 set to 0 (PCL ``interpolateSingleChannel``'s first lines)."""
@@ -233,12 +233,12 @@ def _local_coordinates(px, py, pz, qx, qy, qz, fx0, fx1, fx2, fy0, fy1, fy2, fz0
     return (0.0 if abs(x) < 1e-30 else x), (0.0 if abs(y) < 1e-30 else y), (0.0 if abs(z) < 1e-30 else z)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _clip_unit(v, lo):
     return max(lo, min(v, 1.0))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _colour_distance(l_ref, a_ref, b_ref, lum, ca, cb):
     """PCL's CIELab distance of a neighbour's colour to the keypoint's, float32, in [0, 1]:
     (|dL| + (|da| + |db|) / 2) / 3."""
@@ -249,7 +249,7 @@ def _colour_distance(l_ref, a_ref, b_ref, lum, ca, cb):
     return _clip_unit(np.float64(d), 0.0)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _radial(distance, radius):
     """Interpolation between the two shells: (weight added to the own volume, the neighbouring
     volume's offset (+-2, or 0 for none), the value added there)."""
@@ -265,7 +265,7 @@ def _radial(distance, radius):
     return 1 - rd, 2, rd
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _elevation(z, distance):
     """Interpolation between the upper and lower volumes: as :func:`_radial` (offset +-1)."""
     inclination = math.acos(_clip_unit(z / distance, -1.0))
@@ -280,7 +280,7 @@ def _elevation(z, distance):
     return 1 - idist, -1, idist
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _azimuth(x, y, volume):
     """Interpolation between neighbouring azimuth sectors: (weight added to the own volume, the
     neighbouring volume (absolute, -1 for none), the value added there)."""
@@ -293,7 +293,7 @@ def _azimuth(x, y, volume):
     return 1 + adist, (volume - 4 + MAX_ANGULAR_SECTORS) % MAX_ANGULAR_SECTORS, -adist
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _deposit(row, base, n_bins, volume, value, radial, elevation, azimuth):
     """One channel's share of a neighbour (PCL ``interpolateSingleChannel``): ``value`` in
     [0, n_bins] is the bin coordinate (the normal's cosine for shape, the colour distance for
@@ -320,7 +320,7 @@ def _deposit(row, base, n_bins, volume, value, radial, elevation, azimuth):
     row[own + step] += nb.float32(weight)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True)
 def _normalise(row):
     """Divide by the L2 norm: float32 squares summed in float64 (PCL's Eigen ``norm``)."""
     acc = 0.0
