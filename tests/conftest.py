@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,6 +14,32 @@ PCL = DATA / "pcl"
 WASHINGTON = DATA / "washington"
 PCLREF = DATA / "pclref"
 SCENES = DATA / "rgbd-scenes"
+
+
+def pytest_sessionstart(session):
+    """Compile the numba kernels into their cache on the second core while the first runs the tests
+    (a fresh clone compiles for about a minute); a test that needs a kernel before it is cached
+    compiles it itself, as it would without this."""
+    import tempfile
+
+    log = tempfile.TemporaryFile()
+    session.config._precompile = log, subprocess.Popen(  # noqa: S603 - our own module
+        [sys.executable, "-m", "dbn3d.precompile"], stdout=subprocess.DEVNULL, stderr=log)
+
+
+def pytest_sessionfinish(session):
+    """``python -m dbn3d.precompile`` is tested here: a failure of it fails the run."""
+    log, job = getattr(session.config, "_precompile", (None, None))
+    if job is None:
+        return
+    if job.poll() is None:
+        job.kill()
+        job.wait()
+    elif job.returncode != 0:
+        log.seek(0)
+        sys.stderr.write("python -m dbn3d.precompile failed:\n" + log.read().decode(errors="replace")[-3000:])
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+    log.close()
 
 
 @pytest.fixture

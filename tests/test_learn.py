@@ -183,7 +183,7 @@ def test_paper_and_nolearn_presets_reach_97_percent_on_digits_beside_baselines(d
     scores = {
         "DBNClassifier.paper()": DBNClassifier.paper(verbose=0, random_state=0).fit(Xtr, ytr).score(Xte, yte),
         "DBNClassifier.nolearn()": DBNClassifier.nolearn(verbose=0, random_state=0).fit(Xtr, ytr).score(Xte, yte),
-        "MLPClassifier((600, 600))": MLPClassifier((600, 600), random_state=0, max_iter=300).fit(Xtr, ytr).score(Xte, yte),
+        "MLPClassifier((600, 600))": MLPClassifier((600, 600), random_state=0, max_iter=300, tol=1e-3, n_iter_no_change=5).fit(Xtr, ytr).score(Xte, yte),
         "BernoulliRBM + LogisticRegression": Pipeline([
             ("rbm", BernoulliRBM(n_components=256, learning_rate=0.05, n_iter=30, random_state=0)),
             ("lr", LogisticRegression(max_iter=2000))]).fit(Xtr, ytr).score(Xte, yte),
