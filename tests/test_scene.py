@@ -148,6 +148,32 @@ def test_real_frames_objects_are_found_against_the_dataset_boxes():
     assert m["class_agnostic"]["precision"] > 0.3
 
 
+def test_clusters_held_above_the_table_are_dropped_with_their_reason_and_no_labelled_object_is():
+    """The robot arm and the window sill over the real table are clusters whose lowest points are
+    far above it: dropped (and listed with the reason), while every box of the dataset found
+    before is found still."""
+    held, found, found_without_rule = 0, [], []
+    for rec in scan_scenes(SCENES):
+        frame = read_frame(rec.rgb)
+        dropped = []
+        plane, objects = segment_scene(frame, dropped=dropped)
+        _, everything = segment_scene(frame, SceneParams(max_base_height=0.5))
+        found.append((_boxes(frame, objects), rec.boxes))
+        found_without_rule.append((_boxes(frame, everything), rec.boxes))
+        normal, d = plane
+        truth = [b.as_tuple() for b in rec.boxes]
+        for g, reason in dropped:
+            if not reason.startswith("held above the table"):
+                continue
+            held += 1
+            assert np.quantile(frame.cloud.xyz[g] @ normal + d, 0.02) > 0.05  # its base, measured here
+            (box,) = _boxes(frame, [g])
+            assert max((box_iou(box["box"], t) for t in truth), default=0.0) < 0.5  # none of the dataset's objects
+    assert held >= 3
+    with_rule, without = detection_metrics(found)["class_agnostic"], detection_metrics(found_without_rule)["class_agnostic"]
+    assert with_rule["recall"] == without["recall"] and with_rule["precision"] > without["precision"]
+
+
 def test_frame_26_bowl_is_one_object_with_its_box():
     frame = read_frame(FRAME_26)
     _, objects = segment_scene(frame)
@@ -310,7 +336,7 @@ def test_all_nan_cloud_and_bad_labels_through_the_cli(tmp_path, capsys):
 
 def test_params_are_validated():
     for bad in ({"cluster_tolerance": 0}, {"max_tilt": 120}, {"min_height": 0.6}, {"edge_jump": -1},
-                {"min_confidence": 2}, {"plane_threshold": float("nan")}):
+                {"min_confidence": 2}, {"plane_threshold": float("nan")}, {"max_base_height": 0}):
         with pytest.raises(ValueError, match="SceneParams"):
             SceneParams(**bad)
 

@@ -9,7 +9,9 @@ The tabletop pipeline of PCL's tutorials and of Lai et al.'s RGB-D Scenes work, 
    the objects (PCL's ``ExtractPolygonalPrismData``).
 2. **Objects above it** -- points ``min_height``..``max_height`` metres above the plane whose
    foot lies inside the hull, grouped by Euclidean clustering (``cluster_tolerance``, on the shared
-   :class:`dbn3d.search.RadiusSearch`; PCL's ``EuclideanClusterExtraction``).
+   :class:`dbn3d.search.RadiusSearch`; PCL's ``EuclideanClusterExtraction``). A cluster larger
+   than ``max_extent``, or whose base is over ``max_base_height`` above the table (held above it:
+   a robot arm, a shelf), is not an object; the result lists it under ``dropped`` with its reason.
 3. **Touching objects split at depth edges** -- in an organised frame each cluster is cut where
    image neighbours jump in depth by more than ``edge_jump`` (relative to their depth), the
    edge the depth image shows between an object and one behind it; parts of at least
@@ -75,6 +77,11 @@ class SceneParams:
         Smallest object (points); smaller clusters are dropped.
     max_extent : float
         Clusters larger than this along any axis are not objects (the table's edge, a wall).
+    max_base_height : float
+        Objects stand on the table: a cluster whose base (the 2nd percentile of its points'
+        heights above the plane) is higher than this is held above it (a robot arm, a shelf, a
+        window sill behind the table) and is not an object. An object partly hidden behind
+        another keeps some of its base in view.
     table_margin : float
         The table's outline is grown by this much (objects at the image border overhang the
         visible table).
@@ -95,6 +102,7 @@ class SceneParams:
     edge_jump: float = 0.03
     min_points: int = 300
     max_extent: float = 0.6
+    max_base_height: float = 0.05
     table_margin: float = 0.05
     max_depth: float = 3.0
     min_confidence: float | str | None = None
@@ -103,7 +111,7 @@ class SceneParams:
 
     def __post_init__(self):
         for name in ("plane_threshold", "min_height", "max_height", "cluster_tolerance", "max_extent", "max_depth",
-                     "table_margin"):
+                     "table_margin", "max_base_height"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"SceneParams: {name} must be a positive number of metres, got {v!r}")
@@ -186,12 +194,13 @@ class SceneResult:
     plane: tuple[np.ndarray, float]
     seconds: dict
     size: tuple[int, int] | None = None
+    dropped: list[dict] = field(default_factory=list)  # clusters that are not objects, each with its reason
 
     def to_json(self) -> dict:
         normal, d = self.plane
         return {"frame": self.path, "image_size": None if self.size is None else list(self.size),
                 "plane": {"normal": [round(float(v), 5) for v in normal], "d_m": round(float(d), 5)},
-                "objects": [o.to_json() for o in self.objects],
+                "objects": [o.to_json() for o in self.objects], "dropped": self.dropped,
                 "seconds": {k: round(float(v), 4) for k, v in self.seconds.items()}}
 
 
@@ -658,7 +667,8 @@ def _split_at_edges(pixels, depth, xyz, normal, params):
     return part
 
 
-def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, seconds: dict | None = None):
+def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, seconds: dict | None = None,
+                  dropped: list | None = None):
     """The support plane and the objects on it.
 
     Returns
@@ -668,7 +678,9 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     objects : list of ndarray of int64
         Indices into ``frame.cloud`` of each object's points, largest first.
 
-    ``seconds``, when given, receives the time of each stage (plane, table, clusters).
+    ``seconds``, when given, receives the time of each stage (plane, table, clusters);
+    ``dropped``, when given, a ``(indices, reason)`` pair for each cluster of at least
+    ``min_points`` that is not an object (too large, or held above the table).
 
     Raises
     ------
@@ -709,9 +721,20 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
         else:
             groups = [members]
         for g in groups:
+            if len(g) < params.min_points:
+                continue
             ext = above[g].max(axis=0) - above[g].min(axis=0)
-            if len(g) >= params.min_points and ext.max() <= params.max_extent:
+            base = float(np.quantile(height[cand_idx[g]], 0.02))
+            if ext.max() > params.max_extent:
+                reason = f"{ext.max() * 100:.0f} cm across, larger than an object ({params.max_extent * 100:g} cm)"
+            elif base > params.max_base_height:
+                reason = (f"held above the table: its base is {base * 100:.0f} cm above it "
+                          f"(an object stands within {params.max_base_height * 100:g} cm)")
+            else:
                 objects.append(idx_near[cand_idx[g]])
+                continue
+            if dropped is not None:
+                dropped.append((idx_near[cand_idx[g]], reason))
     objects.sort(key=len, reverse=True)
     seconds["clusters"] = time.perf_counter() - t
     return (normal, d), objects
@@ -747,8 +770,8 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     ``instance_model``, when given, adds each object's instance (and its confidence).
     """
     t0 = time.perf_counter()
-    seconds = {}
-    plane, groups = segment_scene(frame, params, seconds=seconds)
+    seconds, dropped = {}, []
+    plane, groups = segment_scene(frame, params, seconds=seconds, dropped=dropped)
     seconds["segment"] = time.perf_counter() - t0
     cloud = frame.cloud
     clouds = [cloud.select(g) for g in groups]
@@ -780,20 +803,31 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
             top3 = [(classes[j], float(p[j])) for j in order]
             conf = float(p[order[0]])
         box_c, box_axes, box_size = _oriented_box(cloud.xyz[g], plane[0])
-        image_box = None
-        if cloud.pixels is not None:
-            px = cloud.pixels[g]
-            image_box = (int(px[:, 1].min()) + 1, int(px[:, 1].max()) + 1, int(px[:, 0].min()) + 1,
-                         int(px[:, 0].max()) + 1)
         obj = SceneObject(label, conf, top3, len(g), cloud.xyz[g].mean(axis=0, dtype=np.float64), box_c, box_axes,
-                          box_size, image_box, g)
+                          box_size, _image_box(cloud, g), g)
         if inst_proba is not None and not np.isnan(inst_proba[i]).any():
             j = int(np.argmax(inst_proba[i]))
             obj.instance = str(instance_model.classes_[j])
             obj.instance_confidence = float(inst_proba[i, j])
         objects.append(obj)
     seconds["total"] = time.perf_counter() - t0
-    return SceneResult(frame.path, objects, plane, seconds, frame.size)
+    not_objects = []
+    for g, reason in dropped:
+        entry = {"reason": reason, "n_points": int(len(g)),
+                 "centroid_m": [round(float(v), 4) for v in cloud.xyz[g].mean(axis=0, dtype=np.float64)]}
+        box = _image_box(cloud, g)
+        if box is not None:
+            entry["box_2d"] = dict(zip(("top", "bottom", "left", "right"), box, strict=True))
+        not_objects.append(entry)
+    return SceneResult(frame.path, objects, plane, seconds, frame.size, not_objects)
+
+
+def _image_box(cloud, indices) -> tuple[int, int, int, int] | None:
+    """The image box (top, bottom, left, right; 1-based, inclusive) of points of an organised frame."""
+    if cloud.pixels is None:
+        return None
+    px = cloud.pixels[indices]
+    return int(px[:, 1].min()) + 1, int(px[:, 1].max()) + 1, int(px[:, 0].min()) + 1, int(px[:, 0].max()) + 1
 
 
 # ---------------------------------------------------------------------------- picture
