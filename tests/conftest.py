@@ -47,6 +47,13 @@ def data_dir() -> Path:
     return DATA
 
 
+def classifier_file(folder: Path) -> Path:
+    """The keypoint classifier's file of a saved model: the one its recognizer.json names."""
+    import json
+
+    return Path(folder) / json.loads((Path(folder) / "recognizer.json").read_text())["classifier_file"]
+
+
 def header_value(path: Path, key: str) -> list[str]:
     """A header line's values, read straight from the file (the independent source)."""
     with open(path, "rb") as fh:

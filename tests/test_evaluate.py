@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from conftest import classifier_file
 from dbn3d.evaluate import PUBLISHED, Result, class_table, wilson_interval, write_report
 from dbn3d.learn.proba import rbf_svc_decision_function
 
@@ -243,7 +244,7 @@ def test_the_demo_s_scene_model_is_reused_only_for_the_same_store_settings_and_a
     np.testing.assert_allclose(again.proba_from_descriptors(store.per_view(idx), store.globals(idx)), expected,
                                atol=1e-6)
     assert not _scene_model(store, folder, 1, True, cache)[1]  # another seed: trained again (and saved)
-    weights = folder / "classifier.safetensors"
+    weights = classifier_file(folder)
     weights.write_bytes(weights.read_bytes()[:-8] + b"12345678")  # damaged: its checksum no longer matches
     assert not _scene_model(store, folder, 1, True, cache)[1]
 

@@ -13,6 +13,7 @@ from sklearn.model_selection import GridSearchCV, train_test_split
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import FunctionTransformer
 
+from conftest import classifier_file
 from dbn3d import RBM, DBNClassifier, ModelFormatError
 
 
@@ -492,7 +493,7 @@ def test_metadata_edits_are_caught_by_the_checksum(tmp_path, digits):
     other = tmp_path / "o"
     Recognizer(classifier=clf, fusion="local", random_state=1).fit_descriptors(
         [Xtr[i:i + 3] for i in range(60, 120, 3)], labels[ytr[60:120:3]]).save(other)
-    (tmp_path / "r" / "classifier.safetensors").write_bytes((other / "classifier.safetensors").read_bytes())
+    classifier_file(tmp_path / "r").write_bytes(classifier_file(other).read_bytes())
     with pytest.raises(PipelineFormatError, match="not the file this model was saved with"):
         Recognizer.load(tmp_path / "r")
     (tmp_path / "r" / "recognizer.json").write_text("[1, 2]")

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from safetensors import safe_open
 from safetensors.numpy import save_file
 
-from conftest import WASHINGTON
+from conftest import WASHINGTON, classifier_file
 from dbn3d import DBNClassifier, read_cloud
 from dbn3d.cli import main
 from dbn3d.datasets.synthetic import generate
@@ -55,7 +55,7 @@ def _rewrite_config(folder, edit):
 
 
 def _rewrite_weights(folder, edit):
-    path = folder / "classifier.safetensors"
+    path = classifier_file(folder)
     with safe_open(str(path), framework="numpy") as fh:
         meta, tensors = dict(fh.metadata()), {k: fh.get_tensor(k) for k in fh.keys()}
     edit(meta, tensors)
@@ -247,7 +247,7 @@ def test_train_any_registered_model_and_predict_without_pickle(store, tmp_path, 
     import pickle
 
     assert main(["train", str(store.folder), "-o", str(tmp_path / "m"), "--model", name, "--quiet"]) == 0
-    assert (tmp_path / "m" / "classifier.skops").exists()
+    assert classifier_file(tmp_path / "m").suffix == ".skops"
     capsys.readouterr()
 
     def no_pickle(*args, **kwargs):
@@ -268,14 +268,13 @@ def test_a_malicious_skops_file_is_refused(store, tmp_path):
 
     assert main(["train", str(store.folder), "-o", str(tmp_path / "m"), "--model", "knn", "--quiet"]) == 0
     # a file whose schema asks for an arbitrary callable (os.system) at load time
-    sio.dump({"payload": os.system}, tmp_path / "m" / "classifier.skops")
-    _rewrite_config(tmp_path / "m",
-                    lambda c: {**c, "classifier_sha256": _file_checksum(tmp_path / "m" / "classifier.skops")})
+    skops_file = classifier_file(tmp_path / "m")
+    sio.dump({"payload": os.system}, skops_file)
+    _rewrite_config(tmp_path / "m", lambda c: {**c, "classifier_sha256": _file_checksum(skops_file)})
     with pytest.raises(Dbn3dError, match="does not trust"):
         Recognizer.load(tmp_path / "m")
-    (tmp_path / "m" / "classifier.skops").write_bytes(b"PK\x03\x04 not a zip")
-    _rewrite_config(tmp_path / "m",
-                    lambda c: {**c, "classifier_sha256": _file_checksum(tmp_path / "m" / "classifier.skops")})
+    skops_file.write_bytes(b"PK\x03\x04 not a zip")
+    _rewrite_config(tmp_path / "m", lambda c: {**c, "classifier_sha256": _file_checksum(skops_file)})
     with pytest.raises(Dbn3dError, match="not a readable skops file"):
         Recognizer.load(tmp_path / "m")
 
@@ -338,7 +337,7 @@ def test_baseline_flags_for_a_dbn_are_refused(store, tmp_path, capsys):
 def test_any_edit_of_the_weights_metadata_loads_or_fails_cleanly(saved, tmp_path_factory, data):
     folder = tmp_path_factory.mktemp("fuzzw") / "m"
     shutil.copytree(saved, folder)
-    with safe_open(str(folder / "classifier.safetensors"), framework="numpy") as fh:
+    with safe_open(str(classifier_file(folder)), framework="numpy") as fh:
         keys = sorted(k for k in fh.metadata() if k != "sha256")
     key = data.draw(st.sampled_from(keys))
     value = data.draw(st.one_of(JSON_VALUES.map(json.dumps), st.text(max_size=12)))
@@ -439,3 +438,71 @@ def test_a_model_without_its_checksums_is_refused_unless_trusted(saved, tmp_path
     assert model.fusion_weight_ == 0.77
     assert any(issubclass(w.category, Dbn3dWarning) and "trust_unverified" in str(w.message) for w in caught)
     assert main(["predict", str(folder), str(BOWL), "--trust-unverified"]) == 0
+
+
+def _tiny_model(seed):
+    rng = np.random.default_rng(0)
+    views = [rng.normal(size=(4, 6)).astype(np.float32) + (i % 3) for i in range(30)]
+    clf = DBNClassifier((8,), epochs=2, pretrain_epochs=1, random_state=seed, verbose=0)
+    return Recognizer(classifier=clf, fusion="local", random_state=seed).fit_descriptors(
+        views, np.array(["a", "b", "c"])[np.arange(30) % 3]), views
+
+
+_KILLED_SAVE = """
+import os, signal, sys
+from pathlib import Path
+from dbn3d.pipeline import Recognizer
+new, target, step = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3]
+model = Recognizer.load(new)
+replace, unlink = os.replace, Path.unlink
+def kill():
+    os.kill(os.getpid(), signal.SIGKILL)
+def replacing(src, dst):
+    if step == "before recognizer.json" and str(dst).endswith("recognizer.json"):
+        kill()
+    return replace(src, dst)
+def unlinking(self, missing_ok=False):
+    if step == "before the old files are removed" and self.name.startswith("classifier-"):
+        kill()
+    return unlink(self, missing_ok=missing_ok)
+os.replace, Path.unlink = replacing, unlinking
+model.save(target)
+"""
+
+
+@pytest.mark.parametrize("step", ["before recognizer.json", "before the old files are removed"])
+def test_a_save_killed_at_any_step_leaves_the_old_model_or_the_new_one_whole(tmp_path, step):
+    """``train -o M`` over a working model M: the new model is written beside the old one and
+    recognizer.json replaced in one rename, so a run killed (SIGKILL, for real) at any point
+    leaves a model that loads and answers as the old or the new one did."""
+    import subprocess
+    import sys
+
+    old, views = _tiny_model(0)
+    new, _ = _tiny_model(1)
+    old.save(tmp_path / "m")
+    new.save(tmp_path / "new")
+    expected = (old if step == "before recognizer.json" else new).proba_from_descriptors(views)
+    run = subprocess.run([sys.executable, "-c", _KILLED_SAVE, str(tmp_path / "new"), str(tmp_path / "m"), step],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == -9, run.stderr[-2000:]
+    back = Recognizer.load(tmp_path / "m")  # checksums verified: the whole of one model
+    np.testing.assert_array_equal(back.proba_from_descriptors(views), expected)
+    assert not np.array_equal(old.proba_from_descriptors(views), new.proba_from_descriptors(views))
+    old.save(tmp_path / "m")  # the next save removes what the killed one left
+    assert sorted(p.name for p in (tmp_path / "m").iterdir()) == sorted(
+        ["recognizer.json", classifier_file(tmp_path / "m").name])
+
+
+def test_a_second_train_into_a_folder_being_written_is_refused_before_it_trains(store, tmp_path, capsys):
+    import fcntl
+
+    (tmp_path / "m").mkdir()
+    with open(tmp_path / "m" / ".lock", "w") as other:  # as another process's train holds it
+        fcntl.flock(other, fcntl.LOCK_EX)
+        other.write("4242")
+        other.flush()
+        assert main(["train", str(store.folder), "-o", str(tmp_path / "m"), "--model", "knn", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "another dbn3d run is writing a model into this folder (pid 4242)" in err[0]
+    assert not (tmp_path / "m" / "recognizer.json").exists()

@@ -22,10 +22,11 @@ def test_the_shipped_files_are_the_ones_its_build_recorded():
     build = json.loads((folder / "BUILD.json").read_text())
     assert build["command"] == "python -m dbn3d.pretrained_model --build"
     assert build["params"] == BUILD_PARAMS and build["params"]["seed"] == 0
-    assert set(build["sha256"]) == {"recognizer.json", "classifier.safetensors"}
+    weights = json.loads((folder / "recognizer.json").read_text()).get("classifier_file") or "classifier.safetensors"
+    assert set(build["sha256"]) == {"recognizer.json", weights}
     for name, digest in build["sha256"].items():
         assert file_sha256(folder / name) == digest, name
-    assert (folder / "classifier.safetensors").stat().st_size < 8_000_000
+    assert (folder / weights).stat().st_size < 8_000_000
 
 
 def test_pretrained_knows_the_paper_s_10_and_every_category_of_the_rgbd_scenes_tables():

@@ -69,15 +69,24 @@ class FolderLock:
     into the same folder raises ``error`` naming the folder and the owner's pid (written into the
     file; ``doing``: what the other run does, e.g. "another extraction is writing this store").
     The lock dies with its process, so a file left by a killed run, an empty one (a full disk
-    before the pid was written) or one naming a live but unrelated pid is simply taken over."""
+    before the pid was written) or one naming a live but unrelated pid is simply taken over.
+    Re-entrant within a process: a run that holds the folder may take it again (``dbn3d train``
+    holds its output while it trains, and the model's save takes it too)."""
+
+    _held: dict[str, int] = {}  # lock paths this process holds, and how many times
 
     def __init__(self, folder: str | os.PathLike, *, error: type[Exception], doing: str):
         self.path = Path(folder) / ".lock"
         self.error, self.doing = error, doing
         self._fd: int | None = None
+        self._key = os.path.abspath(self.path)
 
     def __enter__(self):
         import fcntl
+
+        if self._key in FolderLock._held:
+            FolderLock._held[self._key] += 1
+            return self
 
         for _ in range(5):
             fd = os.open(self.path, os.O_CREAT | os.O_RDWR, 0o644)
@@ -98,6 +107,7 @@ class FolderLock:
                 os.close(fd)
                 continue
             self._fd = fd
+            FolderLock._held[self._key] = 1
             try:  # the owner's pid, for the message of a second run; the flock is the lock itself
                 os.ftruncate(fd, 0)
                 os.write(fd, str(os.getpid()).encode())
@@ -107,7 +117,10 @@ class FolderLock:
         raise self.error(f"{self.path.parent}: cannot take the lock {self.path}")
 
     def __exit__(self, *exc):
+        if self._fd is None:  # an inner hold of a lock an outer one owns
+            FolderLock._held[self._key] -= 1
+            return
+        del FolderLock._held[self._key]
         self.path.unlink(missing_ok=True)
-        if self._fd is not None:
-            os.close(self._fd)
-            self._fd = None
+        os.close(self._fd)
+        self._fd = None

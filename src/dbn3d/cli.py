@@ -348,9 +348,6 @@ def _given(**settings) -> dict:
 
 
 def cmd_train(args) -> int:
-    from ._validation import check_training_classes
-    from .pipeline import Recognizer
-    from .protocols import Split, check_split, make_splits, task_groups, task_of, validation_groups
     from .store import FeatureStore
 
     store = FeatureStore(args.store)
@@ -358,6 +355,19 @@ def cmd_train(args) -> int:
     _check_part_flag(store, "local", args.local_part)
     _check_part_flag(store, "global", args.global_part)
     _output_folder(args.output)
+    from ._atomic import FolderLock
+    from .errors import OutputLockedError
+
+    # held while it trains: a second train into the folder is refused now, not after its training
+    with FolderLock(args.output, error=OutputLockedError, doing="another dbn3d run is writing a model into this folder"):
+        return _train_into(args, store)
+
+
+def _train_into(args, store) -> int:
+    from ._validation import check_training_classes
+    from .pipeline import Recognizer
+    from .protocols import Split, check_split, make_splits, task_groups, task_of, validation_groups
+
     f = store.features
     labels = store.labels(args.task)
     fusion = args.fusion or ("fused" if store.global_descriptors is not None else "local")

@@ -948,13 +948,26 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
     # ------------------------------------------------------------- save / load
     def save(self, folder) -> None:
-        """``folder/recognizer.json`` (configuration, classes) and ``folder/classifier.safetensors``."""
+        """``folder/recognizer.json`` (configuration, classes, checksums) and the keypoint classifier's
+        file it names (``classifier-<checksum>.safetensors`` or ``.skops``).
+
+        Atomic as a whole: the classifier is written beside the files of a model already in
+        ``folder``, then ``recognizer.json`` is replaced in one rename, then the old files are
+        removed; a run killed at any point leaves the old model or the new one, whole. One save a
+        folder at a time (:class:`~dbn3d.errors.OutputLockedError` for a second)."""
+        from ._atomic import FolderLock
+        from .errors import OutputLockedError
+
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        with FolderLock(folder, error=OutputLockedError, doing="another dbn3d run is writing a model into this folder"):
+            self._save(folder)
+
+    def _save(self, folder: Path) -> None:
         from .learn.persist import save_classifier
 
         fusion = getattr(self, "fusion", "local")
         whole = _global_to_json(self.global_classifier_) if fusion != "local" else None
-        folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
         saved = save_classifier(self.classifier_, folder) if fusion != "global" else None
         params = {k: v for k, v in self.get_params(deep=False).items()
                   if k not in ("classifier", "global_classifier")}
@@ -969,9 +982,11 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                   "temperature": float(getattr(self, "temperature_", 1.0)),
                   "global_classifier": whole,
                   "classifier_format": None if saved is None else saved["format"],
+                  "classifier_file": None if saved is None else saved["file"],
                   "classifier_sha256": None if saved is None else saved["sha256"]}
         config["sha256"] = _config_checksum(config)
         atomic_write_text(folder / "recognizer.json", json.dumps(config, indent=1) + "\n")
+        _remove_stale_classifiers(folder, keep=None if saved is None else saved["file"])
 
     @classmethod
     def load(cls, folder, *, trust_unverified: bool = False) -> Recognizer:
@@ -981,7 +996,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         classifier's file): a file without them cannot be told from one edited after saving,
         and is refused unless ``trust_unverified`` (then loaded with a warning; every field is
         still validated)."""
-        from .learn.persist import FORMATS, load_classifier
+        from .learn.persist import FORMATS, is_classifier_file_name, load_classifier
 
         folder = Path(folder)
         cfg_path = folder / "recognizer.json"
@@ -1003,7 +1018,10 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         fmt = config.get("classifier_format") or "safetensors"  # models before dbn3d 0.3: always a DBN
         if not isinstance(fmt, str) or fmt not in FORMATS:
             raise PipelineFormatError(f"{cfg_path}: unknown classifier_format {fmt!r}")
-        weights = folder / FORMATS[fmt]
+        name = config.get("classifier_file")  # models saved before it: the format's fixed name
+        if name is not None and not is_classifier_file_name(name):
+            raise PipelineFormatError(f"{cfg_path}: classifier_file {json.dumps(name)[:60]} is not a classifier file name")
+        weights = folder / (name or FORMATS[fmt])
         missing = [k for k in ("sha256", "classifier_sha256") if config.get(k) is None
                    and not (k == "classifier_sha256" and config["params"].get("fusion") == "global")]
         if missing and not trust_unverified:
@@ -1036,12 +1054,12 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         model.classifier = None
         model.local_part_ = config.get("local_part")
         if fusion != "global":
-            model.classifier_ = load_classifier(folder, fmt)
+            model.classifier_ = load_classifier(folder, fmt, weights.name)
             _check_part(model, "local", model.classifier_, cfg_path)
             model.classes_ = np.asarray(model.classifier_.classes_)
             saved = config.get("classes")
             if saved is not None and [str(c) for c in saved] != [str(c) for c in model.classes_]:
-                raise PipelineFormatError(f"{cfg_path}: its classes differ from classifier.safetensors' classes")
+                raise PipelineFormatError(f"{cfg_path}: its classes differ from {weights.name}'s classes")
         else:
             model.classes_ = np.asarray(config.get("classes", []))
         model.fusion_weight_ = float(config.get("fusion_weight", 1.0))
@@ -1069,6 +1087,19 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             model.descriptor_prior_ = np.asarray(prior, dtype=np.float64)
         return model
 
+
+
+def _remove_stale_classifiers(folder: Path, keep: str | None) -> None:
+    """Remove the classifier files of models ``folder`` held before (and the temporary files of
+    a save that was killed), once ``recognizer.json`` names ``keep``."""
+    from .learn.persist import is_classifier_file_name
+
+    for path in folder.iterdir():
+        name = path.name
+        stale = (is_classifier_file_name(name) or name.startswith("classifier-new.")
+                 or (name.startswith((".classifier", ".recognizer.json.")) and name.endswith(".tmp")))
+        if stale and name != keep and path.is_file():
+            path.unlink(missing_ok=True)
 
 
 def _warn_few_views(labels) -> None:

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..errors import ModelFormatError, UnsafeModelError
 
-__all__ = ["save_classifier", "load_classifier", "file_sha256", "save_tensors", "load_tensors", "tensor_digest",
+__all__ = ["save_classifier", "load_classifier", "classifier_file_name", "is_classifier_file_name", "file_sha256", "save_tensors", "load_tensors", "tensor_digest",
            "TRUSTED", "FORMATS", "UnsafeModelError", "ModelFormatError"]
 
 # types skops does not trust by itself, found in the registered baselines' files
@@ -102,28 +102,43 @@ def load_tensors(path, *, fmt: str, readable: tuple[str, ...], what: str,
     return meta, tensors
 
 
+def classifier_file_name(fmt: str, sha256: str) -> str:
+    """The name of a saved classifier's file: its format's name with its content's checksum
+    (``classifier-<12 hex digits>.safetensors``), so that a new model is written beside the one
+    it replaces, never over it."""
+    stem, ext = FORMATS[fmt].split(".")
+    return f"{stem}-{sha256[:12]}.{ext}"
+
+
+def is_classifier_file_name(name) -> bool:
+    """Whether ``name`` is one :func:`classifier_file_name` (or a model's older fixed name) gives:
+    a plain file name, never a path."""
+    import re
+
+    return isinstance(name, str) and re.fullmatch(r"classifier(-[0-9a-f]{12})?\.(safetensors|skops)", name) is not None
+
+
 def save_classifier(estimator, folder) -> dict:
-    """Write ``estimator`` into ``folder``; returns ``{"format", "file", "sha256"}`` to record."""
+    """Write ``estimator`` into ``folder`` under :func:`classifier_file_name`; returns ``{"format",
+    "file", "sha256"}`` to record. Files already there are left as they are."""
     from .._atomic import atomic_path
     from .dbn import DBNClassifier
 
     folder = Path(folder)
-    if isinstance(estimator, DBNClassifier):
-        fmt = "safetensors"
-        estimator.save(folder / FORMATS[fmt])
+    fmt = "safetensors" if isinstance(estimator, DBNClassifier) else "skops"
+    new = folder / f"classifier-new.{FORMATS[fmt].split('.')[1]}"
+    if fmt == "safetensors":
+        estimator.save(new)  # atomic itself
     else:
         import skops.io as sio
 
-        fmt = "skops"
-        with atomic_path(folder / FORMATS[fmt]) as tmp:
+        with atomic_path(new) as tmp:
             sio.dump(estimator, tmp)
-        try:  # what this file needs must load again: refuse to write what load would refuse
-            _check_types(folder / FORMATS[fmt])
-        except UnsafeModelError:
-            (folder / FORMATS[fmt]).unlink()
-            raise
-    path = folder / FORMATS[fmt]
-    return {"format": fmt, "file": path.name, "sha256": file_sha256(path)}
+            _check_types(tmp)  # what this file needs must load again: refuse to write what load would refuse
+    sha = file_sha256(new)
+    path = folder / classifier_file_name(fmt, sha)
+    os.replace(new, path)
+    return {"format": fmt, "file": path.name, "sha256": sha}
 
 
 def _check_types(path):
@@ -139,12 +154,15 @@ def _check_types(path):
                                "it is not loaded")
 
 
-def load_classifier(folder, fmt: str):
-    """Read the classifier of ``format`` from ``folder`` (never unpickling anything)."""
+def load_classifier(folder, fmt: str, file: str | None = None):
+    """Read the classifier of ``format`` from ``folder`` (never unpickling anything): the file
+    named ``file`` (a :func:`classifier_file_name`), or the format's fixed name."""
     folder = Path(folder)
     if fmt not in FORMATS:
         raise UnsafeModelError(f"{folder}: unknown classifier format {fmt!r} (expected {', '.join(FORMATS)})")
-    path = folder / FORMATS[fmt]
+    if file is not None and not is_classifier_file_name(file):
+        raise UnsafeModelError(f"{folder}: {file!r} is not a classifier file name")
+    path = folder / (file or FORMATS[fmt])
     if fmt == "safetensors":
         from .dbn import DBNClassifier
 
