@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from safetensors import safe_open
 from safetensors.numpy import save_file
 
-from conftest import WASHINGTON, classifier_file
+from conftest import WASHINGTON, classifier_file, lock_held_by_another_process
 from dbn3d import DBNClassifier, read_cloud
 from dbn3d.cli import main
 from dbn3d.datasets.synthetic import generate
@@ -495,14 +495,9 @@ def test_a_save_killed_at_any_step_leaves_the_old_model_or_the_new_one_whole(tmp
 
 
 def test_a_second_train_into_a_folder_being_written_is_refused_before_it_trains(store, tmp_path, capsys):
-    import fcntl
-
     (tmp_path / "m").mkdir()
-    with open(tmp_path / "m" / ".lock", "w") as other:  # as another process's train holds it
-        fcntl.flock(other, fcntl.LOCK_EX)
-        other.write("4242")
-        other.flush()
+    with lock_held_by_another_process(tmp_path / "m") as pid:  # as another process's train holds it
         assert main(["train", str(store.folder), "-o", str(tmp_path / "m"), "--model", "knn", "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "another dbn3d run is writing a model into this folder (pid 4242)" in err[0]
+    assert len(err) == 1 and f"another dbn3d run is writing a model into this folder (pid {pid})" in err[0]
     assert not (tmp_path / "m" / "recognizer.json").exists()

@@ -7,6 +7,7 @@ temporary file left behind."""
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -317,3 +318,25 @@ def test_numba_caches_kernels_in_a_private_temp_folder_when_neither_the_sources_
     cache = tmp_path / "tmp" / f"dbn3d-numba-cache-{os.getuid()}"
     assert any(cache.rglob("*.nbi")) and oct(cache.stat().st_mode & 0o777) == "0o700"
     assert fallback_cache_dir(pkg, environ={"NUMBA_CACHE_DIR": "/chosen"}) is None  # the user's choice stands
+
+
+def test_extract_where_no_view_gives_a_descriptor_says_why_and_leaves_a_readable_store(small, tmp_path, capsys):
+    assert main(["extract", str(small["data"]), "-o", str(tmp_path / "s"), "--support-radius", "1e-9",
+                 "--workers", "1", "--quiet"]) == 2
+    _one_error_line(capsys, "none of the 12 views could be described", "radius too small")
+    assert main(["info", str(tmp_path / "s")]) == 0  # a store of no view, as info says
+    assert "0 views" in capsys.readouterr().out
+
+
+def test_a_part_of_another_descriptor_is_refused_naming_it_and_never_written_into_the_store(small, tmp_path, capsys):
+    shutil.copytree(small["store"], tmp_path / "s")
+    part = sorted((tmp_path / "s" / "parts").glob("*.npz"))[0]
+    with np.load(part) as p:
+        fields = {k: p[k] for k in p.files}
+    fields["descriptors"] = fields["descriptors"][:, :352]  # a SHOT part in a CSHOT store
+    with open(part, "wb") as fh:
+        np.savez(fh, **fields)
+    before = (tmp_path / "s" / "descriptors.npy").read_bytes()
+    assert main(["extract", str(small["data"]), "-o", str(tmp_path / "s"), "--workers", "1", "--quiet"]) == 2
+    _one_error_line(capsys, part.name, "352 values, not the 1344 of cshot", "remove it and extract again")
+    assert (tmp_path / "s" / "descriptors.npy").read_bytes() == before

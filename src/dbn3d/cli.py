@@ -274,6 +274,20 @@ def cmd_extract(args) -> int:
         print(f"{len(failures)} unreadable view(s):")
         for f in failures:
             print(f"  {f['view']}: {f['reason']}")
+    if not len(store):
+        from collections import Counter
+
+        (reason, n), = Counter(f["reason"] for f in failures).most_common(1) or [("no view described", 0)]
+        raise Dbn3dError(f"{args.output}: none of the {len(failures)} views could be described ({n} of them: "
+                         f"{reason})")
+    if rows == 0:  # a store nothing can be trained on: say why, as an error
+        no_kp = sum(v.keypoints == 0 for v in store.views)
+        why = [f"{no_kp} had no keypoint"] if no_kp else []
+        if len(store) - no_kp:
+            why.append(f"{len(store) - no_kp} had keypoints with no neighbour within the support radius "
+                       f"({store.features['support_radius']:g} m)")
+        raise Dbn3dError(f"{args.output}: none of the {len(store)} views gave a descriptor ({'; '.join(why)}); "
+                         "check the dataset and the radii (metres)")
     return 0
 
 

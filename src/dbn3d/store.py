@@ -224,10 +224,14 @@ def _run(todo, params, dtype, workers, scheduler):
 
 
 def _consolidate(store: Path, views: list[View], failures, meta, dtype) -> FeatureStore:
+    from .features import LOCAL_DESCRIPTORS
+
     parts = store / "parts"
     rows, offset = [], 0
     failed = {v.name: reason for v, reason in failures}
     blocks, globals_ = [], []
+    name = meta["features"]["descriptor"]
+    width = LOCAL_DESCRIPTORS[name].length
     for view in views:
         path = parts / _part_name(view)
         if not path.exists():
@@ -235,10 +239,12 @@ def _consolidate(store: Path, views: list[View], failures, meta, dtype) -> Featu
         with np.load(path) as part:
             d, counts = part["descriptors"], part["counts"]
             g = part["global"] if "global" in part.files else None
-        blocks.append((d, view, counts))
+        if len(d) and (d.ndim != 2 or d.shape[1] != width):  # never written into the store's rows
+            raise PipelineFormatError(f"{path}: descriptors of {d.shape[-1]} values, not the {width} of {name}: "
+                                      "not a part of this store; remove it and extract again")
+        blocks.append((d.reshape(len(d), width), view, counts))
         globals_.append(g)
         offset += len(d)
-    width = max((b[0].shape[1] for b in blocks), default=0)
     # written with plain writes, never through a memory map: a full disk is then an OSError
     # (ENOSPC) with the temporary file removed, not a SIGBUS
     with atomic_path(store / "descriptors.npy") as tmp, open(tmp, "wb") as fh:
@@ -258,7 +264,9 @@ def _consolidate(store: Path, views: list[View], failures, meta, dtype) -> Featu
     if meta["features"].get("global_descriptor"):
         if any(g is None for g in globals_):
             raise PipelineFormatError(f"{store}: a part has no global descriptor; remove parts/ and extract again")
-        width_g = max((len(g) for g in globals_), default=0)
+        from .features import GLOBAL_DESCRIPTORS
+
+        width_g = GLOBAL_DESCRIPTORS[meta["features"]["global_descriptor"]].length
         table = np.stack(globals_).astype(np.float32) if globals_ else np.empty((0, width_g), np.float32)
         buf_g = io.BytesIO()
         np.save(buf_g, table)
