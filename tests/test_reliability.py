@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import WASHINGTON, lock_held_by_another_process
+from conftest import WASHINGTON, classifier_file, lock_held_by_another_process
 from dbn3d import DBNClassifier
 from dbn3d.cli import main
 from dbn3d.datasets.synthetic import generate
@@ -340,3 +340,40 @@ def test_a_part_of_another_descriptor_is_refused_naming_it_and_never_written_int
     assert main(["extract", str(small["data"]), "-o", str(tmp_path / "s"), "--workers", "1", "--quiet"]) == 2
     _one_error_line(capsys, part.name, "352 values, not the 1344 of cshot", "remove it and extract again")
     assert (tmp_path / "s" / "descriptors.npy").read_bytes() == before
+
+
+@pytest.fixture
+def no_hang():
+    """Fail a test that blocks (a FIFO read) instead of hanging the suite."""
+    import signal
+
+    def stop(*_):
+        raise AssertionError("blocked: a reader waited on a FIFO or read a device without end")
+
+    old = signal.signal(signal.SIGALRM, stop)
+    signal.alarm(30)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, old)
+
+
+def test_a_fifo_or_a_device_as_input_or_as_a_model_file_is_one_line_not_a_hang(small, tmp_path, capsys, no_hang):
+    os.mkfifo(tmp_path / "pipe.pcd")
+    os.symlink("/dev/zero", tmp_path / "zero.pcd")
+    os.symlink("/dev/zero", tmp_path / "zero.ply")
+    for name, what in (("pipe.pcd", "a FIFO (named pipe)"), ("zero.pcd", "a character device"),
+                       ("zero.ply", "a character device")):
+        assert main(["info", str(tmp_path / name)]) == 2
+        _one_error_line(capsys, f"{name}: is {what}, not a file")
+    (tmp_path / "zeros.pcd").write_bytes(bytes(200_000))  # a regular file of zero bytes: the key is cut short
+    assert main(["info", str(tmp_path / "zeros.pcd")]) == 2
+    assert len(_one_error_line(capsys, "unknown header key")) < 300
+    assert main(["predict", str(small["model"]), str(tmp_path / "zero.pcd"), "--json"]) == 2
+    assert "zero.pcd: is a character device, not a file" in capsys.readouterr().out
+    model = tmp_path / "m"
+    shutil.copytree(small["model"], model)
+    weights = classifier_file(model)
+    weights.unlink()
+    os.mkfifo(weights)
+    assert main(["predict", str(model), str(PCD)]) == 2
+    _one_error_line(capsys, f"{weights.name}: is a FIFO (named pipe), not a file")

@@ -1002,6 +1002,11 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         cfg_path = folder / "recognizer.json"
         if not cfg_path.exists():
             raise PipelineFormatError(f"{folder}: not a dbn3d model folder (recognizer.json is missing)")
+        from ._files import not_a_regular_file
+
+        what = not_a_regular_file(cfg_path)
+        if what:
+            raise PipelineFormatError(f"{cfg_path}: is {what}, not a file")
         try:
             config = json.loads(cfg_path.read_text())
         except ValueError as exc:
@@ -1035,6 +1040,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                           Dbn3dWarning, stacklevel=2)
         if config.get("sha256") is not None and config["sha256"] != _config_checksum(config):
             raise PipelineFormatError(f"{cfg_path}: does not match its checksum (file modified or corrupt)")
+        what = not_a_regular_file(weights)
+        if what:
+            raise PipelineFormatError(f"{weights}: is {what}, not a file")
         expected = config.get("classifier_sha256")
         if expected is not None and (not weights.exists() or _file_checksum(weights) != expected):
             raise PipelineFormatError(f"{folder}: {weights.name} is not the file this model was saved "

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from .._atomic import atomic_path
+from .._files import require_regular_file
 from ..cloud import PointCloud
 from ..errors import CloudFormatError, Dbn3dWarning
 from ._lzf import lzf_compress, lzf_decompress
@@ -91,7 +92,8 @@ def _parse_header(raw: bytes, path) -> PcdHeader | None:
         if key_u not in _KEYS:
             if not values and re.fullmatch(r"[-+0-9.eEnaNiIfF]+", key):
                 return None  # numbers before any header key: a headerless file
-            raise CloudFormatError(path, f"unknown header key {key!r} on line {line_no}")
+            raise CloudFormatError(path, f"unknown header key {key[:40]!r}{'...' if len(key) > 40 else ''} on line "
+                                         f"{line_no}")
         values[key_u] = rest
         if key_u == "DATA":
             return _build_header(values, pos, line_no, path)
@@ -377,6 +379,7 @@ def _read_headerless(raw: bytes, path, keep_invalid: bool) -> PointCloud:
 
 def read_pcd_header(path: str | os.PathLike) -> PcdHeader | None:
     """Parse only the header of a PCD file (None for a headerless Washington file)."""
+    require_regular_file(path)
     try:
         with open(path, "rb") as fh:
             raw = fh.read(_MAX_HEADER_BYTES)
@@ -408,6 +411,7 @@ def read_pcd(path: str | os.PathLike, *, keep_invalid: bool = False) -> PointClo
         If the file is empty, its header is incomplete or inconsistent, or its data is
         truncated, corrupt or disagrees with ``POINTS``.
     """
+    require_regular_file(path)
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:

@@ -13,6 +13,7 @@ import numpy as np
 import plyfile
 
 from .._atomic import atomic_path
+from .._files import require_regular_file
 from ..cloud import PointCloud
 from ..errors import CloudFormatError
 
@@ -41,6 +42,7 @@ def read_ply(path: str | os.PathLike, *, keep_invalid: bool = False) -> PointClo
     CloudFormatError
         If the file is not a valid PLY file or has no vertex x, y, z.
     """
+    require_regular_file(path)
     try:
         if Path(path).stat().st_size == 0:
             raise CloudFormatError(path, "empty file")

@@ -35,6 +35,9 @@ def read_image(path: str | os.PathLike, kind: str) -> np.ndarray:
     """
     from PIL import Image, UnidentifiedImageError
 
+    from .._files import require_regular_file
+
+    require_regular_file(path)
     try:
         with Image.open(path) as im:
             im.load()

@@ -81,7 +81,12 @@ def load_tensors(path, *, fmt: str, readable: tuple[str, ...], what: str,
     """
     from safetensors import safe_open
 
+    from .._files import not_a_regular_file
+
     path = Path(path)
+    what = not_a_regular_file(path)
+    if what:
+        raise ModelFormatError(f"{path}: is {what}, not a file")
     try:
         with safe_open(os.fspath(path), framework="numpy") as fh:
             meta = fh.metadata() or {}
