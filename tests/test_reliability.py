@@ -377,3 +377,30 @@ def test_a_fifo_or_a_device_as_input_or_as_a_model_file_is_one_line_not_a_hang(s
     os.mkfifo(weights)
     assert main(["predict", str(model), str(PCD)]) == 2
     _one_error_line(capsys, f"{weights.name}: is a FIFO (named pipe), not a file")
+
+
+def _ascii_pcd(path, fields, rows, types=None):
+    types = types or ["F"] * len(fields)
+    sizes = ["8" if t == "F8" else "4" for t in types]
+    path.write_text("VERSION 0.7\nFIELDS " + " ".join(fields) + "\nSIZE " + " ".join(sizes) + "\nTYPE "
+                    + " ".join(t[0] for t in types) + "\nCOUNT " + " ".join("1" for _ in fields)
+                    + f"\nWIDTH {len(rows)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {len(rows)}\nDATA ascii\n"
+                    + "".join(" ".join(str(v) for v in r) + "\n" for r in rows))
+
+
+def test_coordinates_a_cloud_cannot_hold_are_the_file_s_error(tmp_path, capsys):
+    _ascii_pcd(tmp_path / "big.pcd", ["x", "y", "z"], [[1e300, 0, 0], [0, 0, 1]], ["F8"] * 3)
+    (tmp_path / "list.ply").write_text("ply\nformat ascii 1.0\nelement vertex 2\nproperty list uchar float x\n"
+                                       "property float y\nproperty float z\nend_header\n1 0.5 0 0\n1 0.1 0 1\n")
+    rng = np.random.default_rng(0)
+    rows = [[*rng.uniform(0, 1, 3).round(4), int(u), int(v)] for u, v in rng.integers(0, 15000, (300, 2))]
+    _ascii_pcd(tmp_path / "sparse.pcd", ["x", "y", "z", "imX", "imY"], rows)
+    assert main(["info", str(tmp_path / "big.pcd")]) == 2
+    _one_error_line(capsys, "big.pcd: x of 1 point(s) (e.g. 1e+300) lies beyond float32's range")
+    assert main(["info", str(tmp_path / "list.ply")]) == 2
+    _one_error_line(capsys, "list.ply: PLY vertex property x is a list")
+    _ascii_pcd(tmp_path / "huge.pcd", ["x", "y", "z", "imX", "imY"], [[0, 0, 1, 1e20, 3], [0, 0, 1, 2, 3]])
+    assert main(["info", str(tmp_path / "huge.pcd")]) == 2
+    _one_error_line(capsys, "huge.pcd: imX/imY reach", "not pixels of an image")
+    assert main(["scene", str(tmp_path / "sparse.pcd")]) == 2  # 300 points asking for a 15000 x 15000 image
+    _one_error_line(capsys, "sparse.pcd: its 300 points' pixels span a", "not the pixels of an image")

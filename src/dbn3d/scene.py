@@ -392,6 +392,9 @@ def frame_from_cloud(cloud, *, up=None, size=None, name: str = "<cloud>") -> Sce
             size = (int(cloud.pixels[:, 0].max()) + 1, int(cloud.pixels[:, 1].max()) + 1)
     if size is not None:
         size = (int(size[0]), int(size[1]))
+        if size[0] * size[1] > 640 * 480 + 64 * len(cloud):  # the pixels of a few points, far apart
+            raise SceneError(name, f"its {len(cloud)} points' pixels span a {size[0]} x {size[1]} image, far more "
+                                   "than they fill: not the pixels of an image (give the cloud without them)")
         if cloud.has_color:
             image = np.zeros((size[1], size[0], 3), np.uint8)
             inside = (cloud.pixels[:, 0] < size[0]) & (cloud.pixels[:, 1] < size[1]) & (cloud.pixels >= 0).all(axis=1)

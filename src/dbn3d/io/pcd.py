@@ -321,6 +321,7 @@ def _columns_to_cloud(columns: dict[str, np.ndarray], header: PcdHeader, path, k
 
     xyz = np.empty((n if keep is None else len(keep), 3), dtype=np.float32)
     for i, axis in enumerate("xyz"):
+        check_float32_range(columns[axis], axis, path)
         xyz[:, i] = take(columns[axis])
     used = {"x", "y", "z"}
     kwargs: dict = {}
@@ -346,6 +347,9 @@ def _columns_to_cloud(columns: dict[str, np.ndarray], header: PcdHeader, path, k
         px = np.stack([take(columns["imX"]), take(columns["imY"])], axis=1).astype(np.float64)
         if not np.isfinite(px).all():
             raise CloudFormatError(path, "imX/imY hold non-finite values")
+        if len(px) and (px.min() < 0 or px.max() > MAX_PIXEL):
+            raise CloudFormatError(path, f"imX/imY reach {px.min():g}..{px.max():g}: not pixels of an image "
+                                         f"(0..{MAX_PIXEL})")
         kwargs["pixels"] = np.rint(px).astype(np.int32)
         used.update(("imX", "imY"))
     elif header.height > 1:
@@ -375,6 +379,19 @@ def _read_headerless(raw: bytes, path, keep_invalid: bool) -> PointCloud:
     header = PcdHeader(list(_WASHINGTON_FIELDS), [4] * 6, ["F"] * 6, [1] * 6, n_rows, 1, n_rows, "ascii",
                        dtypes=[np.dtype("<f4")] * 6)
     return _columns_to_cloud(_decode_ascii(raw, header, path), header, path, keep_invalid)
+
+
+MAX_PIXEL = 16383  # the largest imX / imY a pixel of a depth camera's image takes (16K columns)
+
+
+def check_float32_range(values: np.ndarray, axis: str, path) -> None:
+    """A coordinate column a float32 cloud cannot hold (beyond +-3.4e38) is the file's error,
+    not an infinite point."""
+    if values.dtype.kind == "f" and values.dtype.itemsize > 4:
+        big = np.abs(values) > np.finfo(np.float32).max
+        if big.any():
+            raise CloudFormatError(path, f"{axis} of {int(big.sum())} point(s) (e.g. {values[big][0]:g}) lies beyond "
+                                         "float32's range (+-3.4e38); coordinates are metres")
 
 
 def read_pcd_header(path: str | os.PathLike) -> PcdHeader | None:

@@ -16,6 +16,7 @@ from .._atomic import atomic_path
 from .._files import require_regular_file
 from ..cloud import PointCloud
 from ..errors import CloudFormatError
+from .pcd import check_float32_range
 
 __all__ = ["read_ply", "write_ply"]
 
@@ -60,6 +61,10 @@ def read_ply(path: str | os.PathLike, *, keep_invalid: bool = False) -> PointClo
     names = set(data.dtype.names or ())
     if not {"x", "y", "z"} <= names:
         raise CloudFormatError(path, "PLY vertex element has no x, y, z properties")
+    for a in "xyz":
+        if data[a].dtype == object or data[a].dtype.kind not in "iuf":
+            raise CloudFormatError(path, f"PLY vertex property {a} is a list; x, y and z must be numbers")
+        check_float32_range(np.asarray(data[a]), a, path)
     xyz = np.stack([np.asarray(data[a], dtype=np.float32) for a in "xyz"], axis=1)
     used = {"x", "y", "z"}
     kwargs = {}
