@@ -246,7 +246,7 @@ def test_fused_recognizer_saves_and_loads_without_pickle(tmp_path):
     (tmp_path / "m" / "recognizer.json").write_text(json.dumps(cfg))
     with pytest.raises(PipelineFormatError, match="checksum"):  # any edit is seen
         Recognizer.load(tmp_path / "m")
-    from dbn3d.pipeline import _config_checksum
+    from dbn3d.model_file import _config_checksum
 
     cfg["sha256"] = _config_checksum(cfg)  # an adversary who recomputes it: the values are checked
     (tmp_path / "m" / "recognizer.json").write_text(json.dumps(cfg))
@@ -283,7 +283,8 @@ def test_global_part_auto_drops_colour_for_new_objects_and_keeps_it_for_new_view
     group: a held-out *object* (category task) shows that colour does not carry over, and the
     shape part alone is chosen, which is then the more accurate on objects never seen; a held-out
     *video* of the same objects (instance task) keeps colour. The choice is saved with the model."""
-    from dbn3d.pipeline import PipelineFormatError, Recognizer, _config_checksum
+    from dbn3d.model_file import _config_checksum
+    from dbn3d.pipeline import PipelineFormatError, Recognizer
 
     G, cats, objects, videos = _coloured_instances()
     test_G, test_cats, _, _ = _coloured_instances(seed=1)

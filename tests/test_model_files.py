@@ -22,7 +22,8 @@ from dbn3d.datasets.synthetic import generate
 from dbn3d.datasets.washington import load_view, scan
 from dbn3d.errors import Dbn3dError, ModelFormatError
 from dbn3d.learn.persist import tensor_digest as _digest
-from dbn3d.pipeline import PipelineFormatError, Recognizer, _config_checksum, _file_checksum
+from dbn3d.model_file import _config_checksum, _file_checksum
+from dbn3d.pipeline import PipelineFormatError, Recognizer
 
 BOWL = WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd"
 
