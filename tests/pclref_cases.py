@@ -17,6 +17,7 @@ FIXTURES = {
     "milk_color_r0.05_sift": (PCL / "milk_color.pcd", 0.01, 0.05),
     "food_bag_r0.03_sift": (WASHINGTON / "rgbd-dataset_pcd_ascii" / "food_bag_1_1_1.pcd", 0.01, 0.03),
     "white_patch_r0.02_all": (PCLREF / "white_patch.pcd", 0.01, 0.02),
+    "noisy_cluster_r0.05_sift": (PCLREF / "noisy_cluster.pcd", 0.01, 0.05),
 }
 
 

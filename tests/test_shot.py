@@ -42,7 +42,7 @@ def test_cshot_begins_with_shot_as_registered(case):
     cols = dbn3d.features.LOCAL_DESCRIPTORS["cshot"].part_columns()["shot"]
     a, b = case.ref["cshot"][:, cols].astype(float), case.ref["shot"].astype(float)
     ok = ~(np.isnan(a).any(axis=1) | np.isnan(b).any(axis=1))
-    assert ok.sum() > 50
+    assert ok.sum() > min(50, len(ok) // 2)  # most rows (the noisy cluster has 11)
     a, b = a[ok], b[ok]
     cosine = (a * b).sum(axis=1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
     np.testing.assert_allclose(cosine, 1.0, atol=1e-9)

@@ -7,7 +7,7 @@ import math
 import numba as nb
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def eigh3(a, w, v):
     """Eigen-decompose the symmetric 3x3 matrix ``a`` in place (cyclic Jacobi, float64).
 

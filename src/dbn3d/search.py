@@ -125,7 +125,7 @@ def radius_search(points: np.ndarray, queries: np.ndarray, radius: float, *, sor
 
 
 # ------------------------------------------------------------------------- kernels
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def sqdist(ax, ay, az, bx, by, bz):
     """Squared distance in float32, summed in FLANN's order."""
     dx = nb.float32(ax - bx)
@@ -134,7 +134,7 @@ def sqdist(ax, ay, az, bx, by, bz):
     return nb.float32(nb.float32(nb.float32(dx * dx) + nb.float32(dy * dy)) + nb.float32(dz * dz))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _lower_bound(keys, value):
     lo = 0
     hi = keys.shape[0]
@@ -147,7 +147,7 @@ def _lower_bound(keys, value):
     return lo
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def query_cell(qx, qy, qz, origin, cell):
     """Integer cell coordinates of a query point (may lie outside the grid)."""
     cx = np.int64(math.floor((np.float64(qx) - origin[0]) / cell))
@@ -156,7 +156,7 @@ def query_cell(qx, qy, qz, origin, cell):
     return cx, cy, cz
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def row_range(cell_keys, cell_start, dims, cx, iy, iz, ring):
     """Sorted-point range [start, end) of the cells (cx-ring..cx+ring, iy, iz)."""
     if iy < 0 or iy >= dims[1] or iz < 0 or iz >= dims[2]:
@@ -171,7 +171,7 @@ def row_range(cell_keys, cell_start, dims, cx, iy, iz, ring):
     return cell_start[a], cell_start[b]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def count_within(qx, qy, qz, r2, ring, pts, cell_keys, cell_start, origin, cell, dims):
     """Number of points strictly within the radius of (qx, qy, qz)."""
     cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
@@ -185,7 +185,7 @@ def count_within(qx, qy, qz, r2, ring, pts, cell_keys, cell_start, origin, cell,
     return c
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def _count_kernel(q, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims):
     n = q.shape[0]
     counts = np.zeros(n, dtype=np.int64)
@@ -194,7 +194,7 @@ def _count_kernel(q, r2, ring, pts, order, cell_keys, cell_start, origin, cell, 
     return counts
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def _fill_kernel(q, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims,
                  offsets, indices, dists, sort):
     n = q.shape[0]
@@ -218,7 +218,7 @@ def _fill_kernel(q, r2, ring, pts, order, cell_keys, cell_start, origin, cell, d
             dists[a:b] = dists[a:b][perm]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _keep_nearest(best_d, best_j, m, kk, d, j):
     """Insert candidate ``j`` at squared distance ``d`` into the ``m`` best so far (ascending,
     at most ``kk``; after equal distances: stable). Returns the new count."""
@@ -238,7 +238,7 @@ def _keep_nearest(best_d, best_j, m, kk, d, j):
     return m
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, best_d, best_j, out_idx, out_d2):
     """k nearest of query i: a bounded insertion into (best_d, best_j), stable in grid order,
     over a cube of cells grown until the k-th distance lies inside it. No allocation.
@@ -276,7 +276,7 @@ def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, be
         ring += 1
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def knn_kernel(q, k, pts, order, cell_keys, cell_start, origin, cell, dims, out_idx, out_d2):
     """The ``k`` nearest points of each query (ties in grid order); ``out_idx`` holds original indices."""
     n = q.shape[0]
@@ -301,7 +301,7 @@ def knn(search: RadiusSearch, queries: np.ndarray, k: int):
     return idx, d2
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def find_root(parent, i):
     """Union-find root of ``i`` with path halving (the clustering kernels share it)."""
     while parent[i] != i:
@@ -310,7 +310,7 @@ def find_root(parent, i):
     return i
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def components_kernel(r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims, labels):
     """Connected components of the 'closer than the radius' graph (union-find over the grid)."""
     n = pts.shape[0]

@@ -30,14 +30,14 @@ N_SHAPE_BINS = 10
 N_COLOR_BINS = 30
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def dot3f(ax, ay, az, bx, by, bz):
     """float32 dot product summed as Eigen's 4-wide reduction: (x*x' + z*z') + y*y'."""
     return nb.float32(nb.float32(nb.float32(ax * bx) + nb.float32(az * bz)) + nb.float32(ay * by))
 
 
 # ----------------------------------------------------------------------------- LRF
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _lrf_neighbours(qx, qy, qz, r2, ring, pts, cell_keys, cell_start, origin, cell, dims, buf):
     """Neighbours of a keypoint other than itself, as rows (dx, dy, dz, d2) of ``buf`` (grid
     order); returns their number, which may exceed the buffer (then only a count)."""
@@ -61,7 +61,7 @@ def _lrf_neighbours(qx, qy, qz, r2, ring, pts, cell_keys, cell_start, origin, ce
     return m
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _disambiguate(buf, m, ax0, ax1, ax2, plus):
     """PCL's sign rule: point the axis to where most neighbours lie; on a tie, look at the
     5 neighbours around the median distance."""
@@ -81,7 +81,7 @@ def _disambiguate(buf, m, ax0, ax1, ax2, plus):
     return ax0, ax1, ax2
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _lrf_one(k, kps, radius, r2, ring, pts, cell_keys, cell_start, origin, cell, dims, buf, a, w, v, frames):
     """Frame of keypoint k; returns 0, or the buffer capacity it needs."""
     qx, qy, qz = kps[k, 0], kps[k, 1], kps[k, 2]
@@ -135,7 +135,7 @@ def _lrf_one(k, kps, radius, r2, ring, pts, cell_keys, cell_start, origin, cell,
     return 0
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def lrf_kernel(kps, radius, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims, frames):
     """SHOT local reference frames (PCL ``SHOTLocalReferenceFrameEstimation::getLocalRF``).
 
@@ -158,7 +158,7 @@ def lrf_kernel(kps, radius, r2, ring, pts, order, cell_keys, cell_start, origin,
 
 
 # ------------------------------------------------------------------------ colour
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def rgb_to_lab(r, g, b, srgb_lut, xyz_lut):
     """PCL's ``SHOTColorEstimation::RGB2CIELAB`` (float32 tables, D65), normalised L, a, b."""
     fr = srgb_lut[r]
@@ -194,7 +194,7 @@ def rgb_to_lab(r, g, b, srgb_lut, xyz_lut):
             nb.float32(B / nb.float32(120.0)))
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def lab_kernel(rgb, srgb_lut, xyz_lut, out):
     """Normalised CIELab of every colour, once per point (the descriptor looks them up)."""
     for i in nb.prange(rgb.shape[0]):
@@ -202,7 +202,7 @@ def lab_kernel(rgb, srgb_lut, xyz_lut, out):
 
 
 # --------------------------------------------------------------------------- SHOT
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _volume(x, y, z, distance, radius1_2):
     """PCL's spatial volume index (0..31) of a neighbour in the frame (x, y, z)."""
     bit4 = 1 if (y > 0 or (y == 0.0 and x < 0)) else 0
@@ -220,7 +220,7 @@ def _volume(x, y, z, distance, radius1_2):
     return desc_index
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _local_coordinates(px, py, pz, qx, qy, qz, fx0, fx1, fx2, fy0, fy1, fy2, fz0, fz1, fz2):
     """A neighbour's coordinates in the keypoint's frame, float32 dot products widened to
     float64, values below 1e-30 set to 0 (PCL ``interpolateSingleChannel``'s first lines)."""
@@ -233,12 +233,12 @@ def _local_coordinates(px, py, pz, qx, qy, qz, fx0, fx1, fx2, fy0, fy1, fy2, fz0
     return (0.0 if abs(x) < 1e-30 else x), (0.0 if abs(y) < 1e-30 else y), (0.0 if abs(z) < 1e-30 else z)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _clip_unit(v, lo):
     return max(lo, min(v, 1.0))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _colour_distance(l_ref, a_ref, b_ref, lum, ca, cb):
     """PCL's CIELab distance of a neighbour's colour to the keypoint's, float32, in [0, 1]:
     (|dL| + (|da| + |db|) / 2) / 3."""
@@ -249,7 +249,7 @@ def _colour_distance(l_ref, a_ref, b_ref, lum, ca, cb):
     return _clip_unit(np.float64(d), 0.0)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _radial(distance, radius):
     """Interpolation between the two shells: (weight added to the own volume, the neighbouring
     volume's offset (+-2, or 0 for none), the value added there)."""
@@ -265,7 +265,7 @@ def _radial(distance, radius):
     return 1 - rd, 2, rd
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _elevation(z, distance):
     """Interpolation between the upper and lower volumes: as :func:`_radial` (offset +-1)."""
     inclination = math.acos(_clip_unit(z / distance, -1.0))
@@ -280,7 +280,7 @@ def _elevation(z, distance):
     return 1 - idist, -1, idist
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _azimuth(x, y, volume):
     """Interpolation between neighbouring azimuth sectors: (weight added to the own volume, the
     neighbouring volume (absolute, -1 for none), the value added there)."""
@@ -293,7 +293,7 @@ def _azimuth(x, y, volume):
     return 1 + adist, (volume - 4 + MAX_ANGULAR_SECTORS) % MAX_ANGULAR_SECTORS, -adist
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _deposit(row, base, n_bins, volume, value, radial, elevation, azimuth):
     """One channel's share of a neighbour (PCL ``interpolateSingleChannel``): ``value`` in
     [0, n_bins] is the bin coordinate (the normal's cosine for shape, the colour distance for
@@ -320,7 +320,7 @@ def _deposit(row, base, n_bins, volume, value, radial, elevation, azimuth):
     row[own + step] += nb.float32(weight)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _normalise(row):
     """Divide by the L2 norm: float32 squares summed in float64 (PCL's Eigen ``norm``)."""
     acc = 0.0
@@ -331,7 +331,7 @@ def _normalise(row):
         row[d] = row[d] / norm
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def shot_kernel(kps, kp_lab, query, grid, normals, lab, frames, use_color, out):
     """SHOT (352) or SHOT-colour (1344) of each keypoint (PCL ``SHOTEstimation`` /
     ``SHOTColorEstimation::computePointSHOT``), one step a helper: the neighbour's frame

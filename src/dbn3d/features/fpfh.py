@@ -34,7 +34,7 @@ _BINS = 11
 _D_PI = float(np.float32(1.0) / (np.float32(2.0) * np.float32(math.pi)))  # PCL's float d_pi_
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _bin(value, offset, scale):
     """PCL's bin index: floor(11 * ((value + offset) * scale)) in double, clamped; NaN -> 0."""
     if value != value:
@@ -47,7 +47,7 @@ def _bin(value, offset, scale):
     return int(h)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _pair(p1x, p1y, p1z, n1x, n1y, n1z, p2x, p2y, p2z, n2x, n2y, n2z):
     """``pcl::computePairFeatures`` in float32: (ok, f1, f2, f3)."""
     dx = nb.float32(p2x - p1x)
@@ -88,7 +88,7 @@ def _pair(p1x, p1y, p1z, n1x, n1y, n1z, p2x, p2y, p2z, n2x, n2y, n2z):
     return True, f1, f2, f3
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def _spfh_kernel(needed, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims, normals, hist):
     """SPFH (33 bins) of each needed sorted point, over its neighbours within the radius."""
     for t in nb.prange(needed.shape[0]):
@@ -124,7 +124,7 @@ def _spfh_kernel(needed, r2, ring, pts, order, cell_keys, cell_start, origin, ce
                     hist[i, 2 * _BINS + b3] = nb.float32(hist[i, 2 * _BINS + b3] + incr)
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def _mark_kernel(kps, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims, needed):
     """Flag every sorted point within the radius of a keypoint (its SPFH will be needed)."""
     for k in nb.prange(kps.shape[0]):
@@ -138,7 +138,7 @@ def _mark_kernel(kps, r2, ring, pts, order, cell_keys, cell_start, origin, cell,
                         needed[j] = True
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def _weight_kernel(kps, r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims, hist, out):
     """FPFH of each keypoint: its neighbours' SPFH weighted by 1 / squared distance, each third
     scaled to 100 (``weightPointSPFHSignature``: float terms, double sums). The neighbours are

@@ -44,7 +44,7 @@ VFH_LENGTH = 4 * N_BINS_F + N_BINS_VP  # 308
 _D_PI = np.float32(np.float32(1.0) / (np.float32(2.0) * np.float32(math.pi)))
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, error_model="numpy", inline="always")
 def _f_bin(f):
     """PCL's bin of an angle-like feature; NaN goes to bin 0 (INT_MIN clamped)."""
     if f != f:
@@ -53,7 +53,7 @@ def _f_bin(f):
     return int(min(max(raw, 0.0), N_BINS_F - 1))
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def vfh_kernel(pts, normals, vx, vy, vz, out):
     n = pts.shape[0]
     f32 = np.float32

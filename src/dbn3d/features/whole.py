@@ -53,7 +53,7 @@ def _finite_xyz(cloud: PointCloud) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(cloud.xyz[mask], dtype=np.float64), mask
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _lab_histogram_kernel(lab, bins, lo, hi, out):
     """Joint histogram (square-rooted fractions), mean and standard deviation of ``lab`` (n, 3)
     into ``out`` (prod(bins) + 6,), float64 arithmetic as numpy's (truncate, then clip)."""
@@ -81,7 +81,7 @@ def _lab_histogram_kernel(lab, bins, lo, hi, out):
         out[n_hist + 3 + a] = math.sqrt(var / n)
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _select(a, k):
     """Reorder ``a`` in place so that ``a[k]`` is its k-th smallest value, none before it larger
     and none after it smaller (Hoare's FIND, as in Wirth, "Algorithms + Data Structures =
@@ -107,7 +107,7 @@ def _select(a, k):
     return a[k]
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _at(a, virtual):
     """numpy's ``percentile`` method "linear" at ``virtual`` = q (n - 1) of ``a`` (reordered)."""
     n = a.shape[0]
@@ -124,7 +124,7 @@ def _at(a, virtual):
     return y - diff * (1.0 - gamma) if gamma >= 0.5 else x + diff * gamma
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _percentile_range(values, q_lo, q_hi):
     """``percentile(values, q_hi) - percentile(values, q_lo)`` of a 1-d float64 array (numpy's
     method "linear", the same lerp) by selection; ``values`` is reordered."""
@@ -132,7 +132,7 @@ def _percentile_range(values, q_lo, q_hi):
     return _at(values, q_hi / 100.0 * (n - 1)) - _at(values, q_lo / 100.0 * (n - 1))
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, error_model="numpy", nogil=True)
 def _shape_kernel(centred, axes, xyz, first, second, d2_max, out):
     """2-98 % extents of ``centred`` (n, 3) along ``axes`` (3, 3 columns) into ``out[:3]``, and
     the square-rooted D2 histogram of the pairs (first[i], second[i]) into ``out[3:]``."""

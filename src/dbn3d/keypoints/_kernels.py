@@ -8,7 +8,7 @@ import numpy as np
 from ..search import query_cell, row_range, sqdist
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def dog_kernel(q, values, scales, r2, pts, order, cell_keys, cell_start, origin, cell, dims, dog):
     """Difference of Gaussians of ``values`` at every point (``computeScaleSpace``).
 
@@ -54,7 +54,7 @@ def dog_kernel(q, values, scales, r2, pts, order, cell_keys, cell_start, origin,
                 dog[i, s_i - 1] = nb.float32(response - previous)
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def extrema_kernel(dog, nn, min_contrast, is_extremum):
     """Scale-space extrema over the 25 nearest neighbours and the adjacent scales
     (``findScaleSpaceExtrema``): strict beyond, equal to the extreme within the scale."""

@@ -11,7 +11,7 @@ from ..search import query_cell, row_range, sqdist
 _CHUNK = 256
 
 
-@nb.njit(cache=True, parallel=True)
+@nb.njit(cache=True, error_model="numpy", parallel=True)
 def normals_kernel(q, r2, ring, vp, pts, order, cell_keys, cell_start, origin, cell, dims,
                    normals, curvature):
     """PCA normal and curvature of every query over its radius neighbourhood."""

@@ -97,6 +97,12 @@ def main():
     # 4. pure white: PCL's out-of-bounds CIELab table read
     descriptors(pclref, "white_patch_r0.02_all", white_cloud(),
                 ["--normal-radius", "0.01", "--support-radius", "0.02", "--all-points"], sample=400)
+    # 4b. a small cluster (396 points) of the real RGB-D Scenes frame table_1_26 under simulated
+    #     Kinect depth noise (noisy_cluster.pcd, committed as written): one SIFT keypoint's CSHOT is
+    #     NaN in PCL (no neighbour contributes: the division by a zero norm)
+    descriptors(pclref, "noisy_cluster_r0.05_sift", HERE / "noisy_cluster.pcd",
+                ["--normal-radius", "0.01", "--support-radius", "0.05", "--sift-min-scale", "0.003",
+                 "--sift-octaves", "4", "--sift-scales", "3", "--sift-min-contrast", "0.005"])
     # 5. SIFT keypoints alone (PCL's unit test on cturtle) and the voxel grid
     for name, cloud, args in [
         ("cturtle_sift", pcl / "cturtle.pcd", ["--sift-min-scale", "0.02", "--sift-octaves", "5",
