@@ -123,7 +123,10 @@ def test_train_refuses_layers_too_wide_for_the_memory_before_training(small, tmp
     assert not (tmp_path / "m").exists()
 
 
-def test_unreachable_scheduler_is_one_clear_error(small, tmp_path, capsys):
+def test_unreachable_scheduler_is_one_clear_error(small, tmp_path, capsys, monkeypatch):
+    from dbn3d import _parallel
+
+    monkeypatch.setattr(_parallel, "SCHEDULER_TIMEOUT", 1)  # the wait is not what is tested
     with pytest.raises(StoreError, match="cannot reach the Dask scheduler tcp://127.0.0.1:1"):
         extract(small["data"], tmp_path / "s", scheduler="tcp://127.0.0.1:1", progress=False)
     assert main(["evaluate", str(small["store"]), "--protocol", "lai-instance", "--models", "knn", "-o",

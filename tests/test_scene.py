@@ -506,3 +506,68 @@ def test_scene_output_says_nothing_was_written_when_every_frame_failed(tmp_path,
     assert "written:" not in captured.out
     assert f"nothing written to {tmp_path / 'out'}: every frame failed" in captured.err
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+# --------------------------------------------------------------------------- tracking
+def _noisy_frames_26(k, seed=0):
+    """Frame 26 as a still Kinect sees it k times: its depth with the sensor's noise (sigma 1.2 mm
+    + 1.9 mm (z - 0.4 m)^2, Nguyen et al. 2012) drawn anew each time."""
+    depth, colour = _frame_26_images()
+    rng = np.random.default_rng(seed)
+    z = depth / 1000.0
+    sigma_mm = 1000.0 * (0.0012 + 0.0019 * (z - 0.4) ** 2)
+    for _ in range(k):
+        noisy = np.where(depth > 0, np.rint(depth + sigma_mm * rng.standard_normal(depth.shape)), 0)
+        yield noisy.clip(0, 65535).astype(np.uint16), colour
+
+
+def test_a_still_camera_s_objects_keep_their_ids_and_labels_gather_every_frame():
+    from dbn3d import pretrained
+    from dbn3d.tracking import Tracker
+
+    model = pretrained()
+    tracker = Tracker()
+    truth = [b.as_tuple() for b in read_scene_labels(TABLE / "table_1.mat")[26]]
+    seen = {}  # track id -> (labelled box it lies on, its posteriors so far)
+    for depth, colour in _noisy_frames_26(3):
+        result = tracker.follow(recognize_scene(frame_from_rgbd(depth, colour), model), model)
+        for o in result.objects:
+            box = max(range(len(truth)), key=lambda j: box_iou(o.image_box, truth[j]))
+            if box_iou(o.image_box, truth[box]) < 0.5:
+                continue
+            first_box, posteriors = seen.setdefault(o.track["id"], (box, []))
+            assert first_box == box  # one id, one object
+            posteriors.append(o.posterior)
+            mean_log = np.log(np.clip(posteriors, 1e-12, 1)).mean(axis=0)
+            assert o.track["frames"] == len(posteriors)
+            assert o.track["label"] == str(model.labels_from_proba(np.exp(mean_log - mean_log.max())[None]
+                                                                   / np.exp(mean_log - mean_log.max()).sum())[0])
+    assert len(seen) >= 5 and all(len(p) == 3 for _, p in seen.values())  # every labelled object, every frame
+
+
+def test_tracks_end_after_their_objects_are_gone_and_a_far_object_starts_its_own():
+    from dbn3d.tracking import Tracker
+
+    tracker = Tracker(gate=0.05, max_missed=1)
+    p = np.array([[0.9, 0.1]])
+    (a,) = tracker.update([[0.0, 0.0, 1.0]], p)
+    (b,) = tracker.update([[0.02, 0.0, 1.0]], p)  # moved 2 cm: the same object
+    (c,) = tracker.update([[0.30, 0.0, 1.0]], p)  # 30 cm away: another one
+    assert a is b and c is not a and c.id == 2
+    tracker.update(np.empty((0, 3)), np.empty((0, 2)))
+    assert [t.id for t in tracker.tracks] == [2]  # the first unseen twice (max_missed=1), the second once
+    tracker.update(np.empty((0, 3)), np.empty((0, 2)))
+    assert tracker.tracks == []
+    with pytest.raises(ValueError, match="gate"):
+        Tracker(gate=0)
+
+
+def test_cli_scene_track_gives_each_object_of_a_still_sequence_one_id(tmp_path, capsys):
+    for k, (depth, colour) in enumerate(_noisy_frames_26(2, seed=1)):
+        Image.fromarray(colour).save(tmp_path / f"t_{k}.png")
+        Image.fromarray(depth).save(tmp_path / f"t_{k}_depth.png")
+    assert main(["scene", str(tmp_path / "t_0.png"), str(tmp_path / "t_1.png"), "--track", "--json"]) == 0
+    first, second = json.loads(capsys.readouterr().out)
+    ids = [{o["track"]["id"] for o in r["objects"]} for r in (first, second)]
+    assert len(ids[0]) == len(first["objects"]) and len(ids[0] & ids[1]) >= 8  # most objects found again
+    assert all(o["track"]["frames"] == 2 for o in second["objects"] if o["track"]["id"] in ids[0])

@@ -676,6 +676,11 @@ def cmd_scene(args) -> int:
     instance_model = (Recognizer.load(args.instance_model, trust_unverified=args.trust_unverified)
                       if args.instance_model else None)
     results, failed = [], 0
+    tracker = None
+    if args.track:
+        from .tracking import Tracker
+
+        tracker = Tracker(gate=args.track_gate)
     from tqdm.auto import tqdm
 
     def frames():
@@ -735,6 +740,8 @@ def cmd_scene(args) -> int:
                 raise extra
             with _warnings_named(frame.path, notes):
                 result = recognize_scene(frame, model, instance_model=instance_model, params=params)
+            if tracker is not None:
+                tracker.follow(result, model, params.min_confidence)
         except (Dbn3dError, ValueError) as exc:
             failed += 1
             msg = _named(stem if frame is None else frame.path, str(exc).splitlines()[0])
@@ -766,8 +773,10 @@ def cmd_scene(args) -> int:
                 box = o.get("box_2d")
                 where = f"rows {box['top']}-{box['bottom']} cols {box['left']}-{box['right']}" if box else ""
                 c = o["centroid_m"]
+                t = o.get("track")
+                track = f"  #{t['id']} {t['label']} {t['confidence']:.2f} over {t['frames']} frames" if t else ""
                 print(f"  {o['label']:<14} {o['confidence']:.2f}  {o['n_points']:>6} pts  "
-                      f"at ({c[0]:+.3f}, {c[1]:+.3f}, {c[2]:+.3f}) m  {where}")
+                      f"at ({c[0]:+.3f}, {c[1]:+.3f}, {c[2]:+.3f}) m  {where}{track}")
         if out is not None and written:
             print(f"written: {len(written)} of {len(results)} frames to {out}/<frame>.json and <frame>.png")
         elif out is not None:
@@ -1103,6 +1112,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with a depth Image --topic: its CameraInfo (default: camera_info beside it)")
     p.add_argument("--every", type=_count, default=1, metavar="N",
                    help="a recording's every N-th message (default 1: all)")
+    p.add_argument("--track", action="store_true",
+                   help="the frames are one still camera's, in order: each object keeps an id and its label "
+                        "gathers the evidence of every frame it was seen in (dbn3d.tracking)")
+    p.add_argument("--track-gate", type=_positive_float, default=0.05, metavar="M",
+                   help="with --track: the largest move of an object between frames (default 0.05 m)")
     p.add_argument("--json", action="store_true")
     _trust_flag(p)
     p.set_defaults(func=cmd_scene)

@@ -169,6 +169,8 @@ class SceneObject:
     indices: np.ndarray = field(repr=False)
     instance: str | None = None
     instance_confidence: float | None = None
+    posterior: np.ndarray | None = field(default=None, repr=False)  # (n_classes,) the model's; NaN: none
+    track: dict | None = None  # {"id", "label", "confidence", "frames"} when a Tracker follows it
 
     def to_json(self) -> dict:
         out = {"label": self.label, "confidence": round(float(self.confidence), 4),
@@ -182,6 +184,8 @@ class SceneObject:
         if self.instance is not None:
             out["instance"] = self.instance
             out["instance_confidence"] = round(float(self.instance_confidence), 4)
+        if self.track is not None:
+            out["track"] = self.track
         return out
 
 
@@ -807,7 +811,7 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
             conf = float(p[order[0]])
         box_c, box_axes, box_size = _oriented_box(cloud.xyz[g], plane[0])
         obj = SceneObject(label, conf, top3, len(g), cloud.xyz[g].mean(axis=0, dtype=np.float64), box_c, box_axes,
-                          box_size, _image_box(cloud, g), g)
+                          box_size, _image_box(cloud, g), g, posterior=p)
         if inst_proba is not None and not np.isnan(inst_proba[i]).any():
             j = int(np.argmax(inst_proba[i]))
             obj.instance = str(instance_model.classes_[j])
