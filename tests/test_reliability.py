@@ -407,3 +407,14 @@ def test_coordinates_a_cloud_cannot_hold_are_the_file_s_error(tmp_path, capsys):
     _one_error_line(capsys, "huge.pcd: imX/imY reach", "not pixels of an image")
     assert main(["scene", str(tmp_path / "sparse.pcd")]) == 2  # 300 points asking for a 15000 x 15000 image
     _one_error_line(capsys, "sparse.pcd: its 300 points' pixels span a", "not the pixels of an image")
+
+
+def test_an_image_pair_larger_than_any_camera_s_is_refused_before_it_is_decoded(tmp_path, capsys):
+    from PIL import Image
+
+    Image.new("RGB", (5000, 5000)).save(tmp_path / "big.png")  # 25 million pixels in a small file
+    Image.new("I;16", (5000, 5000)).save(tmp_path / "big_depth.png")
+    assert (tmp_path / "big.png").stat().st_size < 1_000_000
+    assert main(["scene", str(tmp_path / "big.png")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "image of 5000 x 5000 pixels, larger than any RGB-D camera's frame" in err[0], err

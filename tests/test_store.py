@@ -83,7 +83,7 @@ def test_unreadable_views_are_listed_and_do_not_stop_the_run(dataset, tmp_path, 
     write_cloud(blank, PointCloud(np.zeros((0, 3), np.float32)))
     assert main(["extract", str(broken), "-o", str(tmp_path / "s"), "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "1 unreadable view(s)" in out and victim.stem in out
+    assert "1 view(s) that could not be read or described" in out and victim.stem in out
     assert "1 view without descriptor" in out and f"without descriptor: {blank.stem} (0 points, 0 keypoints)" in out
     assert main(["extract", str(broken), "-o", str(tmp_path / "s2"), "--quiet", "--strict"]) == 2
 

@@ -271,7 +271,7 @@ def cmd_extract(args) -> int:
         print(f"  without descriptor: {shown}{f' and {len(empty) - 5} more' if len(empty) > 5 else ''}")
     failures = store.failures()
     if failures:
-        print(f"{len(failures)} unreadable view(s):")
+        print(f"{len(failures)} view(s) that could not be read or described:")
         for f in failures:
             print(f"  {f['view']}: {f['reason']}")
     if not len(store):
@@ -1016,7 +1016,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--half", dest="dtype", action="store_const", const="float16", help="the same as --dtype float16")
     p.add_argument("--voxel-leaf", type=_positive_float, default=None, metavar="METRES",
                    help="voxel-grid every cloud first (PCL's VoxelGrid leaf; default: no downsampling)")
-    p.add_argument("--strict", action="store_true", help="stop at the first unreadable view")
+    p.add_argument("--strict", action="store_true", help="stop at the first view that cannot be read or described")
     p.add_argument("--limit", type=_count, default=None, help="only the first N views (for trials)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_extract)

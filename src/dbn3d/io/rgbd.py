@@ -10,6 +10,7 @@ from its crop images and from the PCD release gives the same points.
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,7 @@ __all__ = ["KINECT_FOCAL", "KINECT_CENTER", "read_image", "read_loc", "depth_to_
 KINECT_FOCAL = 570.3
 KINECT_CENTER = (320.0, 240.0)
 FRAME_SIZE = (640, 480)
+MAX_IMAGE_PIXELS = 4096 * 3072  # the largest RGB-D camera frame (Azure Kinect's colour camera)
 
 
 def read_image(path: str | os.PathLike, kind: str) -> np.ndarray:
@@ -39,7 +41,14 @@ def read_image(path: str | os.PathLike, kind: str) -> np.ndarray:
 
     require_regular_file(path)
     try:
-        with Image.open(path) as im:
+        with warnings.catch_warnings():  # PIL's decompression-bomb warning: the size check below says it
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            im = Image.open(path)
+        with im:
+            w, h = im.size
+            if w * h > MAX_IMAGE_PIXELS:  # checked before decoding: a small PNG may unpack to gigabytes
+                raise CloudFormatError(path, f"image of {w} x {h} pixels, larger than any RGB-D camera's frame "
+                                             f"(at most {MAX_IMAGE_PIXELS // 1_000_000} million pixels)")
             im.load()
             mode = im.mode
             if kind == "rgb":
