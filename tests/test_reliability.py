@@ -418,3 +418,19 @@ def test_an_image_pair_larger_than_any_camera_s_is_refused_before_it_is_decoded(
     assert main(["scene", str(tmp_path / "big.png")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "image of 5000 x 5000 pixels, larger than any RGB-D camera's frame" in err[0], err
+
+
+def test_fit_on_nothing_predict_before_fit_and_an_unfinished_store_say_what_they_are(small, tmp_path, capsys):
+    from sklearn.exceptions import NotFittedError
+
+    from dbn3d import read_cloud
+
+    with pytest.raises(ValueError, match="no training views"):
+        Recognizer().fit([], [])
+    with pytest.raises(NotFittedError):
+        Recognizer().predict([read_cloud(PCD)])
+    shutil.copytree(small["store"], tmp_path / "s")
+    for name in ("views.csv", "descriptors.npy", "global.npy", "failures.csv"):
+        (tmp_path / "s" / name).unlink(missing_ok=True)  # as a first extraction stopped part-way leaves it
+    assert main(["info", str(tmp_path / "s")]) == 0
+    assert "an unfinished dbn3d feature store" in capsys.readouterr().out

@@ -185,6 +185,9 @@ def cmd_info(args) -> int:
                       for t, (kind, n) in sorted(topics.items())]
         elif _is_feature_store(path):
             lines = _store_summary(path)
+        elif (path / "meta.json").exists() and '"dbn3d-feature-store"' in (path / "meta.json").read_text(errors="replace"):
+            lines = [f"{path}: an unfinished dbn3d feature store (its extraction stopped or is running); "
+                     "dbn3d extract into it again finishes it"]
         elif path.is_dir():
             lines = _dataset_summary(path, args.every)
         else:

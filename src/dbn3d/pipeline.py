@@ -603,6 +603,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         labels = np.asarray(labels)
         if len(clouds) != len(labels):
             raise ValueError(f"{len(clouds)} clouds but {len(labels)} labels")
+        if not len(labels):
+            raise ValueError("no training views: fit needs views of at least two classes")
         descs = self._describe_all(clouds, progress)
         return self.fit_descriptors([d.descriptors for d in descs], labels, groups=groups, progress=progress,
                                     global_descriptors=self._globals(descs))
@@ -628,6 +630,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         labels = np.asarray(labels)
         if len(per_view) != len(labels):
             raise ValueError(f"{len(per_view)} views but {len(labels)} labels")
+        if not len(labels):
+            raise ValueError("no training views: fit needs views of at least two classes")
         if groups is not None and len(groups) != len(labels):
             raise ValueError(f"{len(groups)} groups for {len(labels)} views")
         if self.fusion != "local":
@@ -841,6 +845,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         descriptors, (n_views, G), for ``"global"`` / ``"fused"``); NaN rows for views that
         cannot be classified. A fused view with only one expert's evidence gets that expert's.
         ``expert="local"`` or ``"global"`` gives one expert's posteriors of a fused model."""
+        from sklearn.utils.validation import check_is_fitted
+
+        check_is_fitted(self, "classes_")  # scikit-learn's NotFittedError before fit or load
         fusion = getattr(self, "fusion", "local")
         if expert is not None:
             if expert not in FUSIONS or (fusion != "fused" and expert != fusion):
@@ -931,6 +938,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
     def predict_proba(self, clouds) -> np.ndarray:
         """(n_clouds, n_classes) posteriors; a NaN row for a view that cannot be classified."""
+        from sklearn.utils.validation import check_is_fitted
+
+        check_is_fitted(self, "classes_")  # before describing every cloud
         descs = self._describe_all(clouds)
         return self.proba_from_descriptors([d.descriptors for d in descs], self._globals(descs))
 
