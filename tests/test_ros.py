@@ -141,7 +141,7 @@ def test_to_pointcloud2_is_the_layout_rviz_reads_and_round_trips(frame_26):
     assert np.array_equal(from_pointcloud2(d, keep_invalid=True).xyz, organised.xyz, equal_nan=True)
 
 
-def _write_recording(path, frames, *, ros1: bool):
+def _write_recording(path, frames, *, ros1: bool, period_ns: int = 10**9):
     """A recording of the frames as PointCloud2 in the optical frame, beside a topic of another type."""
     rosbags = pytest.importorskip("rosbags")
     del rosbags
@@ -166,7 +166,8 @@ def _write_recording(path, frames, *, ros1: bool):
         notes = writer.add_connection("/notes", String.__msgtype__, typestore=store)
         for i, frame in enumerate(frames):
             m = _pcl_layout(frame, optical=True)
-            stamp = Time(sec=1700000000 + i, nanosec=5)
+            t = 1700000000 * 10**9 + i * period_ns
+            stamp = Time(sec=t // 10**9, nanosec=t % 10**9 + 5)
             header = Header(seq=i, stamp=stamp, frame_id="camera_rgb_optical_frame") if ros1 else \
                 Header(stamp=stamp, frame_id="camera_rgb_optical_frame")
             msg = PointCloud2(header=header, height=m.height, width=m.width,
@@ -174,7 +175,6 @@ def _write_recording(path, frames, *, ros1: bool):
                                       for f in m.fields],
                               is_bigendian=False, point_step=m.point_step, row_step=m.row_step,
                               data=np.frombuffer(m.data, np.uint8), is_dense=False)
-            t = (1700000000 + i) * 10**9
             writer.write(clouds, t, serialize(msg, PointCloud2.__msgtype__))
             writer.write(notes, t, serialize(String(data="hello"), String.__msgtype__))
 
@@ -307,3 +307,23 @@ def test_dbn3d_scene_reads_a_recording_s_depth_and_colour_images(tmp_path, capsy
     assert main(["scene", str(TABLE / "table_1_26.png"), "--topic", DEPTH]) == 2
     assert "--topic: for ROS recordings (a .bag file or a ROS 2 bag folder); no input is one" in \
         capsys.readouterr().err
+
+
+@pytest.mark.parametrize("ros1", [False, True], ids=["ros2-sqlite3", "ros1-bag"])
+def test_scene_live_answers_or_drops_every_frame_of_a_recording_at_its_own_rate(tmp_path, capsys, frame_26, ros1):
+    """Six frames 50 ms apart (20 frames/s), each taking far longer to process: the live replay never
+    falls behind the camera; every frame is answered or reported dropped, in order, with latencies."""
+    bag = tmp_path / ("live.bag" if ros1 else "live")
+    _write_recording(bag, [frame_26] * 6, ros1=ros1, period_ns=50_000_000)
+    assert main(["scene", str(bag), "--topic", TOPIC, "--live", "--track"]) == 0
+    captured = capsys.readouterr()
+    lines = [json.loads(line) for line in captured.out.splitlines()]
+    assert [r["received_ns"] for r in lines] == [1700000000 * 10**9 + i * 50_000_000 for i in range(6)]
+    kept = [i for i, r in enumerate(lines) if not r.get("dropped")]
+    assert kept[0] == 0 and kept[-1] == 5 and len(kept) < 6  # the first, and the last: the newest
+    answered = [lines[i] for i in kept]
+    assert all(r["latency_ms"] > 0 and r["objects"] and r["stamp_ns"] == r["received_ns"] + 5 for r in answered)
+    assert len({o["track"]["id"] for r in answered for o in r["objects"]}) == len(answered[0]["objects"])
+    summary = captured.err.strip().splitlines()[-1]
+    assert summary.startswith(f"live: {len(answered)} frames answered, {6 - len(answered)} dropped; latency p50 ")
+    assert "p95" in summary and "frames/s" in summary

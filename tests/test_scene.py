@@ -155,14 +155,14 @@ def test_clusters_held_above_the_table_are_dropped_with_their_reason_and_no_labe
     held, found, found_without_rule = 0, [], []
     for rec in scan_scenes(SCENES):
         frame = read_frame(rec.rgb)
-        dropped = []
-        plane, objects = segment_scene(frame, dropped=dropped)
+        rejected = []
+        plane, objects = segment_scene(frame, not_objects=rejected)
         _, everything = segment_scene(frame, SceneParams(max_base_height=0.5))
         found.append((_boxes(frame, objects), rec.boxes))
         found_without_rule.append((_boxes(frame, everything), rec.boxes))
         normal, d = plane
         truth = [b.as_tuple() for b in rec.boxes]
-        for g, reason in dropped:
+        for g, reason in rejected:
             if not reason.startswith("held above the table"):
                 continue
             held += 1

@@ -673,6 +673,8 @@ def cmd_scene(args) -> int:
     model, args.frames = _model_and_inputs(args, "frames")
     flags = [f for f, v in (("--topic", args.topic), ("--colour-topic", args.colour_topic),
                             ("--info-topic", args.info_topic), ("--every", args.every != 1)) if v]
+    if args.live:
+        flags.append("--live")
     if flags and not any(is_recording(p) for p in args.frames):
         raise ValueError(f"{' and '.join(flags)}: for ROS recordings (a .bag file or a ROS 2 bag folder); "
                          "no input is one")
@@ -701,6 +703,13 @@ def cmd_scene(args) -> int:
                 yield frame, Path(frame.path).stem, {}
                 continue
             try:
+                if args.live:  # each message read only if it is not dropped
+                    for index, received, frame_of in recording_frames(
+                            path, args.topic, colour_topic=args.colour_topic, info_topic=args.info_topic,
+                            every=args.every, up=args.up, intrinsics=args.intrinsics, skip_errors=True, lazy=True):
+                        yield frame_of, f"{Path(path).stem}_{index:06d}", {
+                            "stamp_ns": received, "name": f"{path}:{args.topic or ''}#{index}"}
+                    continue
                 for index, stamp, frame_id, frame in recording_frames(
                         path, args.topic, colour_topic=args.colour_topic, info_topic=args.info_topic,
                         every=args.every, up=args.up, intrinsics=args.intrinsics, skip_errors=True):
@@ -724,7 +733,8 @@ def cmd_scene(args) -> int:
 
     counts = [n_frames(p) for p in args.frames]
     bar = tqdm(desc="scenes", unit="frame", file=sys.stderr, delay=2, leave=False,
-               total=None if None in counts else sum(counts), disable=sum(c or 2 for c in counts) < 2)
+               total=None if None in counts else sum(counts),
+               disable=args.live or sum(c or 2 for c in counts) < 2)
     written = set()  # output stems of this run: two inputs of one name (a/x.png, b/x.png) get x and x_2
 
     def unique(stem: str) -> str:
@@ -735,7 +745,30 @@ def cmd_scene(args) -> int:
         written.add(name)
         return name
 
-    for frame, stem, extra in frames():
+    items = frames()
+    stats = None
+    if args.live:  # at the recording's own rate: what it cannot keep up with is dropped (a queue of one)
+        import time
+
+        from .live import LatencyStats, paced
+
+        stats = LatencyStats()
+        items = paced(items, lambda it: it[2].get("stamp_ns") if it[0] is not None else None)
+    for item in items:
+        if stats is not None:
+            (frame, stem, extra), due, dropped = item
+            if callable(frame):  # a live message: read now, or never when dropped
+                name, received = extra["name"], extra["stamp_ns"]
+                if dropped:
+                    stats.dropped += 1
+                    print(json.dumps({"frame": name, "received_ns": received, "dropped": True}), flush=True)
+                    continue
+                stamp, frame_id, frame = frame()
+                extra = {"stamp_ns": stamp, "frame_id": frame_id, "received_ns": received}
+                if isinstance(frame, Exception):
+                    frame, extra = None, frame
+        else:
+            frame, stem, extra = item
         bar.update()
         notes = []
         try:
@@ -754,6 +787,9 @@ def cmd_scene(args) -> int:
         entry = {**result.to_json(), **extra}
         if notes:
             entry["warnings"] = notes
+        if stats is not None:  # one JSON line a frame, as it is answered
+            entry["latency_ms"] = round(1000 * stats.add(due, time.monotonic()), 1)
+            print(json.dumps(entry), flush=True)
         results.append(entry)
         if out is not None:
             stem = unique(stem)
@@ -765,7 +801,11 @@ def cmd_scene(args) -> int:
                 Image.fromarray(annotate(frame, result)).save(buf, format="PNG")
                 atomic_write_bytes(out / f"{stem}.png", buf.getvalue())
     bar.close()
-    if args.json:
+    if stats is not None:
+        s = stats.summary()
+        print(f"live: {s['answered']} frames answered, {s['dropped']} dropped; latency p50 {s['latency_ms_p50']} ms, "
+              f"p95 {s['latency_ms_p95']} ms; {s['frames_per_s']} frames/s", file=sys.stderr)
+    elif args.json:
         print(json.dumps(results, indent=1))
     else:
         for r in results:
@@ -1115,6 +1155,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="with a depth Image --topic: its CameraInfo (default: camera_info beside it)")
     p.add_argument("--every", type=_count, default=1, metavar="N",
                    help="a recording's every N-th message (default 1: all)")
+    p.add_argument("--live", action="store_true",
+                   help="a recording at its own rate, as a camera delivers it: frames it cannot keep up with are "
+                        "dropped (a queue of one); one JSON line a frame (answered, with its latency, or dropped), "
+                        "then latency p50 / p95 and frames/s")
     p.add_argument("--track", action="store_true",
                    help="the frames are one still camera's, in order: each object keeps an id and its label "
                         "gathers the evidence of every frame it was seen in (dbn3d.tracking)")

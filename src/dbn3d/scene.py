@@ -11,7 +11,7 @@ The tabletop pipeline of PCL's tutorials and of Lai et al.'s RGB-D Scenes work, 
    foot lies inside the hull, grouped by Euclidean clustering (``cluster_tolerance``, on the shared
    :class:`dbn3d.search.RadiusSearch`; PCL's ``EuclideanClusterExtraction``). A cluster larger
    than ``max_extent``, or whose base is over ``max_base_height`` above the table (held above it:
-   a robot arm, a shelf), is not an object; the result lists it under ``dropped`` with its reason.
+   a robot arm, a shelf), is not an object; the result lists it under ``not_objects`` with its reason.
 3. **Touching objects split at depth edges** -- in an organised frame each cluster is cut where
    image neighbours jump in depth by more than ``edge_jump`` (relative to their depth), the
    edge the depth image shows between an object and one behind it; parts of at least
@@ -198,13 +198,13 @@ class SceneResult:
     plane: tuple[np.ndarray, float]
     seconds: dict
     size: tuple[int, int] | None = None
-    dropped: list[dict] = field(default_factory=list)  # clusters that are not objects, each with its reason
+    not_objects: list[dict] = field(default_factory=list)  # clusters that are not objects, each with its reason
 
     def to_json(self) -> dict:
         normal, d = self.plane
         return {"frame": self.path, "image_size": None if self.size is None else list(self.size),
                 "plane": {"normal": [round(float(v), 5) for v in normal], "d_m": round(float(d), 5)},
-                "objects": [o.to_json() for o in self.objects], "dropped": self.dropped,
+                "objects": [o.to_json() for o in self.objects], "not_objects": self.not_objects,
                 "seconds": {k: round(float(v), 4) for k, v in self.seconds.items()}}
 
 
@@ -410,7 +410,7 @@ def frame_from_cloud(cloud, *, up=None, size=None, name: str = "<cloud>") -> Sce
 
 def recording_frames(path, topic: str | None = None, *, colour_topic: str | None = None,
                      info_topic: str | None = None, every: int = 1, up=None, intrinsics=None,
-                     skip_errors: bool = False):
+                     skip_errors: bool = False, lazy: bool = False):
     """The frames of a ROS recording (a ROS 1 ``.bag`` or a ROS 2 bag folder), for
     :func:`recognize_scene`: one a ``PointCloud2`` message, or one a depth ``Image`` with its
     colour image (:func:`dbn3d.io.ros.read_recording` reads them; ``pip install 'dbn3d[ros]'``).
@@ -432,6 +432,11 @@ def recording_frames(path, topic: str | None = None, *, colour_topic: str | None
         A message that makes no frame (malformed, no valid point, no colour image near a depth
         image) raises; with True its error is yielded in place of the frame and the rest is read.
 
+    lazy : bool, default=False
+        Yield ``(index, receive time (ns), frame_of)`` instead, ``frame_of()`` giving ``(stamp_ns,
+        frame_id, frame)``: a PointCloud2 message is read only when asked for (what a live replay
+        drops is never decoded).
+
     Yields
     ------
     index, stamp_ns, frame_id : int, int, str
@@ -446,8 +451,7 @@ def recording_frames(path, topic: str | None = None, *, colour_topic: str | None
     """
     from .io.ros import read_recording, up_of_frame
 
-    for index, stamp, frame_id, data in read_recording(path, topic, every=every, colour_topic=colour_topic,
-                                                       info_topic=info_topic, skip_errors=skip_errors):
+    def make(index, frame_id, data):
         name = f"{path}:{topic or ''}#{index}"
         camera = data["intrinsics"] if isinstance(data, dict) and intrinsics is None else intrinsics
         if isinstance(data, dict) and camera is None:  # the recording's problem, not one message's
@@ -457,19 +461,30 @@ def recording_frames(path, topic: str | None = None, *, colour_topic: str | None
             if isinstance(data, Exception):
                 raise data
             if isinstance(data, PointCloud):
-                frame = frame_from_cloud(data, up=up if up is not None else up_of_frame(frame_id), name=name)
-            else:
-                frame = frame_from_rgbd(data["depth"], data["colour"], intrinsics=camera,
-                                        depth_scale=data["depth_scale"], name=name)
-                c = frame.cloud  # into the image's optical frame (x right, y down, z forward), as its frame_id
-                frame.cloud = PointCloud(np.c_[c.xyz[:, 0], -c.xyz[:, 2], c.xyz[:, 1]], rgb=c.rgb, pixels=c.pixels)
-                frame.up = np.array([0.0, -1.0, 0.0]) if up is None else np.asarray(up, float)  # None: level
-                frame = _checked(frame, up)
+                return frame_from_cloud(data, up=up if up is not None else up_of_frame(frame_id), name=name)
+            frame = frame_from_rgbd(data["depth"], data["colour"], intrinsics=camera,
+                                    depth_scale=data["depth_scale"], name=name)
+            c = frame.cloud  # into the image's optical frame (x right, y down, z forward), as its frame_id
+            frame.cloud = PointCloud(np.c_[c.xyz[:, 0], -c.xyz[:, 2], c.xyz[:, 1]], rgb=c.rgb, pixels=c.pixels)
+            frame.up = np.array([0.0, -1.0, 0.0]) if up is None else np.asarray(up, float)  # None: level
+            return _checked(frame, up)
         except (CloudFormatError, ValueError) as exc:
             if not skip_errors:
                 raise
-            frame = exc
-        yield index, stamp, frame_id, frame
+            return exc
+
+    messages = read_recording(path, topic, every=every, colour_topic=colour_topic, info_topic=info_topic,
+                              skip_errors=skip_errors, lazy=lazy)
+    if lazy:
+        for index, received, decode in messages:
+            def frame_of(index=index, decode=decode):
+                stamp, frame_id, data = decode()
+                return stamp, frame_id, make(index, frame_id, data)
+
+            yield index, received, frame_of
+        return
+    for index, stamp, frame_id, data in messages:
+        yield index, stamp, frame_id, make(index, frame_id, data)
 
 
 # ------------------------------------------------------------------------------- plane
@@ -675,7 +690,7 @@ def _split_at_edges(pixels, depth, xyz, normal, params):
 
 
 def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, seconds: dict | None = None,
-                  dropped: list | None = None):
+                  not_objects: list | None = None):
     """The support plane and the objects on it.
 
     Returns
@@ -686,7 +701,7 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
         Indices into ``frame.cloud`` of each object's points, largest first.
 
     ``seconds``, when given, receives the time of each stage (plane, table, clusters);
-    ``dropped``, when given, a ``(indices, reason)`` pair for each cluster of at least
+    ``not_objects``, when given, receives a ``(indices, reason)`` pair for each cluster of at least
     ``min_points`` that is not an object (too large, or held above the table).
 
     Raises
@@ -740,8 +755,8 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
             else:
                 objects.append(idx_near[cand_idx[g]])
                 continue
-            if dropped is not None:
-                dropped.append((idx_near[cand_idx[g]], reason))
+            if not_objects is not None:
+                not_objects.append((idx_near[cand_idx[g]], reason))
     objects.sort(key=len, reverse=True)
     seconds["clusters"] = time.perf_counter() - t
     return (normal, d), objects
@@ -777,8 +792,8 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     ``instance_model``, when given, adds each object's instance (and its confidence).
     """
     t0 = time.perf_counter()
-    seconds, dropped = {}, []
-    plane, groups = segment_scene(frame, params, seconds=seconds, dropped=dropped)
+    seconds, rejected = {}, []
+    plane, groups = segment_scene(frame, params, seconds=seconds, not_objects=rejected)
     seconds["segment"] = time.perf_counter() - t0
     cloud = frame.cloud
     clouds = [cloud.select(g) for g in groups]
@@ -819,7 +834,7 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
         objects.append(obj)
     seconds["total"] = time.perf_counter() - t0
     not_objects = []
-    for g, reason in dropped:
+    for g, reason in rejected:
         entry = {"reason": reason, "n_points": int(len(g)),
                  "centroid_m": [round(float(v), 4) for v in cloud.xyz[g].mean(axis=0, dtype=np.float64)]}
         box = _image_box(cloud, g)

@@ -307,7 +307,8 @@ def camera_intrinsics(msg, *, name: str = "<CameraInfo>") -> tuple[float, float,
 
 
 def read_recording(path, topic: str | None = None, *, every: int = 1, colour_topic: str | None = None,
-                   info_topic: str | None = None, max_offset: float = 0.02, skip_errors: bool = False):
+                   info_topic: str | None = None, max_offset: float = 0.02, skip_errors: bool = False,
+                   lazy: bool = False):
     """The frames of one topic of a ROS recording, every ``every``-th message.
 
     Parameters
@@ -333,6 +334,10 @@ def read_recording(path, topic: str | None = None, *, every: int = 1, colour_top
     skip_errors : bool, default=False
         A message that gives no frame (malformed, or a depth image without a colour image near
         it) raises; with True its error is yielded in place of its data and the rest is read.
+    lazy : bool, default=False
+        Yield ``(index, receive time (ns), decode)`` instead, ``decode()`` giving ``(stamp,
+        frame_id, data)``: a PointCloud2 message is deserialised only when decoded (a live replay
+        drops messages unread, as a subscriber's queue does); depth images are read at once.
 
     Yields
     ------
@@ -364,6 +369,16 @@ def read_recording(path, topic: str | None = None, *, every: int = 1, colour_top
         if extra is not None and topics.get(extra, ("",))[0] not in kinds:
             raise CloudFormatError(path, f"no {kinds[0].rsplit('/', 1)[-1]} topic {extra!r}")
     with _reader(path) as reader:
+        if topics[topic][0] in POINTCLOUD2_TYPES and lazy:
+            connections = [c for c in reader.connections if c.topic == topic]
+            # the reader's own types: a message handed out after the recording's end is read then too
+            ts = reader.typestore
+            deserialize = ts.deserialize_cdr if reader.is2 else ts.deserialize_ros1
+            for index, (connection, timestamp, raw) in enumerate(reader.messages(connections=connections)):
+                if not index % int(every):
+                    yield index, int(timestamp), _decoder(deserialize, path, topic, index, connection, timestamp,
+                                                          raw, skip_errors)
+            return
         if topics[topic][0] in POINTCLOUD2_TYPES:
             for index, timestamp, msg in _messages(reader, path, topic, "PointCloud2"):
                 if index % int(every):
@@ -382,8 +397,35 @@ def read_recording(path, topic: str | None = None, *, every: int = 1, colour_top
             for index, _, msg in _messages(reader, path, info_topic, "CameraInfo"):
                 intrinsics = camera_intrinsics(msg, name=f"{path}:{info_topic}#{index}")
                 break
-        yield from _depth_frames(reader, path, topic, colour_topic, intrinsics, int(every), float(max_offset),
-                                 skip_errors)
+        frames = _depth_frames(reader, path, topic, colour_topic, intrinsics, int(every), float(max_offset),
+                               skip_errors)
+        if not lazy:
+            yield from frames
+            return
+        for index, stamp, frame_id, data in frames:
+            yield index, stamp, (lambda s=stamp, f=frame_id, d=data: (s, f, d))
+
+
+def _decoder(deserialize, path, topic, index, connection, timestamp, raw, skip_errors):
+    """``decode()`` of one PointCloud2 message of a lazy :func:`read_recording`."""
+    def decode():
+        name = f"{path}:{topic}#{index}"
+        try:
+            msg = deserialize(raw, connection.msgtype)
+        except Exception as exc:  # a truncated or corrupt message
+            error = CloudFormatError(name, f"not a readable PointCloud2 message ({exc})")
+            if not skip_errors:
+                raise error from None
+            return int(timestamp), "", error
+        try:
+            data = from_pointcloud2(msg, keep_invalid=True, name=name)
+        except CloudFormatError as exc:
+            if not skip_errors:
+                raise
+            data = exc
+        return _stamp(msg, timestamp), str(msg.header.frame_id), data
+
+    return decode
 
 
 def _depth_frames(reader, path, topic, colour_topic, intrinsics, every, max_offset, skip_errors):
