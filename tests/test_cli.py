@@ -124,3 +124,24 @@ def test_show_with_an_unreadable_keypoint_file_is_one_line_naming_it(tmp_path, c
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith(f"dbn3d: error: {tmp_path / name}: ") and "Traceback" not in err
     assert not out.exists()
+
+
+def test_show_writes_the_picture_its_extension_names(tmp_path, capsys):
+    assert main(["show", str(PCL / "milk_color.pcd"), "-o", str(tmp_path / "k.jpg")]) == 0
+    assert (tmp_path / "k.jpg").read_bytes()[:3] == b"\xff\xd8\xff"  # JPEG, not PNG bytes under a .jpg name
+    assert main(["show", str(PCL / "milk_color.pcd"), "-o", str(tmp_path / "k.bmp")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "k.bmp: pictures are written as .png, .jpg" in err[0]
+    assert not (tmp_path / "k.bmp").exists()
+
+
+def test_predict_names_the_argument_order_and_the_files_it_reads(tmp_path, capsys):
+    from dbn3d.pretrained_model import pretrained_path
+
+    view = WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd"
+    assert main(["predict", str(view), str(pretrained_path())]) == 2
+    err = capsys.readouterr().err
+    assert "a model given after the files; the model comes first: dbn3d predict MODEL FILE" in err
+    (tmp_path / "notes.txt").write_text("not a cloud\n")
+    assert main(["predict", str(tmp_path / "notes.txt"), "--json"]) == 2
+    assert "a .txt file dbn3d reads only as one of a Washington view's files" in capsys.readouterr().out

@@ -234,8 +234,9 @@ def cmd_generate(args) -> int:
 # ----------------------------------------------------------------------------- show
 def cmd_show(args) -> int:
     from .io import read_cloud
-    from .render import load_keypoints, render_cloud
+    from .render import load_keypoints, picture_format, render_cloud
 
+    picture_format(args.output)  # the output's error names the output, before any reading
     cloud = read_cloud(args.path)
     keypoints = load_keypoints(args.keypoints) if args.keypoints else None
     try:
@@ -463,6 +464,10 @@ def _model_and_inputs(args, inputs: str):
 
     items = [args.model, *getattr(args, inputs)]
     first = Path(items[0])
+    models_later = [p for p in items[1:] if (Path(p) / "recognizer.json").exists()]
+    if models_later and not (first / "recognizer.json").exists():  # dbn3d predict FILE MODEL
+        raise ValueError(f"{models_later[0]}: a model given after the {inputs}; the model comes first: "
+                         f"dbn3d {'scene' if inputs == 'frames' else 'predict'} MODEL {inputs.upper()[:-1]}...")
     if items[0] == "pretrained":
         return pretrained(), _expand_inputs(items[1:], inputs)
     if inputs == "frames" and is_recording(first):  # dbn3d scene RECORDING --topic T: the shipped model

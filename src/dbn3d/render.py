@@ -22,13 +22,25 @@ def pyplot():
     return plt
 
 
-def figure_png(fig, dpi: int = 100) -> bytes:
-    """The PNG bytes of a matplotlib figure, which is then closed: every picture dbn3d writes
-    (clouds with keypoints, confusion matrices, report figures, scenes) ends here."""
+def figure_png(fig, dpi: int = 100, format: str = "png") -> bytes:  # noqa: A002 - matplotlib's name
+    """The PNG (or ``format``: a :data:`PICTURE_FORMATS` value) bytes of a matplotlib figure, which
+    is then closed: every picture dbn3d writes (clouds with keypoints, confusion matrices, report
+    figures, scenes) ends here."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
+    fig.savefig(buf, format=format, dpi=dpi)
     pyplot().close(fig)
     return buf.getvalue()
+
+
+PICTURE_FORMATS = {".png": "png", ".jpg": "jpg", ".jpeg": "jpg", ".svg": "svg", ".pdf": "pdf"}
+
+
+def picture_format(path) -> str:
+    """The picture format a file name asks for, by its extension (ValueError for another one)."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in PICTURE_FORMATS:
+        raise ValueError(f"{path}: pictures are written as {', '.join(PICTURE_FORMATS)}; not {suffix or 'no extension'}")
+    return PICTURE_FORMATS[suffix]
 
 __all__ = ["project", "render_cloud", "load_keypoints", "figure_png", "pyplot"]
 
@@ -87,7 +99,9 @@ def load_keypoints(path) -> np.ndarray:
 
 def render_cloud(cloud: PointCloud, output, *, color: str = "rgb", keypoints=None, title: str | None = None,
                  size: int = 480) -> Path:
-    """Write a PNG of ``cloud`` seen from its camera (z-buffered splats), keypoints as red rings."""
+    """Write a picture of ``cloud`` seen from its camera (z-buffered splats), keypoints as red rings:
+    PNG, or JPEG, SVG or PDF by ``output``'s extension."""
+    fmt = picture_format(output)
     cloud = as_cloud(cloud, "render_cloud")
     plt = pyplot()
 
@@ -128,5 +142,5 @@ def render_cloud(cloud: PointCloud, output, *, color: str = "rgb", keypoints=Non
                  fontsize=8)
     ax.axis("off")
     fig.tight_layout()
-    atomic_write_bytes(output, figure_png(fig))
+    atomic_write_bytes(output, figure_png(fig, format=fmt))
     return Path(output)

@@ -107,7 +107,9 @@ def view_from_path(path: str | os.PathLike) -> View:
     p = Path(path)
     hit = classify_file(p.name)
     if hit is None:
-        raise CloudFormatError(p, "not a Washington view file (<category>_<instance>_<video>_<frame>...)")
+        raise CloudFormatError(p, f"a {p.suffix or 'file without extension'} file dbn3d reads only as one of a Washington view's "
+                                  "files (<category>_<instance>_<video>_<frame>_crop.png, _depthcrop.png, _loc.txt ...); "
+                                  "clouds are .pcd or .ply")
     stem, kind, _ = hit
     if kind == "full" and (p.parent / f"{stem}_depthcrop.png").exists():
         kind = "crop"
