@@ -131,6 +131,12 @@ def _is_feature_store(path: Path) -> bool:
     return (path / "meta.json").exists() and (path / "views.csv").exists()
 
 
+def _is_unfinished_store(path: Path) -> bool:
+    """Whether ``path`` is a feature store whose first extraction has not finished (no views.csv yet)."""
+    meta = path / "meta.json"
+    return meta.is_file() and '"dbn3d-feature-store"' in meta.read_text(errors="replace")
+
+
 def _store_summary(path: Path) -> list[str]:
     from .store import FeatureStore
 
@@ -185,7 +191,7 @@ def cmd_info(args) -> int:
                       for t, (kind, n) in sorted(topics.items())]
         elif _is_feature_store(path):
             lines = _store_summary(path)
-        elif (path / "meta.json").exists() and '"dbn3d-feature-store"' in (path / "meta.json").read_text(errors="replace"):
+        elif _is_unfinished_store(path):
             lines = [f"{path}: an unfinished dbn3d feature store (its extraction stopped or is running); "
                      "dbn3d extract into it again finishes it"]
         elif path.is_dir():
@@ -707,17 +713,16 @@ def cmd_scene(args) -> int:
                     continue
                 yield frame, Path(frame.path).stem, {}
                 continue
+            messages = recording_frames(path, args.topic, colour_topic=args.colour_topic, info_topic=args.info_topic,
+                                        every=args.every, up=args.up, intrinsics=args.intrinsics, skip_errors=True,
+                                        lazy=args.live)
             try:
                 if args.live:  # each message read only if it is not dropped
-                    for index, received, frame_of in recording_frames(
-                            path, args.topic, colour_topic=args.colour_topic, info_topic=args.info_topic,
-                            every=args.every, up=args.up, intrinsics=args.intrinsics, skip_errors=True, lazy=True):
+                    for index, received, frame_of in messages:
                         yield frame_of, f"{Path(path).stem}_{index:06d}", {
                             "stamp_ns": received, "name": f"{path}:{args.topic or ''}#{index}"}
                     continue
-                for index, stamp, frame_id, frame in recording_frames(
-                        path, args.topic, colour_topic=args.colour_topic, info_topic=args.info_topic,
-                        every=args.every, up=args.up, intrinsics=args.intrinsics, skip_errors=True):
+                for index, stamp, frame_id, frame in messages:
                     stem = f"{Path(path).stem}_{index:06d}"
                     if isinstance(frame, Exception):  # this message makes no frame; the others are read
                         yield None, stem, frame

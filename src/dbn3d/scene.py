@@ -180,7 +180,7 @@ class SceneObject:
                           "axes": [[round(float(v), 5) for v in a] for a in self.box_axes],
                           "size_m": [round(float(v), 4) for v in self.box_size]}}
         if self.image_box is not None:
-            out["box_2d"] = dict(zip(("top", "bottom", "left", "right"), (int(v) for v in self.image_box), strict=False))
+            out["box_2d"] = _box_json(self.image_box)
         if self.instance is not None:
             out["instance"] = self.instance
             out["instance_confidence"] = round(float(self.instance_confidence), 4)
@@ -839,9 +839,13 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
                  "centroid_m": [round(float(v), 4) for v in cloud.xyz[g].mean(axis=0, dtype=np.float64)]}
         box = _image_box(cloud, g)
         if box is not None:
-            entry["box_2d"] = dict(zip(("top", "bottom", "left", "right"), box, strict=True))
+            entry["box_2d"] = _box_json(box)
         not_objects.append(entry)
     return SceneResult(frame.path, objects, plane, seconds, frame.size, not_objects)
+
+
+def _box_json(box) -> dict:
+    return dict(zip(("top", "bottom", "left", "right"), (int(v) for v in box), strict=True))
 
 
 def _image_box(cloud, indices) -> tuple[int, int, int, int] | None:
