@@ -19,7 +19,6 @@ import numpy as np
 
 from dbn3d.datasets.washington import load_view, scan
 from dbn3d.pipeline import Recognizer
-from dbn3d.store import pick_views
 
 DEFAULT_ROOT = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "washington-balls" / "rgbd-dataset"
 
@@ -30,7 +29,7 @@ def main():
     ap.add_argument("--views", type=int, default=1000)
     ap.add_argument("--progress", action="store_true")
     args = ap.parse_args()
-    views = pick_views(scan(args.root))
+    views = scan(args.root)
     views = [views[i % len(views)] for i in range(args.views)]
     t = time.perf_counter()
     clouds = [load_view(v) for v in views]

@@ -20,7 +20,7 @@ from dbn3d.datasets.synthetic import generate
 from dbn3d.datasets.washington import load_view, scan
 from dbn3d.evaluate import evaluate_protocol
 from dbn3d.pipeline import DEFAULT_SIFT, describe
-from dbn3d.store import extract, pick_views
+from dbn3d.store import extract
 
 SETTINGS = [(0.02, 0.003), (0.03, 0.003), (0.05, 0.003), (0.03, 0.002), (0.03, 0.005)]
 
@@ -31,7 +31,7 @@ def main():
     out = Path(parser.parse_args().out)
     data = out / "data"
     generate(data, instances=2, frames=6, seed=5, workers=2, progress=False)
-    real = pick_views(scan(DEFAULT_DATA / "washington"))
+    real = scan(DEFAULT_DATA / "washington")
     rows = []
     for radius, scale in SETTINGS:
         params = {**DEFAULT_SIFT, "min_scale": scale}

@@ -154,7 +154,7 @@ def main(argv=None) -> int:
             for name, (root, _) in REAL_SETS.items()}
 
     S = real["sample"]
-    idx = list(range(len(S)))  # extract keeps one release of each view name (store.pick_views)
+    idx = list(range(len(S)))  # extract keeps one release of each view name (datasets.washington.scan)
     truth = np.array([S.views[i].category for i in idx])
     known = set(map(str, model.classes_)) if model is not None else set()
     # every real view of a category the model knows (store, index), and of the others

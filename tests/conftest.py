@@ -110,5 +110,62 @@ def lock_held_by_another_process(folder: Path):
         other.wait()
 
 
+def _drop_permission_override() -> None:
+    """Clear CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH from this process's capabilities: root keeps
+    its uid (so the files it made stay its own) but is held to their modes, as any other user is."""
+    import ctypes
+    import os
+
+    class Header(ctypes.Structure):
+        _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
+
+    class Data(ctypes.Structure):
+        _fields_ = [("effective", ctypes.c_uint32), ("permitted", ctypes.c_uint32),
+                    ("inheritable", ctypes.c_uint32)]
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    header, data = Header(0x20080522, 0), (Data * 2)()  # _LINUX_CAPABILITY_VERSION_3: two 32-bit words
+    if libc.capget(ctypes.byref(header), data) != 0:
+        raise OSError(ctypes.get_errno(), "capget failed")
+    override = (1 << 1) | (1 << 2)  # CAP_DAC_OVERRIDE, CAP_DAC_READ_SEARCH
+    data[0].effective &= ~override
+    data[0].permitted &= ~override
+    if libc.capset(ctypes.byref(header), data) != 0:
+        raise OSError(ctypes.get_errno(), "capset failed")
+    assert os.access("/", os.W_OK) == (os.stat("/").st_mode & 0o200 != 0)
+
+
+def main_as_unprivileged_user(argv: list[str]) -> tuple[int, str]:
+    """``dbn3d.cli.main(argv)`` in a forked child held to file modes as an ordinary user is: when
+    the tests run as root (who reads and writes any folder whatever its mode), the child drops the
+    capabilities that override them. Returns (exit code, stdout + stderr)."""
+    import os
+
+    from dbn3d.cli import main
+
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns into pytest
+        code = 3
+        try:
+            os.close(read)
+            sys.stdout = sys.stderr = os.fdopen(write, "w", buffering=1)
+            if os.geteuid() == 0:
+                _drop_permission_override()
+            code = main(argv)
+            sys.stdout.flush()
+        except BaseException as exc:  # noqa: BLE001 - reported to the parent, which fails the test
+            print(f"child: {exc!r}", file=sys.stderr)
+        finally:
+            os._exit(code)
+    os.close(write)
+    chunks = []
+    while chunk := os.read(read, 65536):
+        chunks.append(chunk)
+    os.close(read)
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status), b"".join(chunks).decode()
+
+
 # the pclref fixture records (after the paths above, which that module reads)
 from pclref_cases import case  # noqa: E402, F401 - the `case` fixture of test_normals.py and test_shot.py

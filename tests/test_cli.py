@@ -23,9 +23,9 @@ def test_info_on_files_reports_points_fields_colour_and_invalid(capsys):
 def test_info_on_dataset_root_tabulates_categories(capsys):
     assert main(["info", str(WASHINGTON)]) == 0
     out = capsys.readouterr().out
-    assert "6 categories" in out
+    assert "11 views (4 of them in more than one release, each read once), 6 categories" in out
     bowl = next(line for line in out.splitlines() if line.startswith("bowl "))
-    assert bowl.split() == ["bowl", "2", "3", "3", "1"]  # 2 instances; crop, full, pcd views
+    assert bowl.split() == ["bowl", "2", "3", "3", "1"]  # 2 instances; crop, full, pcd files
 
 
 def test_convert_crop_set_to_pcd_and_pcd_to_ply(tmp_path, capsys):
@@ -145,3 +145,23 @@ def test_predict_names_the_argument_order_and_the_files_it_reads(tmp_path, capsy
     (tmp_path / "notes.txt").write_text("not a cloud\n")
     assert main(["predict", str(tmp_path / "notes.txt"), "--json"]) == 2
     assert "a .txt file dbn3d reads only as one of a Washington view's files" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command, wanted", [("predict", "nothing to predict: give a FILE"),
+                                             ("scene", "nothing to recognise: give a FRAME")])
+def test_predict_and_scene_without_an_input_say_what_to_give(capsys, command, wanted):
+    assert main([command]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"dbn3d: error: {wanted}") and "[MODEL]" not in err[0], err
+
+
+def test_a_file_predict_cannot_read_is_named_once(tmp_path, capsys):
+    """The reason is one stderr line; the table row says only that this file failed."""
+    missing = tmp_path / "nofile.pcd"
+    assert main(["predict", str(missing), str(WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd")]) == 2
+    captured = capsys.readouterr()
+    both = captured.out + captured.err
+    assert both.count("No such file or directory") == 1, both
+    assert f"dbn3d: error: {missing}: cannot read file: No such file or directory" in captured.err
+    rows = {line.split()[0]: line.split()[1] for line in captured.out.splitlines()[1:]}
+    assert rows["nofile.pcd"] == "error" and rows["bowl_2_1_1.pcd"] == "bowl"

@@ -103,9 +103,8 @@ def test_the_shipped_model_names_more_than_half_of_the_real_sample_views():
     """Trained on generated views only, it must still name most real Washington views of the
     sample (benchmarks/transfer.py measures 9 of 11, README)."""
     from dbn3d.datasets.washington import load_view, scan
-    from dbn3d.store import pick_views
 
-    views = pick_views(scan(WASHINGTON))  # one per view name, as dbn3d extract takes them
+    views = scan(WASHINGTON)  # one per view name, as dbn3d extract takes them
     assert len(views) == 11
     predicted = pretrained().predict([load_view(v) for v in views])
     right = sum(p == v.category for p, v in zip(predicted, views, strict=True))
@@ -119,13 +118,12 @@ def test_predict_and_scene_read_a_folder_of_inputs(tmp_path, capsys):
     per Washington view (a view in several releases once, as extract takes it) and any other
     PCD / PLY; for `scene`, every X.png beside an X_depth.png."""
     from dbn3d.datasets.washington import scan
-    from dbn3d.store import pick_views
 
     assert main(["predict", str(WASHINGTON), "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
     names = sorted(Path(r["file"]).name.split(".")[0].removesuffix("_depthcrop").removesuffix("_depth")
                    for r in rows)
-    assert names == sorted(v.name for v in pick_views(scan(WASHINGTON)))  # the 11 views, each once
+    assert names == sorted(v.name for v in scan(WASHINGTON))  # the 11 views, each once
     one = next(r for r in rows if r["file"].endswith("bowl_2_1_1.pcd"))
     assert main(["predict", "pretrained", str(BOWL), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)[0]["top3"] == one["top3"]

@@ -15,7 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import WASHINGTON, classifier_file, lock_held_by_another_process
+from conftest import (
+    WASHINGTON,
+    classifier_file,
+    lock_held_by_another_process,
+    main_as_unprivileged_user,
+)
 from dbn3d import DBNClassifier
 from dbn3d.cli import main
 from dbn3d.datasets.synthetic import generate
@@ -89,6 +94,51 @@ def read_only(tmp_path):
 def test_read_only_output(small, read_only, capsys, command):
     assert main(_commands(small, read_only)[command]) == 2
     _one_error_line(capsys, "Read-only file system")
+
+
+def _errors(output: str) -> list[str]:
+    return [line for line in output.splitlines() if line.startswith("dbn3d: error:") or "Traceback" in line]
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="file modes and capabilities")
+@pytest.mark.parametrize("command", ["convert", "show", "generate", "extract", "train", "evaluate", "scene"])
+def test_an_output_folder_this_user_cannot_write(small, tmp_path, command):
+    """A folder of mode 0500 (another user's, or made read-only): the error names the output asked
+    for, never the temporary file beside it, and nothing is left in the folder."""
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    commands = {**_commands(small, locked), "show": ["show", str(PCD), "-o", str(locked / "k.png")]}
+    locked.chmod(0o500)
+    try:
+        code, output = main_as_unprivileged_user(commands[command])
+    finally:
+        locked.chmod(0o700)
+    (line,) = _errors(output)
+    assert code == 2 and f"{locked}/" in line and "Permission denied" in line and ".tmp" not in line, output
+    assert not any(locked.iterdir())
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="file modes and capabilities")
+@pytest.mark.parametrize("command", ["info", "predict", "extract", "scene"])
+def test_a_folder_this_user_cannot_read_is_named_as_such(small, tmp_path, command):
+    """A dataset folder of mode 0 was "a folder without PCD, PLY or Washington views", "no
+    Washington views found" or "recognizer.json: Permission denied"; a subfolder of a dataset that
+    cannot be read stops the extraction, where skipping it would describe less than the dataset holds."""
+    data = tmp_path / "data"
+    shutil.copytree(small["data"], data)
+    argv = {"info": ["info", str(data)], "predict": ["predict", str(data)], "scene": ["scene", str(data)],
+            "extract": ["extract", str(data), "-o", str(tmp_path / "s"), "--quiet"]}[command]
+    inner = next(p for p in data.rglob("*") if p.is_dir())
+    for folder, mode in ((data, 0), (inner, 0o300)):
+        folder.chmod(mode)
+        try:
+            code, output = main_as_unprivileged_user(argv)
+        finally:
+            folder.chmod(0o700)
+        (line,) = _errors(output)
+        assert code == 2 and line == f"dbn3d: error: {folder}: Permission denied: " + (
+            "a folder this user cannot read" if folder == data else "a folder of the dataset this user cannot read"), output
+    assert not (tmp_path / "s" / "descriptors.npy").exists()
 
 
 @pytest.fixture

@@ -106,6 +106,28 @@ def test_extract_names_the_view_a_warning_is_about(no_hang, tmp_path, capsys, wo
     assert len(FeatureStore(tmp_path / "s")) == 2
 
 
+def test_extract_names_three_views_of_a_warning_and_sums_up_the_rest(no_hang, tmp_path, capsys):
+    """A real dataset warns of a few stray background pixels in hundreds of views: the first three
+    views are named one a line, the rest in one line with their count and the worst of them."""
+    from dbn3d import write_cloud
+    from dbn3d.cli import main
+
+    cloud = read_cloud(WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd")
+    data = tmp_path / "d"
+    data.mkdir()
+    for frame, strays in enumerate([2, 3, 4, 9, 5, 6], start=1):
+        far = cloud.xyz[:1] + np.float32([1000.0, 0, 0]) + np.float32([0, 1, 0]) * np.arange(strays, dtype="f4")[:, None]
+        write_cloud(data / f"bowl_2_1_{frame}.pcd", PointCloud(np.vstack([cloud.xyz, far]),
+                                                             rgb=np.vstack([cloud.rgb, cloud.rgb[:strays]])))
+    store = tmp_path / "s"
+    assert main(["extract", str(data), "-o", str(store), "--quiet", "--workers", "1"]) == 0
+    lines = [e for e in capsys.readouterr().err.strip().splitlines() if "stray" in e]
+    assert lines[:3] == [f"dbn3d: warning: {data / f'bowl_2_1_{i}.pcd'}: {n} stray points far from the object ignored "
+                         "(over 1 m and 10x the object's size from its median point)" for i, n in ((1, 2), (2, 3), (3, 4))]
+    assert len(lines) == 4 and lines[3].startswith(f"dbn3d: warning: {store}: 3 more views: stray points far from the object ignored (over 1 m")
+    assert lines[3].endswith("the most: bowl_2_1_4 (9), bowl_2_1_6 (6), bowl_2_1_5 (5))"), lines[3]
+
+
 def test_cloud_in_millimetres_and_absurd_radii_are_named_unit_mistakes(no_hang):
     from dbn3d.pipeline import describe
 

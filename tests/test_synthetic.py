@@ -32,8 +32,11 @@ def small(tmp_path_factory):
 
 
 def test_generated_views_load_through_the_washington_readers(small):
-    views = scan(small)
+    views = scan(small, releases="all")
     assert len(views) == 10 * 2 * 3 * 3 * 2  # categories x instances x videos x frames x (crop, pcd)
+    best = scan(small)  # each view once, its PCD: what a fit on scan's result must train on
+    assert len(best) == 10 * 2 * 3 * 3 and {v.kind for v in best} == {"pcd"}
+    assert [v.kind for v in scan(small, kinds=("crop", "pcd"))] == ["crop"] * len(best)
     assert {v.video for v in views} == {1, 2, 4}
     record = json.loads((small / "dataset.json").read_text())
     assert record["seed"] == 3 and record["categories"] == list(CATEGORIES)
@@ -44,7 +47,7 @@ def test_generated_views_load_through_the_washington_readers(small):
 
 
 def test_crop_and_pcd_of_a_generated_view_agree(small):
-    views = {v.kind: v for v in scan(small) if v.name == "coffee_mug_1_2_2"}
+    views = {v.kind: v for v in scan(small, releases="all") if v.name == "coffee_mug_1_2_2"}
     crop, pcd = load_view(views["crop"]), load_view(views["pcd"])
     np.testing.assert_array_equal(crop.pixels, pcd.pixels)
     np.testing.assert_allclose(crop.xyz, pcd.xyz, atol=1e-6)
@@ -135,19 +138,18 @@ def test_folder_with_another_dataset_is_refused_unless_overwrite(small, tmp_path
     assert {v.category for v in scan(replaced)} == {"bowl"}
 
 
-@pytest.mark.skipif(sys.platform != "linux", reason="permissions")
-def test_unwritable_folder_gives_one_line(tmp_path, capsys):
+@pytest.mark.skipif(sys.platform != "linux", reason="file modes and capabilities")
+def test_unwritable_folder_gives_one_line(tmp_path):
+    from conftest import main_as_unprivileged_user
+
     locked = tmp_path / "locked"
     locked.mkdir()
     locked.chmod(0o500)
     try:
-        import os
-
-        if os.geteuid() == 0:
-            pytest.skip("root can write anywhere")
-        assert main(["generate", str(locked / "data"), "--quiet"]) == 2
+        code, output = main_as_unprivileged_user(["generate", str(locked / "data"), "--quiet"])
     finally:
         locked.chmod(0o700)
+    assert code == 2 and output.strip() == f"dbn3d: error: {locked / 'data'}: cannot write there (Permission denied)", output
 
 
 def _stats(cloud):

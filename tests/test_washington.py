@@ -15,7 +15,7 @@ def _by_pixel(cloud):
 
 
 def test_crop_and_pcd_of_cell_phone_1_1_1_agree():
-    views = {v.kind: v for v in scan(WASHINGTON) if v.name == "cell_phone_1_1_1"}
+    views = {v.kind: v for v in scan(WASHINGTON, releases="all") if v.name == "cell_phone_1_1_1"}
     crop, pcd = load_view(views["crop"]), load_view(views["pcd"])
     common, ic, ip = np.intersect1d(_by_pixel(crop), _by_pixel(pcd), return_indices=True)
     assert len(common) > 0.85 * min(len(crop), len(pcd))  # the two segmentations differ slightly
@@ -24,7 +24,7 @@ def test_crop_and_pcd_of_cell_phone_1_1_1_agree():
 
 
 def test_crop_and_full_frame_of_bowl_give_the_same_cloud():
-    views = {v.kind: v for v in scan(WASHINGTON) if v.name == "bowl_1_1_1"}
+    views = {v.kind: v for v in scan(WASHINGTON, releases="all") if v.name == "bowl_1_1_1"}
     crop, full = load_view(views["crop"]), load_view(views["full"])
     order_c, order_f = np.argsort(_by_pixel(crop)), np.argsort(_by_pixel(full))
     np.testing.assert_array_equal(crop.pixels[order_c], full.pixels[order_f])
@@ -47,7 +47,7 @@ def test_crop_cloud_uses_the_release_axes_and_drops_zero_depth():
 
 
 def test_scan_finds_every_release_and_subsamples_frames():
-    views = scan(WASHINGTON)
+    views = scan(WASHINGTON, releases="all")
     kinds = {(v.name, v.kind) for v in views}
     assert ("bowl_1_1_2", "crop") in kinds and ("bowl_1_1_2", "full") in kinds
     assert ("notebook_1_1_1", "pcd") in kinds and ("calculator_1_4_214", "pcd") in kinds

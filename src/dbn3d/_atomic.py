@@ -22,7 +22,11 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     if target.is_dir():  # named before any temporary file exists, so no temporary name is ever shown
         raise IsADirectoryError(errno.EISDIR, "is a folder, not a file", str(target))
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    except OSError as exc:  # a folder this user cannot write: name the file asked for, not a temporary one
+        raise OSError(exc.errno, f"{exc.strerror}: the folder {target.parent} cannot be written",
+                      str(target)) from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:

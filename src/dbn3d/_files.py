@@ -7,8 +7,11 @@ would hang or fill the memory. Every reader asks :func:`not_a_regular_file` firs
 
 from __future__ import annotations
 
+import errno
 import os
 import stat
+from collections.abc import Iterator
+from pathlib import Path
 
 from .errors import CloudFormatError
 
@@ -33,3 +36,36 @@ def require_regular_file(path: str | os.PathLike) -> None:
     what = not_a_regular_file(path)
     if what:
         raise CloudFormatError(path, f"is {what}, not a file")
+
+
+def require_readable_folder(path: str | os.PathLike) -> None:
+    """A :class:`PermissionError` naming ``path`` when it is a folder this user cannot list or enter
+    (its files would otherwise be reported missing, or the folder empty); nothing for a folder
+    that can be read and for anything that is no folder."""
+    if not os.path.isdir(path):
+        return
+    try:
+        with os.scandir(path) as entries:
+            next(entries, None)
+    except PermissionError:
+        raise PermissionError(errno.EACCES, "Permission denied: a folder this user cannot read", str(path)) from None
+
+
+def walk_folders(root: str | os.PathLike) -> Iterator[tuple[Path, list[str]]]:
+    """(folder, its file names) for ``root`` and every folder under it, symbolic links followed and
+    cycles not. A folder this user cannot read is a :class:`PermissionError` naming it: skipped,
+    a dataset would be read as less than it holds."""
+    require_readable_folder(root)
+
+    def unreadable(exc: OSError):
+        raise PermissionError(exc.errno, f"{exc.strerror}: a folder of the dataset this user cannot read",
+                              exc.filename) from None
+
+    seen = set()  # (device, inode) of every folder walked
+    for dirpath, dirnames, filenames in os.walk(root, followlinks=True, onerror=unreadable):
+        st = os.stat(dirpath)
+        if (st.st_dev, st.st_ino) in seen:
+            dirnames[:] = []
+            continue
+        seen.add((st.st_dev, st.st_ino))
+        yield Path(dirpath), filenames

@@ -16,6 +16,7 @@ import numpy as np
 
 from . import __version__
 from ._atomic import FolderLock
+from ._files import require_readable_folder, walk_folders
 from .errors import Dbn3dError, Dbn3dWarning, OutputLockedError
 
 EXIT_USAGE = 2
@@ -110,15 +111,18 @@ def _file_summary(path: Path) -> list[str]:
 def _dataset_summary(root: Path, every: int) -> list[str]:
     from .datasets.washington import scan
 
-    views = scan(root, every=every)
+    views = scan(root, every=every, releases="all")
     if not views:
         return [f"{root}: no Washington views found"]
     table: dict[str, dict[str, Counter]] = defaultdict(lambda: defaultdict(Counter))
     for v in views:
         table[v.category][v.instance][v.kind] += 1
     kinds = sorted({v.kind for v in views})
-    head = f"{'category':<14} {'instances':>9} " + " ".join(f"{k + ' views':>11}" for k in kinds)
-    lines = [f"{root}: {len(views)} views, {len(table)} categories", head, "-" * len(head)]
+    names = Counter(v.name for v in views)
+    head = f"{'category':<14} {'instances':>9} " + " ".join(f"{k + ' files':>11}" for k in kinds)
+    several = sum(n > 1 for n in names.values())
+    releases = f" ({several} of them in more than one release, each read once)" if several else ""
+    lines = [f"{root}: {len(names)} views{releases}, {len(table)} categories", head, "-" * len(head)]
     for cat in sorted(table):
         inst = table[cat]
         counts = [sum(c[k] for c in inst.values()) for k in kinds]
@@ -180,6 +184,7 @@ def cmd_info(args) -> int:
             path = pretrained_path()
         if not path.exists():
             raise FileNotFoundError(2, "no such file or folder", str(path))
+        require_readable_folder(path)
         if (path / "recognizer.json").exists():
             lines = _model_summary(path)
         elif is_recording(path):
@@ -468,8 +473,14 @@ def _model_and_inputs(args, inputs: str):
     from .pipeline import Recognizer
     from .pretrained_model import pretrained
 
-    items = [args.model, *getattr(args, inputs)]
+    items = [item for item in (args.model, *getattr(args, inputs)) if item is not None]
+    if not items:
+        what = ("recognise: give a FRAME (an image pair, a PCD/PLY, a folder or a ROS recording)" if inputs == "frames"
+                else "predict: give a FILE (a PCD, PLY, Washington view or a folder of them)")
+        raise ValueError(f"nothing to {what}, after a MODEL or alone for the shipped model")
     first = Path(items[0])
+    for item in items:
+        require_readable_folder(item)
     models_later = [p for p in items[1:] if (Path(p) / "recognizer.json").exists()]
     if models_later and not (first / "recognizer.json").exists():  # dbn3d predict FILE MODEL
         raise ValueError(f"{models_later[0]}: a model given after the {inputs}; the model comes first: "
@@ -510,16 +521,15 @@ def _folder_inputs(folder: Path, inputs: str) -> list[str]:
     its full frame) and every other ``.pcd`` / ``.ply``; for scene every image frame (``X.png`` beside
     ``X_depth.png``) and every ``.pcd`` / ``.ply``."""
     from .datasets.washington import scan
-    from .store import pick_views
 
-    clouds = [p for p in folder.rglob("*") if p.suffix.lower() in (".pcd", ".ply") and p.is_file()]
+    files = [sub / name for sub, names in walk_folders(folder) for name in names]
+    clouds = [p for p in files if p.suffix.lower() in (".pcd", ".ply") and p.is_file()]
     if inputs == "frames":
-        frames = [p for p in folder.rglob("*.png") if not p.stem.endswith("_depth")
+        frames = [p for p in files if p.suffix.lower() == ".png" and not p.stem.endswith("_depth")
                   and p.with_name(p.stem + "_depth.png").is_file()]
         return [str(p) for p in sorted(frames + clouds, key=_natural)]
-    views = scan(folder)
-    taken = {f for v in views for f in v.paths.values()}
-    files = [v.paths.get("pcd") or v.paths["depth"] for v in pick_views(views)]
+    taken = {f for v in scan(folder, releases="all") for f in v.paths.values()}
+    files = [v.paths.get("pcd") or v.paths["depth"] for v in scan(folder)]
     return [str(p) for p in sorted(files + [p for p in clouds if p not in taken], key=_natural)]
 
 
@@ -630,8 +640,8 @@ def cmd_predict(args) -> int:
     else:
         print(f"{'file':<40} {'label':<16} {'conf':>6}  top-3")
         for r in results:
-            if "error" in r:
-                print(f"{Path(r['file']).name:<40} error: {r['error']}")
+            if "error" in r:  # the reason is on stderr, once
+                print(f"{Path(r['file']).name:<40} {'error':<16}")
                 continue
             conf = "" if r["confidence"] is None else f"{r['confidence']:.3f}"
             top3 = ", ".join(f"{c} {p:.2f}" for c, p in r["top3"]) or f"({r.get('reason', '')})"
@@ -1123,7 +1133,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="MODEL: a model folder, or 'pretrained' / left out for the shipped 10-category "
                        "model (trained on generated data only; see docs/shipped-model.md). FILE: a PCD, PLY or "
                        "Washington view file, or a folder: its PCD/PLY files and Washington views, one file a view.")
-    p.add_argument("model", metavar="[MODEL]")
+    p.add_argument("model", nargs="?", metavar="MODEL")
     p.add_argument("files", nargs="*", metavar="FILE")
     p.add_argument("--json", action="store_true", help="JSON output with per-stage times")
     p.add_argument("--min-confidence", type=_threshold, default=None, metavar="T|auto",
@@ -1138,7 +1148,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "top-3, 3D centroid and box (metres), image box. FRAME: X.png (+ X_depth.png), or a PCD/PLY, "
                        "or a folder of them, or a ROS recording (a ROS 1 .bag or a ROS 2 bag folder) whose "
                        "PointCloud2 messages, or depth and colour images, on --topic are the frames.")
-    p.add_argument("model", metavar="[MODEL]", help="a category model (dbn3d train --task category); "
+    p.add_argument("model", nargs="?", metavar="MODEL", help="a category model (dbn3d train --task category); "
                    "'pretrained' or left out: the shipped one")
     p.add_argument("frames", nargs="*", metavar="FRAME")
     p.add_argument("-o", "--output", default=None, metavar="OUT", help="write <frame>.json and an annotated <frame>.png")

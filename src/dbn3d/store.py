@@ -33,7 +33,7 @@ import numpy as np
 
 from ._atomic import FolderLock, atomic_path, atomic_write_bytes, atomic_write_text
 from ._parallel import run_tasks
-from .datasets.washington import View, load_view, scan
+from .datasets.washington import RELEASE_PREFERENCE, View, load_view, scan
 from .errors import Dbn3dError, Dbn3dWarning, StoreError, StoreLockedError
 from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
 from .pipeline import (
@@ -47,7 +47,6 @@ from .pipeline import (
 __all__ = ["extract", "FeatureStore", "StoreError", "StoreLockedError", "STORE_VERSION"]
 
 STORE_VERSION = 1
-KIND_PREFERENCE = ("pcd", "crop", "full")
 STORE_DTYPES = ("float32", "float16")  # what a store's descriptor rows may be
 VIEW_FIELDS = ["name", "category", "instance", "video", "frame", "kind", "points", "keypoints", "nan_rows",
                "offset", "count"]
@@ -57,16 +56,37 @@ def _part_name(view: View) -> str:
     return f"{view.name}.npz"
 
 
-def pick_views(views: list[View], kinds=KIND_PREFERENCE) -> list[View]:
-    """One view per name: the first available release in ``kinds`` order."""
-    best: dict[str, View] = {}
-    rank = {k: i for i, k in enumerate(kinds)}
-    for v in views:
-        if v.kind not in rank:
-            continue
-        if v.name not in best or rank[v.kind] < rank[best[v.name].kind]:
-            best[v.name] = v
-    return sorted(best.values())
+class _RepeatedNotes:
+    """The warnings of an extraction, grouped by kind (the note less its leading count): the
+    first ``SHOWN`` views of each kind are named one a line, the rest summed up once at the end
+    (a real dataset gives hundreds of views a few stray background pixels each)."""
+
+    SHOWN = 3
+
+    def __init__(self):
+        self._kinds: dict[str, list[tuple[float, str]]] = {}
+
+    def shown(self, view: View, note: str) -> bool:
+        """Record ``note`` of ``view``; whether it is to be printed now."""
+        import re
+
+        number = re.match(r"\s*(\d+(\.\d+)?)\s*", note)  # "33 stray points ...": 33 and the rest
+        kind = note[number.end():] if number else note
+        seen = self._kinds.setdefault(kind, [])
+        seen.append((float(number[1]) if number else 0.0, view.name))
+        return len(seen) <= self.SHOWN
+
+    def summaries(self) -> list[str]:
+        """One line per kind with more views than were shown: their count and the worst of them
+        (the largest leading number: the most stray points)."""
+        lines = []
+        for kind, seen in self._kinds.items():
+            if len(seen) > self.SHOWN:
+                rest = seen[self.SHOWN:]
+                worst = sorted(rest, key=lambda s: -s[0])[:3]
+                named = ", ".join(f"{name} ({n:g})" if n else name for n, name in worst)
+                lines.append(f"{len(rest)} more views: {kind} (the most: {named})")
+        return lines
 
 
 def _source_signature(view: View) -> str:
@@ -130,7 +150,7 @@ def _describe_view(view: View, params: dict, dtype: str):
 
 def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius=DEFAULT_SUPPORT_RADIUS, normal_radius=0.01,
             keypoint_params=None, aggregate="local", voxel_leaf=None, global_descriptor="colour-shape", every=1,
-            kinds=KIND_PREFERENCE, workers=1, scheduler=None, dtype="float32", strict=False, progress=True,
+            kinds=RELEASE_PREFERENCE, workers=1, scheduler=None, dtype="float32", strict=False, progress=True,
             limit=None) -> FeatureStore:
     """Compute the descriptors of every view under ``root`` into the store folder ``store``.
 
@@ -155,7 +175,7 @@ def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius
     meta = {"format": "dbn3d-feature-store", "version": STORE_VERSION, "features": params,
             "dtype": dtype, "root": str(Path(root).resolve()), "every": int(every),
             "kinds": list(kinds)}
-    views = pick_views(scan(root, every=every), kinds)
+    views = scan(root, every=every, kinds=tuple(kinds))
     if limit:
         views = views[: int(limit)]
     if not views:
@@ -197,9 +217,11 @@ def _extract(root, store, views, params, meta, dtype, workers, scheduler, strict
 
         bar = tqdm(total=len(views), initial=len(views) - len(todo), unit="view", desc="extracting",
                    disable=not progress, smoothing=0.05)
+        repeated = _RepeatedNotes()
         for view, data, error, notes in _run(todo, params, dtype, workers, scheduler):
             for note in notes:
-                warnings.warn(_named(view, note), Dbn3dWarning, stacklevel=3)
+                if repeated.shown(view, note):
+                    warnings.warn(_named(view, note), Dbn3dWarning, stacklevel=3)
             if data is None:
                 failures.append((view, error))
                 if strict:
@@ -209,6 +231,8 @@ def _extract(root, store, views, params, meta, dtype, workers, scheduler, strict
                 atomic_write_bytes(parts / _part_name(view), data)
             bar.update(1)
         bar.close()
+        for summary in repeated.summaries():
+            warnings.warn(f"{store}: {summary}", Dbn3dWarning, stacklevel=3)
         elapsed = time.perf_counter() - start
         result = _consolidate(store, views, failures, meta, dtype)
         result.extraction_seconds = elapsed

@@ -21,13 +21,19 @@ from collections import defaultdict
 from itertools import pairwise
 from pathlib import Path
 
+from .._files import walk_folders
 from ..errors import CloudFormatError
 from ..io.washington import KINDS, View, classify_file, load_view, parse_view_name, view_from_path
 from . import CATEGORIES
 
-__all__ = ["View", "KINDS", "scan", "load_view", "read_trials", "parse_view_name", "view_from_path", "CATEGORIES"]
+__all__ = ["View", "KINDS", "RELEASE_PREFERENCE", "scan", "pick_views", "load_view", "read_trials", "parse_view_name",
+           "view_from_path", "CATEGORIES"]
 
-def scan(root: str | os.PathLike, *, every: int = 1, kinds: tuple[str, ...] | None = None) -> list[View]:
+# the release read when a view is in several: the dataset's own segmented cloud, then the crop
+RELEASE_PREFERENCE = ("pcd", "crop", "full")
+
+def scan(root: str | os.PathLike, *, every: int = 1, kinds: tuple[str, ...] = RELEASE_PREFERENCE,
+         releases: str = "best") -> list[View]:
     """Find every view under ``root`` in any of the three releases.
 
     Parameters
@@ -37,8 +43,13 @@ def scan(root: str | os.PathLike, *, every: int = 1, kinds: tuple[str, ...] | No
     every : int, default=1
         Keep frames 1, 1 + every, 1 + 2*every, ...: ``every=5`` is the standard protocols'
         subsampling.
-    kinds : tuple of {"crop", "full", "pcd"}, optional
-        Restrict to these releases.
+    kinds : tuple of {"crop", "full", "pcd"}, default=("pcd", "crop", "full")
+        The releases to read, in order of preference.
+    releases : {"best", "all"}, default="best"
+        ``"best"``: one View per view name, of the first release in ``kinds`` order that holds
+        it, so that a dataset with both the crops and the PCDs of a view (as ``dbn3d generate``
+        writes them) gives each view once, as ``dbn3d extract`` takes it. ``"all"``: one View per
+        release present.
 
     Returns
     -------
@@ -46,6 +57,11 @@ def scan(root: str | os.PathLike, *, every: int = 1, kinds: tuple[str, ...] | No
         Sorted by category, instance, video, frame, kind. A crop or full-frame view is
         listed only when its depth image is present.
     """
+    if releases not in ("best", "all"):
+        raise ValueError(f"scan: releases must be 'best' or 'all', got {releases!r}")
+    unknown = sorted(set(kinds) - set(KINDS))
+    if unknown:
+        raise ValueError(f"scan: unknown release {unknown[0]!r} (known: {', '.join(KINDS)})")
     root = Path(root)
     if not root.is_dir():
         raise CloudFormatError(root, "dataset root is not a folder" if root.exists() else "no such folder")
@@ -55,14 +71,7 @@ def scan(root: str | os.PathLike, *, every: int = 1, kinds: tuple[str, ...] | No
     # full-frame view beside it, so it is attached once the folder has been read
     found: dict[tuple[Path, str, str], dict[str, Path]] = defaultdict(dict)
     locs: dict[tuple[Path, str], Path] = {}
-    seen = set()  # (device, inode) of every folder walked: links are followed, cycles are not
-    for dirpath, dirnames, filenames in os.walk(root, followlinks=True):
-        st = os.stat(dirpath)
-        if (st.st_dev, st.st_ino) in seen:
-            dirnames[:] = []
-            continue
-        seen.add((st.st_dev, st.st_ino))
-        folder = Path(dirpath)
+    for folder, filenames in walk_folders(root):
         for fn in filenames:
             hit = classify_file(fn)
             if hit is None:
@@ -70,7 +79,7 @@ def scan(root: str | os.PathLike, *, every: int = 1, kinds: tuple[str, ...] | No
             stem, kind, role = hit
             if role == "loc":
                 locs[(folder, stem)] = folder / fn
-            elif kinds is None or kind in kinds:
+            elif kind in kinds:
                 found[(folder, stem, kind)][role] = folder / fn
     views = []
     for (folder, stem, kind), roles in found.items():
@@ -82,7 +91,20 @@ def scan(root: str | os.PathLike, *, every: int = 1, kinds: tuple[str, ...] | No
         if (frame - 1) % every:
             continue
         views.append(View(category, instance, video, frame, kind, dict(roles)))
-    return sorted(views)
+    return sorted(views) if releases == "all" else pick_views(views, kinds)
+
+
+def pick_views(views: list[View], kinds: tuple[str, ...] = RELEASE_PREFERENCE) -> list[View]:
+    """One view per name: the first release in ``kinds`` order that holds it (views of other
+    releases are dropped), sorted."""
+    best: dict[str, View] = {}
+    rank = {k: i for i, k in enumerate(kinds)}
+    for v in views:
+        if v.kind not in rank:
+            continue
+        if v.name not in best or rank[v.kind] < rank[best[v.name].kind]:
+            best[v.name] = v
+    return sorted(best.values())
 
 
 def read_trials(path: str | os.PathLike) -> list[dict[str, str]]:
