@@ -18,8 +18,8 @@ import numpy as np
 from dbn3d.bench import DEFAULT_DATA, markdown_table
 from dbn3d.datasets.synthetic import generate
 from dbn3d.datasets.washington import load_view, scan
+from dbn3d.description import DEFAULT_SIFT, describe
 from dbn3d.evaluate import evaluate_protocol
-from dbn3d.pipeline import DEFAULT_SIFT, describe
 from dbn3d.store import extract
 
 SETTINGS = [(0.02, 0.003), (0.03, 0.003), (0.05, 0.003), (0.03, 0.002), (0.03, 0.005)]

@@ -343,8 +343,8 @@ def test_a_cloud_larger_than_a_view_is_voxel_filtered_with_a_warning():
     MAX_VIEW_POINTS the cloud is voxel-filtered from SIFT's smallest scale, and the warning says so."""
     import warnings
 
+    from dbn3d.description import MAX_VIEW_POINTS, describe
     from dbn3d.errors import Dbn3dWarning
-    from dbn3d.pipeline import MAX_VIEW_POINTS, describe
 
     rng = np.random.default_rng(0)
     d = rng.normal(size=(MAX_VIEW_POINTS + 50_000, 3))
@@ -376,3 +376,20 @@ def test_normals_in_the_file_that_are_not_finite_are_estimated_again_with_a_warn
         desc = describe(with_nan)
     assert any(issubclass(w.category, Dbn3dWarning) and "normals are not finite" in str(w.message) for w in caught)
     assert len(desc.descriptors) == len(plain.descriptors) > 0
+
+
+def test_keypoint_settings_are_checked_by_the_detector_registry():
+    """One table names the detectors and their parameters: FeatureParams fills in the defaults and
+    refuses an unknown parameter or a value of the wrong kind, as a saved model's check does."""
+    from dbn3d.description import KEYPOINT_DETECTORS, FeatureParams
+
+    assert FeatureParams(keypoints="uniform").keypoint_params == {"leaf": KEYPOINT_DETECTORS["uniform"].defaults["leaf"]}
+    assert FeatureParams(keypoint_params={"n_octaves": 2}).keypoint_params["min_scale"] == 0.003
+    with pytest.raises(ValueError, match="keypoints must be 'sift', 'uniform', 'voxel', got 'harris'"):
+        FeatureParams(keypoints="harris")
+    with pytest.raises(ValueError, match="n_octaves must be a count >= 1, got 0"):
+        FeatureParams(keypoint_params={"n_octaves": 0})
+    with pytest.raises(ValueError, match="leaf must be a number > 0"):
+        FeatureParams(keypoints="voxel", keypoint_params={"leaf": -0.01})
+    with pytest.raises(ValueError, match="min_scale is not uniform parameters"):
+        FeatureParams(keypoints="uniform", keypoint_params={"min_scale": 0.003})

@@ -100,7 +100,7 @@ def test_extract_names_the_view_a_warning_is_about(no_hang, tmp_path, capsys, wo
     lines = [e for e in err if "stray" in e]
     assert lines == [f"dbn3d: warning: {data / 'bowl_2_1_2.pcd'}: 1 stray point far from the object ignored "
                      "(over 1 m and 10x the object's size from its median point)"], err
-    assert not any("Dbn3dWarning" in e or "store.py" in e for e in err), err
+    assert not any("Dbn3dWarning" in e or "store.py" in e or "Traceback" in e for e in err), err  # nor Dask's log
     from dbn3d.store import FeatureStore
 
     assert len(FeatureStore(tmp_path / "s")) == 2
@@ -125,7 +125,7 @@ def test_extract_names_three_views_of_a_warning_and_sums_up_the_rest(no_hang, tm
     assert lines[:3] == [f"dbn3d: warning: {data / f'bowl_2_1_{i}.pcd'}: {n} stray points far from the object ignored "
                          "(over 1 m and 10x the object's size from its median point)" for i, n in ((1, 2), (2, 3), (3, 4))]
     assert len(lines) == 4 and lines[3].startswith(f"dbn3d: warning: {store}: 3 more views: stray points far from the object ignored (over 1 m")
-    assert lines[3].endswith("the most: bowl_2_1_4 (9), bowl_2_1_6 (6), bowl_2_1_5 (5))"), lines[3]
+    assert lines[3].endswith("; the most: bowl_2_1_4 (9), bowl_2_1_6 (6), bowl_2_1_5 (5)"), lines[3]
 
 
 def test_cloud_in_millimetres_and_absurd_radii_are_named_unit_mistakes(no_hang):

@@ -3,6 +3,7 @@ scheduler: `dbn3d extract` (a task a view) and `dbn3d evaluate` (a task a train/
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Iterable, Iterator
 
 from .errors import StoreError
@@ -30,8 +31,10 @@ def run_tasks(fn: Callable, tasks: Iterable[tuple], *, workers: int = 1, schedul
 
     cluster = None
     if scheduler is None:
+        # distributed's own log only above ERROR: a worker whose heartbeat meets the scheduler already
+        # closed at the end logs a traceback, which is no error of the run (a task's error is raised here)
         cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
+                               dashboard_address=None, silence_logs=logging.CRITICAL)
         client = Client(cluster)
     else:
         try:  # a few seconds, not distributed's 30 s: an unreachable scheduler is a typo or a stopped one

@@ -9,6 +9,16 @@ import numpy as np
 from .cloud import PointCloud, as_cloud
 
 
+def is_number(v) -> bool:
+    """Whether ``v`` is a finite int or float (not a bool)."""
+    return isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+
+def is_count(v) -> bool:
+    """Whether ``v`` is an int >= 1 (not a bool)."""
+    return isinstance(v, int) and not isinstance(v, bool) and v >= 1
+
+
 def check_radius(value, name: str) -> float:
     """A positive finite radius in metres, or ValueError naming the argument."""
     try:

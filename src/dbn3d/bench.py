@@ -317,8 +317,9 @@ def bench_predict(data: Path = DEFAULT_DATA, repeats: int = 5) -> str:
     import torch
 
     from . import read_cloud
+    from .description import DEFAULT_SIFT, DEFAULT_SUPPORT_RADIUS
     from .learn import DBNClassifier
-    from .pipeline import DEFAULT_SIFT, DEFAULT_SUPPORT_RADIUS, Recognizer
+    from .pipeline import Recognizer
 
     rng = np.random.default_rng(0)
     clf = DBNClassifier.paper(verbose=0, epochs=1, pretrain_epochs=0, random_state=0)
@@ -367,10 +368,10 @@ def bench_global(data: Path = DEFAULT_DATA, repeats: int = 7) -> str:
     """Whole-view descriptors on the five real Washington PCDs: the cost of each beside the
     local pipeline's (normals + SIFT + CSHOT, the Recognizer's defaults), and VFH against PCL's
     ``VFHEstimation`` (pclref ``--vfh``, 1 thread, from given normals on both sides)."""
+    from .description import describe
     from .features import GLOBAL_DESCRIPTORS
     from .io import read_cloud
     from .normals import estimate_normals
-    from .pipeline import describe
 
     folder = Path(data) / "washington" / "rgbd-dataset_pcd_ascii"
     have_pcl = pclref_binary() is not None

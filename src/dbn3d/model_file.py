@@ -14,16 +14,10 @@ from pathlib import Path
 import numpy as np
 
 from ._atomic import FolderLock, atomic_write_text
+from ._validation import is_number
+from .description import KEYPOINT_DETECTORS, renamed_params
 from .errors import Dbn3dWarning, OutputLockedError, PipelineFormatError
-from .pipeline import (
-    _KEYPOINT_PARAMS,
-    _PARAM_RULES,
-    LEGACY_GLOBAL_SMOOTHING,
-    LEGACY_PROBA_FLOOR,
-    PIPELINE_VERSION,
-    _is_number,
-    renamed_params,
-)
+from .pipeline import LEGACY_GLOBAL_SMOOTHING, LEGACY_PROBA_FLOOR, PARAM_RULES, PIPELINE_VERSION
 
 __all__ = ["save_recognizer", "load_recognizer"]
 
@@ -210,11 +204,11 @@ def _validate_config(config: dict, path) -> None:
     """Every field of a saved recognizer's configuration, checked before it is used: an edited file
     (its checksum recomputed) must fail here with one clear line, never later with a traceback."""
     params = config["params"]
-    unknown = sorted(set(params) - set(_PARAM_RULES))
+    unknown = sorted(set(params) - set(PARAM_RULES))
     if unknown:
         raise PipelineFormatError(f"{path}: unknown parameter{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}")
     for key, value in params.items():
-        ok, what = _PARAM_RULES[key]
+        ok, what = PARAM_RULES[key]
         try:
             good = bool(ok(value))
         except TypeError:
@@ -223,26 +217,26 @@ def _validate_config(config: dict, path) -> None:
             raise PipelineFormatError(f"{path}: params.{key} = {json.dumps(value)[:60]} must be {what}")
     kp = params.get("keypoint_params")
     if kp:
-        rules = _KEYPOINT_PARAMS[params.get("keypoints", "sift")]
+        detector = KEYPOINT_DETECTORS[params.get("keypoints", "sift")]
         for key, value in kp.items():
-            if key not in rules or not rules[key](value) or (rules[key] is _is_number and value <= 0):
+            if not detector.accepts(key, value):
                 raise PipelineFormatError(f"{path}: keypoint_params.{key} = {json.dumps(value)[:60]} is not a valid "
-                                          f"{params.get('keypoints', 'sift')} parameter ({', '.join(rules)})")
+                                          f"{detector.name} parameter ({', '.join(detector.defaults)})")
     classes = config.get("classes")
     if classes is not None and not (isinstance(classes, list) and classes
                                     and all(isinstance(c, str | int) and not isinstance(c, bool) for c in classes)):
         raise PipelineFormatError(f"{path}: 'classes' must be a non-empty list of names")
     prior = config.get("descriptor_prior")
-    if prior is not None and not (isinstance(prior, list) and all(_is_number(x) and x >= 0 for x in prior)):
+    if prior is not None and not (isinstance(prior, list) and all(is_number(x) and x >= 0 for x in prior)):
         raise PipelineFormatError(f"{path}: 'descriptor_prior' must be a list of non-negative numbers")
-    if "fusion_weight" in config and not (_is_number(config["fusion_weight"]) and 0 <= config["fusion_weight"] <= 1):
+    if "fusion_weight" in config and not (is_number(config["fusion_weight"]) and 0 <= config["fusion_weight"] <= 1):
         raise PipelineFormatError(f"{path}: 'fusion_weight' must be a number in [0, 1]")
     for key in ("unknown_threshold", "calibrated_threshold"):
         t = config.get(key)
-        if t is not None and not (_is_number(t) and 0 <= t <= 1):
+        if t is not None and not (is_number(t) and 0 <= t <= 1):
             raise PipelineFormatError(f"{path}: '{key}' must be null or a number in [0, 1]")
     t = config.get("temperature", 1.0)
-    if not (_is_number(t) and 0.01 <= t <= 100):
+    if not (is_number(t) and 0.01 <= t <= 100):
         raise PipelineFormatError(f"{path}: 'temperature' must be a number in [0.01, 100]")
     for key in ("n_unknown_fit", "n_descriptors_fit"):
         v = config.get(key, 0)

@@ -15,39 +15,33 @@ choice (docs/benchmarks.md, "The Recognizer's defaults").
 from __future__ import annotations
 
 import sys
-import time
-from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
-from ._validation import check_training_classes, shown_names
+from ._validation import check_training_classes, is_count, is_number, shown_names
 from .cloud import PointCloud
+from .description import (
+    DEFAULT_NORMAL_RADIUS,
+    DEFAULT_SIFT,
+    DEFAULT_SUPPORT_RADIUS,
+    KEYPOINT_DETECTORS,
+    MAX_RADIUS,
+    Description,
+    FeatureParams,
+    describe,
+)
 from .errors import Dbn3dWarning, PipelineFormatError
 from .features import LOCAL_DESCRIPTORS
-from .features import global_descriptor as features_global
-from .features import local_descriptor as features_local
-from .filters import check_object_scale, remove_nan, remove_strays, voxel_grid
-from .keypoints import sift_keypoints, uniform_keypoints, voxel_keypoints
-from .normals import estimate_normals
-from .search import RadiusSearch
 
-__all__ = ["Recognizer", "Description", "describe", "fuse_log_posteriors", "UNKNOWN", "DEFAULT_SIFT",
-           "PipelineFormatError"]
+# describe, Description, FeatureParams and the feature defaults are dbn3d.description's, named here too
+__all__ = ["Recognizer", "Description", "describe", "FeatureParams", "fuse_log_posteriors", "UNKNOWN", "DEFAULT_SIFT",
+           "DEFAULT_SUPPORT_RADIUS", "PipelineFormatError"]
 
 UNKNOWN = "unknown"
 # unknown_threshold="auto" rejects this fraction of the held-out training views of known classes
 UNKNOWN_QUANTILE = 0.05
-DEFAULT_SIFT = {"min_scale": 0.003, "n_octaves": 4, "n_scales_per_octave": 3, "min_contrast": 0.005}
-DEFAULT_SUPPORT_RADIUS = 0.05  # metres; benchmarks/sweep_defaults.py and docs/benchmarks.md say why
-DEFAULT_LEAF = 0.01
-MIN_POINTS = 30
-# a cloud of more points is voxel-filtered first, from SIFT's smallest scale up (a Kinect object
-# view at 0.6-1 m has 5,000-40,000; a 640x480 frame 307,200)
-MAX_VIEW_POINTS = 200_000
-MIN_EXTENT = 0.002  # metres: a view smaller than this along every axis is not an object
-MAX_RADIUS = 1.0  # metres: a larger normal or support radius is a unit mistake for an object
 PIPELINE_VERSION = 1
 # the keypoints' weight of a fused model fitted on too few views to choose one on held-out views
 FEW_SHOT_FUSION_WEIGHT = 0.5
@@ -135,202 +129,6 @@ def fuse_log_posteriors(log_local, log_global, w, global_smoothing=0.0) -> np.nd
     z = logp[ok] - logp[ok].max(axis=1, keepdims=True)
     out[ok] = np.exp(z) / np.exp(z).sum(axis=1, keepdims=True)
     return out
-
-
-# settings renamed since files were first written: old name -> new name. Stores' meta.json and
-# saved recognizers with an old name still load (FeatureParams.from_dict, Recognizer.load).
-RENAMED_PARAMS = {"preprocess": "voxel_leaf"}
-
-
-def renamed_params(params: dict) -> dict:
-    """``params`` with every old name of :data:`RENAMED_PARAMS` replaced by its new one."""
-    return {RENAMED_PARAMS.get(k, k): v for k, v in params.items()}
-
-
-@dataclass(frozen=True)
-class FeatureParams:
-    """The settings that decide a view's descriptors: one owner, read by :func:`describe`, the
-    feature store (its ``meta.json`` records :meth:`as_dict`), :meth:`Recognizer.from_store`,
-    :meth:`Recognizer.feature_params` and the command line.
-
-    ``keypoint_params`` is completed with the keypoint detector's defaults, so that a store made
-    from Python with the defaults and one made by ``dbn3d extract`` record the same settings;
-    ``aggregate`` is ``"global"`` (one descriptor of the whole view at its centroid) or
-    ``"mean_log_proba"`` (keypoints; how their posteriors are combined is the Recognizer's
-    ``aggregate``, not a feature setting).
-    """
-
-    descriptor: str = "cshot"
-    keypoints: str = "sift"
-    support_radius: float = DEFAULT_SUPPORT_RADIUS
-    normal_radius: float = 0.01
-    keypoint_params: dict | None = None
-    aggregate: str = "mean_log_proba"
-    voxel_leaf: float | None = None
-    global_descriptor: str | None = "colour-shape"
-
-    def __post_init__(self):
-        from .features import GLOBAL_DESCRIPTORS
-
-        features_local(self.descriptor)  # a clear error for an unknown name
-        if self.keypoints not in ("sift", "uniform", "voxel"):
-            raise ValueError(f"keypoints must be 'sift', 'uniform' or 'voxel', got {self.keypoints!r}")
-        for name in ("support_radius", "normal_radius"):
-            r = getattr(self, name)
-            if not (isinstance(r, int | float) and np.isfinite(r) and 0 < r <= MAX_RADIUS):
-                raise ValueError(f"{name} is {r!r} m; radii are metres, between 0 and {MAX_RADIUS:g} (0.01 = 1 cm)")
-            object.__setattr__(self, name, float(r))
-        defaults = DEFAULT_SIFT if self.keypoints == "sift" else {"leaf": DEFAULT_LEAF}
-        given = dict(self.keypoint_params or {})
-        unknown = sorted(set(given) - set(defaults))
-        if unknown:
-            raise ValueError(f"keypoint_params: {', '.join(unknown)} {'is' if len(unknown) == 1 else 'are'} not "
-                             f"{self.keypoints} parameters ({', '.join(defaults)})")
-        object.__setattr__(self, "keypoint_params", {**defaults, **given})
-        object.__setattr__(self, "aggregate", "global" if self.aggregate == "global" else "mean_log_proba")
-        if self.global_descriptor is not None and self.global_descriptor not in GLOBAL_DESCRIPTORS:
-            raise ValueError(f"unknown global descriptor {self.global_descriptor!r}; choose from "
-                             f"{', '.join(GLOBAL_DESCRIPTORS)}")
-
-    def as_dict(self) -> dict:
-        """The JSON form (``meta.json``'s ``features``), also :func:`describe`'s keyword arguments."""
-        return {"descriptor": self.descriptor, "keypoints": self.keypoints, "support_radius": self.support_radius,
-                "normal_radius": self.normal_radius, "keypoint_params": dict(self.keypoint_params),
-                "aggregate": self.aggregate, "voxel_leaf": self.voxel_leaf,
-                "global_descriptor": self.global_descriptor}
-
-    @classmethod
-    def from_dict(cls, data: dict) -> FeatureParams:
-        """Read :meth:`as_dict`'s form (also a store written before the defaults were filled in,
-        or before a setting was renamed: :data:`RENAMED_PARAMS`)."""
-        data = renamed_params(data)
-        return cls(**{k: data[k] for k in cls.__dataclass_fields__ if k in data})
-
-    def describe(self, cloud: PointCloud, *, local: bool = True) -> Description:
-        """:func:`describe` with these settings."""
-        return describe(cloud, **self.as_dict(), local=local)
-
-
-@dataclass
-class Description:
-    """The descriptors of one view and what it took to compute them."""
-
-    descriptors: np.ndarray  # (n_valid, D) float32
-    n_points: int = 0
-    n_keypoints: int = 0  # detected, before NaN rows were dropped
-    n_nan: int = 0
-    seconds: dict = field(default_factory=dict)
-    global_descriptor: np.ndarray | None = None  # (G,) float32 when asked for; NaN if the view is too small
-    reason: str | None = None  # why it has no descriptor (too few points, no keypoint, ...); None if it has
-
-
-
-
-def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "cshot",
-             support_radius: float = DEFAULT_SUPPORT_RADIUS, normal_radius: float = 0.01, keypoint_params: dict | None = None, aggregate: str = "mean_log_proba",
-             voxel_leaf: float | None = None, global_descriptor: str | None = None, local: bool = True) -> Description:
-    """Keypoints and descriptors of one cloud (the feature half of :class:`Recognizer`).
-
-    ``voxel_leaf`` is an optional voxel-grid leaf (metres) applied first; ``global_descriptor``
-    (a name of :data:`dbn3d.features.GLOBAL_DESCRIPTORS`) adds the view's whole-view descriptor;
-    ``local=False`` skips keypoints and local descriptors (a ``fusion="global"`` model needs none).
-    """
-    import warnings
-
-    spec = features_local(descriptor)
-    length = spec.length
-    whole = features_global(global_descriptor) if global_descriptor else None
-    for name, r in (("normal_radius", normal_radius), ("support_radius", support_radius)):
-        if not (np.isfinite(r) and 0 < r <= MAX_RADIUS):
-            raise ValueError(f"{name} is {r!r} m; radii are metres, between 0 and {MAX_RADIUS:g} (0.01 = 1 cm)")
-    seconds = {}
-    t0 = time.perf_counter()
-    cloud = remove_nan(cloud)
-    check_object_scale(cloud)
-    cloud, strays = remove_strays(cloud)
-    if strays:
-        warnings.warn(f"{strays} stray point{'s' if strays > 1 else ''} far from the object ignored "
-                      "(over 1 m and 10x the object's size from its median point)", Dbn3dWarning, stacklevel=2)
-    if voxel_leaf:
-        cloud = voxel_grid(cloud, float(voxel_leaf))
-    if len(cloud) > MAX_VIEW_POINTS:  # a scan, not a view: its cost would grow with every point
-        before, leaf = len(cloud), float((keypoint_params or {}).get("min_scale", DEFAULT_SIFT["min_scale"]))
-        cloud = voxel_grid(cloud, leaf)
-        while len(cloud) > MAX_VIEW_POINTS:
-            leaf *= 2.0
-            cloud = voxel_grid(cloud, leaf)
-        warnings.warn(f"{before} points, more than a view needs ({MAX_VIEW_POINTS}): voxel-filtered at a "
-                      f"{leaf * 1000:g} mm leaf to {len(cloud)} points", Dbn3dWarning, stacklevel=2)
-    n_points = len(cloud)
-    # too few points, or no extent (every point on one spot, a glitch): no shape to describe, whatever
-    # the colour; no descriptor, so the view is "unknown" (the reason says why) instead of some label
-    flat = n_points >= MIN_POINTS and float(np.ptp(cloud.xyz, axis=0).max()) < MIN_EXTENT
-    if n_points < MIN_POINTS or flat:
-        empty = None if whole is None else np.full(whole.length, np.nan, np.float32)
-        reason = (f"its {n_points} points lie within {MIN_EXTENT * 1000:g} mm of each other: no shape to describe"
-                  if flat else f"{n_points} valid point{'s' if n_points != 1 else ''}, fewer than the {MIN_POINTS} "
-                  "a view needs")
-        return Description(np.empty((0, length), np.float32), n_points, 0, 0, {"total": time.perf_counter() - t0},
-                           empty, reason)
-    if spec.needs_color and not cloud.has_color:
-        raise ValueError(f"descriptor {descriptor!r} needs colour; this cloud has none (a model of SHOT reads clouds "
-                         "without colour: Recognizer(descriptor='shot'), dbn3d extract --descriptor shot)")
-    if whole is not None and whole.needs_color and not cloud.has_color:
-        raise ValueError(f"global descriptor {whole.name!r} needs colour; this cloud has none (global_descriptor="
-                         "'shape', dbn3d extract --global-descriptor shape)")
-    # one grid for normals and descriptors: cells of the smaller radius, rings reach the larger
-    search = RadiusSearch(cloud.xyz, min(normal_radius, support_radius))
-    t = time.perf_counter()
-    normals = cloud.normals
-    if normals is not None and not np.isfinite(normals).all():  # NaN normals would describe nothing, silently
-        bad = int((~np.isfinite(normals).all(axis=1)).sum())
-        warnings.warn(f"{bad} of the file's {len(normals)} normals are not finite: normals estimated instead",
-                      Dbn3dWarning, stacklevel=2)
-        normals = None
-    if normals is None:
-        normals = estimate_normals(cloud, normal_radius, search=search)[0]
-    seconds["normals"] = time.perf_counter() - t
-    if not local:
-        t = time.perf_counter()
-        g = np.asarray(whole.function(cloud, normals), dtype=np.float32) if whole is not None else None
-        seconds["global"] = time.perf_counter() - t
-        seconds["total"] = time.perf_counter() - t0
-        reason = None if g is None or np.isfinite(g).all() else "its whole-view descriptor could not be computed"
-        return Description(np.empty((0, length), np.float32), n_points, 0, 0, seconds, g, reason)
-    t = time.perf_counter()
-    radius = support_radius
-    if aggregate == "global":
-        centre = cloud.xyz.mean(axis=0, dtype=np.float64)
-        kps = centre[None].astype(np.float32)
-        radius = float(np.linalg.norm(cloud.xyz - centre, axis=1).max()) * 1.01 + 1e-6
-        search = RadiusSearch(cloud.xyz, radius)
-    elif keypoints == "sift":
-        params = {**DEFAULT_SIFT, **(keypoint_params or {})}
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # too small for an octave: zero keypoints, handled below
-            kps = sift_keypoints(cloud, **params)[:, :3]
-    elif keypoints == "uniform":
-        kps = uniform_keypoints(cloud, float((keypoint_params or {}).get("leaf", DEFAULT_LEAF)))
-    elif keypoints == "voxel":
-        kps = voxel_keypoints(cloud, float((keypoint_params or {}).get("leaf", DEFAULT_LEAF)))
-    else:
-        raise ValueError(f"keypoints must be 'sift', 'uniform' or 'voxel', got {keypoints!r}")
-    seconds["keypoints"] = time.perf_counter() - t
-    t = time.perf_counter()
-    desc = spec.function(cloud, kps, radius, normals=normals, search=search)
-    seconds["descriptors"] = time.perf_counter() - t
-    ok = ~np.isnan(desc).any(axis=1)
-    g = None
-    if whole is not None:
-        t = time.perf_counter()
-        g = np.asarray(whole.function(cloud, normals), dtype=np.float32)
-        seconds["global"] = time.perf_counter() - t
-    seconds["total"] = time.perf_counter() - t0
-    reason = None
-    if not ok.any():
-        reason = (f"none of its {len(kps)} keypoints has a descriptor (too few neighbours within the support radius)"
-                  if len(kps) else f"no keypoint found among its {n_points} points")
-    return Description(np.ascontiguousarray(desc[ok]), n_points, len(kps), int((~ok).sum()), seconds, g, reason)
 
 
 class Recognizer(ClassifierMixin, BaseEstimator):
@@ -469,7 +267,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     """
 
     def __init__(self, *, keypoints="sift", descriptor="cshot", support_radius=DEFAULT_SUPPORT_RADIUS,
-                 normal_radius=0.01, keypoint_params=None, classifier=None, aggregate="mean_log_proba", voxel_leaf=None,
+                 normal_radius=DEFAULT_NORMAL_RADIUS, keypoint_params=None, classifier=None, aggregate="mean_log_proba", voxel_leaf=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
                  local_part="auto", global_part="auto", global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
                  calibration=None, proba_floor=DEFAULT_PROBA_FLOOR, global_smoothing=DEFAULT_GLOBAL_SMOOTHING, random_state=None):
@@ -523,9 +321,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {', '.join(FUSIONS)}, got {self.fusion!r}")
         t = getattr(self, "unknown_threshold", None)
-        if not _PARAM_RULES["unknown_threshold"][0](t):  # the rule a saved model is checked by
+        if not PARAM_RULES["unknown_threshold"][0](t):  # the rule a saved model is checked by
             raise ValueError(f"unknown_threshold must be None, 'auto' or a number in [0, 1), got {t!r}")
-        if not _PARAM_RULES["calibration"][0](getattr(self, "calibration", None)):
+        if not PARAM_RULES["calibration"][0](getattr(self, "calibration", None)):
             raise ValueError(f"calibration must be None or 'temperature', got {self.calibration!r}")
         for kind, name in (("local", self.descriptor), ("global", self.global_descriptor)):
             part, cols = getattr(self, f"{kind}_part", None), self._part_columns(kind)
@@ -536,7 +334,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if not (w == "auto" or (isinstance(w, int | float) and 0.0 <= float(w) <= 1.0)):
             raise ValueError(f"fusion_weight must be 'auto' or a number in [0, 1], got {w!r}")
         for name in ("proba_floor", "global_smoothing"):
-            ok, what = _PARAM_RULES[name]  # the rule a saved file's value is checked by
+            ok, what = PARAM_RULES[name]  # the rule a saved file's value is checked by
             if not ok(getattr(self, name)):
                 raise ValueError(f"{name} must be {what}, got {getattr(self, name)!r}")
 
@@ -917,7 +715,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 raise ValueError("min_confidence='auto': this model has no calibrated threshold (trained without "
                                  "a validation split); give a number")
             return float(threshold)
-        if not (_is_number(min_confidence) and 0 <= min_confidence < 1):
+        if not (is_number(min_confidence) and 0 <= min_confidence < 1):
             raise ValueError(f"min_confidence must be None, 'auto' or a number in [0, 1), got {min_confidence!r}")
         return float(min_confidence)
 
@@ -992,39 +790,29 @@ def _tempered(proba, temperature):
     return apply_temperature(proba, temperature)
 
 
-def _is_number(v) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
-
-
-def _is_count(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool) and v >= 1
-
-
-_KEYPOINT_PARAMS = {"sift": {"min_scale": _is_number, "n_octaves": _is_count, "n_scales_per_octave": _is_count,
-                             "min_contrast": _is_number},
-                    "uniform": {"leaf": _is_number}, "voxel": {"leaf": _is_number}}
-_PARAM_RULES = {
-    "keypoints": (lambda v: v in _KEYPOINT_PARAMS, "sift, uniform or voxel"),
+# the rule of each Recognizer setting: checked when a Recognizer is fitted and when a saved one is loaded
+PARAM_RULES = {
+    "keypoints": (lambda v: v in KEYPOINT_DETECTORS, ", ".join(KEYPOINT_DETECTORS)),
     "descriptor": (lambda v: v in LOCAL_DESCRIPTORS, "a keypoint descriptor name (" + ", ".join(LOCAL_DESCRIPTORS) + ")"),
-    "support_radius": (lambda v: _is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
-    "normal_radius": (lambda v: _is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
+    "support_radius": (lambda v: is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
+    "normal_radius": (lambda v: is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
     "keypoint_params": (lambda v: v is None or isinstance(v, dict), "null or an object"),
     "aggregate": (lambda v: v in ("mean_log_proba", "vote", "global"), "mean_log_proba, vote or global"),
-    "voxel_leaf": (lambda v: v is None or (_is_number(v) and 0 < v <= MAX_RADIUS), "null or a leaf in metres"),
-    "max_descriptors_per_view": (lambda v: v is None or _is_count(v), "null or a count >= 1"),
-    "max_descriptors": (lambda v: v is None or _is_count(v), "null or a count >= 1"),
+    "voxel_leaf": (lambda v: v is None or (is_number(v) and 0 < v <= MAX_RADIUS), "null or a leaf in metres"),
+    "max_descriptors_per_view": (lambda v: v is None or is_count(v), "null or a count >= 1"),
+    "max_descriptors": (lambda v: v is None or is_count(v), "null or a count >= 1"),
     "fusion": (lambda v: v in FUSIONS, "local, global or fused"),
     "global_descriptor": (lambda v: v is None or v in _global_names(), "a whole-view descriptor name"),
     "local_part": (lambda v: v is None or v == "auto" or any(v in d.part_columns() for d in LOCAL_DESCRIPTORS.values()),
                    "null, auto or a part of a keypoint descriptor"),
     "global_part": (lambda v: v is None or v == "auto" or any(v in d.part_columns() for d in _global_names().values()),
                     "null, auto or a part of a whole-view descriptor"),
-    "fusion_weight": (lambda v: v == "auto" or (_is_number(v) and 0 <= v <= 1), "auto or a number in [0, 1]"),
+    "fusion_weight": (lambda v: v == "auto" or (is_number(v) and 0 <= v <= 1), "auto or a number in [0, 1]"),
     "classifier_grid": (lambda v: v is None or v == "auto" or isinstance(v, dict), "null, auto or an object"),
-    "unknown_threshold": (lambda v: v is None or v == "auto" or (_is_number(v) and 0 <= v < 1),
+    "unknown_threshold": (lambda v: v is None or v == "auto" or (is_number(v) and 0 <= v < 1),
                           "null, auto or a number in [0, 1)"),
-    "proba_floor": (lambda v: _is_number(v) and 0 < v < 1, "a number in (0, 1)"),
-    "global_smoothing": (lambda v: _is_number(v) and 0 <= v < 1, "a number in [0, 1)"),
+    "proba_floor": (lambda v: is_number(v) and 0 < v < 1, "a number in (0, 1)"),
+    "global_smoothing": (lambda v: is_number(v) and 0 <= v < 1, "a number in [0, 1)"),
     "calibration": (lambda v: v is None or v == "temperature", "null or \"temperature\""),
     "random_state": (lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool)), "null or an integer"),
 }

@@ -40,9 +40,9 @@ def _object_cloud(seed: int = 0):
 
 def _features() -> None:
     """Normals, SIFT, SHOT / CSHOT, every whole-view descriptor, the searches and filters."""
+    from .description import describe
     from .features import GLOBAL_DESCRIPTORS
     from .filters import radius_outlier_removal, statistical_outlier_removal
-    from .pipeline import describe
 
     cloud = _object_cloud()
     describe(cloud, descriptor="cshot", global_descriptor="colour-shape")
@@ -53,7 +53,7 @@ def _features() -> None:
 
 
 def _fpfh() -> None:
-    from .pipeline import describe
+    from .description import describe
 
     describe(_object_cloud(), descriptor="fpfh", support_radius=0.03)
 

@@ -34,15 +34,15 @@ import numpy as np
 from ._atomic import FolderLock, atomic_path, atomic_write_bytes, atomic_write_text
 from ._parallel import run_tasks
 from .datasets.washington import RELEASE_PREFERENCE, View, load_view, scan
-from .errors import Dbn3dError, Dbn3dWarning, StoreError, StoreLockedError
-from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
-from .pipeline import (
+from .description import (
+    DEFAULT_NORMAL_RADIUS,
     DEFAULT_SUPPORT_RADIUS,
     FeatureParams,
-    PipelineFormatError,
     describe,
     renamed_params,
 )
+from .errors import Dbn3dError, Dbn3dWarning, PipelineFormatError, StoreError, StoreLockedError
+from .features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
 
 __all__ = ["extract", "FeatureStore", "StoreError", "StoreLockedError", "STORE_VERSION"]
 
@@ -85,7 +85,7 @@ class _RepeatedNotes:
                 rest = seen[self.SHOWN:]
                 worst = sorted(rest, key=lambda s: -s[0])[:3]
                 named = ", ".join(f"{name} ({n:g})" if n else name for n, name in worst)
-                lines.append(f"{len(rest)} more views: {kind} (the most: {named})")
+                lines.append(f"{len(rest)} more views: {kind}; the most: {named}")
         return lines
 
 
@@ -148,7 +148,7 @@ def _describe_view(view: View, params: dict, dtype: str):
     return view, buf.getvalue(), None, notes
 
 
-def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius=DEFAULT_SUPPORT_RADIUS, normal_radius=0.01,
+def extract(root, store, *, descriptor="cshot", keypoints="sift", support_radius=DEFAULT_SUPPORT_RADIUS, normal_radius=DEFAULT_NORMAL_RADIUS,
             keypoint_params=None, aggregate="local", voxel_leaf=None, global_descriptor="colour-shape", every=1,
             kinds=RELEASE_PREFERENCE, workers=1, scheduler=None, dtype="float32", strict=False, progress=True,
             limit=None) -> FeatureStore:

@@ -186,7 +186,7 @@ def _keypoint_params(args):
 
 
 def cmd_extract(args) -> int:
-    from ..pipeline import DEFAULT_SUPPORT_RADIUS
+    from ..description import DEFAULT_SUPPORT_RADIUS
     from ..store import extract
 
     store = extract(args.root, args.output, descriptor=args.descriptor, keypoints=args.keypoints,
@@ -228,6 +228,7 @@ def cmd_extract(args) -> int:
 def add_commands(sub) -> None:
     """Add ``info``, ``convert``, ``generate``, ``show``, ``extract`` to the subparsers ``sub``."""
     from ..datasets import CATEGORIES, SCENE_CATEGORIES
+    from ..description import DEFAULT_NORMAL_RADIUS, KEYPOINT_DETECTORS
     from ..features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
     from ..store import STORE_DTYPES
 
@@ -288,10 +289,12 @@ def add_commands(sub) -> None:
                                                            for d in LOCAL_DESCRIPTORS.values()))
     p.add_argument("--global-descriptor", choices=[*GLOBAL_DESCRIPTORS, "none"], default="colour-shape",
                    help="whole-view descriptor stored per view (default colour-shape; shape for colourless clouds)")
-    p.add_argument("--keypoints", choices=["sift", "uniform", "voxel"], default="sift")
+    p.add_argument("--keypoints", choices=list(KEYPOINT_DETECTORS), default="sift",
+                   help="; ".join(f"{d.name}: {d.summary}" for d in KEYPOINT_DETECTORS.values()))
     p.add_argument("--support-radius", type=_positive_float, default=None,
                    help="descriptor radius, metres (default: the Recognizer's, 0.05)")
-    p.add_argument("--normal-radius", type=_positive_float, default=0.01, help="metres (default 0.01)")
+    p.add_argument("--normal-radius", type=_positive_float, default=DEFAULT_NORMAL_RADIUS,
+                   help=f"metres (default {DEFAULT_NORMAL_RADIUS:g})")
     p.add_argument("--sift-min-scale", type=_positive_float, default=None, help="metres (default 0.003)")
     p.add_argument("--leaf", type=_positive_float, default=0.01, help="uniform / voxel keypoint leaf, metres")
     p.add_argument("--every", type=_count, default=1, help="keep frames 1, 1+N, ... (the protocols use 5)")
