@@ -1,0 +1,136 @@
+"""Each object found labelled and located, and the annotated picture of a frame."""
+
+from __future__ import annotations
+
+import time
+import zlib
+
+import numpy as np
+
+from .segment import distance_from_camera, plane_basis, segment_scene
+from .types import SceneFrame, SceneObject, SceneParams, SceneResult, box_json
+
+
+def _oriented_box(xyz, normal):
+    """A box whose third axis is the table normal and whose first two are the footprint's
+    principal axes: (centre (3,), axes (3, 3) rows, size (3,))."""
+    pts = xyz.astype(np.float64)
+    e1, e2 = plane_basis(normal)
+    uv = np.c_[pts @ e1, pts @ e2]
+    uv_c = uv - uv.mean(axis=0)
+    cov = uv_c.T @ uv_c / max(len(uv_c) - 1, 1)
+    evals, evecs = np.linalg.eigh(cov)
+    major = evecs[:, 1]
+    a1 = major[0] * e1 + major[1] * e2
+    a1 /= np.linalg.norm(a1)
+    a2 = np.cross(normal, a1)
+    axes = np.stack([a1, a2, normal])
+    local = pts @ axes.T
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    return ((lo + hi) / 2) @ axes, axes, hi - lo
+
+
+def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: SceneParams = SceneParams()) -> SceneResult:
+    """Segment ``frame`` and label every object with ``model`` (a fitted :class:`dbn3d.Recognizer`).
+
+    ``instance_model``, when given, adds each object's instance (and its confidence).
+    """
+    t0 = time.perf_counter()
+    seconds, rejected = {}, []
+    plane, groups = segment_scene(frame, params, seconds=seconds, not_objects=rejected)
+    seconds["segment"] = time.perf_counter() - t0
+    cloud = frame.cloud
+    clouds = [cloud.select(g) for g in groups]
+    t = time.perf_counter()
+    descs = [model.describe(c) for c in clouds]
+    seconds["describe"] = time.perf_counter() - t
+    t = time.perf_counter()
+    whole = None
+    if getattr(model, "fusion", "local") != "local" and clouds:
+        whole = np.stack([d.global_descriptor for d in descs])
+    proba = (model.proba_from_descriptors([d.descriptors for d in descs], whole) if clouds
+             else np.zeros((0, len(model.classes_))))
+    seconds["classify"] = time.perf_counter() - t
+    inst_proba = None
+    if instance_model is not None and clouds:
+        t = time.perf_counter()
+        inst_proba = instance_model.predict_proba(clouds)
+        seconds["instance"] = time.perf_counter() - t
+    classes = [str(c) for c in model.classes_]
+    labels = model.labels_from_proba(proba, params.min_confidence) if clouds else []
+    objects = []
+    for i, g in enumerate(groups):
+        p = proba[i]
+        label = str(labels[i])
+        if np.isnan(p).any():
+            conf, top3 = 0.0, []
+        else:
+            order = np.argsort(-p)[:3]
+            top3 = [(classes[j], float(p[j])) for j in order]
+            conf = float(p[order[0]])
+        box_c, box_axes, box_size = _oriented_box(cloud.xyz[g], plane[0])
+        obj = SceneObject(label, conf, top3, len(g), cloud.xyz[g].mean(axis=0, dtype=np.float64), box_c, box_axes,
+                          box_size, _image_box(cloud, g), g, posterior=p)
+        if inst_proba is not None and not np.isnan(inst_proba[i]).any():
+            j = int(np.argmax(inst_proba[i]))
+            obj.instance = str(instance_model.classes_[j])
+            obj.instance_confidence = float(inst_proba[i, j])
+        objects.append(obj)
+    seconds["total"] = time.perf_counter() - t0
+    not_objects = []
+    for g, reason in rejected:
+        entry = {"reason": reason, "n_points": int(len(g)),
+                 "centroid_m": [round(float(v), 4) for v in cloud.xyz[g].mean(axis=0, dtype=np.float64)]}
+        box = _image_box(cloud, g)
+        if box is not None:
+            entry["box_2d"] = box_json(box)
+        not_objects.append(entry)
+    return SceneResult(frame.path, objects, plane, seconds, frame.size, not_objects)
+
+
+def _image_box(cloud, indices) -> tuple[int, int, int, int] | None:
+    """The image box (top, bottom, left, right; 1-based, inclusive) of points of an organised frame."""
+    if cloud.pixels is None:
+        return None
+    px = cloud.pixels[indices]
+    return int(px[:, 1].min()) + 1, int(px[:, 1].max()) + 1, int(px[:, 0].min()) + 1, int(px[:, 0].max()) + 1
+
+
+# ---------------------------------------------------------------------------- picture
+def annotate(frame: SceneFrame, result: SceneResult, *, truth=None) -> np.ndarray:
+    """The frame's colour image (or its depth as grey) with each object's box, label and confidence.
+
+    ``truth`` (a list of :class:`dbn3d.datasets.scenes.SceneBox`) is drawn in thin white.
+    Returns an (H, W, 3) uint8 image.
+    """
+    from PIL import Image, ImageDraw
+
+    if frame.size is None:
+        raise ValueError("annotate: the frame is not an image (an unorganised cloud)")
+    w, h = frame.size
+    if frame.image is not None:
+        img = frame.image.copy()
+    else:
+        img = np.zeros((h, w, 3), np.uint8)
+        px = frame.cloud.pixels
+        r = distance_from_camera(frame.cloud.xyz)
+        grey = np.clip(255 - (r - r.min()) / max(np.ptp(r), 1e-6) * 200, 0, 255).astype(np.uint8)
+        img[px[:, 1], px[:, 0]] = grey[:, None]
+    im = Image.fromarray(img)
+    draw = ImageDraw.Draw(im)
+    for box in truth or []:
+        draw.rectangle([box.left - 1, box.top - 1, box.right - 1, box.bottom - 1], outline=(255, 255, 255), width=1)
+    palette = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180),
+               (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212)]
+    for obj in result.objects:
+        if obj.image_box is None:
+            continue
+        top, bottom, left, right = obj.image_box
+        colour = (160, 160, 160) if obj.label == "unknown" else palette[zlib.crc32(obj.label.encode()) % len(palette)]
+        draw.rectangle([left - 1, top - 1, right - 1, bottom - 1], outline=colour, width=2)
+        text = f"{obj.label} {obj.confidence:.2f}"
+        ty = max(top - 12, 0)
+        tw = draw.textlength(text)
+        draw.rectangle([left - 1, ty, left - 1 + tw + 4, ty + 11], fill=colour)
+        draw.text((left + 1, ty), text, fill=(0, 0, 0))
+    return np.asarray(im)

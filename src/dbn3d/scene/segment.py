@@ -1,0 +1,293 @@
+"""The support plane, its table, and the objects on it (split where the depth image shows an edge)."""
+
+from __future__ import annotations
+
+import time
+
+import numba as nb
+import numpy as np
+
+from ..errors import SceneError
+from ..filters import euclidean_clusters
+from ..search import find_root
+from .types import SceneFrame, SceneParams
+
+
+def _ransac_plane(sample, axis, cos_tilt, threshold, iterations, rng):
+    """Best (normal, d, count) over ``iterations`` admissible hypotheses, or (None, None, 0)."""
+    best, best_count = (None, None), 0
+    if len(sample) < 3:
+        return None, None, 0
+    triples = rng.integers(0, len(sample), size=(int(iterations) * 4, 3))
+    tried = 0
+    for a, b, c in triples:
+        normal = np.cross(sample[b] - sample[a], sample[c] - sample[a])
+        norm = np.linalg.norm(normal)
+        if norm < 1e-9:
+            continue
+        normal /= norm
+        d = -normal @ sample[a]
+        if d < 0:  # oriented to the camera's side
+            normal, d = -normal, -d
+        if axis is not None and normal @ axis < cos_tilt:
+            continue  # not a surface seen from above: a wall, a box side
+        tried += 1
+        count = int(np.count_nonzero(np.abs(sample @ normal + d) < threshold))
+        if count > best_count:
+            best, best_count = (normal, d), count
+            # PCL's RandomSampleConsensus: enough hypotheses for a 99 % chance that one of them was
+            # drawn from inliers alone, given the inlier ratio found so far
+            w3 = (count / len(sample)) ** 3
+            needed = np.log(0.01) / np.log1p(-w3) if 0 < w3 < 1 else 1.0
+            iterations = min(iterations, max(int(np.ceil(needed)), 50))
+        if tried >= iterations:
+            break
+    return best[0], best[1], best_count
+
+
+def find_support_plane(xyz: np.ndarray, *, threshold: float = 0.012, up=None, max_tilt: float = 75.0,
+                       iterations: int = 300, seed: int = 0, path=None):
+    """The table: the largest plane (within ``max_tilt`` degrees of ``up`` when given), as PCL's
+    tabletop segmentation takes it.
+
+    Returns
+    -------
+    normal : ndarray of shape (3,)
+        Unit normal pointing to the camera's side (the origin's), so heights above it are
+        ``xyz @ normal + d > 0``.
+    d : float
+        Offset (metres): the plane is ``normal . p + d = 0``.
+    inliers : ndarray of shape (n_points,), bool
+
+    Raises
+    ------
+    SceneError
+        When no plane of at least 1 % of the sampled points is found.
+    """
+    pts = np.asarray(xyz, dtype=np.float64)
+    if len(pts) < 500:
+        raise SceneError(path, f"too few valid points ({len(pts)}) to find a support plane")
+    rng = np.random.default_rng(seed)
+    sample = pts[rng.choice(len(pts), size=min(len(pts), 20000), replace=False)]
+    axis = None if up is None else np.asarray(up, float) / np.linalg.norm(up)
+    normal, d, count = _ransac_plane(sample, axis, np.cos(np.deg2rad(max_tilt)), threshold, iterations, rng)
+    if normal is None or count < max(0.01 * len(sample), 50):
+        what = f" within {max_tilt:g} degrees of horizontal" if axis is not None else ""
+        raise SceneError(path, f"no support plane{what} found (the largest holds {count} of "
+                         f"{len(sample)} sampled points)")
+    inliers = np.abs(pts @ normal + d) < threshold
+    centre = pts[inliers].mean(axis=0)
+    _, _, vt = np.linalg.svd(pts[inliers][:: max(1, int(inliers.sum()) // 50000)] - centre, full_matrices=False)
+    normal = vt[-1]
+    d = -normal @ centre
+    if d < 0:  # the camera (origin) on the positive side
+        normal, d = -normal, -d
+    return normal, float(d), np.abs(pts @ normal + d) < threshold
+
+
+def plane_basis(normal):
+    """Two unit vectors (3,) that span the plane of unit ``normal`` (3,), with it a right-handed frame."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(normal, helper)
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(normal, e1)
+
+
+def _table_hull(xyz_in, normal, margin, path):
+    """2D convex hull (plane coordinates) of the plane inliers' largest Euclidean part."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    # the table's pieces are linked across the occlusion shadows objects cast on it
+    labels = euclidean_clusters(xyz_in, 0.1, leaf=0.02)
+    table = xyz_in[labels == 0]
+    table = table[:: max(1, len(table) // 50000)]
+    e1, e2 = plane_basis(normal)
+    uv = np.c_[table @ e1, table @ e2]
+    try:
+        hull = ConvexHull(uv)
+        # grown by ``margin``: an object at the image border stands partly beyond the visible table
+        ring = margin * np.c_[np.cos(np.linspace(0, 2 * np.pi, 16, endpoint=False)),
+                              np.sin(np.linspace(0, 2 * np.pi, 16, endpoint=False))]
+        grown = (uv[hull.vertices][:, None, :] + ring[None]).reshape(-1, 2)
+        hull = ConvexHull(grown)
+    except (QhullError, ValueError):
+        raise SceneError(path, "the support plane is degenerate (a line of points)") from None
+    return grown[hull.vertices], (e1, e2)
+
+
+@nb.njit(cache=True)
+def _inside_convex(uv, poly):
+    """Points inside a counter-clockwise convex polygon (Qhull's 2D vertex order)."""
+    n = uv.shape[0]
+    m = poly.shape[0]
+    out = np.ones(n, dtype=np.bool_)
+    for i in range(n):
+        x, y = uv[i, 0], uv[i, 1]
+        for k in range(m):
+            ax, ay = poly[k, 0], poly[k, 1]
+            bx, by = poly[(k + 1) % m, 0], poly[(k + 1) % m, 1]
+            if (bx - ax) * (y - ay) - (by - ay) * (x - ax) < 0:
+                out[i] = False
+                break
+    return out
+
+
+# ------------------------------------------------------------------------ segmentation
+@nb.njit(cache=True)
+def _edge_components(index_img, depth, jump):
+    """Connected parts of the points in ``index_img`` (-1 = none), 8-neighbours joined unless
+    their depths differ by more than ``jump`` x depth. Returns the root of every point."""
+    h, w = index_img.shape
+    n = depth.shape[0]
+    parent = np.arange(n)
+    for v in range(h):
+        for u in range(w):
+            i = index_img[v, u]
+            if i < 0:
+                continue
+            for dv, du in ((0, 1), (1, -1), (1, 0), (1, 1)):
+                vv = v + dv
+                uu = u + du
+                if vv >= h or uu < 0 or uu >= w:
+                    continue
+                j = index_img[vv, uu]
+                if j < 0:
+                    continue
+                if abs(depth[i] - depth[j]) <= jump * min(depth[i], depth[j]):
+                    ri = find_root(parent, i)
+                    rj = find_root(parent, j)
+                    if ri != rj:
+                        parent[max(ri, rj)] = min(ri, rj)
+    for i in range(n):
+        parent[i] = find_root(parent, i)
+    return parent
+
+
+def _footprints_overlap(a, b, share=0.2) -> bool:
+    """Whether over ``share`` of either 2D point set lies inside the other's convex hull."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    for p, q in ((a, b), (b, a)):
+        try:
+            hull = ConvexHull(q[:: max(1, len(q) // 2000)])
+        except (QhullError, ValueError):
+            continue
+        poly = np.ascontiguousarray(hull.points[hull.vertices])
+        if _inside_convex(np.ascontiguousarray(p[:: max(1, len(p) // 2000)]), poly).mean() > share:
+            return True
+    return False
+
+
+def _split_at_edges(pixels, depth, xyz, normal, params):
+    """Labels (0..k-1) of the parts of one cluster cut at depth edges; crumbs join the nearest part.
+
+    Parts whose footprints on the table overlap are one object seen in two pieces (a bowl's
+    inside behind its front rim) and are joined again: only objects standing side by side split."""
+    from scipy.spatial import cKDTree
+
+    u0, v0 = pixels.min(axis=0)
+    u1, v1 = pixels.max(axis=0)
+    index_img = np.full((v1 - v0 + 1, u1 - u0 + 1), -1, np.int64)
+    index_img[pixels[:, 1] - v0, pixels[:, 0] - u0] = np.arange(len(pixels))
+    roots = _edge_components(index_img, depth.astype(np.float64), float(params.edge_jump))
+    _, inverse, counts = np.unique(roots, return_inverse=True, return_counts=True)
+    big = np.flatnonzero(counts >= params.min_points)
+    if len(big) <= 1:
+        return np.zeros(len(pixels), np.int64)
+    e1, e2 = plane_basis(normal)
+    feet = [np.c_[xyz[inverse == b] @ e1, xyz[inverse == b] @ e2] for b in big]
+    owner = np.arange(len(big))
+    for i in range(len(big)):
+        for j in range(i + 1, len(big)):
+            if owner[i] != owner[j] and _footprints_overlap(feet[i], feet[j]):
+                owner[owner == owner[j]] = owner[i]
+    _, owner = np.unique(owner, return_inverse=True)
+    if owner.max() == 0:
+        return np.zeros(len(pixels), np.int64)
+    part = np.full(len(pixels), -1, np.int64)
+    for k, b in enumerate(big):
+        part[inverse == b] = owner[k]
+    crumbs = part < 0
+    if crumbs.any():
+        tree = cKDTree(xyz[~crumbs])
+        _, nearest = tree.query(xyz[crumbs])
+        part[crumbs] = part[~crumbs][nearest]
+    return part
+
+
+def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, seconds: dict | None = None,
+                  not_objects: list | None = None):
+    """The support plane and the objects on it.
+
+    Returns
+    -------
+    plane : (ndarray of shape (3,), float)
+        Normal (towards the camera) and offset (metres).
+    objects : list of ndarray of int64
+        Indices into ``frame.cloud`` of each object's points, largest first.
+
+    ``seconds``, when given, receives the time of each stage (plane, table, clusters);
+    ``not_objects``, when given, receives a ``(indices, reason)`` pair for each cluster of at least
+    ``min_points`` that is not an object (too large, or held above the table).
+
+    Raises
+    ------
+    SceneError
+        When the frame has no support plane.
+    """
+    seconds = {} if seconds is None else seconds
+    t = time.perf_counter()
+    cloud = frame.cloud
+    xyz = cloud.xyz
+    near = np.linalg.norm(xyz, axis=1) <= params.max_depth
+    idx_near = np.flatnonzero(near)
+    pts = xyz[idx_near].astype(np.float64)
+    normal, d, inliers = find_support_plane(pts, threshold=params.plane_threshold, up=frame.up,
+                                            max_tilt=params.max_tilt, iterations=params.plane_iterations,
+                                            seed=params.seed, path=frame.path)
+    seconds["plane"] = time.perf_counter() - t
+    t = time.perf_counter()
+    height = pts @ normal + d
+    candidate = (height > params.min_height) & (height < params.max_height)
+    poly, (e1, e2) = _table_hull(pts[inliers], normal, params.table_margin, frame.path)
+    cand_idx = np.flatnonzero(candidate)
+    foot = np.c_[pts[cand_idx] @ e1, pts[cand_idx] @ e2]
+    cand_idx = cand_idx[_inside_convex(foot, np.ascontiguousarray(poly))]
+    above = pts[cand_idx]
+    seconds["table"] = time.perf_counter() - t
+    t = time.perf_counter()
+    labels = euclidean_clusters(above, params.cluster_tolerance, min_size=params.min_points,
+                                leaf=params.cluster_tolerance / 4)
+    objects = []
+    for k in range(labels.max() + 1 if len(labels) else 0):
+        members = np.flatnonzero(labels == k)
+        if (frame.size is not None and cloud.pixels is not None and params.edge_jump > 0):
+            sub = idx_near[cand_idx[members]]
+            parts = _split_at_edges(cloud.pixels[sub].astype(np.int64), distance_from_camera(xyz[sub]), above[members],
+                                    normal, params)
+            groups = [members[parts == p] for p in range(parts.max() + 1)]
+        else:
+            groups = [members]
+        for g in groups:
+            if len(g) < params.min_points:
+                continue
+            ext = above[g].max(axis=0) - above[g].min(axis=0)
+            base = float(np.quantile(height[cand_idx[g]], 0.02))
+            if ext.max() > params.max_extent:
+                reason = f"{ext.max() * 100:.0f} cm across, larger than an object ({params.max_extent * 100:g} cm)"
+            elif base > params.max_base_height:
+                reason = (f"held above the table: its base is {base * 100:.0f} cm above it "
+                          f"(an object stands within {params.max_base_height * 100:g} cm)")
+            else:
+                objects.append(idx_near[cand_idx[g]])
+                continue
+            if not_objects is not None:
+                not_objects.append((idx_near[cand_idx[g]], reason))
+    objects.sort(key=len, reverse=True)
+    seconds["clusters"] = time.perf_counter() - t
+    return (normal, d), objects
+
+
+def distance_from_camera(xyz):
+    """The distance (N,) float64 of each point (N, 3) from the camera at the origin, metres."""
+    return np.linalg.norm(xyz.astype(np.float64), axis=1)
