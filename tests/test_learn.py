@@ -548,13 +548,13 @@ def test_a_network_too_large_for_the_memory_is_refused_before_any_work(monkeypat
     """``--hidden 100000 100000`` trained 80 s, then died allocating 40 GB: the weights and their
     training state are counted against the available memory first."""
     from dbn3d.errors import ModelTooLargeError
-    from dbn3d.learn import dbn
+    from dbn3d.learn import _torch
 
-    dbn.check_memory(1344, (600, 600), 10, available=2**30)  # 1.2 M weights: 19 MB to train
+    _torch.check_memory(1344, (600, 600), 10, available=2**30)  # 1.2 M weights: 19 MB to train
     with pytest.raises(ModelTooLargeError, match=r"hidden layers \(100000, 100000\) on 1344 inputs hold "
                                                  r"10,135,400,000 weights: about 151.0 GiB to train, and 24.0 GiB are available"):
-        dbn.check_memory(1344, (100000, 100000), 10, available=24 * 2**30)
-    monkeypatch.setattr(dbn, "available_memory", lambda: 2**20)  # 1 MiB: a 600-600 network does not fit
+        _torch.check_memory(1344, (100000, 100000), 10, available=24 * 2**30)
+    monkeypatch.setattr(_torch, "available_memory", lambda: 2**20)  # 1 MiB: a 600-600 network does not fit
     X = np.random.default_rng(0).random((20, 1344)).astype(np.float32)
     clf = DBNClassifier((600, 600), epochs=1, pretrain_epochs=1)
     with pytest.raises(ModelTooLargeError, match="GiB are available; use narrower layers"):

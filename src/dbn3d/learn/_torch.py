@@ -1,9 +1,14 @@
-"""Torch helpers shared by the estimators: device choice, seeding, batches from arrays or memmaps."""
+"""Torch helpers shared by the estimators: device choice, seeding, batches from arrays or memmaps,
+the memory a fit needs, and its epochs' progress bar."""
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 import torch
+
+from ..errors import ModelTooLargeError
 
 
 def resolve_device(device: str) -> torch.device:
@@ -124,3 +129,53 @@ class TorchStateMixin:
         for key in self._TRANSIENT:
             state.pop(key, None)
         return state
+
+
+# float32 copies of every weight a fit holds at once: the weights, their gradients and momentum, and
+# the RBM's previous weights and its update while a layer is pre-trained
+TRAINING_COPIES = 4
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (Linux: MemAvailable), None where unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_memory(n_features: int, sizes, n_classes: int, available: int | None = None) -> None:
+    """Refuse, before any work, a network whose weights and training state exceed the memory
+    available (``available`` bytes; default: the machine's)."""
+    widths = [int(n_features), *map(int, sizes), int(n_classes)]
+    n_weights = sum(a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
+    need = TRAINING_COPIES * 4 * n_weights
+    available = available_memory() if available is None else available
+    if available is not None and need > available:
+        raise ModelTooLargeError(f"hidden layers {tuple(int(s) for s in sizes)} on {n_features} inputs hold "
+                                 f"{n_weights:,} weights: about {need / 2**30:.1f} GiB to train, and "
+                                 f"{available / 2**30:.1f} GiB are available; use narrower layers")
+
+
+class NoProgress:
+    def update(self, n):
+        pass
+
+    def write(self, text, file=None):
+        print(text, file=file or sys.stdout)
+
+    def close(self):
+        pass
+
+
+def epoch_progress(total, verbose, desc="fine-tuning"):
+    """A bar with rate and ETA on stderr (verbose >= 1), or nothing."""
+    if not verbose:
+        return NoProgress()
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=desc, unit="epoch", file=sys.stderr, leave=False)

@@ -30,9 +30,17 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from ..errors import ModelFormatError, ModelTooLargeError
+from ..errors import ModelFormatError
 from ._networks import FeedForward, UpDown, activate
-from ._torch import Batches, TorchStateMixin, make_generator, resolve_device, streaming_moments
+from ._torch import (
+    Batches,
+    TorchStateMixin,
+    check_memory,
+    epoch_progress,
+    make_generator,
+    resolve_device,
+    streaming_moments,
+)
 from .rbm import RBM, check_finite
 from .split import holdout_split
 
@@ -235,22 +243,15 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         """The paper's method (greedy RBM pre-training, then backprop fine-tuning) set to
         generalise to views and objects it has not seen; the Recognizer's default classifier.
 
-        What differs from :meth:`paper`, each measured on the real balls and the generated
-        protocols (docs/accuracy.md, "Choosing the default classifier"): Gaussian-Bernoulli RBMs on
-        standardised inputs (Hinton 2012's recipe for real-valued data; Bernoulli units on
-        [0, 1]-scaled SHOT under-fit), 10 pre-training epochs at rate 0.01 (``"auto"``: less for a first
-        layer over 600 units), and fine-tuning at
-        rate 0.1 decayed by 0.98 an epoch (the paper's 0.3 x 0.9 per epoch is 0.0015 by epoch 50:
-        most of the run learns nothing); and the inputs square-rooted before they are z-scored
-        (``signed_sqrt``: +5 points on the real balls' alternating frames with SHOT, +2.5 on
-        generated new objects, -2.7 on the balls' held-out video). Input dropout
-        (``input_dropout=0.5``) helps on new objects of known categories (+4 points on generated
-        lai-category, without the square roots) and hurts on new views of known objects (-3.5
-        points on the real balls' held-out video with SHOT, -2 on alternating frames; -12 with
-        hidden dropout 0.5 as well): it is off, as real instance recognition decides;
-        ``Recognizer(classifier_grid="auto")`` chooses it on held-out views. Early stopping
-        (``early_stopping``) stopped too early on a held-out video (-21 points on the balls) and
-        is off too.
+        What differs from :meth:`paper`: Gaussian-Bernoulli RBMs on standardised inputs (Hinton
+        2012's recipe for real-valued data; Bernoulli units on [0, 1]-scaled SHOT under-fit), 10
+        pre-training epochs at rate 0.01 (``"auto"``: less for a first layer over 600 units),
+        fine-tuning at rate 0.1 decayed by 0.98 an epoch (the paper's 0.3 x 0.9 per epoch is 0.0015
+        by epoch 50), and the inputs square-rooted before they are z-scored (``signed_sqrt``).
+        Dropout and early stopping are off: each helps on new objects of known categories and
+        costs on new views of known objects, which real instance recognition decides
+        (``Recognizer(classifier_grid="auto")`` chooses input dropout on held-out views). Every
+        choice is measured in docs/accuracy.md, "Choosing the default classifier".
         """
         params = dict(REGULARIZED)
         params.update(overrides)
@@ -350,7 +351,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         lr = self._pretrain_lr()
         n_in = self.n_features_in_
         data = self._batches
-        progress = _progress(len(sizes) * int(self.pretrain_epochs), self.verbose, "pre-training")
+        progress = epoch_progress(len(sizes) * int(self.pretrain_epochs), self.verbose, "pre-training")
         for i, n_out in enumerate(sizes):
             top_with_labels = labels_on_top and i == len(sizes) - 1
             visible = self.visible if i == 0 else ("gaussian" if self.activation == "relu" else "bernoulli")
@@ -420,7 +421,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         ``n_iter_no_change`` epochs and put back the weights of the best epoch."""
         lr = lr0
         replacement = self.minibatches == "replacement"
-        progress = _progress(n_epochs, self.verbose)
+        progress = epoch_progress(n_epochs, self.verbose)
         best = ((np.inf, np.inf), 0, None)  # (validation error, loss), epoch, weights
         for epoch in range(n_epochs):
             for group in optimizer.param_groups:
@@ -484,7 +485,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         self._net = net = UpDown.from_pretrained(layers, len(self.classes_))
         lr = self._pretrain_lr()
         y = self._y.cpu().numpy()
-        progress = _progress(int(self.epochs), self.verbose)
+        progress = epoch_progress(int(self.epochs), self.verbose)
         with torch.no_grad():
             for epoch in range(int(self.epochs)):
                 start = time.perf_counter()
@@ -638,53 +639,3 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         from ._dbn_file import read_dbn
 
         return read_dbn(cls, path)
-
-
-# float32 copies of every weight a fit holds at once: the weights, their gradients and momentum, and
-# the RBM's previous weights and its update while a layer is pre-trained
-TRAINING_COPIES = 4
-
-
-def available_memory() -> int | None:
-    """Bytes of memory available to a new allocation (Linux: MemAvailable), None where unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
-
-
-def check_memory(n_features: int, sizes, n_classes: int, available: int | None = None) -> None:
-    """Refuse, before any work, a network whose weights and training state exceed the memory
-    available (``available`` bytes; default: the machine's)."""
-    widths = [int(n_features), *map(int, sizes), int(n_classes)]
-    n_weights = sum(a * b for a, b in zip(widths[:-1], widths[1:], strict=True))
-    need = TRAINING_COPIES * 4 * n_weights
-    available = available_memory() if available is None else available
-    if available is not None and need > available:
-        raise ModelTooLargeError(f"hidden layers {tuple(int(s) for s in sizes)} on {n_features} inputs hold "
-                                 f"{n_weights:,} weights: about {need / 2**30:.1f} GiB to train, and "
-                                 f"{available / 2**30:.1f} GiB are available; use narrower layers")
-
-
-class _NoProgress:
-    def update(self, n):
-        pass
-
-    def write(self, text, file=None):
-        print(text, file=file or sys.stdout)
-
-    def close(self):
-        pass
-
-
-def _progress(total, verbose, desc="fine-tuning"):
-    """A bar with rate and ETA on stderr (verbose >= 1), or nothing."""
-    if not verbose:
-        return _NoProgress()
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=desc, unit="epoch", file=sys.stderr, leave=False)
