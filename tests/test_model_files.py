@@ -502,3 +502,12 @@ def test_a_second_train_into_a_folder_being_written_is_refused_before_it_trains(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"another dbn3d run is writing a model into this folder (pid {pid})" in err[0]
     assert not (tmp_path / "m" / "recognizer.json").exists()
+
+
+def test_train_over_an_existing_model_says_it_replaces_it(store, tmp_path, capsys):
+    out = tmp_path / "m"
+    argv = ["train", str(store.folder), "-o", str(out), "--model", "knn", "--quiet"]
+    assert main(argv) == 0
+    assert "replaces" not in capsys.readouterr().out
+    assert main(argv) == 0
+    assert capsys.readouterr().out.strip().endswith("; it replaces the model that was in the folder")

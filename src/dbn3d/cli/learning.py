@@ -114,9 +114,12 @@ def _train_into(args, store) -> int:
                                        global_part=None if args.global_part == "whole" else args.global_part)
     recognizer.fit_descriptors(store.per_view(train), labels[train], groups=groups, progress=not args.quiet,
                                global_descriptors=store.globals(train) if fusion != "local" else None)
+    replaced = (Path(args.output) / "recognizer.json").exists()  # said, not done silently
     recognizer.save(args.output)
     line = f"{args.output}: {len(recognizer.classes_)} classes ({args.task}), trained on {len(train)} views " \
            f"({recognizer.n_descriptors_fit_} descriptors, {recognizer.n_unknown_fit_} views without any)"
+    if replaced:
+        line += "; it replaces the model that was in the folder"
     if len(test):
         predicted = recognizer.labels_from_proba(recognizer.proba_from_descriptors(
             store.per_view(test), store.globals(test) if fusion != "local" else None))
