@@ -147,17 +147,46 @@ def test_fused_beats_either_expert_and_chooses_its_weight_on_training_views():
             assert sel["n_validation_views"] == len(labels) // 4  # one video of each class held out
             assert len(sel["table"]) == 11  # weights 0, 0.1, ..., 1
             # the one-standard-error rule: the smallest local weight within one SE of the best accuracy
+            # and no worse than the better expert alone (weight 0 or 1)
             accuracies = [r["accuracy"] for r in sel["table"]]
             best = max(accuracies)
             se = np.sqrt(best * (1 - best) / sel["n_validation_views"])
+            alone = max(r["accuracy"] for r in sel["table"] if r["weight"] in (0.0, 1.0))
             assert len(set(accuracies)) > 1  # the validation views tell the weights apart here
-            assert rec.fusion_weight_ == min(r["weight"] for r in sel["table"] if r["accuracy"] >= best - se - 1e-12)
+            assert rec.fusion_weight_ == min(r["weight"] for r in sel["table"]
+                                             if r["accuracy"] >= max(best - se, alone) - 1e-12)
             for expert, own in (("local", rec._local_proba(test_views)), ("global", rec._global_proba(test_G))):
                 np.testing.assert_allclose(rec.proba_from_descriptors(test_views, test_G, expert=expert), own)
             with pytest.raises(ValueError, match="expert"):
                 rec.proba_from_descriptors(test_views, test_G, expert="both")
     assert acc["fused"] > max(acc["local"], acc["global"]) + 0.1
     assert acc["local"] < 0.8 and acc["global"] < 0.8
+
+
+def test_a_whole_view_that_says_nothing_gets_no_say():
+    """A whole-view descriptor of noise (a shape descriptor of near-identical objects): the one-SE
+    rule alone leaned to it, at a weight the held-out views put below the keypoints alone (real
+    apples: 80.3 against 82.1 on validation, 92.4 against 94.1 on test). The weight is taken only
+    where the held-out views show the mixture no worse than the better expert alone."""
+    from sklearn.linear_model import LogisticRegression
+
+    from dbn3d.pipeline import Recognizer
+
+    rng = np.random.default_rng(0)
+    per_view, labels, groups, _ = _two_experts(n_views=60)
+    test_views, test_labels, _, _ = _two_experts(seed=1, n_views=60)
+    noise, test_noise = rng.normal(size=(len(labels), 4)), rng.normal(size=(len(test_labels), 4))
+    acc = {}
+    for fusion in ("local", "fused"):
+        rec = Recognizer(classifier=LogisticRegression(), fusion=fusion, random_state=0)
+        rec.fit_descriptors(per_view, labels, groups=groups, global_descriptors=noise.astype(np.float32))
+        proba = rec.proba_from_descriptors(test_views, test_noise.astype(np.float32))
+        acc[fusion] = np.mean(rec.labels_from_proba(proba) == test_labels)
+        if fusion == "fused":
+            table = rec.selection_["table"]
+            chosen = next(r for r in table if r["weight"] == rec.fusion_weight_)
+            assert chosen["accuracy"] >= max(r["accuracy"] for r in table if r["weight"] in (0.0, 1.0))
+    assert acc["fused"] >= acc["local"] - 1 / len(test_labels), acc
 
 
 def test_fused_view_with_one_expert_missing_uses_the_other():

@@ -502,8 +502,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         *The Elements of Statistical Learning*, 7.10): the smallest local weight whose accuracy is
         within one binomial standard error of the best, i.e. the most weight on the whole-view
         expert (22-172 numbers a view, against 1344 a keypoint) that the validation views cannot
-        tell from the best; among the parts at that weight, the most accurate (the whole
-        descriptor first in a tie). The likelihood tie-break alone picks the sharpest, most local
+        tell from the best, and that is at least as accurate on them as the better expert alone
+        (weight 0 or 1), so that a weak whole view is not given a say the held-out views refuse
+        it; among the parts at that weight, the most accurate (the whole descriptor first in a tie). The likelihood tie-break alone picks the sharpest, most local
         mixture; measured in docs/shipped-model.md, that over-trusts the keypoints on views unlike
         the training ones. When every weight is equally accurate the split carries no evidence
         about the weight (typically all 100 %: with one group a class, the validation views are
@@ -574,7 +575,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         same = [c for c in candidates if c.params == best.params and c.local_part == best.local_part]
         if len({c.accuracy for c in same}) > 1:  # the validation views tell weights apart: the one-SE rule
             se = np.sqrt(best.accuracy * (1 - best.accuracy) / max(len(held), 1))
-            best = min((c for c in same if c.accuracy >= best.accuracy - se - 1e-12),
+            # no worse than the better expert alone: a mixture the held-out views put below it is not taken
+            alone = max(c.accuracy for c in same if c.weight in (0.0, 1.0))
+            best = min((c for c in same if c.accuracy >= max(best.accuracy - se, alone) - 1e-12),
                        key=lambda c: (c.weight, -c.accuracy, -c.log_likelihood, c.global_rank))
         # else every weight is as accurate (often all 100 %: views of the training objects themselves, when a
         # class has one group): the split says nothing about the weight, and the likelihood decides
