@@ -29,7 +29,7 @@ from .protocols import check_split, make_splits, validation_groups
 
 __all__ = ["MODELS", "make_model", "evaluate_protocol", "evaluate_cross", "write_report", "PUBLISHED",
            "wilson_interval", "class_table", "default_local_part", "RunCache", "make_planned_runs", "check_protocol",
-           "check_cross"]
+           "check_cross", "evaluate_all"]
 
 
 
@@ -428,6 +428,66 @@ def evaluate_cross(train_store, test_store, model: str, *, task="category", seed
                                      settings, progress))
     return result
 
+
+
+def evaluate_all(store, protocols, models, fusions, *, folder, test_store=None, trials=None, n_trials=3, seed=0,
+                 max_descriptors_per_view=None, max_descriptors=5000, proba_floor=None, local_part=None,
+                 global_smoothing=None, reuse=True, workers=1, scheduler=None, progress=True,
+                 on_result=None) -> tuple[list[Result], RunCache]:
+    """Every protocol x fusion x model (``"global"`` fusion: the view-level classifier alone, once),
+    each train/test run kept in ``folder`` (a :class:`RunCache`), so a stopped evaluation resumes
+    where it stopped and runs of an earlier one are reused (``reuse=False``: all made again).
+
+    The runs the cache lacks are planned first; with ``workers > 1`` or a ``scheduler`` they are
+    made on Dask workers (:func:`make_planned_runs`), then every result is read back in order.
+    ``on_result(result, bar)`` is called as each :class:`Result` is complete (``bar.write`` prints
+    around the progress bar); ``progress``: bars on stderr (the count of reused runs is said
+    on stderr either way). Returns the results and the cache (its ``reused`` and
+    ``used`` say what was kept; :meth:`RunCache.prune` removes runs of other code or stores).
+    """
+    import sys
+
+    from tqdm.auto import tqdm
+
+    def runs():
+        return [(p, fu, m) for p in protocols for fu in fusions for m in (models if fu != "global" else [None])]
+
+    common = dict(seed=seed, max_descriptors_per_view=max_descriptors_per_view, max_descriptors=max_descriptors,
+                  proba_floor=proba_floor, local_part=local_part, global_smoothing=global_smoothing)
+
+    def run(protocol, fusion, model, bar):
+        if protocol == "cross-style":
+            return evaluate_cross(store, test_store, model, fusion=fusion, progress=bar, cache=cache, **common)
+        return evaluate_protocol(store, protocol, model, trials=trials, n_trials=n_trials, fusion=fusion,
+                                 progress=bar, cache=cache, **common)
+
+    total = sum(1 if fu == "global" else len(models) for fu in fusions) * sum(
+        n_splits(store, p, seed=seed, trials=trials, n_trials=n_trials) for p in protocols)
+    cache = RunCache(folder, reuse=reuse)
+    cache.plan()  # which runs are kept already (said now, not at the end), and which are to make
+    for protocol, fusion, model in runs():
+        run(protocol, fusion, model, None)
+    reused, left = cache.reused, len(cache.planned)
+    if reused:  # said also with progress off: the report will count them too
+        print(f"resuming: {reused} of {reused + left} runs are kept in {cache.folder}", file=sys.stderr)
+    parallel = workers > 1 or scheduler is not None
+    if parallel:  # the runs the cache lacks, made on Dask workers and filed; the loop below then finds them all
+        bar = tqdm(total=left, unit="run", desc=f"runs on {scheduler or f'{workers} workers'}", file=sys.stderr,
+                   disable=not progress, dynamic_ncols=True)
+        make_planned_runs(cache, workers=workers, scheduler=scheduler, progress=bar)
+        bar.close()
+    cache.planned = None
+    # no bar when every run is kept (it showed "0run" while the report was written)
+    bar = tqdm(total=total, unit="run", file=sys.stderr, disable=not progress or parallel or not left,
+               dynamic_ncols=True)
+    results = []
+    for protocol, fusion, model in runs():
+        results.append(run(protocol, fusion, model, bar))
+        if on_result is not None:
+            on_result(results[-1], bar)
+    bar.close()
+    cache.reused = reused  # the loop found them again (and the runs made on workers): count those of the start
+    return results, cache
 
 
 from .report import PUBLISHED, class_table, write_report  # noqa: E402  (re-exported; the report reads Result)

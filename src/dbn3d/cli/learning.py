@@ -131,17 +131,7 @@ def _train_into(args, store) -> int:
 def cmd_evaluate(args) -> int:
     import shlex
 
-    from ..evaluate import (
-        MODELS,
-        RunCache,
-        check_protocol,
-        descriptor_label,
-        evaluate_cross,
-        evaluate_protocol,
-        make_planned_runs,
-        n_splits,
-        write_report,
-    )
+    from ..evaluate import MODELS, check_protocol, descriptor_label, evaluate_all, write_report
     from ..store import FeatureStore
 
     store = FeatureStore(args.store)
@@ -168,47 +158,18 @@ def cmd_evaluate(args) -> int:
     _output_folder(args.output)
     # one evaluation a report folder: two would prune each other's kept runs and overwrite the report
     with FolderLock(args.output, error=OutputLockedError, doing="another dbn3d evaluate is writing this report"):
-        from tqdm.auto import tqdm
-
-        fusions = args.fusion
-        n_models = sum(1 if fu == "global" else len(models) for fu in fusions)
-        total = n_models * sum(n_splits(store, p, seed=args.seed, trials=trials, n_trials=args.n_trials)
-                               for p in args.protocol)
-        # every finished run is kept in OUT/runs: an evaluation stopped part-way resumes where it stopped
-        cache = RunCache(Path(args.output) / "runs", reuse=not args.fresh)
-        runs = [(p, fu, m) for p in args.protocol for fu in fusions for m in (models if fu != "global" else [None])]
-
-        def evaluate(protocol, fusion, model, bar):
-            common = dict(seed=args.seed, max_descriptors_per_view=args.max_descriptors_per_view,
-                          max_descriptors=args.max_descriptors, progress=bar, fusion=fusion, proba_floor=args.proba_floor,
-                          local_part=args.local_part, global_smoothing=args.global_smoothing, cache=cache)
-            if protocol == "cross-style":
-                return evaluate_cross(store, test_store, model, **common)
-            return evaluate_protocol(store, protocol, model, trials=trials, n_trials=args.n_trials, **common)
-
-        cache.plan()  # which runs are kept already (said now, not at the end), and which are to make
-        for protocol, fusion, model in runs:
-            evaluate(protocol, fusion, model, None)
-        reused, left = cache.reused, len(cache.planned)
-        if reused:
-            print(f"resuming: {reused} of {reused + left} runs are kept in {cache.folder}", file=sys.stderr)
-        parallel = args.workers > 1 or args.scheduler is not None
-        if parallel:  # the runs the cache lacks, made on Dask workers and filed; the loop below then finds them all
-            bar = tqdm(total=left, unit="run", desc=f"runs on {args.scheduler or f'{args.workers} workers'}",
-                       file=sys.stderr, disable=args.quiet, dynamic_ncols=True)
-            make_planned_runs(cache, workers=args.workers, scheduler=args.scheduler, progress=bar)
-            bar.close()
-        cache.planned = None
-        # no bar when every run is kept (it showed "0run" while the report was written)
-        bar = tqdm(total=total, unit="run", file=sys.stderr, disable=args.quiet or parallel or not left, dynamic_ncols=True)
-        results = []
-        for protocol, fusion, model in runs:
-            results.append(evaluate(protocol, fusion, model, bar))
-            s = results[-1].summary()
-            bar.write(f"{protocol:<16} {s['descriptor']:<20} {s['model']:<20} {100 * s['accuracy']:.1f}%"
+        def said(result, bar):
+            s = result.summary()
+            bar.write(f"{result.protocol:<16} {s['descriptor']:<20} {s['model']:<20} {100 * s['accuracy']:.1f}%"
                       + (f" ± {100 * s['std']:.1f}" if s["std"] is not None else ""), file=sys.stdout)
-        bar.close()
-        cache.reused = reused  # the loop found them again (and the runs made on workers): count those of the start
+
+        # every finished run is kept in OUT/runs: an evaluation stopped part-way resumes where it stopped
+        results, cache = evaluate_all(
+            store, args.protocol, models, args.fusion, folder=Path(args.output) / "runs", test_store=test_store,
+            trials=trials, n_trials=args.n_trials, seed=args.seed, max_descriptors_per_view=args.max_descriptors_per_view,
+            max_descriptors=args.max_descriptors, proba_floor=args.proba_floor, local_part=args.local_part,
+            global_smoothing=args.global_smoothing, reuse=not args.fresh, workers=args.workers,
+            scheduler=args.scheduler, progress=not args.quiet, on_result=said)
         report = write_report(results, args.output, command="dbn3d " + " ".join(shlex.quote(a) for a in sys.argv[1:]),
                               parameters=vars(args) | {"func": None})
         cache.prune()  # runs of other dbn3d code or store contents; those of other models or settings stay
