@@ -11,8 +11,8 @@ import numpy as np
 import torch
 
 from ..errors import ModelFormatError
+from ._tensor_file import load_tensors, save_tensors
 from ._torch import resolve_device
-from .persist import load_tensors, save_tensors
 
 FORMAT = "dbn3d-dbn"
 FORMAT_VERSION = "2"  # 2: the checksum covers the metadata too
