@@ -393,3 +393,13 @@ def test_keypoint_settings_are_checked_by_the_detector_registry():
         FeatureParams(keypoints="voxel", keypoint_params={"leaf": -0.01})
     with pytest.raises(ValueError, match="min_scale is not uniform parameters"):
         FeatureParams(keypoints="uniform", keypoint_params={"min_scale": 0.003})
+
+
+def test_top_classes_is_the_record_predict_and_scene_print():
+    from dbn3d.pipeline import Recognizer
+
+    rec = Recognizer()
+    rec.classes_ = np.array(["apple", "bowl", "cap", "mug"])
+    assert rec.top_classes(np.array([0.1, 0.6, 0.05, 0.25])) == [("bowl", 0.6), ("mug", 0.25), ("apple", 0.1)]
+    assert rec.top_classes(np.array([0.1, 0.6, 0.05, 0.25]), k=1) == [("bowl", 0.6)]
+    assert rec.top_classes(np.full(4, np.nan)) == []

@@ -737,6 +737,16 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             return labels.astype(self.classes_.dtype)
         return labels
 
+    def top_classes(self, proba: np.ndarray, k: int = 3) -> list[tuple[str, float]]:
+        """The ``k`` most probable classes of one posterior row (n_classes,), as (class, posterior)
+        pairs, most probable first; [] for a NaN row (a view that cannot be classified). What
+        ``dbn3d predict`` and ``dbn3d scene`` print beside the label of :meth:`labels_from_proba`."""
+        proba = np.asarray(proba)
+        if np.isnan(proba).any():
+            return []
+        order = np.argsort(-proba, kind="stable")[:k]
+        return [(str(self.classes_[i]), float(proba[i])) for i in order]
+
     def predict_proba(self, clouds) -> np.ndarray:
         """(n_clouds, n_classes) posteriors; a NaN row for a view that cannot be classified."""
         from sklearn.utils.validation import check_is_fitted

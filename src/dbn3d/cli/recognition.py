@@ -127,9 +127,9 @@ def _predict_file(model, path) -> dict:
             reason += "; nor a whole-view descriptor"
         entry.update({"label": "unknown", "confidence": None, "top3": [], "reason": reason})
     else:
-        order = np.argsort(-proba)[:3]  # the label is the model's (unknown below its threshold, if it has one)
-        entry.update({"label": str(model.labels_from_proba(proba[None])[0]), "confidence": float(proba[order[0]]),
-                      "top3": [[str(model.classes_[i]), float(proba[i])] for i in order]})
+        top3 = model.top_classes(proba)  # the label is the model's (unknown below its threshold, if it has one)
+        entry.update({"label": str(model.labels_from_proba(proba[None])[0]), "confidence": top3[0][1],
+                      "top3": [list(pair) for pair in top3]})
     return entry
 
 

@@ -56,18 +56,13 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
         t = time.perf_counter()
         inst_proba = instance_model.predict_proba(clouds)
         seconds["instance"] = time.perf_counter() - t
-    classes = [str(c) for c in model.classes_]
     labels = model.labels_from_proba(proba, params.min_confidence) if clouds else []
     objects = []
     for i, g in enumerate(groups):
         p = proba[i]
         label = str(labels[i])
-        if np.isnan(p).any():
-            conf, top3 = 0.0, []
-        else:
-            order = np.argsort(-p)[:3]
-            top3 = [(classes[j], float(p[j])) for j in order]
-            conf = float(p[order[0]])
+        top3 = model.top_classes(p)
+        conf = top3[0][1] if top3 else 0.0
         box_c, box_axes, box_size = _oriented_box(cloud.xyz[g], plane[0])
         obj = SceneObject(label, conf, top3, len(g), cloud.xyz[g].mean(axis=0, dtype=np.float64), box_c, box_axes,
                           box_size, _image_box(cloud, g), g, posterior=p)
