@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dbn3d.bench import markdown_table
 from dbn3d.evaluate import make_model
 from dbn3d.pipeline import Recognizer
 from dbn3d.protocols import make_splits
+from dbn3d.report import md_table
 from dbn3d.store import extract
 
 SETTINGS = [(0.03, 6), (0.03, None), (0.05, 6), (0.05, 20)]
@@ -53,8 +53,8 @@ def main():
             row[f"{protocol} % plain"] = f"{plain:.1f}"
             row[f"{protocol} % prior divided out"] = f"{corrected:.1f}"
         rows.append(row)
-        print(markdown_table(rows[-1:], list(row)), flush=True)
-    print(markdown_table(rows, list(rows[0])))
+        print(md_table(rows[-1:], list(row)), flush=True)
+    print(md_table(rows, list(rows[0])))
 
 
 if __name__ == "__main__":

@@ -15,11 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from dbn3d.bench import DEFAULT_DATA, markdown_table
+from dbn3d.bench import DEFAULT_DATA
 from dbn3d.datasets.synthetic import generate
 from dbn3d.datasets.washington import load_view, scan
 from dbn3d.description import DEFAULT_SIFT, describe
 from dbn3d.evaluate import evaluate_protocol
+from dbn3d.report import md_table
 from dbn3d.store import extract
 
 SETTINGS = [(0.02, 0.003), (0.03, 0.003), (0.05, 0.003), (0.03, 0.002), (0.03, 0.005)]
@@ -51,7 +52,7 @@ def main():
                      "generated: lai-instance % CSHOT": f"{100 * result.summary()['accuracy']:.1f}",
                      "generated: lai-instance % SHOT": f"{100 * shot.summary()['accuracy']:.1f}",
                      "extraction views/s (2 workers)": f"{store.n_extracted / store.extraction_seconds:.1f}"})
-    print(markdown_table(rows, list(rows[0])))
+    print(md_table(rows, list(rows[0])))
 
 
 if __name__ == "__main__":

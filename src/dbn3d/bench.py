@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .report import md_table
+
 SOURCE_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_DATA = SOURCE_ROOT / "tests" / "data"
 # the five real Washington PCDs of tests/data, smallest first
@@ -55,12 +57,6 @@ def median_ms(fn, repeats: int = 5, warmup: int = 1) -> float:
         fn()
         times.append((time.perf_counter() - start) * 1e3)
     return statistics.median(times)
-
-
-def markdown_table(rows: list[dict], columns: list[str]) -> str:
-    head = "| " + " | ".join(columns) + " |"
-    sep = "|" + "|".join("---" for _ in columns) + "|"
-    return "\n".join([head, sep] + ["| " + " | ".join(str(r.get(c, "")) for c in columns) + " |" for r in rows])
 
 
 # ----------------------------------------------------------------------------- SHOT
@@ -113,7 +109,7 @@ def bench_shot(data: Path = DEFAULT_DATA, repeats: int = 3, threads=(1, 2)) -> s
                     row.update({"PCL ms": f"{pcl[desc]:.0f}", "dbn3d / PCL": f"{ours[desc] / pcl[desc]:.2f}"})
                 rows.append(row)
     cols = ["descriptor", "keypoints", "radius", "threads", "dbn3d ms"] + (["PCL ms", "dbn3d / PCL"] if have_pcl else [])
-    text = f"### SHOT / CSHOT vs PCL 1.13 (milk_color.pcd, median of {repeats})\n\n" + markdown_table(rows, cols)
+    text = f"### SHOT / CSHOT vs PCL 1.13 (milk_color.pcd, median of {repeats})\n\n" + md_table(rows, cols)
     text += "\n\n" + compile_times()
     return text
 
@@ -155,7 +151,7 @@ def bench_io(data: Path = DEFAULT_DATA, repeats: int = 7) -> str:
             row.update({"PCL ms": f"{pcl:.1f}", "dbn3d / PCL": f"{ours / pcl:.2f}"})
         rows.append(row)
     cols = ["file", "dbn3d ms"] + (["PCL ms", "dbn3d / PCL"] if have_pcl else [])
-    return f"### read_cloud vs PCL loadPCDFile (median of {repeats})\n\n" + markdown_table(rows, cols)
+    return f"### read_cloud vs PCL loadPCDFile (median of {repeats})\n\n" + md_table(rows, cols)
 
 
 # ----------------------------------------------------------------------------- SIFT
@@ -190,7 +186,7 @@ def bench_sift(data: Path = DEFAULT_DATA, repeats: int = 5, threads=(1, 2)) -> s
                 row.update({"PCL ms (1 thread)": f"{pcl:.0f}", "dbn3d / PCL": f"{ours / pcl:.2f}"})
             rows.append(row)
     cols = ["cloud", "threads", "dbn3d ms"] + (["PCL ms (1 thread)", "dbn3d / PCL"] if have_pcl else [])
-    return f"### SIFT keypoints vs PCL 1.13 SIFTKeypoint (median of {repeats})\n\n" + markdown_table(rows, cols)
+    return f"### SIFT keypoints vs PCL 1.13 SIFTKeypoint (median of {repeats})\n\n" + md_table(rows, cols)
 
 
 # ------------------------------------------------------------------------------ DBN
@@ -307,7 +303,7 @@ def bench_dbn(data: Path = DEFAULT_DATA, repeats: int = 5) -> str:
             "of matmul rate"]
     return (f"### DBN training vs scikit-learn (1344 inputs, 8,192 samples, float32, {torch.get_num_threads()} threads,"
             f" median of {repeats}, interleaved; matmul = the same products alone, back to back)\n\n"
-            + markdown_table(rows, cols))
+            + md_table(rows, cols))
 
 
 # -------------------------------------------------------------------------- predict
@@ -360,7 +356,7 @@ def bench_predict(data: Path = DEFAULT_DATA, repeats: int = 5) -> str:
     cols = ["view", "normals ms", "keypoints ms", "descriptors ms", "classifier ms", "total ms"]
     cols += ["PCL features ms", "dbn3d total / PCL"] if have_pcl else []
     return (f"### End-to-end prediction per view (CSHOT r={DEFAULT_SUPPORT_RADIUS}, DBN 600-600, {torch.get_num_threads()} threads; "
-            f"median of {repeats}) vs PCL normals + SIFT + CSHOT (1 thread)\n\n" + markdown_table(rows, cols))
+            f"median of {repeats}) vs PCL normals + SIFT + CSHOT (1 thread)\n\n" + md_table(rows, cols))
 
 
 # --------------------------------------------------------------------------- global
@@ -394,7 +390,7 @@ def bench_global(data: Path = DEFAULT_DATA, repeats: int = 7) -> str:
     cols = ["view", "local ms"] + [c for k in GLOBAL_DESCRIPTORS for c in (f"{k} ms", f"{k} / local")]
     cols += ["PCL vfh ms", "vfh / PCL"] if have_pcl else []
     return (f"### Whole-view descriptors beside the local pipeline (median of {repeats}; numba threads "
-            f"{_numba_threads()})\n\n" + markdown_table(rows, cols))
+            f"{_numba_threads()})\n\n" + md_table(rows, cols))
 
 
 def _numba_threads() -> int:
@@ -448,7 +444,7 @@ def bench_fpfh(data: Path = DEFAULT_DATA, repeats: int = 3, threads=(1, 2)) -> s
     return (f"### FPFH vs PCL 1.13 FPFHEstimationOMP and Open3D {getattr(o3d, '__version__', '(not installed)')} "
             f"compute_fpfh_feature (median of {repeats})\n\nOpen3D computes every point's FPFH (no keypoint "
             "subset) on all cores, so it is timed on the every-point rows at that thread count. Its numbers "
-            "are not PCL's (each histogram sums to 200, not 100).\n\n" + markdown_table(rows, cols))
+            "are not PCL's (each histogram sums to 200, not 100).\n\n" + md_table(rows, cols))
 
 
 def _open3d():
@@ -511,7 +507,7 @@ def bench_normals(data: Path = DEFAULT_DATA, repeats: int = 5, radius: float = 0
     return (f"### Normals (r = {radius} m) vs PCL 1.13 NormalEstimationOMP and Open3D "
             f"{getattr(o3d, '__version__', '(not installed)')} estimate_normals (median of {repeats})\n\n"
             "Open3D runs on all cores (its OpenMP pool is fixed at import), so it is timed on the all-core rows.\n\n"
-            + markdown_table(rows, cols))
+            + md_table(rows, cols))
 
 
 def _scene_model(seed: int = 0):
@@ -570,7 +566,7 @@ def bench_scene(data: Path = DEFAULT_DATA, repeats: int = 3, model=None) -> str:
             "read: both PNGs to a cloud; plane: RANSAC; table: hull and the points above it; clusters: "
             "Euclidean clusters split at depth edges; describe: normals + SIFT + CSHOT + colour-shape of every "
             "object; classify: the DBN and the whole-view classifier, fused.\n\n"
-            + markdown_table(rows, ["frame"] + [f"{k} ms" for k in stages] + ["frames/s"]))
+            + md_table(rows, ["frame"] + [f"{k} ms" for k in stages] + ["frames/s"]))
 
 
 BENCHMARKS = {"io": bench_io, "sift": bench_sift, "shot": bench_shot, "dbn": bench_dbn, "predict": bench_predict,

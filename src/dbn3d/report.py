@@ -44,6 +44,9 @@ def class_table(y_true, y_pred) -> list[dict]:
 
 
 def md_table(rows, cols, fmt=None) -> str:
+    """A Markdown table of ``rows`` (dicts) in the columns ``cols``; ``fmt`` maps a column to its
+    format string (default ``"{}"``); a missing or None cell is empty. The one table writer of the
+    reports and the benchmarks."""
     fmt = fmt or {}
     out = ["| " + " | ".join(cols) + " |", "|" + "|".join("---" for _ in cols) + "|"]
     for r in rows:
