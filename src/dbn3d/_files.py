@@ -2,7 +2,10 @@
 
 A FIFO blocks its reader until a writer comes, and a device (``/dev/zero``, ``/dev/urandom``)
 never ends: a reader of clouds, images or models given one (directly or through a symbolic link)
-would hang or fill the memory. Every reader asks :func:`not_a_regular_file` first.
+would hang or fill the memory. Every reader asks :func:`not_a_regular_file` first. A folder
+this user cannot read is named as such (:func:`require_readable_folder`), also when it lies
+deep in a dataset (:func:`walk_folders`, the one walk of a folder tree), where it would
+otherwise look missing or empty.
 """
 
 from __future__ import annotations
