@@ -546,6 +546,9 @@ def bench_scene(data: Path = DEFAULT_DATA, repeats: int = 3, model=None) -> str:
     records = scan_scenes(Path(data) / "rgbd-scenes")
     frames = [(r, read_frame(r.rgb)) for r in records]
     recognize_scene(frames[0][1], model)  # compile and warm up
+    from .scene import SceneParams
+
+    o3d, params = _open3d(), SceneParams()
     stages = ["read", "plane", "table", "clusters", "describe", "classify", "total"]
     rows = []
     for rec, frame in frames:
@@ -557,16 +560,39 @@ def bench_scene(data: Path = DEFAULT_DATA, repeats: int = 3, model=None) -> str:
             result = recognize_scene(frame, model)
             runs.append({"read": read, **result.seconds, "total": read + result.seconds["total"]})
         med = {k: statistics.median(r[k] for r in runs) * 1000 for k in stages}
-        rows.append({"frame": f"{rec.name} ({len(frame.cloud):,} pts, {len(result.objects)} objects)",
-                     **{f"{k} ms": f"{med[k]:.0f}" for k in stages}, "frames/s": f"{1000 / med['total']:.1f}"})
+        row = {"frame": f"{rec.name} ({len(frame.cloud):,} pts, {len(result.objects)} objects)",
+               **{f"{k} ms": f"{med[k]:.0f}" for k in stages}, "frames/s": f"{1000 / med['total']:.1f}"}
+        if o3d is not None:  # the segmentation stages, Open3D's way, on the same points
+            row.update(_open3d_segmentation(o3d, frame, result, params, repeats))
+        rows.append(row)
     mean = {k: np.mean([float(r[f"{k} ms"]) for r in rows]) for k in stages}
     rows.append({"frame": "**mean**", **{f"{k} ms": f"{mean[k]:.0f}" for k in stages},
-                 "frames/s": f"{1000 / mean['total']:.1f}"})
+                 "frames/s": f"{1000 / mean['total']:.1f}",
+                 **({k: f"{np.mean([float(r[k]) for r in rows]):.0f}" for k in O3D_SCENE_COLUMNS} if o3d else {})})
     return (f"### Scene step per 640x480 frame (median of {repeats}; numba threads {_numba_threads()})\n\n"
             "read: both PNGs to a cloud; plane: RANSAC; table: hull and the points above it; clusters: "
             "Euclidean clusters split at depth edges; describe: normals + SIFT + CSHOT + colour-shape of every "
-            "object; classify: the DBN and the whole-view classifier, fused.\n\n"
-            + md_table(rows, ["frame"] + [f"{k} ms" for k in stages] + ["frames/s"]))
+            "object; classify: the DBN and the whole-view classifier, fused."
+            + (f" Open3D {o3d.__version__}, same run: `segment_plane` (the same inlier distance and "
+               "iterations) on the whole frame, and `cluster_dbscan` (eps = the cluster tolerance, one "
+               "point a core: Euclidean clustering) on the points of the objects dbn3d found."
+               if o3d is not None else " (Open3D not installed: no peer columns.)") + "\n\n"
+            + md_table(rows, ["frame"] + [f"{k} ms" for k in stages] + ["frames/s"]
+                       + (O3D_SCENE_COLUMNS if o3d is not None else [])))
+
+
+O3D_SCENE_COLUMNS = ["Open3D plane ms", "Open3D clusters ms"]
+
+
+def _open3d_segmentation(o3d, frame, result, params, repeats) -> dict:
+    """Open3D's plane and clustering times (ms, median of ``repeats``) on the frame of ``result``."""
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(frame.cloud.xyz.astype(np.float64)))
+    members = np.concatenate([o.indices for o in result.objects]) if result.objects else np.zeros(0, int)
+    above = pcd.select_by_index(members.tolist())
+    plane = median_ms(lambda: pcd.segment_plane(distance_threshold=params.plane_threshold, ransac_n=3,
+                                                num_iterations=params.plane_iterations), repeats)
+    clusters = median_ms(lambda: above.cluster_dbscan(eps=params.cluster_tolerance, min_points=1), repeats)
+    return {"Open3D plane ms": f"{plane:.0f}", "Open3D clusters ms": f"{clusters:.0f}"}
 
 
 BENCHMARKS = {"io": bench_io, "sift": bench_sift, "shot": bench_shot, "dbn": bench_dbn, "predict": bench_predict,
