@@ -165,3 +165,25 @@ def test_a_file_predict_cannot_read_is_named_once(tmp_path, capsys):
     assert f"dbn3d: error: {missing}: cannot read file: No such file or directory" in captured.err
     rows = {line.split()[0]: line.split()[1] for line in captured.out.splitlines()[1:]}
     assert rows["nofile.pcd"] == "error" and rows["bowl_2_1_1.pcd"] == "bowl"
+
+
+def test_a_library_warning_during_predict_is_shown_once(monkeypatch, capsys):
+    """Another library's warning while a file is predicted (numba's threading layer beside Open3D's
+    TBB, a scikit-learn convergence warning) was replayed inside the recording of warnings, which
+    recorded it again: predict never ended and filled the memory."""
+    import warnings
+
+    from dbn3d.pipeline import Recognizer
+
+    describe = Recognizer.describe
+
+    def warning_describe(self, cloud):
+        warnings.warn("a library's own warning", UserWarning, stacklevel=1)
+        return describe(self, cloud)
+
+    monkeypatch.setattr(Recognizer, "describe", warning_describe)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        assert main(["predict", str(WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd")]) == 0
+    err = capsys.readouterr().err
+    assert err.count("a library's own warning") == 1, err

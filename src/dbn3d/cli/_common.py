@@ -164,18 +164,19 @@ def _warnings_named(path, notes: list):
     kept in ``notes`` for the JSON output; any other warning shows as it would have."""
     import warnings
 
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", Dbn3dWarning)
-        try:
+    caught = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", Dbn3dWarning)
             yield
-        finally:
-            for w in caught:
-                if not issubclass(w.category, Dbn3dWarning):
-                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-                    continue
-                msg = _named(path, str(w.message))
-                notes.append(msg)
-                print(f"dbn3d: warning: {msg}", file=sys.stderr)
+    finally:  # replayed once the recording has stopped: a warning shown inside it would be recorded again
+        for w in caught:
+            if not issubclass(w.category, Dbn3dWarning):
+                warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+                continue
+            msg = _named(path, str(w.message))
+            notes.append(msg)
+            print(f"dbn3d: warning: {msg}", file=sys.stderr)
 
 
 def _trust_flag(p) -> None:
