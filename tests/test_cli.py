@@ -182,8 +182,7 @@ def test_a_library_warning_during_predict_is_shown_once(monkeypatch, capsys):
         return describe(self, cloud)
 
     monkeypatch.setattr(Recognizer, "describe", warning_describe)
-    with warnings.catch_warnings():
-        warnings.simplefilter("always")
+    with pytest.warns(UserWarning, match="a library's own warning") as shown:
         assert main(["predict", str(WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd")]) == 0
-    err = capsys.readouterr().err
-    assert err.count("a library's own warning") == 1, err
+    assert sum("a library's own warning" in str(w.message) for w in shown) == 1
+    assert "bowl_2_1_1.pcd" in capsys.readouterr().out  # and the file was predicted
