@@ -14,9 +14,6 @@ choice (docs/benchmarks.md, "The Recognizer's defaults").
 
 from __future__ import annotations
 
-import sys
-from typing import NamedTuple
-
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
@@ -34,17 +31,15 @@ from .description import (
 )
 from .errors import Dbn3dWarning, PipelineFormatError
 from .features import LOCAL_DESCRIPTORS
+from .fusion import UNKNOWN_QUANTILE, fuse_log_posteriors, select_on_held_out
 
-# describe, Description, FeatureParams and the feature defaults are dbn3d.description's, named here too
-__all__ = ["Recognizer", "Description", "describe", "FeatureParams", "fuse_log_posteriors", "UNKNOWN", "DEFAULT_SIFT",
-           "DEFAULT_SUPPORT_RADIUS", "PipelineFormatError"]
+# describe, Description, FeatureParams and the feature defaults are dbn3d.description's, the fusion rule
+# dbn3d.fusion's, named here too
+__all__ = ["Recognizer", "Description", "describe", "FeatureParams", "fuse_log_posteriors", "UNKNOWN", "UNKNOWN_QUANTILE",
+           "DEFAULT_SIFT", "DEFAULT_SUPPORT_RADIUS", "PipelineFormatError"]
 
 UNKNOWN = "unknown"
-# unknown_threshold="auto" rejects this fraction of the held-out training views of known classes
-UNKNOWN_QUANTILE = 0.05
 PIPELINE_VERSION = 1
-# the keypoints' weight of a fused model fitted on too few views to choose one on held-out views
-FEW_SHOT_FUSION_WEIGHT = 0.5
 # mean_log_proba floors each keypoint's posterior here before the logs (1e-12: only to keep them finite).
 # 1e-4 lets no keypoint veto a class and helps the keypoint DBN alone, but shifts the fused weight's
 # scale (generated cross-style 94.1 -> 91.1): the default stays (docs/accuracy.md, "One keypoint's veto")
@@ -78,57 +73,6 @@ def default_global_classifier():
     from sklearn.preprocessing import StandardScaler
 
     return make_pipeline(StandardScaler(), LogisticRegression(C=1.0, max_iter=5000))
-
-
-class _Candidate(NamedTuple):
-    """One (settings, keypoint part, weight, whole-view part) of :meth:`Recognizer._select`, scored
-    on the validation views."""
-
-    accuracy: float
-    log_likelihood: float
-    params: dict
-    local_part: str | None
-    weight: float
-    global_part: str | None
-    global_rank: int  # the whole-view part's place in the candidates (0: the whole descriptor)
-    posteriors: np.ndarray  # (validation views with evidence, K) fused posteriors
-    truth: np.ndarray  # their true class columns
-
-
-def fuse_log_posteriors(log_local, log_global, w, global_smoothing=0.0) -> np.ndarray:
-    """The fused Recognizer's rule: a weighted product of two experts' posteriors.
-
-    ``p(c | view) ∝ p_local(c)^w · p_global'(c)^(1 - w)``, with the whole view's posterior
-    mixed with the uniform one first, ``p_global' = (1 - s) p_global + s / K``
-    (``s = global_smoothing``), so that it cannot veto a class the keypoints are sure of.
-
-    Parameters
-    ----------
-    log_local, log_global : ndarray of shape (n_views, n_classes)
-        The two experts' log-posteriors; a NaN row where an expert has no evidence (the other
-        then decides alone, with its own posterior).
-    w : float in [0, 1]
-        The keypoints' weight (``Recognizer.fusion_weight_``).
-    global_smoothing : float in [0, 1), default=0.0
-        ``s`` above (``Recognizer.global_smoothing``).
-
-    Returns
-    -------
-    ndarray of shape (n_views, n_classes)
-        Renormalised posteriors; NaN rows where neither expert has evidence.
-    """
-    w, s = float(w), float(global_smoothing)
-    miss_l, miss_g = np.isnan(log_local).any(axis=1), np.isnan(log_global).any(axis=1)
-    log_mixed = log_global if s == 0.0 else np.log((1.0 - s) * np.exp(log_global) + s / log_global.shape[1])
-    logp = w * np.nan_to_num(log_local) + (1.0 - w) * np.nan_to_num(log_mixed)
-    logp[miss_l & ~miss_g] = log_global[miss_l & ~miss_g]
-    logp[miss_g & ~miss_l] = log_local[miss_g & ~miss_l]
-    logp[miss_l & miss_g] = np.nan
-    ok = ~(miss_l & miss_g)
-    out = np.full_like(logp, np.nan)
-    z = logp[ok] - logp[ok].max(axis=1, keepdims=True)
-    out[ok] = np.exp(z) / np.exp(z).sum(axis=1, keepdims=True)
-    return out
 
 
 class Recognizer(ClassifierMixin, BaseEstimator):
@@ -204,7 +148,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         Open set: :meth:`predict` answers ``"unknown"`` for a view whose highest posterior is
         below it (a view of none of the training classes). None: every classifiable view gets a
         class (the protocols' closed set). ``"auto"``: chosen on the validation split of the
-        training views (as ``fusion_weight``) so that a fraction :data:`UNKNOWN_QUANTILE` (5 %)
+        training views (as ``fusion_weight``) so that a fraction :data:`dbn3d.fusion.UNKNOWN_QUANTILE` (5 %)
         of the held-out views of known classes would be rejected.
     calibration : None or "temperature", default=None
         ``"temperature"``: the posteriors are temperature-scaled (their log divided by T, then
@@ -490,114 +434,10 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
         return list(ParameterGrid(grid))
 
-    def _select(self, per_view, labels, groups, G, grid, weight, lparts=(None,), gparts=(None,),
-                progress=False) -> tuple[dict, float, str | None, str | None]:
-        """(classifier settings, local weight, keypoint-descriptor part, whole-view part) chosen on
-        a validation split of the training views: one whole group of each class held out
-        (:func:`dbn3d.learn.holdout_split`).
-
-        The settings and the keypoint part (each pair a fit of the local classifier) are those of
-        the best view accuracy (ties: mean log-likelihood of the true class). The weight and the
-        whole-view part follow the one-standard-error rule (Hastie, Tibshirani and Friedman,
-        *The Elements of Statistical Learning*, 7.10): the smallest local weight whose accuracy is
-        within one binomial standard error of the best, i.e. the most weight on the whole-view
-        expert (22-172 numbers a view, against 1344 a keypoint) that the validation views cannot
-        tell from the best, and that is at least as accurate on them as the better expert alone
-        (weight 0 or 1), so that a weak whole view is not given a say the held-out views refuse
-        it; among the parts at that weight, the most accurate (the whole descriptor first in a tie). The likelihood tie-break alone picks the sharpest, most local
-        mixture; measured in docs/shipped-model.md, that over-trusts the keypoints on views unlike
-        the training ones. When every weight is equally accurate the split carries no evidence
-        about the weight (typically all 100 %: with one group a class, the validation views are
-        other frames of the training objects) and the likelihood decides, as before the rule."""
-        from sklearn.base import clone
-
-        from .learn import holdout_split
-
-        fixed_w = None if weight == "auto" else float(weight)
-        no_choice = grid[0], FEW_SHOT_FUSION_WEIGHT if fixed_w is None else float(fixed_w), lparts[0], gparts[0]
-        try:
-            inner, held = holdout_split(labels, groups, rng=np.random.default_rng(self.random_state))
-        except ValueError as exc:  # one or two views a class: nothing to validate on
-            import warnings
-
-            warnings.warn(f"{exc}: nothing chosen on held-out views; the recognizer uses fixed settings "
-                          f"(keypoint weight {no_choice[1]:g}, keypoint part {no_choice[2] or 'whole'}, "
-                          f"whole-view part {no_choice[3] or 'whole'}, the classifier's defaults, "
-                          f"no open-set threshold calibrated)", Dbn3dWarning, stacklevel=3)
-            return no_choice
-        if len(np.unique(labels[inner])) != len(self.classes_):
-            return no_choice  # a class would be missing: no choice
-        sub_views = [per_view[i] for i in inner]
-        sub_groups = None if groups is None else np.asarray(groups)[inner]
-        truth = np.searchsorted(self.classes_, labels[held])
-        log_gs = {None: None}
-        if self.fusion != "local":
-            log_gs = {}
-            for part in gparts:
-                sub = clone(self)
-                sub.classes_, sub.global_part_ = self.classes_, part
-                sub.global_classifier_ = self._fit_global(G[inner], labels[inner], part)
-                log_gs[part] = np.log(np.clip(sub._global_proba(G[held]), 1e-12, 1.0))
-        weights = np.linspace(0.0, 1.0, 11) if fixed_w is None else [float(fixed_w)]
-        table, candidates, best = [], [], None
-        settings = [(params, lpart) for params in (grid if self.fusion != "global" else [grid[0]]) for lpart in lparts]
-        for params, lpart in settings:
-            log_l = None
-            if self.fusion != "global":
-                base = self.classifier if self.classifier is not None else default_classifier(self.random_state)
-                sub = clone(self).set_params(fusion="local", classifier_grid=None, unknown_threshold=None,
-                                             calibration=None, local_part=lpart, classifier=clone(base).set_params(**params))
-                if progress:
-                    part = f", {lpart} part" if lpart else ""
-                    print(f"[Recognizer] validation fit {params or 'default'}{part} on {len(inner)} of the "
-                          f"{len(labels)} training views", file=sys.stderr)
-                sub.fit_descriptors(sub_views, labels[inner], groups=sub_groups, progress=progress)
-                if not np.array_equal(sub.classes_, self.classes_):
-                    continue
-                log_l = np.log(np.clip(sub._local_proba([per_view[i] for i in held]), 1e-12, 1.0))
-            for rank, (part, log_g) in enumerate(log_gs.items()):
-                for w in weights:
-                    if log_l is not None and log_g is not None:
-                        fused = fuse_log_posteriors(log_l, log_g, w, self.global_smoothing)
-                    else:  # one expert: its own posterior
-                        one = log_l if log_l is not None else log_g
-                        fused = fuse_log_posteriors(one, one, w)
-                    ok = ~np.isnan(fused).any(axis=1)
-                    acc = float(np.mean(fused[ok].argmax(1) == truth[ok])) if ok.any() else 0.0
-                    ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
-                    table.append({"params": params, "local_part": lpart, "weight": float(w), "global_part": part,
-                                  "accuracy": acc})
-                    candidates.append(_Candidate(acc, ll, params, lpart, float(w), part, rank, fused[ok], truth[ok]))
-                    if best is None or (acc, ll) > (best.accuracy, best.log_likelihood):
-                        best = candidates[-1]
-        if best is None:
-            return no_choice
-        same = [c for c in candidates if c.params == best.params and c.local_part == best.local_part]
-        if len({c.accuracy for c in same}) > 1:  # the validation views tell weights apart: the one-SE rule
-            se = np.sqrt(best.accuracy * (1 - best.accuracy) / max(len(held), 1))
-            # no worse than the better expert alone: a mixture the held-out views put below it is not taken
-            alone = max(c.accuracy for c in same if c.weight in (0.0, 1.0))
-            best = min((c for c in same if c.accuracy >= max(best.accuracy - se, alone) - 1e-12),
-                       key=lambda c: (c.weight, -c.accuracy, -c.log_likelihood, c.global_rank))
-        # else every weight is as accurate (often all 100 %: views of the training objects themselves, when a
-        # class has one group): the split says nothing about the weight, and the likelihood decides
-        self.selection_ = {"n_validation_views": int(len(held)),
-                           "chosen": {"params": best.params, "weight": best.weight, "local_part": best.local_part,
-                                      "global_part": best.global_part, "accuracy": best.accuracy},
-                           "table": table}
-        confidence = best.posteriors.max(axis=1) if len(best.posteriors) else np.zeros(0)
-        if getattr(self, "calibration", None) == "temperature" and len(best.truth) >= 2:
-            from .learn.proba import apply_temperature, fit_temperature
-
-            self.temperature_ = fit_temperature(best.posteriors, best.truth)
-            confidence = apply_temperature(best.posteriors, self.temperature_).max(axis=1)
-            self.selection_["chosen"]["temperature"] = self.temperature_
-        if len(confidence):  # the open-set threshold, kept with the model even when not applied
-            self.calibrated_threshold_ = float(np.quantile(confidence, UNKNOWN_QUANTILE))
-            self.selection_["chosen"]["unknown_threshold"] = self.calibrated_threshold_
-            if self.unknown_threshold == "auto":
-                self.unknown_threshold_ = self.calibrated_threshold_
-        return best.params, best.weight, best.local_part, best.global_part
+    def _select(self, per_view, labels, groups, G, grid, weight, lparts=(None,), gparts=(None,), progress=False):
+        """:func:`dbn3d.fusion.select_on_held_out` for this Recognizer."""
+        base = self.classifier if self.classifier is not None else default_classifier(self.random_state)
+        return select_on_held_out(self, per_view, labels, groups, G, grid, weight, lparts, gparts, progress, base=base)
 
     def _fit_local(self, per_view, labels, groups, progress, params=None, part=None):
         import inspect
