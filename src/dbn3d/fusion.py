@@ -95,18 +95,14 @@ def select_on_held_out(model, per_view, labels, groups, G, grid, weight, lparts=
     (:func:`dbn3d.learn.holdout_split`).
 
     The settings and the keypoint part (each pair a fit of the local classifier) are those of
-    the best view accuracy (ties: mean log-likelihood of the true class). The weight and the
-    whole-view part follow the one-standard-error rule (Hastie, Tibshirani and Friedman,
-    *The Elements of Statistical Learning*, 7.10): the smallest local weight whose accuracy is
-    within one binomial standard error of the best, i.e. the most weight on the whole-view
-    expert (22-172 numbers a view, against 1344 a keypoint) that the validation views cannot
-    tell from the best, and that is at least as accurate on them as the better expert alone
-    (weight 0 or 1), so that a weak whole view is not given a say the held-out views refuse
-    it; among the parts at that weight, the most accurate (the whole descriptor first in a tie). The likelihood tie-break alone picks the sharpest, most local
-    mixture; measured in docs/shipped-model.md, that over-trusts the keypoints on views unlike
-    the training ones. When every weight is equally accurate the split carries no evidence
-    about the weight (typically all 100 %: with one group a class, the validation views are
-    other frames of the training objects) and the likelihood decides, as before the rule."""
+    the best view accuracy (ties: mean log-likelihood of the true class); the weight and the
+    whole-view part follow :func:`choose_weight`: the one-standard-error rule (Hastie, Tibshirani
+    and Friedman, *The Elements of Statistical Learning*, 7.10), leaning to the whole-view expert
+    (22-172 numbers a view, against 1344 a keypoint) as far as the validation views cannot tell
+    it from the best and never below the better expert alone. The likelihood alone picks the
+    sharpest, most local mixture, which over-trusts the keypoints on views unlike the training
+    ones (docs/shipped-model.md). Also sets ``model.selection_`` (the table of candidates and
+    the choice), the temperature and the calibrated open-set threshold."""
     from sklearn.base import clone
 
     from .learn import holdout_split
