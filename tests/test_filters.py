@@ -43,3 +43,20 @@ def test_outlier_filters_remove_isolated_points():
     lo, hi = cloud.bounds()
     assert len(crop_box(far, lo, hi)) == len(cloud)
     assert len(crop_box(far, lo, hi, negative=True)) == 2
+
+
+def test_column_extremes_and_unique_inverse_are_numpy_s():
+    """The fast column minimum / maximum and the counting unique give numpy's own answers, for keys
+    dense enough to count and keys so sparse that they are sorted."""
+    from dbn3d._arrays import column_max, column_min, unique_inverse
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(5000, 3)).astype(np.float32)
+    assert (column_min(a) == a.min(axis=0)).all() and (column_max(a) == a.max(axis=0)).all()
+    assert column_min(a).dtype == np.float32
+    for high in (50, 10**12):
+        keys = rng.integers(0, high, size=3000)
+        _, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
+        got_inverse, got_counts = unique_inverse(keys)
+        assert (got_inverse == inverse).all() and (got_counts == counts).all()
+    assert [len(x) for x in unique_inverse(np.empty(0, np.int64))] == [0, 0]

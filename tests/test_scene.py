@@ -414,9 +414,14 @@ def test_cli_scene_writes_json_and_annotated_png(generated, model, tmp_path, cap
     out = json.loads(capsys.readouterr().out)
     assert len(out) == 1 and out[0]["objects"]
     obj = out[0]["objects"][0]
-    assert set(obj) >= {"label", "confidence", "top3", "n_points", "centroid_m", "box_3d", "box_2d"}
+    assert set(obj) >= {"label", "confidence", "top3", "n_points", "centroid_m", "box_3d", "box_2d", "keypoints"}
     written = json.loads((tmp_path / "out" / f"{frame.stem}.json").read_text())
     assert written["objects"] == out[0]["objects"]
+    assert main(["scene", str(tmp_path / "model"), str(frame), "--json", "--cascade", "off"]) == 0
+    assert all(o["keypoints"] for o in json.loads(capsys.readouterr().out)[0]["objects"])
+    with pytest.raises(SystemExit) as exit_:
+        main(["scene", str(tmp_path / "model"), str(frame), "--cascade", "2"])
+    assert exit_.value.code == 2 and "--cascade: must be 'off' or a number in [0, 1]" in capsys.readouterr().err
     assert np.asarray(Image.open(tmp_path / "out" / f"{frame.stem}.png")).shape == (480, 640, 3)
     assert main(["evaluate-scenes", str(tmp_path / "model"), str(generated / "scenes"), "-o",
                  str(tmp_path / "report"), "--quiet"]) == 0
@@ -571,3 +576,39 @@ def test_cli_scene_track_gives_each_object_of_a_still_sequence_one_id(tmp_path, 
     ids = [{o["track"]["id"] for o in r["objects"]} for r in (first, second)]
     assert len(ids[0]) == len(first["objects"]) and len(ids[0] & ids[1]) >= 8  # most objects found again
     assert all(o["track"]["frames"] == 2 for o in second["objects"] if o["track"]["id"] in ids[0])
+
+
+def test_the_cascade_answers_sure_objects_by_their_whole_view_and_fuses_the_rest():
+    """The shipped model on real frame 26: an object whose whole-view posterior reaches the cascade's
+    confidence gets exactly the answer the model gives a view without keypoints (none detected);
+    every other object exactly its full fused posterior; with the cascade off, every object is
+    described in full. The labels of the frame are the same either way."""
+    from dbn3d import pretrained
+    from dbn3d.fusion import CASCADE_CONFIDENCE, cascade_proba
+
+    model = pretrained()
+    frame = read_frame(FRAME_26)
+    _, groups = segment_scene(frame)
+    clouds = [frame.cloud.select(g) for g in groups]
+    full = [model.describe(c) for c in clouds]
+    fused = model.proba_from_descriptors([d.descriptors for d in full], np.stack([d.global_descriptor for d in full]))
+    no_keypoints = [np.empty((0, d.descriptors.shape[1]), np.float32) for d in full]
+    whole = model.proba_from_descriptors(no_keypoints, np.stack([d.global_descriptor for d in full]))
+    proba, descs, keypoints = cascade_proba(model, clouds, CASCADE_CONFIDENCE)
+    assert keypoints.any() and not keypoints.all()  # frame 26 holds both kinds
+    assert (whole[~keypoints].max(axis=1) >= CASCADE_CONFIDENCE).all()
+    assert (whole[keypoints].max(axis=1) < CASCADE_CONFIDENCE).all()
+    np.testing.assert_allclose(proba[~keypoints], whole[~keypoints], rtol=1e-6)
+    np.testing.assert_allclose(proba[keypoints], fused[keypoints], rtol=1e-6)
+    assert all((d.n_keypoints == 0) != k for d, k in zip(descs, keypoints, strict=True))
+    every, _, all_keypoints = cascade_proba(model, clouds, None)
+    np.testing.assert_allclose(every, fused, rtol=1e-6)
+    assert all_keypoints.all()
+    assert (proba.argmax(axis=1) == fused.argmax(axis=1)).all()
+    result = recognize_scene(frame, model)
+    assert [o.keypoints for o in result.objects] == list(keypoints)
+    assert [o.to_json()["keypoints"] for o in result.objects] == list(keypoints)
+    assert [o.label for o in result.objects] == [o.label for o in recognize_scene(frame, model, params=SceneParams(
+        cascade=None)).objects]
+    with pytest.raises(ValueError, match="cascade"):
+        SceneParams(cascade=1.5)

@@ -510,34 +510,17 @@ def bench_normals(data: Path = DEFAULT_DATA, repeats: int = 5, radius: float = 0
             + md_table(rows, cols))
 
 
-def _scene_model(seed: int = 0):
-    """A category model of the default architecture (fused CSHOT + colour-shape, a 600-600 DBN)
-    trained briefly on a small generated dataset: its inference cost is the default model's."""
-    from .datasets.synthetic import generate
-    from .datasets.washington import load_view, scan
-    from .learn import DBNClassifier
-    from .pipeline import Recognizer
-
-    with tempfile.TemporaryDirectory() as tmp:
-        generate(Path(tmp) / "d", instances=1, frames=2, seed=seed, progress=False)
-        views = [v for v in scan(Path(tmp) / "d") if v.kind == "pcd"]
-        clouds = [load_view(v) for v in views]
-    model = Recognizer(classifier=DBNClassifier.regularized(epochs=3, pretrain_epochs=1, verbose=0, random_state=seed),
-                       random_state=seed)
-    return model.fit(clouds, [v.category for v in views], groups=[v.video for v in views])
-
-
 def bench_scene(data: Path = DEFAULT_DATA, repeats: int = 3, model=None) -> str:
     """The scene step on the real RGB-D Scenes frames (640x480, tests/data/rgbd-scenes): where the
-    time of a frame goes, per stage, with the default category model's architecture (or ``model``,
-    a fitted Recognizer, a saved model's folder or ``"pretrained"``). Median over ``repeats`` runs of each frame."""
+    time of a frame goes, per stage, with the shipped model (or ``model``, a fitted Recognizer or a
+    saved model's folder), as ``dbn3d scene`` runs it; then the same frames with the cascade off
+    (every object's keypoints consulted), and the objects whose label differs. Median over
+    ``repeats`` runs of each frame."""
     from .datasets.scenes import scan_scenes
     from .pipeline import Recognizer
-    from .scene import read_frame, recognize_scene
+    from .scene import SceneParams, read_frame, recognize_scene
 
-    if model is None:
-        model = _scene_model()
-    elif str(model) == "pretrained":  # the shipped model, as the CLI names it
+    if model is None or str(model) == "pretrained":  # the shipped model, as the CLI names it
         from .pretrained_model import pretrained
 
         model = pretrained()
@@ -546,39 +529,46 @@ def bench_scene(data: Path = DEFAULT_DATA, repeats: int = 3, model=None) -> str:
     records = scan_scenes(Path(data) / "rgbd-scenes")
     frames = [(r, read_frame(r.rgb)) for r in records]
     recognize_scene(frames[0][1], model)  # compile and warm up
-    from .scene import SceneParams
-
-    o3d, params = _open3d(), SceneParams()
+    o3d, params, exhaustive = _open3d(), SceneParams(), SceneParams(cascade=None)
     stages = ["read", "plane", "table", "clusters", "describe", "classify", "total"]
-    rows = []
+    rows, off_ms, differ, n_objects = [], [], 0, 0
     for rec, frame in frames:
         runs = []
         for _ in range(repeats):
             t = time.perf_counter()
             read_frame(rec.rgb)
             read = time.perf_counter() - t
-            result = recognize_scene(frame, model)
+            result = recognize_scene(frame, model, params=params)
             runs.append({"read": read, **result.seconds, "total": read + result.seconds["total"]})
         med = {k: statistics.median(r[k] for r in runs) * 1000 for k in stages}
         row = {"frame": f"{rec.name} ({len(frame.cloud):,} pts, {len(result.objects)} objects)",
-               **{f"{k} ms": f"{med[k]:.0f}" for k in stages}, "frames/s": f"{1000 / med['total']:.1f}"}
+               **{f"{k} ms": f"{med[k]:.0f}" for k in stages}, "frames/s": f"{1000 / med['total']:.1f}",
+               "keypoints": f"{sum(o.keypoints for o in result.objects)} of {len(result.objects)}"}
         if o3d is not None:  # the segmentation stages, Open3D's way, on the same points
             row.update(_open3d_segmentation(o3d, frame, result, params, repeats))
         rows.append(row)
+        full = [recognize_scene(frame, model, params=exhaustive) for _ in range(repeats)]
+        off_ms.append(statistics.median(med["read"] + r.seconds["total"] * 1000 for r in full))
+        differ += sum(a.label != b.label for a, b in zip(result.objects, full[0].objects, strict=True))
+        n_objects += len(result.objects)
     mean = {k: np.mean([float(r[f"{k} ms"]) for r in rows]) for k in stages}
     rows.append({"frame": "**mean**", **{f"{k} ms": f"{mean[k]:.0f}" for k in stages},
                  "frames/s": f"{1000 / mean['total']:.1f}",
+                 "keypoints": f"{sum(int(r['keypoints'].split()[0]) for r in rows)} of {n_objects}",
                  **({k: f"{np.mean([float(r[k]) for r in rows]):.0f}" for k in O3D_SCENE_COLUMNS} if o3d else {})})
     return (f"### Scene step per 640x480 frame (median of {repeats}; numba threads {_numba_threads()})\n\n"
             "read: both PNGs to a cloud; plane: RANSAC; table: hull and the points above it; clusters: "
-            "Euclidean clusters split at depth edges; describe: normals + SIFT + CSHOT + colour-shape of every "
-            "object; classify: the DBN and the whole-view classifier, fused."
+            "Euclidean clusters split at depth edges; describe: each object's whole view, then normals + SIFT + "
+            f"the local descriptors of the objects the whole view is unsure of (cascade {params.cascade:g}; "
+            "keypoints: of how many objects); classify: the two experts, fused."
             + (f" Open3D {o3d.__version__}, same run: `segment_plane` (the same inlier distance and "
                "iterations) on the whole frame, and `cluster_dbscan` (eps = the cluster tolerance, one "
                "point a core: Euclidean clustering) on the points of the objects dbn3d found."
                if o3d is not None else " (Open3D not installed: no peer columns.)") + "\n\n"
-            + md_table(rows, ["frame"] + [f"{k} ms" for k in stages] + ["frames/s"]
-                       + (O3D_SCENE_COLUMNS if o3d is not None else [])))
+            + md_table(rows, ["frame"] + [f"{k} ms" for k in stages] + ["frames/s", "keypoints"]
+                       + (O3D_SCENE_COLUMNS if o3d is not None else []))
+            + f"\n\nThe cascade off (every object's keypoints): {np.mean(off_ms):.0f} ms a frame, "
+              f"{1000 / np.mean(off_ms):.1f} frames/s; objects labelled otherwise: {differ} of {n_objects}.\n")
 
 
 O3D_SCENE_COLUMNS = ["Open3D plane ms", "Open3D clusters ms"]

@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from ._arrays import column_max, column_min
+
 __all__ = ["PointCloud"]
 
 _DEFAULT_VIEWPOINT = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
@@ -164,7 +166,7 @@ class PointCloud:
         if len(finite) == 0:
             nan = np.full(3, np.nan, dtype=np.float32)
             return nan, nan.copy()
-        return finite.min(axis=0), finite.max(axis=0)
+        return column_min(finite), column_max(finite)
 
     def finite_mask(self) -> np.ndarray:
         """Boolean mask of shape (n_points,): True where all three coordinates are finite."""

@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ._arrays import column_max, column_min
 from ._validation import is_count, is_number
 from .cloud import PointCloud
 from .errors import Dbn3dWarning
@@ -219,7 +220,7 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     n_points = len(cloud)
     # too few points, or no extent (every point on one spot, a glitch): no shape to describe, whatever
     # the colour; no descriptor, so the view is "unknown" (the reason says why) instead of some label
-    flat = n_points >= MIN_POINTS and float(np.ptp(cloud.xyz, axis=0).max()) < MIN_EXTENT
+    flat = n_points >= MIN_POINTS and float((column_max(cloud.xyz) - column_min(cloud.xyz)).max()) < MIN_EXTENT
     if n_points < MIN_POINTS or flat:
         empty = None if whole is None else np.full(whole.length, np.nan, np.float32)
         reason = (f"its {n_points} points lie within {MIN_EXTENT * 1000:g} mm of each other: no shape to describe"
@@ -233,6 +234,8 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     if whole is not None and whole.needs_color and not cloud.has_color:
         raise ValueError(f"global descriptor {whole.name!r} needs colour; this cloud has none (global_descriptor="
                          "'shape', dbn3d extract --global-descriptor shape)")
+    if not local and (whole is None or not whole.needs_normals):
+        return _whole_view_only(cloud, whole, length, seconds, t0)
     # one grid for normals and descriptors: cells of the smaller radius, rings reach the larger
     search = RadiusSearch(cloud.xyz, min(normal_radius, support_radius))
     t = time.perf_counter()
@@ -246,12 +249,7 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
         normals = estimate_normals(cloud, normal_radius, search=search)[0]
     seconds["normals"] = time.perf_counter() - t
     if not local:
-        t = time.perf_counter()
-        g = np.asarray(whole.function(cloud, normals), dtype=np.float32) if whole is not None else None
-        seconds["global"] = time.perf_counter() - t
-        seconds["total"] = time.perf_counter() - t0
-        reason = None if g is None or np.isfinite(g).all() else "its whole-view descriptor could not be computed"
-        return Description(np.empty((0, length), np.float32), n_points, 0, 0, seconds, g, reason)
+        return _whole_view_only(cloud, whole, length, seconds, t0, normals)
     t = time.perf_counter()
     radius = support_radius
     if aggregate == "global":
@@ -277,3 +275,14 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
         reason = (f"none of its {len(kps)} keypoints has a descriptor (too few neighbours within the support radius)"
                   if len(kps) else f"no keypoint found among its {n_points} points")
     return Description(np.ascontiguousarray(desc[ok]), n_points, len(kps), int((~ok).sum()), seconds, g, reason)
+
+
+def _whole_view_only(cloud, whole, length, seconds, t0, normals=None) -> Description:
+    """The Description of ``describe(..., local=False)``: no keypoints, the whole-view descriptor
+    (from ``normals`` when it reads them)."""
+    t = time.perf_counter()
+    g = np.asarray(whole.function(cloud, normals), dtype=np.float32) if whole is not None else None
+    seconds["global"] = time.perf_counter() - t
+    seconds["total"] = time.perf_counter() - t0
+    reason = None if g is None or np.isfinite(g).all() else "its whole-view descriptor could not be computed"
+    return Description(np.empty((0, length), np.float32), len(cloud), 0, 0, seconds, g, reason)

@@ -12,6 +12,7 @@ import warnings
 
 import numpy as np
 
+from ._arrays import column_max, column_min, unique_inverse
 from ._validation import check_radius
 from .cloud import PointCloud, as_cloud
 from .errors import Dbn3dWarning
@@ -59,10 +60,10 @@ def voxel_grid(cloud: PointCloud, leaf: float) -> PointCloud:
         return cloud
     inv = np.float32(1.0) / np.float32(leaf)
     scaled = cloud.xyz * inv
-    min_b = np.floor(scaled.min(axis=0)).astype(np.int64)
-    max_b = np.floor(scaled.max(axis=0)).astype(np.int64)
+    min_b = np.floor(column_min(scaled)).astype(np.int64)
+    max_b = np.floor(column_max(scaled)).astype(np.int64)
     div = max_b - min_b + 1
-    extent = (cloud.xyz.max(axis=0) - cloud.xyz.min(axis=0)) * inv
+    extent = (column_max(cloud.xyz) - column_min(cloud.xyz)) * inv
     if float(np.prod(extent.astype(np.float64).astype(np.int64) + 1)) > np.iinfo(np.int32).max:
         warnings.warn(f"voxel_grid: leaf {leaf} is too small for this cloud (voxel index would "
                       "overflow, as PCL reports); returning the cloud unchanged", Dbn3dWarning, stacklevel=2)
@@ -228,10 +229,9 @@ def euclidean_clusters(xyz: np.ndarray, tolerance: float, *, min_size: int = 1, 
     voxel = None
     if leaf is not None:
         check_radius(leaf, "leaf")
-        ijk = np.floor((pts - pts.min(axis=0)) / np.float32(leaf)).astype(np.int64)
-        span = ijk.max(axis=0) + 1
-        _, voxel, weight = np.unique(ijk[:, 0] + span[0] * (ijk[:, 1] + span[1] * ijk[:, 2]),
-                                     return_inverse=True, return_counts=True)
+        ijk = np.floor((pts - column_min(pts)) / np.float32(leaf)).astype(np.int64)
+        span = column_max(ijk) + 1
+        voxel, weight = unique_inverse(ijk[:, 0] + span[0] * (ijk[:, 1] + span[1] * ijk[:, 2]))
         centroids = np.empty((len(weight), 3), np.float32)
         for a in range(3):
             centroids[:, a] = np.bincount(voxel, weights=pts[:, a], minlength=len(weight)) / weight
@@ -241,7 +241,7 @@ def euclidean_clusters(xyz: np.ndarray, tolerance: float, *, min_size: int = 1, 
     components_kernel(squared_radius(tolerance), search.ring(tolerance), *search.grid(), roots)
     if voxel is not None:
         roots = roots[voxel]
-    _, labels, sizes = np.unique(roots, return_inverse=True, return_counts=True)
+    labels, sizes = unique_inverse(roots, len(pts))
     rank = np.argsort(-sizes, kind="stable")
     relabel = np.empty_like(rank)
     relabel[rank] = np.arange(len(rank))

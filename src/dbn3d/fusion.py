@@ -11,12 +11,15 @@ import numpy as np
 from .errors import Dbn3dWarning
 
 __all__ = ["fuse_log_posteriors", "choose_weight", "select_on_held_out", "Candidate", "FEW_SHOT_FUSION_WEIGHT",
-           "UNKNOWN_QUANTILE"]
+           "UNKNOWN_QUANTILE", "CASCADE_CONFIDENCE", "cascade_proba"]
 
 # unknown_threshold="auto" rejects this fraction of the held-out training views of known classes
 UNKNOWN_QUANTILE = 0.05
 # the keypoints' weight of a fused model fitted on too few views to choose one on held-out views
 FEW_SHOT_FUSION_WEIGHT = 0.5
+# cascade_proba: a view whose whole-view posterior reaches this is answered without its keypoints
+# (docs/scenes.md, "Speed", measures the choice on real views)
+CASCADE_CONFIDENCE = 0.9
 
 
 def fuse_log_posteriors(log_local, log_global, w, global_smoothing=0.0) -> np.ndarray:
@@ -53,6 +56,68 @@ def fuse_log_posteriors(log_local, log_global, w, global_smoothing=0.0) -> np.nd
     z = logp[ok] - logp[ok].max(axis=1, keepdims=True)
     out[ok] = np.exp(z) / np.exp(z).sum(axis=1, keepdims=True)
     return out
+
+
+def cascade_proba(model, clouds, confidence: float | None = CASCADE_CONFIDENCE, *, seconds: dict | None = None):
+    """Posteriors of ``clouds`` by a fitted Recognizer, its whole-view expert first.
+
+    A fused ``model`` describes every view by its whole-view descriptor alone (no normals, no
+    keypoints for a descriptor that needs none: about 1 ms an object) and answers a view whose
+    whole-view posterior, temperature-scaled as the model answers any view without keypoints,
+    reaches ``confidence``. Only the other views have their keypoints and local descriptors
+    computed and are fused as :meth:`~dbn3d.Recognizer.proba_from_descriptors` fuses every view.
+    Detecting keypoints is most of a view's cost; a fused model whose keypoint weight is small
+    rarely changes an answer its whole view is sure of. ``confidence=None``, or a model that is not
+    fused: every view is described in full, the posteriors those of ``model.predict_proba``.
+
+    Parameters
+    ----------
+    model : Recognizer
+    clouds : list of PointCloud
+    confidence : float in [0, 1] or None
+        0: the whole view answers every view it can describe.
+    seconds : dict, optional
+        Receives ``describe`` and ``classify`` (seconds, summed over both passes).
+
+    Returns
+    -------
+    proba : ndarray of shape (n_views, n_classes)
+        NaN rows for views that cannot be classified.
+    descriptions : list of Description
+        The whole-view-only description of each view answered by its whole view.
+    keypoints : ndarray of shape (n_views,), bool
+        Whether each view's keypoints were consulted.
+    """
+    import time
+
+    if confidence is not None and not (isinstance(confidence, (int, float)) and 0 <= confidence <= 1):
+        raise ValueError(f"cascade confidence must be None or a number in [0, 1], got {confidence!r}")
+    seconds = {} if seconds is None else seconds
+    fused = getattr(model, "fusion", "local") == "fused"
+    n = len(clouds)
+    t = time.perf_counter()
+    first = [model.describe(c, local=not fused or confidence is None) for c in clouds]
+    seconds["describe"] = time.perf_counter() - t
+    t = time.perf_counter()
+    whole = np.stack([d.global_descriptor for d in first]) if n and model.fusion != "local" else None
+    proba = (model.proba_from_descriptors([d.descriptors for d in first], whole) if n
+             else np.zeros((0, len(model.classes_))))
+    seconds["classify"] = time.perf_counter() - t
+    keypoints = np.full(n, model.fusion != "global")
+    if not fused or confidence is None or not n:
+        return proba, first, keypoints
+    unsure = ~(np.nan_to_num(proba, nan=0.0).max(axis=1) >= confidence)
+    t = time.perf_counter()
+    full = {i: model.describe(clouds[i]) for i in np.flatnonzero(unsure)}
+    seconds["describe"] += time.perf_counter() - t
+    if full:
+        t = time.perf_counter()
+        idx = sorted(full)
+        proba[idx] = model.proba_from_descriptors([full[i].descriptors for i in idx],
+                                                  np.stack([full[i].global_descriptor for i in idx]))
+        seconds["classify"] += time.perf_counter() - t
+    keypoints[:] = unsure
+    return proba, [full.get(i, first[i]) for i in range(n)], keypoints
 
 
 class Candidate(NamedTuple):

@@ -282,12 +282,13 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             if not ok(getattr(self, name)):
                 raise ValueError(f"{name} must be {what}, got {getattr(self, name)!r}")
 
-    def describe(self, cloud: PointCloud) -> Description:
-        """The descriptors of one cloud with this recognizer's parameters."""
+    def describe(self, cloud: PointCloud, *, local: bool | None = None) -> Description:
+        """The descriptors of one cloud with this recognizer's parameters; ``local=False``: its
+        whole-view descriptor alone (default: the keypoints too, unless ``fusion="global"``)."""
         if self.aggregate not in ("mean_log_proba", "vote", "global"):
             raise ValueError(f"aggregate must be 'mean_log_proba', 'vote' or 'global', got {self.aggregate!r}")
         self._check_fusion()
-        return self.feature_params().describe(cloud, local=self.fusion != "global")
+        return self.feature_params().describe(cloud, local=self.fusion != "global" if local is None else local)
 
     def _descriptor_entry(self, kind: str):
         """The registered keypoint (``kind="local"``) or whole-view descriptor, or None."""

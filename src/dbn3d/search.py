@@ -18,6 +18,8 @@ import math
 import numba as nb
 import numpy as np
 
+from ._arrays import column_max, column_min
+
 __all__ = ["RadiusSearch", "radius_search", "squared_radius"]
 
 # cells are this much larger than the radius, so float rounding in the cell index can never
@@ -65,9 +67,9 @@ class RadiusSearch:
         self.max_radius = float(max_radius)
         self.cell = float(max_radius) * _CELL_MARGIN
         n = len(pts)
-        self.origin = pts.min(axis=0).astype(np.float64) if n else np.zeros(3)
+        self.origin = column_min(pts).astype(np.float64) if n else np.zeros(3)
         ijk = np.floor((pts.astype(np.float64) - self.origin) / self.cell).astype(np.int64)
-        self.dims = (ijk.max(axis=0) + 1) if n else np.ones(3, dtype=np.int64)
+        self.dims = (column_max(ijk) + 1) if n else np.ones(3, dtype=np.int64)
         if float(self.dims[0]) * float(self.dims[1]) * float(self.dims[2]) > 2.0**62:
             raise ValueError("RadiusSearch: radius too small for the extent of the cloud")
         keys = ijk[:, 0] + self.dims[0] * (ijk[:, 1] + self.dims[1] * ijk[:, 2])
@@ -312,17 +314,21 @@ def find_root(parent, i):
 
 @nb.njit(cache=True, error_model="numpy")
 def components_kernel(r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims, labels):
-    """Connected components of the 'closer than the radius' graph (union-find over the grid)."""
+    """Connected components of the 'closer than the radius' graph (union-find over the grid).
+
+    Each pair is visited once, from its first point in cell order: the rows of cells before the
+    query's own (lower z, or the same z and lower y) hold only earlier points and are not walked.
+    A component's label is its first point in cell order, whatever the order of the unions."""
     n = pts.shape[0]
     parent = np.arange(n)
     for i in range(n):
         qx, qy, qz = pts[i, 0], pts[i, 1], pts[i, 2]
         cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
-        for iz in range(cz - ring, cz + ring + 1):
-            for iy in range(cy - ring, cy + ring + 1):
+        for iz in range(cz, cz + ring + 1):
+            for iy in range(cy if iz == cz else cy - ring, cy + ring + 1):
                 s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
-                for j in range(s, e):
-                    if j > i and sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz) < r2:
+                for j in range(max(s, i + 1), e):
+                    if sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz) < r2:
                         a = find_root(parent, i)
                         b = find_root(parent, j)
                         if a != b:

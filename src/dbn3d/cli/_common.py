@@ -114,6 +114,19 @@ _threshold = _fraction(zero=True, auto=True)  # --unknown-threshold
 _floor = _fraction(zero=False, auto=False)  # --proba-floor
 
 
+def _cascade(text: str) -> float | None:
+    """An argparse type for ``--cascade``: a number in [0, 1], or "off" (None)."""
+    if text == "off":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not 0 <= value <= 1:
+        raise argparse.ArgumentTypeError(f"must be 'off' or a number in [0, 1], got {text!r}")
+    return value
+
+
 _smoothing = _fraction(zero=True, auto=False)  # --global-smoothing
 
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from ..errors import Dbn3dError
 from ._common import (
+    _cascade,
     _count,
     _named,
     _output_folder,
@@ -24,7 +25,7 @@ from .recognition import _model_and_inputs
 def _scene_params(args):
     from ..scene import SceneParams
 
-    return SceneParams(min_confidence=args.min_confidence)
+    return SceneParams(min_confidence=args.min_confidence, cascade=args.cascade)
 
 
 def _finite_numbers(text: str, n: int) -> list[float] | None:
@@ -244,6 +245,15 @@ def cmd_evaluate_scenes(args) -> int:
     return 0
 
 
+def _cascade_option(p) -> None:
+    from ..fusion import CASCADE_CONFIDENCE
+
+    p.add_argument("--cascade", type=_cascade, default=CASCADE_CONFIDENCE, metavar="C|off",
+                   help="a fused model answers an object whose whole-view posterior reaches C without detecting "
+                        f"its keypoints (most of an object's cost); off: every object's keypoints are consulted "
+                        f"(default {CASCADE_CONFIDENCE:g})")
+
+
 def add_commands(sub) -> None:
     """Add ``scene``, ``evaluate-scenes`` to the subparsers ``sub``."""
     p = sub.add_parser("scene", help="find, label and locate every object on a table in RGB-D frames",
@@ -260,6 +270,7 @@ def add_commands(sub) -> None:
                    help="below this highest posterior an object is 'unknown'; auto: the model's calibrated "
                         "threshold (default: the model's own, as dbn3d predict; the shipped model's is its "
                         "calibrated one)")
+    _cascade_option(p)
     p.add_argument("--up", type=_direction, default=None, metavar="X,Y,Z",
                    help="the camera's up in a cloud file's axes (image frames: 0,0,1, the Washington axes)")
     p.add_argument("--intrinsics", type=_intrinsics, default=None, metavar="FX,FY,CX,CY",
@@ -299,6 +310,7 @@ def add_commands(sub) -> None:
     p.add_argument("-o", "--output", required=True, metavar="REPORT")
     p.add_argument("--min-confidence", type=_threshold, default=None, metavar="T|auto",
                    help="as dbn3d scene (default: the model's own threshold)")
+    _cascade_option(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _trust_flag(p)
     p.set_defaults(func=cmd_evaluate_scenes)

@@ -78,7 +78,8 @@ class GlobalDescriptor:
 
     ``parts``: for a descriptor that is other registered descriptors side by side, their names
     and lengths in order (``colour-shape`` = ``colour`` then ``shape``); a Recognizer may use one
-    part alone (its ``global_part``)."""
+    part alone (its ``global_part``). ``needs_normals``: whether ``function`` reads ``normals``
+    (when not, a view described by its whole-view descriptor alone costs no normal estimation)."""
 
     name: str
     function: Callable
@@ -86,6 +87,7 @@ class GlobalDescriptor:
     needs_color: bool
     summary: str
     parts: tuple[tuple[str, int], ...] = ()
+    needs_normals: bool = False
 
     def part_columns(self) -> dict[str, slice]:
         """Each part's columns of the descriptor, by name (empty without parts)."""
@@ -101,7 +103,7 @@ GLOBAL_DESCRIPTORS = {
     "shape": GlobalDescriptor("shape", lambda cloud, normals: shape_statistics(cloud), SHAPE_STATISTICS_LENGTH,
                               False, "sizes in metres (covariance, extents) and D2"),
     "vfh": GlobalDescriptor("vfh", lambda cloud, normals: vfh(cloud, normals), VFH_LENGTH, False,
-                            "Viewpoint Feature Histogram, equal to PCL's VFHEstimation"),
+                            "Viewpoint Feature Histogram, equal to PCL's VFHEstimation", needs_normals=True),
 }
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._arrays import column_max, column_min
 from .._validation import check_radius
 from ..cloud import PointCloud, as_cloud
 from ..filters import remove_nan, voxel_grid
@@ -24,8 +25,8 @@ def uniform_keypoints(cloud: PointCloud, leaf: float) -> np.ndarray:
         return np.empty((0, 3), dtype=np.float32)
     inv = np.float32(1.0) / np.float32(leaf)
     ijk = np.floor(xyz * inv).astype(np.int64)
-    ijk -= ijk.min(axis=0)
-    div = ijk.max(axis=0) + 1
+    ijk -= column_min(ijk)
+    div = column_max(ijk) + 1
     idx = ijk[:, 0] + ijk[:, 1] * div[0] + ijk[:, 2] * div[0] * div[1]
     centre = (np.floor(xyz * inv) + np.float32(0.5)) * np.float32(leaf)
     dist = ((xyz - centre) ** 2).sum(axis=1)

@@ -7,6 +7,8 @@ import zlib
 
 import numpy as np
 
+from .._arrays import column_max, column_min
+from ..fusion import cascade_proba
 from .segment import distance_from_camera, plane_basis, segment_scene
 from .types import SceneFrame, SceneObject, SceneParams, SceneResult, box_json
 
@@ -26,7 +28,7 @@ def _oriented_box(xyz, normal):
     a2 = np.cross(normal, a1)
     axes = np.stack([a1, a2, normal])
     local = pts @ axes.T
-    lo, hi = local.min(axis=0), local.max(axis=0)
+    lo, hi = column_min(local), column_max(local)
     return ((lo + hi) / 2) @ axes, axes, hi - lo
 
 
@@ -41,16 +43,7 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     seconds["segment"] = time.perf_counter() - t0
     cloud = frame.cloud
     clouds = [cloud.select(g) for g in groups]
-    t = time.perf_counter()
-    descs = [model.describe(c) for c in clouds]
-    seconds["describe"] = time.perf_counter() - t
-    t = time.perf_counter()
-    whole = None
-    if getattr(model, "fusion", "local") != "local" and clouds:
-        whole = np.stack([d.global_descriptor for d in descs])
-    proba = (model.proba_from_descriptors([d.descriptors for d in descs], whole) if clouds
-             else np.zeros((0, len(model.classes_))))
-    seconds["classify"] = time.perf_counter() - t
+    proba, _, keypoints = cascade_proba(model, clouds, params.cascade, seconds=seconds)
     inst_proba = None
     if instance_model is not None and clouds:
         t = time.perf_counter()
@@ -65,7 +58,7 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
         conf = top3[0][1] if top3 else 0.0
         box_c, box_axes, box_size = _oriented_box(cloud.xyz[g], plane[0])
         obj = SceneObject(label, conf, top3, len(g), cloud.xyz[g].mean(axis=0, dtype=np.float64), box_c, box_axes,
-                          box_size, _image_box(cloud, g), g, posterior=p)
+                          box_size, _image_box(cloud, g), g, posterior=p, keypoints=bool(keypoints[i]))
         if inst_proba is not None and not np.isnan(inst_proba[i]).any():
             j = int(np.argmax(inst_proba[i]))
             obj.instance = str(instance_model.classes_[j])

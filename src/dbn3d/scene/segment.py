@@ -7,6 +7,7 @@ import time
 import numba as nb
 import numpy as np
 
+from .._arrays import column_max, column_min
 from ..errors import SceneError
 from ..filters import euclidean_clusters
 from ..search import find_root
@@ -15,34 +16,60 @@ from .types import SceneFrame, SceneParams
 
 def _ransac_plane(sample, axis, cos_tilt, threshold, iterations, rng):
     """Best (normal, d, count) over ``iterations`` admissible hypotheses, or (None, None, 0)."""
-    best, best_count = (None, None), 0
     if len(sample) < 3:
         return None, None, 0
     triples = rng.integers(0, len(sample), size=(int(iterations) * 4, 3))
+    has_axis = axis is not None
+    best = np.zeros(4)
+    count = _ransac_kernel(np.ascontiguousarray(sample, dtype=np.float64), triples,
+                           np.asarray(axis if has_axis else (0.0, 0.0, 1.0), dtype=np.float64), has_axis,
+                           float(cos_tilt), float(threshold), int(iterations), best)
+    if count == 0:
+        return None, None, 0
+    return best[:3].copy(), float(best[3]), int(count)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _ransac_kernel(sample, triples, axis, has_axis, cos_tilt, threshold, iterations, best):
+    """The hypothesis loop of :func:`_ransac_plane`: the plane through each triple of ``sample``
+    rows, oriented to the camera's side, skipped when degenerate or (``has_axis``) tilted beyond
+    ``cos_tilt`` from ``axis``; the one with most points within ``threshold`` goes to ``best``
+    (normal, d). PCL's RandomSampleConsensus stopping rule: once enough hypotheses were tried
+    for a 99 % chance that one was drawn from inliers alone, given the best inlier ratio so far
+    (never fewer than 50). Returns the best count (0: no admissible hypothesis)."""
+    n = sample.shape[0]
+    best_count = 0
     tried = 0
-    for a, b, c in triples:
-        normal = np.cross(sample[b] - sample[a], sample[c] - sample[a])
-        norm = np.linalg.norm(normal)
+    for t in range(triples.shape[0]):
+        a, b, c = triples[t, 0], triples[t, 1], triples[t, 2]
+        ux, uy, uz = sample[b, 0] - sample[a, 0], sample[b, 1] - sample[a, 1], sample[b, 2] - sample[a, 2]
+        vx, vy, vz = sample[c, 0] - sample[a, 0], sample[c, 1] - sample[a, 1], sample[c, 2] - sample[a, 2]
+        nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        norm = np.sqrt(nx * nx + ny * ny + nz * nz)
         if norm < 1e-9:
             continue
-        normal /= norm
-        d = -normal @ sample[a]
-        if d < 0:  # oriented to the camera's side
-            normal, d = -normal, -d
-        if axis is not None and normal @ axis < cos_tilt:
-            continue  # not a surface seen from above: a wall, a box side
+        nx, ny, nz = nx / norm, ny / norm, nz / norm
+        d = -(nx * sample[a, 0] + ny * sample[a, 1] + nz * sample[a, 2])
+        if d < 0:
+            nx, ny, nz, d = -nx, -ny, -nz, -d
+        if has_axis and nx * axis[0] + ny * axis[1] + nz * axis[2] < cos_tilt:
+            continue
         tried += 1
-        count = int(np.count_nonzero(np.abs(sample @ normal + d) < threshold))
+        count = 0
+        for i in range(n):
+            if abs(sample[i, 0] * nx + sample[i, 1] * ny + sample[i, 2] * nz + d) < threshold:
+                count += 1
         if count > best_count:
-            best, best_count = (normal, d), count
-            # PCL's RandomSampleConsensus: enough hypotheses for a 99 % chance that one of them was
-            # drawn from inliers alone, given the inlier ratio found so far
-            w3 = (count / len(sample)) ** 3
-            needed = np.log(0.01) / np.log1p(-w3) if 0 < w3 < 1 else 1.0
+            best_count = count
+            best[0], best[1], best[2], best[3] = nx, ny, nz, d
+            w3 = (count / n) ** 3
+            needed = 1.0
+            if 0 < w3 < 1:
+                needed = np.log(0.01) / np.log1p(-w3)
             iterations = min(iterations, max(int(np.ceil(needed)), 50))
         if tried >= iterations:
             break
-    return best[0], best[1], best_count
+    return best_count
 
 
 def find_support_plane(xyz: np.ndarray, *, threshold: float = 0.012, up=None, max_tilt: float = 75.0,
@@ -76,13 +103,55 @@ def find_support_plane(xyz: np.ndarray, *, threshold: float = 0.012, up=None, ma
         raise SceneError(path, f"no support plane{what} found (the largest holds {count} of "
                          f"{len(sample)} sampled points)")
     inliers = np.abs(pts @ normal + d) < threshold
-    centre = pts[inliers].mean(axis=0)
-    _, _, vt = np.linalg.svd(pts[inliers][:: max(1, int(inliers.sum()) // 50000)] - centre, full_matrices=False)
+    centre, spread = _inlier_centre_and_sample(pts, inliers, max(1, int(inliers.sum()) // 50000))
+    _, _, vt = np.linalg.svd(spread - centre, full_matrices=False)
     normal = vt[-1]
     d = -normal @ centre
     if d < 0:  # the camera (origin) on the positive side
         normal, d = -normal, -d
     return normal, float(d), np.abs(pts @ normal + d) < threshold
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _inlier_centre_and_sample(pts, inliers, step):
+    """The mean (3,) of the rows of ``pts`` (n, 3) where ``inliers``, summed in row order (as
+    numpy's ``mean(axis=0)``), and every ``step``-th of those rows."""
+    centre = np.zeros(3)
+    m = 0
+    for i in range(pts.shape[0]):
+        if inliers[i]:
+            for k in range(3):
+                centre[k] += pts[i, k]
+            m += 1
+    centre /= m
+    sample = np.empty(((m + step - 1) // step, 3))
+    j = 0
+    r = 0
+    for i in range(pts.shape[0]):
+        if inliers[i]:
+            if j % step == 0:
+                sample[r] = pts[i]
+                r += 1
+            j += 1
+    return centre, sample
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _near_points(xyz, max_depth):
+    """The indices of the points of ``xyz`` (n, 3) float32 at most ``max_depth`` (float32)
+    from the origin (the norm in float32, as ``np.linalg.norm``), and those points as float64."""
+    n = xyz.shape[0]
+    keep = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        if np.sqrt(xyz[i, 0] * xyz[i, 0] + xyz[i, 1] * xyz[i, 1] + xyz[i, 2] * xyz[i, 2]) <= max_depth:
+            keep[m] = i
+            m += 1
+    pts = np.empty((m, 3))
+    for r in range(m):
+        for k in range(3):
+            pts[r, k] = xyz[keep[r], k]
+    return keep[:m].copy(), pts
 
 
 def plane_basis(normal):
@@ -185,8 +254,8 @@ def _split_at_edges(pixels, depth, xyz, normal, params):
     inside behind its front rim) and are joined again: only objects standing side by side split."""
     from scipy.spatial import cKDTree
 
-    u0, v0 = pixels.min(axis=0)
-    u1, v1 = pixels.max(axis=0)
+    u0, v0 = column_min(pixels)
+    u1, v1 = column_max(pixels)
     index_img = np.full((v1 - v0 + 1, u1 - u0 + 1), -1, np.int64)
     index_img[pixels[:, 1] - v0, pixels[:, 0] - u0] = np.arange(len(pixels))
     roots = _edge_components(index_img, depth.astype(np.float64), float(params.edge_jump))
@@ -239,9 +308,7 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     t = time.perf_counter()
     cloud = frame.cloud
     xyz = cloud.xyz
-    near = np.linalg.norm(xyz, axis=1) <= params.max_depth
-    idx_near = np.flatnonzero(near)
-    pts = xyz[idx_near].astype(np.float64)
+    idx_near, pts = _near_points(np.ascontiguousarray(xyz, dtype=np.float32), np.float32(params.max_depth))
     normal, d, inliers = find_support_plane(pts, threshold=params.plane_threshold, up=frame.up,
                                             max_tilt=params.max_tilt, iterations=params.plane_iterations,
                                             seed=params.seed, path=frame.path)
@@ -251,9 +318,9 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     candidate = (height > params.min_height) & (height < params.max_height)
     poly, (e1, e2) = _table_hull(pts[inliers], normal, params.table_margin, frame.path)
     cand_idx = np.flatnonzero(candidate)
-    foot = np.c_[pts[cand_idx] @ e1, pts[cand_idx] @ e2]
-    cand_idx = cand_idx[_inside_convex(foot, np.ascontiguousarray(poly))]
-    above = pts[cand_idx]
+    cand = pts[cand_idx]
+    inside = _inside_convex(np.c_[cand @ e1, cand @ e2], np.ascontiguousarray(poly))
+    cand_idx, above = cand_idx[inside], cand[inside]
     seconds["table"] = time.perf_counter() - t
     t = time.perf_counter()
     labels = euclidean_clusters(above, params.cluster_tolerance, min_size=params.min_points,
@@ -271,7 +338,7 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
         for g in groups:
             if len(g) < params.min_points:
                 continue
-            ext = above[g].max(axis=0) - above[g].min(axis=0)
+            ext = column_max(above[g]) - column_min(above[g])
             base = float(np.quantile(height[cand_idx[g]], 0.02))
             if ext.max() > params.max_extent:
                 reason = f"{ext.max() * 100:.0f} cm across, larger than an object ({params.max_extent * 100:g} cm)"

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..cloud import PointCloud
+from ..fusion import CASCADE_CONFIDENCE
 
 UP_WASHINGTON = (0.0, 0.0, 1.0)  # the camera's up in the Washington axes (y forward, z up)
 
@@ -47,6 +48,9 @@ class SceneParams:
     min_confidence : None, "auto" or float in [0, 1)
         The open-set threshold: below it an object is labelled ``"unknown"``. None: the model's
         own (:meth:`dbn3d.Recognizer.rejection_threshold`, the rule ``predict`` applies too).
+    cascade : float in [0, 1] or None
+        A fused model answers an object whose whole-view posterior reaches this without its
+        keypoints (:func:`dbn3d.fusion.cascade_proba`); None: every object's keypoints are consulted.
     plane_iterations, seed : int
         RANSAC hypotheses and seed.
     """
@@ -63,6 +67,7 @@ class SceneParams:
     table_margin: float = 0.05
     max_depth: float = 3.0
     min_confidence: float | str | None = None
+    cascade: float | None = CASCADE_CONFIDENCE
     plane_iterations: int = 300
     seed: int = 0
 
@@ -79,6 +84,9 @@ class SceneParams:
         m = self.min_confidence
         if not (m is None or m == "auto" or (isinstance(m, (int, float)) and 0 <= m < 1)):
             raise ValueError(f"SceneParams: min_confidence must be None, 'auto' or a number in [0, 1), got {m!r}")
+        c = self.cascade
+        if not (c is None or (isinstance(c, (int, float)) and 0 <= c <= 1)):
+            raise ValueError(f"SceneParams: cascade must be None or a number in [0, 1], got {c!r}")
         if self.min_height >= self.max_height:
             raise ValueError("SceneParams: min_height must be below max_height")
         if int(self.min_points) < 3 or int(self.plane_iterations) < 1:
@@ -128,10 +136,12 @@ class SceneObject:
     instance_confidence: float | None = None
     posterior: np.ndarray | None = field(default=None, repr=False)  # (n_classes,) the model's; NaN: none
     track: dict | None = None  # {"id", "label", "confidence", "frames"} when a Tracker follows it
+    keypoints: bool = True  # whether its keypoints were consulted (SceneParams.cascade)
 
     def to_json(self) -> dict:
         out = {"label": self.label, "confidence": round(float(self.confidence), 4),
                "top3": [[c, round(float(p), 4)] for c, p in self.top3], "n_points": int(self.n_points),
+               "keypoints": bool(self.keypoints),
                "centroid_m": [round(float(v), 4) for v in self.centroid],
                "box_3d": {"centre_m": [round(float(v), 4) for v in self.box_centre],
                           "axes": [[round(float(v), 5) for v in a] for a in self.box_axes],
