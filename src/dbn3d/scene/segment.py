@@ -7,7 +7,7 @@ import time
 import numba as nb
 import numpy as np
 
-from .._arrays import column_max, column_min
+from .._arrays import column_max, column_min, unique_inverse
 from ..errors import SceneError
 from ..filters import euclidean_clusters
 from ..search import find_root
@@ -185,17 +185,60 @@ def _table_hull(xyz_in, normal, margin, path):
 
 
 @nb.njit(cache=True)
+def _edge_side(poly, k, x, y):
+    """Twice the signed area of (vertex k, vertex k + 1, (x, y)): >= 0 on the inner side of edge k."""
+    m = poly.shape[0]
+    ax, ay = poly[k, 0], poly[k, 1]
+    bx, by = poly[(k + 1) % m, 0], poly[(k + 1) % m, 1]
+    return (bx - ax) * (y - ay) - (by - ay) * (x - ax)
+
+
+@nb.njit(cache=True)
+def _inner_box(poly, margin):
+    """An axis-aligned box (x0, x1, y0, y1) whose corners are inside every edge of the convex
+    ``poly`` by more than ``margin`` (times the edge's length): the polygon's bounding box shrunk
+    towards its vertices' mean; an empty box (x0 > x1) when none is found."""
+    m = poly.shape[0]
+    cx, cy = poly[:, 0].mean(), poly[:, 1].mean()
+    x0, x1, y0, y1 = poly[:, 0].min(), poly[:, 0].max(), poly[:, 1].min(), poly[:, 1].max()
+    for step in range(19, 0, -1):
+        f = step / 20.0
+        bx0, bx1 = cx + f * (x0 - cx), cx + f * (x1 - cx)
+        by0, by1 = cy + f * (y0 - cy), cy + f * (y1 - cy)
+        ok = True
+        for k in range(m):
+            length = np.hypot(poly[(k + 1) % m, 0] - poly[k, 0], poly[(k + 1) % m, 1] - poly[k, 1])
+            for qx, qy in ((bx0, by0), (bx1, by0), (bx0, by1), (bx1, by1)):
+                if _edge_side(poly, k, qx, qy) <= margin * length:
+                    ok = False
+            if not ok:
+                break
+        if ok:
+            return bx0, bx1, by0, by1
+    return 1.0, 0.0, 1.0, 0.0
+
+
+@nb.njit(cache=True)
 def _inside_convex(uv, poly):
-    """Points inside a counter-clockwise convex polygon (Qhull's 2D vertex order)."""
+    """Points inside a counter-clockwise convex polygon (Qhull's 2D vertex order): on the inner
+    side of every edge. Points in a box well inside the polygon (or well outside its bounding box)
+    are answered without the edge tests: the same answers, the polygon being convex."""
     n = uv.shape[0]
     m = poly.shape[0]
+    margin = 1e-9  # metres: far above the rounding of an edge test on table-sized coordinates
+    ix0, ix1, iy0, iy1 = _inner_box(poly, margin)
+    ox0, ox1 = poly[:, 0].min() - margin, poly[:, 0].max() + margin
+    oy0, oy1 = poly[:, 1].min() - margin, poly[:, 1].max() + margin
     out = np.ones(n, dtype=np.bool_)
     for i in range(n):
         x, y = uv[i, 0], uv[i, 1]
+        if ix0 <= x <= ix1 and iy0 <= y <= iy1:
+            continue
+        if x < ox0 or x > ox1 or y < oy0 or y > oy1:
+            out[i] = False
+            continue
         for k in range(m):
-            ax, ay = poly[k, 0], poly[k, 1]
-            bx, by = poly[(k + 1) % m, 0], poly[(k + 1) % m, 1]
-            if (bx - ax) * (y - ay) - (by - ay) * (x - ax) < 0:
+            if _edge_side(poly, k, x, y) < 0:
                 out[i] = False
                 break
     return out
@@ -232,6 +275,14 @@ def _edge_components(index_img, depth, jump):
     return parent
 
 
+def _members(labels, n_labels: int) -> list[np.ndarray]:
+    """For each label 0 .. n_labels - 1, the indices (ascending) where ``labels`` holds it:
+    ``[np.flatnonzero(labels == k) for k in range(n_labels)]`` in one sort."""
+    order = np.argsort(labels, kind="stable")
+    bounds = np.searchsorted(labels[order], np.arange(n_labels + 1))
+    return [order[bounds[k]:bounds[k + 1]] for k in range(n_labels)]
+
+
 def _footprints_overlap(a, b, share=0.2) -> bool:
     """Whether over ``share`` of either 2D point set lies inside the other's convex hull."""
     from scipy.spatial import ConvexHull, QhullError
@@ -259,12 +310,13 @@ def _split_at_edges(pixels, depth, xyz, normal, params):
     index_img = np.full((v1 - v0 + 1, u1 - u0 + 1), -1, np.int64)
     index_img[pixels[:, 1] - v0, pixels[:, 0] - u0] = np.arange(len(pixels))
     roots = _edge_components(index_img, depth.astype(np.float64), float(params.edge_jump))
-    _, inverse, counts = np.unique(roots, return_inverse=True, return_counts=True)
+    inverse, counts = unique_inverse(roots, len(roots))
     big = np.flatnonzero(counts >= params.min_points)
     if len(big) <= 1:
         return np.zeros(len(pixels), np.int64)
     e1, e2 = plane_basis(normal)
-    feet = [np.c_[xyz[inverse == b] @ e1, xyz[inverse == b] @ e2] for b in big]
+    members = _members(inverse, len(counts))
+    feet = [np.c_[xyz[members[b]] @ e1, xyz[members[b]] @ e2] for b in big]
     owner = np.arange(len(big))
     for i in range(len(big)):
         for j in range(i + 1, len(big)):
@@ -273,9 +325,9 @@ def _split_at_edges(pixels, depth, xyz, normal, params):
     _, owner = np.unique(owner, return_inverse=True)
     if owner.max() == 0:
         return np.zeros(len(pixels), np.int64)
-    part = np.full(len(pixels), -1, np.int64)
-    for k, b in enumerate(big):
-        part[inverse == b] = owner[k]
+    owner_of = np.full(len(counts), -1, np.int64)
+    owner_of[big] = owner
+    part = owner_of[inverse]
     crumbs = part < 0
     if crumbs.any():
         tree = cKDTree(xyz[~crumbs])
@@ -326,13 +378,12 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     labels = euclidean_clusters(above, params.cluster_tolerance, min_size=params.min_points,
                                 leaf=params.cluster_tolerance / 4)
     objects = []
-    for k in range(labels.max() + 1 if len(labels) else 0):
-        members = np.flatnonzero(labels == k)
+    for members in _members(labels, labels.max() + 1 if len(labels) else 0):
         if (frame.size is not None and cloud.pixels is not None and params.edge_jump > 0):
             sub = idx_near[cand_idx[members]]
             parts = _split_at_edges(cloud.pixels[sub].astype(np.int64), distance_from_camera(xyz[sub]), above[members],
                                     normal, params)
-            groups = [members[parts == p] for p in range(parts.max() + 1)]
+            groups = [members[p] for p in _members(parts, parts.max() + 1)]
         else:
             groups = [members]
         for g in groups:
