@@ -138,7 +138,7 @@ def test_a_model_saved_before_the_probability_floor_keeps_its_answers(saved, tmp
     """``proba_floor`` is new: a file without it loads with the rule its model was measured with
     (1e-12, whatever the default becomes), so a saved model answers as it did; a saved floor loads
     as saved, and the answers follow it."""
-    from dbn3d.pipeline import LEGACY_PROBA_FLOOR
+    from dbn3d.settings import LEGACY_PROBA_FLOOR
 
     folder = _copy(saved, tmp_path)
     assert Recognizer.load(folder).proba_floor == Recognizer().proba_floor
@@ -151,7 +151,7 @@ def test_a_model_saved_before_the_probability_floor_keeps_its_answers(saved, tmp
 def test_a_model_saved_before_the_whole_view_smoothing_keeps_its_answers(saved, tmp_path):
     """``global_smoothing`` is new: a file without it loads with the plain product it was
     measured with (0), whatever the default; a saved value loads as saved."""
-    from dbn3d.pipeline import LEGACY_GLOBAL_SMOOTHING
+    from dbn3d.settings import LEGACY_GLOBAL_SMOOTHING
 
     folder = _copy(saved, tmp_path)
     assert Recognizer.load(folder).global_smoothing == Recognizer().global_smoothing

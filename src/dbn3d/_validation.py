@@ -77,3 +77,18 @@ def check_training_classes(labels, *, task: str = "class", where: str = "", mode
     raise ValueError(f"{where}{': ' if where else ''}{len(labels)} training views of {len(kinds)} "
                      f"{class_noun(task, len(kinds))}{names}; "
                      f"{model} needs views of two or more")
+
+
+def warn_single_view_classes(labels) -> None:
+    """A warning naming the classes taught from a single view: one view of an object is one
+    side of it, and its class may claim any object that looks like that side."""
+    classes, counts = np.unique(labels, return_counts=True)
+    single = classes[counts == 1]
+    if len(single):
+        import warnings
+
+        from .errors import Dbn3dWarning
+
+        warnings.warn(f"{len(single)} of {len(classes)} classes have a single training view ({shown_names(single)}): "
+                      "a class taught from one view knows one side of its object; teach it from several views",
+                      Dbn3dWarning, stacklevel=3)

@@ -17,7 +17,7 @@ from ._atomic import FolderLock, atomic_write_text
 from ._validation import is_number
 from .description import KEYPOINT_DETECTORS, renamed_params
 from .errors import Dbn3dWarning, OutputLockedError, PipelineFormatError
-from .pipeline import LEGACY_GLOBAL_SMOOTHING, LEGACY_PROBA_FLOOR, PARAM_RULES, PIPELINE_VERSION
+from .settings import LEGACY_GLOBAL_SMOOTHING, LEGACY_PROBA_FLOOR, PARAM_RULES, PIPELINE_VERSION
 
 __all__ = ["save_recognizer", "load_recognizer"]
 

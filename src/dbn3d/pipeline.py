@@ -6,10 +6,8 @@ keypoints' posteriors. ``aggregate="global"`` instead describes each view by one
 its centroid, with a radius covering the object (the other reading of the paper's "input layer =
 size of the descriptor").
 
-Defaults (metres) are for Kinect object views at 0.6-1.0 m: normals over 1 cm, SIFT on the
-RGB luma from 3 mm (4 octaves, 3 scales, contrast 0.005, the configuration checked against PCL
-on the real food-bag view), SHOT support 5 cm. ``benchmarks/sweep_defaults.py`` measures the
-choice (docs/benchmarks.md, "The Recognizer's defaults").
+The feature settings and their defaults are :mod:`dbn3d.description`'s; the rule of every setting
+:mod:`dbn3d.settings`'; how two experts are fused and their weight chosen :mod:`dbn3d.fusion`'s.
 """
 
 from __future__ import annotations
@@ -17,64 +15,34 @@ from __future__ import annotations
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
-from ._validation import check_training_classes, is_count, is_number, shown_names
+from ._validation import check_training_classes, is_number, warn_single_view_classes
 from .cloud import PointCloud
 from .description import (
     DEFAULT_NORMAL_RADIUS,
     DEFAULT_SIFT,
     DEFAULT_SUPPORT_RADIUS,
-    KEYPOINT_DETECTORS,
-    MAX_RADIUS,
     Description,
     FeatureParams,
     describe,
 )
-from .errors import Dbn3dWarning, PipelineFormatError
-from .features import LOCAL_DESCRIPTORS
+from .errors import PipelineFormatError
 from .fusion import UNKNOWN_QUANTILE, fuse_log_posteriors, select_on_held_out
+from .settings import (
+    DEFAULT_CLASSIFIER_GRID,
+    DEFAULT_GLOBAL_SMOOTHING,
+    DEFAULT_PROBA_FLOOR,
+    FUSIONS,
+    PARAM_RULES,
+    default_classifier,
+    default_global_classifier,
+)
 
 # describe, Description, FeatureParams and the feature defaults are dbn3d.description's, the fusion rule
-# dbn3d.fusion's, named here too
+# dbn3d.fusion's, the settings' defaults and rules dbn3d.settings', named here too
 __all__ = ["Recognizer", "Description", "describe", "FeatureParams", "fuse_log_posteriors", "UNKNOWN", "UNKNOWN_QUANTILE",
            "DEFAULT_SIFT", "DEFAULT_SUPPORT_RADIUS", "PipelineFormatError"]
 
 UNKNOWN = "unknown"
-PIPELINE_VERSION = 1
-# mean_log_proba floors each keypoint's posterior here before the logs (1e-12: only to keep them finite).
-# 1e-4 lets no keypoint veto a class and helps the keypoint DBN alone, but shifts the fused weight's
-# scale (generated cross-style 94.1 -> 91.1): the default stays (docs/accuracy.md, "One keypoint's veto")
-DEFAULT_PROBA_FLOOR = 1e-12
-LEGACY_PROBA_FLOOR = 1e-12  # the rule of models saved before the setting existed
-# a fused model mixes the whole-view expert's posterior with the uniform one at this weight before the
-# product, so that a confidently wrong whole view cannot veto the keypoints' class (generated cross-style
-# 94.1 -> 98.9; docs/accuracy.md, "A whole view's veto"); models saved before the setting: none
-DEFAULT_GLOBAL_SMOOTHING = 0.1
-LEGACY_GLOBAL_SMOOTHING = 0.0
-
-
-def default_classifier(random_state=None):
-    """The Recognizer's classifier when none is given: ``DBNClassifier.regularized()``."""
-    from .learn import DBNClassifier
-
-    return DBNClassifier.regularized(verbose=0, random_state=random_state)
-
-
-FUSIONS = ("local", "global", "fused")
-# what classifier_grid="auto" searches for the default classifier (docs/accuracy.md: choosing the default classifier)
-DEFAULT_CLASSIFIER_GRID = {"input_dropout": [0.0, 0.2]}
-
-
-def default_global_classifier():
-    """The view-level classifier of ``fusion="global"`` / ``"fused"``: standardised inputs and a
-    multinomial logistic regression (C = 1). On the real balls it is the most accurate of the
-    three tried (logistic regression, RBF-SVM C = 1 and 10; docs/accuracy.md)."""
-    from sklearn.linear_model import LogisticRegression
-    from sklearn.pipeline import make_pipeline
-    from sklearn.preprocessing import StandardScaler
-
-    return make_pipeline(StandardScaler(), LogisticRegression(C=1.0, max_iter=5000))
-
-
 class Recognizer(ClassifierMixin, BaseEstimator):
     """Recognise objects from their point clouds: keypoints, descriptors and a classifier.
 
@@ -89,7 +57,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         SIFT parameters (``min_scale``, ``n_octaves``, ``n_scales_per_octave``, ``min_contrast``)
         or ``{"leaf": ...}`` for uniform / voxel keypoints.
     classifier : estimator, optional
-        Any scikit-learn classifier with ``predict_proba``; default ``DBNClassifier.paper()``.
+        Any scikit-learn classifier with ``predict_proba``; default ``DBNClassifier.regularized()``.
     aggregate : {"mean_log_proba", "vote", "global"}, default="mean_log_proba"
         How a view's keypoints decide its class. ``"mean_log_proba"``: the naive-Bayes product
         of the keypoints' posteriors with the training prior of *descriptors* divided out,
@@ -140,10 +108,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         Settings of the classifier to choose from (as scikit-learn's ``param_grid``), on the
         same validation split as ``fusion_weight`` and jointly with it; the chosen one is then
         trained on all training views. ``"auto"``: for the default classifier, its input
-        dropout, 0 or 0.2 (:data:`DEFAULT_CLASSIFIER_GRID`): on real apples and balls with CSHOT
-        it takes the keypoint DBN from 93.3 to 96.6 % on a held-out video (its choice: 0.2) and
-        from 92.0 to 93.4 % on alternating frames, where on SHOT alone it costs 2.5 points
-        (docs/accuracy.md, "Real apples"). Not the default: it trains the validation fits twice.
+        dropout, 0 or 0.2 (:data:`dbn3d.settings.DEFAULT_CLASSIFIER_GRID`; docs/accuracy.md, "Real apples", measures
+        it). Not the default: it trains the validation fits twice.
     unknown_threshold : float in [0, 1), "auto" or None, default=None
         Open set: :meth:`predict` answers ``"unknown"`` for a view whose highest posterior is
         below it (a view of none of the training classes). None: every classifiable view gets a
@@ -160,11 +126,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         ``mean_log_proba`` floors each keypoint's posterior here before the logarithm. The
         default only keeps the logarithm finite: the plain product, in which one keypoint that
         gives a class (almost) no probability vetoes it (the product rule's weakness to near-zero
-        estimates; Kittler, Hatef, Duin and Matas, "On combining classifiers", TPAMI 1998). 1e-4
-        is better for ``fusion="local"`` (the keypoint DBN on the real balls' SHOT: 92.0 -> 93.8
-        on a held-out video, 93.8 -> 95.6 on alternating frames) but not for the fused default,
-        whose weight then means less of the keypoints (generated cross-style 94.1 -> 91.1);
-        docs/accuracy.md, "One keypoint's veto".
+        estimates; Kittler, Hatef, Duin and Matas, "On combining classifiers", TPAMI 1998). A
+        higher floor (1e-4) helps ``fusion="local"`` and shifts what the fused default's weight
+        means (docs/accuracy.md, "One keypoint's veto").
     global_smoothing : float in [0, 1), default=0.1
         A fused model multiplies the keypoints' posterior with the whole view's mixed with the
         uniform one, ``(1 - s) p_global + s / K``: a whole view that is confidently wrong (the
@@ -386,7 +350,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                 raise ValueError(f"{len(global_descriptors)} global descriptors for {len(labels)} views")
         self.classes_ = np.unique(labels)
         check_training_classes(labels, model="a recognizer")
-        _warn_few_views(labels)
+        warn_single_view_classes(labels)
         weight = {"local": 1.0, "global": 0.0}.get(self.fusion, self.fusion_weight)
         grid = self._grid() if self.fusion != "global" else [{}]
         params = grid[0]
@@ -489,6 +453,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         ``expert="local"`` or ``"global"`` gives one expert's posteriors of a fused model."""
         from sklearn.utils.validation import check_is_fitted
 
+        from .learn.proba import apply_temperature
+
         check_is_fitted(self, "classes_")  # scikit-learn's NotFittedError before fit or load
         fusion = getattr(self, "fusion", "local")
         if expert is not None:
@@ -497,15 +463,15 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             fusion = expert
         T = getattr(self, "temperature_", 1.0) if expert is None else 1.0  # the model's own output is calibrated
         if fusion == "local":
-            return _tempered(self._local_proba(per_view), T)
+            return apply_temperature(self._local_proba(per_view), T)
         if global_descriptors is None:
             raise ValueError(f"fusion={fusion!r} needs the views' global descriptors")
         G = np.asarray(global_descriptors, dtype=np.float32).reshape(len(per_view), -1)
         log_g = np.log(np.clip(self._global_proba(G), 1e-12, 1.0))
         if fusion == "global":
-            return _tempered(np.exp(log_g), T)
+            return apply_temperature(np.exp(log_g), T)
         log_l = np.log(np.clip(self._local_proba(per_view), 1e-12, 1.0))
-        return _tempered(fuse_log_posteriors(log_l, log_g, self.fusion_weight_, self.global_smoothing), T)
+        return apply_temperature(fuse_log_posteriors(log_l, log_g, self.fusion_weight_, self.global_smoothing), T)
 
     def _global_proba(self, G) -> np.ndarray:
         out = np.full((len(G), len(self.classes_)), np.nan)
@@ -620,60 +586,3 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         from .model_file import load_recognizer
 
         return load_recognizer(cls, folder, trust_unverified=trust_unverified)
-
-
-def _warn_few_views(labels) -> None:
-    """A warning naming the classes taught from a single view: one view of an object is one
-    side of it, and its class may claim any object that looks like that side."""
-    classes, counts = np.unique(labels, return_counts=True)
-    single = classes[counts == 1]
-    if len(single):
-        import warnings
-
-        warnings.warn(f"{len(single)} of {len(classes)} classes have a single training view ({shown_names(single)}): "
-                      "a class taught from one view knows one side of its object; teach it from several views",
-                      Dbn3dWarning, stacklevel=3)
-
-
-def _tempered(proba, temperature):
-    """``proba`` temperature-scaled (NaN rows kept), or itself when the temperature is 1."""
-    if temperature == 1.0:
-        return proba
-    from .learn.proba import apply_temperature
-
-    return apply_temperature(proba, temperature)
-
-
-# the rule of each Recognizer setting: checked when a Recognizer is fitted and when a saved one is loaded
-PARAM_RULES = {
-    "keypoints": (lambda v: v in KEYPOINT_DETECTORS, ", ".join(KEYPOINT_DETECTORS)),
-    "descriptor": (lambda v: v in LOCAL_DESCRIPTORS, "a keypoint descriptor name (" + ", ".join(LOCAL_DESCRIPTORS) + ")"),
-    "support_radius": (lambda v: is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
-    "normal_radius": (lambda v: is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
-    "keypoint_params": (lambda v: v is None or isinstance(v, dict), "null or an object"),
-    "aggregate": (lambda v: v in ("mean_log_proba", "vote", "global"), "mean_log_proba, vote or global"),
-    "voxel_leaf": (lambda v: v is None or (is_number(v) and 0 < v <= MAX_RADIUS), "null or a leaf in metres"),
-    "max_descriptors_per_view": (lambda v: v is None or is_count(v), "null or a count >= 1"),
-    "max_descriptors": (lambda v: v is None or is_count(v), "null or a count >= 1"),
-    "fusion": (lambda v: v in FUSIONS, "local, global or fused"),
-    "global_descriptor": (lambda v: v is None or v in _global_names(), "a whole-view descriptor name"),
-    "local_part": (lambda v: v is None or v == "auto" or any(v in d.part_columns() for d in LOCAL_DESCRIPTORS.values()),
-                   "null, auto or a part of a keypoint descriptor"),
-    "global_part": (lambda v: v is None or v == "auto" or any(v in d.part_columns() for d in _global_names().values()),
-                    "null, auto or a part of a whole-view descriptor"),
-    "fusion_weight": (lambda v: v == "auto" or (is_number(v) and 0 <= v <= 1), "auto or a number in [0, 1]"),
-    "classifier_grid": (lambda v: v is None or v == "auto" or isinstance(v, dict), "null, auto or an object"),
-    "unknown_threshold": (lambda v: v is None or v == "auto" or (is_number(v) and 0 <= v < 1),
-                          "null, auto or a number in [0, 1)"),
-    "proba_floor": (lambda v: is_number(v) and 0 < v < 1, "a number in (0, 1)"),
-    "global_smoothing": (lambda v: is_number(v) and 0 <= v < 1, "a number in [0, 1)"),
-    "calibration": (lambda v: v is None or v == "temperature", "null or \"temperature\""),
-    "random_state": (lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool)), "null or an integer"),
-}
-
-
-def _global_names():
-    from .features import GLOBAL_DESCRIPTORS
-
-    return GLOBAL_DESCRIPTORS
-

@@ -31,6 +31,7 @@ from sklearn.utils.multiclass import check_classification_targets
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from ..errors import ModelFormatError
+from ._fine_tune import train_epochs, up_down_epochs
 from ._networks import FeedForward, UpDown, activate
 from ._torch import (
     Batches,
@@ -408,103 +409,12 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         """Backprop (or the softmax layer only) on a new :class:`FeedForward` network."""
         self._net = self._feed_forward(sizes, pretrained)
         self._optimizer = self._make_optimizer()
-        self._lr = self._train_epochs(n_epochs, self._batches, self._y, self._optimizer, float(self.learning_rate),
+        self._lr = train_epochs(self, n_epochs, self._batches, self._y, self._optimizer, float(self.learning_rate),
                                       **kw)
 
     def _make_optimizer(self):
         return self._net.optimizer(learning_rate=self.learning_rate, momentum=self.momentum, nesterov=self.nesterov,
                                    l2=self.l2, frozen=self.fine_tune == "none", device=self._device)
-
-    def _train_epochs(self, n_epochs, batches, y, optimizer, lr0, epoch0=0, rows=None, validation=None):
-        """Fine-tune for ``n_epochs`` on ``rows`` of ``batches`` (all when None). With
-        ``validation`` (row indices), stop once its loss has not improved for
-        ``n_iter_no_change`` epochs and put back the weights of the best epoch."""
-        lr = lr0
-        replacement = self.minibatches == "replacement"
-        progress = epoch_progress(n_epochs, self.verbose)
-        best = ((np.inf, np.inf), 0, None)  # (validation error, loss), epoch, weights
-        for epoch in range(n_epochs):
-            for group in optimizer.param_groups:
-                group["lr"] = lr
-            start = time.perf_counter()
-            total, wrong, seen = 0.0, 0, 0
-            for idx in batches.epoch(int(self.batch_size), self._rng, replacement=replacement, rows=rows):
-                v = batches.take(idx)
-                target = y[torch.from_numpy(idx).to(self._device)]
-                logits = self._net.logits(v, train=True)
-                loss = torch.nn.functional.cross_entropy(logits, target,
-                                                         label_smoothing=float(self.label_smoothing))
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                optimizer.step()
-                total += float(loss.detach()) * len(idx)
-                wrong += int((logits.argmax(1) != target).sum())
-                seen += len(idx)
-            record = {"epoch": epoch0 + epoch + 1, "loss": total / seen, "train_error": wrong / seen,
-                      "learning_rate": lr, "seconds": time.perf_counter() - start}
-            check_finite(record["loss"], "DBN", record["epoch"], lr, "learning_rate", "fine-tuning")
-            if validation is not None:
-                record["validation_loss"], record["validation_error"] = self._evaluate_rows(batches, y, validation)
-            self.history_.append(record)
-            if self.verbose:
-                progress.update(1)
-                extra = (f", validation loss {record['validation_loss']:.4f} err {record['validation_error']:.4f}"
-                         if validation is not None else "")
-                progress.write(f"Epoch {record['epoch']}: loss {record['loss']:.6f}, err {record['train_error']:.4f}"
-                               f"{extra}, (lr {lr:.6g}) {record['seconds']:.2f}s", file=sys.stdout)
-            lr *= float(self.learning_rate_decay)
-            if validation is not None:  # the validation error decides, its loss breaks ties
-                score = (record["validation_error"], record["validation_loss"])
-                if score < best[0]:
-                    best = (score, epoch + 1, [t.detach().clone() for t in self._net.tensors()])
-                elif epoch + 1 - best[1] >= int(self.n_iter_no_change):
-                    break
-        progress.close()
-        if validation is not None and best[2] is not None:
-            with torch.no_grad():
-                for t, saved in zip(self._net.tensors(), best[2], strict=True):
-                    t.copy_(saved)
-            self.best_epoch_ = best[1]
-        return lr
-
-    def _evaluate_rows(self, batches, y, rows, chunk=4096):
-        """Mean cross-entropy and error of the network (no dropout) on ``rows``."""
-        total, wrong = 0.0, 0
-        with torch.no_grad():
-            for start in range(0, len(rows), chunk):
-                idx = rows[start:start + chunk]
-                target = y[torch.from_numpy(idx).to(self._device)]
-                logits = self._net.logits(batches.take(idx))
-                total += float(torch.nn.functional.cross_entropy(logits, target, reduction="sum"))
-                wrong += int((logits.argmax(1) != target).sum())
-        return total / len(rows), wrong / len(rows)
-
-    # ---------------------------------------------------------------- up-down
-    def _up_down(self, layers):
-        """Contrastive wake-sleep fine-tuning (:class:`~dbn3d.learn._networks.UpDown`)."""
-        self._net = net = UpDown.from_pretrained(layers, len(self.classes_))
-        lr = self._pretrain_lr()
-        y = self._y.cpu().numpy()
-        progress = epoch_progress(int(self.epochs), self.verbose)
-        with torch.no_grad():
-            for epoch in range(int(self.epochs)):
-                start = time.perf_counter()
-                for idx in self._batches.epoch(int(self.batch_size), self._rng):
-                    labels = self._one_hot(self._y[torch.from_numpy(idx).to(self._device)])
-                    net.step(self._batches.take(idx), labels, lr=lr, l2=self.l2,
-                             gaussian_visible=self.visible == "gaussian", gen=self._gen)
-                proba = net.proba(self._batches)
-                err = float((proba.argmax(1) != y).mean())
-                record = {"epoch": epoch + 1, "loss": float(-np.log(np.maximum(proba[np.arange(len(proba)), y],
-                                                                               1e-12)).mean()),
-                          "train_error": err, "learning_rate": lr, "seconds": time.perf_counter() - start}
-                check_finite(record["loss"], "DBN", epoch + 1, lr, "pretrain_learning_rate", "up-down fine-tuning")
-                self.history_.append(record)
-                if self.verbose:
-                    progress.update(1)
-                    progress.write(f"Epoch {epoch + 1}: loss {record['loss']:.6f}, err {err:.4f}, "
-                                   f"(lr {lr:.6g}) {record['seconds']:.2f}s", file=sys.stdout)
-        progress.close()
 
     # ------------------------------------------------------------------ public
     def fit(self, X, y, groups=None):
@@ -523,7 +433,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         if up_down:
             if pretrained is None:
                 raise ValueError("fine_tune='up-down' needs pre-training (pretrain_epochs >= 1)")
-            self._up_down(pretrained)
+            up_down_epochs(self, pretrained)
         else:
             rows = validation = None
             if self.early_stopping:
@@ -566,7 +476,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             raise ValueError(f"y holds labels not in classes_: {unseen.tolist()!r}")
         batches = Batches(X, self._device, self._input_transform())
         y_idx = torch.from_numpy(np.searchsorted(self.classes_, y).astype(np.int64)).to(self._device)
-        self._lr = self._train_epochs(1, batches, y_idx, self._optimizer, self._lr, epoch0=len(self.history_))
+        self._lr = train_epochs(self, 1, batches, y_idx, self._optimizer, self._lr, epoch0=len(self.history_))
         self._export()
         return self
 
