@@ -612,3 +612,35 @@ def test_the_cascade_answers_sure_objects_by_their_whole_view_and_fuses_the_rest
         cascade=None)).objects]
     with pytest.raises(ValueError, match="cascade"):
         SceneParams(cascade=1.5)
+
+
+def test_predict_scene_and_the_api_give_one_view_the_same_answer(tmp_path, capsys):
+    """One record makes every answer: the real objects of frame 26 as ``dbn3d scene`` labels them
+    (the cascade off), as ``Recognizer.predict`` does, and, written to a file, as ``dbn3d predict``
+    prints it; an object below the shipped model's threshold is unknown with its reason."""
+    from dbn3d import pretrained, write_cloud
+    from dbn3d.prediction import predictions
+
+    model = pretrained()
+    frame = read_frame(FRAME_26)
+    result = recognize_scene(frame, model, params=SceneParams(cascade=None))
+    clouds = [frame.cloud.select(o.indices) for o in result.objects]
+    said = predictions(model, model.predict_proba(clouds))
+    assert [o.label for o in result.objects] == [p.label for p in said] == [str(v) for v in model.predict(clouds)]
+    assert [o.top3 for o in result.objects] == [p.top3 for p in said]
+    unknown = [p for p in said if p.label == "unknown"]
+    assert unknown and all(p.confidence < model.unknown_threshold_ and "below the model's open-set threshold"
+                           in p.reason for p in unknown)
+    assert all(o.to_json().get("reason") == p.reason for o, p in zip(result.objects, said, strict=True))
+    paths = []
+    for i, cloud in enumerate(clouds[:4]):
+        paths.append(tmp_path / f"object_{i}.pcd")
+        write_cloud(paths[-1], cloud)
+    assert main(["predict", *map(str, paths), "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    from dbn3d import read_cloud
+
+    again = predictions(model, model.predict_proba([read_cloud(p) for p in paths]))
+    for entry, p in zip(printed, again, strict=True):
+        assert {k: entry.get(k) for k in ("label", "confidence", "top3", "reason")} == \
+            {"reason": None, **p.to_json()}

@@ -5,8 +5,6 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from .._files import require_readable_folder, walk_folders
 from ..errors import Dbn3dError
 from ._common import _is_feature_store, _named, _threshold, _trust_flag, _warnings_named
@@ -104,6 +102,7 @@ def _predict_file(model, path) -> dict:
     import time
 
     from ..io import read_cloud
+    from ..prediction import predictions
 
     t0 = time.perf_counter()
     try:
@@ -121,15 +120,7 @@ def _predict_file(model, path) -> dict:
         return {"file": path, "error": str(exc).splitlines()[0]}
     entry = {"file": path, "points": desc.n_points, "keypoints": desc.n_keypoints, "descriptors":
              len(desc.descriptors), "seconds": {"read": t_read, **desc.seconds, "classifier": t_classify}}
-    if np.isnan(proba).any():  # no evidence: say why
-        reason = desc.reason or "no evidence"
-        if desc.n_keypoints and desc.global_descriptor is not None:  # fused: the whole view had none either
-            reason += "; nor a whole-view descriptor"
-        entry.update({"label": "unknown", "confidence": None, "top3": [], "reason": reason})
-    else:
-        top3 = model.top_classes(proba)  # the label is the model's (unknown below its threshold, if it has one)
-        entry.update({"label": str(model.labels_from_proba(proba[None])[0]), "confidence": top3[0][1],
-                      "top3": [list(pair) for pair in top3]})
+    entry.update(predictions(model, proba[None], [desc])[0].to_json())  # unknown below the model's threshold
     return entry
 
 

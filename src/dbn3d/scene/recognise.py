@@ -9,6 +9,7 @@ import numpy as np
 
 from .._arrays import column_max, column_min
 from ..fusion import cascade_proba
+from ..prediction import predictions
 from .segment import distance_from_camera, plane_basis, segment_scene
 from .types import SceneFrame, SceneObject, SceneParams, SceneResult, box_json
 
@@ -43,22 +44,19 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     seconds["segment"] = time.perf_counter() - t0
     cloud = frame.cloud
     clouds = [cloud.select(g) for g in groups]
-    proba, _, keypoints = cascade_proba(model, clouds, params.cascade, seconds=seconds)
+    proba, descs, keypoints = cascade_proba(model, clouds, params.cascade, seconds=seconds)
     inst_proba = None
     if instance_model is not None and clouds:
         t = time.perf_counter()
         inst_proba = instance_model.predict_proba(clouds)
         seconds["instance"] = time.perf_counter() - t
-    labels = model.labels_from_proba(proba, params.min_confidence) if clouds else []
+    said = predictions(model, proba, descs, params.min_confidence) if clouds else []
     objects = []
     for i, g in enumerate(groups):
-        p = proba[i]
-        label = str(labels[i])
-        top3 = model.top_classes(p)
-        conf = top3[0][1] if top3 else 0.0
         box_c, box_axes, box_size = _oriented_box(cloud.xyz[g], plane[0])
-        obj = SceneObject(label, conf, top3, len(g), cloud.xyz[g].mean(axis=0, dtype=np.float64), box_c, box_axes,
-                          box_size, _image_box(cloud, g), g, posterior=p, keypoints=bool(keypoints[i]))
+        obj = SceneObject(said[i].label, said[i].confidence or 0.0, said[i].top3, len(g),
+                          cloud.xyz[g].mean(axis=0, dtype=np.float64), box_c, box_axes, box_size, _image_box(cloud, g),
+                          g, posterior=proba[i], keypoints=bool(keypoints[i]), reason=said[i].reason)
         if inst_proba is not None and not np.isnan(inst_proba[i]).any():
             j = int(np.argmax(inst_proba[i]))
             obj.instance = str(instance_model.classes_[j])

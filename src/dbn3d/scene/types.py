@@ -137,6 +137,7 @@ class SceneObject:
     posterior: np.ndarray | None = field(default=None, repr=False)  # (n_classes,) the model's; NaN: none
     track: dict | None = None  # {"id", "label", "confidence", "frames"} when a Tracker follows it
     keypoints: bool = True  # whether its keypoints were consulted (SceneParams.cascade)
+    reason: str | None = None  # why it is "unknown" (dbn3d.prediction.Prediction.reason)
 
     def to_json(self) -> dict:
         out = {"label": self.label, "confidence": round(float(self.confidence), 4),
@@ -151,6 +152,8 @@ class SceneObject:
         if self.instance is not None:
             out["instance"] = self.instance
             out["instance_confidence"] = round(float(self.instance_confidence), 4)
+        if self.reason is not None:
+            out["reason"] = self.reason
         if self.track is not None:
             out["track"] = self.track
         return out
