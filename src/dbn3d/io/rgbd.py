@@ -145,12 +145,18 @@ def depth_to_cloud(
     u = cols.astype(np.int64) + offset[0]
     v = rows.astype(np.int64) + offset[1]
     # y rounded to float32 first, as the release's own writer did (y = 0.766 -> 0.76599997)
-    y = (depth[rows, cols].astype(np.float64) / float(depth_scale)).astype(np.float32).astype(np.float64)
+    # (a boolean mask, and np.take of the flat indices below, take nonzero's pixels in its order, faster)
+    y = (depth[valid].astype(np.float64) / float(depth_scale)).astype(np.float32).astype(np.float64)
     xyz = np.empty((len(u), 3), dtype=np.float32)
     xyz[:, 0] = (u - center[0]) * y / fx
     xyz[:, 1] = y
     xyz[:, 2] = (center[1] - v) * y / fy
-    colors = None if rgb is None else rgb[rows, cols]
+    colors = None
+    if rgb is not None:
+        rgb = np.asarray(rgb)
+        same = rgb.ndim == 3 and rgb.shape[:2] == depth.shape
+        colors = (np.take(np.ascontiguousarray(rgb).reshape(-1, rgb.shape[2]), np.flatnonzero(valid), axis=0) if same
+                  else rgb[rows, cols])
     return PointCloud(xyz, rgb=colors, pixels=np.stack([u, v], axis=1).astype(np.int32))
 
 
