@@ -1,8 +1,10 @@
-"""Pictures of clouds: a cloud seen from its camera, coloured by RGB or depth, with keypoints."""
+"""Pictures: a cloud seen from its camera, coloured by RGB or depth, with keypoints; labelled boxes
+drawn on an image; every matplotlib figure as PNG bytes."""
 
 from __future__ import annotations
 
 import io
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -144,3 +146,30 @@ def render_cloud(cloud: PointCloud, output, *, color: str = "rgb", keypoints=Non
     fig.tight_layout()
     atomic_write_bytes(output, figure_png(fig, format=fmt))
     return Path(output)
+
+
+_BOX_PALETTE = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180),
+                (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212)]
+
+
+def draw_boxes(image: np.ndarray, boxes, *, thin=()) -> np.ndarray:
+    """A copy of ``image`` (H, W, 3) uint8 with labelled boxes drawn on it.
+
+    ``boxes``: (top, bottom, left, right, text, key) each, image rows and columns 1-based and
+    inclusive, outlined 2 pixels wide in the colour of ``key`` (one colour a key, the same in every
+    picture; grey for a key of None) under a tab holding ``text``; ``thin``: (top, bottom, left,
+    right) boxes outlined 1 pixel wide in white (the ground truth of a scene).
+    """
+    from PIL import Image, ImageDraw
+
+    im = Image.fromarray(np.array(image, dtype=np.uint8))
+    draw = ImageDraw.Draw(im)
+    for top, bottom, left, right in thin:
+        draw.rectangle([left - 1, top - 1, right - 1, bottom - 1], outline=(255, 255, 255), width=1)
+    for top, bottom, left, right, text, key in boxes:
+        colour = (160, 160, 160) if key is None else _BOX_PALETTE[zlib.crc32(str(key).encode()) % len(_BOX_PALETTE)]
+        draw.rectangle([left - 1, top - 1, right - 1, bottom - 1], outline=colour, width=2)
+        ty = max(top - 12, 0)
+        draw.rectangle([left - 1, ty, left - 1 + draw.textlength(text) + 4, ty + 11], fill=colour)
+        draw.text((left + 1, ty), text, fill=(0, 0, 0))
+    return np.asarray(im)

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import time
-import zlib
 
 import numpy as np
 
 from .._arrays import column_max, column_min
 from ..fusion import cascade_proba
 from ..prediction import predictions
+from ..render import draw_boxes
 from .segment import distance_from_camera, plane_basis, segment_scene
 from .types import SceneFrame, SceneObject, SceneParams, SceneResult, box_json
 
@@ -89,34 +89,17 @@ def annotate(frame: SceneFrame, result: SceneResult, *, truth=None) -> np.ndarra
     ``truth`` (a list of :class:`dbn3d.datasets.scenes.SceneBox`) is drawn in thin white.
     Returns an (H, W, 3) uint8 image.
     """
-    from PIL import Image, ImageDraw
-
     if frame.size is None:
         raise ValueError("annotate: the frame is not an image (an unorganised cloud)")
     w, h = frame.size
     if frame.image is not None:
-        img = frame.image.copy()
+        img = frame.image
     else:
         img = np.zeros((h, w, 3), np.uint8)
         px = frame.cloud.pixels
         r = distance_from_camera(frame.cloud.xyz)
         grey = np.clip(255 - (r - r.min()) / max(np.ptp(r), 1e-6) * 200, 0, 255).astype(np.uint8)
         img[px[:, 1], px[:, 0]] = grey[:, None]
-    im = Image.fromarray(img)
-    draw = ImageDraw.Draw(im)
-    for box in truth or []:
-        draw.rectangle([box.left - 1, box.top - 1, box.right - 1, box.bottom - 1], outline=(255, 255, 255), width=1)
-    palette = [(230, 25, 75), (60, 180, 75), (255, 225, 25), (0, 130, 200), (245, 130, 48), (145, 30, 180),
-               (70, 240, 240), (240, 50, 230), (210, 245, 60), (250, 190, 212)]
-    for obj in result.objects:
-        if obj.image_box is None:
-            continue
-        top, bottom, left, right = obj.image_box
-        colour = (160, 160, 160) if obj.label == "unknown" else palette[zlib.crc32(obj.label.encode()) % len(palette)]
-        draw.rectangle([left - 1, top - 1, right - 1, bottom - 1], outline=colour, width=2)
-        text = f"{obj.label} {obj.confidence:.2f}"
-        ty = max(top - 12, 0)
-        tw = draw.textlength(text)
-        draw.rectangle([left - 1, ty, left - 1 + tw + 4, ty + 11], fill=colour)
-        draw.text((left + 1, ty), text, fill=(0, 0, 0))
-    return np.asarray(im)
+    boxes = [(*obj.image_box, f"{obj.label} {obj.confidence:.2f}", None if obj.label == "unknown" else obj.label)
+             for obj in result.objects if obj.image_box is not None]
+    return draw_boxes(img, boxes, thin=[(b.top, b.bottom, b.left, b.right) for b in truth or []])
