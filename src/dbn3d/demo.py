@@ -56,7 +56,7 @@ QUICK = {"small_models": True, "n_trials": 1, "categories": ("apple", "bowl", "c
 SIZES = {"quick": QUICK, "standard": STANDARD, "full": FULL}
 PROTOCOLS = ("paper-instance", "paper-category", "lai-instance", "lai-category")
 # FPFH at 3 cm (its SPFH over every neighbour's neighbourhood grows with the square of the radius).
-# The quick run describes CSHOT alone (SHOT is its first 352 values; tests/test_fpfh.py runs FPFH
+# The quick run describes CSHOT alone (SHOT is its first 352 values; tests/features/test_fpfh.py runs FPFH
 # through the store and the Recognizer).
 SUPPORT_RADIUS = {"fpfh": 0.03}
 

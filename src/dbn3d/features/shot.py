@@ -15,7 +15,7 @@ luminance of pure white (255, 255, 255): PCL 1.13 reads one float past ``sXYZ_LU
 through pclref, that float is 0.0 (zeroed static storage), so PCL describes pure white as
 L = -16, a = +120, b = -120, far from every near-white colour. ``cshot(..., white="pcl")`` (the
 default) reproduces this, so descriptors equal PCL's; ``white="clamp"`` reads entry 3999 instead,
-which gives white its true L = 100, a = b = 0 (``tests/test_shot.py`` shows both).
+which gives white its true L = 100, a = b = 0 (``tests/features/test_shot.py`` shows both).
 """
 
 from __future__ import annotations
