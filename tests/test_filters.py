@@ -60,3 +60,25 @@ def test_column_extremes_and_unique_inverse_are_numpy_s():
         got_inverse, got_counts = unique_inverse(keys)
         assert (got_inverse == inverse).all() and (got_counts == counts).all()
     assert [len(x) for x in unique_inverse(np.empty(0, np.int64))] == [0, 0]
+
+
+def test_plane_ransac_finds_the_larger_plane_or_the_one_the_axis_allows():
+    """Two planes of known equation: a floor z = -0.5 (3,000 points) and a wall x = 1 (5,000):
+    the larger wins; with the up axis z and 30 degrees of tilt, only the floor is admissible.
+    The normal comes back oriented to the origin's side (d > 0)."""
+    from dbn3d.filters import best_plane_hypothesis, fit_plane_ransac
+
+    rng = np.random.default_rng(0)
+    floor = np.c_[rng.uniform(-1, 1, (3000, 2)), np.full(3000, -0.5)]
+    wall = np.c_[np.ones(5000), rng.uniform(-1, 1, (5000, 2))]
+    pts = np.vstack([floor, wall]) + rng.normal(0, 0.002, (8000, 3))
+    normal, d, inliers = fit_plane_ransac(pts, 0.01, seed=0)
+    np.testing.assert_allclose(normal, [-1, 0, 0], atol=1e-2)  # the wall x = 1, normal towards the origin
+    assert d == pytest.approx(1.0, abs=2e-3) and inliers[3000:].mean() > 0.99 and inliers[:3000].mean() < 0.01  # the floor meets the wall at x = 1
+    triples = rng.integers(0, len(pts), (400, 3))
+    normal, d, count = best_plane_hypothesis(pts, triples, pts, 0.01, iterations=100, axis=[0, 0, 1], max_tilt=30,
+                                             adaptive=True)
+    np.testing.assert_allclose(normal, [0, 0, 1], atol=2e-2)
+    assert d == pytest.approx(0.5, abs=1e-2) and 2900 < count < 3100  # with the wall's band at z = -0.5
+    flat = rng.integers(0, 3000, (400, 3))  # triples of the floor alone: no plane within 45 degrees of x
+    assert best_plane_hypothesis(pts, flat, pts, 0.01, axis=[1, 0, 0], max_tilt=45)[0] is None

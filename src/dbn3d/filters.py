@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import warnings
 
+import numba as nb
 import numpy as np
 
 from ._arrays import column_max, column_min, unique_inverse
@@ -19,7 +20,7 @@ from .errors import Dbn3dWarning
 from .search import RadiusSearch
 
 __all__ = ["voxel_grid", "remove_nan", "crop_box", "statistical_outlier_removal",
-           "radius_outlier_removal", "segment_object", "fit_plane_ransac", "euclidean_clusters", "remove_strays",
+           "radius_outlier_removal", "segment_object", "fit_plane_ransac", "best_plane_hypothesis", "refine_plane", "euclidean_clusters", "remove_strays",
            "check_object_scale", "MAX_OBJECT_EXTENT"]
 
 MAX_OBJECT_EXTENT = 50.0  # metres: no object a recogniser labels is larger; a larger cloud is in other units
@@ -178,38 +179,143 @@ def check_object_scale(cloud: PointCloud, where: str = "cloud") -> None:
                          f"is under {MAX_OBJECT_EXTENT:.0f} m: is the cloud in millimetres? (divide xyz by 1000)")
 
 
+def best_plane_hypothesis(points: np.ndarray, triples: np.ndarray, scored: np.ndarray, threshold: float, *,
+                          iterations: int | None = None, axis=None, max_tilt: float = 90.0, adaptive: bool = False):
+    """The RANSAC hypothesis loop: the plane through each triple of ``points`` rows that scores most
+    ``scored`` points within ``threshold`` metres (PCL ``RandomSampleConsensus`` over
+    ``SampleConsensusModelPlane``, or ``SampleConsensusModelPerpendicularPlane`` when ``axis`` is given).
+
+    Parameters
+    ----------
+    points : ndarray of shape (n, 3)
+        The points the triples index (metres).
+    triples : ndarray of shape (m, 3), int
+        Candidate triples of row indices into ``points``, tried in order.
+    scored : ndarray of shape (k, 3)
+        The points each hypothesis is scored on (a fixed subsample ranks planes as the whole cloud would).
+    threshold : float
+        Inlier distance (metres).
+    iterations : int, optional
+        At most this many admissible hypotheses are tried (default: every triple).
+    axis : array-like of shape (3,), optional
+        With it, a hypothesis whose normal is more than ``max_tilt`` degrees from ``axis`` is not admissible.
+    adaptive : bool, default=False
+        PCL's stopping rule: stop once enough hypotheses were tried for a 99 % chance that one was
+        drawn from inliers alone, given the best inlier ratio so far (never before 50).
+
+    Returns
+    -------
+    normal : ndarray of shape (3,) or None
+        Unit normal oriented to the origin's (camera's) side: ``normal . p + d = 0``, ``d >= 0``.
+    d : float or None
+    count : int
+        Scored points within ``threshold`` of the best plane (0: no admissible hypothesis held any).
+    """
+    best = np.zeros(4)
+    has_axis = axis is not None
+    axis = np.asarray((0.0, 0.0, 1.0) if axis is None else axis, dtype=np.float64)
+    triples = np.ascontiguousarray(triples, dtype=np.int64)
+    count = _hypothesis_kernel(np.ascontiguousarray(points, dtype=np.float64), triples,
+                               np.ascontiguousarray(scored, dtype=np.float64), axis / np.linalg.norm(axis), has_axis,
+                               float(np.cos(np.deg2rad(max_tilt))), float(threshold),
+                               len(triples) if iterations is None else int(iterations), bool(adaptive), best)
+    if count == 0:
+        return None, None, 0
+    return best[:3].copy(), float(best[3]), int(count)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _hypothesis_kernel(points, triples, scored, axis, has_axis, cos_tilt, threshold, iterations, adaptive, best):
+    """The loop of :func:`best_plane_hypothesis`; the best (normal, d) goes to ``best`` (4,)."""
+    n = scored.shape[0]
+    best_count = 0
+    tried = 0
+    for t in range(triples.shape[0]):
+        a, b, c = triples[t, 0], triples[t, 1], triples[t, 2]
+        ux, uy, uz = points[b, 0] - points[a, 0], points[b, 1] - points[a, 1], points[b, 2] - points[a, 2]
+        vx, vy, vz = points[c, 0] - points[a, 0], points[c, 1] - points[a, 1], points[c, 2] - points[a, 2]
+        nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+        if norm < 1e-12:  # collinear or repeated points
+            continue
+        nx, ny, nz = nx / norm, ny / norm, nz / norm
+        d = -(nx * points[a, 0] + ny * points[a, 1] + nz * points[a, 2])
+        if d < 0:
+            nx, ny, nz, d = -nx, -ny, -nz, -d
+        if has_axis and nx * axis[0] + ny * axis[1] + nz * axis[2] < cos_tilt:
+            continue
+        tried += 1
+        count = 0
+        for i in range(n):
+            if abs(scored[i, 0] * nx + scored[i, 1] * ny + scored[i, 2] * nz + d) < threshold:
+                count += 1
+        if count > best_count:
+            best_count = count
+            best[0], best[1], best[2], best[3] = nx, ny, nz, d
+            if adaptive:
+                w3 = (count / n) ** 3
+                needed = 1.0
+                if 0 < w3 < 1:
+                    needed = np.log(0.01) / np.log1p(-w3)
+                iterations = min(iterations, max(int(np.ceil(needed)), 50))
+        if tried >= iterations:
+            break
+    return best_count
+
+
+def refine_plane(points: np.ndarray, inliers: np.ndarray, *, step: int = 1):
+    """Least-squares plane (normal (3,), d) of the ``inliers`` of ``points`` (n, 3), as PCL's
+    ``optimizeModelCoefficients``: the centre of every inlier and the smallest principal axis of
+    every ``step``-th one; the normal oriented to the origin's side (``d >= 0``)."""
+    centre, spread = _inlier_centre_and_sample(points, inliers, step)
+    _, _, vt = np.linalg.svd(spread - centre, full_matrices=False)
+    normal = vt[-1]
+    d = -normal @ centre
+    if d < 0:
+        normal, d = -normal, -d
+    return normal, float(d)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _inlier_centre_and_sample(pts, inliers, step):
+    """The mean (3,) of the rows of ``pts`` (n, 3) where ``inliers``, summed in row order (as
+    numpy's ``mean(axis=0)``), and every ``step``-th of those rows."""
+    centre = np.zeros(3)
+    m = 0
+    for i in range(pts.shape[0]):
+        if inliers[i]:
+            for k in range(3):
+                centre[k] += pts[i, k]
+            m += 1
+    centre /= m
+    sample = np.empty(((m + step - 1) // step, 3))
+    j = 0
+    r = 0
+    for i in range(pts.shape[0]):
+        if inliers[i]:
+            if j % step == 0:
+                sample[r] = pts[i]
+                r += 1
+            j += 1
+    return centre, sample
+
+
 def fit_plane_ransac(xyz: np.ndarray, threshold: float, *, iterations: int = 500, seed: int = 0):
-    """RANSAC plane: (normal (3,), d, inlier mask) with ``normal . p + d = 0``."""
+    """RANSAC plane: (normal (3,), d, inlier mask) with ``normal . p + d = 0`` and ``d >= 0`` (the
+    origin on the normal's side); hypotheses through triples of all points, scored on a fixed
+    subset of 20,000, the best refined on all its inliers (:func:`refine_plane`)."""
     rng = np.random.default_rng(seed)
     pts = np.asarray(xyz, dtype=np.float64)
     n = len(pts)
     if n < 3:
         raise ValueError("fit_plane_ransac: need at least 3 points")
-    best_count, best = -1, None
-    # hypotheses are scored on a fixed random subset (the consensus of 20k points ranks planes
-    # as the whole cloud would); the winner is then refined on all its inliers
     subset = pts[rng.choice(n, size=min(n, 20000), replace=False)]
-    triples = rng.integers(0, n, size=(iterations, 3))
-    for a, b, c in triples:  # iterations, not points: each test is vectorised over the subset
-        normal = np.cross(pts[b] - pts[a], pts[c] - pts[a])
-        norm = np.linalg.norm(normal)
-        if norm < 1e-12:
-            continue
-        normal /= norm
-        d = -normal @ pts[a]
-        count = int((np.abs(subset @ normal + d) < threshold).sum())
-        if count > best_count:
-            best_count, best = count, (normal, d)
-    if best is None:
-        raise ValueError("fit_plane_ransac: the points are degenerate (collinear)")
-    normal, d = best
-    inliers = np.abs(pts @ normal + d) < threshold
-    # refine on the inliers (least squares), as PCL's optimizeModelCoefficients
-    centre = pts[inliers].mean(axis=0)
-    _, _, vt = np.linalg.svd(pts[inliers] - centre, full_matrices=False)
-    normal = vt[-1]
-    d = -normal @ centre
-    return normal, float(d), np.abs(pts @ normal + d) < threshold
+    normal, d, _ = best_plane_hypothesis(pts, rng.integers(0, n, size=(iterations, 3)), subset, threshold)
+    if normal is None:
+        raise ValueError(f"fit_plane_ransac: no plane through the points holds any of them within {threshold:g} m "
+                         "(collinear points?)")
+    normal, d = refine_plane(pts, np.abs(pts @ normal + d) < threshold)
+    return normal, d, np.abs(pts @ normal + d) < threshold
 
 
 def euclidean_clusters(xyz: np.ndarray, tolerance: float, *, min_size: int = 1, leaf: float | None = None) -> np.ndarray:
@@ -274,8 +380,7 @@ def segment_object(cloud: PointCloud, *, plane_threshold: float = 0.01, cluster_
     if len(cloud) < 3:
         raise ValueError("segment_object: the cloud has fewer than 3 valid points")
     normal, d, inliers = fit_plane_ransac(cloud.xyz, plane_threshold, seed=seed)
-    origin_side = np.sign(d)  # the camera (origin) lies on this side of the plane
-    height = (cloud.xyz.astype(np.float64) @ normal + d) * origin_side
+    height = cloud.xyz.astype(np.float64) @ normal + d  # > 0 on the camera's (origin's) side
     above = cloud.select(~inliers & (height > 0))
     labels = euclidean_clusters(above.xyz, cluster_tolerance, min_size=min_cluster_size)
     if len(labels) == 0 or labels.max() < 0:

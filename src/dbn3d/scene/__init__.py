@@ -2,7 +2,7 @@
 
 The tabletop pipeline of PCL's tutorials and of Lai et al.'s RGB-D Scenes work, in four steps:
 
-1. **Support plane** -- RANSAC over a subsample of the frame (:func:`dbn3d.filters.fit_plane_ransac`),
+1. **Support plane** -- RANSAC over a subsample of the frame (:func:`dbn3d.filters.best_plane_hypothesis`),
    restricted to planes whose normal lies within ``max_tilt`` of the camera's up direction when it
    is known (PCL's ``SACMODEL_PERPENDICULAR_PLANE`` with ``setAxis``/``setEpsAngle``), then refined on
    all inliers. The table is the plane inliers' largest connected part; its convex hull bounds

@@ -9,67 +9,9 @@ import numpy as np
 
 from .._arrays import column_max, column_min, unique_inverse
 from ..errors import SceneError
-from ..filters import euclidean_clusters
+from ..filters import best_plane_hypothesis, euclidean_clusters, refine_plane
 from ..search import find_root
 from .types import SceneFrame, SceneParams
-
-
-def _ransac_plane(sample, axis, cos_tilt, threshold, iterations, rng):
-    """Best (normal, d, count) over ``iterations`` admissible hypotheses, or (None, None, 0)."""
-    if len(sample) < 3:
-        return None, None, 0
-    triples = rng.integers(0, len(sample), size=(int(iterations) * 4, 3))
-    has_axis = axis is not None
-    best = np.zeros(4)
-    count = _ransac_kernel(np.ascontiguousarray(sample, dtype=np.float64), triples,
-                           np.asarray(axis if has_axis else (0.0, 0.0, 1.0), dtype=np.float64), has_axis,
-                           float(cos_tilt), float(threshold), int(iterations), best)
-    if count == 0:
-        return None, None, 0
-    return best[:3].copy(), float(best[3]), int(count)
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _ransac_kernel(sample, triples, axis, has_axis, cos_tilt, threshold, iterations, best):
-    """The hypothesis loop of :func:`_ransac_plane`: the plane through each triple of ``sample``
-    rows, oriented to the camera's side, skipped when degenerate or (``has_axis``) tilted beyond
-    ``cos_tilt`` from ``axis``; the one with most points within ``threshold`` goes to ``best``
-    (normal, d). PCL's RandomSampleConsensus stopping rule: once enough hypotheses were tried
-    for a 99 % chance that one was drawn from inliers alone, given the best inlier ratio so far
-    (never fewer than 50). Returns the best count (0: no admissible hypothesis)."""
-    n = sample.shape[0]
-    best_count = 0
-    tried = 0
-    for t in range(triples.shape[0]):
-        a, b, c = triples[t, 0], triples[t, 1], triples[t, 2]
-        ux, uy, uz = sample[b, 0] - sample[a, 0], sample[b, 1] - sample[a, 1], sample[b, 2] - sample[a, 2]
-        vx, vy, vz = sample[c, 0] - sample[a, 0], sample[c, 1] - sample[a, 1], sample[c, 2] - sample[a, 2]
-        nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
-        norm = np.sqrt(nx * nx + ny * ny + nz * nz)
-        if norm < 1e-9:
-            continue
-        nx, ny, nz = nx / norm, ny / norm, nz / norm
-        d = -(nx * sample[a, 0] + ny * sample[a, 1] + nz * sample[a, 2])
-        if d < 0:
-            nx, ny, nz, d = -nx, -ny, -nz, -d
-        if has_axis and nx * axis[0] + ny * axis[1] + nz * axis[2] < cos_tilt:
-            continue
-        tried += 1
-        count = 0
-        for i in range(n):
-            if abs(sample[i, 0] * nx + sample[i, 1] * ny + sample[i, 2] * nz + d) < threshold:
-                count += 1
-        if count > best_count:
-            best_count = count
-            best[0], best[1], best[2], best[3] = nx, ny, nz, d
-            w3 = (count / n) ** 3
-            needed = 1.0
-            if 0 < w3 < 1:
-                needed = np.log(0.01) / np.log1p(-w3)
-            iterations = min(iterations, max(int(np.ceil(needed)), 50))
-        if tried >= iterations:
-            break
-    return best_count
 
 
 def find_support_plane(xyz: np.ndarray, *, threshold: float = 0.012, up=None, max_tilt: float = 75.0,
@@ -96,44 +38,17 @@ def find_support_plane(xyz: np.ndarray, *, threshold: float = 0.012, up=None, ma
         raise SceneError(path, f"too few valid points ({len(pts)}) to find a support plane")
     rng = np.random.default_rng(seed)
     sample = pts[rng.choice(len(pts), size=min(len(pts), 20000), replace=False)]
-    axis = None if up is None else np.asarray(up, float) / np.linalg.norm(up)
-    normal, d, count = _ransac_plane(sample, axis, np.cos(np.deg2rad(max_tilt)), threshold, iterations, rng)
+    # spare triples for the hypotheses the tilt rule refuses
+    triples = rng.integers(0, len(sample), size=(int(iterations) * 4, 3))
+    normal, d, count = best_plane_hypothesis(sample, triples, sample, threshold, iterations=iterations, axis=up,
+                                             max_tilt=max_tilt if up is not None else 90.0, adaptive=True)
     if normal is None or count < max(0.01 * len(sample), 50):
-        what = f" within {max_tilt:g} degrees of horizontal" if axis is not None else ""
+        what = f" within {max_tilt:g} degrees of horizontal" if up is not None else ""
         raise SceneError(path, f"no support plane{what} found (the largest holds {count} of "
                          f"{len(sample)} sampled points)")
     inliers = np.abs(pts @ normal + d) < threshold
-    centre, spread = _inlier_centre_and_sample(pts, inliers, max(1, int(inliers.sum()) // 50000))
-    _, _, vt = np.linalg.svd(spread - centre, full_matrices=False)
-    normal = vt[-1]
-    d = -normal @ centre
-    if d < 0:  # the camera (origin) on the positive side
-        normal, d = -normal, -d
-    return normal, float(d), np.abs(pts @ normal + d) < threshold
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _inlier_centre_and_sample(pts, inliers, step):
-    """The mean (3,) of the rows of ``pts`` (n, 3) where ``inliers``, summed in row order (as
-    numpy's ``mean(axis=0)``), and every ``step``-th of those rows."""
-    centre = np.zeros(3)
-    m = 0
-    for i in range(pts.shape[0]):
-        if inliers[i]:
-            for k in range(3):
-                centre[k] += pts[i, k]
-            m += 1
-    centre /= m
-    sample = np.empty(((m + step - 1) // step, 3))
-    j = 0
-    r = 0
-    for i in range(pts.shape[0]):
-        if inliers[i]:
-            if j % step == 0:
-                sample[r] = pts[i]
-                r += 1
-            j += 1
-    return centre, sample
+    normal, d = refine_plane(pts, inliers, step=max(1, int(inliers.sum()) // 50000))
+    return normal, d, np.abs(pts @ normal + d) < threshold
 
 
 @nb.njit(cache=True, error_model="numpy")

@@ -214,6 +214,14 @@ def _render_task(args) -> int:
 
 
 # ---------------------------------------------------------------------- orchestration
+def _recorded(meta: Path):
+    """The parameters a generated folder's ``meta`` JSON records, or None when it cannot be read."""
+    try:
+        return json.loads(meta.read_text())
+    except (OSError, ValueError):
+        return None
+
+
 def _check_args(categories, instances, frames, seed, style, workers):
     unknown = [c for c in categories if c not in GENERATED_CATEGORIES]
     if unknown:
@@ -263,11 +271,7 @@ def generate(out, *, categories=CATEGORIES, instances: int = 3, frames: int = 24
         if root.exists() and not root.is_dir():
             raise GeneratorError(f"{root}: exists and is not a folder")
         if meta.exists():
-            try:
-                old = json.loads(meta.read_text())
-            except (OSError, ValueError):
-                old = None
-            if old != record:
+            if _recorded(meta) != record:
                 if not overwrite:
                     raise GeneratorError(f"{root}: holds another dataset (different parameters in dataset.json);"
                                          " use --overwrite to replace it, or another folder")

@@ -28,7 +28,15 @@ import numpy as np
 from ..._atomic import atomic_write_bytes, atomic_write_text
 from ..scenes import SceneBox, write_scene_labels
 from .camera import HEIGHT, WIDTH, Camera
-from .generate import TABLE_ALBEDO, GeneratorError, _check_args, _png, _seed, instance_shape
+from .generate import (
+    TABLE_ALBEDO,
+    GeneratorError,
+    _check_args,
+    _png,
+    _recorded,
+    _seed,
+    instance_shape,
+)
 from .sensor import STYLES, measure_depth, randomize_sensor, shade
 from .shapes import CATEGORIES
 
@@ -206,11 +214,7 @@ def generate_scenes(out, *, scenes: int = 3, frames: int = 5, instances: int = 3
               "elevation_deg": [25, 50], "objects_per_scene": [2, 6], "min_visible_px": MIN_VISIBLE}
     meta = root / "scenes.json"
     if meta.exists():
-        try:
-            old = json.loads(meta.read_text())
-        except (OSError, ValueError):
-            old = None
-        if old != record:
+        if _recorded(meta) != record:
             raise GeneratorError(f"{root}: holds other generated scenes (different parameters in scenes.json); "
                                  "use another folder")
     group = root / "table"
