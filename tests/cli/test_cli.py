@@ -40,7 +40,7 @@ def test_convert_crop_set_to_pcd_and_pcd_to_ply(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("args", [["info", "missing.pcd"], ["convert", "missing.pcd", "out.pcd"],
-                                  ["info", "cloud.xyz"]])
+                                  ["info", "cloud.xyz"], ["bench", "io", "--data", "."]])
 def test_bad_input_prints_one_line_and_exits_2(tmp_path, monkeypatch, capsys, args):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "cloud.xyz").write_text("1 2 3\n")

@@ -179,13 +179,17 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from ..bench import BENCHMARKS
+    from ..bench import BENCHMARKS, DEFAULT_DATA
 
     if args.which != "all" and args.which not in BENCHMARKS:
         raise ValueError(f"unknown benchmark {args.which!r}; choose from all, {', '.join(BENCHMARKS)}")
     names = list(BENCHMARKS) if args.which == "all" else [args.which]
+    data = DEFAULT_DATA if args.data is None else Path(args.data)
+    if not (data / "washington").is_dir():
+        raise ValueError(f"{data}: not the benchmarks' data folder (it has no washington/); pass --data with "
+                         "the tests/data folder of a source checkout")
     for name in names:
-        kwargs = {"data": Path(args.data)}
+        kwargs = {"data": data}
         if args.repeats:
             kwargs["repeats"] = args.repeats
         print(BENCHMARKS[name](**kwargs))
@@ -292,7 +296,7 @@ def add_commands(sub) -> None:
                        description="Time dbn3d and PCL (shared/tools/pclref, if built) on the same data in one run.")
     p.add_argument("which", nargs="?", default="all", help="all, or one of dbn3d.bench.BENCHMARKS (io, sift, shot, "
                    "dbn, predict, global, fpfh, scene, normals)")
-    p.add_argument("--data", default=str(Path(__file__).resolve().parents[3] / "tests" / "data"),
+    p.add_argument("--data", default=None,
                    help="folder with pcl/ and pclref/ test data (default: the source checkout's tests/data)")
     p.add_argument("--repeats", type=int, default=0, help="runs per measurement (median); default per benchmark")
     p.set_defaults(func=cmd_bench)
