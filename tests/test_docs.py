@@ -40,3 +40,26 @@ def test_the_tutorial_runs_from_top_to_bottom():
     client.execute()
     outputs = "".join(o.get("text", "") for c in notebook.cells for o in c.get("outputs", []))
     assert "leave-sequence-out accuracy" in outputs and "label: bowl" in outputs
+
+
+def test_the_readme_quick_start_runs_and_says_what_it_prints(tmp_path, monkeypatch, capsys):
+    """The quick start's ``dbn3d predict`` and ``dbn3d scene`` lines, run as written (from the
+    checkout, the shipped model): predict prints the label its comment names, scene writes its
+    picture and JSON."""
+    import re
+    import shlex
+
+    from dbn3d.cli import main
+
+    block = (REPO / "README.md").read_text().split("## Quick start", 1)[1].split("```sh", 1)[1].split("```", 1)[0]
+    lines = {line.split()[1]: line for line in block.splitlines() if line.startswith("dbn3d ")}
+    predict, scene = lines["predict"], lines["scene"]
+    monkeypatch.chdir(REPO)
+    assert main(shlex.split(predict.split("#")[0])[1:]) == 0
+    said = re.search(r"#\s*(\w+) ([0-9.]+)", predict)
+    row = capsys.readouterr().out.splitlines()[-1].split()
+    assert row[1:3] == [said.group(1), said.group(2)]
+    args = shlex.split(scene.split("#")[0])[1:]
+    args[args.index("-o") + 1] = str(tmp_path / "out")
+    assert main(args) == 0
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["table_1_26.json", "table_1_26.png"]

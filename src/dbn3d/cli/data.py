@@ -235,15 +235,15 @@ def add_commands(sub) -> None:
     p = sub.add_parser("info", help="describe clouds (PCD, PLY, Washington views) or a dataset folder",
                        description="Points, fields, bounds, colour and invalid points of each cloud; "
                                    "for a dataset folder, a table of categories x instances x views.")
-    p.add_argument("paths", nargs="+", metavar="PATH")
+    p.add_argument("paths", nargs="+", metavar="PATH", help="clouds, dataset folders, feature stores, model folders or ROS recordings")
     p.add_argument("--every", type=_count, default=1, help="for a dataset: keep every N-th frame (default 1)")
     p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("convert", help="convert between PCD variants and PLY, or a Washington view to PCD",
                        description="Read IN (.pcd, .ply, or any file of a Washington crop / full-frame view) "
                                    "and write OUT (.pcd or .ply), atomically.")
-    p.add_argument("input", metavar="IN")
-    p.add_argument("output", metavar="OUT")
+    p.add_argument("input", metavar="IN", help="a PCD, PLY or Washington crop (NAME_crop.png with its depth and loc)")
+    p.add_argument("output", metavar="OUT", help="the .pcd or .ply to write (atomically)")
     p.add_argument("--data", choices=("binary", "ascii", "binary_compressed"), default="binary",
                    help="PCD data encoding (PLY: binary or ascii); default binary")
     p.add_argument("--keep-invalid", action="store_true", help="keep non-finite points (organised clouds)")
@@ -252,13 +252,13 @@ def add_commands(sub) -> None:
     p = sub.add_parser("generate", help="generate a synthetic Washington-style RGB-D dataset",
                        description="Render textured object families on a turntable through a Kinect-v1 sensor "
                                    "model and write the cropped and PCD releases of the Washington dataset.")
-    p.add_argument("out", metavar="OUT")
+    p.add_argument("out", metavar="OUT", help="the dataset folder to write (rgbd-dataset/ layout)")
     p.add_argument("--categories", nargs="+", default=list(CATEGORIES), metavar="CATEGORY",
                    help="default: the paper's 10 categories; the generator also draws "
                         f"{', '.join(SCENE_CATEGORIES)} (the RGB-D Scenes tables' other objects)")
     p.add_argument("--instances", type=_count, default=3, help="instances per category (default 3)")
     p.add_argument("--frames", type=_count, default=24, help="frames per video, spread over 360 degrees (default 24)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed of shapes, colours and sensor noise (default: 0)")
     p.add_argument("--style", default="washington",  # checked by the generator, which owns the styles
                    help="washington (the calibrated sensor), shifted (noisier, warmer: another capture), "
                         "randomized (domain randomisation: sensor, light, colours and sizes drawn per view and "
@@ -274,16 +274,16 @@ def add_commands(sub) -> None:
     p = sub.add_parser("show", help="render a cloud or a Washington view as a PNG picture",
                        description="Render a cloud from its camera (by its pixel coordinates, or projected with "
                                    "the Kinect intrinsics), coloured by RGB or depth, optionally with keypoints.")
-    p.add_argument("path", metavar="PATH")
-    p.add_argument("-o", "--output", required=True, metavar="PICTURE.png")
-    p.add_argument("--color", choices=["rgb", "depth"], default="rgb")
+    p.add_argument("path", metavar="PATH", help="a cloud or crop set to draw")
+    p.add_argument("-o", "--output", required=True, metavar="PICTURE.png", help="the PNG to write")
+    p.add_argument("--color", choices=["rgb", "depth"], default="rgb", help="colour the points by their RGB or their depth (default: rgb)")
     p.add_argument("--keypoints", metavar="FILE", help="keypoints to overlay: .npy, .csv/.txt (x y z ...) or .pcd")
     p.set_defaults(func=cmd_show)
 
     p = sub.add_parser("extract", help="keypoints + descriptors of every view of a dataset into a feature store",
                        description="Resumable: finished views are kept; a run started again skips them.")
-    p.add_argument("root", metavar="ROOT")
-    p.add_argument("-o", "--output", required=True, metavar="STORE")
+    p.add_argument("root", metavar="ROOT", help="a dataset folder (Washington layout, or a flat folder of PCDs)")
+    p.add_argument("-o", "--output", required=True, metavar="STORE", help="the feature store folder to write (an unfinished one resumes)")
     p.add_argument("--descriptor", choices=list(LOCAL_DESCRIPTORS), default="cshot",
                    help="keypoint descriptor: " + "; ".join(f"{d.name}: {d.summary} ({d.length})"
                                                            for d in LOCAL_DESCRIPTORS.values()))
@@ -307,5 +307,5 @@ def add_commands(sub) -> None:
                    help="voxel-grid every cloud first (PCL's VoxelGrid leaf; default: no downsampling)")
     p.add_argument("--strict", action="store_true", help="stop at the first view that cannot be read or described")
     p.add_argument("--limit", type=_count, default=None, help="only the first N views (for trials)")
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_extract)

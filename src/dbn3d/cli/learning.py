@@ -209,9 +209,9 @@ def add_commands(sub) -> None:
 
     p = sub.add_parser("train", help="train a Recognizer from a feature store",
                        description="No re-extraction: the descriptors come from the store.")
-    p.add_argument("store", metavar="STORE")
-    p.add_argument("-o", "--output", required=True, metavar="MODEL")
-    p.add_argument("--task", choices=["instance", "category"], default="category")
+    p.add_argument("store", metavar="STORE", help="a feature store (dbn3d extract)")
+    p.add_argument("-o", "--output", required=True, metavar="MODEL", help="the model folder to write")
+    p.add_argument("--task", choices=["instance", "category"], default="category", help="what to name: the object instance or its category (default: category)")
     p.add_argument("--split", default="all", help="all, or a protocol whose train part is used: paper-instance, "
                    "paper-category, lai-instance, lai-acf, lai-category (its test accuracy is printed)")
     p.add_argument("--model", choices=list(MODELS), default=None,
@@ -223,8 +223,8 @@ def add_commands(sub) -> None:
     p.add_argument("--hidden", type=_count, nargs="+", default=None, help="hidden layer sizes (default 600 600)")
     p.add_argument("--epochs", type=_count, default=None, help="fine-tuning epochs (>= 1: without any, the "
                    "output layer is its random initial weights)")
-    p.add_argument("--pretrain-epochs", type=_non_negative, default=None)
-    p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba")
+    p.add_argument("--pretrain-epochs", type=_non_negative, default=None, help="CD-1 epochs per RBM; 0: no pre-training (default: the preset's)")
+    p.add_argument("--aggregate", choices=["mean_log_proba", "vote"], default="mean_log_proba", help="how the keypoints' posteriors make the view's (default: mean_log_proba)")
     p.add_argument("--proba-floor", type=_floor, default=None, metavar="P",
                    help="mean_log_proba floors each keypoint's posterior at P (default: the Recognizer's, 1e-12, "
                         "the plain product); 1e-4: no keypoint can veto a class, better with --fusion local")
@@ -245,19 +245,20 @@ def add_commands(sub) -> None:
     p.add_argument("--calibration", choices=("none", "temperature"), default="none",
                    help="temperature: scale the posteriors by a temperature fitted on held-out training views, "
                         "so that the printed confidence follows the accuracy (default none)")
-    p.add_argument("--max-descriptors-per-view", type=_count, default=None)
+    p.add_argument("--max-descriptors-per-view", type=_count, default=None, help="keep at most this many descriptors of each training view (default: all)")
     p.add_argument("--max-descriptors", type=_count, default=None,
                    help="training budget: at most ceil(N / training views) descriptors of each view")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="protocols x models on a feature store, with a report",
                        description="Train and test each model under each protocol on stored features.")
-    p.add_argument("store", metavar="STORE")
+    p.add_argument("store", metavar="STORE", help="a feature store (dbn3d extract)")
     p.add_argument("--protocol", nargs="+", required=True,
-                   choices=["paper-instance", "paper-category", "lai-instance", "lai-acf", "lai-category", "cross-style"])
-    p.add_argument("-o", "--output", required=True, metavar="REPORT")
+                   choices=["paper-instance", "paper-category", "lai-instance", "lai-acf", "lai-category", "cross-style"],
+                   help="the train/test splits (docs/washington.md); several run one after another")
+    p.add_argument("-o", "--output", required=True, metavar="REPORT", help="the report folder (report.md, report.html, figures/, runs/)")
     p.add_argument("--models", nargs="+", choices=["default", *MODELS], default=None, metavar="MODEL",
                    help=f"'default' (the Recognizer's default classifier, {DEFAULT_MODEL}) or registered models "
                         f"(default: every model: {', '.join(MODELS)})")
@@ -269,7 +270,7 @@ def add_commands(sub) -> None:
                    help="descriptors of each training view (default: all, or as --max-descriptors allows)")
     p.add_argument("--max-descriptors", type=_count, default=5000,
                    help="training budget: at most ceil(N / training views) descriptors of each view (default 5000)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     p.add_argument("--fusion", nargs="+", choices=["local", "global", "fused"], default=["local"],
                    help="features deciding a view: local descriptors (default), the whole-view descriptor, or both")
     p.add_argument("--proba-floor", type=_floor, default=None, metavar="P",
@@ -309,6 +310,6 @@ def add_commands(sub) -> None:
     size.add_argument("--full", dest="size", action="store_const", const="full",
                       help="every model on SHOT, CSHOT and FPFH at full size (about 35 minutes; default: every stage "
                            "on a dataset sized to finish in about 4 minutes)")
-    p.add_argument("--workers", type=_count, default=2)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=_count, default=2, help="processes for generating and extracting (default: 2)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     p.set_defaults(func=cmd_demo)

@@ -166,8 +166,8 @@ def add_commands(sub) -> None:
                        description="MODEL: a model folder, or 'pretrained' / left out for the shipped 10-category "
                        "model (trained on generated data only; see docs/shipped-model.md). FILE: a PCD, PLY or "
                        "Washington view file, or a folder: its PCD/PLY files and Washington views, one file a view.")
-    p.add_argument("model", nargs="?", metavar="MODEL")
-    p.add_argument("files", nargs="*", metavar="FILE")
+    p.add_argument("model", nargs="?", metavar="MODEL", help="a model folder (dbn3d train), or pretrained / absent: the shipped model")
+    p.add_argument("files", nargs="*", metavar="FILE", help="object clouds (PCD, PLY, Washington crops) or folders of them")
     p.add_argument("--json", action="store_true", help="JSON output with per-stage times")
     p.add_argument("--min-confidence", type=_threshold, default=None, metavar="T|auto",
                    help="answer 'unknown' when the highest posterior is below T; auto: the threshold calibrated "

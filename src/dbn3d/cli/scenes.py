@@ -263,7 +263,7 @@ def add_commands(sub) -> None:
                        "PointCloud2 messages, or depth and colour images, on --topic are the frames.")
     p.add_argument("model", nargs="?", metavar="MODEL", help="a category model (dbn3d train --task category); "
                    "'pretrained' or left out: the shipped one")
-    p.add_argument("frames", nargs="*", metavar="FRAME")
+    p.add_argument("frames", nargs="*", metavar="FRAME", help="RGB-D frames (NAME.png + NAME_depth.png), organised PCDs, ROS recordings, or folders of them")
     p.add_argument("-o", "--output", default=None, metavar="OUT", help="write <frame>.json and an annotated <frame>.png")
     p.add_argument("--instance-model", default=None, metavar="MODEL", help="also name each object's instance")
     p.add_argument("--min-confidence", type=_threshold, default=None, metavar="T|auto",
@@ -298,16 +298,16 @@ def add_commands(sub) -> None:
                         "gathers the evidence of every frame it was seen in (dbn3d.tracking)")
     p.add_argument("--track-gate", type=_positive_float, default=0.05, metavar="M",
                    help="with --track: the largest move of an object between frames (default 0.05 m)")
-    p.add_argument("--json", action="store_true")
+    p.add_argument("--json", action="store_true", help="print each frame's result as JSON")
     _trust_flag(p)
     p.set_defaults(func=cmd_scene)
 
     p = sub.add_parser("evaluate-scenes", help="detection precision, recall and AP on labelled RGB-D Scenes frames",
                        description="Run the scene step on every labelled frame under SCENES (an RGB-D Scenes v1 "
                        "folder: <scene>.mat beside <scene>/) and score it at IoU >= 0.5.")
-    p.add_argument("model", metavar="MODEL")
-    p.add_argument("scenes", metavar="SCENES")
-    p.add_argument("-o", "--output", required=True, metavar="REPORT")
+    p.add_argument("model", metavar="MODEL", help="a category model folder, or pretrained: the shipped model")
+    p.add_argument("scenes", metavar="SCENES", help="an RGB-D Scenes folder (frames and their labels)")
+    p.add_argument("-o", "--output", required=True, metavar="REPORT", help="the report folder (scenes.md, scenes.json, figures/)")
     p.add_argument("--min-confidence", type=_threshold, default=None, metavar="T|auto",
                    help="as dbn3d scene (default: the model's own threshold)")
     _cascade_option(p)
