@@ -120,6 +120,9 @@ def test_train_save_load_predict_from_the_store(store, tmp_path, dataset, capsys
     assert accuracy > 0.7
     rec = Recognizer.load(model)
     assert rec.proba_floor == 0.001 and rec.global_smoothing == 0.2  # the command's settings are the saved model's
+    chosen = line.splitlines()[1]  # what the fit chose, said
+    assert "held-out training views (validation accuracy" in chosen
+    assert f"keypoint weight {rec.fusion_weight_:g};" in chosen and "unknown" in chosen
     files = [str(p) for p in sorted(dataset.rglob("*_2_1.pcd"))]
     assert main(["predict", str(model), *files, "--json"]) == 0
     results = json.loads(capsys.readouterr().out)

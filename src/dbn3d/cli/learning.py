@@ -125,7 +125,26 @@ def _train_into(args, store) -> int:
             store.per_view(test), store.globals(test) if fusion != "local" else None))
         line += f"; {args.split} test accuracy {np.mean(predicted == labels[test]):.4f} on {len(test)} views"
     print(line)
+    print(_choices_line(recognizer))
     return 0
+
+
+def _choices_line(recognizer) -> str:
+    """What the fit chose on its held-out training views, in one line (or that it chose nothing)."""
+    chosen = (getattr(recognizer, "selection_", None) or {}).get("chosen")
+    threshold = recognizer.unknown_threshold_
+    said = f"unknown below {threshold:.3f}" if threshold is not None else "no unknown threshold"
+    if chosen is None:
+        return f"  chosen: nothing (too few views to hold any out: fixed settings); keypoint weight " \
+               f"{recognizer.fusion_weight_:g}; {said}"
+    parts = [f"keypoint weight {chosen['weight']:g}",
+             f"keypoints read {chosen['local_part'] or 'all'}, whole view reads {chosen['global_part'] or 'all'}"]
+    if chosen["params"]:
+        parts.append(", ".join(f"{k} {v}" for k, v in chosen["params"].items()))
+    if "temperature" in chosen:
+        parts.append(f"temperature {chosen['temperature']:.2f}")
+    return (f"  chosen on {recognizer.selection_['n_validation_views']} held-out training views "
+            f"(validation accuracy {chosen['accuracy']:.3f}): " + "; ".join(parts) + f"; {said}")
 
 
 def cmd_evaluate(args) -> int:
