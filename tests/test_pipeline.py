@@ -128,7 +128,10 @@ def test_train_save_load_predict_from_the_store(store, tmp_path, dataset, capsys
     results = json.loads(capsys.readouterr().out)
     assert [r["label"] for r in results] == list(rec.predict([read_cloud(f) for f in files]))
     assert all(len(r["top3"]) == 3 and 0 <= r["confidence"] <= 1 for r in results)
-    assert set(results[0]["seconds"]) >= {"read", "normals", "keypoints", "descriptors", "classifier"}
+    assert set(results[0]["seconds"]) >= {"read", "normals", "keypoints", "descriptors", "classifier", "total"}
+    for r in results:  # the stages add up to the file's total (what is left is bookkeeping between them)
+        stages = sum(v for k, v in r["seconds"].items() if k != "total")
+        assert stages <= r["seconds"]["total"] <= stages * 1.05 + 0.01
     crop = WASHINGTON / "rgbd-dataset" / "bowl" / "bowl_1" / "bowl_1_1_1_crop.png"
     assert main(["predict", str(model), str(crop)]) == 0  # a real Washington crop set is accepted
 

@@ -118,8 +118,12 @@ def _predict_file(model, path) -> dict:
         t_classify = time.perf_counter() - t
     except (Dbn3dError, ValueError) as exc:
         return {"file": path, "error": str(exc).splitlines()[0]}
+    # the stages, and the file's total from reading to its label (the first file's stages also carry the
+    # one-time loading of the numba kernels and the network)
+    seconds = {"read": t_read, **{k: v for k, v in desc.seconds.items() if k != "total"}, "classifier": t_classify}
+    seconds["total"] = time.perf_counter() - t0
     entry = {"file": path, "points": desc.n_points, "keypoints": desc.n_keypoints, "descriptors":
-             len(desc.descriptors), "seconds": {"read": t_read, **desc.seconds, "classifier": t_classify}}
+             len(desc.descriptors), "seconds": seconds}
     entry.update(predictions(model, proba[None], [desc])[0].to_json())  # unknown below the model's threshold
     return entry
 
