@@ -11,7 +11,7 @@ import numpy as np
 from .errors import Dbn3dWarning
 
 __all__ = ["fuse_log_posteriors", "choose_weight", "select_on_held_out", "Candidate", "FEW_SHOT_FUSION_WEIGHT",
-           "UNKNOWN_QUANTILE", "CASCADE_CONFIDENCE", "cascade_proba"]
+           "UNKNOWN_QUANTILE", "CASCADE_CONFIDENCE", "cascade_proba", "calibrate"]
 
 # unknown_threshold="auto" rejects this fraction of the held-out training views of known classes
 UNKNOWN_QUANTILE = 0.05
@@ -235,16 +235,25 @@ def select_on_held_out(model, per_view, labels, groups, G, grid, weight, lparts=
                        "chosen": {"params": best.params, "weight": best.weight, "local_part": best.local_part,
                                   "global_part": best.global_part, "accuracy": best.accuracy},
                        "table": table}
-    confidence = best.posteriors.max(axis=1) if len(best.posteriors) else np.zeros(0)
-    if getattr(model, "calibration", None) == "temperature" and len(best.truth) >= 2:
-        from .learn.proba import apply_temperature, fit_temperature
+    model.selection_["chosen"].update(calibrate(model, best.posteriors, best.truth))
+    return best.params, best.weight, best.local_part, best.global_part
 
-        model.temperature_ = fit_temperature(best.posteriors, best.truth)
-        confidence = apply_temperature(best.posteriors, model.temperature_).max(axis=1)
-        model.selection_["chosen"]["temperature"] = model.temperature_
+
+def calibrate(model, posteriors: np.ndarray, truth: np.ndarray) -> dict:
+    """Fit ``model``'s temperature (when its ``calibration`` is ``"temperature"``) and its open-set
+    threshold on held-out views: their posteriors before any temperature, (n, K), and the column
+    of their true class, (n,). The threshold is the :data:`UNKNOWN_QUANTILE` quantile of the
+    (scaled) highest posterior, kept as ``calibrated_threshold_`` and applied when
+    ``unknown_threshold="auto"``. Returns what it set."""
+    from .learn.proba import apply_temperature, fit_temperature
+
+    said = {}
+    confidence = posteriors.max(axis=1) if len(posteriors) else np.zeros(0)
+    if getattr(model, "calibration", None) == "temperature" and len(truth) >= 2:
+        model.temperature_ = said["temperature"] = fit_temperature(posteriors, truth)
+        confidence = apply_temperature(posteriors, model.temperature_).max(axis=1)
     if len(confidence):  # the open-set threshold, kept with the model even when not applied
-        model.calibrated_threshold_ = float(np.quantile(confidence, UNKNOWN_QUANTILE))
-        model.selection_["chosen"]["unknown_threshold"] = model.calibrated_threshold_
+        model.calibrated_threshold_ = said["unknown_threshold"] = float(np.quantile(confidence, UNKNOWN_QUANTILE))
         if model.unknown_threshold == "auto":
             model.unknown_threshold_ = model.calibrated_threshold_
-    return best.params, best.weight, best.local_part, best.global_part
+    return said

@@ -290,13 +290,11 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
     @staticmethod
     def _globals(descs):
-        if any(d.global_descriptor is None for d in descs):
-            return None
-        return np.stack([d.global_descriptor for d in descs]) if descs else None
+        none = not descs or any(d.global_descriptor is None for d in descs)
+        return None if none else np.stack([d.global_descriptor for d in descs])
 
     def _describe_all(self, clouds, progress=False):
         from tqdm.auto import tqdm
-
         return [self.describe(c) for c in tqdm(clouds, desc="describing", unit="view", disable=not progress)]
 
     # ---------------------------------------------------------------- training
@@ -318,9 +316,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
     def _per_view_cap(self, n_views: int) -> int | None:
         """Descriptors kept per training view (None: all) from the two limits."""
-        caps = []
-        if self.max_descriptors_per_view:
-            caps.append(int(self.max_descriptors_per_view))
+        caps = [int(self.max_descriptors_per_view)] if self.max_descriptors_per_view else []
         if self.max_descriptors:
             caps.append(max(1, -(-int(self.max_descriptors) // max(1, n_views))))
         return min(caps) if caps else None
@@ -377,6 +373,22 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if self.fusion != "local":
             self.global_classifier_ = self._fit_global(global_descriptors, labels, gpart)
         return self
+
+    def calibrate_descriptors(self, per_view: list[np.ndarray], labels, global_descriptors=None) -> dict:
+        """Refit the temperature and open-set threshold (:func:`dbn3d.fusion.calibrate`: what it set) on
+        views the fitted model was not trained on, given as :meth:`fit_descriptors` takes them."""
+        from .fusion import calibrate
+
+        labels = np.asarray(labels)
+        if not np.isin(labels, self.classes_).all():
+            raise ValueError(f"calibration labels the model does not know: {sorted(set(labels) - set(self.classes_))}")
+        kept, self.temperature_ = self.temperature_, 1.0
+        try:  # the posteriors before any temperature
+            proba = self.proba_from_descriptors(per_view, global_descriptors)
+        finally:
+            self.temperature_ = kept
+        ok = np.isfinite(proba).all(axis=1)
+        return calibrate(self, proba[ok], np.searchsorted(self.classes_, labels[ok]))
 
     def _fit_global(self, G, labels, part=None):
         from sklearn.base import clone

@@ -473,3 +473,44 @@ def test_temperature_calibration_is_fitted_on_held_out_views_and_lowers_the_cali
         Recognizer.load(tmp_path / "m", trust_unverified=True)
     with pytest.raises(ValueError, match="calibration must be None or 'temperature'"):
         Recognizer(calibration="isotonic").fit_descriptors(per_view, labels, groups=groups)
+
+
+def test_calibrating_a_fitted_model_on_other_views_refits_its_temperature_and_threshold():
+    """Recognizer.calibrate_descriptors: the final model's own posteriors on views it was not
+    trained on give the temperature of highest likelihood there (a smaller or larger one is less
+    likely), and the open-set threshold that rejects 5 % of them; the argmax never changes."""
+    from sklearn.linear_model import LogisticRegression
+
+    from dbn3d.pipeline import Recognizer
+
+    def views(seed, n):
+        rng = np.random.default_rng(seed)
+        labels = np.array(["a", "b", "c"] * n)
+        per_view = [rng.normal({"a": 0.35, "b": 0.0, "c": -0.35}[y], 1.0, (8, 3)).astype(np.float32) for y in labels]
+        return per_view, labels
+
+    per_view, labels = views(0, 80)
+    rec = Recognizer(classifier=LogisticRegression(), fusion="local", calibration="temperature",
+                     unknown_threshold="auto", random_state=0)
+    rec.fit_descriptors(per_view, labels, groups=[str(i % 4) for i in range(len(labels))])
+    held, truth = views(2, 100)
+    raw = rec.proba_from_descriptors(held, expert="local")  # unscaled
+    before = rec.proba_from_descriptors(held)
+    said = rec.calibrate_descriptors(held, truth)
+    assert said == {"temperature": rec.temperature_, "unknown_threshold": rec.calibrated_threshold_}
+    assert rec.unknown_threshold_ == rec.calibrated_threshold_
+    after = rec.proba_from_descriptors(held)
+    np.testing.assert_array_equal(before.argmax(1), after.argmax(1))
+    rows, cols = np.arange(len(truth)), np.searchsorted(rec.classes_, truth)
+
+    def nll(t):
+        logp = np.log(raw) / t
+        logp -= logp.max(1, keepdims=True)
+        return -np.mean(logp[rows, cols] - np.log(np.exp(logp).sum(1)))
+
+    assert nll(rec.temperature_) < min(nll(rec.temperature_ * 1.2), nll(rec.temperature_ / 1.2))
+    assert np.mean(after.max(1) < rec.calibrated_threshold_) == pytest.approx(0.05, abs=0.005)
+    kept = rec.temperature_
+    with pytest.raises(ValueError, match="does not know"):
+        rec.calibrate_descriptors(held, np.array(["z"] * len(held)))
+    assert rec.temperature_ == kept
