@@ -196,7 +196,8 @@ def accuracy_section(lines, model, taught, untaught, real) -> dict:
     truth = np.array([st.views[i].category for st, i in taught])
     preds, conf = {}, {}
     for e in experts:
-        P = model.proba_from_descriptors(per_view, G, expert=e)
+        # the model's own output (temperature-scaled, as predict sees it); an expert's alone is unscaled
+        P = model.proba_from_descriptors(per_view, G, expert=None if e == model.fusion else e)
         preds[e] = _closed_set(model, P)  # accuracy is the closed set's; rejection is measured below
         conf[e] = _confidence(P)
     cats = sorted(set(truth))

@@ -510,4 +510,4 @@ def test_train_over_an_existing_model_says_it_replaces_it(store, tmp_path, capsy
     assert main(argv) == 0
     assert "replaces" not in capsys.readouterr().out
     assert main(argv) == 0
-    assert capsys.readouterr().out.strip().endswith("; it replaces the model that was in the folder")
+    assert capsys.readouterr().out.splitlines()[0].endswith("; it replaces the model that was in the folder")

@@ -7,7 +7,9 @@ cereal box, soda can, flashlight) x 3 instances x 3 videos x 24 frames, every 3r
 CSHOT at SIFT keypoints fused with the *shape* whole-view descriptor (sizes and D2: the generated
 colours are procedural and do not transfer to real objects, docs/shipped-model.md); the default
 fused Recognizer with a 30,000-descriptor budget, seed 0 (its DBN without ``signed_sqrt`` and with
-0.01-scaled RBM weights, which the default's came later). ``BUILD.json`` beside it
+0.01-scaled RBM weights, which the default's came later); its temperature and open-set threshold
+fitted on generated instances of another seed (2 a category) that it was not trained on.
+``BUILD.json`` beside it
 records the command, the seed, the dbn3d and generator versions, and the SHA-256 of both files, and
 a test checks the shipped files against it. Torch's CPU training is deterministic for a given
 machine and thread count, so a rebuild there gives the same bytes; elsewhere the last float digits
@@ -31,7 +33,10 @@ __all__ = ["pretrained", "pretrained_path", "build", "BUILD_PARAMS"]
 BUILD_PARAMS = {"seed": 0, "style": "washington", "categories": [*CATEGORIES, *SCENE_CATEGORIES], "instances": 3,
                 "frames": 24, "every": 3, "descriptor": "cshot",
                 "global_descriptor": "shape", "task": "category", "fusion": "fused", "fusion_weight": 0.1,
-                "calibration": "temperature", "max_descriptors": 30000}
+                "calibration": "temperature", "max_descriptors": 30000,
+                # the final model's temperature and open-set threshold: fitted on its own posteriors for
+                # instances of another seed (Recognizer.calibrate_descriptors), not on the model of its split
+                "calibration_set": {"instances": 2, "seed": 1}}
 
 
 def pretrained_path() -> Path:
@@ -90,6 +95,13 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     model.fit_descriptors(store.per_view(everything), store.labels(p["task"]),
                           groups=task_groups(p["task"], store.views, everything),
                           global_descriptors=store.globals(everything), progress=progress)
+    c = p["calibration_set"]
+    generate(work / "calibration", categories=p["categories"], instances=c["instances"], frames=p["frames"],
+             seed=c["seed"], style=p["style"], workers=workers, progress=progress)
+    held = extract(work / "calibration", work / "calibration-store", descriptor=p["descriptor"], every=p["every"],
+                   global_descriptor=p["global_descriptor"], workers=workers, progress=progress)
+    rows = np.arange(len(held))
+    model.calibrate_descriptors(held.per_view(rows), held.labels(p["task"]), held.globals(rows))
     model.save(out)
     record = {"command": "python -m dbn3d.pretrained_model --build", "params": p, "dbn3d": __version__,
               "generator_version": GENERATOR_VERSION, "n_views": len(store),

@@ -135,10 +135,14 @@ def _choices_line(recognizer) -> str:
     threshold = recognizer.unknown_threshold_
     said = f"unknown below {threshold:.3f}" if threshold is not None else "no unknown threshold"
     if chosen is None:
-        return f"  chosen: nothing (too few views to hold any out: fixed settings); keypoint weight " \
-               f"{recognizer.fusion_weight_:g}; {said}"
-    parts = [f"keypoint weight {chosen['weight']:g}",
-             f"keypoints read {chosen['local_part'] or 'all'}, whole view reads {chosen['global_part'] or 'all'}"]
+        weight = f"keypoint weight {recognizer.fusion_weight_:g}; " if recognizer.fusion == "fused" else ""
+        return f"  chosen: nothing on held-out views (too few of them: fixed settings); {weight}{said}"
+    fusion = recognizer.fusion
+    parts = [f"keypoint weight {chosen['weight']:g}"] if fusion == "fused" else []
+    if fusion != "global":
+        parts.append(f"keypoints read {chosen['local_part'] or 'all'}")
+    if fusion != "local":
+        parts.append(f"whole view reads {chosen['global_part'] or 'all'}")
     if chosen["params"]:
         parts.append(", ".join(f"{k} {v}" for k, v in chosen["params"].items()))
     if "temperature" in chosen:
