@@ -240,6 +240,18 @@ def _keep_nearest(best_d, best_j, m, kk, d, j):
     return m
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _cube_reach(qx, qy, qz, cx, cy, cz, ring, origin, cell):
+    """Distance from a query in cell (cx, cy, cz) to the nearest face of the cube of cells
+    ``ring`` around it: every point nearer than this lies in the cube (at least ``ring * cell``)."""
+    reach = np.inf
+    for q, c, o in ((qx, cx, origin[0]), (qy, cy, origin[1]), (qz, cz, origin[2])):
+        lo = np.float64(q) - (o + (c - ring) * cell)
+        hi = (o + (c + ring + 1) * cell) - np.float64(q)
+        reach = min(reach, lo, hi)
+    return max(reach, ring * cell)
+
+
 @nb.njit(cache=True, error_model="numpy", nogil=True)
 def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, best_d, best_j, out_idx, out_d2):
     """k nearest of query i: a bounded insertion into (best_d, best_j), stable in grid order,
@@ -269,7 +281,7 @@ def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, be
                 s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
                 for j in range(s, e):
                     m = _keep_nearest(best_d, best_j, m, kk, sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz), j)
-        reach = ring * cell
+        reach = _cube_reach(qx, qy, qz, cx, cy, cz, ring, origin, cell)
         if (m >= kk and np.float64(best_d[kk - 1]) <= reach * reach) or ring >= max_ring:
             for t in range(min(m, kk)):
                 out_idx[i, t] = order[best_j[t]]
