@@ -1,6 +1,7 @@
 """Default training time: ``Recognizer().fit`` on 1,000 real Washington views, on this machine.
 
-    python benchmarks/bench_train.py [--root ../shared/data/washington-balls/rgbd-dataset] [--views 1000]
+    python benchmarks/bench_train.py [--root ../shared/data/washington-balls/rgbd-dataset] [--views 1000] \
+        [--recognizer '{"classifier_grid": "auto"}']
 
 The real balls (383 views) are cycled up to ``--views`` (describing is per view, training per
 descriptor: the time is what 1,000 views of this size cost). Prints the time to describe the
@@ -12,6 +13,7 @@ the training-set size. Labels: the instance; groups: the video (the lai-instance
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
@@ -28,13 +30,15 @@ def main():
     ap.add_argument("--root", default=str(DEFAULT_ROOT))
     ap.add_argument("--views", type=int, default=1000)
     ap.add_argument("--progress", action="store_true")
+    ap.add_argument("--recognizer", type=json.loads, default={}, metavar="JSON",
+                    help="Recognizer settings other than the defaults, e.g. '{\"classifier_grid\": \"auto\"}'")
     args = ap.parse_args()
     views = scan(args.root)
     views = [views[i % len(views)] for i in range(args.views)]
     t = time.perf_counter()
     clouds = [load_view(v) for v in views]
     t_read = time.perf_counter() - t
-    rec = Recognizer(random_state=0)
+    rec = Recognizer(random_state=0, **args.recognizer)
     t = time.perf_counter()
     descs = rec._describe_all(clouds, progress=args.progress)
     t_describe = time.perf_counter() - t

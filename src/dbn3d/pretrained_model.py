@@ -79,8 +79,9 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     everything = np.arange(len(store))
     # the shipped model predates the default's square-rooted inputs (signed_sqrt), RBMs started from Glorot-scaled
     # weights (init_scale 0.01: the RBMs' 0.01 and the same 0.01 softmax layer over them), descriptor parts
-    # (local_part, global_part) and the whole-view smoothing (global_smoothing): pinned, so that a rebuild gives its
-    # weights and weight (the file's parameter list gains those names) and docs/shipped-model.md stays its measurement
+    # (local_part, global_part), the whole-view smoothing (global_smoothing) and input dropout on CSHOT (input_dropout):
+    # pinned, so that a rebuild gives its weights and weight (the file's parameter list gains those names) and
+    # docs/shipped-model.md stays its measurement
     # the fusion weight is pinned at 0.1, the one the one-standard-error rule chose for the paper's 10: with the
     # four scene categories it picks 0.4 on the generated validation views, but the keypoint expert names 17 % of
     # the real views alone and 0.4 loses real views the whole view names (docs/shipped-model.md); the open-set
@@ -91,7 +92,8 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
                                   calibration=p["calibration"],
                                   random_state=p["seed"], local_part=None, global_part=None, global_smoothing=0.0,
                                   classifier=DBNClassifier.regularized(verbose=0, random_state=p["seed"],
-                                                                       signed_sqrt=False, init_scale=0.01))
+                                                                       signed_sqrt=False, init_scale=0.01,
+                                                                       input_dropout=0.0))
     model.fit_descriptors(store.per_view(everything), store.labels(p["task"]),
                           groups=task_groups(p["task"], store.views, everything),
                           global_descriptors=store.globals(everything), progress=progress)

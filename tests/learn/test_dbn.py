@@ -157,6 +157,26 @@ def test_seeded_fits_are_reproducible_on_cpu(digits):
     np.testing.assert_array_equal(a.predict_proba(Xte), b.predict_proba(Xte))
 
 
+
+@pytest.mark.parametrize("columns, same_as", [(1344, 0.2), (352, 0.0)])
+def test_auto_input_dropout_drops_a_fifth_of_cshot_sized_inputs_only(columns, same_as):
+    """The default's input dropout: 0.2 on CSHOT's 1,344 columns, none on SHOT's 352."""
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(60, columns)).astype(np.float32)
+    y = np.repeat([0, 1, 2], 20)
+    X[:, :8] += y[:, None]
+
+    def fit(input_dropout):
+        return DBNClassifier.regularized(hidden_layer_sizes=(8,), epochs=3, pretrain_epochs=1, random_state=3,
+                                         device="cpu", input_dropout=input_dropout).fit(X, y).predict_proba(X)
+
+    auto = fit("auto")
+    np.testing.assert_array_equal(auto, fit(same_as))
+    assert not np.array_equal(auto, fit(0.2 - same_as))  # the other rate gives another network
+    assert DBNClassifier.regularized().input_dropout == "auto"
+    with pytest.raises(ValueError, match="input_dropout must be"):
+        DBNClassifier(input_dropout="always").fit(X, y)
+
 def test_works_in_pipeline_grid_search_and_clone(digits):
     Xtr, Xte, ytr, yte = digits
     pipe = Pipeline([("scale", FunctionTransformer()), ("dbn", DBNClassifier((32,), epochs=15, pretrain_epochs=1,

@@ -54,8 +54,13 @@ __all__ = ["DBNClassifier", "ModelFormatError"]
 GAUSSIAN_PRETRAIN_RATE, GAUSSIAN_RATE_WIDTH = 0.01, 600
 REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation="sigmoid", pretrain_epochs=10,
                    pretrain_learning_rate="auto", learning_rate=0.1, learning_rate_decay=0.98, momentum=0.9,
-                   nesterov=True, l2=1e-4, epochs=50, dropout=0.0, input_dropout=0.0, early_stopping=False,
+                   nesterov=True, l2=1e-4, epochs=50, dropout=0.0, input_dropout="auto", early_stopping=False,
                    fine_tune="backprop", standardize=True, signed_sqrt=True)
+
+# input_dropout="auto": this probability for inputs of more than AUTO_INPUT_DROPOUT_COLUMNS columns
+# (CSHOT's 1,344), none for fewer (SHOT's 352, FPFH's 33); docs/accuracy.md, "Real apples and balls"
+AUTO_INPUT_DROPOUT = 0.2
+AUTO_INPUT_DROPOUT_COLUMNS = 1000
 
 
 def _signed_sqrt(block: np.ndarray) -> np.ndarray:
@@ -112,8 +117,10 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
     dropout : float, default=0.0
         Fine-tuning (backprop) drops each hidden unit with this probability in every minibatch
         and scales the others by 1 / (1 - p) (Hinton et al. 2012; Srivastava et al. 2014).
-    input_dropout : float, default=0.0
-        The same for the input units.
+    input_dropout : float or "auto", default=0.0
+        The same for the input units. ``"auto"``: 0.2 for inputs of more than 1,000 columns
+        (CSHOT), 0 for fewer (SHOT, FPFH): on real views of nearly alike objects it lifts CSHOT
+        and costs SHOT (docs/accuracy.md).
     label_smoothing : float, default=0.0
         Fine-tuning targets put this mass evenly on all classes (Szegedy et al. 2016): the
         network's per-descriptor posteriors stay away from 0 and 1, so a few confident keypoints
@@ -249,10 +256,13 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         pre-training epochs at rate 0.01 (``"auto"``: less for a first layer over 600 units),
         fine-tuning at rate 0.1 decayed by 0.98 an epoch (the paper's 0.3 x 0.9 per epoch is 0.0015
         by epoch 50), and the inputs square-rooted before they are z-scored (``signed_sqrt``).
-        Dropout and early stopping are off: each helps on new objects of known categories and
-        costs on new views of known objects, which real instance recognition decides
-        (``Recognizer(classifier_grid="auto")`` chooses input dropout on held-out views). Every
-        choice is measured in docs/accuracy.md, "Choosing the default classifier".
+        Hidden dropout and early stopping are off: each helps on new objects of known categories
+        and costs on new views of known objects, which real instance recognition decides. Input
+        dropout is ``"auto"``: 0.2 on CSHOT-sized inputs (over 1,000 columns), where on real views
+        of nearly alike objects it lifts every seed, none on SHOT-sized ones, where it costs
+        (``Recognizer(classifier_grid="auto")`` chooses it on held-out views instead). Every
+        choice is measured in docs/accuracy.md, "Real apples and balls" and "Choosing the default
+        classifier".
         """
         params = dict(REGULARIZED)
         params.update(overrides)
@@ -279,7 +289,11 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size!r}")
         if not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
+        if isinstance(self.input_dropout, str) and self.input_dropout != "auto":
+            raise ValueError(f"input_dropout must be a number in [0, 1) or 'auto', got {self.input_dropout!r}")
         for name in ("dropout", "input_dropout", "label_smoothing", "sparsity_target"):
+            if name == "input_dropout" and self.input_dropout == "auto":
+                continue
             if not 0.0 <= float(getattr(self, name)) < 1.0:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)!r}")
         if not float(self.sparsity_cost) >= 0.0:
@@ -403,7 +417,13 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
     def _network_options(self) -> dict:
         """What a FeedForward takes from the estimator, built or restored."""
         return {"gen": self._gen, "activation": self.activation, "dropout": float(self.dropout),
-                "input_dropout": float(self.input_dropout)}
+                "input_dropout": self._input_dropout()}
+
+    def _input_dropout(self) -> float:
+        """``input_dropout`` with ``"auto"`` resolved for this model's number of inputs."""
+        if isinstance(self.input_dropout, str):
+            return AUTO_INPUT_DROPOUT if self.n_features_in_ > AUTO_INPUT_DROPOUT_COLUMNS else 0.0
+        return float(self.input_dropout)
 
     def _fine_tune(self, sizes, pretrained, n_epochs, **kw):
         """Backprop (or the softmax layer only) on a new :class:`FeedForward` network."""
