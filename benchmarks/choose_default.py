@@ -11,7 +11,7 @@ validation groups for early stopping, seed 0). Prints a table of accuracies (%).
 A candidate is ``name=json``: {"base": "regularized" | "paper" | "nolearn", overrides...}; a
 bare name is a model of ``make_model`` (``rbf-svm``, ``knn``, ...); ``default`` is the
 Recognizer's own default classifier, ``default-grid`` the same with ``classifier_grid="auto"``
-(input dropout 0 or 0.5 chosen on held-out training views).
+(input dropout 0 or 0.2 chosen on held-out training views: dbn3d.settings.DEFAULT_CLASSIFIER_GRID).
 """
 
 from __future__ import annotations
