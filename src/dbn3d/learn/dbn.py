@@ -289,11 +289,11 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             raise ValueError(f"batch_size must be >= 1, got {self.batch_size!r}")
         if not self.learning_rate > 0:
             raise ValueError(f"learning_rate must be > 0, got {self.learning_rate!r}")
-        if isinstance(self.input_dropout, str) and self.input_dropout != "auto":
-            raise ValueError(f"input_dropout must be a number in [0, 1) or 'auto', got {self.input_dropout!r}")
         for name in ("dropout", "input_dropout", "label_smoothing", "sparsity_target"):
-            if name == "input_dropout" and self.input_dropout == "auto":
-                continue
+            if name == "input_dropout" and isinstance(self.input_dropout, str):
+                if self.input_dropout == "auto":
+                    continue
+                raise ValueError(f"input_dropout must be a number in [0, 1) or 'auto', got {self.input_dropout!r}")
             if not 0.0 <= float(getattr(self, name)) < 1.0:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)!r}")
         if not float(self.sparsity_cost) >= 0.0:
