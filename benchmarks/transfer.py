@@ -19,6 +19,10 @@ Usage::
 
     python benchmarks/transfer.py --train GENERATED_ROOT --work DIR [--out transfer.md]
     python benchmarks/transfer.py --model pretrained --train-store STORE --work DIR [--heldout HELD_STORE]
+    python benchmarks/transfer.py --model MODEL --work DIR
+
+A model without ``--train-store`` is tested with its own feature settings; the realism measure,
+which compares with its training views, is then left out.
 
 ``--heldout``: a store of generated views of instances the model never saw (another seed), for
 the calibration section (ECE and the reliability diagram, beside the real views').
@@ -46,18 +50,26 @@ REAL_SETS = {  # name -> (root, kinds)
 }
 
 
-def _extract(root, folder, like, workers):
+FEATURE_KEYS = ("descriptor", "keypoints", "support_radius", "normal_radius", "keypoint_params", "voxel_leaf",
+                "global_descriptor")
+
+
+def _extract(root, folder, features, workers):
+    """The store of the views under ``root`` with ``features`` (a store's or a model's feature
+    settings; {}: the defaults) in ``folder``, extracted unless a finished one with them is there."""
     from dbn3d.store import FeatureStore, extract
 
     folder = Path(folder)
+    params = {k: features[k] for k in FEATURE_KEYS if k in features}
     if (folder / "meta.json").exists():
         try:
-            return FeatureStore(folder)
+            store = FeatureStore(folder)
         except Exception:  # an unfinished extraction resumes below
             pass
-    f = like.features if like is not None else {}
-    params = {k: f[k] for k in ("descriptor", "keypoints", "support_radius", "normal_radius", "keypoint_params",
-                                "voxel_leaf", "global_descriptor") if k in f}
+        else:
+            if all(store.features.get(k) == v for k, v in params.items()):
+                return store
+            raise SystemExit(f"{folder} holds views described otherwise than {params}: give another --work")
     return extract(root, folder, workers=workers, progress=True, **params)
 
 
@@ -131,9 +143,11 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     train_store = Path(args.train_store or work / "train")
     if args.train:
-        train = _extract(args.train, train_store, None, args.workers)
-    else:
+        train = _extract(args.train, train_store, {}, args.workers)
+    elif args.train_store or not args.model:
         train = FeatureStore(train_store)
+    else:
+        train = None
     model = None
     if args.realism_only:
         pass
@@ -149,8 +163,9 @@ def main(argv=None) -> int:
                               groups=task_groups("category", train.views, idx),
                               global_descriptors=train.globals(idx), progress=True)
         model.save(work / "model")
-    tag = f"{train.features['descriptor']}-{train.features.get('global_descriptor')}"
-    real = {name: _extract(Path(args.shared) / root, work / f"real-{name}-{tag}", train, args.workers)
+    features = train.features if train is not None else model.feature_params().as_dict()
+    tag = f"{features['descriptor']}-{features.get('global_descriptor')}"
+    real = {name: _extract(Path(args.shared) / root, work / f"real-{name}-{tag}", features, args.workers)
             for name, (root, _) in REAL_SETS.items()}
 
     S = real["sample"]
@@ -162,9 +177,12 @@ def main(argv=None) -> int:
               for i in range(len(st)) if st.views[i].category in known]
     untaught = {name: [i for i in range(len(real[name])) if real[name].views[i].category not in known]
                 for name in ("others", "balls")}
-    f = train.features
-    lines = [f"# Transfer: trained on `{train.meta.get('root')}`, tested on the real views of `shared/data`", "",
-             f"Training set: {len(train)} generated views ({f['descriptor']} + {f.get('global_descriptor')})" +
+    f = features
+    source = f"`{train.meta.get('root')}`" if train is not None else f"`{args.model}`'s training views"
+    lines = [f"# Transfer: trained on {source}, tested on the real views of `shared/data`", "",
+             (f"Training set: {len(train)} generated views" if train is not None else "Features:")
+             + f" ({f['descriptor']} + {f.get('global_descriptor')}, voxel leaf {f.get('voxel_leaf')}, "
+               f"SIFT {f.get('keypoint_params')})" +
              (f", fusion weight {model.fusion_weight_:.2f}." if model is not None else "."), ""]
     summary = {}
     if model is not None:
@@ -172,7 +190,8 @@ def main(argv=None) -> int:
         held = FeatureStore(args.heldout) if args.heldout else None
         png = Path(args.reliability_png or work / "reliability.png")
         summary["ece"] = calibration_section(lines, model, taught, held, png)
-    summary["two_sample"] = realism_section(lines, train, S, idx, truth, args.seed)
+    if train is not None:
+        summary["two_sample"] = realism_section(lines, train, S, idx, truth, args.seed)
     lines += ["", f"({time.perf_counter() - t0:.0f} s; `python benchmarks/transfer.py {' '.join(argv or sys.argv[1:])}`)"]
     out = Path(args.out or work / "transfer.md")
     out.write_text("\n".join(lines) + "\n")

@@ -74,8 +74,8 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     t = time.perf_counter()
     generate(work / "data", categories=p["categories"], instances=p["instances"], frames=p["frames"],
              seed=p["seed"], style=p["style"], workers=workers, progress=progress)
-    store = extract(work / "data", work / "store", descriptor=p["descriptor"], every=p["every"],
-                    global_descriptor=p["global_descriptor"], workers=workers, progress=progress)
+    features = {k: p[k] for k in ("descriptor", "global_descriptor", "keypoint_params", "voxel_leaf") if k in p}
+    store = extract(work / "data", work / "store", every=p["every"], workers=workers, progress=progress, **features)
     everything = np.arange(len(store))
     # the shipped model predates the default's square-rooted inputs (signed_sqrt), RBMs started from Glorot-scaled
     # weights (init_scale 0.01: the RBMs' 0.01 and the same 0.01 softmax layer over them), descriptor parts
@@ -100,8 +100,8 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     c = p["calibration_set"]
     generate(work / "calibration", categories=p["categories"], instances=c["instances"], frames=p["frames"],
              seed=c["seed"], style=p["style"], workers=workers, progress=progress)
-    held = extract(work / "calibration", work / "calibration-store", descriptor=p["descriptor"], every=p["every"],
-                   global_descriptor=p["global_descriptor"], workers=workers, progress=progress)
+    held = extract(work / "calibration", work / "calibration-store", every=p["every"], workers=workers,
+                   progress=progress, **features)
     rows = np.arange(len(held))
     model.calibrate_descriptors(held.per_view(rows), held.labels(p["task"]), held.globals(rows))
     model.save(out)

@@ -46,6 +46,19 @@ def test_crop_cloud_uses_the_release_axes_and_drops_zero_depth():
     np.testing.assert_allclose(cloud.xyz[0], [(u - 320) * d / 570.3, d, (240 - v) * d / 570.3], atol=1e-6)
 
 
+def test_a_depth_image_of_either_byte_order_or_in_metres_gives_the_same_points():
+    from dbn3d.io.rgbd import depth_to_cloud, read_image
+
+    depth = read_image(CROP / "cell_phone" / "cell_phone_1" / "cell_phone_1_1_1_depthcrop.png", "depth")
+    native = depth_to_cloud(depth, offset=(300, 200))
+    swapped = depth_to_cloud(depth.astype(">u2"), offset=(300, 200))
+    np.testing.assert_array_equal(swapped.xyz, native.xyz)
+    np.testing.assert_array_equal(swapped.pixels, native.pixels)
+    metres = depth.astype(np.float32) / 1000
+    metres[depth == 0] = np.nan
+    np.testing.assert_allclose(depth_to_cloud(metres, offset=(300, 200), depth_scale=1.0).xyz, native.xyz, atol=1e-6)
+
+
 def test_scan_finds_every_release_and_subsamples_frames():
     views = scan(WASHINGTON, releases="all")
     kinds = {(v.name, v.kind) for v in views}

@@ -148,6 +148,18 @@ def test_real_frames_objects_are_found_against_the_dataset_boxes():
     assert m["class_agnostic"]["precision"] > 0.3
 
 
+def test_a_frame_segmented_on_every_second_pixel_gives_the_objects_of_every_pixel():
+    frame = read_frame(TABLE / "table_1" / "table_1_51.png")
+    _, full = segment_scene(frame, SceneParams(stride=1))
+    _, coarse = segment_scene(frame, SceneParams(stride=2))
+    assert len(coarse) == len(full) == 12
+    px = frame.cloud.pixels
+    for g in full:  # each object of the full-resolution segmentation, with almost all its points
+        h = max(coarse, key=lambda h: len(np.intersect1d(g, h)))
+        assert len(np.intersect1d(g, h)) / len(np.union1d(g, h)) > 0.9
+        assert (px[h] % 2 == 1).any(axis=1).mean() > 0.7  # the points between the grid's pixels too
+
+
 def test_clusters_held_above_the_table_are_dropped_with_their_reason_and_no_labelled_object_is():
     """The robot arm and the window sill over the real table are clusters whose lowest points are
     far above it: dropped (and listed with the reason), while every box of the dataset found
@@ -336,7 +348,8 @@ def test_all_nan_cloud_and_bad_labels_through_the_cli(tmp_path, capsys):
 
 def test_params_are_validated():
     for bad in ({"cluster_tolerance": 0}, {"max_tilt": 120}, {"min_height": 0.6}, {"edge_jump": -1},
-                {"min_confidence": 2}, {"plane_threshold": float("nan")}, {"max_base_height": 0}):
+                {"min_confidence": 2}, {"plane_threshold": float("nan")}, {"max_base_height": 0}, {"stride": 0},
+                {"stride": 1.5}, {"stride": 9}):
         with pytest.raises(ValueError, match="SceneParams"):
             SceneParams(**bad)
 

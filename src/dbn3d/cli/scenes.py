@@ -25,7 +25,7 @@ from .recognition import _model_and_inputs
 def _scene_params(args):
     from ..scene import SceneParams
 
-    return SceneParams(min_confidence=args.min_confidence, cascade=args.cascade)
+    return SceneParams(min_confidence=args.min_confidence, cascade=args.cascade, stride=args.stride)
 
 
 def _finite_numbers(text: str, n: int) -> list[float] | None:
@@ -246,12 +246,27 @@ def cmd_evaluate_scenes(args) -> int:
 
 
 def _cascade_option(p) -> None:
+    """``--cascade`` and ``--stride``: how much of each frame the scene step looks at."""
     from ..fusion import CASCADE_CONFIDENCE
+    from ..scene import SceneParams
 
     p.add_argument("--cascade", type=_cascade, default=CASCADE_CONFIDENCE, metavar="C|off",
                    help="a fused model answers an object whose whole-view posterior reaches C without detecting "
                         f"its keypoints (most of an object's cost); off: every object's keypoints are consulted "
                         f"(default {CASCADE_CONFIDENCE:g})")
+    p.add_argument("--stride", type=_stride, default=SceneParams.stride, metavar="N",
+                   help="segment an image frame on every N-th pixel of each row and column, then give each "
+                        "object every point of its pixels (1: segment every pixel; default %(default)s)")
+
+
+def _stride(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if not 1 <= value <= 8:
+        raise argparse.ArgumentTypeError(f"expected a whole number of pixels from 1 to 8, got {text!r}")
+    return value
 
 
 def add_commands(sub) -> None:

@@ -52,7 +52,7 @@ def read_image(path: str | os.PathLike, kind: str) -> np.ndarray:
             im.load()
             mode = im.mode
             if kind == "rgb":
-                arr = np.asarray(im.convert("RGB"))
+                arr = np.asarray(im if mode == "RGB" else im.convert("RGB"))
             elif kind == "depth":
                 if mode == "L":  # a picture of the depth (scaled for the eye), not millimetres
                     raise CloudFormatError(path, "depth image is 8-bit greyscale; depth must be 16-bit greyscale "
@@ -134,6 +134,8 @@ def depth_to_cloud(
         ``xyz`` in metres (y forward, x right, z up), ``rgb`` and ``pixels`` (frame pixels).
     """
     depth = np.asarray(depth_mm)
+    if not depth.dtype.isnative:  # a big-endian image (PNG's own byte order)
+        depth = depth.astype(depth.dtype.newbyteorder("="))
     fx, fy = (float(focal), float(focal)) if np.ndim(focal) == 0 else (float(focal[0]), float(focal[1]))
     with np.errstate(invalid="ignore"):
         valid = depth > 0
@@ -141,23 +143,19 @@ def depth_to_cloud(
         valid &= np.isfinite(depth)
     if mask is not None:
         valid &= mask
-    rows, cols = np.nonzero(valid)
-    u = cols.astype(np.int64) + offset[0]
-    v = rows.astype(np.int64) + offset[1]
+    from ._rgbd_kernel import backproject
+
     # y rounded to float32 first, as the release's own writer did (y = 0.766 -> 0.76599997)
-    # (a boolean mask, and np.take of the flat indices below, take nonzero's pixels in its order, faster)
-    y = (depth[valid].astype(np.float64) / float(depth_scale)).astype(np.float32).astype(np.float64)
-    xyz = np.empty((len(u), 3), dtype=np.float32)
-    xyz[:, 0] = (u - center[0]) * y / fx
-    xyz[:, 1] = y
-    xyz[:, 2] = (center[1] - v) * y / fy
+    xyz, pixels = backproject(depth, np.ascontiguousarray(valid), int(offset[0]), int(offset[1]), fx, fy,
+                              float(center[0]), float(center[1]), float(depth_scale))
     colors = None
     if rgb is not None:
         rgb = np.asarray(rgb)
         same = rgb.ndim == 3 and rgb.shape[:2] == depth.shape
+        # (np.take of the flat indices takes the pixels in the points' row-major order, faster than a mask)
         colors = (np.take(np.ascontiguousarray(rgb).reshape(-1, rgb.shape[2]), np.flatnonzero(valid), axis=0) if same
-                  else rgb[rows, cols])
-    return PointCloud(xyz, rgb=colors, pixels=np.stack([u, v], axis=1).astype(np.int32))
+                  else rgb[pixels[:, 1] - offset[1], pixels[:, 0] - offset[0]])
+    return PointCloud(xyz, rgb=colors, pixels=pixels)
 
 
 def rgbd_to_cloud(

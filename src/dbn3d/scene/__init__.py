@@ -32,10 +32,23 @@ y forward, z up), or a PCD/PLY file (organised or not; in its own axes). A camer
 from __future__ import annotations
 
 from ..errors import SceneError
-from .frames import frame_from_cloud, frame_from_rgbd, frame_paths, read_frame, recording_frames
-from .recognise import annotate, recognize_scene
-from .segment import find_support_plane, segment_scene
 from .types import UP_WASHINGTON, SceneFrame, SceneObject, SceneParams, SceneResult
+
+# the steps are imported on first use (PEP 562): the settings and result types alone need no kernel,
+# so the command line can build its options from SceneParams and still start at once
+_LAZY = {"frame_from_cloud": ".frames", "frame_from_rgbd": ".frames", "frame_paths": ".frames",
+         "read_frame": ".frames", "recording_frames": ".frames", "annotate": ".recognise",
+         "recognize_scene": ".recognise", "find_support_plane": ".segment", "segment_scene": ".segment"}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'dbn3d.scene' has no attribute {name!r}")
 
 __all__ = ["SceneError", "SceneFrame", "SceneParams", "SceneObject", "SceneResult", "read_frame", "frame_from_rgbd",
            "frame_from_cloud", "recording_frames", "find_support_plane", "segment_scene", "recognize_scene", "annotate",

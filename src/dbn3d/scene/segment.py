@@ -213,7 +213,7 @@ def _footprints_overlap(a, b, share=0.2) -> bool:
     return False
 
 
-def _split_at_edges(pixels, depth, xyz, normal, params):
+def _split_at_edges(pixels, depth, xyz, normal, params, min_points):
     """Labels (0..k-1) of the parts of one cluster cut at depth edges; crumbs join the nearest part.
 
     Parts whose footprints on the table overlap are one object seen in two pieces (a bowl's
@@ -226,7 +226,7 @@ def _split_at_edges(pixels, depth, xyz, normal, params):
     index_img[pixels[:, 1] - v0, pixels[:, 0] - u0] = np.arange(len(pixels))
     roots = _edge_components(index_img, depth.astype(np.float64), float(params.edge_jump))
     inverse, counts = unique_inverse(roots, len(roots))
-    big = np.flatnonzero(counts >= params.min_points)
+    big = np.flatnonzero(counts >= min_points)
     if len(big) <= 1:
         return np.zeros(len(pixels), np.int64)
     e1, e2 = plane_basis(normal)
@@ -251,9 +251,85 @@ def _split_at_edges(pixels, depth, xyz, normal, params):
     return part
 
 
+@nb.njit(cache=True)
+def _on_grid(pixels, stride):
+    """The indices of the points whose pixel (u, v) lies on every ``stride``-th column and row."""
+    n = pixels.shape[0]
+    keep = np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        if pixels[i, 0] % stride == 0 and pixels[i, 1] % stride == 0:
+            keep[m] = i
+            m += 1
+    return keep[:m].copy()
+
+
+@nb.njit(cache=True)
+def _grow_to_blocks(xyz, pixels, stride, owner, seed_xyz, normal, d, min_height, max_height, max_depth, reach2,
+                    n_objects):
+    """Every point of the frame to an object segmented on the pixel grid.
+
+    ``owner`` (rows, columns) holds the object (-1: none) of each block of ``stride`` x
+    ``stride`` pixels, ``seed_xyz`` (rows, columns, 3) its segmented point. A point (float32
+    ``xyz`` (n, 3), ``pixels`` (n, 2) u, v) within ``max_depth`` of the camera and within the
+    heights of an object above the plane (``normal``, ``d``) goes to the object of the nearest
+    seed of its block and the 8 around it, when that lies within ``sqrt(reach2)`` metres.
+
+    Returns the points' indices grouped by object, ascending within each, and each object's
+    first position in them (``n_objects + 1`` bounds).
+    """
+    rows, cols = owner.shape
+    near = np.zeros((rows, cols), np.bool_)  # blocks with an owned block around them
+    for v in range(rows):
+        for u in range(cols):
+            if owner[v, u] >= 0:
+                for vv in range(max(v - 1, 0), min(v + 2, rows)):
+                    for uu in range(max(u - 1, 0), min(u + 2, cols)):
+                        near[vv, uu] = True
+    n = xyz.shape[0]
+    part = np.full(n, -1, np.int64)
+    counts = np.zeros(n_objects + 1, np.int64)
+    for i in range(n):
+        bu = pixels[i, 0] // stride
+        bv = pixels[i, 1] // stride
+        if bv >= rows or bu >= cols or not near[bv, bu]:
+            continue
+        x, y, z = np.float64(xyz[i, 0]), np.float64(xyz[i, 1]), np.float64(xyz[i, 2])
+        h = x * normal[0] + y * normal[1] + z * normal[2] + d
+        if not (min_height < h < max_height) or np.sqrt(xyz[i, 0] * xyz[i, 0] + xyz[i, 1] * xyz[i, 1]
+                                                        + xyz[i, 2] * xyz[i, 2]) > max_depth:
+            continue
+        best = reach2
+        for v in range(max(bv - 1, 0), min(bv + 2, rows)):
+            for u in range(max(bu - 1, 0), min(bu + 2, cols)):
+                k = owner[v, u]
+                if k < 0:
+                    continue
+                d2 = (x - seed_xyz[v, u, 0]) ** 2 + (y - seed_xyz[v, u, 1]) ** 2 + (z - seed_xyz[v, u, 2]) ** 2
+                if d2 <= best:
+                    best = d2
+                    part[i] = k
+        if part[i] >= 0:
+            counts[part[i] + 1] += 1
+    for k in range(n_objects):
+        counts[k + 1] += counts[k]
+    fill = counts[:n_objects].copy()
+    order = np.empty(counts[n_objects], np.int64)
+    for i in range(n):
+        if part[i] >= 0:
+            order[fill[part[i]]] = i
+            fill[part[i]] += 1
+    return order, counts
+
+
 def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, seconds: dict | None = None,
                   not_objects: list | None = None):
     """The support plane and the objects on it.
+
+    An image frame is segmented on every ``params.stride``-th pixel of each row and column; each
+    object then takes the frame's points of its pixel blocks (``stride`` x ``stride``) that stand
+    within the heights of an object and within the cluster tolerance of the block's segmented
+    point, so that it keeps the frame's full resolution.
 
     Returns
     -------
@@ -275,7 +351,16 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     t = time.perf_counter()
     cloud = frame.cloud
     xyz = cloud.xyz
-    idx_near, pts = _near_points(np.ascontiguousarray(xyz, dtype=np.float32), np.float32(params.max_depth))
+    stride = int(params.stride)
+    if stride <= 1 or frame.size is None or cloud.pixels is None:
+        stride, grid = 1, None
+    else:  # the points on the pixel grid
+        grid = _on_grid(cloud.pixels, stride)
+    idx_near, pts = _near_points(np.ascontiguousarray(xyz if grid is None else xyz[grid], dtype=np.float32),
+                                 np.float32(params.max_depth))
+    if grid is not None:
+        idx_near = grid[idx_near]
+    min_points = max(3, int(np.ceil(params.min_points / stride ** 2)))
     normal, d, inliers = find_support_plane(pts, threshold=params.plane_threshold, up=frame.up,
                                             max_tilt=params.max_tilt, iterations=params.plane_iterations,
                                             seed=params.seed, path=frame.path)
@@ -290,32 +375,47 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     cand_idx, above = cand_idx[inside], cand[inside]
     seconds["table"] = time.perf_counter() - t
     t = time.perf_counter()
-    labels = euclidean_clusters(above, params.cluster_tolerance, min_size=params.min_points,
+    labels = euclidean_clusters(above, params.cluster_tolerance, min_size=min_points,
                                 leaf=params.cluster_tolerance / 4)
-    objects = []
+    found = []  # (indices into the near points on the grid, of one object or one cluster that is not)
     for members in _members(labels, labels.max() + 1 if len(labels) else 0):
-        if (frame.size is not None and cloud.pixels is not None and params.edge_jump > 0):
+        if frame.size is not None and cloud.pixels is not None and params.edge_jump > 0:
             sub = idx_near[cand_idx[members]]
-            parts = _split_at_edges(cloud.pixels[sub].astype(np.int64), distance_from_camera(xyz[sub]), above[members],
-                                    normal, params)
-            groups = [members[p] for p in _members(parts, parts.max() + 1)]
+            parts = _split_at_edges(cloud.pixels[sub].astype(np.int64) // stride, distance_from_camera(xyz[sub]),
+                                    above[members], normal, params, min_points)
+            found += [cand_idx[members[p]] for p in _members(parts, parts.max() + 1)]
         else:
-            groups = [members]
-        for g in groups:
-            if len(g) < params.min_points:
-                continue
-            ext = column_max(above[g]) - column_min(above[g])
-            base = float(np.quantile(height[cand_idx[g]], 0.02))
-            if ext.max() > params.max_extent:
-                reason = f"{ext.max() * 100:.0f} cm across, larger than an object ({params.max_extent * 100:g} cm)"
-            elif base > params.max_base_height:
-                reason = (f"held above the table: its base is {base * 100:.0f} cm above it "
-                          f"(an object stands within {params.max_base_height * 100:g} cm)")
-            else:
-                objects.append(idx_near[cand_idx[g]])
-                continue
-            if not_objects is not None:
-                not_objects.append((idx_near[cand_idx[g]], reason))
+            found.append(cand_idx[members])
+    if grid is None:
+        groups = [idx_near[g] for g in found]
+    else:  # every point of the frame to the object of its pixel block
+        shape = (int(frame.size[1]) // stride + 1, int(frame.size[0]) // stride + 1)
+        owner = np.full(shape, -1, np.int64)
+        seed_xyz = np.zeros((*shape, 3))
+        for k, g in enumerate(found):
+            px = cloud.pixels[idx_near[g]] // stride
+            owner[px[:, 1], px[:, 0]] = k
+            seed_xyz[px[:, 1], px[:, 0]] = pts[g]
+        order, bounds = _grow_to_blocks(np.ascontiguousarray(xyz, dtype=np.float32), cloud.pixels, stride, owner,
+                                        seed_xyz, normal, float(d), params.min_height, params.max_height,
+                                        params.max_depth, params.cluster_tolerance ** 2, len(found))
+        groups = [order[bounds[k]:bounds[k + 1]] for k in range(len(found))]
+    objects = []
+    for g in groups:
+        if len(g) < params.min_points:
+            continue
+        ext = column_max(xyz[g]) - column_min(xyz[g])
+        base = float(np.quantile(xyz[g].astype(np.float64) @ normal + d, 0.02))
+        if ext.max() > params.max_extent:
+            reason = f"{ext.max() * 100:.0f} cm across, larger than an object ({params.max_extent * 100:g} cm)"
+        elif base > params.max_base_height:
+            reason = (f"held above the table: its base is {base * 100:.0f} cm above it "
+                      f"(an object stands within {params.max_base_height * 100:g} cm)")
+        else:
+            objects.append(g)
+            continue
+        if not_objects is not None:
+            not_objects.append((g, reason))
     objects.sort(key=len, reverse=True)
     seconds["clusters"] = time.perf_counter() - t
     return (normal, d), objects

@@ -53,6 +53,9 @@ class SceneParams:
         keypoints (:func:`dbn3d.fusion.cascade_proba`); None: every object's keypoints are consulted.
     plane_iterations, seed : int
         RANSAC hypotheses and seed.
+    stride : int
+        An image frame is segmented on every ``stride``-th pixel of each row and column (1: every
+        pixel); its objects keep every point of their pixels (:func:`dbn3d.scene.segment_scene`).
     """
 
     plane_threshold: float = 0.012
@@ -70,6 +73,7 @@ class SceneParams:
     cascade: float | None = CASCADE_CONFIDENCE
     plane_iterations: int = 300
     seed: int = 0
+    stride: int = 2
 
     def __post_init__(self):
         for name in ("plane_threshold", "min_height", "max_height", "cluster_tolerance", "max_extent", "max_depth",
@@ -91,6 +95,8 @@ class SceneParams:
             raise ValueError("SceneParams: min_height must be below max_height")
         if int(self.min_points) < 3 or int(self.plane_iterations) < 1:
             raise ValueError("SceneParams: min_points must be >= 3 and plane_iterations >= 1")
+        if not (isinstance(self.stride, int) and 1 <= self.stride <= 8):
+            raise ValueError(f"SceneParams: stride must be a whole number of pixels from 1 to 8, got {self.stride!r}")
 
 
 @dataclass
