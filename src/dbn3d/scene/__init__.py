@@ -15,7 +15,9 @@ The tabletop pipeline of PCL's tutorials and of Lai et al.'s RGB-D Scenes work, 
 3. **Touching objects split at depth edges** -- in an organised frame each cluster is cut where
    image neighbours jump in depth by more than ``edge_jump`` (relative to their depth), the
    edge the depth image shows between an object and one behind it; parts of at least
-   ``min_points`` become objects, crumbs go back to the nearest part.
+   ``min_points`` become objects, crumbs go back to the nearest part. Steps 1-3 run on every
+   ``stride``-th pixel of each row and column of an image frame; each object then takes the
+   frame's points of its pixel blocks, so that it keeps the full resolution.
 4. **Per object** -- the category model (and optionally an instance model) labels the object's
    cloud; the result holds label, confidence, top-3, point count, 3D centroid and oriented box
    (metres, frame axes: the box's third axis is the table normal), and the 2D image box in
