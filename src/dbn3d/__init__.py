@@ -9,6 +9,7 @@ from __future__ import annotations
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path as _Path
 
+from ._lazy import lazy_attributes
 from ._numba_cache import configure as _configure_numba_cache
 from .errors import CloudFormatError, Dbn3dError, Dbn3dWarning
 
@@ -28,18 +29,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name):
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'dbn3d' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())
 
 try:
     __version__ = version("dbn3d")

@@ -7,19 +7,10 @@ loading torch or scikit-learn.
 
 __all__ = ["RBM", "DBNClassifier", "ModelFormatError", "TrainingDivergedError", "holdout_split"]
 
+from .._lazy import lazy_attributes
+
 _LAZY = {"RBM": ".rbm", "DBNClassifier": ".dbn", "ModelFormatError": ".dbn", "TrainingDivergedError": ".rbm",
          "holdout_split": ".split"}
 
 
-def __getattr__(name):
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'dbn3d.learn' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(_LAZY))
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())

@@ -33,6 +33,7 @@ y forward, z up), or a PCD/PLY file (organised or not; in its own axes). A camer
 
 from __future__ import annotations
 
+from .._lazy import lazy_attributes
 from ..errors import SceneError
 from .types import UP_WASHINGTON, SceneFrame, SceneObject, SceneParams, SceneResult
 
@@ -43,14 +44,7 @@ _LAZY = {"frame_from_cloud": ".frames", "frame_from_rgbd": ".frames", "frame_pat
          "recognize_scene": ".recognise", "find_support_plane": ".segment", "segment_scene": ".segment"}
 
 
-def __getattr__(name):
-    if name in _LAZY:
-        import importlib
-
-        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'dbn3d.scene' has no attribute {name!r}")
+__getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())
 
 __all__ = ["SceneError", "SceneFrame", "SceneParams", "SceneObject", "SceneResult", "read_frame", "frame_from_rgbd",
            "frame_from_cloud", "recording_frames", "find_support_plane", "segment_scene", "recognize_scene", "annotate",
