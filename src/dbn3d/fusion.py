@@ -19,7 +19,7 @@ UNKNOWN_QUANTILE = 0.05
 FEW_SHOT_FUSION_WEIGHT = 0.5
 # cascade_proba: a view whose whole-view posterior reaches this is answered without its keypoints
 # (docs/scenes.md, "Speed", measures the choice on real views)
-CASCADE_CONFIDENCE = 0.9
+CASCADE_CONFIDENCE = 0.95
 
 
 def fuse_log_posteriors(log_local, log_global, w, global_smoothing=0.0) -> np.ndarray:

@@ -32,7 +32,7 @@ __all__ = ["pretrained", "pretrained_path", "build", "BUILD_PARAMS"]
 
 BUILD_PARAMS = {"seed": 0, "style": "washington", "categories": [*CATEGORIES, *SCENE_CATEGORIES], "instances": 3,
                 "frames": 24, "every": 3, "descriptor": "cshot",
-                "global_descriptor": "shape", "task": "category", "fusion": "fused", "fusion_weight": 0.1,
+                "global_descriptor": "shape-upright", "task": "category", "fusion": "fused", "fusion_weight": 0.1,
                 "calibration": "temperature", "max_descriptors": 30000,
                 # the final model's temperature and open-set threshold: fitted on its own posteriors for
                 # instances of another seed (Recognizer.calibrate_descriptors), not on the model of its split

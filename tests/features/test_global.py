@@ -8,7 +8,7 @@ import pytest
 
 from conftest import WASHINGTON
 from dbn3d import PointCloud, read_cloud
-from dbn3d.features import GLOBAL_DESCRIPTORS, colour_shape, lab_histogram, shape_statistics, vfh
+from dbn3d.features import GLOBAL_DESCRIPTORS, colour_shape, lab_histogram, shape_statistics, shape_upright, vfh
 from dbn3d.normals import estimate_normals
 
 PCLREF = WASHINGTON.parent / "pclref"
@@ -56,6 +56,36 @@ def test_shape_statistics_are_sizes_in_metres():
     assert d2.sum() == pytest.approx(1.0) and d2[10:].sum() == 0  # the diagonal is 0.23 m: no pair in 0.25+
     twice = shape_statistics(PointCloud(box * 2))
     np.testing.assert_allclose(twice[:6], 2 * s[:6], rtol=0.03)  # sizes scale with the object
+
+
+def _patch(u, w, centre, n=2000, seed=0):
+    """Points on a 20 x 20 cm square spanned by unit ``u`` and ``w`` around ``centre`` (metres)."""
+    a, b = np.random.default_rng(seed).uniform(-0.1, 0.1, (2, n))
+    return PointCloud((centre + a[:, None] * np.asarray(u) + b[:, None] * np.asarray(w)).astype(np.float32))
+
+
+def test_shape_upright_tells_a_lying_surface_from_a_standing_one_under_a_camera_looking_down():
+    """A camera at the origin looking 45 degrees down (x right, z its up): the world's up is
+    (0, -sin 45, cos 45) in its axes. A square lying on the table (normal: the world's up) and one
+    standing (normal: towards the camera, level) have the same sizes and D2."""
+    e = np.deg2rad(45)
+    up = np.array([0.0, -np.sin(e), np.cos(e)])
+    centre = np.array([0.0, 1.0, 0.0])
+    lying = _patch([1, 0, 0], np.cross(up, [1, 0, 0]), centre)
+    standing = _patch([1, 0, 0], up, centre)
+    a, b = shape_upright(lying), shape_upright(standing)
+    assert a.shape == (24,) and np.array_equal(a[:22], shape_statistics(lying))
+    np.testing.assert_allclose(a[:22], b[:22], atol=2e-3)  # the same sizes and D2
+    assert a[22] == pytest.approx(np.cos(e), abs=0.05) and b[22] == pytest.approx(-np.sin(e), abs=0.05)
+    assert abs(a[23]) < 0.1 and abs(b[23]) < 0.1  # a square has no longest axis
+    rod = _patch([0, 0, 1], [0.05, 0, 0], centre)  # 20 x 1 cm, upright in the image
+    assert shape_upright(rod)[23] > 0.8
+    ball = np.random.default_rng(1).normal(size=(3000, 3))
+    ball = 0.04 * ball / np.linalg.norm(ball, axis=1, keepdims=True) + centre
+    for turn in (0.0, 0.7):  # a round view's axes are its noise's: they weigh nothing
+        c, s_ = np.cos(turn), np.sin(turn)
+        turned = ball @ np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]]).T
+        assert np.abs(shape_upright(PointCloud(turned.astype(np.float32)))[22:]).max() < 0.1
 
 
 def test_colour_shape_kernels_equal_numpy_on_a_real_view():

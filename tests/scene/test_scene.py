@@ -479,21 +479,21 @@ def test_segment_pcd_of_the_washington_release_reads_as_a_frame_in_its_pixels():
 def test_a_model_of_generated_views_knows_and_labels_the_real_table():
     """The shipped category model, trained on generated views only (14 categories: the paper's 10
     and the tables' caps, cereal boxes, soda cans and flashlights), knows every category labelled
-    on the real table_1 frames and names most of the objects it finds (benchmarks/transfer.py:
-    17 of 25; bowls 4/4, mugs 5/5, cans 2/2, flashlights 2/2, caps 3/8, cereal boxes 1/4), where
-    the 10-category model could name only the 9 bowls and mugs among them."""
+    on the real table_1 frames and names most of the objects it finds (benchmarks/transfer.py,
+    closed set: 19 of 25; bowls 4/4, mugs 5/5, cans 2/2, flashlights 2/2, caps 3/8, cereal boxes
+    3/4), where the 10-category model could name only the 9 bowls and mugs among them."""
     from dbn3d.pretrained_model import pretrained
 
     model = pretrained()
     records = scan_scenes(SCENES)
     assert {b.category for r in records for b in r.boxes} <= {str(c) for c in model.classes_}
-    ev = evaluate_scenes(records, model)
+    ev = evaluate_scenes(records, model, params=SceneParams(min_confidence=0))
     assert ev.metrics["class_agnostic"]["recall"] >= 0.8
     known = {r["category"]: r for r in ev.metrics["per_category"]}
     assert known["bowl"]["n_truth"] == 4 and known["coffee_mug"]["n_truth"] == 6
     assert known["bowl"]["tp"] + known["coffee_mug"]["tp"] >= 8
     assert ev.metrics["n_known_found"] >= 22
-    assert ev.metrics["label_accuracy"] >= 0.6
+    assert ev.metrics["label_accuracy"] >= 0.7
 
 
 def test_cli_scene_gives_two_inputs_of_one_name_their_own_outputs(generated, model, tmp_path, capsys):

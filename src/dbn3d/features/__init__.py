@@ -17,13 +17,15 @@ from .whole import (
     COLOUR_SHAPE_LENGTH,
     LAB_HISTOGRAM_LENGTH,
     SHAPE_STATISTICS_LENGTH,
+    SHAPE_UPRIGHT_LENGTH,
     colour_shape,
     lab_histogram,
     shape_statistics,
+    shape_upright,
 )
 
 __all__ = ["shot_lrf", "shot", "cshot", "fpfh", "SHOT_LENGTH", "CSHOT_LENGTH", "FPFH_LENGTH", "lab_histogram",
-           "shape_statistics", "colour_shape", "vfh", "VFH_LENGTH", "GLOBAL_DESCRIPTORS", "GlobalDescriptor",
+           "shape_statistics", "colour_shape", "shape_upright", "vfh", "VFH_LENGTH", "GLOBAL_DESCRIPTORS", "GlobalDescriptor",
            "global_descriptor", "LOCAL_DESCRIPTORS", "LocalDescriptor", "local_descriptor"]
 
 
@@ -102,6 +104,9 @@ GLOBAL_DESCRIPTORS = {
                                "CIELab histogram and colour mean/spread"),
     "shape": GlobalDescriptor("shape", lambda cloud, normals: shape_statistics(cloud), SHAPE_STATISTICS_LENGTH,
                               False, "sizes in metres (covariance, extents) and D2"),
+    "shape-upright": GlobalDescriptor("shape-upright", lambda cloud, normals: shape_upright(cloud),
+                                      SHAPE_UPRIGHT_LENGTH, False,
+                                      "sizes in metres, D2, and how the view stands to the camera's up (z)"),
     "vfh": GlobalDescriptor("vfh", lambda cloud, normals: vfh(cloud, normals), VFH_LENGTH, False,
                             "Viewpoint Feature Histogram, equal to PCL's VFHEstimation", needs_normals=True),
 }

@@ -11,7 +11,13 @@ half, in metres and PCL's CIELab:
   extents along the principal axes (metres, largest first), and the D2 shape distribution of
   Osada et al. (2002) -- the histogram of distances between random point pairs, over 0-0.4 m
   in 16 bins, square-rooted: 22 values;
-* :func:`colour_shape`: both, 172 values (the default global descriptor).
+* :func:`colour_shape`: both, 172 values (the default global descriptor);
+* :func:`shape_upright`: :func:`shape_statistics` and how the view stands to the camera's up
+  (the cloud's z axis, as in the Washington axes): its flattest axis's up component, turned to
+  the camera and weighted by how flat the view is, and its longest axis's, weighted by how long:
+  24 values. A lying notebook and a standing cereal box, or an oblate tomato and a round apple,
+  have the same sizes and D2 and stand otherwise; a round view's axes, which its noise decides,
+  weigh nothing.
 
 Lai et al. (2011), the dataset's own baselines, described views by colour histograms and sizes
 in the same spirit. Both are deterministic: D2's pairs come from a generator seeded by the
@@ -35,8 +41,8 @@ import numpy as np
 from ..cloud import PointCloud, as_cloud
 from .shot import _lab
 
-__all__ = ["lab_histogram", "shape_statistics", "colour_shape", "LAB_HISTOGRAM_LENGTH",
-           "SHAPE_STATISTICS_LENGTH", "COLOUR_SHAPE_LENGTH"]
+__all__ = ["lab_histogram", "shape_statistics", "colour_shape", "shape_upright", "LAB_HISTOGRAM_LENGTH",
+           "SHAPE_STATISTICS_LENGTH", "COLOUR_SHAPE_LENGTH", "SHAPE_UPRIGHT_LENGTH"]
 
 LAB_BINS = (4, 6, 6)
 LAB_RANGE = ((0.0, 1.0), (-0.6, 0.6), (-0.6, 0.6))  # normalised L, a, b; values outside go to the end bins
@@ -46,6 +52,7 @@ D2_PAIRS = 4096
 LAB_HISTOGRAM_LENGTH = int(np.prod(LAB_BINS)) + 6
 SHAPE_STATISTICS_LENGTH = 6 + D2_BINS
 COLOUR_SHAPE_LENGTH = LAB_HISTOGRAM_LENGTH + SHAPE_STATISTICS_LENGTH
+SHAPE_UPRIGHT_LENGTH = SHAPE_STATISTICS_LENGTH + 2
 
 
 def _finite_xyz(cloud: PointCloud) -> tuple[np.ndarray, np.ndarray]:
@@ -167,17 +174,24 @@ def _lab_part(rgb: np.ndarray) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def _shape_part(xyz: np.ndarray) -> np.ndarray:
+def _shape_part(xyz: np.ndarray, upright: bool = False) -> np.ndarray:
+    length = SHAPE_UPRIGHT_LENGTH if upright else SHAPE_STATISTICS_LENGTH
     if len(xyz) < 3:
-        return np.full(SHAPE_STATISTICS_LENGTH, np.nan, np.float32)
-    centred = xyz - xyz.mean(axis=0)
+        return np.full(length, np.nan, np.float32)
+    mean = xyz.mean(axis=0)
+    centred = xyz - mean
     evals, evecs = np.linalg.eigh(centred.T @ centred / len(xyz))
     order = np.argsort(evals)[::-1]
     evals, evecs = np.maximum(evals[order], 0.0), np.ascontiguousarray(evecs[:, order])
     first, second = np.random.default_rng(len(xyz)).integers(0, len(xyz), (2, D2_PAIRS))
-    out = np.empty(SHAPE_STATISTICS_LENGTH)
+    out = np.empty(length)
     out[:3] = np.sqrt(evals)
-    _shape_kernel(centred, evecs, xyz, first, second, D2_MAX, out[3:])
+    _shape_kernel(centred, evecs, xyz, first, second, D2_MAX, out[3:SHAPE_STATISTICS_LENGTH])
+    if upright:
+        s1, s2, s3 = out[:3]
+        flat = evecs[:, 2] if evecs[:, 2] @ mean <= 0 else -evecs[:, 2]  # turned to the camera at the origin
+        out[SHAPE_STATISTICS_LENGTH] = (s2 - s3) / s2 * flat[2] if s2 > 0 else 0.0
+        out[SHAPE_STATISTICS_LENGTH + 1] = (s1 - s2) / s1 * abs(evecs[2, 0]) if s1 > 0 else 0.0
     return out.astype(np.float32)
 
 
@@ -216,6 +230,23 @@ def shape_statistics(cloud: PointCloud) -> np.ndarray:
         NaN everywhere for fewer than 3 points.
     """
     return _shape_part(_finite_xyz(as_cloud(cloud, "shape_statistics"))[0])
+
+
+def shape_upright(cloud: PointCloud) -> np.ndarray:
+    """:func:`shape_statistics` of a view and how it stands to the camera's up (+z).
+
+    Returns
+    -------
+    ndarray of shape (24,), float32
+        The 22 values of :func:`shape_statistics`; then, with s1 >= s2 >= s3 the standard
+        deviations along the principal axes, ``(s2 - s3) / s2`` times the up (z) component of the
+        flattest axis turned towards the camera (the origin): near 1 for a surface lying on a table
+        under a camera looking down, below 0 for one standing; and ``(s1 - s2) / s1`` times the
+        absolute up component of the longest axis. NaN everywhere for fewer than 3 points.
+        Orientation-dependent: the cloud must be in axes whose z is the camera's up (the
+        Washington axes every RGB-D view is read in: x right, y forward, z up).
+    """
+    return _shape_part(_finite_xyz(as_cloud(cloud, "shape_upright"))[0], upright=True)
 
 
 def colour_shape(cloud: PointCloud) -> np.ndarray:
