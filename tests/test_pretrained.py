@@ -101,14 +101,35 @@ def test_a_model_without_inputs_is_one_clear_error(argv, capsys):
 @pytest.mark.filterwarnings("ignore:.*stray points")  # a real crop keeps a few far background pixels
 def test_the_shipped_model_names_more_than_half_of_the_real_sample_views():
     """Trained on generated views only, it must still name most real Washington views of the
-    sample (benchmarks/transfer.py measures 9 of 11, README)."""
+    sample (benchmarks/transfer.py measures 10 of 11, README)."""
     from dbn3d.datasets.washington import load_view, scan
 
     views = scan(WASHINGTON)  # one per view name, as dbn3d extract takes them
     assert len(views) == 11
     predicted = pretrained().predict([load_view(v) for v in views])
     right = sum(p == v.category for p, v in zip(predicted, views, strict=True))
-    assert right / len(views) > 0.5, list(zip([v.name for v in views], predicted, strict=True))
+    assert right / len(views) >= 0.8, list(zip([v.name for v in views], predicted, strict=True))
+
+
+def test_a_cloud_in_a_camera_s_optical_frame_is_named_as_in_the_washington_axes_with_its_up(tmp_path, capsys):
+    """The shipped whole view reads how a view stands to the camera's up (+z in the Washington
+    axes); a ROS / PCL cloud in the optical frame (x right, y down, z forward) gives --up 0,-1,0."""
+    import numpy as np
+
+    from dbn3d import PointCloud, read_cloud, write_cloud
+
+    cloud = read_cloud(BOWL)
+    x, y, z = cloud.xyz.T
+    write_cloud(tmp_path / "optical.pcd", PointCloud(np.c_[x, -z, y], rgb=cloud.rgb))
+    assert main(["predict", str(BOWL), "--json"]) == 0
+    (washington,) = json.loads(capsys.readouterr().out)
+    assert main(["predict", str(tmp_path / "optical.pcd"), "--up", "0,-1,0", "--json"]) == 0
+    (optical,) = json.loads(capsys.readouterr().out)
+    assert optical["label"] == washington["label"] == "bowl"
+    assert optical["confidence"] == pytest.approx(washington["confidence"], abs=1e-4)
+    with pytest.raises(SystemExit) as stop:  # argparse's usage error
+        main(["predict", str(BOWL), "--up", "0,0,0"])
+    assert stop.value.code == 2 and "expected a direction x,y,z" in capsys.readouterr().err
 
 
 @pytest.mark.filterwarnings("ignore:.*stray points")

@@ -95,6 +95,37 @@ def voxel_grid(cloud: PointCloud, leaf: float) -> PointCloud:
     return PointCloud(mean(cloud.xyz), **kwargs, viewpoint=cloud.viewpoint)
 
 
+def turn_up(cloud: PointCloud, up) -> PointCloud:
+    """The cloud turned about the camera (the origin) by the shortest turn that takes the camera's
+    ``up`` (3,) to +z: the axes of the Washington views (x right, y forward, z up), which a
+    whole-view descriptor that reads the up (``shape-upright``) needs. A camera's optical frame (x
+    right, y down, z forward: ``up = (0, -1, 0)``) becomes exactly those axes. Points, normals and
+    the viewpoint turn; ``up`` None or +z: the cloud itself."""
+    cloud = as_cloud(cloud, "turn_up")
+    if up is None:
+        return cloud
+    up = np.asarray(up, np.float64).reshape(3)
+    norm = float(np.linalg.norm(up))
+    if not (np.isfinite(norm) and norm > 0):
+        raise ValueError(f"turn_up: up must be a non-zero direction (x, y, z), got {up.tolist()}")
+    up = up / norm
+    if up[2] >= 1.0 - 1e-12:
+        return cloud
+    if up[2] <= -1.0 + 1e-12:  # upside down: half a turn about x
+        rot = np.diag([1.0, -1.0, -1.0])
+    else:  # Rodrigues
+        v = np.cross(up, [0.0, 0.0, 1.0])
+        k = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+        rot = np.eye(3) + k + k @ k / (1.0 + up[2])
+    viewpoint = cloud.viewpoint.copy()
+    viewpoint[:3] = rot @ viewpoint[:3]
+    kept = {f: getattr(cloud, f) for f in ("rgb", "curvature", "pixels", "intensity")}
+    if cloud.normals is not None:
+        kept["normals"] = (cloud.normals.astype(np.float64) @ rot.T).astype(np.float32)
+    return PointCloud((cloud.xyz.astype(np.float64) @ rot.T).astype(np.float32), **kept, extra=cloud.extra,
+                      dense=cloud.dense, viewpoint=viewpoint)
+
+
 def crop_box(cloud: PointCloud, min_point, max_point, *, negative: bool = False) -> PointCloud:
     """Keep the points inside the axis-aligned box [min_point, max_point] (PCL ``CropBox``)."""
     cloud = as_cloud(cloud, "crop_box")

@@ -8,7 +8,14 @@ import pytest
 
 from conftest import WASHINGTON
 from dbn3d import PointCloud, read_cloud
-from dbn3d.features import GLOBAL_DESCRIPTORS, colour_shape, lab_histogram, shape_statistics, shape_upright, vfh
+from dbn3d.features import (
+    GLOBAL_DESCRIPTORS,
+    colour_shape,
+    lab_histogram,
+    shape_statistics,
+    shape_upright,
+    vfh,
+)
 from dbn3d.normals import estimate_normals
 
 PCLREF = WASHINGTON.parent / "pclref"

@@ -197,3 +197,19 @@ def _trust_flag(p) -> None:
     p.add_argument("--trust-unverified", action="store_true",
                    help="load a model whose recognizer.json carries no checksums (with a warning); only for models "
                         "from a source you trust")
+
+
+def _finite_numbers(text: str, n: int) -> list[float] | None:
+    """``n`` finite numbers separated by commas or spaces, or None."""
+    try:
+        values = [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        return None
+    return values if len(values) == n and all(np.isfinite(values)) else None
+
+
+def _direction(text: str):
+    values = _finite_numbers(text, 3)
+    if values is None or not any(values):
+        raise argparse.ArgumentTypeError(f"expected a direction x,y,z, got {text!r}")
+    return values

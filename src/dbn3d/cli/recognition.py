@@ -7,7 +7,7 @@ from pathlib import Path
 
 from .._files import require_readable_folder, walk_folders
 from ..errors import Dbn3dError
-from ._common import _is_feature_store, _named, _threshold, _trust_flag, _warnings_named
+from ._common import _direction, _is_feature_store, _named, _threshold, _trust_flag, _warnings_named
 
 
 def _model_and_inputs(args, inputs: str):
@@ -97,16 +97,17 @@ def _expand_inputs(items, inputs: str) -> list[str]:
     return out
 
 
-def _predict_file(model, path) -> dict:
+def _predict_file(model, path, up=None) -> dict:
     """One file's ``dbn3d predict`` entry: label, confidence, top 3 and timings, or its error."""
     import time
 
+    from ..filters import turn_up
     from ..io import read_cloud
     from ..prediction import predictions
 
     t0 = time.perf_counter()
     try:
-        cloud = read_cloud(path)
+        cloud = turn_up(read_cloud(path), up)
     except (Dbn3dError, ValueError) as exc:
         return {"file": path, "error": str(exc).splitlines()[0]}
     t_read = time.perf_counter() - t0
@@ -141,7 +142,7 @@ def cmd_predict(args) -> int:
                      disable=len(args.files) < 2):
         notes = []
         with _warnings_named(path, notes):
-            entry = _predict_file(model, path)
+            entry = _predict_file(model, path, args.up)
         if notes:
             entry["warnings"] = notes
         results.append(entry)
@@ -167,9 +168,12 @@ def cmd_predict(args) -> int:
 def add_commands(sub) -> None:
     """Add ``predict`` to the subparsers ``sub``."""
     p = sub.add_parser("predict", help="label, confidence and top-3 of clouds (PCD, PLY, Washington crops)",
-                       description="MODEL: a model folder, or 'pretrained' / left out for the shipped 10-category "
+                       description="MODEL: a model folder, or 'pretrained' / left out for the shipped 14-category "
                        "model (trained on generated data only; see docs/shipped-model.md). FILE: a PCD, PLY or "
-                       "Washington view file, or a folder: its PCD/PLY files and Washington views, one file a view.")
+                       "Washington view file, or a folder: its PCD/PLY files and Washington views, one file a view. "
+                       "Clouds are read in their own axes; a model whose whole view reads the camera's up (the "
+                       "shipped one: shape-upright) takes +z for it, as in the Washington views: give --up for "
+                       "clouds in other axes (0,-1,0 for a camera's optical frame).")
     p.add_argument("model", nargs="?", metavar="MODEL", help="a model folder (dbn3d train), or pretrained / absent: the shipped model")
     p.add_argument("files", nargs="*", metavar="FILE", help="object clouds (PCD, PLY, Washington crops) or folders of them")
     p.add_argument("--json", action="store_true", help="JSON output with per-stage times")
@@ -177,5 +181,9 @@ def add_commands(sub) -> None:
                    help="answer 'unknown' when the highest posterior is below T; auto: the threshold calibrated "
                         "on held-out training views (5%% of them rejected) (default: the model's own, dbn3d "
                         "train --unknown-threshold; the shipped model's is its calibrated one)")
+    p.add_argument("--up", type=_direction, default=None, metavar="X,Y,Z",
+                   help="the camera's up in the files' axes: the clouds are turned so that it is +z before they "
+                        "are described (0,-1,0: a camera's optical frame, as ROS and PCL save it; default: +z, the "
+                        "Washington axes dbn3d reads RGB-D images in)")
     _trust_flag(p)
     p.set_defaults(func=cmd_predict)

@@ -6,12 +6,12 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import Dbn3dError
 from ._common import (
     _cascade,
     _count,
+    _direction,
+    _finite_numbers,
     _named,
     _output_folder,
     _positive_float,
@@ -26,22 +26,6 @@ def _scene_params(args):
     from ..scene import SceneParams
 
     return SceneParams(min_confidence=args.min_confidence, cascade=args.cascade, stride=args.stride)
-
-
-def _finite_numbers(text: str, n: int) -> list[float] | None:
-    """``n`` finite numbers separated by commas or spaces, or None."""
-    try:
-        values = [float(v) for v in text.replace(",", " ").split()]
-    except ValueError:
-        return None
-    return values if len(values) == n and all(np.isfinite(values)) else None
-
-
-def _direction(text: str):
-    values = _finite_numbers(text, 3)
-    if values is None or not any(values):
-        raise argparse.ArgumentTypeError(f"expected a direction x,y,z, got {text!r}")
-    return values
 
 
 def _intrinsics(text: str):

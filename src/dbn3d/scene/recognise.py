@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from .._arrays import column_max, column_min
-from ..cloud import PointCloud
+from ..filters import turn_up
 from ..fusion import cascade_proba
 from ..prediction import predictions
 from ..render import draw_boxes
@@ -34,33 +34,6 @@ def _oriented_box(xyz, normal):
     return ((lo + hi) / 2) @ axes, axes, hi - lo
 
 
-def _upright_rotation(up) -> np.ndarray | None:
-    """The shortest turn (3, 3) about the camera (the origin) that takes the camera's ``up`` to +z:
-    the axes of the Washington views, which a whole-view descriptor that reads the up
-    (``shape-upright``) needs. None when ``up`` is unknown or already +z."""
-    if up is None or up[2] >= 1.0 - 1e-12:
-        return None
-    up = np.asarray(up, np.float64)
-    if up[2] <= -1.0 + 1e-12:  # upside down: half a turn about x
-        return np.diag([1.0, -1.0, -1.0])
-    v = np.cross(up, [0.0, 0.0, 1.0])  # Rodrigues
-    k = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-    return np.eye(3) + k + k @ k / (1.0 + up[2])
-
-
-def _turned(cloud: PointCloud, rot) -> PointCloud:
-    """``cloud`` turned by ``rot`` (3, 3) about the origin (its points, normals and viewpoint)."""
-    if rot is None:
-        return cloud
-    viewpoint = cloud.viewpoint.copy()
-    viewpoint[:3] = rot @ viewpoint[:3]
-    turned = {f: getattr(cloud, f) for f in ("rgb", "curvature", "pixels", "intensity")}
-    if cloud.normals is not None:
-        turned["normals"] = (cloud.normals.astype(np.float64) @ rot.T).astype(np.float32)
-    return PointCloud((cloud.xyz.astype(np.float64) @ rot.T).astype(np.float32), **turned, extra=cloud.extra,
-                      dense=cloud.dense, viewpoint=viewpoint)
-
-
 def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: SceneParams = SceneParams()) -> SceneResult:
     """Segment ``frame`` and label every object with ``model`` (a fitted :class:`dbn3d.Recognizer`).
 
@@ -73,8 +46,7 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     plane, groups = segment_scene(frame, params, seconds=seconds, not_objects=rejected)
     seconds["segment"] = time.perf_counter() - t0
     cloud = frame.cloud
-    rot = _upright_rotation(frame.up)
-    clouds = [_turned(cloud.select(g), rot) for g in groups]
+    clouds = [turn_up(cloud.select(g), frame.up) for g in groups]
     proba, descs, keypoints = cascade_proba(model, clouds, params.cascade, seconds=seconds)
     inst_proba = None
     if instance_model is not None and clouds:
