@@ -360,7 +360,10 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
                                  np.float32(params.max_depth))
     if grid is not None:
         idx_near = grid[idx_near]
+    # on the grid a cluster keeps about 1 / stride^2 of its points (a part cut at an edge too), fewer at
+    # its rim: a cluster of half that is grown, and its full-resolution count below decides
     min_points = max(3, int(np.ceil(params.min_points / stride ** 2)))
+    min_cluster = max(3, int(np.ceil(min_points / (2 if stride > 1 else 1))))
     normal, d, inliers = find_support_plane(pts, threshold=params.plane_threshold, up=frame.up,
                                             max_tilt=params.max_tilt, iterations=params.plane_iterations,
                                             seed=params.seed, path=frame.path)
@@ -375,7 +378,7 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     cand_idx, above = cand_idx[inside], cand[inside]
     seconds["table"] = time.perf_counter() - t
     t = time.perf_counter()
-    labels = euclidean_clusters(above, params.cluster_tolerance, min_size=min_points,
+    labels = euclidean_clusters(above, params.cluster_tolerance, min_size=min_cluster,
                                 leaf=params.cluster_tolerance / 4)
     found = []  # (indices into the near points on the grid, of one object or one cluster that is not)
     for members in _members(labels, labels.max() + 1 if len(labels) else 0):
