@@ -1,8 +1,8 @@
 """Outlier exposure for the whole-view expert: do generated distractors teach it to doubt real
 objects of other categories?
 
-The shipped model's whole-view expert (StandardScaler + LogisticRegression on the 22 shape
-numbers) is refitted on a generated dataset's instances 1 and 2, with and without outlier
+The shipped model's whole-view expert (StandardScaler + LogisticRegression on its whole-view
+descriptor: sizes, D2 and, with ``shape-upright``, how the view stands) is refitted on a generated dataset's instances 1 and 2, with and without outlier
 exposure (Hendrycks, Mazeika and Dietterich 2019): distractor views are generated views of
 instances 1 and 2 made into no known thing (scaled 0.4-0.65x or 1.6-2.5x about their centroid,
 or one axis stretched 0.3-0.5x or 2-3.5x), and each is added once per class with weight
