@@ -229,7 +229,7 @@ def cmd_evaluate_scenes(args) -> int:
     return 0
 
 
-def _cascade_option(p) -> None:
+def _frame_step_options(p) -> None:
     """``--cascade`` and ``--stride``: how much of each frame the scene step looks at."""
     from ..fusion import CASCADE_CONFIDENCE
     from ..scene import SceneParams
@@ -244,12 +244,14 @@ def _cascade_option(p) -> None:
 
 
 def _stride(text: str) -> int:
+    from ..scene.types import MAX_STRIDE
+
     try:
         value = int(text)
     except ValueError:
         value = 0
-    if not 1 <= value <= 8:
-        raise argparse.ArgumentTypeError(f"expected a whole number of pixels from 1 to 8, got {text!r}")
+    if not 1 <= value <= MAX_STRIDE:
+        raise argparse.ArgumentTypeError(f"expected a whole number of pixels from 1 to {MAX_STRIDE}, got {text!r}")
     return value
 
 
@@ -269,7 +271,7 @@ def add_commands(sub) -> None:
                    help="below this highest posterior an object is 'unknown'; auto: the model's calibrated "
                         "threshold (default: the model's own, as dbn3d predict; the shipped model's is its "
                         "calibrated one)")
-    _cascade_option(p)
+    _frame_step_options(p)
     p.add_argument("--up", type=_direction, default=None, metavar="X,Y,Z",
                    help="the camera's up in a cloud file's axes (image frames: 0,0,1, the Washington axes)")
     p.add_argument("--intrinsics", type=_intrinsics, default=None, metavar="FX,FY,CX,CY",
@@ -309,7 +311,7 @@ def add_commands(sub) -> None:
     p.add_argument("-o", "--output", required=True, metavar="REPORT", help="the report folder (scenes.md, scenes.json, figures/)")
     p.add_argument("--min-confidence", type=_threshold, default=None, metavar="T|auto",
                    help="as dbn3d scene (default: the model's own threshold)")
-    _cascade_option(p)
+    _frame_step_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _trust_flag(p)
     p.set_defaults(func=cmd_evaluate_scenes)

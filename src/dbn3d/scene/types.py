@@ -10,6 +10,7 @@ from ..cloud import PointCloud
 from ..fusion import CASCADE_CONFIDENCE
 
 UP_WASHINGTON = (0.0, 0.0, 1.0)  # the camera's up in the Washington axes (y forward, z up)
+MAX_STRIDE = 8  # the largest SceneParams.stride (and dbn3d scene --stride) accepted
 
 
 @dataclass(frozen=True)
@@ -95,8 +96,9 @@ class SceneParams:
             raise ValueError("SceneParams: min_height must be below max_height")
         if int(self.min_points) < 3 or int(self.plane_iterations) < 1:
             raise ValueError("SceneParams: min_points must be >= 3 and plane_iterations >= 1")
-        if not (isinstance(self.stride, int) and 1 <= self.stride <= 8):
-            raise ValueError(f"SceneParams: stride must be a whole number of pixels from 1 to 8, got {self.stride!r}")
+        if not (isinstance(self.stride, int) and 1 <= self.stride <= MAX_STRIDE):
+            raise ValueError(f"SceneParams: stride must be a whole number of pixels from 1 to {MAX_STRIDE}, "
+                             f"got {self.stride!r}")
 
 
 @dataclass
