@@ -44,6 +44,22 @@ def test_knn_is_exact_with_a_point_far_from_the_rest(far, no_hang):
         assert idx[-1, 0] == len(pts) - 1 and d2[-1, 1] > (far - 0.3) ** 2
 
 
+@pytest.mark.parametrize("cell", [0.002, 0.006, 0.02])
+def test_knn_is_exact_where_the_cube_of_cells_must_grow(cell, no_hang):
+    # a thin shell with a bald patch, queried from on, inside and outside it: many queries need a
+    # second or third ring of cells, where the search skips the cells the first ring rules out
+    rng = np.random.default_rng(1)
+    v = rng.normal(size=(4000, 3))
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    v = v[v[:, 2] < 0.8]
+    pts = (0.05 * v * rng.uniform(0.98, 1.02, (len(v), 1))).astype(np.float32)
+    queries = np.vstack([pts[::7], 0.5 * pts[::13], 1.6 * pts[::13], [[0, 0, 0.06]]]).astype(np.float32)
+    idx, d2 = knn(RadiusSearch(pts, cell), queries, 25)
+    brute = ((queries[:, None, :].astype(np.float64) - pts[None, :, :]) ** 2).sum(-1)
+    np.testing.assert_array_equal(idx, np.argsort(brute, axis=1, kind="stable")[:, :25])
+    np.testing.assert_allclose(d2, np.sort(brute, axis=1)[:, :25], rtol=1e-5, atol=1e-12)
+
+
 def test_predict_with_a_stray_point_a_kilometre_away(no_hang):
     from dbn3d.pipeline import describe
 

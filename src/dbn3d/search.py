@@ -252,10 +252,61 @@ def _cube_reach(qx, qy, qz, cx, cy, cz, ring, origin, cell):
     return max(reach, ring * cell)
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _slab_gap(q, index, origin, cell):
+    """Distance from coordinate ``q`` to the slab of cells ``index`` along one axis (0 inside)."""
+    lo = origin + index * cell
+    return max(lo - np.float64(q), np.float64(q) - (lo + cell), 0.0)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _scan_cube(qx, qy, qz, kk, cx, cy, cz, ring, bound, pts, cell_keys, cell_start, origin, cell, dims, best_d, best_j):
+    """Insert the points of the cube of cells ``ring`` around (cx, cy, cz) into (best_d, best_j), in
+    grid order, skipping the cells that hold only points farther than ``bound`` (squared metres) or,
+    once ``kk`` are held, than the current k-th: such points could not end up among the ``kk``
+    nearest (insertion takes a point only when it is strictly nearer than the k-th), so the result
+    is the one of a scan of every cell. Returns how many are held."""
+    m = 0
+    # the gaps are float64, the squared distances float32: a relative margin keeps every cell
+    # whose points could round to the bound
+    margin = 1.0 + 1e-5
+    for iz in range(cz - ring, cz + ring + 1):
+        if iz < 0 or iz >= dims[2]:
+            continue
+        gz = _slab_gap(qz, iz, origin[2], cell)
+        for iy in range(cy - ring, cy + ring + 1):
+            if iy < 0 or iy >= dims[1]:
+                continue
+            gy = _slab_gap(qy, iy, origin[1], cell)
+            limit = bound if m < kk else min(bound, np.float64(best_d[kk - 1]))
+            rest = limit * margin - (gy * gy + gz * gz)
+            if rest < 0.0:
+                continue
+            reach = math.sqrt(rest) if rest < np.inf else np.inf
+            x0, x1 = cx - ring, cx + ring
+            if reach < np.inf:
+                x0 = max(x0, np.int64(math.floor((np.float64(qx) - reach - origin[0]) / cell)))
+                x1 = min(x1, np.int64(math.floor((np.float64(qx) + reach - origin[0]) / cell)))
+            x0 = max(x0, 0)
+            x1 = min(x1, dims[0] - 1)
+            if x0 > x1:
+                continue
+            base = dims[0] * (iy + dims[1] * iz)
+            s = cell_start[_lower_bound(cell_keys, base + x0)]
+            e = cell_start[_lower_bound(cell_keys, base + x1 + 1)]
+            for j in range(s, e):
+                m = _keep_nearest(best_d, best_j, m, kk, sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz), j)
+    return m
+
+
 @nb.njit(cache=True, error_model="numpy", nogil=True)
 def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, best_d, best_j, out_idx, out_d2):
     """k nearest of query i: a bounded insertion into (best_d, best_j), stable in grid order,
     over a cube of cells grown until the k-th distance lies inside it. No allocation.
+
+    A grown cube is scanned again from its first cell, so ties keep the grid order of the
+    whole cube; the previous cube's k-th distance bounds the search, so only the cells that
+    could hold a nearer point are visited.
 
     A query far from every point (a stray point a kilometre away, a cloud in millimetres) would
     grow the cube ring after ring through empty space; once one pass over the cube would visit
@@ -266,6 +317,7 @@ def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, be
     max_ring = max(dims[0], max(dims[1], dims[2]))
     n_cells = cell_keys.shape[0]
     ring = 1
+    bound = np.inf
     while True:
         if (2 * ring + 1) * (2 * ring + 1) > 4 * n_cells + 64:
             m = 0
@@ -275,18 +327,16 @@ def _knn_one(i, q, kk, pts, order, cell_keys, cell_start, origin, cell, dims, be
                 out_idx[i, t] = order[best_j[t]]
                 out_d2[i, t] = best_d[t]
             return
-        m = 0
-        for iz in range(cz - ring, cz + ring + 1):
-            for iy in range(cy - ring, cy + ring + 1):
-                s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
-                for j in range(s, e):
-                    m = _keep_nearest(best_d, best_j, m, kk, sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz), j)
+        m = _scan_cube(qx, qy, qz, kk, cx, cy, cz, ring, bound, pts, cell_keys, cell_start, origin, cell, dims,
+                       best_d, best_j)
         reach = _cube_reach(qx, qy, qz, cx, cy, cz, ring, origin, cell)
         if (m >= kk and np.float64(best_d[kk - 1]) <= reach * reach) or ring >= max_ring:
             for t in range(min(m, kk)):
                 out_idx[i, t] = order[best_j[t]]
                 out_d2[i, t] = best_d[t]
             return
+        if m >= kk:
+            bound = np.float64(best_d[kk - 1])
         ring += 1
 
 
