@@ -174,6 +174,36 @@ def row_range(cell_keys, cell_start, dims, cx, iy, iz, ring):
 
 
 @nb.njit(cache=True, error_model="numpy")
+def _slab_gap(q, index, origin, cell):
+    """Distance from coordinate ``q`` to the slab of cells ``index`` along one axis (0 inside)."""
+    lo = origin + index * cell
+    return max(lo - np.float64(q), np.float64(q) - (lo + cell), 0.0)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def row_within(cell_keys, cell_start, dims, qx, qy, qz, r2, cx, iy, iz, ring, origin, cell):
+    """Sorted-point range [start, end) of the cells of row (iy, iz), among cx-ring..cx+ring, that
+    can hold a point within squared radius ``r2`` of the query: (0, 0) for a row whose y-z slab
+    lies beyond it, else the x cells in reach. Walked in the same order as :func:`row_range`, so a
+    kernel that still tests each distance gets the same points in the same order, fewer candidates.
+    The reach carries a 1e-5 relative margin: the kernels' float32 distances round."""
+    if iy < 0 or iy >= dims[1] or iz < 0 or iz >= dims[2]:
+        return 0, 0
+    gy = _slab_gap(qy, iy, origin[1], cell)
+    gz = _slab_gap(qz, iz, origin[2], cell)
+    rest = np.float64(r2) * (1.0 + 1e-5) - (gy * gy + gz * gz)
+    if rest < 0.0:
+        return 0, 0
+    reach = math.sqrt(rest)
+    x0 = max(max(cx - ring, np.int64(math.floor((np.float64(qx) - reach - origin[0]) / cell))), 0)
+    x1 = min(min(cx + ring, np.int64(math.floor((np.float64(qx) + reach - origin[0]) / cell))), dims[0] - 1)
+    if x0 > x1:
+        return 0, 0
+    base = dims[0] * (iy + dims[1] * iz)
+    return cell_start[_lower_bound(cell_keys, base + x0)], cell_start[_lower_bound(cell_keys, base + x1 + 1)]
+
+
+@nb.njit(cache=True, error_model="numpy")
 def count_within(qx, qy, qz, r2, ring, pts, cell_keys, cell_start, origin, cell, dims):
     """Number of points strictly within the radius of (qx, qy, qz)."""
     cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
@@ -253,13 +283,6 @@ def _cube_reach(qx, qy, qz, cx, cy, cz, ring, origin, cell):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _slab_gap(q, index, origin, cell):
-    """Distance from coordinate ``q`` to the slab of cells ``index`` along one axis (0 inside)."""
-    lo = origin + index * cell
-    return max(lo - np.float64(q), np.float64(q) - (lo + cell), 0.0)
-
-
-@nb.njit(cache=True, error_model="numpy")
 def _scan_cube(qx, qy, qz, kk, cx, cy, cz, ring, bound, pts, cell_keys, cell_start, origin, cell, dims, best_d, best_j):
     """Insert the points of the cube of cells ``ring`` around (cx, cy, cz) into (best_d, best_j), in
     grid order, skipping the cells that hold only points farther than ``bound`` (squared metres) or,
@@ -267,33 +290,13 @@ def _scan_cube(qx, qy, qz, kk, cx, cy, cz, ring, bound, pts, cell_keys, cell_sta
     nearest (insertion takes a point only when it is strictly nearer than the k-th), so the result
     is the one of a scan of every cell. Returns how many are held."""
     m = 0
-    # the gaps are float64, the squared distances float32: a relative margin keeps every cell
-    # whose points could round to the bound
-    margin = 1.0 + 1e-5
     for iz in range(cz - ring, cz + ring + 1):
-        if iz < 0 or iz >= dims[2]:
-            continue
-        gz = _slab_gap(qz, iz, origin[2], cell)
         for iy in range(cy - ring, cy + ring + 1):
-            if iy < 0 or iy >= dims[1]:
-                continue
-            gy = _slab_gap(qy, iy, origin[1], cell)
             limit = bound if m < kk else min(bound, np.float64(best_d[kk - 1]))
-            rest = limit * margin - (gy * gy + gz * gz)
-            if rest < 0.0:
-                continue
-            reach = math.sqrt(rest) if rest < np.inf else np.inf
-            x0, x1 = cx - ring, cx + ring
-            if reach < np.inf:
-                x0 = max(x0, np.int64(math.floor((np.float64(qx) - reach - origin[0]) / cell)))
-                x1 = min(x1, np.int64(math.floor((np.float64(qx) + reach - origin[0]) / cell)))
-            x0 = max(x0, 0)
-            x1 = min(x1, dims[0] - 1)
-            if x0 > x1:
-                continue
-            base = dims[0] * (iy + dims[1] * iz)
-            s = cell_start[_lower_bound(cell_keys, base + x0)]
-            e = cell_start[_lower_bound(cell_keys, base + x1 + 1)]
+            if limit < np.inf:
+                s, e = row_within(cell_keys, cell_start, dims, qx, qy, qz, limit, cx, iy, iz, ring, origin, cell)
+            else:
+                s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
             for j in range(s, e):
                 m = _keep_nearest(best_d, best_j, m, kk, sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz), j)
     return m
