@@ -181,6 +181,7 @@ class Description:
     seconds: dict = field(default_factory=dict)
     global_descriptor: np.ndarray | None = None  # (G,) float32 when asked for; NaN if the view is too small
     reason: str | None = None  # why it has no descriptor (too few points, no keypoint, ...); None if it has
+    reused: bool = False  # its local descriptors are an earlier view's of the same object (cascade_proba's known)
 
 
 def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "cshot",

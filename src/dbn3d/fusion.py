@@ -4,6 +4,7 @@ choice of the weight, the classifier settings and the descriptor parts on held-o
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -58,7 +59,8 @@ def fuse_log_posteriors(log_local, log_global, w, global_smoothing=0.0) -> np.nd
     return out
 
 
-def cascade_proba(model, clouds, confidence: float | None = CASCADE_CONFIDENCE, *, seconds: dict | None = None):
+def cascade_proba(model, clouds, confidence: float | None = CASCADE_CONFIDENCE, *, seconds: dict | None = None,
+                  known: dict | None = None):
     """Posteriors of ``clouds`` by a fitted Recognizer, its whole-view expert first.
 
     A fused ``model`` describes every view by its whole-view descriptor alone (no normals, no
@@ -78,6 +80,12 @@ def cascade_proba(model, clouds, confidence: float | None = CASCADE_CONFIDENCE, 
         0: the whole view answers every view it can describe.
     seconds : dict, optional
         Receives ``describe`` and ``classify`` (seconds, summed over both passes).
+    known : dict of int to Description, optional
+        Local descriptors already computed for some views (the same object in an earlier frame
+        of a still camera, :class:`dbn3d.tracking.Tracker`): a view the whole view is unsure of
+        is fused from these and its fresh whole-view descriptor instead of being described
+        again (its Description's ``reused``). Used only where the cascade runs (a fused model, a
+        confidence).
 
     Returns
     -------
@@ -107,8 +115,11 @@ def cascade_proba(model, clouds, confidence: float | None = CASCADE_CONFIDENCE, 
     if not fused or confidence is None or not n:
         return proba, first, keypoints
     unsure = ~(np.nan_to_num(proba, nan=0.0).max(axis=1) >= confidence)
+    known = known or {}
     t = time.perf_counter()
-    full = {i: model.describe(clouds[i]) for i in np.flatnonzero(unsure)}
+    full = {i: (replace(first[i], descriptors=known[i].descriptors, n_keypoints=known[i].n_keypoints,
+                        n_nan=known[i].n_nan, reason=known[i].reason, reused=True) if i in known else model.describe(clouds[i]))
+            for i in np.flatnonzero(unsure)}
     seconds["describe"] += time.perf_counter() - t
     if full:
         t = time.perf_counter()

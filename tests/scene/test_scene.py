@@ -580,6 +580,50 @@ def test_tracks_end_after_their_objects_are_gone_and_a_far_object_starts_its_own
         Tracker(gate=0)
 
 
+def test_a_tracked_object_reuses_its_keypoints_and_gets_the_answer_a_new_pass_would_give():
+    """Frame 26 twice, as a still camera that saw no noise: on the second frame every object the
+    whole view is unsure of is fused from the descriptors its track kept, and gets exactly the
+    posterior a second keypoint pass gives; with keypoint_refresh=0 each frame describes anew."""
+    from dbn3d import pretrained
+    from dbn3d.tracking import Tracker
+
+    model = pretrained()
+    frame = read_frame(FRAME_26)
+    fresh = recognize_scene(frame, model)
+    unsure = [o.keypoints for o in fresh.objects]
+    assert any(unsure) and not any(o.keypoints_reused for o in fresh.objects)
+    for refresh, reused in ((10, unsure), (0, [False] * len(unsure))):
+        tracker = Tracker(keypoint_refresh=refresh)
+        first = recognize_scene(frame, model, tracker=tracker)
+        second = recognize_scene(frame, model, tracker=tracker)
+        assert not any(o.keypoints_reused for o in first.objects)
+        assert [o.keypoints_reused for o in second.objects] == reused
+        assert [o.to_json().get("keypoints_reused", False) for o in second.objects] == reused
+        for a, b in zip(fresh.objects, second.objects, strict=True):
+            np.testing.assert_allclose(b.posterior, a.posterior, rtol=1e-6)
+            assert (b.label, b.track["frames"]) == (a.label, 2)
+
+
+def test_a_kept_keypoint_pass_is_lent_only_to_the_same_object_soon_after():
+    from dbn3d.description import Description
+    from dbn3d.tracking import KEYPOINT_SIZE_RATIO, Tracker
+
+    tracker = Tracker(gate=0.05, keypoint_refresh=2)
+    (track,) = tracker.update([[0.0, 0.0, 1.0]], np.array([[0.9, 0.1]]))
+    track.description, track.described_at, track.described_points = Description(np.zeros((3, 4))), 1, 1000
+    here = [[0.01, 0.0, 1.0]]
+    assert list(tracker.known_descriptions(here, [1000])) == [0]
+    assert tracker.known_descriptions(here, [int(1000 * KEYPOINT_SIZE_RATIO) + 10]) == {}  # grown: changed
+    assert tracker.known_descriptions(here, [int(1000 / KEYPOINT_SIZE_RATIO) - 10]) == {}  # shrunk: occluded
+    assert tracker.known_descriptions([[0.2, 0.0, 1.0]], [1000]) == {}  # elsewhere: another object
+    tracker.update(here, np.array([[0.9, 0.1]]))  # frame 2: the pass is 1 frame old, frame 3 would be 2
+    assert list(tracker.known_descriptions(here, [1000])) == [0]
+    tracker.update(here, np.array([[0.9, 0.1]]))  # frame 4 would be 3 frames after it
+    assert tracker.known_descriptions(here, [1000]) == {}
+    with pytest.raises(ValueError, match="keypoint_refresh"):
+        Tracker(keypoint_refresh=-1)
+
+
 def test_cli_scene_track_gives_each_object_of_a_still_sequence_one_id(tmp_path, capsys):
     for k, (depth, colour) in enumerate(_noisy_frames_26(2, seed=1)):
         Image.fromarray(colour).save(tmp_path / f"t_{k}.png")

@@ -7,12 +7,14 @@ import sys
 from pathlib import Path
 
 from ..errors import Dbn3dError
+from ..tracking import GATE, KEYPOINT_REFRESH
 from ._common import (
     _cascade,
     _count,
     _direction,
     _finite_numbers,
     _named,
+    _non_negative,
     _output_folder,
     _positive_float,
     _threshold,
@@ -62,7 +64,7 @@ def cmd_scene(args) -> int:
     if args.track:
         from ..tracking import Tracker
 
-        tracker = Tracker(gate=args.track_gate)
+        tracker = Tracker(gate=args.track_gate, keypoint_refresh=args.track_refresh)
     from tqdm.auto import tqdm
 
     def frames():
@@ -151,9 +153,7 @@ def cmd_scene(args) -> int:
             if frame is None:
                 raise extra
             with _warnings_named(frame.path, notes):
-                result = recognize_scene(frame, model, instance_model=instance_model, params=params)
-            if tracker is not None:
-                tracker.follow(result, model, params.min_confidence)
+                result = recognize_scene(frame, model, instance_model=instance_model, params=params, tracker=tracker)
         except (Dbn3dError, ValueError) as exc:
             failed += 1
             msg = _named(stem if frame is None else frame.path, str(exc).splitlines()[0])
@@ -297,8 +297,12 @@ def add_commands(sub) -> None:
     p.add_argument("--track", action="store_true",
                    help="the frames are one still camera's, in order: each object keeps an id and its label "
                         "gathers the evidence of every frame it was seen in (dbn3d.tracking)")
-    p.add_argument("--track-gate", type=_positive_float, default=0.05, metavar="M",
-                   help="with --track: the largest move of an object between frames (default 0.05 m)")
+    p.add_argument("--track-gate", type=_positive_float, default=GATE, metavar="M",
+                   help=f"with --track: the largest move of an object between frames (default {GATE:g} m)")
+    p.add_argument("--track-refresh", type=_non_negative, default=KEYPOINT_REFRESH, metavar="N",
+                   help="with --track: an object found again reuses the local descriptors of its last keypoint "
+                        f"pass for N frames (default {KEYPOINT_REFRESH}; 0: every frame describes its unsure "
+                        "objects anew)")
     p.add_argument("--json", action="store_true", help="print each frame's result as JSON")
     _trust_flag(p)
     p.set_defaults(func=cmd_scene)

@@ -34,12 +34,17 @@ def _oriented_box(xyz, normal):
     return ((lo + hi) / 2) @ axes, axes, hi - lo
 
 
-def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: SceneParams = SceneParams()) -> SceneResult:
+def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: SceneParams = SceneParams(),
+                    tracker=None) -> SceneResult:
     """Segment ``frame`` and label every object with ``model`` (a fitted :class:`dbn3d.Recognizer`).
 
     ``instance_model``, when given, adds each object's instance (and its confidence). A frame whose
     camera's up is known and is not +z (a cloud in a ROS optical frame) has its objects described
     turned to it, as the Washington views are; their centroids and boxes stay in the frame's axes.
+
+    ``tracker`` (a :class:`dbn3d.tracking.Tracker` of the frames so far, in order) follows the
+    objects (each object's ``track``) and lends each object it holds the local descriptors of its
+    last keypoint pass (``keypoints_reused``): see :mod:`dbn3d.tracking`.
     """
     t0 = time.perf_counter()
     seconds, rejected = {}, []
@@ -47,7 +52,9 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     seconds["segment"] = time.perf_counter() - t0
     cloud = frame.cloud
     clouds = [turn_up(cloud.select(g), frame.up) for g in groups]
-    proba, descs, keypoints = cascade_proba(model, clouds, params.cascade, seconds=seconds)
+    centroids = [cloud.xyz[g].mean(axis=0, dtype=np.float64) for g in groups]
+    known = tracker.known_descriptions(centroids, [len(g) for g in groups]) if tracker is not None else {}
+    proba, descs, keypoints = cascade_proba(model, clouds, params.cascade, seconds=seconds, known=known)
     inst_proba = None
     if instance_model is not None and clouds:
         t = time.perf_counter()
@@ -57,9 +64,10 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     objects = []
     for i, g in enumerate(groups):
         box_c, box_axes, box_size = _oriented_box(cloud.xyz[g], plane[0])
-        obj = SceneObject(said[i].label, said[i].confidence or 0.0, said[i].top3, len(g),
-                          cloud.xyz[g].mean(axis=0, dtype=np.float64), box_c, box_axes, box_size, _image_box(cloud, g),
-                          g, posterior=proba[i], keypoints=bool(keypoints[i]), reason=said[i].reason)
+        obj = SceneObject(said[i].label, said[i].confidence or 0.0, said[i].top3, len(g), centroids[i], box_c,
+                          box_axes, box_size, _image_box(cloud, g), g, posterior=proba[i], keypoints=bool(keypoints[i]),
+                          keypoints_reused=bool(descs[i].reused),
+                          description=descs[i] if keypoints[i] else None, reason=said[i].reason)
         if inst_proba is not None and not np.isnan(inst_proba[i]).any():
             j = int(np.argmax(inst_proba[i]))
             obj.instance = str(instance_model.classes_[j])
@@ -74,7 +82,10 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
         if box is not None:
             entry["box_2d"] = box_json(box)
         not_objects.append(entry)
-    return SceneResult(frame.path, objects, plane, seconds, frame.size, not_objects)
+    result = SceneResult(frame.path, objects, plane, seconds, frame.size, not_objects)
+    if tracker is not None:
+        tracker.follow(result, model, params.min_confidence)
+    return result
 
 
 def _image_box(cloud, indices) -> tuple[int, int, int, int] | None:

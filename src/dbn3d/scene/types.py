@@ -145,12 +145,15 @@ class SceneObject:
     posterior: np.ndarray | None = field(default=None, repr=False)  # (n_classes,) the model's; NaN: none
     track: dict | None = None  # {"id", "label", "confidence", "frames"} when a Tracker follows it
     keypoints: bool = True  # whether its keypoints were consulted (SceneParams.cascade)
+    keypoints_reused: bool = False  # consulted from its track's earlier frame (recognize_scene's tracker)
+    description: object = field(default=None, repr=False)  # its keypoint pass (a Description), if consulted
     reason: str | None = None  # why it is "unknown" (dbn3d.prediction.Prediction.reason)
 
     def to_json(self) -> dict:
         out = {"label": self.label, "confidence": round(float(self.confidence), 4),
                "top3": [[c, round(float(p), 4)] for c, p in self.top3], "n_points": int(self.n_points),
                "keypoints": bool(self.keypoints),
+               **({"keypoints_reused": True} if self.keypoints_reused else {}),
                "centroid_m": [round(float(v), 4) for v in self.centroid],
                "box_3d": {"centre_m": [round(float(v), 4) for v in self.box_centre],
                           "axes": [[round(float(v), 5) for v in a] for a in self.box_axes],
