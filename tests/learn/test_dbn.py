@@ -120,6 +120,22 @@ def test_partial_fit_learns_incrementally_and_rejects_unseen_labels(digits):
         DBNClassifier((4,)).partial_fit(Xtr[:5], ytr[:5])
 
 
+def test_a_loaded_model_predicts_without_an_optimizer_and_still_trains_on(digits, tmp_path):
+    """Loading and predicting build no SGD (torch's optimizer imports torch._dynamo: seconds in
+    every process that only predicts); partial_fit after a load still trains."""
+    from dbn3d.learn.persist import load_classifier, save_classifier
+
+    Xtr, Xte, ytr, yte = digits
+    fitted = DBNClassifier((32,), epochs=3, pretrain_epochs=1, random_state=0).fit(Xtr, ytr)
+    info = save_classifier(fitted, tmp_path)
+    loaded = load_classifier(tmp_path, info["format"], info.get("file"))
+    np.testing.assert_allclose(loaded.predict_proba(Xte), fitted.predict_proba(Xte), atol=1e-6)
+    assert loaded._optimizer is None
+    before = loaded.coefs_[0].copy()
+    loaded.partial_fit(Xtr, ytr)
+    assert loaded._optimizer is not None and not np.allclose(loaded.coefs_[0], before)
+
+
 @pytest.mark.parametrize("X, y, message", [
     (np.full((10, 3), np.nan), np.arange(10) % 2, "NaN"),
     (np.full((10, 3), np.inf), np.arange(10) % 2, "infinity"),

@@ -489,6 +489,8 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
             self._lr = float(self.learning_rate)
         else:
             self._restore()
+            if getattr(self, "_optimizer", None) is None:
+                self._optimizer = self._make_optimizer()
             if classes is not None and not np.array_equal(np.unique(np.asarray(classes)), self.classes_):
                 raise ValueError(f"classes {classes!r} differ from those of the first call {self.classes_!r}")
         unseen = np.setdiff1d(np.unique(y), self.classes_)
@@ -521,7 +523,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         else:
             self._net = FeedForward.from_arrays(self.coefs_, self.intercepts_, self._device,
                                                 **self._network_options())
-            self._optimizer = self._make_optimizer()
+            self._optimizer = None  # made by partial_fit: building torch's SGD imports torch._dynamo (seconds)
             self._lr = float(self.learning_rate) * float(self.learning_rate_decay) ** len(getattr(self, "history_", []))
         self._restored_from = self.coefs_
 
