@@ -67,7 +67,8 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
         obj = SceneObject(said[i].label, said[i].confidence or 0.0, said[i].top3, len(g), centroids[i], box_c,
                           box_axes, box_size, _image_box(cloud, g), g, posterior=proba[i], keypoints=bool(keypoints[i]),
                           keypoints_reused=bool(descs[i].reused),
-                          description=descs[i] if keypoints[i] else None, reason=said[i].reason)
+                          description=descs[i] if keypoints[i] and tracker is not None else None,
+                          reason=said[i].reason)
         if inst_proba is not None and not np.isnan(inst_proba[i]).any():
             j = int(np.argmax(inst_proba[i]))
             obj.instance = str(instance_model.classes_[j])

@@ -146,7 +146,7 @@ class SceneObject:
     track: dict | None = None  # {"id", "label", "confidence", "frames"} when a Tracker follows it
     keypoints: bool = True  # whether its keypoints were consulted (SceneParams.cascade)
     keypoints_reused: bool = False  # consulted from its track's earlier frame (recognize_scene's tracker)
-    description: object = field(default=None, repr=False)  # its keypoint pass (a Description), if consulted
+    description: object = field(default=None, repr=False)  # its keypoint pass (a Description) for a tracker
     reason: str | None = None  # why it is "unknown" (dbn3d.prediction.Prediction.reason)
 
     def to_json(self) -> dict:
