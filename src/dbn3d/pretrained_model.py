@@ -6,8 +6,8 @@ Built from generated data only by ``python -m dbn3d.pretrained_model --build``: 
 cereal box, soda can, flashlight) x 3 instances x 3 videos x 24 frames, every 3rd frame);
 CSHOT at SIFT keypoints fused with the *shape* whole-view descriptor (sizes and D2: the generated
 colours are procedural and do not transfer to real objects, docs/shipped-model.md); the default
-fused Recognizer with a 30,000-descriptor budget, seed 0 (its DBN without ``signed_sqrt`` and with
-0.01-scaled RBM weights, which the default's came later); its temperature and open-set threshold
+fused Recognizer with a 30,000-descriptor budget, seed 0 (its DBN with 0.01-scaled RBM weights
+where the default's are Glorot-scaled, and without input dropout); its temperature and open-set threshold
 fitted on generated instances of another seed (2 a category) that it was not trained on.
 ``BUILD.json`` beside it
 records the command, the seed, the dbn3d and generator versions, and the SHA-256 of both files, and
@@ -77,8 +77,9 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     features = {k: p[k] for k in ("descriptor", "global_descriptor", "keypoint_params", "voxel_leaf") if k in p}
     store = extract(work / "data", work / "store", every=p["every"], workers=workers, progress=progress, **features)
     everything = np.arange(len(store))
-    # the shipped model predates the default's square-rooted inputs (signed_sqrt), RBMs started from Glorot-scaled
-    # weights (init_scale 0.01: the RBMs' 0.01 and the same 0.01 softmax layer over them), descriptor parts
+    # the shipped model's DBN is pinned where the default's settings differ from those it was built and measured
+    # with: inputs as they are (signed_sqrt), RBMs started from 0.01-scaled weights rather than Glorot-scaled
+    # ones (init_scale 0.01: the RBMs' 0.01 and the same 0.01 softmax layer over them), descriptor parts
     # (local_part, global_part), the whole-view smoothing (global_smoothing) and input dropout on CSHOT (input_dropout):
     # pinned, so that a rebuild gives its weights and weight (the file's parameter list gains those names) and
     # docs/shipped-model.md stays its measurement

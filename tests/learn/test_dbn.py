@@ -349,7 +349,7 @@ def test_signed_sqrt_is_the_same_fit_on_rooted_inputs(digits):
     b = DBNClassifier.regularized(signed_sqrt=False, **kw).fit(root(Xtr), ytr)
     np.testing.assert_allclose(a.input_offset_, b.input_offset_, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(a.predict_proba(Xte), b.predict_proba(root(Xte)), rtol=1e-4, atol=1e-5)
-    assert DBNClassifier.regularized().signed_sqrt and not DBNClassifier.paper().signed_sqrt
+    assert not DBNClassifier.regularized().signed_sqrt and not DBNClassifier.paper().signed_sqrt
     assert not DBNClassifier.nolearn().signed_sqrt
 
 

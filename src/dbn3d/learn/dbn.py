@@ -55,7 +55,7 @@ GAUSSIAN_PRETRAIN_RATE, GAUSSIAN_RATE_WIDTH = 0.01, 600
 REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation="sigmoid", pretrain_epochs=10,
                    pretrain_learning_rate="auto", learning_rate=0.1, learning_rate_decay=0.98, momentum=0.9,
                    nesterov=True, l2=1e-4, epochs=50, dropout=0.0, input_dropout="auto", early_stopping=False,
-                   fine_tune="backprop", standardize=True, signed_sqrt=True)
+                   fine_tune="backprop", standardize=True, signed_sqrt=False)
 
 # input_dropout="auto": this probability for inputs of more than AUTO_INPUT_DROPOUT_COLUMNS columns
 # (CSHOT's 1,344), none for fewer (SHOT's 352, FPFH's 33); docs/accuracy.md, "Real apples and balls"
@@ -255,7 +255,9 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         2012's recipe for real-valued data; Bernoulli units on [0, 1]-scaled SHOT under-fit), 10
         pre-training epochs at rate 0.01 (``"auto"``: less for a first layer over 600 units),
         fine-tuning at rate 0.1 decayed by 0.98 an epoch (the paper's 0.3 x 0.9 per epoch is 0.0015
-        by epoch 50), and the inputs square-rooted before they are z-scored (``signed_sqrt``).
+        by epoch 50). The inputs are z-scored as they are: square-rooting them first
+        (``signed_sqrt=True``, the power normalisation of histograms) costs 1.5-2.3 points on real
+        views of nearly alike objects, SHOT and CSHOT, over ten seeds.
         Hidden dropout and early stopping are off: each helps on new objects of known categories
         and costs on new views of known objects, which real instance recognition decides. Input
         dropout is ``"auto"``: 0.2 on CSHOT-sized inputs (over 1,000 columns), where on real views
