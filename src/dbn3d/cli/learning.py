@@ -332,7 +332,7 @@ def add_commands(sub) -> None:
                       help="a smoke run: a small dataset and small models (about 1 minute)")
     size.add_argument("--full", dest="size", action="store_const", const="full",
                       help="every model on SHOT, CSHOT and FPFH at full size (about 35 minutes; default: every stage "
-                           "on a dataset sized to finish in about 4 minutes)")
+                           "on a dataset sized to finish in about 5 minutes)")
     p.add_argument("--workers", type=_count, default=2, help="processes for generating and extracting (default: 2)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     p.set_defaults(func=cmd_demo)
