@@ -116,10 +116,14 @@ def cascade_proba(model, clouds, confidence: float | None = CASCADE_CONFIDENCE, 
         return proba, first, keypoints
     unsure = ~(np.nan_to_num(proba, nan=0.0).max(axis=1) >= confidence)
     known = known or {}
+
+    def lent(i):  # this view's whole view, an earlier view's local descriptors
+        k = known[i]
+        return replace(first[i], descriptors=k.descriptors, n_keypoints=k.n_keypoints, n_nan=k.n_nan,
+                       reason=k.reason, reused=True)
+
     t = time.perf_counter()
-    full = {i: (replace(first[i], descriptors=known[i].descriptors, n_keypoints=known[i].n_keypoints,
-                        n_nan=known[i].n_nan, reason=known[i].reason, reused=True) if i in known else model.describe(clouds[i]))
-            for i in np.flatnonzero(unsure)}
+    full = {i: lent(i) if i in known else model.describe(clouds[i]) for i in np.flatnonzero(unsure)}
     seconds["describe"] += time.perf_counter() - t
     if full:
         t = time.perf_counter()

@@ -159,18 +159,24 @@ def query_cell(qx, qy, qz, origin, cell):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def row_range(cell_keys, cell_start, dims, cx, iy, iz, ring):
-    """Sorted-point range [start, end) of the cells (cx-ring..cx+ring, iy, iz)."""
+def _row_span(cell_keys, cell_start, dims, x0, x1, iy, iz):
+    """Sorted-point range [start, end) of the cells (x0..x1, iy, iz), clipped to the grid."""
     if iy < 0 or iy >= dims[1] or iz < 0 or iz >= dims[2]:
         return 0, 0
-    x0 = max(cx - ring, 0)
-    x1 = min(cx + ring, dims[0] - 1)
+    x0 = max(x0, 0)
+    x1 = min(x1, dims[0] - 1)
     if x0 > x1:
         return 0, 0
     base = dims[0] * (iy + dims[1] * iz)
     a = _lower_bound(cell_keys, base + x0)
     b = _lower_bound(cell_keys, base + x1 + 1)
     return cell_start[a], cell_start[b]
+
+
+@nb.njit(cache=True, error_model="numpy")
+def row_range(cell_keys, cell_start, dims, cx, iy, iz, ring):
+    """Sorted-point range [start, end) of the cells (cx-ring..cx+ring, iy, iz)."""
+    return _row_span(cell_keys, cell_start, dims, cx - ring, cx + ring, iy, iz)
 
 
 @nb.njit(cache=True, error_model="numpy")
@@ -187,20 +193,15 @@ def row_within(cell_keys, cell_start, dims, qx, qy, qz, r2, cx, iy, iz, ring, or
     lies beyond it, else the x cells in reach. Walked in the same order as :func:`row_range`, so a
     kernel that still tests each distance gets the same points in the same order, fewer candidates.
     The reach carries a 1e-5 relative margin: the kernels' float32 distances round."""
-    if iy < 0 or iy >= dims[1] or iz < 0 or iz >= dims[2]:
-        return 0, 0
     gy = _slab_gap(qy, iy, origin[1], cell)
     gz = _slab_gap(qz, iz, origin[2], cell)
     rest = np.float64(r2) * (1.0 + 1e-5) - (gy * gy + gz * gz)
     if rest < 0.0:
         return 0, 0
     reach = math.sqrt(rest)
-    x0 = max(max(cx - ring, np.int64(math.floor((np.float64(qx) - reach - origin[0]) / cell))), 0)
-    x1 = min(min(cx + ring, np.int64(math.floor((np.float64(qx) + reach - origin[0]) / cell))), dims[0] - 1)
-    if x0 > x1:
-        return 0, 0
-    base = dims[0] * (iy + dims[1] * iz)
-    return cell_start[_lower_bound(cell_keys, base + x0)], cell_start[_lower_bound(cell_keys, base + x1 + 1)]
+    x0 = max(cx - ring, np.int64(math.floor((np.float64(qx) - reach - origin[0]) / cell)))
+    x1 = min(cx + ring, np.int64(math.floor((np.float64(qx) + reach - origin[0]) / cell)))
+    return _row_span(cell_keys, cell_start, dims, x0, x1, iy, iz)
 
 
 @nb.njit(cache=True, error_model="numpy")
