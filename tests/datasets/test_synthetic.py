@@ -112,7 +112,7 @@ def test_randomized_style_draws_a_sensor_per_view_and_an_instance_per_seed(small
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    ({"categories": ["banana"]}, "unknown category banana"),
+    ({"categories": ["kiwi"]}, "unknown category kiwi"),
     ({"categories": ["bowl", "cap", "bowl"]}, "category bowl given more than once"),
     ({"instances": 0}, "--instances must be at least 1"),
     ({"frames": -2}, "--frames must be at least 1"),
@@ -184,18 +184,29 @@ def test_synthetic_views_resemble_the_real_ones(small, view_id):
     assert 1 / 3 <= noise_syn / noise_real <= 3
 
 
-# The published dimensions the four RGB-D Scenes families are drawn from (shapes.py's docstring),
+# The published dimensions the RGB-D Scenes and household families are drawn from (shapes.py's docstring),
 # as sorted extents (smallest first, metres): a cap's height, its width (brim or crown), its length
 # crown and brim; a cereal carton's depth, width, height; a can's diameter (twice) and height; a
 # flashlight's body or head diameter (twice) and length.
 PUBLISHED_SIZES = {"cap": ((0.09, 0.15, 0.22), (0.125, 0.19, 0.27)),
                    "cereal_box": ((0.055, 0.17, 0.24), (0.085, 0.23, 0.32)),
                    "soda_can": ((0.058, 0.058, 0.115), (0.068, 0.068, 0.147)),
-                   "flashlight": ((0.025, 0.025, 0.12), (0.072, 0.072, 0.24))}
+                   "flashlight": ((0.025, 0.025, 0.12), (0.072, 0.072, 0.24)),
+                   # household.py's docstring: a can's diameter (with its seams) and height; a keyboard's
+                   # height with its keys, depth, width; a binder's spine, width, length; a cell's diameter
+                   # and length with its nub; a glue stick's cap and length; a bulb's globe and length; a
+                   # banana's thickness, its width across the bend and its chord
+                   "food_can": ((0.04, 0.068, 0.068), (0.106, 0.106, 0.12)),
+                   "keyboard": ((0.02, 0.12, 0.29), (0.036, 0.16, 0.46)),
+                   "binder": ((0.035, 0.255, 0.29), (0.08, 0.30, 0.305)),
+                   "dry_battery": ((0.0142, 0.0142, 0.0495), (0.035, 0.035, 0.065)),
+                   "glue_stick": ((0.017, 0.017, 0.08), (0.032, 0.032, 0.115)),
+                   "lightbulb": ((0.047, 0.047, 0.087), (0.069, 0.069, 0.138)),
+                   "banana": ((0.03, 0.03, 0.14), (0.045, 0.08, 0.22))}
 
 
 @pytest.mark.parametrize("category", sorted(PUBLISHED_SIZES))
-def test_the_scene_categories_have_their_products_sizes(category):
+def test_the_generated_categories_have_their_products_sizes(category):
     from dbn3d.datasets.synthetic.generate import instance_shape
 
     lo, hi = (np.array(b) for b in PUBLISHED_SIZES[category])

@@ -227,7 +227,7 @@ def cmd_extract(args) -> int:
 
 def add_commands(sub) -> None:
     """Add ``info``, ``convert``, ``generate``, ``show``, ``extract`` to the subparsers ``sub``."""
-    from ..datasets import CATEGORIES, SCENE_CATEGORIES
+    from ..datasets import CATEGORIES, HOUSEHOLD_CATEGORIES, SCENE_CATEGORIES
     from ..description import DEFAULT_NORMAL_RADIUS, KEYPOINT_DETECTORS
     from ..features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
     from ..store import STORE_DTYPES
@@ -255,7 +255,8 @@ def add_commands(sub) -> None:
     p.add_argument("out", metavar="OUT", help="the dataset folder to write (rgbd-dataset/ layout)")
     p.add_argument("--categories", nargs="+", default=list(CATEGORIES), metavar="CATEGORY",
                    help="default: the paper's 10 categories; the generator also draws "
-                        f"{', '.join(SCENE_CATEGORIES)} (the RGB-D Scenes tables' other objects)")
+                        f"{', '.join(SCENE_CATEGORIES)} (the RGB-D Scenes tables' other objects) and "
+                        f"{', '.join(HOUSEHOLD_CATEGORIES)}")
     p.add_argument("--instances", type=_count, default=3, help="instances per category (default 3)")
     p.add_argument("--frames", type=_count, default=24, help="frames per video, spread over 360 degrees (default 24)")
     p.add_argument("--seed", type=int, default=0, help="random seed of shapes, colours and sensor noise (default: 0)")

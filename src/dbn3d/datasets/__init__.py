@@ -8,3 +8,7 @@ CATEGORIES = ("apple", "bowl", "calculator", "cell_phone", "coffee_mug", "tomato
 # flashlights stand among the bowls and mugs): the generator draws them too, so that a model of generated
 # views can know every object of a real table. Appended after the 10, so that the 10's seeds stay.
 SCENE_CATEGORIES = ("cap", "cereal_box", "soda_can", "flashlight")
+# Further Washington categories whose shapes tell them from the 14 (cans of food, keyboards, binders,
+# batteries, glue sticks, light bulbs, bananas: what else lies on an office or kitchen table); drawn
+# by the generator after them, sizes from the products' published dimensions.
+HOUSEHOLD_CATEGORIES = ("food_can", "keyboard", "binder", "dry_battery", "glue_stick", "lightbulb", "banana")

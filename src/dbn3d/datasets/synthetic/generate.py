@@ -25,8 +25,9 @@ from ..._atomic import atomic_write_bytes, atomic_write_text
 from ...errors import GeneratorError
 from ...io.rgbd import depth_to_cloud
 from .camera import HEIGHT, WIDTH, turntable_camera
+from .families import GENERATED_CATEGORIES, make_shape
 from .sensor import STYLES, measure_depth, randomize_sensor, shade
-from .shapes import CATEGORIES, GENERATED_CATEGORIES, make_shape, randomize_instance
+from .shapes import CATEGORIES, randomize_instance
 
 __all__ = ["generate", "GeneratorError", "VIDEOS", "GENERATOR_VERSION"]
 

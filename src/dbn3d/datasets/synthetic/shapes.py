@@ -377,16 +377,7 @@ FAMILIES = {"apple": apple, "bowl": bowl, "calculator": calculator, "cell_phone"
             "coffee_mug": coffee_mug, "tomato": tomato, "food_bag": food_bag, "food_box": food_box,
             "marker": marker, "notebook": notebook,
             "cap": cap, "cereal_box": cereal_box, "soda_can": soda_can, "flashlight": flashlight}
-# every category the generator draws: the paper's 10, then the RGB-D Scenes' others
-GENERATED_CATEGORIES = CATEGORIES + SCENE_CATEGORIES
-assert tuple(FAMILIES) == GENERATED_CATEGORIES
-
-
-def make_shape(category: str, rng: np.random.Generator, colour_rng: np.random.Generator) -> Shape:
-    """Draw one instance of ``category``: its shape from ``rng``, its colours from ``colour_rng``."""
-    if category not in FAMILIES:
-        raise ValueError(f"unknown category {category!r}; choose from {', '.join(GENERATED_CATEGORIES)}")
-    return FAMILIES[category](rng, colour_rng)
+assert tuple(FAMILIES) == CATEGORIES + SCENE_CATEGORIES
 
 
 # Per-instance ranges of the randomized style (uniform): a size scale on top of the family's own
