@@ -152,7 +152,7 @@ def test_a_frame_segmented_on_every_second_pixel_gives_the_objects_of_every_pixe
     frame = read_frame(TABLE / "table_1" / "table_1_51.png")
     _, full = segment_scene(frame, SceneParams(stride=1))
     _, coarse = segment_scene(frame, SceneParams(stride=2))
-    assert len(coarse) == len(full) == 12
+    assert len(coarse) == len(full) == 11
     px = frame.cloud.pixels
     for g in full:  # each object of the full-resolution segmentation, with almost all its points
         h = max(coarse, key=lambda h: len(np.intersect1d(g, h)))
@@ -192,6 +192,23 @@ def test_frame_26_bowl_is_one_object_with_its_box():
     dets = _boxes(frame, objects)
     best = max(box_iou(d["box"], (303, 414, 45, 207)) for d in dets)
     assert best > 0.75
+
+
+def test_a_bowl_seen_in_two_pieces_is_one_object():
+    """In frames 51 and 76 missing depth inside the bowl leaves its inside a cluster of its own
+    within the bowl's footprint on the table: joined, the bowl's box is the dataset's (IoU 0.71 and
+    0.70 apart) and no other object lies inside it."""
+    for name in ("table_1_51", "table_1_76"):
+        rec = next(r for r in scan_scenes(SCENES) if r.name == name)
+        frame = read_frame(rec.rgb)
+        _, objects = segment_scene(frame)
+        dets = [d["box"] for d in _boxes(frame, objects)]
+        (truth,) = [b.as_tuple() for b in rec.boxes if b.category == "bowl"]
+        bowl = max(dets, key=lambda b: box_iou(b, truth))
+        assert box_iou(bowl, truth) > 0.75, name
+        top, bottom, left, right = bowl
+        inside = [b for b in dets if b != bowl and b[0] >= top and b[1] <= bottom and b[2] >= left and b[3] <= right]
+        assert inside == [], name
 
 
 def _frame_26_images():

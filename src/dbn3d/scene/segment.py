@@ -213,6 +213,31 @@ def _footprints_overlap(a, b, share=0.2) -> bool:
     return False
 
 
+def _join_stacked(objects, xyz, normal, max_extent):
+    """Objects whose footprints on the table overlap (:func:`_footprints_overlap`) joined into one,
+    when the joined object is no larger than ``max_extent``: the pieces of one thing that the depth
+    image left apart (a bowl's inside, seen past its rim through missing depth), which
+    :func:`_split_at_edges` joins within a cluster. Objects side by side keep apart."""
+    if len(objects) < 2:
+        return objects
+    e1, e2 = plane_basis(normal)
+    basis = np.c_[e1, e2]
+    feet = [xyz[g[:: max(1, len(g) // 2000)]].astype(np.float64) @ basis for g in objects]  # as the hull test samples
+    lo = np.array([f.min(axis=0) for f in feet])
+    hi = np.array([f.max(axis=0) for f in feet])
+    owner = np.arange(len(objects))
+    for i in range(len(objects)):
+        for j in range(i + 1, len(objects)):
+            if owner[i] == owner[j] or (lo[i] > hi[j]).any() or (lo[j] > hi[i]).any():
+                continue  # already one, or footprints' boxes apart: no hull test needed
+            if not _footprints_overlap(feet[i], feet[j]):
+                continue
+            joined = np.concatenate([objects[k] for k in np.flatnonzero((owner == owner[i]) | (owner == owner[j]))])
+            if (column_max(xyz[joined]) - column_min(xyz[joined])).max() <= max_extent:
+                owner[owner == owner[j]] = owner[i]
+    return [np.sort(np.concatenate([objects[k] for k in np.flatnonzero(owner == o)])) for o in np.unique(owner)]
+
+
 def _split_at_edges(pixels, depth, xyz, normal, params, min_points):
     """Labels (0..k-1) of the parts of one cluster cut at depth edges; crumbs join the nearest part.
 
@@ -419,6 +444,7 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
             continue
         if not_objects is not None:
             not_objects.append((g, reason))
+    objects = _join_stacked(objects, xyz, normal, params.max_extent)
     objects.sort(key=len, reverse=True)
     seconds["clusters"] = time.perf_counter() - t
     return (normal, d), objects
