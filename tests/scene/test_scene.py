@@ -304,12 +304,21 @@ def test_cli_scene_reads_image_pairs_of_another_camera_with_its_intrinsics(tmp_p
 def test_pcl_cluttered_kinect_scene_in_its_own_axes(data_dir):
     frame = read_frame(data_dir / "pcl" / "milk_cartoon_all_small_clorox.pcd")
     assert frame.size == (640, 480) and frame.up is None
-    plane, objects = segment_scene(frame)
+    rejected = []
+    plane, objects = segment_scene(frame, not_objects=rejected)
     # milk carton, detergent and bleach bottles: three big objects stand on the floor, near the camera
     big = [g for g in objects if len(g) > 5000]
     assert len(big) >= 3
     near = [g for g in big if frame.cloud.xyz[g, 2].mean() < 1.0]
     assert len(near) >= 3
+    # four of the pieces of chair legs and wall 1.7-2.3 m away are beyond the working range, and say so
+    far = [(g, r) for g, r in rejected if "beyond the working range" in r]
+    assert len(far) == 4 and len(objects) == 5
+    for g, reason in far:
+        distance = np.linalg.norm(frame.cloud.xyz[g].mean(axis=0))
+        assert distance > 1.8 and reason.startswith(f"{distance:.2f} m from the camera")
+    _, everything = segment_scene(frame, SceneParams(max_object_distance=3.0))
+    assert len(everything) == len(objects) + len(far)
 
 
 # ------------------------------------------------------------------------- bad input

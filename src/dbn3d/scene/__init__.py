@@ -10,8 +10,11 @@ The tabletop pipeline of PCL's tutorials and of Lai et al.'s RGB-D Scenes work, 
 2. **Objects above it** -- points ``min_height``..``max_height`` metres above the plane whose
    foot lies inside the hull, grouped by Euclidean clustering (``cluster_tolerance``, on the shared
    :class:`dbn3d.search.RadiusSearch`; PCL's ``EuclideanClusterExtraction``). A cluster larger
-   than ``max_extent``, or whose base is over ``max_base_height`` above the table (held above it:
-   a robot arm, a shelf), is not an object; the result lists it under ``not_objects`` with its reason.
+   than ``max_extent``, whose base is over ``max_base_height`` above the table (held above it:
+   a robot arm, a shelf), or whose centroid is over ``max_object_distance`` from the camera (beyond
+   the working range of object views) is not an object; the result lists it under ``not_objects``
+   with its reason. Objects whose footprints on the table overlap are the pieces of one thing
+   (a bowl's inside seen past its rim) and are joined.
 3. **Touching objects split at depth edges** -- in an organised frame each cluster is cut where
    image neighbours jump in depth by more than ``edge_jump`` (relative to their depth), the
    edge the depth image shows between an object and one behind it; parts of at least

@@ -434,8 +434,12 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
             continue
         ext = column_max(xyz[g]) - column_min(xyz[g])
         base = float(np.quantile(xyz[g].astype(np.float64) @ normal + d, 0.02))
+        distance = float(np.linalg.norm(xyz[g].mean(axis=0, dtype=np.float64)))
         if ext.max() > params.max_extent:
             reason = f"{ext.max() * 100:.0f} cm across, larger than an object ({params.max_extent * 100:g} cm)"
+        elif distance > params.max_object_distance:
+            reason = (f"{distance:.2f} m from the camera, beyond the working range of object views "
+                      f"({params.max_object_distance:g} m)")
         elif base > params.max_base_height:
             reason = (f"held above the table: its base is {base * 100:.0f} cm above it "
                       f"(an object stands within {params.max_base_height * 100:g} cm)")

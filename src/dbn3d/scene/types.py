@@ -46,6 +46,14 @@ class SceneParams:
         visible table).
     max_depth : float
         Points farther than this from the camera are ignored.
+    max_object_distance : float
+        A cluster whose centroid is farther than this from the camera is beyond the working
+        range of a model of object views and is not an object (the legs of a chair across the
+        room). At 1.8 m a Kinect pixel (f = 570 px) is 3.2 mm across, coarser than the finest
+        keypoint scale (3 mm), and its depth error, growing with the square of the distance
+        (Khoshelham and Elberink 2012), over three times that of a Washington view taken about a
+        metre away; the RGB-D Scenes tables' objects stand 0.7-1.3 m from the camera, the
+        generated scenes' within 1.8 m.
     min_confidence : None, "auto" or float in [0, 1)
         The open-set threshold: below it an object is labelled ``"unknown"``. None: the model's
         own (:meth:`dbn3d.Recognizer.rejection_threshold`, the rule ``predict`` applies too).
@@ -70,6 +78,7 @@ class SceneParams:
     max_base_height: float = 0.05
     table_margin: float = 0.05
     max_depth: float = 3.0
+    max_object_distance: float = 1.8
     min_confidence: float | str | None = None
     cascade: float | None = CASCADE_CONFIDENCE
     plane_iterations: int = 300
@@ -78,7 +87,7 @@ class SceneParams:
 
     def __post_init__(self):
         for name in ("plane_threshold", "min_height", "max_height", "cluster_tolerance", "max_extent", "max_depth",
-                     "table_margin", "max_base_height"):
+                     "table_margin", "max_base_height", "max_object_distance"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
                 raise ValueError(f"SceneParams: {name} must be a positive number of metres, got {v!r}")
