@@ -72,8 +72,9 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     p = BUILD_PARAMS
     work, out = Path(work), Path(out or pretrained_path())
     t = time.perf_counter()
+    views = {"distance": p["distance"]} if "distance" in p else {}
     generate(work / "data", categories=p["categories"], instances=p["instances"], frames=p["frames"],
-             seed=p["seed"], style=p["style"], workers=workers, progress=progress)
+             seed=p["seed"], style=p["style"], workers=workers, progress=progress, **views)
     features = {k: p[k] for k in ("descriptor", "global_descriptor", "keypoint_params", "voxel_leaf") if k in p}
     store = extract(work / "data", work / "store", every=p["every"], workers=workers, progress=progress, **features)
     everything = np.arange(len(store))
@@ -100,7 +101,7 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
                           global_descriptors=store.globals(everything), progress=progress)
     c = p["calibration_set"]
     generate(work / "calibration", categories=p["categories"], instances=c["instances"], frames=p["frames"],
-             seed=c["seed"], style=p["style"], workers=workers, progress=progress)
+             seed=c["seed"], style=p["style"], workers=workers, progress=progress, **views)
     held = extract(work / "calibration", work / "calibration-store", every=p["every"], workers=workers,
                    progress=progress, **features)
     rows = np.arange(len(held))

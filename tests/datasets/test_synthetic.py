@@ -117,6 +117,9 @@ def test_randomized_style_draws_a_sensor_per_view_and_an_instance_per_seed(small
     ({"instances": 0}, "--instances must be at least 1"),
     ({"frames": -2}, "--frames must be at least 1"),
     ({"style": "fancy"}, "--style must be one of"),
+    ({"distance": (1.3, 0.9)}, "--distance must be LOW <= HIGH within 0.5-3 m"),
+    ({"distance": (0.1, 0.2)}, "--distance must be LOW <= HIGH within 0.5-3 m"),
+    ({"distance": "far"}, "--distance must be two numbers of metres"),
 ])
 def test_bad_arguments_raise_and_write_nothing(tmp_path, kwargs, message):
     with pytest.raises(GeneratorError, match=message):
@@ -182,6 +185,23 @@ def test_synthetic_views_resemble_the_real_ones(small, view_id):
     for s in stats:
         assert 0.6 <= s[2][0] and s[2][1] <= 0.9
     assert 1 / 3 <= noise_syn / noise_real <= 3
+
+
+def test_a_distance_range_places_each_video_s_camera_within_it(tmp_path):
+    """``distance=(low, high)``: each video of an instance is seen from its own distance in that
+    range (the turntable's centre; the object's points a few cm nearer or farther), recorded in
+    dataset.json; the default turntable distance (0.72-0.82 m) is another, nearer range."""
+    near = generate(tmp_path / "near", categories=["bowl"], instances=1, frames=2, seed=0, progress=False)
+    record = generate(tmp_path / "far", categories=["bowl"], instances=1, frames=2, seed=0, progress=False,
+                      distance=(1.2, 1.3))
+    assert near["camera"]["distance_m"] == [0.72, 0.82] and record["camera"]["distance_m"] == [1.2, 1.3]
+    ranges = {}
+    for name in ("near", "far"):
+        for view in scan(tmp_path / name, kinds=("pcd",)):
+            xyz = load_view(view).xyz
+            ranges.setdefault(name, []).append(np.median(np.linalg.norm(xyz, axis=1)))
+    assert max(ranges["near"]) < 0.9 and all(1.15 < d < 1.45 for d in ranges["far"])
+    assert len({round(d, 2) for d in ranges["far"]}) > 1  # the videos' distances differ
 
 
 # The published dimensions the RGB-D Scenes and household families are drawn from (shapes.py's docstring),

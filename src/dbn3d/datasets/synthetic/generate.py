@@ -34,6 +34,7 @@ __all__ = ["generate", "GeneratorError", "VIDEOS", "GENERATOR_VERSION"]
 GENERATOR_VERSION = 1
 MAX_INSTANCES = 1000
 MAX_FRAMES = 3600
+MIN_DISTANCE, MAX_DISTANCE = 0.5, 3.0  # metres: a Kinect v1's depth range
 VIDEOS = (1, 2, 4)
 TABLE_ALBEDO = np.array([0.55, 0.5, 0.45])
 
@@ -43,15 +44,21 @@ def _seed(*parts) -> np.random.Generator:
 
 
 # -------------------------------------------------------------------------- render
-def render_view(shape, intersector, category_index, instance, video, frame, n_frames, seed, style):
-    """Render one view; returns (rgb crop, depth crop mm, mask crop, (col, row) 1-based)."""
+def render_view(shape, intersector, category_index, instance, video, frame, n_frames, seed, style, distance=None):
+    """Render one view; returns (rgb crop, depth crop mm, mask crop, (col, row) 1-based).
+
+    ``distance``: None, the style's turntable distance (one an instance); (low, high) metres, one
+    drawn for each video of an instance from that range."""
     model = STYLES[style]
     rng = _seed(seed, category_index, instance, video, frame, style)
     randomized = model.randomize
     if randomized:  # one sensor a view, from its own stream
         model = randomize_sensor(_seed(seed, "sensor", category_index, instance, video, frame), model)
     height = shape.mesh.bounds[1, 2]
-    distance = _seed(seed, "distance", category_index, instance).uniform(*((0.68, 0.92) if randomized else (0.72, 0.82)))
+    if distance is None:
+        distance = _seed(seed, "distance", category_index, instance).uniform(*((0.68, 0.92) if randomized else (0.72, 0.82)))
+    else:
+        distance = _seed(seed, "distance", category_index, instance, video).uniform(*distance)
     camera = turntable_camera(video, rng, distance, 0.5 * height)
     angle = 2 * np.pi * (frame - 1) / n_frames + rng.normal(0, np.deg2rad(1.5))
     offset = np.array([*rng.normal(0, 0.008, 2), 0.0])
@@ -195,7 +202,7 @@ def _render_task(args) -> int:
     """Worker: every missing view of one (category, instance, video). Returns views written."""
     from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-    root, category, instance, video, n_frames, seed, style = args
+    root, category, instance, video, n_frames, seed, style, distance = args
     paths = [(_view_paths(root, category, instance, video, f), f) for f in range(1, n_frames + 1)]
     todo = [(p, f) for p, f in paths if not p["pcd"].exists()]
     if not todo:
@@ -204,7 +211,8 @@ def _render_task(args) -> int:
     shape = instance_shape(seed, category, instance, style)
     intersector = RayMeshIntersector(shape.mesh)
     for p, frame in todo:
-        rgb, depth, mask, (col, row) = render_view(shape, intersector, ci, instance, video, frame, n_frames, seed, style)
+        rgb, depth, mask, (col, row) = render_view(shape, intersector, ci, instance, video, frame, n_frames, seed, style,
+                                                   distance)
         atomic_write_bytes(p["rgb"], _png(rgb))
         atomic_write_bytes(p["depth"], _png(depth.astype(np.uint16)))  # 16-bit greyscale
         atomic_write_bytes(p["mask"], _png(mask))
@@ -248,8 +256,12 @@ def _check_args(categories, instances, frames, seed, style, workers):
 
 def generate(out, *, categories=CATEGORIES, instances: int = 3, frames: int = 24, seed: int = 0,
              style: str = "washington", workers: int | None = None, overwrite: bool = False,
-             progress: bool = True, overview: bool = True) -> dict:
+             progress: bool = True, overview: bool = True, distance=None) -> dict:
     """Generate (or complete) a synthetic dataset in ``out``; returns its ``dataset.json`` record.
+
+    ``distance``: None, the turntable at the style's distance from the camera (one an instance);
+    ``(low, high)`` metres, a distance drawn from that range for each video of an instance (objects
+    as far as the tables of RGB-D Scenes stand, for example).
 
     Raises
     ------
@@ -260,12 +272,21 @@ def generate(out, *, categories=CATEGORIES, instances: int = 3, frames: int = 24
     categories = list(categories)
     workers = workers or min(2, os.cpu_count() or 1)
     _check_args(categories, instances, frames, seed, style, workers)
+    if distance is not None:
+        try:
+            low, high = (float(v) for v in distance)
+        except (TypeError, ValueError):
+            raise GeneratorError(f"--distance must be two numbers of metres, LOW HIGH; got {distance!r}") from None
+        if not MIN_DISTANCE <= low <= high <= MAX_DISTANCE:
+            raise GeneratorError(f"--distance must be LOW <= HIGH within {MIN_DISTANCE:g}-{MAX_DISTANCE:g} m (a "
+                                 f"Kinect's range), got {low:g} {high:g}")
+        distance = (low, high)
     root = Path(out)
     record = {"generator": "dbn3d.datasets.synthetic", "generator_version": GENERATOR_VERSION,
               "seed": int(seed), "style": style, "categories": categories, "instances": int(instances),
               "frames": int(frames), "videos": list(VIDEOS), "camera": {"width": WIDTH, "height": HEIGHT,
               "focal": 570.3, "center": [320, 240], "elevation_deg": {"1": 30, "2": 45, "4": 60},
-              "distance_m": [0.72, 0.82]}, "sensor": STYLES[style].as_dict()}
+              "distance_m": list(distance) if distance else [0.72, 0.82]}, "sensor": STYLES[style].as_dict()}
     record = json.loads(json.dumps(record))  # as it reads back from dataset.json
     meta = root / "dataset.json"
     try:
@@ -287,7 +308,7 @@ def generate(out, *, categories=CATEGORIES, instances: int = 3, frames: int = 24
         atomic_write_text(meta, json.dumps(record, indent=1, sort_keys=True) + "\n")
     except PermissionError as exc:
         raise GeneratorError(f"{root}: cannot write there ({exc.strerror})") from None
-    tasks = [(root, c, i, v, int(frames), int(seed), style)
+    tasks = [(root, c, i, v, int(frames), int(seed), style, distance)
              for c in categories for i in range(1, int(instances) + 1) for v in VIDEOS]
     total = len(tasks) * int(frames)
     done_before = sum(1 for t in tasks for f in range(1, t[4] + 1) if _view_paths(root, t[1], t[2], t[3], f)["pcd"].exists())
