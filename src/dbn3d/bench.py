@@ -284,7 +284,7 @@ def bench_dbn(data: Path = DEFAULT_DATA, repeats: int = 5) -> str:
                         flops))
     for batch in (64, 256):
         ours = DBNClassifier((600, 600), epochs=1, pretrain_epochs=0, batch_size=batch, random_state=0,
-                             device="cpu", standardize=False)
+                             device="cpu", standardize=False, input_dropout=0.0)
         mlp = MLPClassifier((600, 600), solver="sgd", batch_size=batch, max_iter=1, learning_rate_init=0.01,
                             momentum=0.9, nesterovs_momentum=True, random_state=0)
 

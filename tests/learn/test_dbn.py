@@ -209,19 +209,37 @@ EXPECTED_FAILED_CHECKS = {
 }
 
 
-@pytest.mark.slow
-def test_passes_scikit_learn_check_estimator():
-    """scikit-learn's own estimator checks on the Recognizer's default at full size (two layers
-    of 600; ``nolearn()`` passes them too, measured), among them check_classifiers_train: 3
-    overlapping Gaussian blobs in 2 dimensions, which a pre-trained stack whose RBMs start from
-    0.01-scale weights could not fit (the hidden units near 0.5 for every input); the RBMs start
-    from Glorot-scaled weights."""
+def _check_estimator_failures(model) -> list:
     from sklearn.utils.estimator_checks import check_estimator
 
-    model = DBNClassifier.regularized(random_state=0, device="cpu", verbose=0)
     results = check_estimator(model, on_fail=None, expected_failed_checks=EXPECTED_FAILED_CHECKS)
-    failures = [(r["check_name"], str(r["exception"])[:200]) for r in results if r["status"] == "failed"]
-    assert failures == []
+    return [(r["check_name"], str(r["exception"])[:200]) for r in results if r["status"] == "failed"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["DBNClassifier()", "nolearn()"])
+def test_passes_scikit_learn_check_estimator(preset):
+    """scikit-learn's own estimator checks at full size (two layers of 600) on the estimator's
+    defaults (the Recognizer's default, ``regularized()``) and on ``nolearn()``, among them
+    check_classifiers_train: 3 overlapping Gaussian blobs in 2 dimensions, which a pre-trained
+    stack whose RBMs start from 0.01-scale weights could not fit (the hidden units near 0.5 for
+    every input); the RBMs start from Glorot-scaled weights."""
+    model = (DBNClassifier(random_state=0, device="cpu") if preset == "DBNClassifier()"
+             else DBNClassifier.nolearn(random_state=0, device="cpu", verbose=0))
+    assert _check_estimator_failures(model) == []
+
+
+@pytest.mark.slow
+def test_the_paper_s_settings_fail_only_scikit_learn_s_three_blobs():
+    """``paper()`` passes every check but check_classifiers_train (run on 3 variants of its data),
+    which the paper's settings fail: on 2 inputs the first Bernoulli RBM learns nearly nothing
+    (its hidden units vary by 0.003 across the inputs), the second turns every unit off (mean
+    activation 0.008), and the fine-tuning is left no gradient: 33-40 % (chance). Gaussian visible
+    units pre-train well here, but the paper's rate 0.3 with momentum 0.9 (a step of 3) then
+    saturates the 600 sigmoid units within an epoch (``paper(visible="gaussian")``: 25-52 %);
+    without momentum they fit the blobs (88-89 %) and lose 3 points on digits (0.94)."""
+    failures = _check_estimator_failures(DBNClassifier.paper(random_state=0, device="cpu", verbose=0))
+    assert failures and {name for name, _ in failures} == {"check_classifiers_train"}  # its 3 data variants
 
 
 # ------------------------------------------------------------------ regularised preset

@@ -47,15 +47,11 @@ from .split import holdout_split
 
 __all__ = ["DBNClassifier", "ModelFormatError"]
 
-# DBNClassifier.regularized(): values chosen by benchmarks/choose_default.py (docs/accuracy.md, "Choosing the
-# default classifier")
+# DBNClassifier's defaults (its regularized() preset): values chosen by benchmarks/choose_default.py
+# (docs/accuracy.md, "Choosing the default classifier")
 # "auto" pre-training rate for Gaussian visible units: GAUSSIAN_PRETRAIN_RATE up to GAUSSIAN_RATE_WIDTH hidden
 # units in the first layer, then in proportion to 1 / width (DBNClassifier._pretrain_lr)
 GAUSSIAN_PRETRAIN_RATE, GAUSSIAN_RATE_WIDTH = 0.01, 600
-REGULARIZED = dict(hidden_layer_sizes=(600, 600), visible="gaussian", activation="sigmoid", pretrain_epochs=10,
-                   pretrain_learning_rate="auto", learning_rate=0.1, learning_rate_decay=0.98, momentum=0.9,
-                   nesterov=True, l2=1e-4, epochs=50, dropout=0.0, input_dropout="auto", early_stopping=False,
-                   fine_tune="backprop", standardize=True, signed_sqrt=False)
 
 # input_dropout="auto": this probability for inputs of more than AUTO_INPUT_DROPOUT_COLUMNS columns
 # (CSHOT's 1,344), none for fewer (SHOT's 352, FPFH's 33); docs/accuracy.md, "Real apples and balls"
@@ -71,16 +67,20 @@ def _signed_sqrt(block: np.ndarray) -> np.ndarray:
 class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
     """Deep Belief Network classifier with the scikit-learn estimator API.
 
+    The defaults are the Recognizer's default classifier (:meth:`regularized`, the paper's method
+    set to generalise to views it has not seen); :meth:`paper` and :meth:`nolearn` are the
+    paper's published settings and what nolearn ran.
+
     Parameters
     ----------
     hidden_layer_sizes : tuple of int, default=(600, 600)
-    learning_rate : float, default=0.3
+    learning_rate : float, default=0.1
         Fine-tuning learning rate (backprop / softmax layer).
-    learning_rate_decay : float, default=0.9
+    learning_rate_decay : float, default=0.98
         Factor applied to the learning rate after every fine-tuning epoch.
     epochs : int, default=50
         Fine-tuning epochs (at least 1).
-    pretrain_epochs : int, default=50
+    pretrain_epochs : int, default=10
         Epochs of CD-1 per RBM; 0 skips pre-training.
     pretrain_learning_rate : float or "auto", default="auto"
         Learning rate of pre-training (and of the up-down updates); "auto": 0.1 for Bernoulli
@@ -117,7 +117,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
     dropout : float, default=0.0
         Fine-tuning (backprop) drops each hidden unit with this probability in every minibatch
         and scales the others by 1 / (1 - p) (Hinton et al. 2012; Srivastava et al. 2014).
-    input_dropout : float or "auto", default=0.0
+    input_dropout : float or "auto", default="auto"
         The same for the input units. ``"auto"``: 0.2 for inputs of more than 1,000 columns
         (CSHOT), 0 for fewer (SHOT, FPFH): on real views of nearly alike objects it lifts CSHOT
         and costs SHOT (docs/accuracy.md).
@@ -182,10 +182,10 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
     _TRANSIENT = ("_net", "_optimizer", "_gen", "_device", "_batches", "_y",
                   "_restored_from", "_rng")
 
-    def __init__(self, hidden_layer_sizes=(600, 600), *, learning_rate=0.3, learning_rate_decay=0.9, epochs=50,
-                 pretrain_epochs=50, pretrain_learning_rate="auto", momentum=0.9, nesterov=True, l2=1e-4,
+    def __init__(self, hidden_layer_sizes=(600, 600), *, learning_rate=0.1, learning_rate_decay=0.98, epochs=50,
+                 pretrain_epochs=10, pretrain_learning_rate="auto", momentum=0.9, nesterov=True, l2=1e-4,
                  batch_size=64, activation="sigmoid", visible="gaussian", fine_tune="backprop", standardize=True,
-                 init_scale="glorot", minibatches="shuffle", dropout=0.0, input_dropout=0.0, label_smoothing=0.0,
+                 init_scale="glorot", minibatches="shuffle", dropout=0.0, input_dropout="auto", label_smoothing=0.0,
                  sparsity_target=0.0, sparsity_cost=0.1, early_stopping=False, signed_sqrt=False,
                  validation_fraction=0.2, n_iter_no_change=5, refit=True, device="auto", random_state=None,
                  verbose=0):
@@ -231,7 +231,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         """
         params = dict(hidden_layer_sizes=(600, 600), learning_rate=0.3, learning_rate_decay=0.9, epochs=50,
                       pretrain_epochs=50, activation="sigmoid", visible="bernoulli", fine_tune="backprop",
-                      verbose=1)
+                      input_dropout=0.0, verbose=1)
         return cls(**{**params, **overrides})
 
     @classmethod
@@ -243,13 +243,14 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         params = dict(hidden_layer_sizes=(600, 600), learning_rate=0.3, learning_rate_decay=0.9, epochs=50,
                       pretrain_epochs=0, activation="relu", init_scale=0.05, momentum=0.9, nesterov=True,
                       l2=1e-4, batch_size=64, minibatches="replacement", fine_tune="backprop", standardize=False,
-                      verbose=1)
+                      input_dropout=0.0, verbose=1)
         return cls(**{**params, **overrides})
 
     @classmethod
     def regularized(cls, **overrides) -> DBNClassifier:
         """The paper's method (greedy RBM pre-training, then backprop fine-tuning) set to
-        generalise to views and objects it has not seen; the Recognizer's default classifier.
+        generalise to views and objects it has not seen; the Recognizer's default classifier, and
+        ``DBNClassifier()``'s defaults.
 
         What differs from :meth:`paper`: Gaussian-Bernoulli RBMs on standardised inputs (Hinton
         2012's recipe for real-valued data; Bernoulli units on [0, 1]-scaled SHOT under-fit), 10
@@ -266,9 +267,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         choice is measured in docs/accuracy.md, "Real apples and balls" and "Choosing the default
         classifier".
         """
-        params = dict(REGULARIZED)
-        params.update(overrides)
-        return cls(**params)
+        return cls(**overrides)
 
     # --------------------------------------------------------------- validation
     def _check_params(self):
