@@ -432,9 +432,10 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     for g in groups:
         if len(g) < params.min_points:
             continue
-        ext = column_max(xyz[g]) - column_min(xyz[g])
-        base = float(np.quantile(xyz[g].astype(np.float64) @ normal + d, 0.02))
-        distance = float(np.linalg.norm(xyz[g].mean(axis=0, dtype=np.float64)))
+        pts_g = xyz[g]
+        ext = column_max(pts_g) - column_min(pts_g)
+        base = float(np.quantile(pts_g.astype(np.float64) @ normal + d, 0.02))
+        distance = float(np.linalg.norm(pts_g.mean(axis=0, dtype=np.float64)))
         if ext.max() > params.max_extent:
             reason = f"{ext.max() * 100:.0f} cm across, larger than an object ({params.max_extent * 100:g} cm)"
         elif distance > params.max_object_distance:
