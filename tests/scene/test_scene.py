@@ -321,6 +321,21 @@ def test_pcl_cluttered_kinect_scene_in_its_own_axes(data_dir):
     assert len(everything) == len(objects) + len(far)
 
 
+def test_cli_scene_says_which_clusters_are_beyond_its_working_range(data_dir, capsys):
+    pcd = str(data_dir / "pcl" / "milk_cartoon_all_small_clorox.pcd")
+    assert main(["scene", pcd, "--json"]) == 0
+    (result,) = json.loads(capsys.readouterr().out)
+    far = [o for o in result["not_objects"] if "beyond the working range of object views (1.8 m)" in o["reason"]]
+    assert len(result["objects"]) == 5 and len(far) == 4
+    assert all(np.linalg.norm(o["centroid_m"]) > 1.8 for o in far)
+    assert main(["scene", pcd, "--json", "--max-distance", "3"]) == 0
+    (wide,) = json.loads(capsys.readouterr().out)
+    assert len(wide["objects"]) == 9
+    with pytest.raises(SystemExit) as stop:
+        main(["scene", pcd, "--max-distance", "-1"])
+    assert stop.value.code == 2 and "expected a positive number of metres" in capsys.readouterr().err
+
+
 # ------------------------------------------------------------------------- bad input
 def _write_frame(folder, depth, rgb=None, name="bad_1"):
     folder.mkdir(parents=True, exist_ok=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -27,7 +28,8 @@ from .recognition import _model_and_inputs
 def _scene_params(args):
     from ..scene import SceneParams
 
-    return SceneParams(min_confidence=args.min_confidence, cascade=args.cascade, stride=args.stride)
+    return SceneParams(min_confidence=args.min_confidence, cascade=args.cascade, stride=args.stride,
+                       max_object_distance=args.max_distance)
 
 
 def _intrinsics(text: str):
@@ -230,7 +232,7 @@ def cmd_evaluate_scenes(args) -> int:
 
 
 def _frame_step_options(p) -> None:
-    """``--cascade`` and ``--stride``: how much of each frame the scene step looks at."""
+    """``--cascade``, ``--stride`` and ``--max-distance``: how much of each frame the scene step looks at."""
     from ..fusion import CASCADE_CONFIDENCE
     from ..scene import SceneParams
 
@@ -241,6 +243,19 @@ def _frame_step_options(p) -> None:
     p.add_argument("--stride", type=_stride, default=SceneParams.stride, metavar="N",
                    help="segment an image frame on every N-th pixel of each row and column, then give each "
                         "object every point of its pixels (1: segment every pixel; default %(default)s)")
+    p.add_argument("--max-distance", type=_metres, default=SceneParams.max_object_distance, metavar="M",
+                   help="clusters whose centre is farther than M metres from the camera are beyond the working "
+                        "range of object views and are not objects (listed under not_objects; default %(default)s)")
+
+
+def _metres(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number of metres, got {text!r}")
+    return value
 
 
 def _stride(text: str) -> int:
