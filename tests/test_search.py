@@ -11,6 +11,7 @@ import pytest
 from conftest import WASHINGTON
 from dbn3d import PointCloud, RadiusSearch, read_cloud
 from dbn3d.errors import Dbn3dWarning
+from dbn3d.filters import voxel_grid
 from dbn3d.search import knn
 
 
@@ -151,9 +152,26 @@ def test_cloud_in_millimetres_and_absurd_radii_are_named_unit_mistakes(no_hang):
     mm = PointCloud(cloud.xyz * 1000, rgb=cloud.rgb)
     with pytest.raises(ValueError, match="is the cloud in millimetres"):
         describe(mm)
-    for kwargs in ({"normal_radius": 1000.0}, {"support_radius": 1e9}, {"normal_radius": float("inf")}):
-        with pytest.raises(ValueError, match="radii are metres"):
+    for kwargs in ({"normal_radius": 1000.0}, {"support_radius": 1e9}, {"normal_radius": float("inf")},
+                   {"normal_radius": 3.9e-123}, {"support_radius": 5e-5}):
+        with pytest.raises(ValueError, match="radii are metres, between 0.0001 and 1"):
             describe(cloud, **kwargs)
+    # the smallest radius allowed, under the default support: described (no normals within 0.1 mm, so no
+    # descriptor), in the time a view takes, not with a grid of 0.1 mm cells walked 500 cells wide
+    d = describe(cloud, normal_radius=1e-4)
+    assert len(d.descriptors) == 0 and d.reason
+
+
+def test_a_search_too_fine_for_its_cloud_or_its_query_is_a_clear_error(no_hang):
+    cloud = read_cloud(WASHINGTON / "rgbd-dataset_pcd_ascii" / "bowl_2_1_1.pcd")
+    with pytest.raises(ValueError, match="RadiusSearch: radius 1e-123 m too small for the extent of the cloud"):
+        RadiusSearch(cloud.xyz, 1e-123)
+    search = RadiusSearch(cloud.xyz, 1e-4)
+    with pytest.raises(ValueError, match="radius 0.05 m is .* cells of a grid of 0.0001 m cells"):
+        search.query(cloud.xyz[:3], 0.05)
+    for leaf in (1e-123, 1e-40):  # below float32's range, and its inverse beyond it: PCL's overflow warning
+        with pytest.warns(Dbn3dWarning, match=f"leaf {leaf} is too small for this cloud"):
+            assert len(voxel_grid(cloud, leaf)) == len(cloud)
 
 
 def test_absurd_dataset_sizes_are_refused_before_any_work(tmp_path):

@@ -33,7 +33,7 @@ from .normals import estimate_normals
 from .search import RadiusSearch
 
 __all__ = ["FeatureParams", "Description", "describe", "KEYPOINT_DETECTORS", "DEFAULT_SIFT", "DEFAULT_SUPPORT_RADIUS",
-           "DEFAULT_NORMAL_RADIUS"]
+           "DEFAULT_NORMAL_RADIUS", "is_radius"]
 
 DEFAULT_SIFT = {"min_scale": 0.003, "n_octaves": 4, "n_scales_per_octave": 3, "min_contrast": 0.005}
 DEFAULT_SUPPORT_RADIUS = 0.05  # metres; benchmarks/sweep_defaults.py and docs/benchmarks.md say why
@@ -45,6 +45,13 @@ MIN_POINTS = 30
 MAX_VIEW_POINTS = 200_000
 MIN_EXTENT = 0.002  # metres: a view smaller than this along every axis is not an object
 MAX_RADIUS = 1.0  # metres: a larger normal or support radius is a unit mistake for an object
+MIN_RADIUS = 1e-4  # metres: a smaller one (0.1 mm, far below a depth camera's point spacing) is one too
+
+
+def is_radius(value) -> bool:
+    """Whether ``value`` is a normal or support radius (or voxel leaf) an object view can have:
+    a number of metres in [MIN_RADIUS, MAX_RADIUS]."""
+    return is_number(value) and MIN_RADIUS <= value <= MAX_RADIUS
 
 
 def _sift(cloud: PointCloud, params: dict) -> np.ndarray:
@@ -142,8 +149,9 @@ class FeatureParams:
         detector = keypoint_detector(self.keypoints)
         for name in ("support_radius", "normal_radius"):
             r = getattr(self, name)
-            if not (isinstance(r, int | float) and np.isfinite(r) and 0 < r <= MAX_RADIUS):
-                raise ValueError(f"{name} is {r!r} m; radii are metres, between 0 and {MAX_RADIUS:g} (0.01 = 1 cm)")
+            if not is_radius(r):
+                raise ValueError(f"{name} is {r!r} m; radii are metres, between {MIN_RADIUS:g} and {MAX_RADIUS:g} "
+                                 "(0.01 = 1 cm)")
             object.__setattr__(self, name, float(r))
         object.__setattr__(self, "keypoint_params", detector.check(self.keypoint_params))
         object.__setattr__(self, "aggregate", "global" if self.aggregate == "global" else "mean_log_proba")
@@ -198,8 +206,9 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     length = spec.length
     whole = features_global(global_descriptor) if global_descriptor else None
     for name, r in (("normal_radius", normal_radius), ("support_radius", support_radius)):
-        if not (np.isfinite(r) and 0 < r <= MAX_RADIUS):
-            raise ValueError(f"{name} is {r!r} m; radii are metres, between 0 and {MAX_RADIUS:g} (0.01 = 1 cm)")
+        if not is_radius(r):
+            raise ValueError(f"{name} is {r!r} m; radii are metres, between {MIN_RADIUS:g} and {MAX_RADIUS:g} "
+                             "(0.01 = 1 cm)")
     seconds = {}
     t0 = time.perf_counter()
     cloud = remove_nan(cloud)
@@ -237,8 +246,9 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
                          "'shape', dbn3d extract --global-descriptor shape)")
     if not local and (whole is None or not whole.needs_normals):
         return _whole_view_only(cloud, whole, length, seconds, t0)
-    # one grid for normals and descriptors: cells of the smaller radius, rings reach the larger
-    search = RadiusSearch(cloud.xyz, min(normal_radius, support_radius))
+    # one grid for normals and descriptors: cells of the smaller radius, rings reach the larger (cells of
+    # at least 1/8 of it: exact either way, and a far smaller normal radius does not make rings of many cells)
+    search = RadiusSearch(cloud.xyz, max(min(normal_radius, support_radius), max(normal_radius, support_radius) / 8))
     t = time.perf_counter()
     normals = cloud.normals
     if normals is not None and not np.isfinite(normals).all():  # NaN normals would describe nothing, silently

@@ -59,16 +59,17 @@ def voxel_grid(cloud: PointCloud, leaf: float) -> PointCloud:
     n = len(cloud)
     if n == 0:
         return cloud
-    inv = np.float32(1.0) / np.float32(leaf)
-    scaled = cloud.xyz * inv
-    min_b = np.floor(column_min(scaled)).astype(np.int64)
-    max_b = np.floor(column_max(scaled)).astype(np.int64)
-    div = max_b - min_b + 1
-    extent = (column_max(cloud.xyz) - column_min(cloud.xyz)) * inv
-    if float(np.prod(extent.astype(np.float64).astype(np.int64) + 1)) > np.iinfo(np.int32).max:
+    with np.errstate(over="ignore", divide="ignore"):
+        inv = np.float32(1.0) / np.float32(leaf)  # inf for a leaf below float32's range
+    with np.errstate(over="ignore", invalid="ignore"):
+        extent = (column_max(cloud.xyz) - column_min(cloud.xyz)) * inv
+    if not np.isfinite(extent).all() or float(np.prod(extent.astype(np.float64).astype(np.int64) + 1)) > np.iinfo(np.int32).max:
         warnings.warn(f"voxel_grid: leaf {leaf} is too small for this cloud (voxel index would "
                       "overflow, as PCL reports); returning the cloud unchanged", Dbn3dWarning, stacklevel=2)
         return cloud
+    scaled = cloud.xyz * inv
+    min_b = np.floor(column_min(scaled)).astype(np.int64)
+    div = np.floor(column_max(scaled)).astype(np.int64) - min_b + 1
     ijk = (np.floor(scaled) - min_b.astype(np.float32)).astype(np.int64)
     idx = ijk[:, 0] + ijk[:, 1] * div[0] + ijk[:, 2] * (div[0] * div[1])
     order = np.argsort(idx, kind="stable")

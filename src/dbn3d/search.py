@@ -25,6 +25,7 @@ __all__ = ["RadiusSearch", "radius_search", "squared_radius"]
 # cells are this much larger than the radius, so float rounding in the cell index can never
 # push a neighbour closer than the radius two cells away
 _CELL_MARGIN = 1.0 + 1e-6
+_MAX_RING = 64  # cells a query walks on each side; a radius wider than that needs a search built for it
 
 
 def squared_radius(radius: float) -> np.float32:
@@ -68,10 +69,10 @@ class RadiusSearch:
         self.cell = float(max_radius) * _CELL_MARGIN
         n = len(pts)
         self.origin = column_min(pts).astype(np.float64) if n else np.zeros(3)
+        if n and float(np.prod(np.floor((column_max(pts) - self.origin) / self.cell) + 1)) > 2.0**62:
+            raise ValueError(f"RadiusSearch: radius {max_radius:g} m too small for the extent of the cloud")
         ijk = np.floor((pts.astype(np.float64) - self.origin) / self.cell).astype(np.int64)
         self.dims = (column_max(ijk) + 1) if n else np.ones(3, dtype=np.int64)
-        if float(self.dims[0]) * float(self.dims[1]) * float(self.dims[2]) > 2.0**62:
-            raise ValueError("RadiusSearch: radius too small for the extent of the cloud")
         keys = ijk[:, 0] + self.dims[0] * (ijk[:, 1] + self.dims[1] * ijk[:, 2])
         self.order = np.argsort(keys, kind="stable").astype(np.int64)
         sorted_keys = keys[self.order]
@@ -118,7 +119,11 @@ class RadiusSearch:
 
 
 def _ring(radius: float, cell: float) -> int:
-    return max(1, int(math.ceil(float(radius) * _CELL_MARGIN / cell - 1e-9)))
+    cells = float(radius) * _CELL_MARGIN / cell
+    if not cells <= _MAX_RING:
+        raise ValueError(f"radius search: radius {radius:g} m is {cells:.3g} cells of a grid of {cell:g} m cells "
+                         f"(at most {_MAX_RING}); build the search for that radius")
+    return max(1, int(math.ceil(cells - 1e-9)))
 
 
 def radius_search(points: np.ndarray, queries: np.ndarray, radius: float, *, sort: bool = True):

@@ -5,7 +5,7 @@ behaves by. One owner: :class:`dbn3d.Recognizer` and :mod:`dbn3d.model_file` rea
 from __future__ import annotations
 
 from ._validation import is_count, is_number
-from .description import KEYPOINT_DETECTORS, MAX_RADIUS
+from .description import KEYPOINT_DETECTORS, MAX_RADIUS, MIN_RADIUS, is_radius
 from .features import LOCAL_DESCRIPTORS
 
 __all__ = ["PARAM_RULES", "FUSIONS", "PIPELINE_VERSION", "DEFAULT_PROBA_FLOOR", "LEGACY_PROBA_FLOOR",
@@ -50,11 +50,11 @@ def default_global_classifier():
 PARAM_RULES = {
     "keypoints": (lambda v: v in KEYPOINT_DETECTORS, ", ".join(KEYPOINT_DETECTORS)),
     "descriptor": (lambda v: v in LOCAL_DESCRIPTORS, "a keypoint descriptor name (" + ", ".join(LOCAL_DESCRIPTORS) + ")"),
-    "support_radius": (lambda v: is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
-    "normal_radius": (lambda v: is_number(v) and 0 < v <= MAX_RADIUS, f"a radius in (0, {MAX_RADIUS:g}] m"),
+    "support_radius": (is_radius, f"a radius in [{MIN_RADIUS:g}, {MAX_RADIUS:g}] m"),
+    "normal_radius": (is_radius, f"a radius in [{MIN_RADIUS:g}, {MAX_RADIUS:g}] m"),
     "keypoint_params": (lambda v: v is None or isinstance(v, dict), "null or an object"),
     "aggregate": (lambda v: v in ("mean_log_proba", "vote", "global"), "mean_log_proba, vote or global"),
-    "voxel_leaf": (lambda v: v is None or (is_number(v) and 0 < v <= MAX_RADIUS), "null or a leaf in metres"),
+    "voxel_leaf": (lambda v: v is None or is_radius(v), f"null or a leaf in [{MIN_RADIUS:g}, {MAX_RADIUS:g}] m"),
     "max_descriptors_per_view": (lambda v: v is None or is_count(v), "null or a count >= 1"),
     "max_descriptors": (lambda v: v is None or is_count(v), "null or a count >= 1"),
     "fusion": (lambda v: v in FUSIONS, "local, global or fused"),
