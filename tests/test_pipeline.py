@@ -395,8 +395,12 @@ def test_keypoint_settings_are_checked_by_the_detector_registry():
         FeatureParams(keypoints="harris")
     with pytest.raises(ValueError, match="n_octaves must be a count >= 1, got 0"):
         FeatureParams(keypoint_params={"n_octaves": 0})
-    with pytest.raises(ValueError, match="leaf must be a number > 0"):
+    with pytest.raises(ValueError, match=r"leaf must be a length in \[0.0001, 1\] m, got -0.01"):
         FeatureParams(keypoints="voxel", keypoint_params={"leaf": -0.01})
+    with pytest.raises(ValueError, match=r"min_scale must be a length in \[0.0001, 1\] m, got 1e-09"):
+        FeatureParams(keypoint_params={"min_scale": 1e-9})
+    with pytest.raises(ValueError, match="min_contrast must be a number > 0"):
+        FeatureParams(keypoint_params={"min_contrast": 0.0})
     with pytest.raises(ValueError, match="min_scale is not uniform parameters"):
         FeatureParams(keypoints="uniform", keypoint_params={"min_scale": 0.003})
 

@@ -374,16 +374,21 @@ def test_numba_caches_kernels_in_a_private_temp_folder_when_neither_the_sources_
 
 
 def test_extract_where_no_view_gives_a_descriptor_says_why_and_leaves_a_readable_store(small, tmp_path, capsys):
-    assert main(["extract", str(small["data"]), "-o", str(tmp_path / "s"), "--sift-min-scale", "1e-9",
-                 "--workers", "1", "--quiet"]) == 2
-    _one_error_line(capsys, "none of the 12 views could be described", "too small for the extent of the cloud")
+    data = tmp_path / "d"  # a dataset of something else: every PCD of it unreadable
+    shutil.copytree(small["data"], data)
+    for pcd in data.rglob("*.pcd"):
+        pcd.write_text("not a point cloud\n")
+    assert main(["extract", str(data), "-o", str(tmp_path / "s"), "--workers", "1", "--quiet"]) == 2
+    _one_error_line(capsys, "none of the 12 views could be described", "unknown header key 'not'")
     assert main(["info", str(tmp_path / "s")]) == 0  # a store of no view, as info says
     assert "0 views" in capsys.readouterr().out
-    # a radius no object view can have is refused before any view is read, and nothing is written
-    assert main(["extract", str(small["data"]), "-o", str(tmp_path / "r"), "--support-radius", "1e-9",
-                 "--workers", "1", "--quiet"]) == 2
-    _one_error_line(capsys, "support_radius is 1e-09 m; radii are metres, between 0.0001 and 1")
-    assert not (tmp_path / "r").exists()
+    # a length no object view can have is refused before any view is read, and nothing is written
+    for flag, said in (("--support-radius", "support_radius is 1e-09 m; radii are metres, between 0.0001 and 1"),
+                       ("--sift-min-scale", "min_scale must be a length in [0.0001, 1] m, got 1e-09")):
+        assert main(["extract", str(small["data"]), "-o", str(tmp_path / "r"), flag, "1e-9", "--workers", "1",
+                     "--quiet"]) == 2
+        _one_error_line(capsys, said)
+        assert not (tmp_path / "r").exists()
 
 
 def test_a_part_of_another_descriptor_is_refused_naming_it_and_never_written_into_the_store(small, tmp_path, capsys):

@@ -63,12 +63,13 @@ def _sift(cloud: PointCloud, params: dict) -> np.ndarray:
 class KeypointDetector(NamedTuple):
     """A keypoint detector as :func:`describe` runs it: ``detect(cloud, params) -> (K, 3)`` float32
     positions (metres), its parameters' defaults (an int default: a count >= 1; a float: a
-    number > 0), and a summary for help texts."""
+    number > 0; one named in ``lengths``: metres, :func:`is_radius`), and a summary for help texts."""
 
     name: str
     detect: Callable[[PointCloud, dict], np.ndarray]
     defaults: dict
     summary: str
+    lengths: tuple = ()
 
     def check(self, value) -> dict:
         """``value`` (a dict or None) with this detector's defaults filled in; ValueError naming an
@@ -80,7 +81,8 @@ class KeypointDetector(NamedTuple):
                              f"{self.name} parameters ({', '.join(self.defaults)})")
         for key, v in given.items():
             if not self.accepts(key, v):
-                kind = "a count >= 1" if isinstance(self.defaults[key], int) else "a number > 0"
+                kind = ("a count >= 1" if isinstance(self.defaults[key], int) else
+                        f"a length in [{MIN_RADIUS:g}, {MAX_RADIUS:g}] m" if key in self.lengths else "a number > 0")
                 raise ValueError(f"keypoint_params: {key} must be {kind}, got {v!r}")
         return {**self.defaults, **given}
 
@@ -90,16 +92,19 @@ class KeypointDetector(NamedTuple):
             return False
         if isinstance(self.defaults[key], int):
             return is_count(value)
+        if key in self.lengths:
+            return is_radius(value)
         return is_number(value) and value > 0
 
 
 # every keypoint detector by name: describe, FeatureParams, a saved model's checks and the command line read it
 KEYPOINT_DETECTORS = {
-    "sift": KeypointDetector("sift", _sift, DEFAULT_SIFT, "3D SIFT on the RGB luma (PCL's SIFTKeypoint)"),
+    "sift": KeypointDetector("sift", _sift, DEFAULT_SIFT, "3D SIFT on the RGB luma (PCL's SIFTKeypoint)", ("min_scale",)),
     "uniform": KeypointDetector("uniform", lambda cloud, p: uniform_keypoints(cloud, float(p["leaf"])),
-                                {"leaf": DEFAULT_LEAF}, "the point nearest each voxel's centre (PCL's UniformSampling)"),
+                                {"leaf": DEFAULT_LEAF}, "the point nearest each voxel's centre (PCL's UniformSampling)",
+                                ("leaf",)),
     "voxel": KeypointDetector("voxel", lambda cloud, p: voxel_keypoints(cloud, float(p["leaf"])),
-                              {"leaf": DEFAULT_LEAF}, "each voxel's centroid (PCL's VoxelGrid)"),
+                              {"leaf": DEFAULT_LEAF}, "each voxel's centroid (PCL's VoxelGrid)", ("leaf",)),
 }
 
 
