@@ -51,7 +51,17 @@ MIN_RADIUS = 1e-4  # metres: a smaller one (0.1 mm, far below a depth camera's p
 def is_radius(value) -> bool:
     """Whether ``value`` is a normal or support radius (or voxel leaf) an object view can have:
     a number of metres in [MIN_RADIUS, MAX_RADIUS]."""
+    if isinstance(value, np.floating):
+        value = float(value)
     return is_number(value) and MIN_RADIUS <= value <= MAX_RADIUS
+
+
+def _checked_radius(name: str, value) -> float:
+    """``value`` as a float, or ValueError naming ``name`` when it is not :func:`is_radius`."""
+    if not is_radius(value):
+        raise ValueError(f"{name} is {value!r} m; radii are metres, between {MIN_RADIUS:g} and {MAX_RADIUS:g} "
+                         "(0.01 = 1 cm)")
+    return float(value)
 
 
 def _sift(cloud: PointCloud, params: dict) -> np.ndarray:
@@ -153,11 +163,7 @@ class FeatureParams:
         features_local(self.descriptor)  # a clear error for an unknown name
         detector = keypoint_detector(self.keypoints)
         for name in ("support_radius", "normal_radius"):
-            r = getattr(self, name)
-            if not is_radius(r):
-                raise ValueError(f"{name} is {r!r} m; radii are metres, between {MIN_RADIUS:g} and {MAX_RADIUS:g} "
-                                 "(0.01 = 1 cm)")
-            object.__setattr__(self, name, float(r))
+            object.__setattr__(self, name, _checked_radius(name, getattr(self, name)))
         object.__setattr__(self, "keypoint_params", detector.check(self.keypoint_params))
         object.__setattr__(self, "aggregate", "global" if self.aggregate == "global" else "mean_log_proba")
         if self.global_descriptor is not None and self.global_descriptor not in GLOBAL_DESCRIPTORS:
@@ -210,10 +216,8 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     detector = None if aggregate == "global" else keypoint_detector(keypoints)
     length = spec.length
     whole = features_global(global_descriptor) if global_descriptor else None
-    for name, r in (("normal_radius", normal_radius), ("support_radius", support_radius)):
-        if not is_radius(r):
-            raise ValueError(f"{name} is {r!r} m; radii are metres, between {MIN_RADIUS:g} and {MAX_RADIUS:g} "
-                             "(0.01 = 1 cm)")
+    normal_radius = _checked_radius("normal_radius", normal_radius)
+    support_radius = _checked_radius("support_radius", support_radius)
     seconds = {}
     t0 = time.perf_counter()
     cloud = remove_nan(cloud)

@@ -63,7 +63,8 @@ def voxel_grid(cloud: PointCloud, leaf: float) -> PointCloud:
         inv = np.float32(1.0) / np.float32(leaf)  # inf for a leaf below float32's range
     with np.errstate(over="ignore", invalid="ignore"):
         extent = (column_max(cloud.xyz) - column_min(cloud.xyz)) * inv
-    if not np.isfinite(extent).all() or float(np.prod(extent.astype(np.float64).astype(np.int64) + 1)) > np.iinfo(np.int32).max:
+    if not np.isfinite(extent).all() or \
+            float(np.prod(extent.astype(np.float64).astype(np.int64) + 1)) > np.iinfo(np.int32).max:
         warnings.warn(f"voxel_grid: leaf {leaf} is too small for this cloud (voxel index would "
                       "overflow, as PCL reports); returning the cloud unchanged", Dbn3dWarning, stacklevel=2)
         return cloud
