@@ -217,29 +217,17 @@ def _check_estimator_failures(model) -> list:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("preset", ["DBNClassifier()", "nolearn()"])
+@pytest.mark.parametrize("preset", ["DBNClassifier()", "nolearn()", "paper()"])
 def test_passes_scikit_learn_check_estimator(preset):
     """scikit-learn's own estimator checks at full size (two layers of 600) on the estimator's
-    defaults (the Recognizer's default, ``regularized()``) and on ``nolearn()``, among them
-    check_classifiers_train: 3 overlapping Gaussian blobs in 2 dimensions, which a pre-trained
-    stack whose RBMs start from 0.01-scale weights could not fit (the hidden units near 0.5 for
-    every input); the RBMs start from Glorot-scaled weights."""
-    model = (DBNClassifier(random_state=0, device="cpu") if preset == "DBNClassifier()"
-             else DBNClassifier.nolearn(random_state=0, device="cpu", verbose=0))
+    defaults (the Recognizer's default, ``regularized()``), ``nolearn()`` and ``paper()``, among
+    them check_classifiers_train: 3 overlapping Gaussian blobs in 2 dimensions (300 points), which
+    a pre-trained stack whose RBMs start from 0.01-scale weights could not fit (the hidden units
+    near 0.5 for every input), nor the paper's schedule (its rate decays by 0.9 an epoch) with 64
+    points a minibatch: 5 updates an epoch."""
+    make = {"DBNClassifier()": DBNClassifier, "nolearn()": DBNClassifier.nolearn, "paper()": DBNClassifier.paper}
+    model = make[preset](random_state=0, device="cpu", verbose=0)
     assert _check_estimator_failures(model) == []
-
-
-@pytest.mark.slow
-def test_the_paper_s_settings_fail_only_scikit_learn_s_three_blobs():
-    """``paper()`` passes every check but check_classifiers_train (run on 3 variants of its data),
-    which the paper's settings fail: on 2 inputs the first Bernoulli RBM learns nearly nothing
-    (its hidden units vary by 0.003 across the inputs), the second turns every unit off (mean
-    activation 0.008), and the fine-tuning is left no gradient: 33-40 % (chance). Gaussian visible
-    units pre-train well here, but the paper's rate 0.3 with momentum 0.9 (a step of 3) then
-    saturates the 600 sigmoid units within an epoch (``paper(visible="gaussian")``: 25-52 %);
-    without momentum they fit the blobs (88-89 %) and lose 3 points on digits (0.94)."""
-    failures = _check_estimator_failures(DBNClassifier.paper(random_state=0, device="cpu", verbose=0))
-    assert failures and {name for name, _ in failures} == {"check_classifiers_train"}  # its 3 data variants
 
 
 # ------------------------------------------------------------------ regularised preset

@@ -225,13 +225,19 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
         """The paper's Table 1: two hidden layers of 600, learning rate 0.3, decay 0.9, 50 epochs,
         verbose 1, with greedy pre-training (50 epochs per RBM) as its text describes.
 
-        Table 1 does not name the visible units: SHOT/CSHOT values lie in [0, 1], so the first RBM
-        has Bernoulli visible units on inputs scaled to [0, 1], pre-trained at rate 0.1 (the usual
-        binary-RBM recipe); with Gaussian units and the fast decay the sigmoid stack under-fits.
+        Table 1 names neither the visible units nor the minibatch. The first RBM has Gaussian
+        visible units on z-scored inputs (Hinton 2012's recipe for real-valued data), the
+        minibatches hold 16 views' descriptors. The rate decays by 0.9 an *epoch* (0.036 by epoch
+        20), so the number of updates an epoch decides how far fine-tuning gets: with 64 a
+        minibatch, scikit-learn's 300 three-blob points (5 updates an epoch) stay at chance, with 16
+        they are fitted. Bernoulli visible units on [0, 1]-scaled inputs learn nothing from
+        inputs as few as those blobs' two and leave the second RBM's units off. On the real apples
+        and balls (SHOT, three seeds) these settings are 4-5 points above Bernoulli units with 64 a
+        minibatch (docs/accuracy.md, "Choosing the default classifier").
         """
         params = dict(hidden_layer_sizes=(600, 600), learning_rate=0.3, learning_rate_decay=0.9, epochs=50,
-                      pretrain_epochs=50, activation="sigmoid", visible="bernoulli", fine_tune="backprop",
-                      input_dropout=0.0, verbose=1)
+                      pretrain_epochs=50, activation="sigmoid", visible="gaussian", batch_size=16,
+                      fine_tune="backprop", input_dropout=0.0, verbose=1)
         return cls(**{**params, **overrides})
 
     @classmethod
