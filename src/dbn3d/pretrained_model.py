@@ -72,7 +72,7 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     p = BUILD_PARAMS
     work, out = Path(work), Path(out or pretrained_path())
     t = time.perf_counter()
-    views = {"distance": p["distance"]} if "distance" in p else {}
+    views = {k: p[k] for k in ("distance", "elevation") if k in p}
     generate(work / "data", categories=p["categories"], instances=p["instances"], frames=p["frames"],
              seed=p["seed"], style=p["style"], workers=workers, progress=progress, **views)
     features = {k: p[k] for k in ("descriptor", "global_descriptor", "keypoint_params", "voxel_leaf") if k in p}

@@ -120,6 +120,9 @@ def test_randomized_style_draws_a_sensor_per_view_and_an_instance_per_seed(small
     ({"distance": (1.3, 0.9)}, "--distance must be LOW <= HIGH within 0.5-3 m"),
     ({"distance": (0.1, 0.2)}, "--distance must be LOW <= HIGH within 0.5-3 m"),
     ({"distance": "far"}, "--distance must be two numbers of metres"),
+    ({"elevation": (40, 20)}, "--elevation must be LOW <= HIGH within 0-85 degrees"),
+    ({"elevation": (10, 90)}, "--elevation must be LOW <= HIGH within 0-85 degrees"),
+    ({"elevation": "low"}, "--elevation must be two numbers of degrees"),
 ])
 def test_bad_arguments_raise_and_write_nothing(tmp_path, kwargs, message):
     with pytest.raises(GeneratorError, match=message):
@@ -203,6 +206,32 @@ def test_a_distance_range_places_each_video_s_camera_within_it(tmp_path):
     assert max(ranges["near"]) < 0.9 and all(1.15 < d < 1.45 for d in ranges["far"])
     assert len({round(d, 2) for d in ranges["far"]}) > 1  # the videos' distances differ
 
+
+
+def test_an_elevation_range_gives_each_video_its_third_of_it(tmp_path):
+    """``elevation=(low, high)``: video 1 is seen from the lowest third of the range, 2 the middle,
+    4 the highest, recorded in dataset.json. Measured on a notebook lying on the turntable: the
+    angle between the camera's optical axis (the views' y axis) and the notebook's plane is the
+    camera's elevation; the default videos are at 30, 45 and 60 degrees."""
+    def elevations(root):
+        out = {}
+        for view in scan(root, kinds=("pcd",)):
+            xyz = load_view(view).xyz
+            normal = np.linalg.svd(xyz - xyz.mean(axis=0), full_matrices=False)[2][2]
+            out.setdefault(view.video, []).append(np.degrees(np.arcsin(abs(normal[1]))))
+        return {v: float(np.mean(e)) for v, e in out.items()}
+
+    default = generate(tmp_path / "d", categories=["notebook"], instances=1, frames=2, seed=0, progress=False)
+    record = generate(tmp_path / "low", categories=["notebook"], instances=1, frames=2, seed=0, progress=False,
+                      elevation=(10, 19))
+    assert default["camera"]["elevation_deg"] == {"1": 30, "2": 45, "4": 60}
+    assert record["camera"]["elevation_deg"] == [10, 19]
+    for video, deg in elevations(tmp_path / "d").items():
+        assert abs(deg - {1: 30, 2: 45, 4: 60}[video]) < 4, (video, deg)
+    low = elevations(tmp_path / "low")
+    for video, (lo, hi) in {1: (10, 13), 2: (13, 16), 4: (16, 19)}.items():
+        assert lo - 3 < low[video] < hi + 3, (video, low[video])
+    assert low[1] < low[2] < low[4] < 25
 
 # The published dimensions the RGB-D Scenes and household families are drawn from (shapes.py's docstring),
 # as sorted extents (smallest first, metres): a cap's height, its width (brim or crown), its length

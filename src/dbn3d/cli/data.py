@@ -147,7 +147,8 @@ def cmd_generate(args) -> int:
         check_scene_args(args.scenes, args.scene_frames)  # before hours of object views
     record = generate(args.out, categories=args.categories, instances=args.instances, frames=args.frames,
                       seed=args.seed, style=args.style, workers=args.workers, overwrite=args.overwrite,
-                      progress=not args.quiet, distance=args.distance)
+                      progress=not args.quiet, distance=args.distance,
+                      elevation=args.elevation)
     n = len(record["categories"]) * record["instances"] * len(record["videos"]) * record["frames"]
     print(f"{args.out}: {n} views ({len(record['categories'])} categories x {record['instances']} instances x "
           f"{len(record['videos'])} videos x {record['frames']} frames), style {record['style']}, seed "
@@ -261,6 +262,9 @@ def add_commands(sub) -> None:
     p.add_argument("--distance", nargs=2, type=float, default=None, metavar=("LOW", "HIGH"),
                    help="camera distance in metres, one drawn for each video of an instance (default: the "
                         "style's turntable distance, 0.72-0.82 m)")
+    p.add_argument("--elevation", nargs=2, type=float, default=None, metavar=("LOW", "HIGH"),
+                   help="camera elevation above the turntable in degrees, each video of an instance from its own "
+                        "third of the range, video 1 the lowest (default: the Washington videos' 30, 45, 60)")
     p.add_argument("--frames", type=_count, default=24, help="frames per video, spread over 360 degrees (default 24)")
     p.add_argument("--seed", type=int, default=0, help="random seed of shapes, colours and sensor noise (default: 0)")
     p.add_argument("--style", default="washington",  # checked by the generator, which owns the styles

@@ -54,9 +54,14 @@ class Camera:
         return (points - self.centre) @ self.rotation[2]
 
 
-def turntable_camera(video: int, rng: np.random.Generator, distance: float, target_height: float) -> Camera:
-    """The camera of one video, with a small random jitter of elevation, distance and aim."""
-    elevation = np.deg2rad(ELEVATION_DEG[video] + rng.normal(0, 1.0))
+def turntable_camera(video: int, rng: np.random.Generator, distance: float, target_height: float,
+                     elevation_deg: float | None = None) -> Camera:
+    """The camera of one video, with a small random jitter of elevation, distance and aim.
+
+    ``elevation_deg``: the camera's elevation above the turntable's plane (degrees); None, the
+    Washington video's (:data:`ELEVATION_DEG`)."""
+    base = ELEVATION_DEG[video] if elevation_deg is None else float(elevation_deg)
+    elevation = np.deg2rad(base + rng.normal(0, 1.0))
     d = distance + rng.normal(0, 0.01)
     centre = np.array([0.0, -d * np.cos(elevation), target_height + d * np.sin(elevation)])
     target = np.array([rng.normal(0, 0.005), rng.normal(0, 0.005), target_height])

@@ -35,6 +35,7 @@ GENERATOR_VERSION = 1
 MAX_INSTANCES = 1000
 MAX_FRAMES = 3600
 MIN_DISTANCE, MAX_DISTANCE = 0.5, 3.0  # metres: a Kinect v1's depth range
+MIN_ELEVATION, MAX_ELEVATION = 0.0, 85.0  # degrees above the turntable: level with it up to nearly overhead
 VIDEOS = (1, 2, 4)
 TABLE_ALBEDO = np.array([0.55, 0.5, 0.45])
 
@@ -44,11 +45,14 @@ def _seed(*parts) -> np.random.Generator:
 
 
 # -------------------------------------------------------------------------- render
-def render_view(shape, intersector, category_index, instance, video, frame, n_frames, seed, style, distance=None):
+def render_view(shape, intersector, category_index, instance, video, frame, n_frames, seed, style, distance=None,
+                elevation=None):
     """Render one view; returns (rgb crop, depth crop mm, mask crop, (col, row) 1-based).
 
     ``distance``: None, the style's turntable distance (one an instance); (low, high) metres, one
-    drawn for each video of an instance from that range."""
+    drawn for each video of an instance from that range. ``elevation``: None, the Washington
+    video's elevation; (low, high) degrees, one drawn for each video of an instance from its own
+    third of that range (video 1 the lowest, 4 the highest)."""
     model = STYLES[style]
     rng = _seed(seed, category_index, instance, video, frame, style)
     randomized = model.randomize
@@ -59,7 +63,11 @@ def render_view(shape, intersector, category_index, instance, video, frame, n_fr
         distance = _seed(seed, "distance", category_index, instance).uniform(*((0.68, 0.92) if randomized else (0.72, 0.82)))
     else:
         distance = _seed(seed, "distance", category_index, instance, video).uniform(*distance)
-    camera = turntable_camera(video, rng, distance, 0.5 * height)
+    if elevation is not None:
+        k = VIDEOS.index(video)
+        u = (k + _seed(seed, "elevation", category_index, instance, video).uniform()) / len(VIDEOS)
+        elevation = elevation[0] + (elevation[1] - elevation[0]) * u
+    camera = turntable_camera(video, rng, distance, 0.5 * height, elevation)
     angle = 2 * np.pi * (frame - 1) / n_frames + rng.normal(0, np.deg2rad(1.5))
     offset = np.array([*rng.normal(0, 0.008, 2), 0.0])
     c, s = np.cos(angle), np.sin(angle)
@@ -202,7 +210,7 @@ def _render_task(args) -> int:
     """Worker: every missing view of one (category, instance, video). Returns views written."""
     from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-    root, category, instance, video, n_frames, seed, style, distance = args
+    root, category, instance, video, n_frames, seed, style, distance, elevation = args
     paths = [(_view_paths(root, category, instance, video, f), f) for f in range(1, n_frames + 1)]
     todo = [(p, f) for p, f in paths if not p["pcd"].exists()]
     if not todo:
@@ -212,7 +220,7 @@ def _render_task(args) -> int:
     intersector = RayMeshIntersector(shape.mesh)
     for p, frame in todo:
         rgb, depth, mask, (col, row) = render_view(shape, intersector, ci, instance, video, frame, n_frames, seed, style,
-                                                   distance)
+                                                   distance, elevation)
         atomic_write_bytes(p["rgb"], _png(rgb))
         atomic_write_bytes(p["depth"], _png(depth.astype(np.uint16)))  # 16-bit greyscale
         atomic_write_bytes(p["mask"], _png(mask))
@@ -256,12 +264,15 @@ def _check_args(categories, instances, frames, seed, style, workers):
 
 def generate(out, *, categories=CATEGORIES, instances: int = 3, frames: int = 24, seed: int = 0,
              style: str = "washington", workers: int | None = None, overwrite: bool = False,
-             progress: bool = True, overview: bool = True, distance=None) -> dict:
+             progress: bool = True, overview: bool = True, distance=None, elevation=None) -> dict:
     """Generate (or complete) a synthetic dataset in ``out``; returns its ``dataset.json`` record.
 
     ``distance``: None, the turntable at the style's distance from the camera (one an instance);
     ``(low, high)`` metres, a distance drawn from that range for each video of an instance (objects
-    as far as the tables of RGB-D Scenes stand, for example).
+    as far as the tables of RGB-D Scenes stand, for example). ``elevation``: None, the Washington
+    videos' 30, 45 and 60 degrees; ``(low, high)`` degrees above the turntable, each video of an
+    instance from its own third of the range, video 1 the lowest (a robot's camera looks at a table's
+    farther objects from lower than the turntable's 30 degrees, for example).
 
     Raises
     ------
@@ -281,11 +292,20 @@ def generate(out, *, categories=CATEGORIES, instances: int = 3, frames: int = 24
             raise GeneratorError(f"--distance must be LOW <= HIGH within {MIN_DISTANCE:g}-{MAX_DISTANCE:g} m (a "
                                  f"Kinect's range), got {low:g} {high:g}")
         distance = (low, high)
+    if elevation is not None:
+        try:
+            low, high = (float(v) for v in elevation)
+        except (TypeError, ValueError):
+            raise GeneratorError(f"--elevation must be two numbers of degrees, LOW HIGH; got {elevation!r}") from None
+        if not MIN_ELEVATION <= low <= high <= MAX_ELEVATION:
+            raise GeneratorError(f"--elevation must be LOW <= HIGH within {MIN_ELEVATION:g}-{MAX_ELEVATION:g} degrees "
+                                 f"above the turntable, got {low:g} {high:g}")
+        elevation = (low, high)
     root = Path(out)
     record = {"generator": "dbn3d.datasets.synthetic", "generator_version": GENERATOR_VERSION,
               "seed": int(seed), "style": style, "categories": categories, "instances": int(instances),
               "frames": int(frames), "videos": list(VIDEOS), "camera": {"width": WIDTH, "height": HEIGHT,
-              "focal": 570.3, "center": [320, 240], "elevation_deg": {"1": 30, "2": 45, "4": 60},
+              "focal": 570.3, "center": [320, 240], "elevation_deg": list(elevation) if elevation else {"1": 30, "2": 45, "4": 60},
               "distance_m": list(distance) if distance else [0.72, 0.82]}, "sensor": STYLES[style].as_dict()}
     record = json.loads(json.dumps(record))  # as it reads back from dataset.json
     meta = root / "dataset.json"
@@ -308,7 +328,7 @@ def generate(out, *, categories=CATEGORIES, instances: int = 3, frames: int = 24
         atomic_write_text(meta, json.dumps(record, indent=1, sort_keys=True) + "\n")
     except PermissionError as exc:
         raise GeneratorError(f"{root}: cannot write there ({exc.strerror})") from None
-    tasks = [(root, c, i, v, int(frames), int(seed), style, distance)
+    tasks = [(root, c, i, v, int(frames), int(seed), style, distance, elevation)
              for c in categories for i in range(1, int(instances) + 1) for v in VIDEOS]
     total = len(tasks) * int(frames)
     done_before = sum(1 for t in tasks for f in range(1, t[4] + 1) if _view_paths(root, t[1], t[2], t[3], f)["pcd"].exists())
