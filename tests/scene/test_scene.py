@@ -680,7 +680,9 @@ def test_the_cascade_answers_sure_objects_by_their_whole_view_and_fuses_the_rest
     """The shipped model on real frame 26: an object whose whole-view posterior reaches the cascade's
     confidence gets exactly the answer the model gives a view without keypoints (none detected);
     every other object exactly its full fused posterior; with the cascade off, every object is
-    described in full. The labels of the frame are the same either way."""
+    described in full. The most probable class of every object is the same either way; an object
+    answered by its whole view may be named where its keypoints would have lowered its confidence
+    below the open-set threshold."""
     from dbn3d import pretrained
     from dbn3d.fusion import CASCADE_CONFIDENCE, cascade_proba
 
@@ -706,8 +708,9 @@ def test_the_cascade_answers_sure_objects_by_their_whole_view_and_fuses_the_rest
     result = recognize_scene(frame, model)
     assert [o.keypoints for o in result.objects] == list(keypoints)
     assert [o.to_json()["keypoints"] for o in result.objects] == list(keypoints)
-    assert [o.label for o in result.objects] == [o.label for o in recognize_scene(frame, model, params=SceneParams(
-        cascade=None)).objects]
+    off = recognize_scene(frame, model, params=SceneParams(cascade=None)).objects
+    for o, o_off in zip(result.objects, off, strict=True):  # only the open set of a whole-view answer may differ:
+        assert o.label == o_off.label or (not o.keypoints and o_off.label == "unknown"), (o.label, o_off.label)
     with pytest.raises(ValueError, match="cascade"):
         SceneParams(cascade=1.5)
 
