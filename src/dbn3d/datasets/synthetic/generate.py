@@ -206,6 +206,19 @@ def instance_shape(seed: int, category: str, instance: int, style: str):
     return shape
 
 
+def _checked_range(flag: str, value, lo: float, hi: float, unit: str, within: str):
+    """``value`` as a ``(low, high)`` pair of floats within ``lo``..``hi`` (None stays None)."""
+    if value is None:
+        return None
+    try:
+        low, high = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise GeneratorError(f"{flag} must be two numbers of {unit}, LOW HIGH; got {value!r}") from None
+    if not lo <= low <= high <= hi:
+        raise GeneratorError(f"{flag} must be LOW <= HIGH within {lo:g}-{hi:g} {within}, got {low:g} {high:g}")
+    return (low, high)
+
+
 def _render_task(args) -> int:
     """Worker: every missing view of one (category, instance, video). Returns views written."""
     from trimesh.ray.ray_pyembree import RayMeshIntersector
@@ -283,24 +296,9 @@ def generate(out, *, categories=CATEGORIES, instances: int = 3, frames: int = 24
     categories = list(categories)
     workers = workers or min(2, os.cpu_count() or 1)
     _check_args(categories, instances, frames, seed, style, workers)
-    if distance is not None:
-        try:
-            low, high = (float(v) for v in distance)
-        except (TypeError, ValueError):
-            raise GeneratorError(f"--distance must be two numbers of metres, LOW HIGH; got {distance!r}") from None
-        if not MIN_DISTANCE <= low <= high <= MAX_DISTANCE:
-            raise GeneratorError(f"--distance must be LOW <= HIGH within {MIN_DISTANCE:g}-{MAX_DISTANCE:g} m (a "
-                                 f"Kinect's range), got {low:g} {high:g}")
-        distance = (low, high)
-    if elevation is not None:
-        try:
-            low, high = (float(v) for v in elevation)
-        except (TypeError, ValueError):
-            raise GeneratorError(f"--elevation must be two numbers of degrees, LOW HIGH; got {elevation!r}") from None
-        if not MIN_ELEVATION <= low <= high <= MAX_ELEVATION:
-            raise GeneratorError(f"--elevation must be LOW <= HIGH within {MIN_ELEVATION:g}-{MAX_ELEVATION:g} degrees "
-                                 f"above the turntable, got {low:g} {high:g}")
-        elevation = (low, high)
+    distance = _checked_range("--distance", distance, MIN_DISTANCE, MAX_DISTANCE, "metres", "m (a Kinect's range)")
+    elevation = _checked_range("--elevation", elevation, MIN_ELEVATION, MAX_ELEVATION, "degrees",
+                               "degrees above the turntable")
     root = Path(out)
     record = {"generator": "dbn3d.datasets.synthetic", "generator_version": GENERATOR_VERSION,
               "seed": int(seed), "style": style, "categories": categories, "instances": int(instances),
