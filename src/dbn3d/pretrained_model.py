@@ -31,12 +31,13 @@ from .datasets import CATEGORIES, SCENE_CATEGORIES
 __all__ = ["pretrained", "pretrained_path", "build", "BUILD_PARAMS"]
 
 BUILD_PARAMS = {"seed": 0, "style": "washington", "categories": [*CATEGORIES, *SCENE_CATEGORIES], "instances": 3,
-                "frames": 24, "every": 3, "elevation": [20.0, 60.0], "descriptor": "cshot",
+                "frames": 24, "every": 3,
+                # each video from its third of 20-60 degrees above the turntable (the Washington videos' 30, 45,
+                # 60 reach down to 20): the objects of the RGB-D Scenes tables lie 17-56 degrees below the camera
+                # (docs/shipped-model.md)
+                "elevation": [20.0, 60.0], "descriptor": "cshot",
                 "global_descriptor": "shape-upright", "task": "category", "fusion": "fused", "fusion_weight": 0.1,
                 "calibration": "temperature", "max_descriptors": 30000,
-                # elevation: each video from its third of 20-60 degrees above the turntable (the Washington videos'
-                # 30, 45, 60 reach down to 20): the objects of the RGB-D Scenes tables lie 17-56 degrees below the
-                # camera (docs/shipped-model.md)
                 # the final model's temperature and open-set threshold: fitted on its own posteriors for
                 # instances of another seed (Recognizer.calibrate_descriptors), not on the model of its split
                 "calibration_set": {"instances": 2, "seed": 1}}

@@ -227,7 +227,7 @@ class DBNClassifier(TorchStateMixin, ClassifierMixin, BaseEstimator):
 
         Table 1 names neither the visible units nor the minibatch. The first RBM has Gaussian
         visible units on z-scored inputs (Hinton 2012's recipe for real-valued data), the
-        minibatches hold 16 views' descriptors. The rate decays by 0.9 an *epoch* (0.036 by epoch
+        minibatches hold 16 descriptors. The rate decays by 0.9 an *epoch* (0.036 by epoch
         20), so the number of updates an epoch decides how far fine-tuning gets: with 64 a
         minibatch, scikit-learn's 300 three-blob points (5 updates an epoch) stay at chance, with 16
         they are fitted. Bernoulli visible units on [0, 1]-scaled inputs learn nothing from
