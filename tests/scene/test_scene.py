@@ -333,7 +333,7 @@ def test_cli_scene_says_which_clusters_are_beyond_its_working_range(data_dir, ca
     assert len(wide["objects"]) == 9
     with pytest.raises(SystemExit) as stop:
         main(["scene", pcd, "--max-distance", "-1"])
-    assert stop.value.code == 2 and "expected a positive number of metres" in capsys.readouterr().err
+    assert stop.value.code == 2 and "--max-distance: must be a finite number > 0, got -1" in capsys.readouterr().err
 
 
 # ------------------------------------------------------------------------- bad input

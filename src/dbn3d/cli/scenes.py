@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
@@ -243,19 +242,9 @@ def _frame_step_options(p) -> None:
     p.add_argument("--stride", type=_stride, default=SceneParams.stride, metavar="N",
                    help="segment an image frame on every N-th pixel of each row and column, then give each "
                         "object every point of its pixels (1: segment every pixel; default %(default)s)")
-    p.add_argument("--max-distance", type=_metres, default=SceneParams.max_object_distance, metavar="M",
+    p.add_argument("--max-distance", type=_positive_float, default=SceneParams.max_object_distance, metavar="M",
                    help="clusters whose centre is farther than M metres from the camera are beyond the working "
                         "range of object views and are not objects (listed under not_objects; default %(default)s)")
-
-
-def _metres(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a positive number of metres, got {text!r}")
-    return value
 
 
 def _stride(text: str) -> int:
