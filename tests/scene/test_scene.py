@@ -152,7 +152,7 @@ def test_a_frame_segmented_on_every_second_pixel_gives_the_objects_of_every_pixe
     frame = read_frame(TABLE / "table_1" / "table_1_51.png")
     _, full = segment_scene(frame, SceneParams(stride=1))
     _, coarse = segment_scene(frame, SceneParams(stride=2))
-    assert len(coarse) == len(full) == 11
+    assert len(coarse) == len(full) == 10
     px = frame.cloud.pixels
     for g in full:  # each object of the full-resolution segmentation, with almost all its points
         h = max(coarse, key=lambda h: len(np.intersect1d(g, h)))
@@ -182,6 +182,32 @@ def test_clusters_held_above_the_table_are_dropped_with_their_reason_and_no_labe
             (box,) = _boxes(frame, [g])
             assert max((box_iou(box["box"], t) for t in truth), default=0.0) < 0.5  # none of the dataset's objects
     assert held >= 3
+    with_rule, without = detection_metrics(found)["class_agnostic"], detection_metrics(found_without_rule)["class_agnostic"]
+    assert with_rule["recall"] == without["recall"] and with_rule["precision"] > without["precision"]
+
+
+def test_clusters_beyond_the_tables_edge_are_dropped_with_their_reason_and_no_labelled_object_is():
+    """The window sill behind the real table and the robot arm at its far edge are clusters that
+    lie mostly beyond the table's visible outline: dropped (and listed with the share of them over
+    the table), while every box of the dataset found before is found still."""
+    beyond, found, found_without_rule = 0, [], []
+    for rec in scan_scenes(SCENES):
+        frame = read_frame(rec.rgb)
+        rejected = []
+        _, objects = segment_scene(frame, not_objects=rejected)
+        _, everything = segment_scene(frame, SceneParams(min_on_table=0))
+        found.append((_boxes(frame, objects), rec.boxes))
+        found_without_rule.append((_boxes(frame, everything), rec.boxes))
+        truth = [b.as_tuple() for b in rec.boxes]
+        for g, reason in rejected:
+            if not reason.startswith("beyond the table's edge"):
+                continue
+            beyond += 1
+            share = int(reason.split(": ")[1].split("%")[0])
+            assert share < 75 and "at least 75%" in reason
+            (box,) = _boxes(frame, [g])
+            assert max((box_iou(box["box"], t) for t in truth), default=0.0) < 0.5  # none of the dataset's objects
+    assert beyond >= 3
     with_rule, without = detection_metrics(found)["class_agnostic"], detection_metrics(found_without_rule)["class_agnostic"]
     assert with_rule["recall"] == without["recall"] and with_rule["precision"] > without["precision"]
 
@@ -317,7 +343,7 @@ def test_pcl_cluttered_kinect_scene_in_its_own_axes(data_dir):
     for g, reason in far:
         distance = np.linalg.norm(frame.cloud.xyz[g].mean(axis=0))
         assert distance > 1.8 and reason.startswith(f"{distance:.2f} m from the camera")
-    _, everything = segment_scene(frame, SceneParams(max_object_distance=3.0))
+    _, everything = segment_scene(frame, SceneParams(max_object_distance=3.0, min_on_table=0))
     assert len(everything) == len(objects) + len(far)
 
 
@@ -328,7 +354,7 @@ def test_cli_scene_says_which_clusters_are_beyond_its_working_range(data_dir, ca
     far = [o for o in result["not_objects"] if "beyond the working range of object views (1.8 m)" in o["reason"]]
     assert len(result["objects"]) == 5 and len(far) == 4
     assert all(np.linalg.norm(o["centroid_m"]) > 1.8 for o in far)
-    assert main(["scene", pcd, "--json", "--max-distance", "3"]) == 0
+    assert main(["scene", pcd, "--json", "--max-distance", "3", "--min-on-table", "0"]) == 0
     (wide,) = json.loads(capsys.readouterr().out)
     assert len(wide["objects"]) == 9
     with pytest.raises(SystemExit) as stop:
@@ -390,7 +416,7 @@ def test_all_nan_cloud_and_bad_labels_through_the_cli(tmp_path, capsys):
 def test_params_are_validated():
     for bad in ({"cluster_tolerance": 0}, {"max_tilt": 120}, {"min_height": 0.6}, {"edge_jump": -1},
                 {"min_confidence": 2}, {"plane_threshold": float("nan")}, {"max_base_height": 0}, {"stride": 0},
-                {"stride": 1.5}, {"stride": 9}):
+                {"stride": 1.5}, {"stride": 9}, {"min_on_table": 1.5}, {"min_on_table": -0.1}):
         with pytest.raises(ValueError, match="SceneParams"):
             SceneParams(**bad)
 

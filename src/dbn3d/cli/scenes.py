@@ -13,6 +13,7 @@ from ._common import (
     _count,
     _direction,
     _finite_numbers,
+    _fraction,
     _named,
     _non_negative,
     _output_folder,
@@ -28,7 +29,7 @@ def _scene_params(args):
     from ..scene import SceneParams
 
     return SceneParams(min_confidence=args.min_confidence, cascade=args.cascade, stride=args.stride,
-                       max_object_distance=args.max_distance)
+                       max_object_distance=args.max_distance, min_on_table=args.min_on_table)
 
 
 def _intrinsics(text: str):
@@ -231,7 +232,8 @@ def cmd_evaluate_scenes(args) -> int:
 
 
 def _frame_step_options(p) -> None:
-    """``--cascade``, ``--stride`` and ``--max-distance``: how much of each frame the scene step looks at."""
+    """``--cascade``, ``--stride``, ``--max-distance`` and ``--min-on-table``: how much of each frame the scene
+    step looks at."""
     from ..fusion import CASCADE_CONFIDENCE
     from ..scene import SceneParams
 
@@ -245,6 +247,10 @@ def _frame_step_options(p) -> None:
     p.add_argument("--max-distance", type=_positive_float, default=SceneParams.max_object_distance, metavar="M",
                    help="clusters whose centre is farther than M metres from the camera are beyond the working "
                         "range of object views and are not objects (listed under not_objects; default %(default)s)")
+    p.add_argument("--min-on-table", type=_fraction(zero=True, auto=False), default=SceneParams.min_on_table,
+                   metavar="F", help="clusters of which less than this fraction lies over the table's visible outline "
+                                     "stand beyond its edge (a window sill, a wall) and are not objects (listed under "
+                                     "not_objects; 0: keep them; default %(default)s)")
 
 
 def _stride(text: str) -> int:

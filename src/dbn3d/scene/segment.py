@@ -78,7 +78,9 @@ def plane_basis(normal):
 
 
 def _table_hull(xyz_in, normal, margin, path):
-    """2D convex hull (plane coordinates) of the plane inliers' largest Euclidean part."""
+    """2D convex hulls (plane coordinates) of the plane inliers' largest Euclidean part: the
+    table's visible outline and the outline grown by ``margin``, counter-clockwise vertices (k, 2)
+    each, and the plane basis (e1, e2)."""
     from scipy.spatial import ConvexHull, QhullError
 
     # the table's pieces are linked across the occlusion shadows objects cast on it
@@ -89,6 +91,7 @@ def _table_hull(xyz_in, normal, margin, path):
     uv = np.c_[table @ e1, table @ e2]
     try:
         hull = ConvexHull(uv)
+        outline = uv[hull.vertices]
         # grown by ``margin``: an object at the image border stands partly beyond the visible table
         ring = margin * np.c_[np.cos(np.linspace(0, 2 * np.pi, 16, endpoint=False)),
                               np.sin(np.linspace(0, 2 * np.pi, 16, endpoint=False))]
@@ -96,7 +99,7 @@ def _table_hull(xyz_in, normal, margin, path):
         hull = ConvexHull(grown)
     except (QhullError, ValueError):
         raise SceneError(path, "the support plane is degenerate (a line of points)") from None
-    return grown[hull.vertices], (e1, e2)
+    return np.ascontiguousarray(outline), np.ascontiguousarray(grown[hull.vertices]), (e1, e2)
 
 
 @nb.njit(cache=True)
@@ -396,10 +399,10 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     t = time.perf_counter()
     height = pts @ normal + d
     candidate = (height > params.min_height) & (height < params.max_height)
-    poly, (e1, e2) = _table_hull(pts[inliers], normal, params.table_margin, frame.path)
+    outline, poly, (e1, e2) = _table_hull(pts[inliers], normal, params.table_margin, frame.path)
     cand_idx = np.flatnonzero(candidate)
     cand = pts[cand_idx]
-    inside = _inside_convex(np.c_[cand @ e1, cand @ e2], np.ascontiguousarray(poly))
+    inside = _inside_convex(np.c_[cand @ e1, cand @ e2], poly)
     cand_idx, above = cand_idx[inside], cand[inside]
     seconds["table"] = time.perf_counter() - t
     t = time.perf_counter()
@@ -436,11 +439,16 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
         ext = column_max(pts_g) - column_min(pts_g)
         base = float(np.quantile(pts_g.astype(np.float64) @ normal + d, 0.02))
         distance = float(np.linalg.norm(pts_g.mean(axis=0, dtype=np.float64)))
+        feet = pts_g.astype(np.float64)
+        on_table = float(_inside_convex(np.c_[feet @ e1, feet @ e2], outline).mean()) if params.min_on_table else 1.0
         if ext.max() > params.max_extent:
             reason = f"{ext.max() * 100:.0f} cm across, larger than an object ({params.max_extent * 100:g} cm)"
         elif distance > params.max_object_distance:
             reason = (f"{distance:.2f} m from the camera, beyond the working range of object views "
                       f"({params.max_object_distance:g} m)")
+        elif on_table < params.min_on_table:
+            reason = (f"beyond the table's edge: {on_table:.0%} of it over the table (an object stands on it: at "
+                      f"least {params.min_on_table:.0%})")
         elif base > params.max_base_height:
             reason = (f"held above the table: its base is {base * 100:.0f} cm above it "
                       f"(an object stands within {params.max_base_height * 100:g} cm)")

@@ -44,6 +44,11 @@ class SceneParams:
     table_margin : float
         The table's outline is grown by this much (objects at the image border overhang the
         visible table).
+    min_on_table : float in [0, 1]
+        Objects stand on the table: a cluster of which less than this fraction of the points lies
+        over the table's visible outline (the convex hull of the plane's inliers, not grown)
+        stands at or beyond its far edge (a window sill, a wall, a shelf behind the table) and is
+        not an object. 0 keeps every cluster the grown outline holds.
     max_depth : float
         Points farther than this from the camera are ignored.
     max_object_distance : float
@@ -77,6 +82,7 @@ class SceneParams:
     max_extent: float = 0.6
     max_base_height: float = 0.05
     table_margin: float = 0.05
+    min_on_table: float = 0.75
     max_depth: float = 3.0
     max_object_distance: float = 1.8
     min_confidence: float | str | None = None
@@ -93,6 +99,8 @@ class SceneParams:
                 raise ValueError(f"SceneParams: {name} must be a positive number of metres, got {v!r}")
         if not 0 < self.max_tilt <= 90:
             raise ValueError(f"SceneParams: max_tilt must be in (0, 90] degrees, got {self.max_tilt!r}")
+        if not (isinstance(self.min_on_table, (int, float)) and 0 <= self.min_on_table <= 1):
+            raise ValueError(f"SceneParams: min_on_table must be a fraction in [0, 1], got {self.min_on_table!r}")
         if not 0 <= self.edge_jump < 1:
             raise ValueError(f"SceneParams: edge_jump must be in [0, 1), got {self.edge_jump!r}")
         m = self.min_confidence
