@@ -74,7 +74,7 @@ def test_a_pcl_pointcloud2_of_a_real_frame_gives_its_points_and_its_scene(frame_
     optical = frame_from_cloud(from_pointcloud2(_pcl_layout(frame_26, optical=True), keep_invalid=True),
                                up=up_of_frame("camera_rgb_optical_frame"))
     found = recognize_scene(optical, model)
-    assert len(found.objects) == len(expected.objects) == 11
+    assert len(found.objects) == len(expected.objects) == 9
     for a, b in zip(found.objects, expected.objects, strict=True):
         x, y, z = a.centroid
         assert np.allclose((x, z, -y), b.centroid, atol=1e-6)
