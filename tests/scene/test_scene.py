@@ -160,29 +160,39 @@ def test_a_frame_segmented_on_every_second_pixel_gives_the_objects_of_every_pixe
         assert (px[h] % 2 == 1).any(axis=1).mean() > 0.7  # the points between the grid's pixels too
 
 
-def test_clusters_held_above_the_table_are_dropped_with_their_reason_and_no_labelled_object_is():
-    """The robot arm and the window sill over the real table are clusters whose lowest points are
-    far above it: dropped (and listed with the reason), while every box of the dataset found
-    before is found still."""
-    held, found, found_without_rule = 0, [], []
+def _dropped_by_a_rule(prefix, without_rule, check):
+    """Over the real frames: how many clusters a not-object rule drops (their reason starts with
+    ``prefix``), each passed to ``check(frame, plane, indices, reason)`` and matching no box of the
+    dataset; and the class-agnostic metrics with the rule and without it (``without_rule``)."""
+    n, found, found_without_rule = 0, [], []
     for rec in scan_scenes(SCENES):
         frame = read_frame(rec.rgb)
         rejected = []
         plane, objects = segment_scene(frame, not_objects=rejected)
-        _, everything = segment_scene(frame, SceneParams(max_base_height=0.5))
+        _, everything = segment_scene(frame, without_rule)
         found.append((_boxes(frame, objects), rec.boxes))
         found_without_rule.append((_boxes(frame, everything), rec.boxes))
-        normal, d = plane
         truth = [b.as_tuple() for b in rec.boxes]
         for g, reason in rejected:
-            if not reason.startswith("held above the table"):
+            if not reason.startswith(prefix):
                 continue
-            held += 1
-            assert np.quantile(frame.cloud.xyz[g] @ normal + d, 0.02) > 0.05  # its base, measured here
+            n += 1
+            check(frame, plane, g, reason)
             (box,) = _boxes(frame, [g])
             assert max((box_iou(box["box"], t) for t in truth), default=0.0) < 0.5  # none of the dataset's objects
+    return n, detection_metrics(found)["class_agnostic"], detection_metrics(found_without_rule)["class_agnostic"]
+
+
+def test_clusters_held_above_the_table_are_dropped_with_their_reason_and_no_labelled_object_is():
+    """The robot arm and the window sill over the real table are clusters whose lowest points are
+    far above it: dropped (and listed with the reason), while every box of the dataset found
+    before is found still."""
+    def base_above(frame, plane, g, reason):
+        normal, d = plane
+        assert np.quantile(frame.cloud.xyz[g] @ normal + d, 0.02) > 0.05  # its base, measured here
+
+    held, with_rule, without = _dropped_by_a_rule("held above the table", SceneParams(max_base_height=0.5), base_above)
     assert held >= 3
-    with_rule, without = detection_metrics(found)["class_agnostic"], detection_metrics(found_without_rule)["class_agnostic"]
     assert with_rule["recall"] == without["recall"] and with_rule["precision"] > without["precision"]
 
 
@@ -190,25 +200,13 @@ def test_clusters_beyond_the_tables_edge_are_dropped_with_their_reason_and_no_la
     """The window sill behind the real table and the robot arm at its far edge are clusters that
     lie mostly beyond the table's visible outline: dropped (and listed with the share of them over
     the table), while every box of the dataset found before is found still."""
-    beyond, found, found_without_rule = 0, [], []
-    for rec in scan_scenes(SCENES):
-        frame = read_frame(rec.rgb)
-        rejected = []
-        _, objects = segment_scene(frame, not_objects=rejected)
-        _, everything = segment_scene(frame, SceneParams(min_on_table=0))
-        found.append((_boxes(frame, objects), rec.boxes))
-        found_without_rule.append((_boxes(frame, everything), rec.boxes))
-        truth = [b.as_tuple() for b in rec.boxes]
-        for g, reason in rejected:
-            if not reason.startswith("beyond the table's edge"):
-                continue
-            beyond += 1
-            share = int(reason.split(": ")[1].split("%")[0])
-            assert share < 75 and "at least 75%" in reason
-            (box,) = _boxes(frame, [g])
-            assert max((box_iou(box["box"], t) for t in truth), default=0.0) < 0.5  # none of the dataset's objects
+    def mostly_off_the_table(frame, plane, g, reason):
+        share = int(reason.split(": ")[1].split("%")[0])
+        assert share < 75 and "at least 75%" in reason
+
+    beyond, with_rule, without = _dropped_by_a_rule("beyond the table's edge", SceneParams(min_on_table=0),
+                                                    mostly_off_the_table)
     assert beyond >= 3
-    with_rule, without = detection_metrics(found)["class_agnostic"], detection_metrics(found_without_rule)["class_agnostic"]
     assert with_rule["recall"] == without["recall"] and with_rule["precision"] > without["precision"]
 
 
