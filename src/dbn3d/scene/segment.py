@@ -368,7 +368,8 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
 
     ``seconds``, when given, receives the time of each stage (plane, table, clusters);
     ``not_objects``, when given, receives a ``(indices, reason)`` pair for each cluster of at least
-    ``min_points`` that is not an object (too large, or held above the table).
+    ``min_points`` that is not an object (too large, beyond the working range or the table's edge, or held
+    above the table).
 
     Raises
     ------
@@ -437,10 +438,10 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
             continue
         pts_g = xyz[g]
         ext = column_max(pts_g) - column_min(pts_g)
-        base = float(np.quantile(pts_g.astype(np.float64) @ normal + d, 0.02))
-        distance = float(np.linalg.norm(pts_g.mean(axis=0, dtype=np.float64)))
-        feet = pts_g.astype(np.float64)
-        on_table = float(_inside_convex(np.c_[feet @ e1, feet @ e2], outline).mean()) if params.min_on_table else 1.0
+        p64 = pts_g.astype(np.float64)
+        base = float(np.quantile(p64 @ normal + d, 0.02))
+        distance = float(np.linalg.norm(p64.mean(axis=0)))
+        on_table = float(_inside_convex(np.c_[p64 @ e1, p64 @ e2], outline).mean()) if params.min_on_table else 1.0
         if ext.max() > params.max_extent:
             reason = f"{ext.max() * 100:.0f} cm across, larger than an object ({params.max_extent * 100:g} cm)"
         elif distance > params.max_object_distance:
