@@ -147,8 +147,7 @@ def cmd_generate(args) -> int:
         check_scene_args(args.scenes, args.scene_frames)  # before hours of object views
     record = generate(args.out, categories=args.categories, instances=args.instances, frames=args.frames,
                       seed=args.seed, style=args.style, workers=args.workers, overwrite=args.overwrite,
-                      progress=not args.quiet, distance=args.distance,
-                      elevation=args.elevation)
+                      progress=not args.quiet, distance=args.distance, elevation=args.elevation)
     n = len(record["categories"]) * record["instances"] * len(record["videos"]) * record["frames"]
     print(f"{args.out}: {n} views ({len(record['categories'])} categories x {record['instances']} instances x "
           f"{len(record['videos'])} videos x {record['frames']} frames), style {record['style']}, seed "
