@@ -82,3 +82,38 @@ def test_plane_ransac_finds_the_larger_plane_or_the_one_the_axis_allows():
     assert d == pytest.approx(0.5, abs=1e-2) and 2900 < count < 3100  # with the wall's band at z = -0.5
     flat = rng.integers(0, 3000, (400, 3))  # triples of the floor alone: no plane within 45 degrees of x
     assert best_plane_hypothesis(pts, flat, pts, 0.01, axis=[1, 0, 0], max_tilt=45)[0] is None
+
+
+@pytest.mark.parametrize("tolerance", [0.02, 0.1])
+def test_euclidean_clusters_are_the_connected_components_of_the_radius_graph(tolerance):
+    """PCL's Euclidean clusters are the connected components of the graph that links points
+    closer than the tolerance: checked against scipy's components of that graph (pairs from a
+    k-d tree, kept when their float32 squared distance is below float32(tolerance²), PCL's test),
+    on clumps, strands and stray points; labels by size (0 the largest), -1 below ``min_size``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from dbn3d.filters import euclidean_clusters
+
+    rng = np.random.default_rng(7)
+    clumps = [rng.normal(c, 0.01 + 0.02 * rng.random(), size=(int(rng.integers(20, 600)), 3))
+              for c in rng.uniform(-0.5, 0.5, size=(40, 3))]
+    strand = np.c_[np.linspace(-0.6, 0.6, 300), np.zeros(300), np.zeros(300)] * tolerance * 2
+    xyz = np.vstack([*clumps, strand, rng.uniform(-1, 1, size=(200, 3))]).astype(np.float32)
+    xyz = xyz[rng.permutation(len(xyz))]
+    pairs = cKDTree(xyz.astype(np.float64)).query_pairs(tolerance * 1.001, output_type="ndarray")
+    d = xyz[pairs[:, 0]] - xyz[pairs[:, 1]]
+    close = ((d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) + d[:, 2] * d[:, 2]) < np.float32(tolerance * tolerance)
+    pairs = pairs[close]
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(xyz), len(xyz)))
+    _, truth = connected_components(graph, directed=False)
+    sizes = np.bincount(truth)
+    assert 5 < (sizes >= 10).sum() < len(sizes)  # several clusters, and crumbs below min_size
+    labels = euclidean_clusters(xyz, tolerance, min_size=10)
+    kept = sizes[truth] >= 10
+    assert ((labels == -1) == ~kept).all()
+    # the same partition of the kept points, the labels ranked by size
+    pair_of = {(int(a), int(b)) for a, b in zip(truth[kept], labels[kept], strict=True)}
+    assert len(pair_of) == len({a for a, _ in pair_of}) == len({b for _, b in pair_of})
+    ours = np.bincount(labels[kept])
+    assert (np.diff(ours) <= 0).all() and sorted(ours) == sorted(sizes[sizes >= 10])

@@ -387,22 +387,37 @@ def find_root(parent, i):
 def components_kernel(r2, ring, pts, order, cell_keys, cell_start, origin, cell, dims, labels):
     """Connected components of the 'closer than the radius' graph (union-find over the grid).
 
-    Each pair is visited once, from its first point in cell order: the rows of cells before the
-    query's own (lower z, or the same z and lower y) hold only earlier points and are not walked.
-    A component's label is its first point in cell order, whatever the order of the unions."""
+    Walked cell by cell: each row of cells that can hold a neighbour is looked up once for all
+    the points of a cell, and only the rows after the cell's own (higher z, or the same z and
+    higher y) and the points after each point in cell order, so each pair is visited once. A
+    point already joined to the query's component (its parent is the query's root) is passed
+    without a distance test. A component's label is its first point in cell order, whatever the
+    order of the unions."""
     n = pts.shape[0]
     parent = np.arange(n)
-    for i in range(n):
-        qx, qy, qz = pts[i, 0], pts[i, 1], pts[i, 2]
-        cx, cy, cz = query_cell(qx, qy, qz, origin, cell)
+    for c in range(cell_keys.shape[0]):
+        key = cell_keys[c]
+        cx = key % dims[0]
+        cy = (key // dims[0]) % dims[1]
+        cz = key // (dims[0] * dims[1])
+        s0, e0 = cell_start[c], cell_start[c + 1]
         for iz in range(cz, cz + ring + 1):
             for iy in range(cy if iz == cz else cy - ring, cy + ring + 1):
-                s, e = row_range(cell_keys, cell_start, dims, cx, iy, iz, ring)
-                for j in range(max(s, i + 1), e):
-                    if sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz) < r2:
-                        a = find_root(parent, i)
-                        b = find_root(parent, j)
-                        if a != b:
-                            parent[max(a, b)] = min(a, b)
+                s, e = _row_span(cell_keys, cell_start, dims, cx - ring, cx + ring, iy, iz)
+                if e <= s0 + 1:
+                    continue  # the row holds no point after this cell's
+                for i in range(s0, e0):
+                    qx, qy, qz = pts[i, 0], pts[i, 1], pts[i, 2]
+                    a = find_root(parent, i)  # kept the root of i's component through the unions below
+                    for j in range(max(s, i + 1), e):
+                        if parent[j] == a:
+                            continue
+                        if sqdist(pts[j, 0], pts[j, 1], pts[j, 2], qx, qy, qz) < r2:
+                            b = find_root(parent, j)
+                            if a < b:
+                                parent[b] = a
+                            elif b < a:
+                                parent[a] = b
+                                a = b
     for i in range(n):
         labels[order[i]] = find_root(parent, i)

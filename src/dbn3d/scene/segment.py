@@ -139,14 +139,19 @@ def _inner_box(poly, margin):
 @nb.njit(cache=True)
 def _inside_convex(uv, poly):
     """Points inside a counter-clockwise convex polygon (Qhull's 2D vertex order): on the inner
-    side of every edge. Points in a box well inside the polygon (or well outside its bounding box)
-    are answered without the edge tests: the same answers, the polygon being convex."""
+    side of every edge, or within 1e-9 m outside it, so that a point on an edge (a vertex of the
+    polygon, its coordinates computed in another order) is inside whatever their last bit. Points
+    in a box well inside the polygon (or well outside its bounding box) are answered without the
+    edge tests: the same answers, the polygon being convex."""
     n = uv.shape[0]
     m = poly.shape[0]
     margin = 1e-9  # metres: far above the rounding of an edge test on table-sized coordinates
     ix0, ix1, iy0, iy1 = _inner_box(poly, margin)
     ox0, ox1 = poly[:, 0].min() - margin, poly[:, 0].max() + margin
     oy0, oy1 = poly[:, 1].min() - margin, poly[:, 1].max() + margin
+    slack = np.empty(m)  # the margin as an edge test's value: times the edge's length
+    for k in range(m):
+        slack[k] = -margin * np.hypot(poly[(k + 1) % m, 0] - poly[k, 0], poly[(k + 1) % m, 1] - poly[k, 1])
     out = np.ones(n, dtype=np.bool_)
     for i in range(n):
         x, y = uv[i, 0], uv[i, 1]
@@ -156,7 +161,7 @@ def _inside_convex(uv, poly):
             out[i] = False
             continue
         for k in range(m):
-            if _edge_side(poly, k, x, y) < 0:
+            if _edge_side(poly, k, x, y) < slack[k]:
                 out[i] = False
                 break
     return out
@@ -350,6 +355,38 @@ def _grow_to_blocks(xyz, pixels, stride, owner, seed_xyz, normal, d, min_height,
     return order, counts
 
 
+@nb.njit(cache=True, error_model="numpy")
+def _cluster_measures(xyz, g, normal, d, e1, e2, outline):
+    """What the not-object rules read of one cluster (the points ``g`` of float32 ``xyz`` (n, 3)):
+    its largest extent along the camera's axes, its base (the 2 % quantile of the heights above
+    the plane ``normal . p + d = 0``), the distance of its centroid from the camera (metres, the
+    sums in float64) and the share of its points over the convex ``outline`` (k, 2) in the plane
+    basis (``e1``, ``e2``)."""
+    m = g.shape[0]
+    lo = np.full(3, np.inf, np.float32)
+    hi = np.full(3, -np.inf, np.float32)
+    mean = np.zeros(3)
+    heights = np.empty(m)
+    uv = np.empty((m, 2))
+    for r in range(m):
+        x, y, z = np.float64(xyz[g[r], 0]), np.float64(xyz[g[r], 1]), np.float64(xyz[g[r], 2])
+        for k in range(3):
+            lo[k] = min(lo[k], xyz[g[r], k])
+            hi[k] = max(hi[k], xyz[g[r], k])
+        mean[0] += x
+        mean[1] += y
+        mean[2] += z
+        heights[r] = x * normal[0] + y * normal[1] + z * normal[2] + d
+        uv[r, 0] = x * e1[0] + y * e1[1] + z * e1[2]
+        uv[r, 1] = x * e2[0] + y * e2[1] + z * e2[2]
+    extent = 0.0
+    for k in range(3):
+        extent = max(extent, np.float64(hi[k] - lo[k]))
+    mean /= m
+    distance = np.sqrt(mean[0] * mean[0] + mean[1] * mean[1] + mean[2] * mean[2])
+    return extent, np.quantile(heights, 0.02), distance, _inside_convex(uv, outline).mean()
+
+
 def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, seconds: dict | None = None,
                   not_objects: list | None = None):
     """The support plane and the objects on it.
@@ -436,14 +473,10 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     for g in groups:
         if len(g) < params.min_points:
             continue
-        pts_g = xyz[g]
-        ext = column_max(pts_g) - column_min(pts_g)
-        p64 = pts_g.astype(np.float64)
-        base = float(np.quantile(p64 @ normal + d, 0.02))
-        distance = float(np.linalg.norm(p64.mean(axis=0)))
-        on_table = float(_inside_convex(np.c_[p64 @ e1, p64 @ e2], outline).mean()) if params.min_on_table else 1.0
-        if ext.max() > params.max_extent:
-            reason = f"{ext.max() * 100:.0f} cm across, larger than an object ({params.max_extent * 100:g} cm)"
+        extent, base, distance, on_table = _cluster_measures(xyz, g, normal, float(d), e1, e2, outline)
+        on_table = on_table if params.min_on_table else 1.0
+        if extent > params.max_extent:
+            reason = f"{extent * 100:.0f} cm across, larger than an object ({params.max_extent * 100:g} cm)"
         elif distance > params.max_object_distance:
             reason = (f"{distance:.2f} m from the camera, beyond the working range of object views "
                       f"({params.max_object_distance:g} m)")
