@@ -531,6 +531,7 @@ def bench_scene(data: Path = DEFAULT_DATA, repeats: int = 3, model=None) -> str:
     recognize_scene(frames[0][1], model)  # compile and warm up
     o3d, params, exhaustive = _open3d(), SceneParams(), SceneParams(cascade=None)
     stages = ["read", "plane", "table", "clusters", "describe", "classify", "total"]
+    cascade = params.cascade_of(model)
     rows, off_ms, differ, n_objects = [], [], 0, 0
     for rec, frame in frames:
         runs = []
@@ -559,7 +560,7 @@ def bench_scene(data: Path = DEFAULT_DATA, repeats: int = 3, model=None) -> str:
     return (f"### Scene step per 640x480 frame (median of {repeats}; numba threads {_numba_threads()})\n\n"
             "read: both PNGs to a cloud; plane: RANSAC; table: hull and the points above it; clusters: "
             "Euclidean clusters split at depth edges; describe: each object's whole view, then normals + SIFT + "
-            f"the local descriptors of the objects the whole view is unsure of (cascade {params.cascade:g}; "
+            f"the local descriptors of the objects the whole view is unsure of (cascade {'off' if cascade is None else f'{cascade:g}'}; "
             "keypoints: of how many objects); classify: the two experts, fused."
             + (f" Open3D {o3d.__version__}, same run: `segment_plane` (the same inlier distance and "
                "iterations) on the whole frame, and `cluster_dbscan` (eps = the cluster tolerance, one "

@@ -26,7 +26,7 @@ from .description import (
     describe,
 )
 from .errors import PipelineFormatError
-from .fusion import UNKNOWN_QUANTILE, fuse_log_posteriors, select_on_held_out
+from .fusion import CASCADE_CONFIDENCE, UNKNOWN_QUANTILE, fuse_log_posteriors, select_on_held_out
 from .settings import (
     DEFAULT_CLASSIFIER_GRID,
     DEFAULT_GLOBAL_SMOOTHING,
@@ -137,6 +137,10 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         al. 1998), here for the expert whose 22-172 numbers a view a logistic regression fits
         most sharply. It applies to the fusion and to the choice of its weight; 0 is the plain
         product (models saved before the setting). docs/accuracy.md, "A whole view's veto".
+    cascade : float in [0, 1] or None, default=0.95
+        :func:`dbn3d.recognize_scene` (``dbn3d scene``) answers an object of a fused model by its
+        whole view alone when that view's posterior reaches it (:func:`dbn3d.fusion.cascade_proba`);
+        0: every object by its whole view, None: every object in full. Prediction-time only.
     random_state : int, optional
 
     Attributes
@@ -178,7 +182,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                  normal_radius=DEFAULT_NORMAL_RADIUS, keypoint_params=None, classifier=None, aggregate="mean_log_proba", voxel_leaf=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
                  local_part="auto", global_part="auto", global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
-                 calibration=None, proba_floor=DEFAULT_PROBA_FLOOR, global_smoothing=DEFAULT_GLOBAL_SMOOTHING, random_state=None):
+                 calibration=None, proba_floor=DEFAULT_PROBA_FLOOR, global_smoothing=DEFAULT_GLOBAL_SMOOTHING,
+                 cascade=CASCADE_CONFIDENCE, random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
         self.support_radius = support_radius
@@ -200,6 +205,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.global_smoothing = global_smoothing
         self.unknown_threshold = unknown_threshold
         self.calibration = calibration
+        self.cascade = cascade
         self.random_state = random_state
 
     # ---------------------------------------------------------------- features
@@ -233,6 +239,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             raise ValueError(f"unknown_threshold must be None, 'auto' or a number in [0, 1), got {t!r}")
         if not PARAM_RULES["calibration"][0](getattr(self, "calibration", None)):
             raise ValueError(f"calibration must be None or 'temperature', got {self.calibration!r}")
+        if not PARAM_RULES["cascade"][0](getattr(self, "cascade", CASCADE_CONFIDENCE)):
+            raise ValueError(f"cascade must be None or a number in [0, 1], got {self.cascade!r}")
         for kind, name in (("local", self.descriptor), ("global", self.global_descriptor)):
             part, cols = getattr(self, f"{kind}_part", None), self._part_columns(kind)
             if not (part is None or part == "auto" or (isinstance(part, str) and part in cols)):

@@ -38,6 +38,10 @@ BUILD_PARAMS = {"seed": 0, "style": "washington", "categories": [*CATEGORIES, *S
                 "elevation": [20.0, 60.0], "descriptor": "cshot",
                 "global_descriptor": "shape-upright", "task": "category", "fusion": "fused", "fusion_weight": 0.1,
                 "calibration": "temperature", "max_descriptors": 30000,
+                # dbn3d scene answers every object by its whole view: this keypoint expert, taught on generated
+                # views, names 9-36 % of the real ones alone, and consulting it where the whole view is unsure
+                # costs real views more than it gains, for 2-3 times a frame's time (docs/shipped-model.md)
+                "cascade": 0.0,
                 # the final model's temperature and open-set threshold: fitted on its own posteriors for
                 # instances of another seed (Recognizer.calibrate_descriptors), not on the model of its split
                 "calibration_set": {"instances": 2, "seed": 1}}
@@ -95,7 +99,7 @@ def build(work: Path, out: Path | None = None, *, workers: int = 2, progress: bo
     # posteriors temperature-scaled on those instances (calibration: the real views' confidence means more)
     model = Recognizer.from_store(store, fusion=p["fusion"], max_descriptors=p["max_descriptors"],
                                   fusion_weight=p["fusion_weight"], unknown_threshold="auto",
-                                  calibration=p["calibration"],
+                                  calibration=p["calibration"], cascade=p["cascade"],
                                   random_state=p["seed"], local_part=None, global_part=None, global_smoothing=0.0,
                                   classifier=DBNClassifier.regularized(verbose=0, random_state=p["seed"],
                                                                        signed_sqrt=False, init_scale=0.01,

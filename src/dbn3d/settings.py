@@ -70,6 +70,7 @@ PARAM_RULES = {
     "proba_floor": (lambda v: is_number(v) and 0 < v < 1, "a number in (0, 1)"),
     "global_smoothing": (lambda v: is_number(v) and 0 <= v < 1, "a number in [0, 1)"),
     "calibration": (lambda v: v is None or v == "temperature", "null or \"temperature\""),
+    "cascade": (lambda v: v is None or (is_number(v) and 0 <= v <= 1), "null or a number in [0, 1]"),
     "random_state": (lambda v: v is None or (isinstance(v, int) and not isinstance(v, bool)), "null or an integer"),
 }
 

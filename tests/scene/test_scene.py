@@ -499,7 +499,7 @@ def test_cli_scene_writes_json_and_annotated_png(generated, model, tmp_path, cap
     assert all(o["keypoints"] for o in json.loads(capsys.readouterr().out)[0]["objects"])
     with pytest.raises(SystemExit) as exit_:
         main(["scene", str(tmp_path / "model"), str(frame), "--cascade", "2"])
-    assert exit_.value.code == 2 and "--cascade: must be 'off' or a number in [0, 1]" in capsys.readouterr().err
+    assert exit_.value.code == 2 and "--cascade: must be 'model', 'off' or a number in [0, 1]" in capsys.readouterr().err
     assert np.asarray(Image.open(tmp_path / "out" / f"{frame.stem}.png")).shape == (480, 640, 3)
     assert main(["evaluate-scenes", str(tmp_path / "model"), str(generated / "scenes"), "-o",
                  str(tmp_path / "report"), "--quiet"]) == 0
@@ -650,17 +650,19 @@ def test_a_tracked_object_reuses_its_keypoints_and_gets_the_answer_a_new_pass_wo
     whole view is unsure of is fused from the descriptors its track kept, and gets exactly the
     posterior a second keypoint pass gives; with keypoint_refresh=0 each frame describes anew."""
     from dbn3d import pretrained
+    from dbn3d.fusion import CASCADE_CONFIDENCE
     from dbn3d.tracking import Tracker
 
     model = pretrained()
     frame = read_frame(FRAME_26)
-    fresh = recognize_scene(frame, model)
+    params = SceneParams(cascade=CASCADE_CONFIDENCE)  # its keypoints where its whole view is unsure
+    fresh = recognize_scene(frame, model, params=params)
     unsure = [o.keypoints for o in fresh.objects]
     assert any(unsure) and not any(o.keypoints_reused for o in fresh.objects)
     for refresh, reused in ((10, unsure), (0, [False] * len(unsure))):
         tracker = Tracker(keypoint_refresh=refresh)
-        first = recognize_scene(frame, model, tracker=tracker)
-        second = recognize_scene(frame, model, tracker=tracker)
+        first = recognize_scene(frame, model, tracker=tracker, params=params)
+        second = recognize_scene(frame, model, tracker=tracker, params=params)
         assert not any(o.keypoints_reused for o in first.objects)
         assert [o.keypoints_reused for o in second.objects] == reused
         assert [o.to_json().get("keypoints_reused", False) for o in second.objects] == reused
@@ -729,7 +731,7 @@ def test_the_cascade_answers_sure_objects_by_their_whole_view_and_fuses_the_rest
     np.testing.assert_allclose(every, fused, rtol=1e-6)
     assert all_keypoints.all()
     assert (proba.argmax(axis=1) == fused.argmax(axis=1)).all()
-    result = recognize_scene(frame, model)
+    result = recognize_scene(frame, model, params=SceneParams(cascade=CASCADE_CONFIDENCE))
     assert [o.keypoints for o in result.objects] == list(keypoints)
     assert [o.to_json()["keypoints"] for o in result.objects] == list(keypoints)
     off = recognize_scene(frame, model, params=SceneParams(cascade=None)).objects
@@ -737,6 +739,32 @@ def test_the_cascade_answers_sure_objects_by_their_whole_view_and_fuses_the_rest
         assert o.label == o_off.label or (not o.keypoints and o_off.label == "unknown"), (o.label, o_off.label)
     with pytest.raises(ValueError, match="cascade"):
         SceneParams(cascade=1.5)
+
+
+def test_a_model_carries_its_own_cascade_into_the_scene_step(model, tmp_path):
+    """``SceneParams.cascade`` defaults to the model's own: the shipped model's is 0 (every object of
+    frame 26 answered by its whole view, exactly as a view without keypoints), a new Recognizer's
+    0.95, and a saved model keeps what it was made with."""
+    from dbn3d import Recognizer, pretrained
+    from dbn3d.fusion import CASCADE_CONFIDENCE, cascade_proba
+
+    shipped = pretrained()
+    assert shipped.cascade == 0.0 and Recognizer().cascade == CASCADE_CONFIDENCE
+    frame = read_frame(FRAME_26)
+    result = recognize_scene(frame, shipped)
+    assert result.objects and not any(o.keypoints for o in result.objects)
+    proba, _, keypoints = cascade_proba(shipped, [frame.cloud.select(o.indices) for o in result.objects], 0.0)
+    assert not keypoints.any()
+    np.testing.assert_allclose(np.stack([o.posterior for o in result.objects]), proba, rtol=1e-6)
+    assert [o.label for o in recognize_scene(frame, shipped, params=SceneParams(cascade=0)).objects] == \
+        [o.label for o in result.objects]
+    model.set_params(cascade=0.5).save(tmp_path / "m")
+    loaded = Recognizer.load(tmp_path / "m")
+    assert loaded.cascade == 0.5 and SceneParams().cascade_of(loaded) == 0.5
+    assert SceneParams(cascade=None).cascade_of(loaded) is None and SceneParams(cascade=0.9).cascade_of(loaded) == 0.9
+    model.set_params(cascade=CASCADE_CONFIDENCE)
+    with pytest.raises(ValueError, match="cascade"):
+        SceneParams(cascade="auto")
 
 
 def test_predict_scene_and_the_api_give_one_view_the_same_answer(tmp_path, capsys):

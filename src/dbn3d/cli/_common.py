@@ -114,16 +114,16 @@ _threshold = _fraction(zero=True, auto=True)  # --unknown-threshold
 _floor = _fraction(zero=False, auto=False)  # --proba-floor
 
 
-def _cascade(text: str) -> float | None:
-    """An argparse type for ``--cascade``: a number in [0, 1], or "off" (None)."""
-    if text == "off":
-        return None
+def _cascade(text: str) -> float | str | None:
+    """An argparse type for ``--cascade``: a number in [0, 1], "off" (None) or "model" (the model's own)."""
+    if text in ("off", "model"):
+        return None if text == "off" else text
     try:
         value = float(text)
     except ValueError:
         value = -1.0
     if not 0 <= value <= 1:
-        raise argparse.ArgumentTypeError(f"must be 'off' or a number in [0, 1], got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be 'model', 'off' or a number in [0, 1], got {text!r}")
     return value
 
 

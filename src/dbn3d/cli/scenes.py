@@ -237,10 +237,11 @@ def _frame_step_options(p) -> None:
     from ..fusion import CASCADE_CONFIDENCE
     from ..scene import SceneParams
 
-    p.add_argument("--cascade", type=_cascade, default=CASCADE_CONFIDENCE, metavar="C|off",
+    p.add_argument("--cascade", type=_cascade, default="model", metavar="C|off|model",
                    help="a fused model answers an object whose whole-view posterior reaches C without detecting "
-                        f"its keypoints (most of an object's cost); off: every object's keypoints are consulted "
-                        f"(default {CASCADE_CONFIDENCE:g})")
+                        "its keypoints (most of an object's cost); 0: every object by its whole view; off: every "
+                        "object's keypoints are consulted; model (default): the model's own, "
+                        f"{CASCADE_CONFIDENCE:g} unless it was made with another (the shipped model's: 0)")
     p.add_argument("--stride", type=_stride, default=SceneParams.stride, metavar="N",
                    help="segment an image frame on every N-th pixel of each row and column, then give each "
                         "object every point of its pixels (1: segment every pixel; default %(default)s)")

@@ -54,7 +54,8 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     clouds = [turn_up(cloud.select(g), frame.up) for g in groups]
     centroids = [cloud.xyz[g].mean(axis=0, dtype=np.float64) for g in groups]
     known = tracker.known_descriptions(centroids, [len(g) for g in groups]) if tracker is not None else {}
-    proba, descs, keypoints = cascade_proba(model, clouds, params.cascade, seconds=seconds, known=known)
+    proba, descs, keypoints = cascade_proba(model, clouds, params.cascade_of(model), seconds=seconds,
+                                             known=known)
     inst_proba = None
     if instance_model is not None and clouds:
         t = time.perf_counter()

@@ -62,9 +62,12 @@ class SceneParams:
     min_confidence : None, "auto" or float in [0, 1)
         The open-set threshold: below it an object is labelled ``"unknown"``. None: the model's
         own (:meth:`dbn3d.Recognizer.rejection_threshold`, the rule ``predict`` applies too).
-    cascade : float in [0, 1] or None
+    cascade : "model", float in [0, 1] or None
         A fused model answers an object whose whole-view posterior reaches this without its
-        keypoints (:func:`dbn3d.fusion.cascade_proba`); None: every object's keypoints are consulted.
+        keypoints (:func:`dbn3d.fusion.cascade_proba`); 0: every object by its whole view alone,
+        None: every object's keypoints are consulted. ``"model"``: the model's own
+        (:attr:`dbn3d.Recognizer.cascade`, 0.95 unless it was made with another; the shipped
+        model's is 0).
     plane_iterations, seed : int
         RANSAC hypotheses and seed.
     stride : int
@@ -86,7 +89,7 @@ class SceneParams:
     max_depth: float = 3.0
     max_object_distance: float = 1.8
     min_confidence: float | str | None = None
-    cascade: float | None = CASCADE_CONFIDENCE
+    cascade: float | str | None = "model"
     plane_iterations: int = 300
     seed: int = 0
     stride: int = 2
@@ -107,8 +110,8 @@ class SceneParams:
         if not (m is None or m == "auto" or (isinstance(m, (int, float)) and 0 <= m < 1)):
             raise ValueError(f"SceneParams: min_confidence must be None, 'auto' or a number in [0, 1), got {m!r}")
         c = self.cascade
-        if not (c is None or (isinstance(c, (int, float)) and 0 <= c <= 1)):
-            raise ValueError(f"SceneParams: cascade must be None or a number in [0, 1], got {c!r}")
+        if not (c is None or c == "model" or (isinstance(c, (int, float)) and 0 <= c <= 1)):
+            raise ValueError(f"SceneParams: cascade must be 'model', None or a number in [0, 1], got {c!r}")
         if self.min_height >= self.max_height:
             raise ValueError("SceneParams: min_height must be below max_height")
         if int(self.min_points) < 3 or int(self.plane_iterations) < 1:
@@ -116,6 +119,11 @@ class SceneParams:
         if not (isinstance(self.stride, int) and 1 <= self.stride <= MAX_STRIDE):
             raise ValueError(f"SceneParams: stride must be a whole number of pixels from 1 to {MAX_STRIDE}, "
                              f"got {self.stride!r}")
+
+    def cascade_of(self, model) -> float | None:
+        """The cascade confidence in use with ``model``: ``cascade``, or for ``"model"`` the model's
+        own (a Recognizer's ``cascade``)."""
+        return getattr(model, "cascade", CASCADE_CONFIDENCE) if self.cascade == "model" else self.cascade
 
 
 @dataclass
