@@ -145,16 +145,16 @@ def depth_to_cloud(
         valid &= mask
     from ._rgbd_kernel import backproject
 
+    rgb = None if rgb is None else np.asarray(rgb)
+    same = rgb is not None and rgb.ndim == 3 and rgb.shape[:2] == depth.shape and rgb.dtype == np.uint8
     # y rounded to float32 first, as the release's own writer did (y = 0.766 -> 0.76599997)
-    xyz, pixels = backproject(depth, np.ascontiguousarray(valid), int(offset[0]), int(offset[1]), fx, fy,
-                              float(center[0]), float(center[1]), float(depth_scale))
-    colors = None
-    if rgb is not None:
-        rgb = np.asarray(rgb)
-        same = rgb.ndim == 3 and rgb.shape[:2] == depth.shape
-        # (np.take of the flat indices takes the pixels in the points' row-major order, faster than a mask)
-        colors = (np.take(np.ascontiguousarray(rgb).reshape(-1, rgb.shape[2]), np.flatnonzero(valid), axis=0) if same
-                  else rgb[pixels[:, 1] - offset[1], pixels[:, 0] - offset[0]])
+    xyz, pixels, colors = backproject(depth, np.ascontiguousarray(valid), int(offset[0]), int(offset[1]), fx, fy,
+                                      float(center[0]), float(center[1]), float(depth_scale),
+                                      np.ascontiguousarray(rgb) if same else np.empty((1, 1, 0), np.uint8))
+    if rgb is None:
+        colors = None
+    elif not same:
+        colors = rgb[pixels[:, 1] - offset[1], pixels[:, 0] - offset[0]]
     return PointCloud(xyz, rgb=colors, pixels=pixels)
 
 

@@ -112,11 +112,12 @@ def _checked(frame: SceneFrame, up) -> SceneFrame:
             raise ValueError(f"up must be a non-zero direction (x, y, z), got {up!r}")
         frame.up = frame.up / norm
     xyz = frame.cloud.xyz
+    if len(xyz) and np.isfinite(xyz).all():  # every point finite: nothing to drop
+        return frame
     finite = np.isfinite(xyz).all(axis=1) if len(xyz) else np.zeros(0, bool)
     if not finite.any():
         raise SceneError(frame.path, "the frame has no valid depth (every point is missing or NaN)")
-    if not finite.all():
-        frame.cloud = frame.cloud.select(finite)
+    frame.cloud = frame.cloud.select(finite)
     return frame
 
 
