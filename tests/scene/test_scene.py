@@ -797,3 +797,27 @@ def test_predict_scene_and_the_api_give_one_view_the_same_answer(tmp_path, capsy
     for entry, p in zip(printed, again, strict=True):
         assert {k: entry.get(k) for k in ("label", "confidence", "top3", "reason")} == \
             {"reason": None, **p.to_json()}
+
+
+@pytest.mark.parametrize("shape", ["disc", "square", "sliver"])
+def test_the_table_outline_is_the_convex_hull_of_all_its_points(shape):
+    """The table's outline is found from the points the eight-direction prefilter keeps: the same
+    hull vertices as scipy's hull of every point, also for a square (four corners and points on its
+    edges) and a thin sliver."""
+    from scipy.spatial import ConvexHull
+
+    from dbn3d.scene.segment import _not_deep_inside
+
+    rng = np.random.default_rng(4)
+    if shape == "disc":
+        r, a = np.sqrt(rng.random(20000)), rng.uniform(0, 2 * np.pi, 20000)
+        uv = np.c_[r * np.cos(a), r * np.sin(a)]
+    elif shape == "square":
+        uv = np.round(rng.uniform(-0.6, 0.6, size=(20000, 2)), 2)  # on a 1 cm grid: collinear rows
+    else:
+        uv = np.c_[rng.uniform(0, 1.5, 5000), rng.uniform(0, 0.002, 5000)]
+    keep = _not_deep_inside(uv)
+    assert keep.mean() < 0.5
+    everything = {tuple(p) for p in uv[ConvexHull(uv).vertices]}
+    kept = uv[keep]
+    assert {tuple(p) for p in kept[ConvexHull(kept).vertices]} == everything

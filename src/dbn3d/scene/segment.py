@@ -90,6 +90,7 @@ def _table_hull(xyz_in, normal, margin, path):
     e1, e2 = plane_basis(normal)
     uv = np.c_[table @ e1, table @ e2]
     try:
+        uv = uv[_not_deep_inside(uv)]  # the hull's vertices are among these
         hull = ConvexHull(uv)
         outline = uv[hull.vertices]
         # grown by ``margin``: an object at the image border stands partly beyond the visible table
@@ -109,6 +110,36 @@ def _edge_side(poly, k, x, y):
     ax, ay = poly[k, 0], poly[k, 1]
     bx, by = poly[(k + 1) % m, 0], poly[(k + 1) % m, 1]
     return (bx - ax) * (y - ay) - (by - ay) * (x - ax)
+
+
+def _not_deep_inside(uv):
+    """The points (n, 2) that can be vertices of their convex hull: all but those deep inside the
+    polygon of the extreme points in eight directions (Akl and Toussaint, "A fast convex hull
+    algorithm", Information Processing Letters 7, 1978), which lie inside the hull and are none of
+    its vertices. The polygon is shrunk by a micrometre, so a point on or near its edges stays."""
+    if len(uv) < 16:
+        return np.ones(len(uv), bool)
+    directions = np.array([[1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1]], float)
+    extreme = np.argmax(uv @ directions.T, axis=0)  # counter-clockwise, as the directions
+    ring = extreme[np.sort(np.unique(extreme, return_index=True)[1])]  # each point once
+    if len(ring) < 3:
+        return np.ones(len(uv), bool)
+    return ~_inside_by(np.ascontiguousarray(uv), np.ascontiguousarray(uv[ring]), 1e-6)
+
+
+@nb.njit(cache=True)
+def _inside_by(uv, poly, margin):
+    """Points more than ``margin`` (metres) inside every edge of the counter-clockwise convex ``poly``."""
+    n = uv.shape[0]
+    m = poly.shape[0]
+    out = np.ones(n, dtype=np.bool_)
+    for i in range(n):
+        for k in range(m):
+            length = np.hypot(poly[(k + 1) % m, 0] - poly[k, 0], poly[(k + 1) % m, 1] - poly[k, 1])
+            if _edge_side(poly, k, uv[i, 0], uv[i, 1]) <= margin * length:
+                out[i] = False
+                break
+    return out
 
 
 @nb.njit(cache=True)
@@ -356,35 +387,37 @@ def _grow_to_blocks(xyz, pixels, stride, owner, seed_xyz, normal, d, min_height,
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _cluster_measures(xyz, g, normal, d, e1, e2, outline):
+def _cluster_measures(xyz, g, normal, d, e1, e2, outline, max_extent):
     """What the not-object rules read of one cluster (the points ``g`` of float32 ``xyz`` (n, 3)):
-    its largest extent along the camera's axes, its base (the 2 % quantile of the heights above
-    the plane ``normal . p + d = 0``), the distance of its centroid from the camera (metres, the
-    sums in float64) and the share of its points over the convex ``outline`` (k, 2) in the plane
-    basis (``e1``, ``e2``)."""
+    its largest extent along the camera's axes, the distance of its centroid from the camera
+    (metres, the sums in float64), its base (the 2 % quantile of the heights above the plane
+    ``normal . p + d = 0``) and the share of its points over the convex ``outline`` (k, 2) in the
+    plane basis (``e1``, ``e2``). A cluster larger than ``max_extent`` is not an object whatever
+    the rest: NaN for its base and share."""
     m = g.shape[0]
     lo = np.full(3, np.inf, np.float32)
     hi = np.full(3, -np.inf, np.float32)
     mean = np.zeros(3)
-    heights = np.empty(m)
-    uv = np.empty((m, 2))
     for r in range(m):
-        x, y, z = np.float64(xyz[g[r], 0]), np.float64(xyz[g[r], 1]), np.float64(xyz[g[r], 2])
         for k in range(3):
             lo[k] = min(lo[k], xyz[g[r], k])
             hi[k] = max(hi[k], xyz[g[r], k])
-        mean[0] += x
-        mean[1] += y
-        mean[2] += z
-        heights[r] = x * normal[0] + y * normal[1] + z * normal[2] + d
-        uv[r, 0] = x * e1[0] + y * e1[1] + z * e1[2]
-        uv[r, 1] = x * e2[0] + y * e2[1] + z * e2[2]
+            mean[k] += np.float64(xyz[g[r], k])
     extent = 0.0
     for k in range(3):
         extent = max(extent, np.float64(hi[k] - lo[k]))
     mean /= m
     distance = np.sqrt(mean[0] * mean[0] + mean[1] * mean[1] + mean[2] * mean[2])
-    return extent, np.quantile(heights, 0.02), distance, _inside_convex(uv, outline).mean()
+    if extent > max_extent:
+        return extent, distance, np.nan, np.nan
+    heights = np.empty(m)
+    uv = np.empty((m, 2))
+    for r in range(m):
+        x, y, z = np.float64(xyz[g[r], 0]), np.float64(xyz[g[r], 1]), np.float64(xyz[g[r], 2])
+        heights[r] = x * normal[0] + y * normal[1] + z * normal[2] + d
+        uv[r, 0] = x * e1[0] + y * e1[1] + z * e1[2]
+        uv[r, 1] = x * e2[0] + y * e2[1] + z * e2[2]
+    return extent, distance, np.quantile(heights, 0.02), _inside_convex(uv, outline).mean()
 
 
 def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, seconds: dict | None = None,
@@ -473,7 +506,8 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     for g in groups:
         if len(g) < params.min_points:
             continue
-        extent, base, distance, on_table = _cluster_measures(xyz, g, normal, float(d), e1, e2, outline)
+        extent, distance, base, on_table = _cluster_measures(xyz, g, normal, float(d), e1, e2, outline,
+                                                             float(params.max_extent))
         on_table = on_table if params.min_on_table else 1.0
         if extent > params.max_extent:
             reason = f"{extent * 100:.0f} cm across, larger than an object ({params.max_extent * 100:g} cm)"
