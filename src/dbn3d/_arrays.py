@@ -1,4 +1,4 @@
-"""Column-wise minimum and maximum of a point array, and the inverse of ``np.unique`` on small keys.
+"""Column-wise minimum, maximum and mean of a point array, and the inverse of ``np.unique`` on small keys.
 
 numpy reduces a C-ordered (n, 3) array along axis 0 one row at a time; reducing each column alone
 takes a twentieth of the time on a 640x480 frame. The results are the same (a minimum is exact).
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["column_min", "column_max", "unique_inverse"]
+__all__ = ["column_min", "column_max", "column_mean", "unique_inverse"]
 
 
 def column_min(a: np.ndarray) -> np.ndarray:
@@ -19,6 +19,15 @@ def column_min(a: np.ndarray) -> np.ndarray:
 def column_max(a: np.ndarray) -> np.ndarray:
     """``a.max(axis=0)`` of a 2-d array (n, d), n >= 1, as an array (d,) of ``a``'s dtype."""
     return np.array([a[:, k].max() for k in range(a.shape[1])], dtype=a.dtype)
+
+
+def column_mean(a: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+    """``a[rows].mean(axis=0, dtype=np.float64)`` of a 2-d array (n, d) (all rows when None), as an
+    array (d,) of float64; each column summed pairwise, as numpy sums one column (the last digits
+    may differ from the row-at-a-time sum)."""
+    if rows is None:
+        return np.array([a[:, k].mean(dtype=np.float64) for k in range(a.shape[1])])
+    return np.array([a[rows, k].mean(dtype=np.float64) for k in range(a.shape[1])])
 
 
 def unique_inverse(keys: np.ndarray, size: int | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from .._arrays import column_max, column_min
+from .._arrays import column_max, column_mean, column_min
 from ..filters import turn_up
 from ..fusion import cascade_proba
 from ..prediction import predictions
@@ -15,13 +15,14 @@ from .segment import distance_from_camera, plane_basis, segment_scene
 from .types import SceneFrame, SceneObject, SceneParams, SceneResult, box_json
 
 
-def _oriented_box(xyz, normal):
+def _oriented_box(xyz, normal, basis):
     """A box whose third axis is the table normal and whose first two are the footprint's
-    principal axes: (centre (3,), axes (3, 3) rows, size (3,))."""
+    principal axes: (centre (3,), axes (3, 3) rows, size (3,)). ``basis``: two unit vectors
+    spanning the table's plane (:func:`plane_basis` of ``normal``)."""
     pts = xyz.astype(np.float64)
-    e1, e2 = plane_basis(normal)
+    e1, e2 = basis
     uv = np.c_[pts @ e1, pts @ e2]
-    uv_c = uv - uv.mean(axis=0)
+    uv_c = uv - column_mean(uv)
     cov = uv_c.T @ uv_c / max(len(uv_c) - 1, 1)
     evals, evecs = np.linalg.eigh(cov)
     major = evecs[:, 1]
@@ -51,8 +52,9 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     plane, groups = segment_scene(frame, params, seconds=seconds, not_objects=rejected)
     seconds["segment"] = time.perf_counter() - t0
     cloud = frame.cloud
-    clouds = [turn_up(cloud.select(g), frame.up) for g in groups]
-    centroids = [cloud.xyz[g].mean(axis=0, dtype=np.float64) for g in groups]
+    selected = [cloud.select(g) for g in groups]
+    clouds = [turn_up(c, frame.up) for c in selected]
+    centroids = [column_mean(cloud.xyz, g) for g in groups]
     known = tracker.known_descriptions(centroids, [len(g) for g in groups]) if tracker is not None else {}
     proba, descs, keypoints = cascade_proba(model, clouds, params.cascade_of(model), seconds=seconds,
                                              known=known)
@@ -62,9 +64,9 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
         inst_proba = instance_model.predict_proba(clouds)
         seconds["instance"] = time.perf_counter() - t
     said = predictions(model, proba, descs, params.min_confidence) if clouds else []
-    objects = []
+    objects, basis = [], plane_basis(plane[0])
     for i, g in enumerate(groups):
-        box_c, box_axes, box_size = _oriented_box(cloud.xyz[g], plane[0])
+        box_c, box_axes, box_size = _oriented_box(selected[i].xyz, plane[0], basis)
         obj = SceneObject(said[i].label, said[i].confidence or 0.0, said[i].top3, len(g), centroids[i], box_c,
                           box_axes, box_size, _image_box(cloud, g), g, posterior=proba[i], keypoints=bool(keypoints[i]),
                           keypoints_reused=bool(descs[i].reused),
@@ -79,7 +81,7 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     not_objects = []
     for g, reason in rejected:
         entry = {"reason": reason, "n_points": int(len(g)),
-                 "centroid_m": [round(float(v), 4) for v in cloud.xyz[g].mean(axis=0, dtype=np.float64)]}
+                 "centroid_m": [round(float(v), 4) for v in column_mean(cloud.xyz, g)]}
         box = _image_box(cloud, g)
         if box is not None:
             entry["box_2d"] = box_json(box)
