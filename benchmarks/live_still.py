@@ -4,9 +4,10 @@ Writes a ROS 2 recording of one real RGB-D Scenes frame (table_1_26, the slowest
 still camera delivers it: N PointCloud2 messages at HZ, organised 640 x 480, the depth's noise
 drawn anew for each of 10 copies cycled (sigma 1.2 mm + 1.9 mm (z - 0.4 m)^2, Nguyen et al. 2012),
 then replays it with ``dbn3d scene --live`` as it is, with ``--track --track-refresh 0`` and with
-``--track`` (each object's keypoints detected once every 10 frames). Needs ``rosbags``::
+``--track`` (each object's keypoints detected once every 10 frames). CASCADE is passed as
+``--cascade`` (default: the model's own). Needs ``rosbags``::
 
-    python benchmarks/live_still.py [N [HZ]]      # default 150 messages at 30 Hz (5 s)
+    python benchmarks/live_still.py [N [HZ [CASCADE]]]      # default 150 messages at 30 Hz (5 s)
 """
 import contextlib
 import io
@@ -78,14 +79,15 @@ def replay(bag: Path, extra: list[str]) -> None:
     print(f"{' '.join(extra) or '(no tracking)'}: {err.getvalue().strip().splitlines()[-1]}; {steady}", flush=True)
 
 
-def main(n: int, hz: float) -> None:
+def main(n: int, hz: float, cascade: str = "model") -> None:
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "still"
         write_recording(bag, n, hz)
         print(f"{n} messages of table_1_26 at {hz:g} Hz ({n / hz:.1f} s)", flush=True)
         for extra in ([], ["--track", "--track-refresh", "0"], ["--track"]):
-            replay(bag, extra)
+            replay(bag, [*extra, "--cascade", cascade])
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 150, float(sys.argv[2]) if len(sys.argv) > 2 else 30.0)
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 150, float(sys.argv[2]) if len(sys.argv) > 2 else 30.0,
+         sys.argv[3] if len(sys.argv) > 3 else "model")

@@ -5,9 +5,11 @@ depth with the Kinect's noise drawn anew each time (sigma(z) = 1.2 mm + 1.9 mm (
 Nguyen et al. 2012); the shipped model labels every frame and a dbn3d.tracking.Tracker follows
 the objects, lending each object it holds the local descriptors of its last keypoint pass for
 REFRESH frames (dbn3d.tracking; 0: every frame's unsure objects described anew). Counted over the
-objects matched to the dataset's boxes (IoU >= 0.5), with the scene step's mean time a frame::
+objects matched to the dataset's boxes (IoU >= 0.5), with the scene step's mean time a frame.
+CASCADE is the scene step's --cascade (default: the model's own, 0 for the shipped model, which
+then detects no keypoints to lend; 0.95 consults those of the objects its whole view is unsure of)::
 
-    python benchmarks/track_still.py [K [REFRESH]]      # default K = 5, REFRESH = 10
+    python benchmarks/track_still.py [K [REFRESH [CASCADE]]]      # default K = 5, REFRESH = 10
 """
 import sys
 import time
@@ -19,11 +21,11 @@ import dbn3d
 from dbn3d.datasets.scenes import scan_scenes
 from dbn3d.detection import iou_matrix
 from dbn3d.io.rgbd import read_image
-from dbn3d.scene import frame_from_rgbd, recognize_scene
+from dbn3d.scene import SceneParams, frame_from_rgbd, recognize_scene
 from dbn3d.tracking import Tracker
 
 
-def main(k: int, refresh: int) -> None:
+def main(k: int, refresh: int, cascade="model") -> None:
     warnings.simplefilter("ignore")
     model = dbn3d.pretrained()
     rng = np.random.default_rng(0)
@@ -42,7 +44,7 @@ def main(k: int, refresh: int) -> None:
             noisy = np.where(depth > 0, np.rint(depth + sigma_mm * rng.standard_normal(depth.shape)), 0)
             frame = frame_from_rgbd(noisy.clip(0, 65535).astype(np.uint16), colour, name=f"{rec.name}~{i}")
             t = time.perf_counter()
-            result = recognize_scene(frame, model, tracker=tracker)
+            result = recognize_scene(frame, model, tracker=tracker, params=SceneParams(cascade=cascade))
             seconds.append(time.perf_counter() - t)
             described += sum(o.keypoints and not o.keypoints_reused for o in result.objects)
             reused += sum(o.keypoints_reused for o in result.objects)
@@ -65,4 +67,5 @@ def main(k: int, refresh: int) -> None:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 5, int(sys.argv[2]) if len(sys.argv) > 2 else 10)
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 5, int(sys.argv[2]) if len(sys.argv) > 2 else 10,
+         float(sys.argv[3]) if len(sys.argv) > 3 and sys.argv[3] != "model" else "model")
