@@ -162,6 +162,23 @@ def test_a_model_saved_before_the_whole_view_smoothing_keeps_its_answers(saved, 
     assert Recognizer.load(folder).global_smoothing == LEGACY_GLOBAL_SMOOTHING == 0.0
 
 
+def test_a_model_saved_before_its_scene_cascade_answers_scenes_as_it_did(saved, tmp_path):
+    """``cascade`` is new: a file without it loads with 0.95, the confidence the scene step used for
+    every model before it; a saved value, or None (every object's keypoints), loads as saved; a
+    value out of range is refused with its name."""
+    from dbn3d.fusion import CASCADE_CONFIDENCE
+
+    folder = _copy(saved, tmp_path)
+    _rewrite_config(folder, lambda c: {**c, "params": {k: v for k, v in c["params"].items() if k != "cascade"}})
+    assert Recognizer.load(folder).cascade == CASCADE_CONFIDENCE == 0.95
+    for value in (0.0, None):
+        _rewrite_config(folder, lambda c, v=value: _params(c, cascade=v))
+        assert Recognizer.load(folder).cascade == value
+    _rewrite_config(folder, lambda c: _params(c, cascade=1.5))
+    with pytest.raises(PipelineFormatError, match="params.cascade"):
+        Recognizer.load(folder)
+
+
 def _set_param(meta, **kw):
     params = json.loads(meta["params"])
     params.update(kw)
