@@ -187,6 +187,9 @@ def test_info_pretrained_describes_the_shipped_model(capsys, tmp_path, monkeypat
     assert main(["info", "pretrained"]) == 0
     out = capsys.readouterr().out
     assert "dbn3d model, 14 classes: apple, bowl, calculator, cap" in out and str(pretrained_path()) in out
+    model = pretrained()  # what it answers with: its threshold, temperature and scene cascade, as loaded
+    assert (f"unknown below {model.unknown_threshold_:.3f} (posteriors at temperature {model.temperature_:.2f}); "
+            "in scenes every object by its whole view (cascade 0)") in out
 
 
 def test_predict_scene_and_the_api_share_one_open_set_rule(tmp_path, capsys):

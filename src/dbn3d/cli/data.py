@@ -87,7 +87,23 @@ def _model_summary(path: Path) -> list[str]:
             f"fusion {model.fusion} (weight {model.fusion_weight_:.2f}), whole-view {model.global_descriptor}"
             + (f" ({model.global_part_} part)" if getattr(model, "global_part_", None) else "")
             + (f"; keypoints read the {model.local_part_} part" if getattr(model, "local_part_", None) else ""),
-            f"  trained:  {model.n_descriptors_fit_} descriptors"]
+            f"  trained:  {model.n_descriptors_fit_} descriptors",
+            f"  answers:  {_open_set(model)}; in scenes {_cascade_text(model)}"]
+
+
+def _open_set(model) -> str:
+    t = model.unknown_threshold_
+    closed = "every view a class" if t is None else f"unknown below {t:.3f}"
+    return closed + (f" (posteriors at temperature {model.temperature_:.2f})" if model.temperature_ != 1.0 else "")
+
+
+def _cascade_text(model) -> str:
+    c = model.cascade
+    if model.fusion != "fused" or c is None:
+        return "every object's keypoints consulted" if model.fusion != "global" else "every object by its whole view"
+    if c == 0:
+        return "every object by its whole view (cascade 0)"
+    return f"the keypoints of the objects whose whole-view confidence is below {c:g} (cascade)"
 
 
 def cmd_info(args) -> int:
