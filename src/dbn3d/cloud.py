@@ -189,12 +189,15 @@ class PointCloud:
                 raise ValueError(f"select: index out of range for a cloud of {len(self)} points")
         else:
             raise ValueError(f"select: expected a boolean mask or integer indices, got {sel.dtype}")
-        kept = {f: (None if getattr(self, f) is None else getattr(self, f)[sel]) for f in self._POINT_FIELDS}
-        xyz = self.xyz[sel]
+        # np.take of the indices: several times faster than a boolean mask or fancy indexing of (n, k) rows
+        rows = np.flatnonzero(sel) if sel.dtype == bool else sel
+        kept = {f: (None if getattr(self, f) is None else np.take(getattr(self, f), rows, axis=0))
+                for f in self._POINT_FIELDS}
+        xyz = np.take(self.xyz, rows, axis=0)
         return PointCloud(
             xyz,
             **kept,
-            extra={k: v[sel] for k, v in self.extra.items()},
+            extra={k: np.take(v, rows, axis=0) for k, v in self.extra.items()},
             dense=self.dense or bool(np.isfinite(xyz).all()),
             viewpoint=self.viewpoint,
         )
