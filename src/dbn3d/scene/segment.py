@@ -132,11 +132,13 @@ def _inside_by(uv, poly, margin):
     """Points more than ``margin`` (metres) inside every edge of the counter-clockwise convex ``poly``."""
     n = uv.shape[0]
     m = poly.shape[0]
+    depth = np.empty(m)  # the margin as an edge test's value: times the edge's length
+    for k in range(m):
+        depth[k] = margin * np.hypot(poly[(k + 1) % m, 0] - poly[k, 0], poly[(k + 1) % m, 1] - poly[k, 1])
     out = np.ones(n, dtype=np.bool_)
     for i in range(n):
         for k in range(m):
-            length = np.hypot(poly[(k + 1) % m, 0] - poly[k, 0], poly[(k + 1) % m, 1] - poly[k, 1])
-            if _edge_side(poly, k, uv[i, 0], uv[i, 1]) <= margin * length:
+            if _edge_side(poly, k, uv[i, 0], uv[i, 1]) <= depth[k]:
                 out[i] = False
                 break
     return out
