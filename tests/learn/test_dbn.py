@@ -209,11 +209,28 @@ EXPECTED_FAILED_CHECKS = {
 }
 
 
-def _check_estimator_failures(model) -> list:
-    from sklearn.utils.estimator_checks import check_estimator
+def _check_estimator_failures(model, *, once=()) -> list:
+    """The failed checks of scikit-learn's ``check_estimator`` suite (its own generator of them, the
+    expected failures skipped). A check named in ``once`` runs its first variant only (the input
+    variants of ``check_classifiers_train``, read-only memory maps and float32, go through the same
+    input validation for every preset)."""
+    from sklearn.utils._testing import SkipTest
+    from sklearn.utils.estimator_checks import estimator_checks_generator
 
-    results = check_estimator(model, on_fail=None, expected_failed_checks=EXPECTED_FAILED_CHECKS)
-    return [(r["check_name"], str(r["exception"])[:200]) for r in results if r["status"] == "failed"]
+    failed, seen = [], set()
+    for estimator, check in estimator_checks_generator(model, expected_failed_checks=EXPECTED_FAILED_CHECKS,
+                                                       mark="skip"):
+        name = getattr(check, "func", check).__name__
+        if name in once and name in seen:
+            continue
+        seen.add(name)
+        try:
+            check(estimator)
+        except SkipTest:
+            continue
+        except Exception as exc:  # noqa: BLE001 - every failure is reported with its check's name
+            failed.append((name, str(exc)[:200]))
+    return failed
 
 
 @pytest.mark.slow
@@ -227,7 +244,8 @@ def test_passes_scikit_learn_check_estimator(preset):
     points a minibatch: 5 updates an epoch."""
     make = {"DBNClassifier()": DBNClassifier, "nolearn()": DBNClassifier.nolearn, "paper()": DBNClassifier.paper}
     model = make[preset](random_state=0, device="cpu", verbose=0)
-    assert _check_estimator_failures(model) == []
+    # the paper's 50 + 50 epochs a layer at 16 a minibatch: its blobs fitted once, not once an input variant
+    assert _check_estimator_failures(model, once={"check_classifiers_train"} if preset == "paper()" else ()) == []
 
 
 # ------------------------------------------------------------------ regularised preset
