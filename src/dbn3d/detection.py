@@ -202,6 +202,12 @@ class ScenesEvaluation:
                 "right_answers": ow["right_answers"]["fraction"], "clutter_rejected": ow["clutter_rejected"]["fraction"],
                 "seconds_per_frame": self.seconds_per_frame}
 
+    def _keypoints_line(self) -> str:
+        objects = [o for r in self.results for o in r.objects]
+        consulted = sum(bool(o.keypoints) for o in objects)
+        return (f"Keypoints consulted for {consulted} of the {len(objects)} detections; the others answered by their "
+                "whole view alone (the scene step's cascade).")
+
     def markdown(self, title: str = "Scenes: detection at IoU >= 0.5") -> str:
         from .report import md_table
 
@@ -219,6 +225,7 @@ class ScenesEvaluation:
                         "ms / frame"],
                        {"recall": "{:.3f}", "precision": "{:.3f}", "AP": "{:.3f}",
                         "label accuracy (known, found)": "{:.3f}", "ms / frame": "{:.0f}"}), "",
+              self._keypoints_line(), "",
               "Per category the model knows:", "",
               md_table(self.metrics["per_category"], ["category", "n_truth", "n_detections", "tp", "recall",
                                                       "precision", "ap"],

@@ -506,6 +506,10 @@ def test_cli_scene_writes_json_and_annotated_png(generated, model, tmp_path, cap
     assert "recall" in capsys.readouterr().out
     data = json.loads((tmp_path / "report" / "scenes.json").read_text())
     assert data["summary"]["frames"] == 4 and (tmp_path / "report" / "figures" / "scenes_worst.png").exists()
+    detections = [o for f in data["frames"] for o in f["objects"]]
+    consulted = sum(o["keypoints"] for o in detections)  # the report says how many the cascade described in full
+    assert (f"Keypoints consulted for {consulted} of the {len(detections)} detections"
+            in (tmp_path / "report" / "scenes.md").read_text())
 
 
 def test_cli_bad_frames_each_get_their_error_and_exit_2(generated, model, tmp_path, capsys):
