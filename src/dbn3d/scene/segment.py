@@ -69,6 +69,12 @@ def _near_points(xyz, max_depth):
     return keep[:m].copy(), pts
 
 
+def _rows(a, indices):
+    """``a[indices]`` of an (n, k) array and integer indices: np.take, several times faster than
+    numpy's fancy indexing of rows."""
+    return np.take(a, indices, axis=0)
+
+
 def plane_basis(normal):
     """Two unit vectors (3,) that span the plane of unit ``normal`` (3,), with it a right-handed frame."""
     helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -85,7 +91,7 @@ def _table_hull(xyz_in, normal, margin, path):
 
     # the table's pieces are linked across the occlusion shadows objects cast on it
     labels = euclidean_clusters(xyz_in, 0.1, leaf=0.02)
-    table = xyz_in[labels == 0]
+    table = _rows(xyz_in, np.flatnonzero(labels == 0))
     table = table[:: max(1, len(table) // 50000)]
     e1, e2 = plane_basis(normal)
     uv = np.c_[table @ e1, table @ e2]
@@ -297,7 +303,8 @@ def _split_at_edges(pixels, depth, xyz, normal, params, min_points):
         return np.zeros(len(pixels), np.int64)
     e1, e2 = plane_basis(normal)
     members = _members(inverse, len(counts))
-    feet = [np.c_[xyz[members[b]] @ e1, xyz[members[b]] @ e2] for b in big]
+    feet = [_rows(xyz, members[b]) for b in big]
+    feet = [np.c_[f @ e1, f @ e2] for f in feet]
     owner = np.arange(len(big))
     for i in range(len(big)):
         for j in range(i + 1, len(big)):
@@ -457,7 +464,7 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
         stride, grid = 1, None
     else:  # the points on the pixel grid
         grid = _on_grid(cloud.pixels, stride)
-    idx_near, pts = _near_points(np.ascontiguousarray(xyz if grid is None else xyz[grid], dtype=np.float32),
+    idx_near, pts = _near_points(np.ascontiguousarray(xyz if grid is None else _rows(xyz, grid), dtype=np.float32),
                                  np.float32(params.max_depth))
     if grid is not None:
         idx_near = grid[idx_near]
@@ -472,11 +479,13 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     t = time.perf_counter()
     height = pts @ normal + d
     candidate = (height > params.min_height) & (height < params.max_height)
-    outline, poly, (e1, e2) = _table_hull(pts[inliers], normal, params.table_margin, frame.path)
+    outline, poly, (e1, e2) = _table_hull(_rows(pts, np.flatnonzero(inliers)), normal, params.table_margin,
+                                          frame.path)
     cand_idx = np.flatnonzero(candidate)
-    cand = pts[cand_idx]
+    cand = _rows(pts, cand_idx)
     inside = _inside_convex(np.c_[cand @ e1, cand @ e2], poly)
-    cand_idx, above = cand_idx[inside], cand[inside]
+    cand_idx = cand_idx[inside]
+    above = _rows(cand, np.flatnonzero(inside))
     seconds["table"] = time.perf_counter() - t
     t = time.perf_counter()
     labels = euclidean_clusters(above, params.cluster_tolerance, min_size=min_cluster,
@@ -485,8 +494,9 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     for members in _members(labels, labels.max() + 1 if len(labels) else 0):
         if frame.size is not None and cloud.pixels is not None and params.edge_jump > 0:
             sub = idx_near[cand_idx[members]]
-            parts = _split_at_edges(cloud.pixels[sub].astype(np.int64) // stride, distance_from_camera(xyz[sub]),
-                                    above[members], normal, params, min_points)
+            parts = _split_at_edges(_rows(cloud.pixels, sub).astype(np.int64) // stride,
+                                    distance_from_camera(_rows(xyz, sub)), _rows(above, members), normal, params,
+                                    min_points)
             found += [cand_idx[members[p]] for p in _members(parts, parts.max() + 1)]
         else:
             found.append(cand_idx[members])
@@ -497,9 +507,9 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
         owner = np.full(shape, -1, np.int64)
         seed_xyz = np.zeros((*shape, 3))
         for k, g in enumerate(found):
-            px = cloud.pixels[idx_near[g]] // stride
+            px = _rows(cloud.pixels, idx_near[g]) // stride
             owner[px[:, 1], px[:, 0]] = k
-            seed_xyz[px[:, 1], px[:, 0]] = pts[g]
+            seed_xyz[px[:, 1], px[:, 0]] = _rows(pts, g)
         order, bounds = _grow_to_blocks(np.ascontiguousarray(xyz, dtype=np.float32), cloud.pixels, stride, owner,
                                         seed_xyz, normal, float(d), params.min_height, params.max_height,
                                         params.max_depth, params.cluster_tolerance ** 2, len(found))
