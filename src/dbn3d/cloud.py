@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from ._arrays import column_max, column_min
+from ._arrays import column_max, column_min, take_rows
 
 __all__ = ["PointCloud"]
 
@@ -189,15 +189,13 @@ class PointCloud:
                 raise ValueError(f"select: index out of range for a cloud of {len(self)} points")
         else:
             raise ValueError(f"select: expected a boolean mask or integer indices, got {sel.dtype}")
-        # np.take of the indices: several times faster than a boolean mask or fancy indexing of (n, k) rows
-        rows = np.flatnonzero(sel) if sel.dtype == bool else sel
-        kept = {f: (None if getattr(self, f) is None else np.take(getattr(self, f), rows, axis=0))
-                for f in self._POINT_FIELDS}
-        xyz = np.take(self.xyz, rows, axis=0)
+        rows = np.flatnonzero(sel) if sel.dtype == bool else sel  # taken by index: faster than a mask
+        kept = {f: (None if getattr(self, f) is None else take_rows(getattr(self, f), rows)) for f in self._POINT_FIELDS}
+        xyz = take_rows(self.xyz, rows)
         return PointCloud(
             xyz,
             **kept,
-            extra={k: np.take(v, rows, axis=0) for k, v in self.extra.items()},
+            extra={k: take_rows(v, rows) for k, v in self.extra.items()},
             dense=self.dense or bool(np.isfinite(xyz).all()),
             viewpoint=self.viewpoint,
         )

@@ -138,9 +138,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         most sharply. It applies to the fusion and to the choice of its weight; 0 is the plain
         product (models saved before the setting). docs/accuracy.md, "A whole view's veto".
     cascade : float in [0, 1] or None, default=0.95
-        :func:`dbn3d.recognize_scene` (``dbn3d scene``) answers an object of a fused model by its
-        whole view alone when that view's posterior reaches it (:func:`dbn3d.fusion.cascade_proba`);
-        0: every object by its whole view, None: every object in full. Prediction-time only.
+        :func:`dbn3d.recognize_scene` (``dbn3d scene``) answers an object of a fused model by its whole
+        view alone when that view's posterior reaches it (0: every object, None: none; ``cascade_proba``).
     random_state : int, optional
 
     Attributes
@@ -182,8 +181,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
                  normal_radius=DEFAULT_NORMAL_RADIUS, keypoint_params=None, classifier=None, aggregate="mean_log_proba", voxel_leaf=None,
                  max_descriptors_per_view=None, max_descriptors=None, fusion="fused", global_descriptor="colour-shape",
                  local_part="auto", global_part="auto", global_classifier=None, fusion_weight="auto", classifier_grid=None, unknown_threshold=None,
-                 calibration=None, proba_floor=DEFAULT_PROBA_FLOOR, global_smoothing=DEFAULT_GLOBAL_SMOOTHING,
-                 cascade=CASCADE_CONFIDENCE, random_state=None):
+                 calibration=None, proba_floor=DEFAULT_PROBA_FLOOR, global_smoothing=DEFAULT_GLOBAL_SMOOTHING, cascade=CASCADE_CONFIDENCE, random_state=None):
         self.keypoints = keypoints
         self.descriptor = descriptor
         self.support_radius = support_radius
@@ -234,25 +232,17 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     def _check_fusion(self):
         if self.fusion not in FUSIONS:
             raise ValueError(f"fusion must be one of {', '.join(FUSIONS)}, got {self.fusion!r}")
-        t = getattr(self, "unknown_threshold", None)
-        if not PARAM_RULES["unknown_threshold"][0](t):  # the rule a saved model is checked by
-            raise ValueError(f"unknown_threshold must be None, 'auto' or a number in [0, 1), got {t!r}")
-        if not PARAM_RULES["calibration"][0](getattr(self, "calibration", None)):
-            raise ValueError(f"calibration must be None or 'temperature', got {self.calibration!r}")
-        if not PARAM_RULES["cascade"][0](getattr(self, "cascade", CASCADE_CONFIDENCE)):
-            raise ValueError(f"cascade must be None or a number in [0, 1], got {self.cascade!r}")
         for kind, name in (("local", self.descriptor), ("global", self.global_descriptor)):
             part, cols = getattr(self, f"{kind}_part", None), self._part_columns(kind)
             if not (part is None or part == "auto" or (isinstance(part, str) and part in cols)):
                 raise ValueError(f"{kind}_part must be None, 'auto' or a part of {name!r} "
                                  f"({', '.join(cols) or 'it has none'}), got {part!r}")
-        w = self.fusion_weight
-        if not (w == "auto" or (isinstance(w, int | float) and 0.0 <= float(w) <= 1.0)):
-            raise ValueError(f"fusion_weight must be 'auto' or a number in [0, 1], got {w!r}")
-        for name in ("proba_floor", "global_smoothing"):
-            ok, what = PARAM_RULES[name]  # the rule a saved file's value is checked by
+        said = {"unknown_threshold": "None, 'auto' or a number in [0, 1)", "calibration": "None or 'temperature'",
+                "cascade": "None or a number in [0, 1]", "fusion_weight": "'auto' or a number in [0, 1]"}
+        for name in ("fusion_weight", "unknown_threshold", "calibration", "cascade", "proba_floor", "global_smoothing"):
+            ok, what = PARAM_RULES[name]  # the rule a saved file's value is checked by, in Python's words
             if not ok(getattr(self, name)):
-                raise ValueError(f"{name} must be {what}, got {getattr(self, name)!r}")
+                raise ValueError(f"{name} must be {said.get(name, what)}, got {getattr(self, name)!r}")
 
     def describe(self, cloud: PointCloud, *, local: bool | None = None) -> Description:
         """The descriptors of one cloud with this recognizer's parameters; ``local=False``: its

@@ -54,7 +54,7 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     cloud = frame.cloud
     selected = [cloud.select(g) for g in groups]
     clouds = [turn_up(c, frame.up) for c in selected]
-    centroids = [column_mean(cloud.xyz, g) for g in groups]
+    centroids = [column_mean(c.xyz) for c in selected]
     known = tracker.known_descriptions(centroids, [len(g) for g in groups]) if tracker is not None else {}
     proba, descs, keypoints = cascade_proba(model, clouds, params.cascade_of(model), seconds=seconds,
                                              known=known)

@@ -7,7 +7,7 @@ import time
 import numba as nb
 import numpy as np
 
-from .._arrays import column_max, column_min, unique_inverse
+from .._arrays import column_max, column_min, take_rows, unique_inverse
 from ..errors import SceneError
 from ..filters import best_plane_hypothesis, euclidean_clusters, refine_plane
 from ..search import find_root
@@ -69,12 +69,6 @@ def _near_points(xyz, max_depth):
     return keep[:m].copy(), pts
 
 
-def _rows(a, indices):
-    """``a[indices]`` of an (n, k) array and integer indices: np.take, several times faster than
-    numpy's fancy indexing of rows."""
-    return np.take(a, indices, axis=0)
-
-
 def plane_basis(normal):
     """Two unit vectors (3,) that span the plane of unit ``normal`` (3,), with it a right-handed frame."""
     helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
@@ -91,7 +85,7 @@ def _table_hull(xyz_in, normal, margin, path):
 
     # the table's pieces are linked across the occlusion shadows objects cast on it
     labels = euclidean_clusters(xyz_in, 0.1, leaf=0.02)
-    table = _rows(xyz_in, np.flatnonzero(labels == 0))
+    table = take_rows(xyz_in, np.flatnonzero(labels == 0))
     table = table[:: max(1, len(table) // 50000)]
     e1, e2 = plane_basis(normal)
     uv = np.c_[table @ e1, table @ e2]
@@ -118,6 +112,17 @@ def _edge_side(poly, k, x, y):
     return (bx - ax) * (y - ay) - (by - ay) * (x - ax)
 
 
+@nb.njit(cache=True)
+def _edge_lengths(poly):
+    """The length (k,) of each edge k -> k + 1 of a closed polygon (k, 2): :func:`_edge_side` is
+    that times a point's distance from the edge's line."""
+    m = poly.shape[0]
+    out = np.empty(m)
+    for k in range(m):
+        out[k] = np.hypot(poly[(k + 1) % m, 0] - poly[k, 0], poly[(k + 1) % m, 1] - poly[k, 1])
+    return out
+
+
 def _not_deep_inside(uv):
     """The points (n, 2) that can be vertices of their convex hull: all but those deep inside the
     polygon of the extreme points in eight directions (Akl and Toussaint, "A fast convex hull
@@ -138,9 +143,7 @@ def _inside_by(uv, poly, margin):
     """Points more than ``margin`` (metres) inside every edge of the counter-clockwise convex ``poly``."""
     n = uv.shape[0]
     m = poly.shape[0]
-    depth = np.empty(m)  # the margin as an edge test's value: times the edge's length
-    for k in range(m):
-        depth[k] = margin * np.hypot(poly[(k + 1) % m, 0] - poly[k, 0], poly[(k + 1) % m, 1] - poly[k, 1])
+    depth = margin * _edge_lengths(poly)  # the margin as an edge test's value
     out = np.ones(n, dtype=np.bool_)
     for i in range(n):
         for k in range(m):
@@ -158,15 +161,15 @@ def _inner_box(poly, margin):
     m = poly.shape[0]
     cx, cy = poly[:, 0].mean(), poly[:, 1].mean()
     x0, x1, y0, y1 = poly[:, 0].min(), poly[:, 0].max(), poly[:, 1].min(), poly[:, 1].max()
+    depth = margin * _edge_lengths(poly)
     for step in range(19, 0, -1):
         f = step / 20.0
         bx0, bx1 = cx + f * (x0 - cx), cx + f * (x1 - cx)
         by0, by1 = cy + f * (y0 - cy), cy + f * (y1 - cy)
         ok = True
         for k in range(m):
-            length = np.hypot(poly[(k + 1) % m, 0] - poly[k, 0], poly[(k + 1) % m, 1] - poly[k, 1])
             for qx, qy in ((bx0, by0), (bx1, by0), (bx0, by1), (bx1, by1)):
-                if _edge_side(poly, k, qx, qy) <= margin * length:
+                if _edge_side(poly, k, qx, qy) <= depth[k]:
                     ok = False
             if not ok:
                 break
@@ -188,9 +191,7 @@ def _inside_convex(uv, poly):
     ix0, ix1, iy0, iy1 = _inner_box(poly, margin)
     ox0, ox1 = poly[:, 0].min() - margin, poly[:, 0].max() + margin
     oy0, oy1 = poly[:, 1].min() - margin, poly[:, 1].max() + margin
-    slack = np.empty(m)  # the margin as an edge test's value: times the edge's length
-    for k in range(m):
-        slack[k] = -margin * np.hypot(poly[(k + 1) % m, 0] - poly[k, 0], poly[(k + 1) % m, 1] - poly[k, 1])
+    slack = -margin * _edge_lengths(poly)  # the margin as an edge test's value
     out = np.ones(n, dtype=np.bool_)
     for i in range(n):
         x, y = uv[i, 0], uv[i, 1]
@@ -303,7 +304,7 @@ def _split_at_edges(pixels, depth, xyz, normal, params, min_points):
         return np.zeros(len(pixels), np.int64)
     e1, e2 = plane_basis(normal)
     members = _members(inverse, len(counts))
-    feet = [_rows(xyz, members[b]) for b in big]
+    feet = [take_rows(xyz, members[b]) for b in big]
     feet = [np.c_[f @ e1, f @ e2] for f in feet]
     owner = np.arange(len(big))
     for i in range(len(big)):
@@ -464,7 +465,7 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
         stride, grid = 1, None
     else:  # the points on the pixel grid
         grid = _on_grid(cloud.pixels, stride)
-    idx_near, pts = _near_points(np.ascontiguousarray(xyz if grid is None else _rows(xyz, grid), dtype=np.float32),
+    idx_near, pts = _near_points(np.ascontiguousarray(xyz if grid is None else take_rows(xyz, grid), dtype=np.float32),
                                  np.float32(params.max_depth))
     if grid is not None:
         idx_near = grid[idx_near]
@@ -479,13 +480,13 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     t = time.perf_counter()
     height = pts @ normal + d
     candidate = (height > params.min_height) & (height < params.max_height)
-    outline, poly, (e1, e2) = _table_hull(_rows(pts, np.flatnonzero(inliers)), normal, params.table_margin,
+    outline, poly, (e1, e2) = _table_hull(take_rows(pts, np.flatnonzero(inliers)), normal, params.table_margin,
                                           frame.path)
     cand_idx = np.flatnonzero(candidate)
-    cand = _rows(pts, cand_idx)
+    cand = take_rows(pts, cand_idx)
     inside = _inside_convex(np.c_[cand @ e1, cand @ e2], poly)
     cand_idx = cand_idx[inside]
-    above = _rows(cand, np.flatnonzero(inside))
+    above = take_rows(cand, np.flatnonzero(inside))
     seconds["table"] = time.perf_counter() - t
     t = time.perf_counter()
     labels = euclidean_clusters(above, params.cluster_tolerance, min_size=min_cluster,
@@ -494,8 +495,8 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
     for members in _members(labels, labels.max() + 1 if len(labels) else 0):
         if frame.size is not None and cloud.pixels is not None and params.edge_jump > 0:
             sub = idx_near[cand_idx[members]]
-            parts = _split_at_edges(_rows(cloud.pixels, sub).astype(np.int64) // stride,
-                                    distance_from_camera(_rows(xyz, sub)), _rows(above, members), normal, params,
+            parts = _split_at_edges(take_rows(cloud.pixels, sub).astype(np.int64) // stride,
+                                    distance_from_camera(take_rows(xyz, sub)), take_rows(above, members), normal, params,
                                     min_points)
             found += [cand_idx[members[p]] for p in _members(parts, parts.max() + 1)]
         else:
@@ -507,9 +508,9 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
         owner = np.full(shape, -1, np.int64)
         seed_xyz = np.zeros((*shape, 3))
         for k, g in enumerate(found):
-            px = _rows(cloud.pixels, idx_near[g]) // stride
+            px = take_rows(cloud.pixels, idx_near[g]) // stride
             owner[px[:, 1], px[:, 0]] = k
-            seed_xyz[px[:, 1], px[:, 0]] = _rows(pts, g)
+            seed_xyz[px[:, 1], px[:, 0]] = take_rows(pts, g)
         order, bounds = _grow_to_blocks(np.ascontiguousarray(xyz, dtype=np.float32), cloud.pixels, stride, owner,
                                         seed_xyz, normal, float(d), params.min_height, params.max_height,
                                         params.max_depth, params.cluster_tolerance ** 2, len(found))
