@@ -200,6 +200,11 @@ def main(argv=None) -> int:
     return 0
 
 
+def _margin(model) -> str:
+    margin = getattr(model, "size_margin_", None)
+    return "none" if margin is None else f"{margin:.2f}"
+
+
 def _rows(views):
     """Per-view descriptor lists and whole-view descriptors of (store, index) pairs."""
     per_view = [st.per_view([i])[0] for st, i in views]
@@ -239,6 +244,7 @@ def accuracy_section(lines, model, taught, untaught, real) -> dict:
     # real objects on a table (RGB-D Scenes table_1 frames in the repository's test data)
     from dbn3d.datasets.scenes import scan_scenes
     from dbn3d.detection import evaluate_scenes
+    from dbn3d.openset import decide
     from dbn3d.scene import SceneParams
 
     m = evaluate_scenes(scan_scenes(SCENES), model, params=SceneParams(min_confidence=0.0)).metrics
@@ -255,11 +261,18 @@ def accuracy_section(lines, model, taught, untaught, real) -> dict:
               "Confidence = the model's highest posterior. Rejected = below the threshold.", ""]
     sets = {f"real views of its categories ({len(truth)})": conf[main_e],
             f"of those, right ({int(np.sum(preds[main_e] == truth))})": conf[main_e][preds[main_e] == truth]}
+    P = model.proba_from_descriptors(per_view, G)
+    said = decide(model, P, None, G)[1]
+    right = preds[main_e] == truth
+    ruled = {f"real views of its categories ({len(truth)})": [w for w in said if w],
+             f"of those, right ({int(right.sum())})": [w for w, r in zip(said, right, strict=True) if w and r]}
     called = {}
     for name, ii in untaught.items():
         st = real[name]
         P = model.proba_from_descriptors(st.per_view(ii), st.globals(ii))
         sets[f"{name}, categories it does not know ({len(ii)})"] = _confidence(P)
+        ruled[f"{name}, categories it does not know ({len(ii)})"] = [w for w in decide(model, P, None, st.globals(ii))[1]
+                                                                     if w]
         for c, label in zip((st.views[i].category for i in ii), _closed_set(model, P), strict=True):
             called.setdefault(c, []).append(str(label))
     thresholds = (0.5, 0.6, 0.7, 0.8, 0.9)
@@ -271,6 +284,10 @@ def accuracy_section(lines, model, taught, untaught, real) -> dict:
     if thr is not None:
         lines += ["", f"The model's calibrated threshold (chosen on generated views): {thr:.3f}; rejected: " +
                   ", ".join(f"{name} {100 * np.mean(c < thr):.0f} %" for name, c in sets.items())]
+        lines += ["", "Its open-set rule (`dbn3d.openset.decide`: the threshold, and a view smaller than every "
+                  f"training view of its class, size margin {_margin(model)}): unknown " +
+                  ", ".join(f"{name} {100 * len(w) / len(sets[name]):.0f} % ({sum('silhouette' in x for x in w)} "
+                            "by their size)" for name, w in ruled.items())]
     lines += ["", "What it calls them (closed set): " + "; ".join(
         f"{c} → " + ", ".join(f"{lab} {n}" for lab, n in sorted(
             ((lab, labels.count(lab)) for lab in set(labels)), key=lambda t: -t[1]))

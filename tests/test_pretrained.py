@@ -188,7 +188,8 @@ def test_info_pretrained_describes_the_shipped_model(capsys, tmp_path, monkeypat
     out = capsys.readouterr().out
     assert "dbn3d model, 14 classes: apple, bowl, calculator, cap" in out and str(pretrained_path()) in out
     model = pretrained()  # what it answers with: its threshold, temperature and scene cascade, as loaded
-    assert (f"unknown below {model.unknown_threshold_:.3f} (posteriors at temperature {model.temperature_:.2f}); "
+    assert (f"unknown below {model.unknown_threshold_:.3f} or {model.size_margin_:.2f}x smaller than every training "
+            f"view of its class (posteriors at temperature {model.temperature_:.2f}); "
             "in scenes every object by its whole view (cascade 0)") in out
 
 
@@ -221,3 +222,22 @@ def test_predict_scene_and_the_api_share_one_open_set_rule(tmp_path, capsys):
         assert api == cli["label"] and (api == "unknown") == (limit is not None and conf < limit), t
     with pytest.raises(ValueError, match="min_confidence must be None, 'auto' or a number in"):
         model.predict([bowl], min_confidence=1.5)
+
+
+OTHER = Path(__file__).parent / "data" / "washington-other-categories"
+
+
+@pytest.mark.parametrize("name", ["dry_battery_1_1_1", "glue_stick_1_1_1", "comb_1_4_195", "mushroom_1_4_285"])
+def test_real_objects_of_categories_it_was_not_taught_are_unknown(name, capsys):
+    """Real Washington views of a battery, a glue stick, a comb and a mushroom: smaller than any
+    marker, flashlight or tomato the shipped model was taught (its size test), they are
+    ``unknown`` in ``Recognizer.predict`` and ``dbn3d predict`` alike; the closed set names them."""
+    from dbn3d import read_cloud
+
+    model = pretrained()
+    cloud = read_cloud(OTHER / f"{name}.pcd")
+    assert model.predict([cloud])[0] == "unknown"
+    assert model.predict([cloud], min_confidence=0)[0] in model.classes_
+    assert main(["predict", str(OTHER / f"{name}.pcd"), "--json"]) == 0
+    (said,) = json.loads(capsys.readouterr().out)
+    assert said["label"] == "unknown" and ("silhouette" in said["reason"] or "threshold" in said["reason"])

@@ -115,7 +115,7 @@ def detection_metrics(frames, *, known=(), iou: float = 0.5) -> dict:
     ``untaught_rejected``, ``clutter_rejected`` and ``right_answers`` as fractions with their
     counts) and ``frames`` (per frame: tp, n_detections, n_truth, recall).
     """
-    from .pipeline import UNKNOWN
+    from .openset import UNKNOWN
 
     known = sorted(set(known))
     agn_scores, agn_true, n_truth, per_frame = [], [], 0, []

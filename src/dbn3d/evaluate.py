@@ -24,7 +24,8 @@ from ._atomic import atomic_write_text
 from ._validation import check_training_classes, class_noun, shown_names
 from .errors import Dbn3dWarning
 from .learn.models import DEFAULT_MODEL, GLOBAL_MODEL, MODELS, make_model
-from .pipeline import UNKNOWN, Recognizer
+from .openset import UNKNOWN
+from .pipeline import Recognizer
 from .prediction import predictions
 from .protocols import check_split, make_splits, validation_groups
 
@@ -336,8 +337,9 @@ def _run_split(store_train, train_idx, store_test, test_idx, task, st: RunSettin
                         global_descriptors=store_train.globals(train_idx) if st.fusion != "local" else None)
     fit_s = time.perf_counter() - t
     t = time.perf_counter()
-    pred = [p.label for p in predictions(rec, rec.proba_from_descriptors(
-        store_test.per_view(test_idx), store_test.globals(test_idx) if st.fusion != "local" else None))]
+    G = store_test.globals(test_idx) if st.fusion != "local" else None
+    pred = [p.label for p in predictions(rec, rec.proba_from_descriptors(store_test.per_view(test_idx), G),
+                                         global_descriptors=G)]
     predict_s = time.perf_counter() - t
     history = getattr(getattr(rec, "classifier_", None), "history_", None)
     return {"y_true": labels_test.tolist(), "y_pred": [str(p) for p in pred], "fit_s": fit_s, "predict_s": predict_s,

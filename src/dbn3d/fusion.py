@@ -10,6 +10,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import Dbn3dWarning
+from .openset import class_smallest, fit_size_margin, silhouettes
 
 __all__ = ["fuse_log_posteriors", "choose_weight", "select_on_held_out", "Candidate", "FEW_SHOT_FUSION_WEIGHT",
            "UNKNOWN_QUANTILE", "CASCADE_CONFIDENCE", "cascade_proba", "calibrate"]
@@ -148,6 +149,7 @@ class Candidate(NamedTuple):
     global_rank: int  # the whole-view part's place in the candidates (0: the whole descriptor)
     posteriors: np.ndarray  # (validation views with evidence, K) fused posteriors
     truth: np.ndarray  # their true class columns
+    views: np.ndarray  # their rows among the validation views
 
 
 def choose_weight(candidates: list[Candidate], best: Candidate, n_validation: int) -> Candidate:
@@ -240,7 +242,8 @@ def select_on_held_out(model, per_view, labels, groups, G, grid, weight, lparts=
                 ll = float(np.mean(np.log(np.clip(fused[ok, truth[ok]], 1e-12, 1.0)))) if ok.any() else -np.inf
                 table.append({"params": params, "local_part": lpart, "weight": float(w), "global_part": part,
                               "accuracy": acc})
-                candidates.append(Candidate(acc, ll, params, lpart, float(w), part, rank, fused[ok], truth[ok]))
+                candidates.append(Candidate(acc, ll, params, lpart, float(w), part, rank, fused[ok], truth[ok],
+                                            np.flatnonzero(ok)))
                 if best is None or (acc, ll) > (best.accuracy, best.log_likelihood):
                     best = candidates[-1]
     if best is None:
@@ -250,16 +253,22 @@ def select_on_held_out(model, per_view, labels, groups, G, grid, weight, lparts=
                        "chosen": {"params": best.params, "weight": best.weight, "local_part": best.local_part,
                                   "global_part": best.global_part, "accuracy": best.accuracy},
                        "table": table}
-    model.selection_["chosen"].update(calibrate(model, best.posteriors, best.truth))
+    held_sizes = silhouettes(model, None if G is None else G[held])
+    model.selection_["chosen"].update(calibrate(
+        model, best.posteriors, best.truth, sizes=None if held_sizes is None else held_sizes[best.views],
+        smallest=class_smallest(None if held_sizes is None else silhouettes(model, G[inner]), labels[inner],
+                                model.classes_)))
     return best.params, best.weight, best.local_part, best.global_part
 
 
-def calibrate(model, posteriors: np.ndarray, truth: np.ndarray) -> dict:
+def calibrate(model, posteriors: np.ndarray, truth: np.ndarray, *, sizes=None, smallest=None) -> dict:
     """Fit ``model``'s temperature (when its ``calibration`` is ``"temperature"``) and its open-set
     threshold on held-out views: their posteriors before any temperature, (n, K), and the column
     of their true class, (n,). The threshold is the :data:`UNKNOWN_QUANTILE` quantile of the
     (scaled) highest posterior, kept as ``calibrated_threshold_`` and applied when
-    ``unknown_threshold="auto"``. Returns what it set."""
+    ``unknown_threshold="auto"``. With the views' silhouettes (``sizes``, (n, 2)) and the smallest
+    training view of each class of the model they were held out from (``smallest``, (K, 2)), also
+    the size margin (:func:`dbn3d.openset.fit_size_margin`, the same quantile). Returns what it set."""
     from .learn.proba import apply_temperature, fit_temperature
 
     said = {}
@@ -271,4 +280,7 @@ def calibrate(model, posteriors: np.ndarray, truth: np.ndarray) -> dict:
         model.calibrated_threshold_ = said["unknown_threshold"] = float(np.quantile(confidence, UNKNOWN_QUANTILE))
         if model.unknown_threshold == "auto":
             model.unknown_threshold_ = model.calibrated_threshold_
+    margin = fit_size_margin(smallest, sizes, truth, UNKNOWN_QUANTILE)
+    if margin is not None:
+        model.size_margin_ = said["size_margin"] = margin
     return said

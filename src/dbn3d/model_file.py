@@ -53,6 +53,8 @@ def _write(model, folder: Path) -> None:
               "unknown_threshold": getattr(model, "unknown_threshold_", None),
               "calibrated_threshold": getattr(model, "calibrated_threshold_", None),
               "temperature": float(getattr(model, "temperature_", 1.0)),
+              "smallest_view": _smallest_to_json(getattr(model, "smallest_view_", None)),
+              "size_margin": getattr(model, "size_margin_", None),
               "global_classifier": whole,
               "classifier_format": None if saved is None else saved["format"],
               "classifier_file": None if saved is None else saved["file"],
@@ -159,6 +161,13 @@ def load_recognizer(cls, folder, *, trust_unverified: bool = False):
     model.unknown_threshold_ = config.get("unknown_threshold")
     model.calibrated_threshold_ = config.get("calibrated_threshold")
     model.temperature_ = float(config.get("temperature", 1.0))  # models saved before calibration: none
+    smallest = config.get("smallest_view")  # models saved before the size test: none
+    if smallest is not None and len(smallest) != len(model.classes_):
+        raise PipelineFormatError(f"{cfg_path}: smallest_view has {len(smallest)} rows for {len(model.classes_)} classes")
+    model.smallest_view_ = None if smallest is None else np.array(smallest, dtype=np.float64)
+    model.size_margin_ = config.get("size_margin")
+    if model.size_margin_ is not None and model.smallest_view_ is None:
+        raise PipelineFormatError(f"{cfg_path}: a size_margin without smallest_view")
     model.n_unknown_fit_ = config.get("n_unknown_fit", 0)
     model.n_descriptors_fit_ = config.get("n_descriptors_fit", 0)
     prior = config.get("descriptor_prior")
@@ -238,10 +247,25 @@ def _validate_config(config: dict, path) -> None:
     t = config.get("temperature", 1.0)
     if not (is_number(t) and 0.01 <= t <= 100):
         raise PipelineFormatError(f"{path}: 'temperature' must be a number in [0.01, 100]")
+    t = config.get("size_margin")
+    if t is not None and not (is_number(t) and t >= 1):
+        raise PipelineFormatError(f"{path}: 'size_margin' must be null or a number of at least 1")
+    rows = config.get("smallest_view")
+    if rows is not None and not (isinstance(rows, list) and all(
+            isinstance(r, list) and len(r) == 2 and all(v is None or is_number(v) for v in r) for r in rows)):
+        raise PipelineFormatError(f"{path}: 'smallest_view' must be null or a list of [a, b] extents in metres "
+                                  "(null for a class without one)")
     for key in ("n_unknown_fit", "n_descriptors_fit"):
         v = config.get(key, 0)
         if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
             raise PipelineFormatError(f"{path}: '{key}' must be a count")
+
+
+def _smallest_to_json(smallest) -> list | None:
+    """``smallest_view_`` (K, 2) as JSON: NaN (a class without a whole view) as null."""
+    if smallest is None:
+        return None
+    return [[None if not np.isfinite(v) else float(v) for v in row] for row in np.asarray(smallest)]
 
 
 def _global_to_json(clf) -> dict:

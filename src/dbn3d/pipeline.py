@@ -27,6 +27,7 @@ from .description import (
 )
 from .errors import PipelineFormatError
 from .fusion import CASCADE_CONFIDENCE, UNKNOWN_QUANTILE, fuse_log_posteriors, select_on_held_out
+from .openset import UNKNOWN, class_smallest, decide, silhouettes
 from .settings import (
     DEFAULT_CLASSIFIER_GRID,
     DEFAULT_GLOBAL_SMOOTHING,
@@ -42,7 +43,6 @@ from .settings import (
 __all__ = ["Recognizer", "Description", "describe", "FeatureParams", "fuse_log_posteriors", "UNKNOWN", "UNKNOWN_QUANTILE",
            "DEFAULT_SIFT", "DEFAULT_SUPPORT_RADIUS", "PipelineFormatError"]
 
-UNKNOWN = "unknown"
 class Recognizer(ClassifierMixin, BaseEstimator):
     """Recognise objects from their point clouds: keypoints, descriptors and a classifier.
 
@@ -115,7 +115,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         below it (a view of none of the training classes). None: every classifiable view gets a
         class (the protocols' closed set). ``"auto"``: chosen on the validation split of the
         training views (as ``fusion_weight``) so that a fraction :data:`dbn3d.fusion.UNKNOWN_QUANTILE` (5 %)
-        of the held-out views of known classes would be rejected.
+        of the held-out views of known classes would be rejected. Wherever a threshold applies, a
+        view whose silhouette is smaller than every training view of its class is ``"unknown"``
+        too (:mod:`dbn3d.openset`, the one rule).
     calibration : None or "temperature", default=None
         ``"temperature"``: the posteriors are temperature-scaled (their log divided by T, then
         renormalised; Guo et al., ICML 2017), T fitted by likelihood on the validation split of
@@ -169,6 +171,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         it is not applied); ``dbn3d predict --min-confidence auto`` applies it.
     temperature_ : float
         The temperature applied to the posteriors (1.0 unless ``calibration="temperature"``).
+    smallest_view_, size_margin_ : ndarray of shape (n_classes, 2) or None, float or None
+        The open set's size test (:mod:`dbn3d.openset`): each class's smallest training view (the
+        two largest extents of its whole view, metres) and the factor a view may fall short of it.
 
     Notes
     -----
@@ -351,6 +356,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.unknown_threshold_ = None if self.unknown_threshold == "auto" else self.unknown_threshold
         self.calibrated_threshold_ = None
         self.temperature_ = 1.0
+        self.smallest_view_, self.size_margin_ = None, None
         widths = {np.shape(d)[1] for d in per_view if len(d) and np.ndim(d) == 2}
         lparts = self._parts("local", widths.pop() if len(widths) == 1 else None)
         gparts = self._parts("global", None if global_descriptors is None else global_descriptors.shape[1])
@@ -370,6 +376,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             self.n_descriptors_fit_ = 0
         if self.fusion != "local":
             self.global_classifier_ = self._fit_global(global_descriptors, labels, gpart)
+            self.smallest_view_ = class_smallest(silhouettes(self, global_descriptors), labels, self.classes_)
         return self
 
     def calibrate_descriptors(self, per_view: list[np.ndarray], labels, global_descriptors=None) -> dict:
@@ -386,7 +393,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         finally:
             self.temperature_ = kept
         ok = np.isfinite(proba).all(axis=1)
-        return calibrate(self, proba[ok], np.searchsorted(self.classes_, labels[ok]))
+        sizes = silhouettes(self, global_descriptors)
+        return calibrate(self, proba[ok], np.searchsorted(self.classes_, labels[ok]),
+                         sizes=None if sizes is None else sizes[ok], smallest=getattr(self, "smallest_view_", None))
 
     def _fit_global(self, G, labels, part=None):
         from sklearn.base import clone
@@ -539,20 +548,10 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             raise ValueError(f"min_confidence must be None, 'auto' or a number in [0, 1), got {min_confidence!r}")
         return float(min_confidence)
 
-    def labels_from_proba(self, proba: np.ndarray, min_confidence=None) -> np.ndarray:
-        """The class of each posterior row; :data:`UNKNOWN` for NaN rows and for rows whose highest
-        posterior is below the rejection threshold (:meth:`rejection_threshold` of
-        ``min_confidence``)."""
-        unknown = np.isnan(proba).any(axis=1)
-        threshold = self.rejection_threshold(min_confidence)
-        if threshold is not None:
-            unknown |= np.nanmax(np.where(np.isnan(proba), -1.0, proba), axis=1) < threshold
-        labels = np.empty(len(proba), dtype=object)
-        labels[~unknown] = self.classes_[np.nanargmax(proba[~unknown], axis=1)] if (~unknown).any() else []
-        labels[unknown] = UNKNOWN
-        if not unknown.any():
-            return labels.astype(self.classes_.dtype)
-        return labels
+    def labels_from_proba(self, proba: np.ndarray, min_confidence=None, global_descriptors=None) -> np.ndarray:
+        """The class of each posterior row, or :data:`UNKNOWN` by the one open-set rule,
+        :func:`dbn3d.openset.decide` (the size test needs the views' ``global_descriptors``, (n, G))."""
+        return decide(self, proba, min_confidence, global_descriptors)[0]
 
     def top_classes(self, proba: np.ndarray, k: int = 3) -> list[tuple[str, float]]:
         """The ``k`` most probable classes of one posterior row (n_classes,), as (class, posterior)
@@ -573,9 +572,14 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         return self.proba_from_descriptors([d.descriptors for d in descs], self._globals(descs))
 
     def predict(self, clouds, min_confidence=None) -> np.ndarray:
-        """The class of each cloud, or ``"unknown"`` for a view that cannot be classified or whose
-        highest posterior is below the rejection threshold (:meth:`rejection_threshold`)."""
-        return self.labels_from_proba(self.predict_proba(clouds), min_confidence)
+        """The class of each cloud, or ``"unknown"`` for a view that cannot be classified or that
+        the open set rejects (:meth:`labels_from_proba`)."""
+        from sklearn.utils.validation import check_is_fitted
+
+        check_is_fitted(self, "classes_")
+        descs = self._describe_all(clouds)
+        G = self._globals(descs)
+        return self.labels_from_proba(self.proba_from_descriptors([d.descriptors for d in descs], G), min_confidence, G)
 
     def score(self, clouds, labels) -> float:
         """Accuracy; an ``"unknown"`` answer counts as wrong."""

@@ -1,10 +1,10 @@
 """What a Recognizer says of a view: the one record that ``Recognizer.predict``'s label, ``dbn3d
 predict``, ``dbn3d scene`` and ``evaluate`` are made of.
 
-A view's label is a class, or ``"unknown"`` (:data:`dbn3d.pipeline.UNKNOWN`) for a view without
-evidence or whose highest posterior is below the model's open-set threshold
-(:meth:`dbn3d.Recognizer.rejection_threshold`); its confidence is the highest posterior; the record
-says why a view is unknown.
+A view's label is a class, or ``"unknown"`` (:data:`dbn3d.openset.UNKNOWN`) for a view without
+evidence or that the model's open-set rule rejects (:func:`dbn3d.openset.decide`: a highest
+posterior below the threshold, or a view smaller than any the model was taught); its confidence
+is the highest posterior; the record says why a view is unknown.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .pipeline import UNKNOWN
+from .openset import UNKNOWN, decide
 
 __all__ = ["Prediction", "predictions"]
 
@@ -48,8 +48,9 @@ class Prediction(NamedTuple):
         return out
 
 
-def predictions(model, proba, descriptions=None, min_confidence=None) -> list[Prediction]:
-    """The :class:`Prediction` of each posterior row of ``model`` (a fitted Recognizer).
+def predictions(model, proba, descriptions=None, min_confidence=None, global_descriptors=None) -> list[Prediction]:
+    """The :class:`Prediction` of each posterior row of ``model`` (a fitted Recognizer), by the
+    open-set rule (:func:`dbn3d.openset.decide`).
 
     Parameters
     ----------
@@ -57,13 +58,16 @@ def predictions(model, proba, descriptions=None, min_confidence=None) -> list[Pr
         ``model``'s posteriors (NaN rows: no evidence).
     descriptions : list of Description, optional
         The views' descriptions: a view without evidence is then unknown with the reason its
-        description gives.
+        description gives, and their whole-view descriptors are the size test's.
     min_confidence : None, "auto" or float
         As :meth:`dbn3d.Recognizer.rejection_threshold`: None, the model's own threshold.
+    global_descriptors : ndarray of shape (n_views, G), optional
+        The views' whole-view descriptors, when no ``descriptions`` are given.
     """
     proba = np.asarray(proba, dtype=np.float64).reshape(-1, len(model.classes_))
-    labels = model.labels_from_proba(proba, min_confidence)
-    threshold = model.rejection_threshold(min_confidence)
+    if global_descriptors is None and descriptions and all(d.global_descriptor is not None for d in descriptions):
+        global_descriptors = np.stack([d.global_descriptor for d in descriptions])
+    labels, reasons = decide(model, proba, min_confidence, global_descriptors)
     out = []
     for i, row in enumerate(proba):
         top3 = model.top_classes(row)
@@ -74,8 +78,7 @@ def predictions(model, proba, descriptions=None, min_confidence=None) -> list[Pr
                 reason += "; nor a whole-view descriptor"
             out.append(Prediction(UNKNOWN, None, [], reason))
         elif labels[i] == UNKNOWN:
-            out.append(Prediction(UNKNOWN, top3[0][1], top3, f"its highest posterior, {top3[0][1]:.3f} ({top3[0][0]}), "
-                                  f"is below the model's open-set threshold, {threshold:.3f}"))
+            out.append(Prediction(UNKNOWN, top3[0][1], top3, reasons[i]))
         else:
             out.append(Prediction(str(labels[i]), top3[0][1], top3))
     return out

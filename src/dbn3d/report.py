@@ -14,7 +14,7 @@ import numpy as np
 
 from ._atomic import atomic_write_bytes, atomic_write_text
 from .learn.models import DEFAULT_MODEL, GLOBAL_MODEL, MODELS, model_family
-from .pipeline import UNKNOWN
+from .openset import UNKNOWN
 from .render import figure_png, pyplot
 
 __all__ = ["write_report", "md_table", "class_table", "PUBLISHED"]

@@ -161,6 +161,7 @@ class Tracker:
             if p is None:
                 o.track = {"id": t.id, "label": "unknown", "confidence": 0.0, "frames": 0}
                 continue
-            label = str(model.labels_from_proba(p[None], min_confidence)[0])
+            G = None if o.global_descriptor is None else o.global_descriptor[None]  # its size in this frame
+            label = str(model.labels_from_proba(p[None], min_confidence, G)[0])
             o.track = {"id": t.id, "label": label, "confidence": round(float(p.max()), 4), "frames": t.frames}
         return result

@@ -94,6 +94,9 @@ def _model_summary(path: Path) -> list[str]:
 def _open_set(model) -> str:
     t = model.unknown_threshold_
     closed = "every view a class" if t is None else f"unknown below {t:.3f}"
+    margin = getattr(model, "size_margin_", None)
+    if t is not None and margin is not None:
+        closed += f" or {margin:.2f}x smaller than every training view of its class"
     return closed + (f" (posteriors at temperature {model.temperature_:.2f})" if model.temperature_ != 1.0 else "")
 
 

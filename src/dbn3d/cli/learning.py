@@ -121,8 +121,8 @@ def _train_into(args, store) -> int:
     if replaced:
         line += "; it replaces the model that was in the folder"
     if len(test):
-        predicted = recognizer.labels_from_proba(recognizer.proba_from_descriptors(
-            store.per_view(test), store.globals(test) if fusion != "local" else None))
+        G = store.globals(test) if fusion != "local" else None
+        predicted = recognizer.labels_from_proba(recognizer.proba_from_descriptors(store.per_view(test), G), None, G)
         line += f"; {args.split} test accuracy {np.mean(predicted == labels[test]):.4f} on {len(test)} views"
     print(line)
     print(_choices_line(recognizer))

@@ -9,6 +9,8 @@ read them, so a new descriptor is its module plus one line here.
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
+
 from .fpfh import FPFH_LENGTH, fpfh
 from .lrf import shot_lrf
 from .shot import CSHOT_LENGTH, SHOT_LENGTH, cshot, shot
@@ -16,6 +18,7 @@ from .vfh import VFH_LENGTH, vfh
 from .whole import (
     COLOUR_SHAPE_LENGTH,
     LAB_HISTOGRAM_LENGTH,
+    SHAPE_EXTENTS,
     SHAPE_STATISTICS_LENGTH,
     SHAPE_UPRIGHT_LENGTH,
     colour_shape,
@@ -90,23 +93,35 @@ class GlobalDescriptor:
     summary: str
     parts: tuple[tuple[str, int], ...] = ()
     needs_normals: bool = False
+    extents: int | None = None  # first column of the view's 2-98 % extents along its principal axes
 
     def part_columns(self) -> dict[str, slice]:
         """Each part's columns of the descriptor, by name (empty without parts)."""
         return _part_columns(self.parts)
 
+    def silhouette(self, G) -> np.ndarray | None:
+        """The two largest of each view's 2-98 % extents along its principal axes, (n, 2) metres,
+        largest first, from descriptors ``G`` (n, length) of this kind; NaN rows where a view has
+        none; None for a descriptor that holds no extents."""
+        if self.extents is None:
+            return None
+        G = np.asarray(G, dtype=np.float64).reshape(-1, self.length)
+        return -np.sort(-G[:, self.extents:self.extents + 3], axis=1)[:, :2]
+
 
 GLOBAL_DESCRIPTORS = {
     "colour-shape": GlobalDescriptor("colour-shape", lambda cloud, normals: colour_shape(cloud), COLOUR_SHAPE_LENGTH,
                                      True, "CIELab histogram, colour mean/spread, sizes in metres, D2",
-                                     parts=(("colour", LAB_HISTOGRAM_LENGTH), ("shape", SHAPE_STATISTICS_LENGTH))),
+                                     parts=(("colour", LAB_HISTOGRAM_LENGTH), ("shape", SHAPE_STATISTICS_LENGTH)),
+                                     extents=LAB_HISTOGRAM_LENGTH + SHAPE_EXTENTS),
     "colour": GlobalDescriptor("colour", lambda cloud, normals: lab_histogram(cloud), LAB_HISTOGRAM_LENGTH, True,
                                "CIELab histogram and colour mean/spread"),
     "shape": GlobalDescriptor("shape", lambda cloud, normals: shape_statistics(cloud), SHAPE_STATISTICS_LENGTH,
-                              False, "sizes in metres (covariance, extents) and D2"),
+                              False, "sizes in metres (covariance, extents) and D2", extents=SHAPE_EXTENTS),
     "shape-upright": GlobalDescriptor("shape-upright", lambda cloud, normals: shape_upright(cloud),
                                       SHAPE_UPRIGHT_LENGTH, False,
-                                      "sizes in metres, D2, and how the view stands to the camera's up (z)"),
+                                      "sizes in metres, D2, and how the view stands to the camera's up (z)",
+                                      extents=SHAPE_EXTENTS),
     "vfh": GlobalDescriptor("vfh", lambda cloud, normals: vfh(cloud, normals), VFH_LENGTH, False,
                             "Viewpoint Feature Histogram, equal to PCL's VFHEstimation", needs_normals=True),
 }

@@ -42,7 +42,7 @@ from ..cloud import PointCloud, as_cloud
 from .shot import _lab
 
 __all__ = ["lab_histogram", "shape_statistics", "colour_shape", "shape_upright", "LAB_HISTOGRAM_LENGTH",
-           "SHAPE_STATISTICS_LENGTH", "COLOUR_SHAPE_LENGTH", "SHAPE_UPRIGHT_LENGTH"]
+           "SHAPE_STATISTICS_LENGTH", "SHAPE_EXTENTS", "COLOUR_SHAPE_LENGTH", "SHAPE_UPRIGHT_LENGTH"]
 
 LAB_BINS = (4, 6, 6)
 LAB_RANGE = ((0.0, 1.0), (-0.6, 0.6), (-0.6, 0.6))  # normalised L, a, b; values outside go to the end bins
@@ -50,6 +50,7 @@ D2_BINS = 16
 D2_MAX = 0.4  # metres: a tabletop object's diameter; longer pairs fall in the last bin
 D2_PAIRS = 4096
 LAB_HISTOGRAM_LENGTH = int(np.prod(LAB_BINS)) + 6
+SHAPE_EXTENTS = 3  # the column of the 2-98 % extents in shape_statistics
 SHAPE_STATISTICS_LENGTH = 6 + D2_BINS
 COLOUR_SHAPE_LENGTH = LAB_HISTOGRAM_LENGTH + SHAPE_STATISTICS_LENGTH
 SHAPE_UPRIGHT_LENGTH = SHAPE_STATISTICS_LENGTH + 2
@@ -186,7 +187,7 @@ def _shape_part(xyz: np.ndarray, upright: bool = False) -> np.ndarray:
     first, second = np.random.default_rng(len(xyz)).integers(0, len(xyz), (2, D2_PAIRS))
     out = np.empty(length)
     out[:3] = np.sqrt(evals)
-    _shape_kernel(centred, evecs, xyz, first, second, D2_MAX, out[3:SHAPE_STATISTICS_LENGTH])
+    _shape_kernel(centred, evecs, xyz, first, second, D2_MAX, out[SHAPE_EXTENTS:SHAPE_STATISTICS_LENGTH])
     if upright:
         s1, s2, s3 = out[:3]
         flat = evecs[:, 2] if evecs[:, 2] @ mean <= 0 else -evecs[:, 2]  # turned to the camera at the origin

@@ -1,0 +1,141 @@
+"""The open-set rule: when a Recognizer answers ``"unknown"`` for a view.
+
+One function, :func:`decide`, makes the labels ``Recognizer.predict``, ``dbn3d predict``,
+``dbn3d scene``, the tracker and ``evaluate`` report, and says why a view is unknown. Where the
+model's open-set threshold applies (:meth:`dbn3d.Recognizer.rejection_threshold`; not in the
+closed set, ``min_confidence=0``) a view is unknown when
+
+* its highest posterior is below the threshold, or
+* its **silhouette is smaller than any training view of the class it would be given**: either of
+  the two largest of its 2-98 % extents along its principal axes (metres) is below that class's
+  smallest training view's (``smallest_view_``) divided by the model's size margin
+  (``size_margin_``, fitted on held-out views as the threshold is: :func:`fit_size_margin`).
+
+The size test reads the whole-view descriptor's extents (a descriptor that holds them:
+:meth:`dbn3d.features.GlobalDescriptor.silhouette`). Sensor noise and mixed depth pixels make a
+real view larger than its object, hardly ever smaller; a view smaller than every view of a class
+the model was taught is a fragment, a part cut off by the image border or by another object, or an
+object of another category with that class's shape (a battery or a glue stick shaped like a
+marker, a comb like a flashlight). Only the lower bound is tested: the mixed pixels at a real
+crop's rim make its extents larger than any training view of its class (docs/shipped-model.md,
+Open set, measures both on real views). The smallest extent is not tested either: how deep a view
+is seen depends on the sensor (a real soda can's shiny side returns a strip of depth a generated
+one does not).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["UNKNOWN", "silhouettes", "class_smallest", "fit_size_margin", "decide"]
+
+UNKNOWN = "unknown"
+
+
+def silhouettes(model, global_descriptors) -> np.ndarray | None:
+    """(n, 2) the two largest extents (metres) of each view's whole-view descriptor of ``model``
+    (NaN rows where a view has none); None for a model without whole-view descriptors, one whose
+    descriptor holds no extents, or descriptors of another width than its descriptor's (numbers a
+    user fitted the whole-view expert on that are not the descriptor it names)."""
+    from .features import global_descriptor
+
+    if global_descriptors is None or getattr(model, "fusion", "local") == "local":
+        return None
+    kind = global_descriptor(model.global_descriptor)
+    G = np.asarray(global_descriptors)
+    if G.ndim != 2 or G.shape[1] != kind.length:
+        return None
+    return kind.silhouette(G)
+
+
+def class_smallest(sizes, labels, classes) -> np.ndarray | None:
+    """(n_classes, 2) the smallest of each of the two silhouette extents over the views of each
+    class (``sizes``: (n, 2) from :func:`silhouettes`; NaN for a class without a view that has them)."""
+    if sizes is None:
+        return None
+    sizes, labels = np.asarray(sizes, dtype=np.float64), np.asarray(labels)
+    out = np.full((len(classes), 2), np.nan)
+    for k, c in enumerate(classes):
+        rows = sizes[(labels == c) & np.isfinite(sizes).all(axis=1)]
+        if len(rows):
+            out[k] = rows.min(axis=0)
+    return out
+
+
+def fit_size_margin(smallest, sizes, truth, quantile: float) -> float | None:
+    """The size margin that keeps all but a fraction ``quantile`` of held-out views of known
+    classes: the (1 - ``quantile``) quantile, over the views, of the factor by which a view's
+    silhouette is smaller than its true class's smallest training view (at least 1).
+
+    Parameters
+    ----------
+    smallest : ndarray of shape (n_classes, 2)
+        :func:`class_smallest` of the training views (of the model the held-out views were not
+        trained on).
+    sizes : ndarray of shape (n, 2)
+        The held-out views' silhouettes.
+    truth : ndarray of shape (n,)
+        Their true class columns.
+    """
+    if smallest is None or sizes is None or not len(truth):
+        return None
+    ratio = np.asarray(smallest, dtype=np.float64)[np.asarray(truth)] / np.asarray(sizes, dtype=np.float64)
+    ok = np.isfinite(ratio).all(axis=1)
+    if not ok.any():
+        return None
+    return max(1.0, float(np.quantile(ratio[ok].max(axis=1), 1.0 - quantile)))
+
+
+def decide(model, proba, min_confidence=None, global_descriptors=None) -> tuple[np.ndarray, list]:
+    """The label of each posterior row of ``model`` and why it is unknown.
+
+    Parameters
+    ----------
+    model : Recognizer, fitted
+    proba : ndarray of shape (n_views, n_classes)
+        Its posteriors (NaN rows: no evidence).
+    min_confidence : None, "auto" or float
+        As :meth:`dbn3d.Recognizer.rejection_threshold` (0: the closed set, neither test applies).
+    global_descriptors : ndarray of shape (n_views, G), optional
+        The views' whole-view descriptors: the size test needs them (without them only the
+        posterior is tested).
+
+    Returns
+    -------
+    labels : ndarray of shape (n_views,)
+        A class, or :data:`UNKNOWN`.
+    reasons : list of str or None
+        Why a view is unknown: None for a view with a class, and for a view without evidence
+        (its description says why).
+    """
+    classes = model.classes_
+    proba = np.asarray(proba, dtype=np.float64).reshape(-1, len(classes))
+    none = np.isnan(proba).any(axis=1)
+    filled = np.where(np.isnan(proba), -1.0, proba)
+    best, confidence = filled.argmax(axis=1), filled.max(axis=1)
+    threshold = model.rejection_threshold(min_confidence)
+    open_set = threshold is not None and threshold > 0
+    low = ~none & (confidence < threshold) if open_set else np.zeros(len(proba), bool)
+    small = np.zeros(len(proba), bool)
+    margin, smallest = getattr(model, "size_margin_", None), getattr(model, "smallest_view_", None)
+    sizes = silhouettes(model, global_descriptors) if open_set and margin and smallest is not None else None
+    if sizes is not None:
+        floor = np.asarray(smallest)[best] / margin
+        with np.errstate(invalid="ignore"):
+            small = ~none & ~low & (sizes < floor).any(axis=1)
+    labels = np.empty(len(proba), dtype=object)
+    labels[:] = classes[best] if len(proba) else []
+    labels[none | low | small] = UNKNOWN
+    reasons = [None] * len(proba)
+    for i in np.flatnonzero(low):
+        reasons[i] = (f"its highest posterior, {confidence[i]:.3f} ({classes[best[i]]}), is below the model's "
+                      f"open-set threshold, {threshold:.3f}")
+    for i in np.flatnonzero(small):
+        a, b = sizes[i] * 100
+        fa, fb = np.asarray(smallest)[best[i]] * 100
+        reasons[i] = (f"its silhouette, {a:.1f} x {b:.1f} cm, is smaller than the smallest {classes[best[i]]} the "
+                      f"model was taught, {fa:.1f} x {fb:.1f} cm, by more than its size margin ({margin:.2f}x); "
+                      f"highest posterior {confidence[i]:.3f}")
+    if not (none | low | small).any():
+        labels = labels.astype(classes.dtype)
+    return labels, reasons

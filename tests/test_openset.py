@@ -1,0 +1,97 @@
+"""The open-set rule (dbn3d.openset): the posterior's threshold and the size test, one function
+for predict, scene, the tracker and evaluate."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from dbn3d.features import GLOBAL_DESCRIPTORS, SHAPE_STATISTICS_LENGTH
+from dbn3d.model_file import _config_checksum
+from dbn3d.openset import UNKNOWN, class_smallest, decide, fit_size_margin, silhouettes
+from dbn3d.pipeline import PipelineFormatError, Recognizer
+from dbn3d.prediction import predictions
+
+
+def _views(rng, n, d2_level, extents):
+    """``n`` shape descriptors: D2 bins at ``d2_level`` (what tells the classes apart) and the
+    2-98 % extents ``extents`` (metres, in the principal axes' order) with 5 % jitter."""
+    G = np.zeros((n, SHAPE_STATISTICS_LENGTH), np.float32)
+    G[:, :3] = np.asarray(extents) / 4
+    G[:, 3:6] = np.asarray(extents) * rng.uniform(0.95, 1.05, (n, 3))
+    G[:, 6:] = d2_level + rng.normal(0, 0.02, (n, SHAPE_STATISTICS_LENGTH - 6))
+    return G
+
+
+@pytest.fixture(scope="module")
+def model():
+    """A whole-view model of two classes of equal size told apart by their D2 shape, its
+    threshold and size margin fitted on a held-out group of each class."""
+    rng = np.random.default_rng(0)
+    G = np.concatenate([_views(rng, 40, 0.2, (0.12, 0.10, 0.03)), _views(rng, 40, 0.6, (0.12, 0.10, 0.03))])
+    labels = np.repeat(["a", "b"], 40)
+    groups = np.tile(np.repeat(["g1", "g2"], 20), 2)
+    rec = Recognizer(fusion="global", global_descriptor="shape", unknown_threshold="auto", random_state=0)
+    return rec.fit_descriptors([np.empty((0, 1344), np.float32)] * len(G), labels, groups=groups,
+                               global_descriptors=G), rng
+
+
+def test_silhouettes_are_the_two_largest_extents_whatever_the_axes_order():
+    G = np.zeros((2, GLOBAL_DESCRIPTORS["colour-shape"].length), np.float32)
+    start = GLOBAL_DESCRIPTORS["colour-shape"].extents
+    G[0, start:start + 3] = (0.02, 0.3, 0.1)  # a veiled view: its longest axis is not its widest
+    G[1, start:start + 3] = (0.2, 0.1, 0.01)
+    assert np.allclose(GLOBAL_DESCRIPTORS["colour-shape"].silhouette(G), [[0.3, 0.1], [0.2, 0.1]])
+    assert GLOBAL_DESCRIPTORS["colour"].silhouette(G[:, :150]) is None  # no extents in a colour histogram
+
+
+def test_the_margin_keeps_all_but_the_quantile_of_held_out_views():
+    smallest = np.array([[0.10, 0.05]])
+    sizes = np.array([[0.2, 0.1]] * 18 + [[0.05, 0.05], [0.1, 0.025]])  # 2 of 20 views 2x smaller
+    assert fit_size_margin(smallest, sizes, np.zeros(20, int), 0.05) == pytest.approx(2.0)
+    assert fit_size_margin(smallest, sizes[:18], np.zeros(18, int), 0.05) == 1.0  # never below 1
+    assert fit_size_margin(smallest, None, np.zeros(0, int), 0.05) is None
+    assert np.allclose(class_smallest(sizes, np.repeat(["x", "y"], 10), ["x", "y", "z"])[:2],
+                       [[0.2, 0.1], [0.05, 0.025]]) and np.isnan(class_smallest(sizes, ["x"] * 20, ["x", "y"])[1]).all()
+
+
+def test_a_view_smaller_than_every_training_view_of_its_class_is_unknown(model):
+    rec, rng = model
+    assert np.allclose(rec.smallest_view_, [[0.114, 0.095]], atol=0.003) and 1.0 <= rec.size_margin_ < 1.2
+    G = np.concatenate([_views(rng, 1, 0.2, (0.12, 0.10, 0.03)),  # an a of its size
+                        _views(rng, 1, 0.2, (0.04, 0.03, 0.01)),  # a third of it: a fragment
+                        _views(rng, 1, 0.2, (0.4, 0.3, 0.1))])  # larger: not tested (real crops' rims)
+    proba = rec.proba_from_descriptors([np.empty((0, 1344))] * 3, G)
+    assert proba.argmax(axis=1).tolist() == [0, 0, 0] and (proba.max(axis=1) > 0.9).all()
+    assert rec.labels_from_proba(proba, 0.5, G).tolist() == ["a", UNKNOWN, "a"]
+    said = predictions(rec, proba, min_confidence=0.5, global_descriptors=G)
+    assert said[1].label == UNKNOWN and "its silhouette, 3." in said[1].reason
+    assert "smaller than the smallest a the model was taught, 11.4 x 9.5 cm" in said[1].reason
+    assert said[0].reason is None and said[1].confidence == pytest.approx(proba[1].max())
+    # the closed set names it; without its whole view only the posterior is tested
+    assert rec.labels_from_proba(proba, 0.0, G).tolist() == ["a", "a", "a"]
+    assert rec.labels_from_proba(proba, 0.5).tolist() == ["a", "a", "a"]
+    labels, why = decide(rec, proba, 0.99, G)  # the fragment is below the threshold too: that is said first
+    assert labels.tolist() == ["a", UNKNOWN, "a"] and "below the model's open-set threshold, 0.990" in why[1]
+    assert silhouettes(Recognizer(fusion="local"), G) is None
+
+
+def test_the_size_test_is_saved_with_the_model_and_checked_on_load(model, tmp_path):
+    rec, rng = model
+    rec.save(tmp_path / "m")
+    back = Recognizer.load(tmp_path / "m")
+    assert np.allclose(back.smallest_view_, rec.smallest_view_) and back.size_margin_ == rec.size_margin_
+    G = _views(rng, 1, 0.6, (0.03, 0.02, 0.01))
+    assert back.labels_from_proba(back.proba_from_descriptors([np.empty((0, 1344))], G), None, G).tolist() == [UNKNOWN]
+    for key, value, says in [("size_margin", 0.5, "size_margin"), ("smallest_view", [[0.1, 0.1]], "2 classes"),
+                             ("smallest_view", [[0.1, "a"], [0.1, 0.1]], "smallest_view"),
+                             ("smallest_view", None, "size_margin without smallest_view")]:
+        folder = tmp_path / f"{key}{value}"
+        shutil.copytree(tmp_path / "m", folder)
+        config = json.loads((folder / "recognizer.json").read_text())
+        config[key] = value
+        config["sha256"] = _config_checksum(config)
+        (folder / "recognizer.json").write_text(json.dumps(config))
+        with pytest.raises(PipelineFormatError, match=says):
+            Recognizer.load(folder)
