@@ -241,3 +241,5 @@ def test_real_objects_of_categories_it_was_not_taught_are_unknown(name, capsys):
     assert main(["predict", str(OTHER / f"{name}.pcd"), "--json"]) == 0
     (said,) = json.loads(capsys.readouterr().out)
     assert said["label"] == "unknown" and ("silhouette" in said["reason"] or "threshold" in said["reason"])
+    assert main(["predict", str(OTHER / f"{name}.pcd")]) == 0  # the table says why, under the view's line
+    assert f"({said['reason']})" in capsys.readouterr().out

@@ -162,6 +162,8 @@ def cmd_predict(args) -> int:
             conf = "" if r["confidence"] is None else f"{r['confidence']:.3f}"
             top3 = ", ".join(f"{c} {p:.2f}" for c, p in r["top3"]) or f"({r.get('reason', '')})"
             print(f"{Path(r['file']).name:<40} {r['label']:<16} {conf:>6}  {top3}")
+            if r["top3"] and r.get("reason"):  # why a view with a confidence is unknown
+                print(f"{'':<40} {'':<16} {'':>6}  ({r['reason']})")
     return 2 if failed else 0
 
 

@@ -198,6 +198,8 @@ def cmd_scene(args) -> int:
                 track = f"  #{t['id']} {t['label']} {t['confidence']:.2f} over {t['frames']} frames" if t else ""
                 print(f"  {o['label']:<14} {o['confidence']:.2f}  {o['n_points']:>6} pts  "
                       f"at ({c[0]:+.3f}, {c[1]:+.3f}, {c[2]:+.3f}) m  {where}{track}")
+                if o.get("reason"):  # why it is unknown (the same words as dbn3d predict's)
+                    print(f"      ({o['reason']})")
         if out is not None and written:
             print(f"written: {len(written)} of {len(results)} frames to {out}/<frame>.json and <frame>.png")
         elif out is not None:
