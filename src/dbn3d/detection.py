@@ -208,6 +208,15 @@ class ScenesEvaluation:
         return (f"Keypoints consulted for {consulted} of the {len(objects)} detections; the others answered by their "
                 "whole view alone (the scene step's cascade).")
 
+    def _unknown_line(self) -> str:
+        from .openset import SIZE_REASON, THRESHOLD_REASON, UNKNOWN
+
+        reasons = [o.reason or "" for r in self.results for o in r.objects if o.label == UNKNOWN]
+        low = sum(x.startswith(THRESHOLD_REASON) for x in reasons)
+        small = sum(x.startswith(SIZE_REASON) for x in reasons)
+        return (f"{len(reasons)} detections `unknown` by the open-set rule: {low} below the model's threshold, {small} "
+                f"smaller than every training view of their class, {len(reasons) - low - small} without evidence")
+
     def markdown(self, title: str = "Scenes: detection at IoU >= 0.5") -> str:
         from .report import md_table
 
@@ -244,7 +253,7 @@ class ScenesEvaluation:
                    f"**{said(ow['right_answers'])}**",
                    f"- objects of categories it does not know called `unknown`: {said(ow['untaught_rejected'])}",
                    f"- detections of no labelled object (clutter) called `unknown`: {said(ow['clutter_rejected'])}",
-                   ""]
+                   f"- {self._unknown_line()}", ""]
         return "\n".join(md)
 
     def worst_frames_png(self, n: int = 4) -> bytes | None:

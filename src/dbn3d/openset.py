@@ -27,9 +27,12 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["UNKNOWN", "silhouettes", "class_smallest", "fit_size_margin", "decide"]
+__all__ = ["UNKNOWN", "SIZE_REASON", "THRESHOLD_REASON", "silhouettes", "class_smallest", "fit_size_margin", "decide"]
 
 UNKNOWN = "unknown"
+# how the reason of each test begins (what a report counts them by)
+THRESHOLD_REASON = "its highest posterior"
+SIZE_REASON = "its silhouette"
 
 
 def silhouettes(model, global_descriptors) -> np.ndarray | None:
@@ -128,12 +131,12 @@ def decide(model, proba, min_confidence=None, global_descriptors=None) -> tuple[
     labels[none | low | small] = UNKNOWN
     reasons = [None] * len(proba)
     for i in np.flatnonzero(low):
-        reasons[i] = (f"its highest posterior, {confidence[i]:.3f} ({classes[best[i]]}), is below the model's "
+        reasons[i] = (f"{THRESHOLD_REASON}, {confidence[i]:.3f} ({classes[best[i]]}), is below the model's "
                       f"open-set threshold, {threshold:.3f}")
     for i in np.flatnonzero(small):
         a, b = sizes[i] * 100
         fa, fb = np.asarray(smallest)[best[i]] * 100
-        reasons[i] = (f"its silhouette, {a:.1f} x {b:.1f} cm, is smaller than the smallest {classes[best[i]]} the "
+        reasons[i] = (f"{SIZE_REASON}, {a:.1f} x {b:.1f} cm, is smaller than the smallest {classes[best[i]]} the "
                       f"model was taught, {fa:.1f} x {fb:.1f} cm, by more than its size margin ({margin:.2f}x); "
                       f"highest posterior {confidence[i]:.3f}")
     if not (none | low | small).any():

@@ -510,6 +510,11 @@ def test_cli_scene_writes_json_and_annotated_png(generated, model, tmp_path, cap
     consulted = sum(o["keypoints"] for o in detections)  # the report says how many the cascade described in full
     assert (f"Keypoints consulted for {consulted} of the {len(detections)} detections"
             in (tmp_path / "report" / "scenes.md").read_text())
+    unknown = [o.get("reason", "") for o in detections if o["label"] == "unknown"]  # and why the unknowns are
+    low = sum(r.startswith("its highest posterior") for r in unknown)
+    small = sum(r.startswith("its silhouette") for r in unknown)
+    assert (f"{len(unknown)} detections `unknown` by the open-set rule: {low} below the model's threshold, {small} "
+            "smaller than every training view of their class" in (tmp_path / "report" / "scenes.md").read_text())
 
 
 def test_cli_bad_frames_each_get_their_error_and_exit_2(generated, model, tmp_path, capsys):
