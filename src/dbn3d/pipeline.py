@@ -39,9 +39,10 @@ from .settings import (
 )
 
 # describe, Description, FeatureParams and the feature defaults are dbn3d.description's, the fusion rule
-# dbn3d.fusion's, the settings' defaults and rules dbn3d.settings', named here too
+# dbn3d.fusion's, UNKNOWN dbn3d.openset's, the settings' defaults and rules dbn3d.settings', named here too
 __all__ = ["Recognizer", "Description", "describe", "FeatureParams", "fuse_log_posteriors", "UNKNOWN", "UNKNOWN_QUANTILE",
            "DEFAULT_SIFT", "DEFAULT_SUPPORT_RADIUS", "PipelineFormatError"]
+
 
 class Recognizer(ClassifierMixin, BaseEstimator):
     """Recognise objects from their point clouds: keypoints, descriptors and a classifier.
