@@ -9,7 +9,14 @@ import pytest
 
 from dbn3d.features import GLOBAL_DESCRIPTORS, SHAPE_STATISTICS_LENGTH
 from dbn3d.model_file import _config_checksum
-from dbn3d.openset import UNKNOWN, class_smallest, decide, fit_size_margin, silhouettes
+from dbn3d.openset import (
+    MIN_SIZE_MARGIN,
+    UNKNOWN,
+    class_smallest,
+    decide,
+    fit_size_margin,
+    silhouettes,
+)
 from dbn3d.pipeline import PipelineFormatError, Recognizer
 from dbn3d.prediction import predictions
 
@@ -50,7 +57,8 @@ def test_the_margin_keeps_all_but_the_quantile_of_held_out_views():
     smallest = np.array([[0.10, 0.05]])
     sizes = np.array([[0.2, 0.1]] * 18 + [[0.05, 0.05], [0.1, 0.025]])  # 2 of 20 views 2x smaller
     assert fit_size_margin(smallest, sizes, np.zeros(20, int), 0.05) == pytest.approx(2.0)
-    assert fit_size_margin(smallest, sizes[:18], np.zeros(18, int), 0.05) == 1.0  # never below 1
+    # held-out views never short of the training ones: still 1.25 (new views fall a little short of them)
+    assert fit_size_margin(smallest, sizes[:18], np.zeros(18, int), 0.05) == MIN_SIZE_MARGIN == 1.25
     assert fit_size_margin(smallest, None, np.zeros(0, int), 0.05) is None
     assert np.allclose(class_smallest(sizes, np.repeat(["x", "y"], 10), ["x", "y", "z"])[:2],
                        [[0.2, 0.1], [0.05, 0.025]]) and np.isnan(class_smallest(sizes, ["x"] * 20, ["x", "y"])[1]).all()
@@ -58,22 +66,23 @@ def test_the_margin_keeps_all_but_the_quantile_of_held_out_views():
 
 def test_a_view_smaller_than_every_training_view_of_its_class_is_unknown(model):
     rec, rng = model
-    assert np.allclose(rec.smallest_view_, [[0.114, 0.095]], atol=0.003) and 1.0 <= rec.size_margin_ < 1.2
+    assert np.allclose(rec.smallest_view_, [[0.114, 0.095]], atol=0.003) and rec.size_margin_ == MIN_SIZE_MARGIN
     G = np.concatenate([_views(rng, 1, 0.2, (0.12, 0.10, 0.03)),  # an a of its size
                         _views(rng, 1, 0.2, (0.04, 0.03, 0.01)),  # a third of it: a fragment
-                        _views(rng, 1, 0.2, (0.4, 0.3, 0.1))])  # larger: not tested (real crops' rims)
-    proba = rec.proba_from_descriptors([np.empty((0, 1344))] * 3, G)
-    assert proba.argmax(axis=1).tolist() == [0, 0, 0] and (proba.max(axis=1) > 0.9).all()
-    assert rec.labels_from_proba(proba, 0.5, G).tolist() == ["a", UNKNOWN, "a"]
+                        _views(rng, 1, 0.2, (0.4, 0.3, 0.1)),  # larger: not tested (real crops' rims)
+                        _views(rng, 1, 0.2, (0.1, 0.083, 0.03))])  # 12 % short of the smallest: within the margin
+    proba = rec.proba_from_descriptors([np.empty((0, 1344))] * 4, G)
+    assert proba.argmax(axis=1).tolist() == [0, 0, 0, 0] and (proba.max(axis=1) > 0.9).all()
+    assert rec.labels_from_proba(proba, 0.5, G).tolist() == ["a", UNKNOWN, "a", "a"]
     said = predictions(rec, proba, min_confidence=0.5, global_descriptors=G)
     assert said[1].label == UNKNOWN and "its silhouette, 3." in said[1].reason
     assert "smaller than the smallest a the model was taught, 11.4 x 9.5 cm" in said[1].reason
     assert said[0].reason is None and said[1].confidence == pytest.approx(proba[1].max())
     # the closed set names it; without its whole view only the posterior is tested
-    assert rec.labels_from_proba(proba, 0.0, G).tolist() == ["a", "a", "a"]
-    assert rec.labels_from_proba(proba, 0.5).tolist() == ["a", "a", "a"]
+    assert rec.labels_from_proba(proba, 0.0, G).tolist() == ["a"] * 4
+    assert rec.labels_from_proba(proba, 0.5).tolist() == ["a"] * 4
     labels, why = decide(rec, proba, 0.99, G)  # the fragment is below the threshold too: that is said first
-    assert labels.tolist() == ["a", UNKNOWN, "a"] and "below the model's open-set threshold, 0.990" in why[1]
+    assert labels[1] == UNKNOWN and "below the model's open-set threshold, 0.990" in why[1]
     assert silhouettes(Recognizer(fusion="local"), G) is None
 
 

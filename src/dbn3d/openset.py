@@ -27,9 +27,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["UNKNOWN", "SIZE_REASON", "THRESHOLD_REASON", "silhouettes", "class_smallest", "fit_size_margin", "decide"]
+__all__ = ["UNKNOWN", "MIN_SIZE_MARGIN", "SIZE_REASON", "THRESHOLD_REASON", "silhouettes", "class_smallest", "fit_size_margin", "decide"]
 
 UNKNOWN = "unknown"
+# the smallest size margin: a view is too small for a class only when it falls 20 % or more short of every
+# training view of it, however tight the held-out views put the margin (from the training objects' own videos,
+# they understate how far a new view may fall short: a model of 6 real apples and balls, fitted with margin
+# 1.0, would have called 11 of its 238 test views unknown for falling 0.1-11 % short)
+MIN_SIZE_MARGIN = 1.25
 # how the reason of each test begins (what a report counts them by)
 THRESHOLD_REASON = "its highest posterior"
 SIZE_REASON = "its silhouette"
@@ -68,7 +73,8 @@ def class_smallest(sizes, labels, classes) -> np.ndarray | None:
 def fit_size_margin(smallest, sizes, truth, quantile: float) -> float | None:
     """The size margin that keeps all but a fraction ``quantile`` of held-out views of known
     classes: the (1 - ``quantile``) quantile, over the views, of the factor by which a view's
-    silhouette is smaller than its true class's smallest training view (at least 1).
+    silhouette is smaller than its true class's smallest training view (at least
+    :data:`MIN_SIZE_MARGIN`).
 
     Parameters
     ----------
@@ -86,7 +92,7 @@ def fit_size_margin(smallest, sizes, truth, quantile: float) -> float | None:
     ok = np.isfinite(ratio).all(axis=1)
     if not ok.any():
         return None
-    return max(1.0, float(np.quantile(ratio[ok].max(axis=1), 1.0 - quantile)))
+    return max(MIN_SIZE_MARGIN, float(np.quantile(ratio[ok].max(axis=1), 1.0 - quantile)))
 
 
 def decide(model, proba, min_confidence=None, global_descriptors=None) -> tuple[np.ndarray, list]:
