@@ -27,7 +27,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["UNKNOWN", "MIN_SIZE_MARGIN", "SIZE_REASON", "THRESHOLD_REASON", "silhouettes", "class_smallest", "fit_size_margin", "decide"]
+from ._validation import is_number
+
+__all__ = ["UNKNOWN", "MIN_SIZE_MARGIN", "SIZE_REASON", "THRESHOLD_REASON", "rejection_threshold", "silhouettes", "class_smallest", "fit_size_margin", "decide"]
 
 UNKNOWN = "unknown"
 # the smallest size margin: a view is too small for a class only when it falls 20 % or more short of every
@@ -38,6 +40,30 @@ MIN_SIZE_MARGIN = 1.25
 # how the reason of each test begins (what a report counts them by)
 THRESHOLD_REASON = "its highest posterior"
 SIZE_REASON = "its silhouette"
+
+
+def rejection_threshold(model, min_confidence=None) -> float | None:
+    """The posterior threshold the open set applies (``Recognizer.rejection_threshold``).
+
+    Parameters
+    ----------
+    min_confidence : None, "auto" or float in [0, 1)
+        None: the model's own (``unknown_threshold_``: the shipped model's is its calibrated
+        threshold; a model trained with ``unknown_threshold=None`` has none). ``"auto"``: the
+        threshold calibrated on the held-out training views (``calibrated_threshold_``). A
+        number: that threshold (0: the closed set, a class for every classifiable view).
+    """
+    if min_confidence is None:
+        return getattr(model, "unknown_threshold_", None)
+    if isinstance(min_confidence, str) and min_confidence == "auto":
+        threshold = getattr(model, "calibrated_threshold_", None)
+        if threshold is None:
+            raise ValueError("min_confidence='auto': this model has no calibrated threshold (trained without "
+                             "a validation split); give a number")
+        return float(threshold)
+    if not (is_number(min_confidence) and 0 <= min_confidence < 1):
+        raise ValueError(f"min_confidence must be None, 'auto' or a number in [0, 1), got {min_confidence!r}")
+    return float(min_confidence)
 
 
 def silhouettes(model, global_descriptors) -> np.ndarray | None:
@@ -122,7 +148,7 @@ def decide(model, proba, min_confidence=None, global_descriptors=None) -> tuple[
     none = np.isnan(proba).any(axis=1)
     filled = np.where(np.isnan(proba), -1.0, proba)
     best, confidence = filled.argmax(axis=1), filled.max(axis=1)
-    threshold = model.rejection_threshold(min_confidence)
+    threshold = rejection_threshold(model, min_confidence)
     open_set = threshold is not None and threshold > 0
     low = ~none & (confidence < threshold) if open_set else np.zeros(len(proba), bool)
     small = np.zeros(len(proba), bool)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin
 
-from ._validation import check_training_classes, is_number, warn_single_view_classes
+from ._validation import check_training_classes, warn_single_view_classes
 from .cloud import PointCloud
 from .description import (
     DEFAULT_NORMAL_RADIUS,
@@ -27,7 +27,7 @@ from .description import (
 )
 from .errors import PipelineFormatError
 from .fusion import CASCADE_CONFIDENCE, UNKNOWN_QUANTILE, fuse_log_posteriors, select_on_held_out
-from .openset import UNKNOWN, class_smallest, decide, silhouettes
+from .openset import UNKNOWN, class_smallest, decide, rejection_threshold, silhouettes
 from .settings import (
     DEFAULT_CLASSIFIER_GRID,
     DEFAULT_GLOBAL_SMOOTHING,
@@ -526,28 +526,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         return out
 
     def rejection_threshold(self, min_confidence=None) -> float | None:
-        """The open-set threshold a prediction applies: the one rule that ``predict``, ``dbn3d
-        predict``, ``dbn3d scene`` and :func:`dbn3d.scene.recognize_scene` share.
-
-        Parameters
-        ----------
-        min_confidence : None, "auto" or float in [0, 1)
-            None: the model's own (``unknown_threshold_``: the shipped model's is its calibrated
-            threshold; a model trained with ``unknown_threshold=None`` has none). ``"auto"``: the
-            threshold calibrated on the held-out training views (``calibrated_threshold_``). A
-            number: that threshold (0: the closed set, a class for every classifiable view).
-        """
-        if min_confidence is None:
-            return getattr(self, "unknown_threshold_", None)
-        if isinstance(min_confidence, str) and min_confidence == "auto":
-            threshold = getattr(self, "calibrated_threshold_", None)
-            if threshold is None:
-                raise ValueError("min_confidence='auto': this model has no calibrated threshold (trained without "
-                                 "a validation split); give a number")
-            return float(threshold)
-        if not (is_number(min_confidence) and 0 <= min_confidence < 1):
-            raise ValueError(f"min_confidence must be None, 'auto' or a number in [0, 1), got {min_confidence!r}")
-        return float(min_confidence)
+        """The open-set threshold a prediction applies (:func:`dbn3d.openset.rejection_threshold`):
+        None, the model's own; ``"auto"``, the calibrated one; a number in [0, 1), that one."""
+        return rejection_threshold(self, min_confidence)
 
     def labels_from_proba(self, proba: np.ndarray, min_confidence=None, global_descriptors=None) -> np.ndarray:
         """The class of each posterior row, or :data:`UNKNOWN` by the one open-set rule,
@@ -566,21 +547,21 @@ class Recognizer(ClassifierMixin, BaseEstimator):
 
     def predict_proba(self, clouds) -> np.ndarray:
         """(n_clouds, n_classes) posteriors; a NaN row for a view that cannot be classified."""
-        from sklearn.utils.validation import check_is_fitted
-
-        check_is_fitted(self, "classes_")  # before describing every cloud
-        descs = self._describe_all(clouds)
-        return self.proba_from_descriptors([d.descriptors for d in descs], self._globals(descs))
+        return self._proba_and_globals(clouds)[0]
 
     def predict(self, clouds, min_confidence=None) -> np.ndarray:
         """The class of each cloud, or ``"unknown"`` for a view that cannot be classified or that
         the open set rejects (:meth:`labels_from_proba`)."""
+        proba, G = self._proba_and_globals(clouds)
+        return self.labels_from_proba(proba, min_confidence, G)
+
+    def _proba_and_globals(self, clouds):
         from sklearn.utils.validation import check_is_fitted
 
-        check_is_fitted(self, "classes_")
+        check_is_fitted(self, "classes_")  # before describing every cloud
         descs = self._describe_all(clouds)
         G = self._globals(descs)
-        return self.labels_from_proba(self.proba_from_descriptors([d.descriptors for d in descs], G), min_confidence, G)
+        return self.proba_from_descriptors([d.descriptors for d in descs], G), G
 
     def score(self, clouds, labels) -> float:
         """Accuracy; an ``"unknown"`` answer counts as wrong."""
