@@ -50,7 +50,7 @@ STANDARD = {"small_models": True, "n_trials": 3, "instances": 3, "frames": 8, "s
 # trial of the trial protocols
 QUICK = {"small_models": True, "n_trials": 1, "categories": ("apple", "bowl", "coffee_mug", "food_box", "tomato"),
          "instances": 2, "frames": 4, "shifted_frames": 2, "every": 1, "max_descriptors": 600, "scenes": 1,
-         "scene_frames": 2,
+         "scene_frames": 2, "scene_max_descriptors": 600,
          "models": {"cshot": ["dbn-regularized", "linear-svm", "knn"]},
          "fused": {"cshot": ["dbn-regularized"]}}
 SIZES = {"quick": QUICK, "standard": STANDARD, "full": FULL}
@@ -145,7 +145,8 @@ def _run_demo(out: Path, size: str, workers: int, seed: int) -> int:
     # scenes: a category model of every generated view (the Recognizer's default, fused) finds,
     # labels and locates the objects of the generated tabletop scenes
     t = time.perf_counter()
-    model, reused = _scene_model(stores["cshot"], out / "models" / "scene", seed, quick, cache)
+    model, reused = _scene_model(stores["cshot"], out / "models" / "scene", seed, quick, cache,
+                                 max_descriptors=cfg.get("scene_max_descriptors"))
     scenes = evaluate_scenes(scan_scenes(data / "scenes"), model, source="the generated tabletop scenes")
     timings[f"scenes: {'category model reused' if reused else 'train category model'} + segment and label"] = \
         time.perf_counter() - t
@@ -172,19 +173,20 @@ def _run_demo(out: Path, size: str, workers: int, seed: int) -> int:
 SCENE_MODEL = {"model": "dbn-regularized", "fusion": "fused"}  # the scene step's category model (and its key's)
 
 
-def _scene_model(store, folder: Path, seed: int, quick: bool, cache: RunCache):
+def _scene_model(store, folder: Path, seed: int, quick: bool, cache: RunCache, max_descriptors: int | None = None):
     """The scene step's category model (the default fused Recognizer trained on every view of
-    ``store``) and whether it was reused: a demo stopped after training it, or run again, loads the
-    one saved in ``folder`` when its ``KEY`` file holds the run cache's key of the same store,
-    settings and dbn3d code; otherwise (or if that model does not load) it is trained and saved,
-    the key written last."""
+    ``store``, on at most ``max_descriptors`` local descriptors if given) and whether it was reused:
+    a demo stopped after training it, or run again, loads the one saved in ``folder`` when its
+    ``KEY`` file holds the run cache's key of the same store, settings and dbn3d code;
+    otherwise (or if that model does not load) it is trained and saved, the key written last."""
     from .errors import PipelineFormatError
     from .evaluate import make_model
     from .pipeline import Recognizer
     from .protocols import task_groups
 
     everything = np.arange(len(store))
-    key = cache.key(store, store, "scene-model", everything, [], **SCENE_MODEL, seed=seed, quick=quick)
+    key = cache.key(store, store, "scene-model", everything, [], **SCENE_MODEL, seed=seed, quick=quick,
+                    max_descriptors=max_descriptors)
     stamp = folder / "KEY"
     if stamp.is_file() and stamp.read_text().strip() == key:
         try:
@@ -193,7 +195,7 @@ def _scene_model(store, folder: Path, seed: int, quick: bool, cache: RunCache):
             pass  # damaged since: trained again
     stamp.unlink(missing_ok=True)  # a model half rewritten is never taken for the key's
     model = Recognizer.from_store(store, classifier=make_model(SCENE_MODEL["model"], seed=seed, quick=quick),
-                                  fusion=SCENE_MODEL["fusion"], random_state=seed)
+                                  fusion=SCENE_MODEL["fusion"], random_state=seed, max_descriptors=max_descriptors)
     model.fit_descriptors(store.per_view(everything), store.labels("category"),
                           groups=task_groups("category", store.views, everything),
                           global_descriptors=store.globals(everything))

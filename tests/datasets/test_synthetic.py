@@ -15,9 +15,11 @@ from dbn3d.datasets.washington import load_view, scan
 from dbn3d.normals import estimate_normals
 
 
-def _digest(root):
+def _digest(root, categories=None):
+    """The SHA-256 of every generated file under ``root`` (or under its ``categories`` folders)."""
     h = hashlib.sha256()
-    for p in sorted(root.rglob("*")):
+    files = sorted(root.rglob("*")) if categories is None else sorted(p for c in categories for p in (root / c).rglob("*"))
+    for p in files:
         if p.is_file() and p.name != "overview.png":
             h.update(p.relative_to(root).as_posix().encode())
             h.update(p.read_bytes())
@@ -56,8 +58,9 @@ def test_crop_and_pcd_of_a_generated_view_agree(small):
 
 def test_same_seed_gives_byte_identical_files_and_resumes_after_a_kill(small, tmp_path):
     again = tmp_path / "again"
-    generate(again, instances=2, frames=3, seed=3, workers=1, progress=False)
-    assert _digest(again) == _digest(small)
+    some = ["apple", "coffee_mug", "notebook"]  # a category's views are its own: the same bytes in any selection
+    generate(again, categories=some, instances=2, frames=3, seed=3, workers=1, progress=False)
+    assert _digest(again, some) == _digest(small, some)
     # a run killed half-way leaves complete views and maybe orphan image files; it resumes
     pcds = sorted(again.rglob("*.pcd"))
     for pcd in pcds[::3]:
@@ -65,8 +68,8 @@ def test_same_seed_gives_byte_identical_files_and_resumes_after_a_kill(small, tm
     # the view being written when the run died: its images are there (one garbled), its PCD not
     pcds[0].with_name(pcds[0].name.replace(".pcd", "_crop.png")).write_bytes(b"partial")
     pcds[3].with_name(pcds[3].name.replace(".pcd", "_depthcrop.png")).unlink()
-    generate(again, instances=2, frames=3, seed=3, workers=2, progress=False)
-    assert _digest(again) == _digest(small)
+    generate(again, categories=some, instances=2, frames=3, seed=3, workers=2, progress=False)
+    assert _digest(again, some) == _digest(small, some)
 
 
 def test_other_seed_and_shifted_style_differ(small, tmp_path):
