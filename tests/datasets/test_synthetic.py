@@ -254,7 +254,26 @@ PUBLISHED_SIZES = {"cap": ((0.09, 0.15, 0.22), (0.125, 0.19, 0.27)),
                    "dry_battery": ((0.0142, 0.0142, 0.0495), (0.035, 0.035, 0.065)),
                    "glue_stick": ((0.017, 0.017, 0.08), (0.032, 0.032, 0.115)),
                    "lightbulb": ((0.047, 0.047, 0.087), (0.069, 0.069, 0.138)),
-                   "banana": ((0.03, 0.03, 0.14), (0.045, 0.08, 0.22))}
+                   "banana": ((0.03, 0.03, 0.14), (0.045, 0.08, 0.22)),
+                   # produce.py's docstring: the fruit's diameter (an orange's, an onion's height a little
+                   # less), a lemon's or lime's length, a pear's height; a potato's thickness, its
+                   # diameter across its length, its length; a pepper's height with its stem
+                   "orange": ((0.054, 0.062, 0.062), (0.093, 0.095, 0.095)),
+                   "lemon": ((0.05, 0.05, 0.0625), (0.065, 0.065, 0.094)),
+                   "lime": ((0.048, 0.048, 0.049), (0.062, 0.062, 0.072)),
+                   "peach": ((0.054, 0.054, 0.054), (0.08, 0.08, 0.08)),
+                   "pear": ((0.06, 0.06, 0.078), (0.085, 0.085, 0.136)),
+                   "onion": ((0.045, 0.051, 0.051), (0.095, 0.095, 0.095)),
+                   "potato": ((0.035, 0.048, 0.07), (0.07, 0.08, 0.13)),
+                   "bell_pepper": ((0.064, 0.064, 0.064), (0.089, 0.089, 0.102)),
+                   "garlic": ((0.038, 0.038, 0.038), (0.064, 0.064, 0.064))}
+
+
+def test_every_family_beyond_the_paper_s_10_has_its_published_sizes():
+    from dbn3d.datasets.synthetic import GENERATED_CATEGORIES
+
+    assert set(PUBLISHED_SIZES) == set(GENERATED_CATEGORIES) - set(CATEGORIES)
+    assert len(GENERATED_CATEGORIES) == 30
 
 
 @pytest.mark.parametrize("category", sorted(PUBLISHED_SIZES))

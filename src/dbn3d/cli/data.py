@@ -246,7 +246,7 @@ def cmd_extract(args) -> int:
 
 def add_commands(sub) -> None:
     """Add ``info``, ``convert``, ``generate``, ``show``, ``extract`` to the subparsers ``sub``."""
-    from ..datasets import CATEGORIES, HOUSEHOLD_CATEGORIES, SCENE_CATEGORIES
+    from ..datasets import CATEGORIES, HOUSEHOLD_CATEGORIES, PRODUCE_CATEGORIES, SCENE_CATEGORIES
     from ..description import DEFAULT_NORMAL_RADIUS, KEYPOINT_DETECTORS
     from ..features import GLOBAL_DESCRIPTORS, LOCAL_DESCRIPTORS
     from ..store import STORE_DTYPES
@@ -274,8 +274,8 @@ def add_commands(sub) -> None:
     p.add_argument("out", metavar="OUT", help="the dataset folder to write (rgbd-dataset/ layout)")
     p.add_argument("--categories", nargs="+", default=list(CATEGORIES), metavar="CATEGORY",
                    help="default: the paper's 10 categories; the generator also draws "
-                        f"{', '.join(SCENE_CATEGORIES)} (the RGB-D Scenes tables' other objects) and "
-                        f"{', '.join(HOUSEHOLD_CATEGORIES)}")
+                        f"{', '.join(SCENE_CATEGORIES)} (the RGB-D Scenes tables' other objects), "
+                        f"{', '.join(HOUSEHOLD_CATEGORIES)} and {', '.join(PRODUCE_CATEGORIES)}")
     p.add_argument("--instances", type=_count, default=3, help="instances per category (default 3)")
     p.add_argument("--distance", nargs=2, type=float, default=None, metavar=("LOW", "HIGH"),
                    help="camera distance in metres, one drawn for each video of an instance (default: the "

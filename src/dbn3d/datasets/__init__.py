@@ -12,3 +12,6 @@ SCENE_CATEGORIES = ("cap", "cereal_box", "soda_can", "flashlight")
 # batteries, glue sticks, light bulbs, bananas: what else lies on an office or kitchen table); drawn
 # by the generator after them, sizes from the products' published dimensions.
 HOUSEHOLD_CATEGORIES = ("food_can", "keyboard", "binder", "dry_battery", "glue_stick", "lightbulb", "banana")
+# The Washington dataset's fruit and vegetables besides the apple, the tomato and the banana: alike in
+# shape, told apart by size, outline and colour; drawn by the generator after the household families.
+PRODUCE_CATEGORIES = ("orange", "lemon", "lime", "peach", "pear", "onion", "potato", "bell_pepper", "garlic")
