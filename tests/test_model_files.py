@@ -528,3 +528,32 @@ def test_train_over_an_existing_model_says_it_replaces_it(store, tmp_path, capsy
     assert "replaces" not in capsys.readouterr().out
     assert main(argv) == 0
     assert capsys.readouterr().out.splitlines()[0].endswith("; it replaces the model that was in the folder")
+
+
+def test_a_loaded_view_classifier_keeps_its_hyperparameters_and_refits_as_it_was_fitted(store, tmp_path):
+    """A saved whole-view classifier is its numbers; loaded, it also has the C and max_iter it was
+    fitted with (a model file without them: the default classifier's), so that a clone of it
+    refits to the same classifier as the one it came from."""
+    from sklearn.base import clone
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    from dbn3d.pretrained_model import pretrained
+    from dbn3d.settings import default_global_classifier
+
+    idx = np.arange(len(store))
+    G, y = store.globals(idx), store.labels("category")
+    mine = make_pipeline(StandardScaler(), LogisticRegression(C=0.05, max_iter=777))
+    rec = Recognizer.from_store(store, fusion="global", global_classifier=mine, random_state=0)
+    rec.fit_descriptors(store.per_view(idx), y, global_descriptors=G).save(tmp_path / "m")
+    loaded = Recognizer.load(tmp_path / "m").global_classifier_
+    assert loaded.steps[-1][1].get_params()["C"] == 0.05 and loaded.steps[-1][1].max_iter == 777
+    refit = clone(loaded).fit(G, y)
+    np.testing.assert_allclose(refit.predict_proba(G), clone(mine).fit(G, y).predict_proba(G), atol=1e-6)
+    # the shipped model's file names neither: the default classifier's, not LogisticRegression()'s
+    shipped = pretrained().global_classifier_.steps[-1][1]
+    assert shipped.max_iter == default_global_classifier().steps[-1][1].max_iter != LogisticRegression().max_iter
+    _rewrite_config(tmp_path / "m", lambda c: {**c, "global_classifier": {**c["global_classifier"], "max_iter": 0}})
+    with pytest.raises(Dbn3dError, match="max_iter a positive integer"):
+        Recognizer.load(tmp_path / "m")

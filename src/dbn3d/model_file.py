@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ._atomic import FolderLock, atomic_write_text
-from ._validation import is_number
+from ._validation import is_count, is_number
 from .description import KEYPOINT_DETECTORS, renamed_params
 from .errors import Dbn3dWarning, OutputLockedError, PipelineFormatError
 from .settings import LEGACY_GLOBAL_SMOOTHING, LEGACY_PROBA_FLOOR, PARAM_RULES, PIPELINE_VERSION
@@ -281,14 +281,17 @@ def _global_to_json(clf) -> dict:
     scaler, lr = steps[0][1], steps[1][1]
     return {"kind": "standard-scaler+logistic-regression", "mean": scaler.mean_.tolist(),
             "scale": scaler.scale_.tolist(), "coef": lr.coef_.tolist(), "intercept": lr.intercept_.tolist(),
-            "classes": lr.classes_.tolist()}
+            "classes": lr.classes_.tolist(), "C": float(lr.C), "max_iter": int(lr.max_iter)}
 
 
 def _global_from_json(data, path):
-    from sklearn.linear_model import LogisticRegression
+    """The saved view-level classifier: fitted as it was, with its C and max_iter (a file without
+    them has the default classifier's), so that a clone of it refits as it was fitted."""
     from sklearn.pipeline import make_pipeline
-    from sklearn.preprocessing import StandardScaler
 
+    from .settings import default_global_classifier
+
+    default = default_global_classifier().steps[-1][1]
     try:
         if data["kind"] != "standard-scaler+logistic-regression":
             raise ValueError(f"unknown kind {data['kind']!r}")
@@ -303,12 +306,15 @@ def _global_from_json(data, path):
         if not (np.isfinite(mean).all() and np.isfinite(scale).all() and (scale > 0).all()
                 and np.isfinite(coef).all() and np.isfinite(intercept).all()):
             raise ValueError("non-finite or non-positive values")
+        C, max_iter = data.get("C", default.C), data.get("max_iter", default.max_iter)
+        if not (is_number(C) and C > 0 and is_count(max_iter)):
+            raise ValueError(f"C must be a positive number and max_iter a positive integer, got {C!r}, {max_iter!r}")
     except (KeyError, TypeError, ValueError) as exc:
         raise PipelineFormatError(f"{path}: global_classifier is unreadable ({exc})") from None
-    scaler = StandardScaler()
+    scaler, lr = (step for _, step in default_global_classifier().steps)
     scaler.mean_, scaler.scale_, scaler.var_ = mean, scale, scale ** 2
     scaler.n_features_in_, scaler.n_samples_seen_ = n, 1
-    lr = LogisticRegression()
+    lr.set_params(C=float(C), max_iter=max_iter)
     lr.coef_, lr.intercept_, lr.classes_, lr.n_features_in_ = coef, intercept, classes, n
     lr.n_iter_ = np.array([0])
     return make_pipeline(scaler, lr)
