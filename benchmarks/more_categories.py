@@ -23,10 +23,13 @@ Usage (the shipped build's settings; every category's views are the same in any 
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 from pathlib import Path
 
 import numpy as np
 from sklearn.base import clone
+from transfer import REAL_SETS, SCENES, SHARED
 
 import dbn3d
 from dbn3d.datasets.scenes import scan_scenes
@@ -37,10 +40,6 @@ from dbn3d.filters import turn_up
 from dbn3d.io.washington import load_view
 from dbn3d.scene import read_frame, recognize_scene
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
-SCENES = Path(__file__).resolve().parents[1] / "tests" / "data" / "rgbd-scenes"
-REAL = {"apples": ("washington-apples", ("crop",)), "sample": ("washington-sample", ("pcd", "crop")),
-        "others": ("washington-other-categories", ("pcd",)), "balls": ("washington-balls", ("crop", "pcd"))}
 CLUTTER = "(clutter)"
 
 
@@ -124,10 +123,15 @@ def main(argv=None) -> int:
         return [v for f in folders for v in scan(f, every=args.every, kinds=("pcd",)) if v.category in cats]
 
     everything = own + list(args.extra)
-    Xtr, ytr = _describe(model, views(args.train, everything), work / "train.npz")
-    Xca, yca = _describe(model, views(args.calibration, everything), work / "calibration.npz")
+
+    def cache(kind, folders):  # the cached descriptors of these folders, categories and frames only
+        key = hashlib.sha256(json.dumps([[str(Path(f).resolve()) for f in folders], everything, args.every]).encode())
+        return work / f"{kind}-{key.hexdigest()[:12]}.npz"
+
+    Xtr, ytr = _describe(model, views(args.train, everything), cache("train", args.train))
+    Xca, yca = _describe(model, views(args.calibration, everything), cache("calibration", args.calibration))
     real = {name: _describe(model, scan(Path(args.shared) / root, kinds=kinds), work / f"real-{name}.npz")
-            for name, (root, kinds) in REAL.items()}
+            for name, (root, kinds) in REAL_SETS.items()}
     table = _table(model, work / "table.npz")
     width = Xtr.shape[1] if args.colour else Xtr.shape[1] - 6
     for name, taught in (("its own categories", own), ("with the extra ones", everything)):

@@ -32,14 +32,12 @@ from sklearn.linear_model import LogisticRegression
 from sklearn.metrics import roc_auc_score
 from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
+from transfer import REAL_SETS, SHARED
 
 import dbn3d
 from dbn3d.datasets.washington import scan
 from dbn3d.io.washington import load_view
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
-REAL = {"sample": ("washington-sample", ("pcd", "crop")), "others": ("washington-other-categories", ("pcd",)),
-        "apples": ("washington-apples", ("crop",)), "balls": ("washington-balls", ("crop", "pcd"))}
 LAMBDAS = (0.0, 0.03, 0.1, 0.3, 1.0, 3.0)
 
 
@@ -110,7 +108,7 @@ def main(argv=None) -> int:
     D, _, _ = _describe(model, train_views, work / "distractors.npz", distract_seed=0)
     Dho, _, _ = _describe(model, held_views, work / "distractors-held.npz", distract_seed=1)
     real = {name: _describe(model, scan(Path(args.shared) / root, kinds=kinds), work / f"real-{name}.npz")
-            for name, (root, kinds) in REAL.items()}
+            for name, (root, kinds) in REAL_SETS.items()}
     mine = [(X[np.isin(y, known)], y[np.isin(y, known)]) for name, (X, y, _) in real.items() if name != "balls"]
     Xk, yk = np.vstack([m[0] for m in mine]), np.concatenate([m[1] for m in mine])
     others = real["others"][0][~np.isin(real["others"][1], known)]
