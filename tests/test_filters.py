@@ -117,3 +117,69 @@ def test_euclidean_clusters_are_the_connected_components_of_the_radius_graph(tol
     assert len(pair_of) == len({a for a, _ in pair_of}) == len({b for _, b in pair_of})
     ours = np.bincount(labels[kept])
     assert (np.diff(ours) <= 0).all() and sorted(ours) == sorted(sizes[sizes >= 10])
+
+
+# ------------------------------------------------------------------ shadow points
+def _plane_seen_at(angles_deg, distance=1.0):
+    """Points of the plane z = distance seen from the origin at the given incidence angles, with
+    the plane's normal (towards the sensor): the angle between normal and ray is the angle."""
+    t = np.radians(np.asarray(angles_deg, float))
+    xyz = np.c_[distance * np.tan(t), np.zeros(len(t)), np.full(len(t), distance)].astype(np.float32)
+    return PointCloud(xyz), np.tile(np.float32([0, 0, -1]), (len(t), 1))
+
+
+def test_shadow_points_are_those_seen_beyond_the_angle_at_any_range_and_from_the_viewpoint():
+    from dbn3d.filters import remove_shadow_points
+
+    angles = np.array([0.0, 30.0, 60.0, 69.0, 71.0, 80.0, 85.0])
+    for distance in (0.5, 1.0, 3.0):
+        cloud, normals = _plane_seen_at(angles, distance)
+        kept = remove_shadow_points(cloud, normals, max_angle=70.0)
+        np.testing.assert_allclose(np.degrees(np.arctan2(kept.xyz[:, 0], kept.xyz[:, 2])), angles[angles <= 70], atol=1e-4)
+        shadows = remove_shadow_points(cloud, normals, max_angle=70.0, negative=True)
+        assert len(shadows) == int((angles > 70).sum())
+    # PCL's test, |n . p| >= threshold, is the same for points 1 m from the sensor
+    cloud, normals = _plane_seen_at(angles)
+    unit = cloud.xyz / np.linalg.norm(cloud.xyz, axis=1, keepdims=True)
+    pcl_kept = np.abs((normals * unit).sum(axis=1)) >= np.cos(np.radians(80.0))
+    assert len(remove_shadow_points(PointCloud(unit), normals, max_angle=80.0)) == int(pcl_kept.sum())
+    # the sensor at the cloud's viewpoint: the same scene moved with its sensor, the same points
+    moved = PointCloud(cloud.xyz + np.float32([0.3, -0.2, 0.5]), viewpoint=[0.3, -0.2, 0.5, 1, 0, 0, 0])
+    assert len(remove_shadow_points(moved, normals)) == len(remove_shadow_points(cloud, normals))
+
+
+def test_shadow_points_keep_unjudged_points_and_refuse_bad_arguments():
+    from dbn3d.filters import remove_shadow_points
+
+    cloud, normals = _plane_seen_at([10.0, 85.0, 20.0])
+    normals[1] = np.nan  # a normal not estimated: kept
+    xyz = np.vstack([cloud.xyz, [[np.nan, 0, 1]]]).astype(np.float32)
+    kept = remove_shadow_points(PointCloud(xyz, dense=False), np.vstack([normals, [[0, 0, -1]]]))
+    assert len(kept) == 3 and np.isfinite(kept.xyz).all()
+    for bad in (0, 91, -5, True, "70"):
+        with pytest.raises(ValueError, match="max_angle must be degrees"):
+            remove_shadow_points(cloud, normals, max_angle=bad)
+    with pytest.raises(ValueError, match="has no normals"):
+        remove_shadow_points(cloud)
+    with pytest.raises(ValueError, match=r"normals must be \(3, 3\)"):
+        remove_shadow_points(cloud, normals[:2])
+
+
+def test_the_veil_of_a_real_apple_crop_is_removed_and_the_apple_kept():
+    """A real Washington crop whose mask keeps the mixed pixels trailing behind the apple's rim:
+    read as it is, its longest 2-98 % extent is over twice the apple's (about 7 cm: the published
+    sizes of apples are 6-9 cm across); without its shadow points, the apple's."""
+    from conftest import DATA
+    from dbn3d.datasets.washington import load_view, scan
+    from dbn3d.features.whole import SHAPE_EXTENTS, shape_statistics
+    from dbn3d.filters import remove_shadow_points
+    from dbn3d.normals import estimate_normals
+
+    (view,) = scan(DATA / "washington-apples", kinds=("crop",))
+    cloud = load_view(view)
+    cloud = cloud.select(cloud.finite_mask())
+    before = shape_statistics(cloud)[SHAPE_EXTENTS:SHAPE_EXTENTS + 3]
+    kept = remove_shadow_points(cloud, estimate_normals(cloud, 0.01)[0])
+    after = shape_statistics(kept)[SHAPE_EXTENTS:SHAPE_EXTENTS + 3]
+    assert before.max() > 0.14 and 0.06 < after.max() < 0.08, (before, after)
+    assert len(kept) > 0.95 * len(cloud)

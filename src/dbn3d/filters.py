@@ -21,7 +21,7 @@ from .search import RadiusSearch
 
 __all__ = ["voxel_grid", "remove_nan", "crop_box", "statistical_outlier_removal",
            "radius_outlier_removal", "segment_object", "fit_plane_ransac", "best_plane_hypothesis", "refine_plane", "euclidean_clusters", "remove_strays",
-           "check_object_scale", "MAX_OBJECT_EXTENT"]
+           "check_object_scale", "remove_shadow_points", "MAX_OBJECT_EXTENT"]
 
 MAX_OBJECT_EXTENT = 50.0  # metres: no object a recogniser labels is larger; a larger cloud is in other units
 
@@ -126,6 +126,54 @@ def turn_up(cloud: PointCloud, up) -> PointCloud:
         kept["normals"] = (cloud.normals.astype(np.float64) @ rot.T).astype(np.float32)
     return PointCloud((cloud.xyz.astype(np.float64) @ rot.T).astype(np.float32), **kept, extra=cloud.extra,
                       dense=cloud.dense, viewpoint=viewpoint)
+
+
+def remove_shadow_points(cloud: PointCloud, normals: np.ndarray | None = None, *, max_angle: float = 70.0,
+                         negative: bool = False) -> PointCloud:
+    """Drop the points seen at a grazing angle: the veil of mixed depth pixels a range sensor
+    leaves behind an object's silhouette, a surface stretched along the rays (PCL ``ShadowPoints``).
+
+    A point is a shadow point when the angle between its normal and the ray from the cloud's
+    viewpoint (``cloud.viewpoint[:3]``, the sensor origin) exceeds ``max_angle``. PCL keeps a
+    point when ``|n . p| >= threshold``, the point's coordinates unscaled: the same test for a
+    point 1 m from the sensor with ``threshold = cos(max_angle)`` (PCL's default 0.1 is 84.3
+    degrees there, and its angle grows with the range); here the angle is the same at any range.
+    The default, 70 degrees, removes the veil of the real Washington crops (which stretches an
+    apple to twice its size behind its rim) and keeps the surfaces a Kinect returns, which it
+    hardly sees beyond 75 degrees.
+
+    Parameters
+    ----------
+    cloud : PointCloud
+        Positions in metres, in the sensor's frame or with its ``viewpoint``.
+    normals : ndarray of shape (n_points, 3), optional
+        Unit normals (:func:`dbn3d.estimate_normals`, radius about 1 cm); default the cloud's own.
+        A point whose normal is not finite is kept (nothing says it is a shadow), a point whose
+        position is not finite is dropped.
+    max_angle : float, default=70.0
+        Degrees, in (0, 90].
+    negative : bool, default=False
+        Keep the shadow points instead (PCL ``setNegative``).
+
+    Returns
+    -------
+    PointCloud
+        The points kept, with every field.
+    """
+    cloud = as_cloud(cloud, "remove_shadow_points")
+    if not (isinstance(max_angle, int | float) and not isinstance(max_angle, bool) and 0 < max_angle <= 90):
+        raise ValueError(f"remove_shadow_points: max_angle must be degrees in (0, 90], got {max_angle!r}")
+    n = cloud.normals if normals is None else np.asarray(normals)
+    if n is None:
+        raise ValueError("remove_shadow_points: the cloud has no normals; pass them (dbn3d.estimate_normals)")
+    if n.shape != (len(cloud), 3):
+        raise ValueError(f"remove_shadow_points: normals must be ({len(cloud)}, 3), got {n.shape}")
+    ray = cloud.xyz.astype(np.float64) - cloud.viewpoint[:3].astype(np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cos = np.abs((n.astype(np.float64) * ray).sum(axis=1)) / np.linalg.norm(ray, axis=1)
+    shadow = cos < np.cos(np.radians(max_angle))  # False where the normal (or the ray) is NaN
+    finite = cloud.finite_mask()
+    return cloud.select((shadow if negative else ~shadow) & finite)
 
 
 def crop_box(cloud: PointCloud, min_point, max_point, *, negative: bool = False) -> PointCloud:
