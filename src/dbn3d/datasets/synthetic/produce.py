@@ -55,7 +55,7 @@ def _skin(crng, main, spread, mottle, freq_scale=60.0):
         t = _pattern(p, freq, phase)[:, None]
         return np.clip(colour * (1 - mottle * t), 0.02, 0.98)
 
-    return colour, albedo
+    return albedo
 
 
 def orange(rng, crng):
@@ -64,7 +64,7 @@ def orange(rng, crng):
     v[:, 2] *= rng.uniform(0.88, 0.97)
     pits = 1 + 0.006 * np.sin(90 * v[:, 0]) * np.sin(90 * v[:, 1]) * np.sin(90 * v[:, 2])  # the peel's pores
     mesh, part = _solid(v * pits[:, None] * radius, f)
-    _, albedo = _skin(crng, (0.95, 0.52, 0.08), 0.04, 0.12, 120.0)
+    albedo = _skin(crng, (0.95, 0.52, 0.08), 0.04, 0.12, 120.0)
     return Shape(mesh, part, albedo, {"radius": radius})
 
 
@@ -75,7 +75,7 @@ def lemon(rng, crng):
     rho = np.hypot(v[:, 1], v[:, 2])
     v[:, 0] = v[:, 0] * stretch + np.sign(v[:, 0]) * 0.12 * np.exp(-(rho**2) / 0.04)
     mesh, part = _solid(v * radius, f)
-    _, albedo = _skin(crng, (0.95, 0.85, 0.15), 0.04, 0.1, 120.0)
+    albedo = _skin(crng, (0.95, 0.85, 0.15), 0.04, 0.1, 120.0)
     return Shape(mesh, part, albedo, {"radius": radius, "stretch": stretch})
 
 
@@ -84,7 +84,7 @@ def lime(rng, crng):
     v, f = _unit_sphere()
     v[:, 0] *= rng.uniform(1.03, 1.15)
     mesh, part = _solid(v * radius, f)
-    _, albedo = _skin(crng, (0.35, 0.62, 0.14), 0.04, 0.15, 120.0)
+    albedo = _skin(crng, (0.35, 0.62, 0.14), 0.04, 0.15, 120.0)
     return Shape(mesh, part, albedo, {"radius": radius})
 
 
@@ -118,7 +118,7 @@ def pear(rng, crng):
     profile[0, 0] = profile[-1, 0] = 0.0
     mesh = trimesh.creation.revolve(profile, sections=40)
     mesh, part = _combine([mesh])
-    _, albedo = _skin(crng, [(0.65, 0.75, 0.25), (0.85, 0.75, 0.25), (0.7, 0.35, 0.15)][int(crng.integers(0, 3))],
+    albedo = _skin(crng, [(0.65, 0.75, 0.25), (0.85, 0.75, 0.25), (0.7, 0.35, 0.15)][int(crng.integers(0, 3))],
                       0.05, 0.15)
     return Shape(mesh, part, albedo, {"radius": radius, "tall": tall})
 
@@ -132,7 +132,7 @@ def onion(rng, crng):
     v[:, 2] += 0.25 * top**4  # the neck
     v[:, :2] *= (1 - 0.25 * top**3 * (rho < 0.6))[:, None]
     mesh, part = _solid(v * radius, f)
-    _, albedo = _skin(crng, [(0.75, 0.5, 0.22), (0.55, 0.2, 0.3), (0.92, 0.9, 0.82)][int(crng.integers(0, 3))],
+    albedo = _skin(crng, [(0.75, 0.5, 0.22), (0.55, 0.2, 0.3), (0.92, 0.9, 0.82)][int(crng.integers(0, 3))],
                       0.04, 0.2, 40.0)
     return Shape(mesh, part, albedo, {"radius": radius})
 
@@ -145,7 +145,7 @@ def potato(rng, crng):
     v *= lumps[:, None]
     v *= np.array([length, width, width * rng.uniform(0.7, 0.85)]) / 2 / np.abs(v).max(axis=0)
     mesh, part = _solid(v, f)
-    _, albedo = _skin(crng, [(0.6, 0.45, 0.3), (0.75, 0.62, 0.4), (0.6, 0.25, 0.22)][int(crng.integers(0, 3))],
+    albedo = _skin(crng, [(0.6, 0.45, 0.3), (0.75, 0.62, 0.4), (0.6, 0.25, 0.22)][int(crng.integers(0, 3))],
                       0.04, 0.1, 150.0)
     return Shape(mesh, part, albedo, {"size": (length, width)})
 
@@ -185,7 +185,7 @@ def garlic(rng, crng):
     v[:, 2] += 0.3 * top**6  # the neck
     v[:, :2] *= (1 - 0.35 * top**4)[:, None]
     mesh, part = _solid(v * radius, f)
-    _, albedo = _skin(crng, (0.9, 0.86, 0.8), 0.03, 0.1, 40.0)
+    albedo = _skin(crng, (0.9, 0.86, 0.8), 0.03, 0.1, 40.0)
     return Shape(mesh, part, albedo, {"radius": radius, "cloves": cloves})
 
 
