@@ -200,9 +200,28 @@ def main(argv=None) -> int:
     return 0
 
 
-def _margin(model) -> str:
-    margin = getattr(model, "size_margin_", None)
+def _margin(model, attribute="size_margin_") -> str:
+    margin = getattr(model, attribute, None)
     return "none" if margin is None else f"{margin:.2f}"
+
+
+_SILHOUETTES = {}
+
+
+def _view_silhouettes(model, st, indices):
+    """(n, 2) the silhouettes without shadow points of a store's views, read from its dataset's files
+    (the open set's proportions test: ``predict`` measures them on the clouds it reads); None for a
+    model without that test."""
+    if getattr(model, "aspect_margin_", None) is None:
+        return None
+    from dbn3d.datasets.washington import load_view, scan
+    from dbn3d.features.whole import veil_free_silhouette
+
+    key = str(st.folder)
+    if key not in _SILHOUETTES:
+        files = {(v.name, v.kind): v for v in scan(st.meta["root"], releases="all")}
+        _SILHOUETTES[key] = np.array([veil_free_silhouette(load_view(files[(v.name, v.kind)])) for v in st.views])
+    return _SILHOUETTES[key][list(indices)]
 
 
 def _rows(views):
@@ -262,7 +281,9 @@ def accuracy_section(lines, model, taught, untaught, real) -> dict:
     sets = {f"real views of its categories ({len(truth)})": conf[main_e],
             f"of those, right ({int(np.sum(preds[main_e] == truth))})": conf[main_e][preds[main_e] == truth]}
     P = model.proba_from_descriptors(per_view, G)
-    said = decide(model, P, None, G)[1]
+    S = None if getattr(model, "aspect_margin_", None) is None else np.vstack(
+        [_view_silhouettes(model, st, [i]) for st, i in taught])
+    said = decide(model, P, None, G, S)[1]
     right = preds[main_e] == truth
     ruled = {f"real views of its categories ({len(truth)})": [w for w in said if w],
              f"of those, right ({int(right.sum())})": [w for w, r in zip(said, right, strict=True) if w and r]}
@@ -271,8 +292,8 @@ def accuracy_section(lines, model, taught, untaught, real) -> dict:
         st = real[name]
         P = model.proba_from_descriptors(st.per_view(ii), st.globals(ii))
         sets[f"{name}, categories it does not know ({len(ii)})"] = _confidence(P)
-        ruled[f"{name}, categories it does not know ({len(ii)})"] = [w for w in decide(model, P, None, st.globals(ii))[1]
-                                                                     if w]
+        ruled[f"{name}, categories it does not know ({len(ii)})"] = [
+            w for w in decide(model, P, None, st.globals(ii), _view_silhouettes(model, st, ii))[1] if w]
         for c, label in zip((st.views[i].category for i in ii), _closed_set(model, P), strict=True):
             called.setdefault(c, []).append(str(label))
     thresholds = (0.5, 0.6, 0.7, 0.8, 0.9)
@@ -284,10 +305,12 @@ def accuracy_section(lines, model, taught, untaught, real) -> dict:
     if thr is not None:
         lines += ["", f"The model's calibrated threshold (chosen on generated views): {thr:.3f}; rejected: " +
                   ", ".join(f"{name} {100 * np.mean(c < thr):.0f} %" for name, c in sets.items())]
-        lines += ["", "Its open-set rule (`dbn3d.openset.decide`: the threshold, and a view smaller than every "
-                  f"training view of its class, size margin {_margin(model)}): unknown " +
+        lines += ["", "Its open-set rule (`dbn3d.openset.decide`: the threshold, a view smaller than every "
+                  f"training view of its class, size margin {_margin(model)}, and proportions outside its class's, "
+                  f"aspect margin {_margin(model, 'aspect_margin_')}): unknown " +
                   ", ".join(f"{name} {100 * len(w) / len(sets[name]):.0f} % ({sum('silhouette' in x for x in w)} "
-                            "by their size)" for name, w in ruled.items())]
+                            f"by their size, {sum('proportions' in x for x in w)} by their proportions)"
+                            for name, w in ruled.items())]
     lines += ["", "What it calls them (closed set): " + "; ".join(
         f"{c} → " + ", ".join(f"{lab} {n}" for lab, n in sorted(
             ((lab, labels.count(lab)) for lab in set(labels)), key=lambda t: -t[1]))

@@ -104,3 +104,47 @@ def test_the_size_test_is_saved_with_the_model_and_checked_on_load(model, tmp_pa
         (folder / "recognizer.json").write_text(json.dumps(config))
         with pytest.raises(PipelineFormatError, match=says):
             Recognizer.load(folder)
+
+
+def test_a_view_whose_proportions_no_training_view_of_its_class_has_is_unknown(model, tmp_path):
+    """The training views of both classes are 1.2:1 (5 % jitter); where the view's silhouette
+    without shadow points is given, one 3:1 (a cable, an arm's piece) is unknown, one 1.25:1 kept.
+    Saved with the model; without the silhouettes (a store's views) the test does not apply."""
+    rec, rng = model
+    assert np.allclose(rec.aspect_range_, [[1.1, 1.32]], atol=0.05) and rec.aspect_margin_ == MIN_SIZE_MARGIN
+    G = _views(rng, 3, 0.2, (0.12, 0.10, 0.03))
+    proba = rec.proba_from_descriptors([np.empty((0, 1344))] * 3, G)
+    S = np.array([[0.12, 0.10], [0.30, 0.10], [0.125, 0.10]])
+    assert rec.labels_from_proba(proba, 0.5, G, S).tolist() == ["a", UNKNOWN, "a"]
+    labels, why = decide(rec, proba, 0.5, G, S)
+    assert why[1].startswith("its proportions, 30.0 x 10.0 cm (3.00:1), are outside those of the a the model was taught")
+    assert rec.labels_from_proba(proba, 0.5, G).tolist() == ["a"] * 3  # no silhouettes: not tested
+    assert rec.labels_from_proba(proba, 0.0, G, S).tolist() == ["a"] * 3  # the closed set
+    rec.save(tmp_path / "m")
+    back = Recognizer.load(tmp_path / "m")
+    assert np.allclose(back.aspect_range_, rec.aspect_range_) and back.aspect_margin_ == rec.aspect_margin_
+    assert back.labels_from_proba(proba, 0.5, G, S).tolist() == ["a", UNKNOWN, "a"]
+    for key, value, says in [("aspect_margin", 0.9, "aspect_margin"), ("aspect_range", [[1.0, 1.2]], "2 classes"),
+                             ("aspect_range", [[1.0, -1.0], [1.0, 1.2]], "aspect_range"),
+                             ("aspect_range", None, "aspect_margin without aspect_range")]:
+        folder = tmp_path / f"{key}{value}"
+        shutil.copytree(tmp_path / "m", folder)
+        config = json.loads((folder / "recognizer.json").read_text())
+        config[key] = value
+        config["sha256"] = _config_checksum(config)
+        (folder / "recognizer.json").write_text(json.dumps(config))
+        with pytest.raises(PipelineFormatError, match=says):
+            Recognizer.load(folder)
+
+
+def test_the_silhouette_without_shadow_points_of_a_real_veiled_apple_is_the_apple_s():
+    """The real Washington crop of tests/data/washington-apples: 16.5 cm long as read (the veil
+    behind its rim), about 7 x 6 cm without its shadow points (apples are 6-9 cm across)."""
+    from conftest import DATA
+    from dbn3d.datasets.washington import load_view, scan
+    from dbn3d.features.whole import veil_free_silhouette
+
+    (view,) = scan(DATA / "washington-apples", kinds=("crop",))
+    a, b = veil_free_silhouette(load_view(view))
+    assert 0.055 < b <= a < 0.08 and a / b < 1.3, (a, b)
+    assert np.isnan(veil_free_silhouette(load_view(view).select([0, 1]))).all()

@@ -189,14 +189,16 @@ def test_info_pretrained_describes_the_shipped_model(capsys, tmp_path, monkeypat
     assert "dbn3d model, 14 classes: apple, bowl, calculator, cap" in out and str(pretrained_path()) in out
     model = pretrained()  # what it answers with: its threshold, temperature and scene cascade, as loaded
     assert (f"unknown below {model.unknown_threshold_:.3f} or {model.size_margin_:.2f}x smaller than every training "
-            f"view of its class (posteriors at temperature {model.temperature_:.2f}); "
+            f"view of its class or {model.aspect_margin_:.2f}x longer or rounder (posteriors at temperature "
+            f"{model.temperature_:.2f}); "
             "in scenes every object by its whole view (cascade 0)") in out
 
 
 def test_predict_scene_and_the_api_share_one_open_set_rule(tmp_path, capsys):
     """A view below the model's threshold is ``unknown`` in ``Recognizer.predict``, ``dbn3d predict``
-    and ``dbn3d scene`` alike: the shipped model applies its calibrated threshold by default, and
-    ``--min-confidence`` / ``min_confidence`` moves it in all three the same way."""
+    and ``dbn3d scene`` alike (and one whose silhouette no training view of its class has): the
+    shipped model applies its calibrated threshold by default, and ``--min-confidence`` /
+    ``min_confidence`` moves it in all three the same way."""
     from dbn3d import read_cloud
     from dbn3d.scene import SceneParams, read_frame, recognize_scene
 
@@ -206,7 +208,11 @@ def test_predict_scene_and_the_api_share_one_open_set_rule(tmp_path, capsys):
     frame = read_frame(SCENES / "table" / "table_1" / "table_1_26.png")
     objects = recognize_scene(frame, model).objects
     assert len(objects) >= 6
-    assert [o.label == "unknown" for o in objects] == [o.confidence < threshold for o in objects]
+    by_shape = [(o.reason or "").startswith(("its silhouette", "its proportions")) for o in objects]
+    assert [o.label == "unknown" for o in objects] == [o.confidence < threshold or s for o, s in zip(objects, by_shape, strict=True)]
+    # the fragment at the image's corner (no labelled object) it names a tomato is 2.3 times as long as wide
+    (odd,) = [o for o, s in zip(objects, by_shape, strict=True) if s]
+    assert odd.top3[0][0] == "tomato" and odd.confidence > threshold and odd.image_box[2] == 1
     assert "unknown" not in {o.label for o in recognize_scene(frame, model, params=SceneParams(min_confidence=0)).objects}
     assert main(["scene", str(frame.path), "--json", "--min-confidence", "0.999"]) == 0
     (scene,) = json.loads(capsys.readouterr().out)

@@ -201,6 +201,15 @@ class Description:
     global_descriptor: np.ndarray | None = None  # (G,) float32 when asked for; NaN if the view is too small
     reason: str | None = None  # why it has no descriptor (too few points, no keypoint, ...); None if it has
     reused: bool = False  # its local descriptors are an earlier view's of the same object (cascade_proba's known)
+    silhouette: np.ndarray | None = None  # (2,) metres, without its shadow points, when its model tests proportions
+
+
+def view_silhouettes(descriptions) -> np.ndarray | None:
+    """(n, 2) the :attr:`Description.silhouette` of each description (NaN rows where one has none);
+    None when none has one."""
+    if not any(d.silhouette is not None for d in descriptions):
+        return None
+    return np.array([np.full(2, np.nan) if d.silhouette is None else d.silhouette for d in descriptions], np.float64)
 
 
 def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "cshot",

@@ -209,13 +209,15 @@ class ScenesEvaluation:
                 "whole view alone (the scene step's cascade).")
 
     def _unknown_line(self) -> str:
-        from .openset import SIZE_REASON, THRESHOLD_REASON, UNKNOWN
+        from .openset import ASPECT_REASON, SIZE_REASON, THRESHOLD_REASON, UNKNOWN
 
         reasons = [o.reason or "" for r in self.results for o in r.objects if o.label == UNKNOWN]
         low = sum(x.startswith(THRESHOLD_REASON) for x in reasons)
         small = sum(x.startswith(SIZE_REASON) for x in reasons)
+        odd = sum(x.startswith(ASPECT_REASON) for x in reasons)
         return (f"{len(reasons)} detections `unknown` by the open-set rule: {low} below the model's threshold, {small} "
-                f"smaller than every training view of their class, {len(reasons) - low - small} without evidence")
+                f"smaller than every training view of their class, {odd} of proportions none of them has, "
+                f"{len(reasons) - low - small - odd} without evidence")
 
     def markdown(self, title: str = "Scenes: detection at IoU >= 0.5") -> str:
         from .report import md_table

@@ -10,7 +10,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import Dbn3dWarning
-from .openset import class_smallest, fit_size_margin, silhouettes
+from .openset import class_aspects, class_smallest, fit_aspect_margin, fit_size_margin, silhouettes
 
 __all__ = ["fuse_log_posteriors", "choose_weight", "select_on_held_out", "Candidate", "FEW_SHOT_FUSION_WEIGHT",
            "UNKNOWN_QUANTILE", "CASCADE_CONFIDENCE", "cascade_proba", "calibrate"]
@@ -254,21 +254,24 @@ def select_on_held_out(model, per_view, labels, groups, G, grid, weight, lparts=
                                   "global_part": best.global_part, "accuracy": best.accuracy},
                        "table": table}
     held_sizes = silhouettes(model, None if G is None else G[held])
+    inner_sizes = None if held_sizes is None else silhouettes(model, G[inner])
     model.selection_["chosen"].update(calibrate(
         model, best.posteriors, best.truth, sizes=None if held_sizes is None else held_sizes[best.views],
-        smallest=class_smallest(None if held_sizes is None else silhouettes(model, G[inner]), labels[inner],
-                                model.classes_)))
+        smallest=class_smallest(inner_sizes, labels[inner], model.classes_),
+        aspects=class_aspects(inner_sizes, labels[inner], model.classes_)))
     return best.params, best.weight, best.local_part, best.global_part
 
 
-def calibrate(model, posteriors: np.ndarray, truth: np.ndarray, *, sizes=None, smallest=None) -> dict:
+def calibrate(model, posteriors: np.ndarray, truth: np.ndarray, *, sizes=None, smallest=None, aspects=None) -> dict:
     """Fit ``model``'s temperature (when its ``calibration`` is ``"temperature"``) and its open-set
     threshold on held-out views: their posteriors before any temperature, (n, K), and the column
     of their true class, (n,). The threshold is the :data:`UNKNOWN_QUANTILE` quantile of the
     (scaled) highest posterior, kept as ``calibrated_threshold_`` and applied when
     ``unknown_threshold="auto"``. With the views' silhouettes (``sizes``, (n, 2)) and the smallest
     training view of each class of the model they were held out from (``smallest``, (K, 2)), also
-    the size margin (:func:`dbn3d.openset.fit_size_margin`, the same quantile). Returns what it set."""
+    the size margin (:func:`dbn3d.openset.fit_size_margin`, the same quantile), and with each class's
+    range of proportions (``aspects``, (K, 2)) the aspect margin (:func:`dbn3d.openset.fit_aspect_margin`).
+    Returns what it set."""
     from .learn.proba import apply_temperature, fit_temperature
 
     said = {}
@@ -283,4 +286,7 @@ def calibrate(model, posteriors: np.ndarray, truth: np.ndarray, *, sizes=None, s
     margin = fit_size_margin(smallest, sizes, truth, UNKNOWN_QUANTILE)
     if margin is not None:
         model.size_margin_ = said["size_margin"] = margin
+    margin = fit_aspect_margin(aspects, sizes, truth, UNKNOWN_QUANTILE)
+    if margin is not None:
+        model.aspect_margin_ = said["aspect_margin"] = margin
     return said

@@ -55,6 +55,8 @@ def _write(model, folder: Path) -> None:
               "temperature": float(getattr(model, "temperature_", 1.0)),
               "smallest_view": _smallest_to_json(getattr(model, "smallest_view_", None)),
               "size_margin": getattr(model, "size_margin_", None),
+              "aspect_range": _smallest_to_json(getattr(model, "aspect_range_", None)),
+              "aspect_margin": getattr(model, "aspect_margin_", None),
               "global_classifier": whole,
               "classifier_format": None if saved is None else saved["format"],
               "classifier_file": None if saved is None else saved["file"],
@@ -168,6 +170,13 @@ def load_recognizer(cls, folder, *, trust_unverified: bool = False):
     model.size_margin_ = config.get("size_margin")
     if model.size_margin_ is not None and model.smallest_view_ is None:
         raise PipelineFormatError(f"{cfg_path}: a size_margin without smallest_view")
+    aspects = config.get("aspect_range")  # models saved before the proportions test: none
+    if aspects is not None and len(aspects) != len(model.classes_):
+        raise PipelineFormatError(f"{cfg_path}: aspect_range has {len(aspects)} rows for {len(model.classes_)} classes")
+    model.aspect_range_ = None if aspects is None else np.array(aspects, dtype=np.float64)
+    model.aspect_margin_ = config.get("aspect_margin")
+    if model.aspect_margin_ is not None and model.aspect_range_ is None:
+        raise PipelineFormatError(f"{cfg_path}: an aspect_margin without aspect_range")
     model.n_unknown_fit_ = config.get("n_unknown_fit", 0)
     model.n_descriptors_fit_ = config.get("n_descriptors_fit", 0)
     prior = config.get("descriptor_prior")
@@ -247,14 +256,17 @@ def _validate_config(config: dict, path) -> None:
     t = config.get("temperature", 1.0)
     if not (is_number(t) and 0.01 <= t <= 100):
         raise PipelineFormatError(f"{path}: 'temperature' must be a number in [0.01, 100]")
-    t = config.get("size_margin")
-    if t is not None and not (is_number(t) and t >= 1):
-        raise PipelineFormatError(f"{path}: 'size_margin' must be null or a number of at least 1")
-    rows = config.get("smallest_view")
-    if rows is not None and not (isinstance(rows, list) and all(
-            isinstance(r, list) and len(r) == 2 and all(v is None or is_number(v) for v in r) for r in rows)):
-        raise PipelineFormatError(f"{path}: 'smallest_view' must be null or a list of [a, b] extents in metres "
-                                  "(null for a class without one)")
+    for key in ("size_margin", "aspect_margin"):
+        t = config.get(key)
+        if t is not None and not (is_number(t) and t >= 1):
+            raise PipelineFormatError(f"{path}: '{key}' must be null or a number of at least 1")
+    for key, what in (("smallest_view", "extents in metres"), ("aspect_range", "ratios of extents, lowest and highest")):
+        rows = config.get(key)
+        if rows is not None and not (isinstance(rows, list) and all(
+                isinstance(r, list) and len(r) == 2 and all(v is None or (is_number(v) and v > 0) for v in r)
+                for r in rows)):
+            raise PipelineFormatError(f"{path}: '{key}' must be null or a list of [a, b] {what} "
+                                      "(null for a class without one)")
     for key in ("n_unknown_fit", "n_descriptors_fit"):
         v = config.get(key, 0)
         if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
@@ -262,7 +274,7 @@ def _validate_config(config: dict, path) -> None:
 
 
 def _smallest_to_json(smallest) -> list | None:
-    """``smallest_view_`` (K, 2) as JSON: NaN (a class without a whole view) as null."""
+    """``smallest_view_`` or ``aspect_range_`` (K, 2) as JSON: NaN (a class without a whole view) as null."""
     if smallest is None:
         return None
     return [[None if not np.isfinite(v) else float(v) for v in row] for row in np.asarray(smallest)]

@@ -9,16 +9,24 @@ closed set, ``min_confidence=0``) a view is unknown when
 * its **silhouette is smaller than any training view of the class it would be given**: either of
   the two largest of its 2-98 % extents along its principal axes (metres) is below that class's
   smallest training view's (``smallest_view_``) divided by the model's size margin
-  (``size_margin_``, fitted on held-out views as the threshold is: :func:`fit_size_margin`).
+  (``size_margin_``, fitted on held-out views as the threshold is: :func:`fit_size_margin`), or
+* its **silhouette's proportions are outside the class's**: where the view's cloud is at hand (the
+  views a model describes itself: ``predict``, ``scene``), the ratio of the two largest extents of
+  its silhouette without its shadow points (:func:`dbn3d.features.whole.veil_free_silhouette`) is
+  outside the range of that class's training views (``aspect_range_``) by more than the model's
+  aspect margin (``aspect_margin_``: :func:`fit_aspect_margin`, on the held-out views' silhouettes
+  from their descriptors).
 
 The size test reads the whole-view descriptor's extents (a descriptor that holds them:
 :meth:`dbn3d.features.GlobalDescriptor.silhouette`). Sensor noise and mixed depth pixels make a
 real view larger than its object, hardly ever smaller; a view smaller than every view of a class
 the model was taught is a fragment, a part cut off by the image border or by another object, or an
 object of another category with that class's shape (a battery or a glue stick shaped like a
-marker, a comb like a flashlight). Only the lower bound is tested: the mixed pixels at a real
+marker, a comb like a flashlight). Only the lower bound of the size is tested: the mixed pixels at a real
 crop's rim make its extents larger than any training view of its class (docs/shipped-model.md,
-Open set, measures both on real views). The smallest extent is not tested either: how deep a view
+Open set, measures both on real views); without its shadow points a real view's proportions are
+its object's, and cables or a robot arm's pieces are longer or rounder than the class they are
+taken for. The smallest extent is not tested either: how deep a view
 is seen depends on the sensor (a real soda can's shiny side returns a strip of depth a generated
 one does not).
 """
@@ -29,7 +37,8 @@ import numpy as np
 
 from ._validation import is_number
 
-__all__ = ["UNKNOWN", "MIN_SIZE_MARGIN", "SIZE_REASON", "THRESHOLD_REASON", "rejection_threshold", "silhouettes", "class_smallest", "fit_size_margin", "decide"]
+__all__ = ["UNKNOWN", "MIN_SIZE_MARGIN", "SIZE_REASON", "THRESHOLD_REASON", "ASPECT_REASON", "rejection_threshold",
+           "silhouettes", "class_smallest", "fit_size_margin", "class_aspects", "fit_aspect_margin", "decide"]
 
 UNKNOWN = "unknown"
 # the smallest size margin: a view is too small for a class only when it falls 20 % or more short of every
@@ -40,6 +49,7 @@ MIN_SIZE_MARGIN = 1.25
 # how the reason of each test begins (what a report counts them by)
 THRESHOLD_REASON = "its highest posterior"
 SIZE_REASON = "its silhouette"
+ASPECT_REASON = "its proportions"
 
 
 def rejection_threshold(model, min_confidence=None) -> float | None:
@@ -121,7 +131,48 @@ def fit_size_margin(smallest, sizes, truth, quantile: float) -> float | None:
     return max(MIN_SIZE_MARGIN, float(np.quantile(ratio[ok].max(axis=1), 1.0 - quantile)))
 
 
-def decide(model, proba, min_confidence=None, global_descriptors=None) -> tuple[np.ndarray, list]:
+def class_aspects(sizes, labels, classes) -> np.ndarray | None:
+    """(n_classes, 2) the lowest and highest ratio of the two silhouette extents (largest over
+    second) over the views of each class (``sizes``: (n, 2) from :func:`silhouettes`; NaN for a
+    class without a view that has them)."""
+    if sizes is None:
+        return None
+    sizes, labels = np.asarray(sizes, dtype=np.float64), np.asarray(labels)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = sizes[:, 0] / sizes[:, 1]
+    out = np.full((len(classes), 2), np.nan)
+    for k, c in enumerate(classes):
+        rows = ratio[(labels == c) & np.isfinite(ratio)]
+        if len(rows):
+            out[k] = rows.min(), rows.max()
+    return out
+
+
+def _outside(aspects, sizes, columns) -> np.ndarray:
+    """The factor by which each view's ratio of extents lies outside its class's range (<= 1 inside)."""
+    sizes = np.asarray(sizes, dtype=np.float64)
+    lo_hi = np.asarray(aspects, dtype=np.float64)[np.asarray(columns)]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = sizes[:, 0] / sizes[:, 1]
+        return np.maximum(ratio / lo_hi[:, 1], lo_hi[:, 0] / ratio)
+
+
+def fit_aspect_margin(aspects, sizes, truth, quantile: float) -> float | None:
+    """The aspect margin that keeps all but a fraction ``quantile`` of held-out views: the
+    (1 - ``quantile``) quantile of the factor by which a view's ratio of extents lies outside its
+    true class's range (:func:`class_aspects` of the training views), at least
+    :data:`MIN_SIZE_MARGIN`."""
+    if aspects is None or sizes is None or not len(truth):
+        return None
+    factor = _outside(aspects, sizes, truth)
+    ok = np.isfinite(factor)
+    if not ok.any():
+        return None
+    return max(MIN_SIZE_MARGIN, float(np.quantile(factor[ok], 1.0 - quantile)))
+
+
+def decide(model, proba, min_confidence=None, global_descriptors=None,
+           view_silhouettes=None) -> tuple[np.ndarray, list]:
     """The label of each posterior row of ``model`` and why it is unknown.
 
     Parameters
@@ -134,6 +185,9 @@ def decide(model, proba, min_confidence=None, global_descriptors=None) -> tuple[
     global_descriptors : ndarray of shape (n_views, G), optional
         The views' whole-view descriptors: the size test needs them (without them only the
         posterior is tested).
+    view_silhouettes : ndarray of shape (n_views, 2), optional
+        The views' silhouettes without their shadow points (metres; NaN rows: not measured): the
+        proportions test needs them.
 
     Returns
     -------
@@ -158,9 +212,15 @@ def decide(model, proba, min_confidence=None, global_descriptors=None) -> tuple[
         floor = np.asarray(smallest)[best] / margin
         with np.errstate(invalid="ignore"):
             small = ~none & ~low & (sizes < floor).any(axis=1)
+    odd = np.zeros(len(proba), bool)
+    a_margin, aspects = getattr(model, "aspect_margin_", None), getattr(model, "aspect_range_", None)
+    if open_set and a_margin and aspects is not None and view_silhouettes is not None and len(proba):
+        outside = _outside(aspects, np.asarray(view_silhouettes, dtype=np.float64).reshape(-1, 2), best)
+        with np.errstate(invalid="ignore"):
+            odd = ~none & ~low & ~small & (outside > a_margin)
     labels = np.empty(len(proba), dtype=object)
     labels[:] = classes[best] if len(proba) else []
-    labels[none | low | small] = UNKNOWN
+    labels[none | low | small | odd] = UNKNOWN
     reasons = [None] * len(proba)
     for i in np.flatnonzero(low):
         reasons[i] = (f"{THRESHOLD_REASON}, {confidence[i]:.3f} ({classes[best[i]]}), is below the model's "
@@ -171,6 +231,12 @@ def decide(model, proba, min_confidence=None, global_descriptors=None) -> tuple[
         reasons[i] = (f"{SIZE_REASON}, {a:.1f} x {b:.1f} cm, is smaller than the smallest {classes[best[i]]} the "
                       f"model was taught, {fa:.1f} x {fb:.1f} cm, by more than its size margin ({margin:.2f}x); "
                       f"highest posterior {confidence[i]:.3f}")
-    if not (none | low | small).any():
+    for i in np.flatnonzero(odd):
+        a, b = np.asarray(view_silhouettes, dtype=np.float64).reshape(-1, 2)[i] * 100
+        lo, hi = np.asarray(aspects)[best[i]]
+        reasons[i] = (f"{ASPECT_REASON}, {a:.1f} x {b:.1f} cm ({a / b:.2f}:1), are outside those of the "
+                      f"{classes[best[i]]} the model was taught, {lo:.2f}-{hi:.2f}:1, by more than its aspect margin "
+                      f"({a_margin:.2f}x); highest posterior {confidence[i]:.3f}")
+    if not (none | low | small | odd).any():
         labels = labels.astype(classes.dtype)
     return labels, reasons

@@ -27,7 +27,14 @@ from .description import (
 )
 from .errors import PipelineFormatError
 from .fusion import CASCADE_CONFIDENCE, UNKNOWN_QUANTILE, fuse_log_posteriors, select_on_held_out
-from .openset import UNKNOWN, class_smallest, decide, rejection_threshold, silhouettes
+from .openset import (
+    UNKNOWN,
+    class_aspects,
+    class_smallest,
+    decide,
+    rejection_threshold,
+    silhouettes,
+)
 from .settings import (
     DEFAULT_CLASSIFIER_GRID,
     DEFAULT_GLOBAL_SMOOTHING,
@@ -172,6 +179,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         it is not applied); ``dbn3d predict --min-confidence auto`` applies it.
     temperature_ : float
         The temperature applied to the posteriors (1.0 unless ``calibration="temperature"``).
+    aspect_range_, aspect_margin_ : ndarray of shape (n_classes, 2) or None, float or None
+        The lowest and highest ratio of the two largest extents of each class's training views, and
+        the margin the open set's proportions test allows (:func:`dbn3d.openset.decide`).
     smallest_view_, size_margin_ : ndarray of shape (n_classes, 2) or None, float or None
         The open set's size test (:mod:`dbn3d.openset`): each class's smallest training view (the
         two largest extents of its whole view, metres) and the factor a view may fall short of it.
@@ -256,7 +266,12 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         if self.aggregate not in ("mean_log_proba", "vote", "global"):
             raise ValueError(f"aggregate must be 'mean_log_proba', 'vote' or 'global', got {self.aggregate!r}")
         self._check_fusion()
-        return self.feature_params().describe(cloud, local=self.fusion != "global" if local is None else local)
+        d = self.feature_params().describe(cloud, local=self.fusion != "global" if local is None else local)
+        if getattr(self, "aspect_range_", None) is not None and getattr(self, "aspect_margin_", None):
+            from .features.whole import veil_free_silhouette
+
+            d.silhouette = veil_free_silhouette(cloud)  # what the open set's proportions test reads
+        return d
 
     def _descriptor_entry(self, kind: str):
         """The registered keypoint (``kind="local"``) or whole-view descriptor, or None."""
@@ -358,6 +373,7 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         self.calibrated_threshold_ = None
         self.temperature_ = 1.0
         self.smallest_view_, self.size_margin_ = None, None
+        self.aspect_range_, self.aspect_margin_ = None, None
         widths = {np.shape(d)[1] for d in per_view if len(d) and np.ndim(d) == 2}
         lparts = self._parts("local", widths.pop() if len(widths) == 1 else None)
         gparts = self._parts("global", None if global_descriptors is None else global_descriptors.shape[1])
@@ -377,7 +393,9 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             self.n_descriptors_fit_ = 0
         if self.fusion != "local":
             self.global_classifier_ = self._fit_global(global_descriptors, labels, gpart)
-            self.smallest_view_ = class_smallest(silhouettes(self, global_descriptors), labels, self.classes_)
+            sizes = silhouettes(self, global_descriptors)
+            self.smallest_view_ = class_smallest(sizes, labels, self.classes_)
+            self.aspect_range_ = class_aspects(sizes, labels, self.classes_)
         return self
 
     def calibrate_descriptors(self, per_view: list[np.ndarray], labels, global_descriptors=None) -> dict:
@@ -396,7 +414,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         ok = np.isfinite(proba).all(axis=1)
         sizes = silhouettes(self, global_descriptors)
         return calibrate(self, proba[ok], np.searchsorted(self.classes_, labels[ok]),
-                         sizes=None if sizes is None else sizes[ok], smallest=getattr(self, "smallest_view_", None))
+                         sizes=None if sizes is None else sizes[ok], smallest=getattr(self, "smallest_view_", None),
+                         aspects=getattr(self, "aspect_range_", None))
 
     def _fit_global(self, G, labels, part=None):
         from sklearn.base import clone
@@ -530,10 +549,12 @@ class Recognizer(ClassifierMixin, BaseEstimator):
         None, the model's own; ``"auto"``, the calibrated one; a number in [0, 1), that one."""
         return rejection_threshold(self, min_confidence)
 
-    def labels_from_proba(self, proba: np.ndarray, min_confidence=None, global_descriptors=None) -> np.ndarray:
+    def labels_from_proba(self, proba: np.ndarray, min_confidence=None, global_descriptors=None,
+                          view_silhouettes=None) -> np.ndarray:
         """The class of each posterior row, or :data:`UNKNOWN` by the one open-set rule,
-        :func:`dbn3d.openset.decide` (the size test needs the views' ``global_descriptors``, (n, G))."""
-        return decide(self, proba, min_confidence, global_descriptors)[0]
+        :func:`dbn3d.openset.decide` (the size test needs the views' ``global_descriptors``, (n, G);
+        the proportions test their ``view_silhouettes``, (n, 2), :attr:`Description.silhouette`)."""
+        return decide(self, proba, min_confidence, global_descriptors, view_silhouettes)[0]
 
     def top_classes(self, proba: np.ndarray, k: int = 3) -> list[tuple[str, float]]:
         """The ``k`` most probable classes of one posterior row (n_classes,), as (class, posterior)
@@ -552,16 +573,19 @@ class Recognizer(ClassifierMixin, BaseEstimator):
     def predict(self, clouds, min_confidence=None) -> np.ndarray:
         """The class of each cloud, or ``"unknown"`` for a view that cannot be classified or that
         the open set rejects (:meth:`labels_from_proba`)."""
-        proba, G = self._proba_and_globals(clouds)
-        return self.labels_from_proba(proba, min_confidence, G)
+        proba, G, S = self._proba_and_globals(clouds)
+        return self.labels_from_proba(proba, min_confidence, G, S)
 
     def _proba_and_globals(self, clouds):
+        """Posteriors, whole-view descriptors and silhouettes (:func:`view_silhouettes`) of ``clouds``."""
         from sklearn.utils.validation import check_is_fitted
+
+        from .description import view_silhouettes
 
         check_is_fitted(self, "classes_")  # before describing every cloud
         descs = self._describe_all(clouds)
         G = self._globals(descs)
-        return self.proba_from_descriptors([d.descriptors for d in descs], G), G
+        return self.proba_from_descriptors([d.descriptors for d in descs], G), G, view_silhouettes(descs)
 
     def score(self, clouds, labels) -> float:
         """Accuracy; an ``"unknown"`` answer counts as wrong."""

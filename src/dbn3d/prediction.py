@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .description import view_silhouettes
 from .openset import UNKNOWN, decide
 
 __all__ = ["Prediction", "predictions"]
@@ -58,7 +59,8 @@ def predictions(model, proba, descriptions=None, min_confidence=None, global_des
         ``model``'s posteriors (NaN rows: no evidence).
     descriptions : list of Description, optional
         The views' descriptions: a view without evidence is then unknown with the reason its
-        description gives, and their whole-view descriptors are the size test's.
+        description gives, their whole-view descriptors are the size test's and their
+        silhouettes the proportions test's.
     min_confidence : None, "auto" or float
         As :meth:`dbn3d.Recognizer.rejection_threshold`: None, the model's own threshold.
     global_descriptors : ndarray of shape (n_views, G), optional
@@ -67,7 +69,8 @@ def predictions(model, proba, descriptions=None, min_confidence=None, global_des
     proba = np.asarray(proba, dtype=np.float64).reshape(-1, len(model.classes_))
     if global_descriptors is None and descriptions and all(d.global_descriptor is not None for d in descriptions):
         global_descriptors = np.stack([d.global_descriptor for d in descriptions])
-    labels, reasons = decide(model, proba, min_confidence, global_descriptors)
+    labels, reasons = decide(model, proba, min_confidence, global_descriptors,
+                             None if not descriptions else view_silhouettes(descriptions))
     out = []
     for i, row in enumerate(proba):
         top3 = model.top_classes(row)

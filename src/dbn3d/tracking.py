@@ -162,6 +162,7 @@ class Tracker:
                 o.track = {"id": t.id, "label": "unknown", "confidence": 0.0, "frames": 0}
                 continue
             G = None if o.global_descriptor is None else o.global_descriptor[None]  # its size in this frame
-            label = str(model.labels_from_proba(p[None], min_confidence, G)[0])
+            S = None if o.silhouette is None else np.asarray(o.silhouette)[None]
+            label = str(model.labels_from_proba(p[None], min_confidence, G, S)[0])
             o.track = {"id": t.id, "label": label, "confidence": round(float(p.max()), 4), "frames": t.frames}
         return result

@@ -513,8 +513,10 @@ def test_cli_scene_writes_json_and_annotated_png(generated, model, tmp_path, cap
     unknown = [o.get("reason", "") for o in detections if o["label"] == "unknown"]  # and why the unknowns are
     low = sum(r.startswith("its highest posterior") for r in unknown)
     small = sum(r.startswith("its silhouette") for r in unknown)
+    odd = sum(r.startswith("its proportions") for r in unknown)
     assert (f"{len(unknown)} detections `unknown` by the open-set rule: {low} below the model's threshold, {small} "
-            "smaller than every training view of their class" in (tmp_path / "report" / "scenes.md").read_text())
+            f"smaller than every training view of their class, {odd} of proportions none of them has, "
+            f"{len(unknown) - low - small - odd} without evidence" in (tmp_path / "report" / "scenes.md").read_text())
 
 
 def test_cli_bad_frames_each_get_their_error_and_exit_2(generated, model, tmp_path, capsys):

@@ -97,6 +97,9 @@ def _open_set(model) -> str:
     margin = getattr(model, "size_margin_", None)
     if t is not None and margin is not None:
         closed += f" or {margin:.2f}x smaller than every training view of its class"
+    aspect = getattr(model, "aspect_margin_", None)
+    if t is not None and aspect is not None:
+        closed += f" or {aspect:.2f}x longer or rounder"
     return closed + (f" (posteriors at temperature {model.temperature_:.2f})" if model.temperature_ != 1.0 else "")
 
 

@@ -255,3 +255,35 @@ def colour_shape(cloud: PointCloud) -> np.ndarray:
     cloud = _coloured(cloud, "colour_shape")
     xyz, mask = _finite_xyz(cloud)
     return np.concatenate([_lab_part(cloud.rgb[mask]), _shape_part(xyz)])
+
+
+SHADOW_ANGLE = 70.0  # degrees: the veil a Kinect leaves behind a silhouette lies beyond it
+SILHOUETTE_POINTS = 2000  # at most this many points estimate the normals of veil_free_silhouette
+
+
+def veil_free_silhouette(cloud: PointCloud) -> np.ndarray:
+    """The two largest 2-98 % extents (metres) along a view's principal axes, without its shadow
+    points: the veil of mixed depth pixels a range sensor leaves behind an object's rim
+    (:func:`dbn3d.filters.remove_shadow_points` at :data:`SHADOW_ANGLE`, normals of radius 1 cm
+    on at most :data:`SILHOUETTE_POINTS` of its points, an even stride of them).
+
+    Returns
+    -------
+    ndarray of shape (2,), float64
+        Largest first; NaN for fewer than 3 points left.
+    """
+    from ..filters import remove_shadow_points
+    from ..normals import estimate_normals
+
+    cloud = as_cloud(cloud, "veil_free_silhouette")
+    finite = np.flatnonzero(cloud.finite_mask())
+    step = max(1, -(-len(finite) // SILHOUETTE_POINTS))
+    sub = cloud.select(finite[::step])
+    if len(sub) < 3:
+        return np.full(2, np.nan)
+    kept = remove_shadow_points(sub, estimate_normals(sub, 0.01, viewpoint=tuple(sub.viewpoint[:3]))[0],
+                                max_angle=SHADOW_ANGLE)
+    if len(kept) < 3:
+        return np.full(2, np.nan)
+    extents = np.sort(_shape_part(kept.xyz.astype(np.float64))[SHAPE_EXTENTS:SHAPE_EXTENTS + 3])[::-1]
+    return extents[:2].astype(np.float64)

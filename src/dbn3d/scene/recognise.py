@@ -71,7 +71,7 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
                           box_axes, box_size, _image_box(cloud, g), g, posterior=proba[i], keypoints=bool(keypoints[i]),
                           keypoints_reused=bool(descs[i].reused),
                           description=descs[i] if keypoints[i] and tracker is not None else None,
-                          global_descriptor=descs[i].global_descriptor,
+                          global_descriptor=descs[i].global_descriptor, silhouette=descs[i].silhouette,
                           reason=said[i].reason)
         if inst_proba is not None and not np.isnan(inst_proba[i]).any():
             j = int(np.argmax(inst_proba[i]))

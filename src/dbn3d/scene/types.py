@@ -173,6 +173,7 @@ class SceneObject:
     keypoints_reused: bool = False  # consulted from its track's earlier frame (recognize_scene's tracker)
     description: object = field(default=None, repr=False)  # its keypoint pass (a Description) for a tracker
     global_descriptor: np.ndarray | None = field(default=None, repr=False)  # its whole view (the open set's size test)
+    silhouette: np.ndarray | None = field(default=None, repr=False)  # (2,) without shadow points (its proportions test)
     reason: str | None = None  # why it is "unknown" (dbn3d.prediction.Prediction.reason)
 
     def to_json(self) -> dict:
