@@ -125,7 +125,7 @@ def test_a_view_whose_proportions_no_training_view_of_its_class_has_is_unknown(m
     assert np.allclose(back.aspect_range_, rec.aspect_range_) and back.aspect_margin_ == rec.aspect_margin_
     assert back.labels_from_proba(proba, 0.5, G, S).tolist() == ["a", UNKNOWN, "a"]
     for key, value, says in [("aspect_margin", 0.9, "aspect_margin"), ("aspect_range", [[1.0, 1.2]], "2 classes"),
-                             ("aspect_range", [[1.0, -1.0], [1.0, 1.2]], "aspect_range"),
+                             ("aspect_range", [[1.0, "wide"], [1.0, 1.2]], "aspect_range"),
                              ("aspect_range", None, "aspect_margin without aspect_range")]:
         folder = tmp_path / f"{key}{value}"
         shutil.copytree(tmp_path / "m", folder)

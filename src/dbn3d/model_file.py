@@ -263,8 +263,7 @@ def _validate_config(config: dict, path) -> None:
     for key, what in (("smallest_view", "extents in metres"), ("aspect_range", "ratios of extents, lowest and highest")):
         rows = config.get(key)
         if rows is not None and not (isinstance(rows, list) and all(
-                isinstance(r, list) and len(r) == 2 and all(v is None or (is_number(v) and v > 0) for v in r)
-                for r in rows)):
+                isinstance(r, list) and len(r) == 2 and all(v is None or is_number(v) for v in r) for r in rows)):
             raise PipelineFormatError(f"{path}: '{key}' must be null or a list of [a, b] {what} "
                                       "(null for a class without one)")
     for key in ("n_unknown_fit", "n_descriptors_fit"):
