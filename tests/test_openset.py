@@ -93,11 +93,17 @@ def test_the_size_test_is_saved_with_the_model_and_checked_on_load(model, tmp_pa
     assert np.allclose(back.smallest_view_, rec.smallest_view_) and back.size_margin_ == rec.size_margin_
     G = _views(rng, 1, 0.6, (0.03, 0.02, 0.01))
     assert back.labels_from_proba(back.proba_from_descriptors([np.empty((0, 1344))], G), None, G).tolist() == [UNKNOWN]
-    for key, value, says in [("size_margin", 0.5, "size_margin"), ("smallest_view", [[0.1, 0.1]], "2 classes"),
-                             ("smallest_view", [[0.1, "a"], [0.1, 0.1]], "smallest_view"),
-                             ("smallest_view", None, "size_margin without smallest_view")]:
-        folder = tmp_path / f"{key}{value}"
-        shutil.copytree(tmp_path / "m", folder)
+    _edits_are_refused(tmp_path / "m", [("size_margin", 0.5, "size_margin"), ("smallest_view", [[0.1, 0.1]], "2 classes"),
+                                        ("smallest_view", [[0.1, "a"], [0.1, 0.1]], "smallest_view"),
+                                        ("smallest_view", None, "size_margin without smallest_view")])
+
+
+def _edits_are_refused(model_folder, edits):
+    """Each (key, value, message) edit of a copy of the model's recognizer.json, its checksum made
+    anew (an edit the checksum cannot catch), is refused on load with the message."""
+    for key, value, says in edits:
+        folder = model_folder.parent / f"{key}{value}"
+        shutil.copytree(model_folder, folder)
         config = json.loads((folder / "recognizer.json").read_text())
         config[key] = value
         config["sha256"] = _config_checksum(config)
@@ -124,17 +130,9 @@ def test_a_view_whose_proportions_no_training_view_of_its_class_has_is_unknown(m
     back = Recognizer.load(tmp_path / "m")
     assert np.allclose(back.aspect_range_, rec.aspect_range_) and back.aspect_margin_ == rec.aspect_margin_
     assert back.labels_from_proba(proba, 0.5, G, S).tolist() == ["a", UNKNOWN, "a"]
-    for key, value, says in [("aspect_margin", 0.9, "aspect_margin"), ("aspect_range", [[1.0, 1.2]], "2 classes"),
-                             ("aspect_range", [[1.0, "wide"], [1.0, 1.2]], "aspect_range"),
-                             ("aspect_range", None, "aspect_margin without aspect_range")]:
-        folder = tmp_path / f"{key}{value}"
-        shutil.copytree(tmp_path / "m", folder)
-        config = json.loads((folder / "recognizer.json").read_text())
-        config[key] = value
-        config["sha256"] = _config_checksum(config)
-        (folder / "recognizer.json").write_text(json.dumps(config))
-        with pytest.raises(PipelineFormatError, match=says):
-            Recognizer.load(folder)
+    _edits_are_refused(tmp_path / "m", [("aspect_margin", 0.9, "aspect_margin"), ("aspect_range", [[1.0, 1.2]], "2 classes"),
+                                        ("aspect_range", [[1.0, "wide"], [1.0, 1.2]], "aspect_range"),
+                                        ("aspect_range", None, "aspect_margin without aspect_range")])
 
 
 def test_the_silhouette_without_shadow_points_of_a_real_veiled_apple_is_the_apple_s():
