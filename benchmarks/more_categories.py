@@ -58,21 +58,25 @@ def _describe(model, views, cache: Path):
     return X, y
 
 
-def _table(model, cache: Path):
-    """The whole views of the objects ``dbn3d scene`` finds on the shared frames, and their truth."""
-    if cache.exists():
-        z = np.load(cache)
-        return z["X"], z["y"]
-    X, y = [], []
+def table_objects(model):
+    """(cloud, truth, up) of each object ``dbn3d scene`` finds on the shared frames (truth: the
+    matched box's category, or :data:`CLUTTER`)."""
     for record in scan_scenes(SCENES):
         frame = read_frame(record.rgb)
         objects = recognize_scene(frame, model).objects
         match = match_detections([o.image_box for o in objects], [o.n_points for o in objects],
                                  [b.as_tuple() for b in record.boxes], iou=0.5)
         for o, j in zip(objects, match, strict=True):
-            X.append(_whole(model, turn_up(frame.cloud.select(o.indices), frame.up)))
-            y.append(CLUTTER if j < 0 else record.boxes[j].category)
-    X, y = np.array(X), np.array(y)
+            yield frame.cloud.select(o.indices), CLUTTER if j < 0 else record.boxes[j].category, frame.up
+
+
+def _table(model, cache: Path):
+    """The whole views of the objects ``dbn3d scene`` finds on the shared frames, and their truth."""
+    if cache.exists():
+        z = np.load(cache)
+        return z["X"], z["y"]
+    rows = [(_whole(model, turn_up(cloud, up)), truth) for cloud, truth, up in table_objects(model)]
+    X, y = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
     np.savez(cache, X=X, y=y)
     return X, y
 

@@ -27,19 +27,15 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from transfer import REAL_SETS, SCENES, SHARED
+from more_categories import CLUTTER, table_objects
+from transfer import REAL_SETS, SHARED
 
 import dbn3d
-from dbn3d.datasets.scenes import scan_scenes
 from dbn3d.datasets.washington import scan
-from dbn3d.detection import match_detections
 from dbn3d.filters import remove_shadow_points, turn_up
 from dbn3d.io.washington import load_view
 from dbn3d.normals import estimate_normals
 from dbn3d.openset import MIN_SIZE_MARGIN, decide
-from dbn3d.scene import read_frame, recognize_scene
-
-CLUTTER = "(clutter)"
 
 
 def _both(model, cloud, max_angle, up=None):
@@ -57,16 +53,6 @@ def _describe(model, clouds_and_labels, cache: Path, max_angle):
     raw, kept, y = (np.array([r[i] for r in rows]) for i in range(3))
     np.savez(cache, raw=raw, kept=kept, y=y)
     return raw, kept, y
-
-
-def _table(model):
-    for record in scan_scenes(SCENES):
-        frame = read_frame(record.rgb)
-        objects = recognize_scene(frame, model).objects
-        match = match_detections([o.image_box for o in objects], [o.n_points for o in objects],
-                                 [b.as_tuple() for b in record.boxes], iou=0.5)
-        for o, j in zip(objects, match, strict=True):
-            yield frame.cloud.select(o.indices), CLUTTER if j < 0 else record.boxes[j].category, frame.up
 
 
 def _silhouette(G):
@@ -96,7 +82,7 @@ def main(argv=None) -> int:
     for name, (root, kinds) in REAL_SETS.items():
         sets[name] = _describe(model, views(Path(args.shared) / root, kinds=kinds), work / f"{name}-{tag}.npz",
                                args.max_angle)
-    sets["table"] = _describe(model, _table(model), work / f"table-{tag}.npz", args.max_angle)
+    sets["table"] = _describe(model, table_objects(model), work / f"table-{tag}.npz", args.max_angle)
 
     def proba(G):
         return model.proba_from_descriptors([np.empty((0, 1344), np.float32)] * len(G), np.nan_to_num(G))

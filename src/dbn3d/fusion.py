@@ -10,7 +10,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import Dbn3dWarning
-from .openset import class_aspects, class_smallest, fit_aspect_margin, fit_size_margin, silhouettes
+from .openset import class_ranges, fit_aspect_margin, fit_size_margin, silhouettes
 
 __all__ = ["fuse_log_posteriors", "choose_weight", "select_on_held_out", "Candidate", "FEW_SHOT_FUSION_WEIGHT",
            "UNKNOWN_QUANTILE", "CASCADE_CONFIDENCE", "cascade_proba", "calibrate"]
@@ -254,11 +254,11 @@ def select_on_held_out(model, per_view, labels, groups, G, grid, weight, lparts=
                                   "global_part": best.global_part, "accuracy": best.accuracy},
                        "table": table}
     held_sizes = silhouettes(model, None if G is None else G[held])
-    inner_sizes = None if held_sizes is None else silhouettes(model, G[inner])
+    smallest, aspects = class_ranges(None if held_sizes is None else silhouettes(model, G[inner]), labels[inner],
+                                     model.classes_)
     model.selection_["chosen"].update(calibrate(
         model, best.posteriors, best.truth, sizes=None if held_sizes is None else held_sizes[best.views],
-        smallest=class_smallest(inner_sizes, labels[inner], model.classes_),
-        aspects=class_aspects(inner_sizes, labels[inner], model.classes_)))
+        smallest=smallest, aspects=aspects))
     return best.params, best.weight, best.local_part, best.global_part
 
 

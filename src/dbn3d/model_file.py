@@ -163,20 +163,9 @@ def load_recognizer(cls, folder, *, trust_unverified: bool = False):
     model.unknown_threshold_ = config.get("unknown_threshold")
     model.calibrated_threshold_ = config.get("calibrated_threshold")
     model.temperature_ = float(config.get("temperature", 1.0))  # models saved before calibration: none
-    smallest = config.get("smallest_view")  # models saved before the size test: none
-    if smallest is not None and len(smallest) != len(model.classes_):
-        raise PipelineFormatError(f"{cfg_path}: smallest_view has {len(smallest)} rows for {len(model.classes_)} classes")
-    model.smallest_view_ = None if smallest is None else np.array(smallest, dtype=np.float64)
-    model.size_margin_ = config.get("size_margin")
-    if model.size_margin_ is not None and model.smallest_view_ is None:
-        raise PipelineFormatError(f"{cfg_path}: a size_margin without smallest_view")
-    aspects = config.get("aspect_range")  # models saved before the proportions test: none
-    if aspects is not None and len(aspects) != len(model.classes_):
-        raise PipelineFormatError(f"{cfg_path}: aspect_range has {len(aspects)} rows for {len(model.classes_)} classes")
-    model.aspect_range_ = None if aspects is None else np.array(aspects, dtype=np.float64)
-    model.aspect_margin_ = config.get("aspect_margin")
-    if model.aspect_margin_ is not None and model.aspect_range_ is None:
-        raise PipelineFormatError(f"{cfg_path}: an aspect_margin without aspect_range")
+    # models saved before the size test or the proportions test: neither
+    model.smallest_view_, model.size_margin_ = _class_rows(config, "smallest_view", "size_margin", model, cfg_path)
+    model.aspect_range_, model.aspect_margin_ = _class_rows(config, "aspect_range", "aspect_margin", model, cfg_path)
     model.n_unknown_fit_ = config.get("n_unknown_fit", 0)
     model.n_descriptors_fit_ = config.get("n_descriptors_fit", 0)
     prior = config.get("descriptor_prior")
@@ -270,6 +259,16 @@ def _validate_config(config: dict, path) -> None:
         v = config.get(key, 0)
         if not (isinstance(v, int) and not isinstance(v, bool) and v >= 0):
             raise PipelineFormatError(f"{path}: '{key}' must be a count")
+
+
+def _class_rows(config, rows_key, margin_key, model, cfg_path):
+    """A (K, 2) array of per-class numbers and the margin that reads it, both None when absent."""
+    rows, margin = config.get(rows_key), config.get(margin_key)
+    if rows is not None and len(rows) != len(model.classes_):
+        raise PipelineFormatError(f"{cfg_path}: {rows_key} has {len(rows)} rows for {len(model.classes_)} classes")
+    if margin is not None and rows is None:
+        raise PipelineFormatError(f"{cfg_path}: a{'n' if margin_key[0] in 'aeiou' else ''} {margin_key} without {rows_key}")
+    return (None if rows is None else np.array(rows, dtype=np.float64)), margin
 
 
 def _smallest_to_json(smallest) -> list | None:

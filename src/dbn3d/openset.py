@@ -38,7 +38,7 @@ import numpy as np
 from ._validation import is_number
 
 __all__ = ["UNKNOWN", "MIN_SIZE_MARGIN", "SIZE_REASON", "THRESHOLD_REASON", "ASPECT_REASON", "rejection_threshold",
-           "silhouettes", "class_smallest", "fit_size_margin", "class_aspects", "fit_aspect_margin", "decide"]
+           "silhouettes", "class_smallest", "fit_size_margin", "class_aspects", "class_ranges", "fit_aspect_margin", "decide"]
 
 UNKNOWN = "unknown"
 # the smallest size margin: a view is too small for a class only when it falls 20 % or more short of every
@@ -129,6 +129,12 @@ def fit_size_margin(smallest, sizes, truth, quantile: float) -> float | None:
     if not ok.any():
         return None
     return max(MIN_SIZE_MARGIN, float(np.quantile(ratio[ok].max(axis=1), 1.0 - quantile)))
+
+
+def class_ranges(sizes, labels, classes) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """:func:`class_smallest` and :func:`class_aspects` of the same views: what the size and the
+    proportions tests compare a view with."""
+    return class_smallest(sizes, labels, classes), class_aspects(sizes, labels, classes)
 
 
 def class_aspects(sizes, labels, classes) -> np.ndarray | None:

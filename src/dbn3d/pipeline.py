@@ -27,14 +27,7 @@ from .description import (
 )
 from .errors import PipelineFormatError
 from .fusion import CASCADE_CONFIDENCE, UNKNOWN_QUANTILE, fuse_log_posteriors, select_on_held_out
-from .openset import (
-    UNKNOWN,
-    class_aspects,
-    class_smallest,
-    decide,
-    rejection_threshold,
-    silhouettes,
-)
+from .openset import UNKNOWN, class_ranges, decide, rejection_threshold, silhouettes
 from .settings import (
     DEFAULT_CLASSIFIER_GRID,
     DEFAULT_GLOBAL_SMOOTHING,
@@ -393,9 +386,8 @@ class Recognizer(ClassifierMixin, BaseEstimator):
             self.n_descriptors_fit_ = 0
         if self.fusion != "local":
             self.global_classifier_ = self._fit_global(global_descriptors, labels, gpart)
-            sizes = silhouettes(self, global_descriptors)
-            self.smallest_view_ = class_smallest(sizes, labels, self.classes_)
-            self.aspect_range_ = class_aspects(sizes, labels, self.classes_)
+            self.smallest_view_, self.aspect_range_ = class_ranges(silhouettes(self, global_descriptors), labels,
+                                                                   self.classes_)
         return self
 
     def calibrate_descriptors(self, per_view: list[np.ndarray], labels, global_descriptors=None) -> dict:
