@@ -21,7 +21,7 @@ from .search import RadiusSearch
 
 __all__ = ["voxel_grid", "remove_nan", "crop_box", "statistical_outlier_removal",
            "radius_outlier_removal", "segment_object", "fit_plane_ransac", "best_plane_hypothesis", "refine_plane", "euclidean_clusters", "remove_strays",
-           "check_object_scale", "remove_shadow_points", "MAX_OBJECT_EXTENT"]
+           "check_object_scale", "remove_shadow_points", "turn_up", "image_up", "MAX_OBJECT_EXTENT"]
 
 MAX_OBJECT_EXTENT = 50.0  # metres: no object a recogniser labels is larger; a larger cloud is in other units
 
@@ -111,9 +111,9 @@ def turn_up(cloud: PointCloud, up) -> PointCloud:
     if not (np.isfinite(norm) and norm > 0):
         raise ValueError(f"turn_up: up must be a non-zero direction (x, y, z), got {up.tolist()}")
     up = up / norm
-    if up[2] >= 1.0 - 1e-12:
+    if up[2] >= 1.0 - 1e-9:  # within 5e-5 rad: 50 micrometres at a metre, far below a sensor's noise
         return cloud
-    if up[2] <= -1.0 + 1e-12:  # upside down: half a turn about x
+    if up[2] <= -1.0 + 1e-9:  # upside down: half a turn about x
         rot = np.diag([1.0, -1.0, -1.0])
     else:  # Rodrigues
         v = np.cross(up, [0.0, 0.0, 1.0])
@@ -126,6 +126,55 @@ def turn_up(cloud: PointCloud, up) -> PointCloud:
         kept["normals"] = (cloud.normals.astype(np.float64) @ rot.T).astype(np.float32)
     return PointCloud((cloud.xyz.astype(np.float64) @ rot.T).astype(np.float32), **kept, extra=cloud.extra,
                       dense=cloud.dense, viewpoint=viewpoint)
+
+
+UP_SAMPLE = 2000  # image_up: the points its pinhole fit reads
+
+
+def image_up(cloud: PointCloud) -> np.ndarray | None:
+    """The camera's up in the axes of a cloud whose points carry their image pixels, read from their
+    rows: the image's up (the camera's -y), exact for a pinhole camera, its roll included; what
+    :func:`turn_up` takes.
+
+    A pinhole camera sees point p at row v where ``(f r2 + c r3) . p = v (r3 . p)`` (r2, r3 its y and z
+    axes in the cloud's, f its focal length, c its centre row): linear in the six numbers of
+    ``f r2 + c r3`` and ``r3``, their null space over at most :data:`UP_SAMPLE` of the finite points.
+
+    Returns
+    -------
+    ndarray of shape (3,), float64, or None
+        Unit up; None for a cloud without pixels or with pixels no pinhole camera gives.
+
+    Examples
+    --------
+    >>> import numpy as np, dbn3d
+    >>> u, v = np.meshgrid(np.arange(0, 640, 8), np.arange(0, 480, 8))
+    >>> rays = np.c_[(u.ravel() - 320) / 570.3, (v.ravel() - 240) / 570.3, np.ones(u.size)]  # x right, y down
+    >>> wall = dbn3d.PointCloud(rays * 2.0, pixels=np.c_[u.ravel(), v.ravel()])
+    >>> (np.round(image_up(wall), 6) + 0.0).tolist()
+    [0.0, -1.0, 0.0]
+    """
+    cloud = as_cloud(cloud, "image_up")
+    if cloud.pixels is None:
+        return None
+    finite = np.flatnonzero(cloud.finite_mask())
+    if len(finite) < 10:
+        return None
+    finite = finite[::max(1, len(finite) // UP_SAMPLE)]
+    p = cloud.xyz[finite].astype(np.float64)
+    v = cloud.pixels[finite, 1].astype(np.float64)
+    if np.ptp(v) < 2:
+        return None
+    rows = np.c_[p, -v[:, None] * p] / np.linalg.norm(p, axis=1, keepdims=True)
+    _, sv, vt = np.linalg.svd(rows, full_matrices=False)
+    if not sv[-1] <= 1e-4 * sv[-2]:  # no exact null space: not a pinhole camera's rows
+        return None
+    a, b = vt[-1, :3], vt[-1, 3:]
+    if (p @ b).mean() < 0:  # the view axis points at the points
+        a, b = -a, -b
+    axis = b / np.linalg.norm(b)
+    down = a - (a @ axis) * axis
+    return -down / np.linalg.norm(down)
 
 
 def remove_shadow_points(cloud: PointCloud, normals: np.ndarray | None = None, *, max_angle: float = 70.0,

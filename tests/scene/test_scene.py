@@ -327,7 +327,9 @@ def test_cli_scene_reads_image_pairs_of_another_camera_with_its_intrinsics(tmp_p
 
 def test_pcl_cluttered_kinect_scene_in_its_own_axes(data_dir):
     frame = read_frame(data_dir / "pcl" / "milk_cartoon_all_small_clorox.pcd")
-    assert frame.size == (640, 480) and frame.up is None
+    # an organised Kinect cloud in the camera's optical axes (x right, y down, z forward): its rows show its up
+    assert frame.size == (640, 480) and frame.up_from == "image"
+    assert frame.up @ [0.0, -1.0, 0.0] > 1 - 1e-9
     rejected = []
     plane, objects = segment_scene(frame, not_objects=rejected)
     # milk carton, detergent and bleach bottles: three big objects stand on the floor, near the camera

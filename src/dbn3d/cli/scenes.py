@@ -189,7 +189,10 @@ def cmd_scene(args) -> int:
         for r in results:
             if "error" in r:
                 continue
-            print(f"{Path(r['frame']).name}: {len(r['objects'])} objects, {1000 * r['seconds']['total']:.0f} ms")
+            up = r.get("camera_up")
+            read_up = (f"; the camera's up read from its {'image rows' if up['from'] == 'image' else up['from']}, "
+                       f"({', '.join(f'{v:+.2f}' for v in up['direction'])})" if up and up["from"] != "given" else "")
+            print(f"{Path(r['frame']).name}: {len(r['objects'])} objects, {1000 * r['seconds']['total']:.0f} ms{read_up}")
             for o in r["objects"]:
                 box = o.get("box_2d")
                 where = f"rows {box['top']}-{box['bottom']} cols {box['left']}-{box['right']}" if box else ""
@@ -286,7 +289,8 @@ def add_commands(sub) -> None:
                         "calibrated one)")
     _frame_step_options(p)
     p.add_argument("--up", type=_direction, default=None, metavar="X,Y,Z",
-                   help="the camera's up in a cloud file's axes (image frames: 0,0,1, the Washington axes)")
+                   help="the camera's up in a cloud file's axes (image frames: 0,0,1, the Washington axes; a cloud "
+                        "file without it: read from its image rows, or an unorganised one's support plane)")
     p.add_argument("--intrinsics", type=_intrinsics, default=None, metavar="FX,FY,CX,CY",
                    help="the depth camera's intrinsics in pixels for image frames (default: Kinect v1's, "
                         "570.3,570.3,320,240 at 640x480, the Washington and RGB-D Scenes camera); depth PNGs are "

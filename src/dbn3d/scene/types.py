@@ -142,6 +142,9 @@ class SceneFrame:
         The camera's up direction in the cloud's axes, when known.
     path : str
         The file the frame was read from (named in errors).
+    up_from : str or None
+        Where ``up`` came from when the frame was not given it: ``"image"`` (read from an image
+        frame's rows, :func:`dbn3d.filters.image_up`).
     """
 
     cloud: PointCloud
@@ -149,6 +152,7 @@ class SceneFrame:
     size: tuple[int, int] | None
     up: np.ndarray | None
     path: str
+    up_from: str | None = None
 
 
 @dataclass
@@ -207,12 +211,16 @@ class SceneResult:
     seconds: dict
     size: tuple[int, int] | None = None
     not_objects: list[dict] = field(default_factory=list)  # clusters that are not objects, each with its reason
+    up: np.ndarray | None = None  # (3,) the camera's up its objects were turned by (None: not turned)
+    up_from: str | None = None  # "given", "image" (SceneFrame.up_from) or "support plane" (scene.frames.plane_up)
 
     def to_json(self) -> dict:
         normal, d = self.plane
-        return {"frame": self.path, "image_size": None if self.size is None else list(self.size),
-                "plane": {"normal": [round(float(v), 5) for v in normal], "d_m": round(float(d), 5)},
-                "objects": [o.to_json() for o in self.objects], "not_objects": self.not_objects,
+        out = {"frame": self.path, "image_size": None if self.size is None else list(self.size),
+               "plane": {"normal": [round(float(v), 5) for v in normal], "d_m": round(float(d), 5)}}
+        if self.up is not None:
+            out["camera_up"] = {"direction": [round(float(v), 5) for v in self.up], "from": self.up_from}
+        return {**out, "objects": [o.to_json() for o in self.objects], "not_objects": self.not_objects,
                 "seconds": {k: round(float(v), 4) for k, v in self.seconds.items()}}
 
 
