@@ -114,7 +114,7 @@ def test_the_shipped_model_names_more_than_half_of_the_real_sample_views():
 def test_a_cloud_in_a_camera_s_optical_frame_is_named_as_in_the_washington_axes_with_its_up(tmp_path, capsys):
     """The shipped whole view reads how a view stands to the camera's up (+z in the Washington
     axes); a ROS / PCL cloud in the optical frame (x right, y down, z forward) gives --up 0,-1,0, or
-    its points' pixels show it."""
+    its points' pixels or their place (ahead along +z) show it."""
     import numpy as np
 
     from dbn3d import PointCloud, read_cloud, write_cloud
@@ -128,6 +128,9 @@ def test_a_cloud_in_a_camera_s_optical_frame_is_named_as_in_the_washington_axes_
     (optical,) = json.loads(capsys.readouterr().out)
     assert optical["label"] == washington["label"] == "bowl"
     assert optical["confidence"] == pytest.approx(washington["confidence"], abs=1e-4)
+    assert main(["predict", str(tmp_path / "optical.pcd"), "--json"]) == 0  # its points lie ahead along +z
+    (ahead,) = json.loads(capsys.readouterr().out)
+    assert ahead["label"] == "bowl" and ahead["confidence"] == pytest.approx(optical["confidence"], abs=1e-6)
     # with its points' pixels (imX, imY, as the Washington PCDs carry them) its rows show its up
     write_cloud(tmp_path / "optical_pixels.pcd", PointCloud(np.c_[x, -z, y], rgb=cloud.rgb, pixels=cloud.pixels))
     assert main(["predict", str(tmp_path / "optical_pixels.pcd"), "--json"]) == 0

@@ -21,7 +21,7 @@ from .search import RadiusSearch
 
 __all__ = ["voxel_grid", "remove_nan", "crop_box", "statistical_outlier_removal",
            "radius_outlier_removal", "segment_object", "fit_plane_ransac", "best_plane_hypothesis", "refine_plane", "euclidean_clusters", "remove_strays",
-           "check_object_scale", "remove_shadow_points", "turn_up", "image_up", "MAX_OBJECT_EXTENT"]
+           "check_object_scale", "remove_shadow_points", "turn_up", "image_up", "axes_up", "camera_up", "MAX_OBJECT_EXTENT"]
 
 MAX_OBJECT_EXTENT = 50.0  # metres: no object a recogniser labels is larger; a larger cloud is in other units
 
@@ -175,6 +175,56 @@ def image_up(cloud: PointCloud) -> np.ndarray | None:
     axis = b / np.linalg.norm(b)
     down = a - (a @ axis) * axis
     return -down / np.linalg.norm(down)
+
+
+AXES_CONE = 45.0  # degrees: axes_up reads a convention from points within this of one of its forward axes
+
+
+def axes_up(cloud: PointCloud) -> np.ndarray | None:
+    """The camera's up by the axes convention where a view's points lie shows: a camera sees what
+    is in front of it, within half its field of view (Kinect: 29 x 23 degrees) of its optical axis.
+    Points within :data:`AXES_CONE` of +z: a camera's optical frame (x right, y down, z forward, as
+    ROS and PCL save clouds), up (0, -1, 0); of +y (the Washington axes, x right, y forward) or +x
+    (a ROS body frame, x forward, y left): z up, (0, 0, 1).
+
+    Returns
+    -------
+    ndarray of shape (3,), float64, or None
+        None for points in none of those directions (behind or below the camera), or none finite.
+    """
+    cloud = as_cloud(cloud, "axes_up")
+    xyz = cloud.xyz[cloud.finite_mask()].astype(np.float64)
+    norms = np.linalg.norm(xyz, axis=1)
+    xyz = xyz[norms > 0] / norms[norms > 0, None]
+    if not len(xyz):
+        return None
+    ray = xyz.mean(axis=0)
+    ray /= np.linalg.norm(ray)
+    cone = np.cos(np.deg2rad(AXES_CONE))
+    if ray[2] >= cone:
+        return np.array([0.0, -1.0, 0.0])
+    if ray[1] >= cone or ray[0] >= cone:
+        return np.array([0.0, 0.0, 1.0])
+    return None
+
+
+def camera_up(cloud: PointCloud) -> tuple[np.ndarray | None, str | None]:
+    """The camera's up of a view or a frame that does not say it: :func:`image_up` for points that
+    carry their pixels, else :func:`axes_up`; what :func:`turn_up` takes (``dbn3d predict`` and
+    ``dbn3d scene`` without ``--up``).
+
+    Returns
+    -------
+    up : ndarray of shape (3,), float64, or None
+    source : str or None
+        ``"image"`` (read from the rows), ``"axes"`` (the convention the points' place shows), or
+        None when neither says.
+    """
+    up = image_up(cloud)
+    if up is not None:
+        return up, "image"
+    up = axes_up(cloud)
+    return up, None if up is None else "axes"
 
 
 def remove_shadow_points(cloud: PointCloud, normals: np.ndarray | None = None, *, max_angle: float = 70.0,

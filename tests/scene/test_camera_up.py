@@ -1,4 +1,4 @@
-"""The camera's up of a frame that does not say it, read from its image rows or its support plane."""
+"""The camera's up of a frame or a view that does not say it, read from its image rows or from where its points lie."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ from scipy.spatial.transform import Rotation
 from conftest import SCENES
 from dbn3d import PointCloud
 from dbn3d.cli import main
-from dbn3d.filters import image_up
+from dbn3d.filters import axes_up, camera_up, image_up
 from dbn3d.io import write_cloud
-from dbn3d.scene import frame_from_cloud, plane_up, read_frame, recognize_scene
+from dbn3d.scene import frame_from_cloud, read_frame, recognize_scene
 
 FRAME_26 = SCENES / "table" / "table_1" / "table_1_26.png"
 OPTICAL_FROM_WASHINGTON = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # x right, y down, z forward
@@ -50,20 +50,21 @@ def test_an_image_frame_s_rows_give_its_camera_s_up_roll_included(elevation, rol
         assert _angle(up, axes @ [0.0, -1.0, 0.0]) < 0.1  # the image's up: its -y
 
 
-@pytest.mark.parametrize("elevation", [20.0, 45.0, 70.0])
-def test_an_unorganised_level_table_gives_the_up_of_a_camera_without_roll(elevation):
-    xyz, _, normal = _table_seen_from(elevation)
-    assert _angle(plane_up(normal, xyz), [0.0, -1.0, 0.0]) < 8.0  # its view axis: the mean ray
-
-
-def test_a_rolled_camera_s_table_shows_the_level_up_and_no_up_where_there_is_none():
-    xyz, _, normal = _table_seen_from(45.0, roll_deg=12.0)
-    up = plane_up(normal, xyz)
-    assert up @ normal > 0.7 and _angle(up, [0.0, -1.0, 0.0]) == pytest.approx(12.0, abs=1.5)
-    xyz, _, normal = _table_seen_from(89.0)
-    assert plane_up(normal, xyz) is None
-    pixels = np.random.default_rng(0).integers(0, 480, (len(xyz), 2))  # pixels no pinhole camera gives
-    assert image_up(PointCloud(xyz, pixels=pixels)) is None and image_up(PointCloud(xyz)) is None
+def test_where_the_points_lie_shows_the_axes_convention():
+    xyz, pixels, _ = _table_seen_from(45.0, roll_deg=12.0)  # in front along +z: a camera's optical axes
+    assert axes_up(PointCloud(xyz)).tolist() == [0.0, -1.0, 0.0]
+    washington = xyz.astype(np.float64) @ OPTICAL_FROM_WASHINGTON  # x right, y forward, z up
+    assert axes_up(PointCloud(washington.astype(np.float32))).tolist() == [0.0, 0.0, 1.0]
+    body = washington[:, [1, 0, 2]] * [1.0, -1.0, 1.0]  # a ROS body frame: x forward, y left, z up
+    assert axes_up(PointCloud(body.astype(np.float32))).tolist() == [0.0, 0.0, 1.0]
+    assert axes_up(PointCloud(-xyz)) is None and axes_up(PointCloud(np.full((5, 3), np.nan, np.float32), dense=False)) is None
+    # the rows, where the points carry them, come first: exact, roll included
+    up, source = camera_up(PointCloud(xyz, pixels=pixels))
+    assert source == "image" and _angle(up, [0.0, -1.0, 0.0]) < 0.1
+    assert camera_up(PointCloud(xyz))[1] == "axes" and camera_up(PointCloud(-xyz)) == (None, None)
+    rng = np.random.default_rng(0)  # pixels no pinhole camera gives
+    assert image_up(PointCloud(xyz, pixels=rng.integers(0, 480, (len(xyz), 2)))) is None
+    assert image_up(PointCloud(xyz)) is None
 
 
 def test_a_real_frame_without_its_up_is_labelled_as_with_it():
@@ -91,10 +92,10 @@ def test_cli_scene_says_the_up_it_read(tmp_path, capsys):
                 PointCloud((c.xyz.astype(np.float64) @ OPTICAL_FROM_WASHINGTON.T).astype(np.float32), rgb=c.rgb))
     assert main(["scene", str(tmp_path / "optical.pcd"), "--json"]) == 0
     (result,) = json.loads(capsys.readouterr().out)
-    assert result["camera_up"]["from"] == "support plane"  # an unorganised cloud: no rows to read
-    assert result["camera_up"]["direction"][1] < -0.98
+    # an unorganised cloud: no rows to read; its points lie ahead along +z, a camera's optical axes
+    assert result["camera_up"] == {"direction": [0.0, -1.0, 0.0], "from": "axes"}
     assert main(["scene", str(tmp_path / "optical.pcd"), "--up", "0,-1,0", "--json"]) == 0
     (given,) = json.loads(capsys.readouterr().out)
     assert given["camera_up"] == {"direction": [0.0, -1.0, 0.0], "from": "given"}
     assert main(["scene", str(tmp_path / "optical.pcd")]) == 0
-    assert "the camera's up read from its support plane" in capsys.readouterr().out
+    assert "the camera's up read from where its points lie, (+0.00, -1.00, +0.00)" in capsys.readouterr().out

@@ -101,14 +101,14 @@ def _predict_file(model, path, up=None) -> dict:
     """One file's ``dbn3d predict`` entry: label, confidence, top 3 and timings, or its error."""
     import time
 
-    from ..filters import image_up, turn_up
+    from ..filters import camera_up, turn_up
     from ..io import read_cloud
     from ..prediction import predictions
 
     t0 = time.perf_counter()
     try:
         cloud = read_cloud(path)
-        cloud = turn_up(cloud, up if up is not None else image_up(cloud))
+        cloud = turn_up(cloud, up if up is not None else camera_up(cloud)[0])
     except (Dbn3dError, ValueError) as exc:
         return {"file": path, "error": str(exc).splitlines()[0]}
     t_read = time.perf_counter() - t0
@@ -188,6 +188,6 @@ def add_commands(sub) -> None:
                    help="the camera's up in the files' axes: the clouds are turned so that it is +z before they "
                         "are described (0,-1,0: a camera's optical frame, as ROS and PCL save it; default: read from "
                         "the rows of a cloud whose points carry their pixels, an organised PCD or a Washington view, "
-                        "else +z, the Washington axes dbn3d reads RGB-D images in)")
+                        "else from where its points lie: ahead along +z, an optical frame; along +y or +x, z up)")
     _trust_flag(p)
     p.set_defaults(func=cmd_predict)

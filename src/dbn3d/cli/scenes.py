@@ -190,8 +190,8 @@ def cmd_scene(args) -> int:
             if "error" in r:
                 continue
             up = r.get("camera_up")
-            read_up = (f"; the camera's up read from its {'image rows' if up['from'] == 'image' else up['from']}, "
-                       f"({', '.join(f'{v:+.2f}' for v in up['direction'])})" if up and up["from"] != "given" else "")
+            read = {"image": "its image rows", "axes": "where its points lie"}.get(up["from"]) if up else None
+            read_up = f"; the camera's up read from {read}, ({', '.join(f'{v:+.2f}' for v in up['direction'])})" if read else ""
             print(f"{Path(r['frame']).name}: {len(r['objects'])} objects, {1000 * r['seconds']['total']:.0f} ms{read_up}")
             for o in r["objects"]:
                 box = o.get("box_2d")
@@ -290,7 +290,7 @@ def add_commands(sub) -> None:
     _frame_step_options(p)
     p.add_argument("--up", type=_direction, default=None, metavar="X,Y,Z",
                    help="the camera's up in a cloud file's axes (image frames: 0,0,1, the Washington axes; a cloud "
-                        "file without it: read from its image rows, or an unorganised one's support plane)")
+                        "file without it: read from its image rows, else from where its points lie, as dbn3d predict)")
     p.add_argument("--intrinsics", type=_intrinsics, default=None, metavar="FX,FY,CX,CY",
                    help="the depth camera's intrinsics in pixels for image frames (default: Kinect v1's, "
                         "570.3,570.3,320,240 at 640x480, the Washington and RGB-D Scenes camera); depth PNGs are "

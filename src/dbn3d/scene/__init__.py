@@ -43,7 +43,7 @@ from .types import UP_WASHINGTON, SceneFrame, SceneObject, SceneParams, SceneRes
 # the steps are imported on first use (PEP 562): the settings and result types alone need no kernel,
 # so the command line can build its options from SceneParams and still start at once
 _LAZY = {"frame_from_cloud": ".frames", "frame_from_rgbd": ".frames", "frame_paths": ".frames",
-         "read_frame": ".frames", "recording_frames": ".frames", "plane_up": ".frames", "annotate": ".recognise",
+         "read_frame": ".frames", "recording_frames": ".frames", "annotate": ".recognise",
          "recognize_scene": ".recognise", "find_support_plane": ".segment", "segment_scene": ".segment"}
 
 
@@ -51,4 +51,4 @@ __getattr__, __dir__ = lazy_attributes(__name__, _LAZY, globals())
 
 __all__ = ["SceneError", "SceneFrame", "SceneParams", "SceneObject", "SceneResult", "read_frame", "frame_from_rgbd",
            "frame_from_cloud", "recording_frames", "find_support_plane", "segment_scene", "recognize_scene", "annotate",
-           "frame_paths", "plane_up", "UP_WASHINGTON"]
+           "frame_paths", "UP_WASHINGTON"]

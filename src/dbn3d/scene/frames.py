@@ -9,7 +9,7 @@ import numpy as np
 
 from ..cloud import PointCloud, as_cloud
 from ..errors import CloudFormatError, SceneError
-from ..filters import image_up
+from ..filters import camera_up
 from ..io import read_cloud
 from ..io.pcd import read_pcd_header
 from ..io.rgbd import KINECT_CENTER, KINECT_FOCAL, depth_to_cloud, read_image
@@ -181,10 +181,9 @@ def frame_from_cloud(cloud, *, up=None, size=None, name: str = "<cloud>") -> Sce
     up : array-like of shape (3,), optional
         The camera's up direction in the cloud's axes: (0, -1, 0) in a camera's optical frame
         (x right, y down, z forward; a ROS ``*_optical_frame``), (0, 0, 1) in the Washington
-        axes. When not given, an image frame's is read from its rows (:func:`dbn3d.filters.image_up`; the
-        frame's ``up_from`` is then ``"image"``); a cloud without pixels has none (the support
-        plane is then the largest plane, of any tilt, and :func:`recognize_scene` reads the up
-        from it).
+        axes. When not given, read from an image frame's rows, or from the axes convention the
+        place of its points shows (:func:`dbn3d.filters.camera_up`; the frame's ``up_from`` says
+        which); when neither says, unknown: the support plane is then the largest plane, of any tilt.
     size : (int, int), optional
         The image's width and height, when the cloud's invalid points were dropped and its
         ``pixels`` do not reach the last row or column; by default from its ``shape`` or pixels.
@@ -220,9 +219,8 @@ def frame_from_cloud(cloud, *, up=None, size=None, name: str = "<cloud>") -> Sce
                 image[:, c][at] = cloud.rgb[:, c]
             image = image.reshape(size[1], size[0], 3)
     frame = _checked(SceneFrame(cloud, image, size, None if up is None else np.asarray(up, float), str(name)), up)
-    if frame.up is None and size is not None:  # an image frame's rows show its camera's up
-        frame.up = image_up(frame.cloud)
-        frame.up_from = None if frame.up is None else "image"
+    if frame.up is None:  # an image frame's rows, or the place of its points, show its camera's up
+        frame.up, frame.up_from = camera_up(frame.cloud)
     return frame
 
 
@@ -303,33 +301,3 @@ def recording_frames(path, topic: str | None = None, *, colour_topic: str | None
         return
     for index, stamp, frame_id, data in messages:
         yield index, stamp, frame_id, make(index, frame_id, data)
-
-
-MIN_UP_SINE = 0.1  # plane_up: a view within about 6 degrees of straight down the plane has no up to read
-
-
-def plane_up(normal, xyz) -> np.ndarray | None:
-    """The camera's up in the axes of a cloud without pixels, read from its support plane: the plane's
-    normal less its component along the camera's view (the mean ray of the points), the up of a
-    camera without roll over a level table.
-
-    Parameters
-    ----------
-    normal : array-like of shape (3,)
-        The support plane's unit normal, turned to the camera (:func:`dbn3d.scene.find_support_plane`).
-    xyz : ndarray of shape (N, 3)
-        The frame's finite points (metres; the camera at the origin).
-
-    Returns
-    -------
-    ndarray of shape (3,), float64, or None
-        Unit up; None for a view (within about 6 degrees) straight down the plane.
-    """
-    rays = xyz.astype(np.float64)
-    rays = rays / np.linalg.norm(rays, axis=1, keepdims=True)
-    axis = rays.mean(axis=0)
-    axis /= np.linalg.norm(axis)
-    normal = np.asarray(normal, np.float64)
-    up = normal - (normal @ axis) * axis
-    norm = float(np.linalg.norm(up))
-    return up / norm if norm >= MIN_UP_SINE else None

@@ -11,7 +11,6 @@ from ..filters import turn_up
 from ..fusion import cascade_proba
 from ..prediction import predictions
 from ..render import draw_boxes
-from .frames import plane_up
 from .segment import distance_from_camera, plane_basis, segment_scene
 from .types import SceneFrame, SceneObject, SceneParams, SceneResult, box_json
 
@@ -41,10 +40,9 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     """Segment ``frame`` and label every object with ``model`` (a fitted :class:`dbn3d.Recognizer`).
 
     ``instance_model``, when given, adds each object's instance (and its confidence). The objects
-    are described turned to the camera's up, as the Washington views are (their centroids and boxes
-    stay in the frame's axes): the frame's up (given, or read from an image frame's rows), else the
-    one its support plane shows (:func:`dbn3d.scene.frames.plane_up`, a camera without roll); the
-    result's ``up_from`` says which.
+    are described turned to the frame's camera's up (given, or read: :func:`dbn3d.filters.camera_up`;
+    the result's ``up_from`` says which), as the Washington views are; their centroids and boxes stay
+    in the frame's axes.
 
     ``tracker`` (a :class:`dbn3d.tracking.Tracker` of the frames so far, in order) follows the
     objects (each object's ``track``) and lends each object it holds the local descriptors of its
@@ -56,10 +54,7 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     seconds["segment"] = time.perf_counter() - t0
     cloud = frame.cloud
     selected = [cloud.select(g) for g in groups]
-    up, up_from = frame.up, frame.up_from or "given"
-    if up is None:
-        up, up_from = plane_up(plane[0], cloud.xyz), "support plane"
-    clouds = [turn_up(c, up) for c in selected]
+    clouds = [turn_up(c, frame.up) for c in selected]
     centroids = [column_mean(c.xyz) for c in selected]
     known = tracker.known_descriptions(centroids, [len(g) for g in groups]) if tracker is not None else {}
     proba, descs, keypoints = cascade_proba(model, clouds, params.cascade_of(model), seconds=seconds,
@@ -93,8 +88,8 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
         if box is not None:
             entry["box_2d"] = box_json(box)
         not_objects.append(entry)
-    result = SceneResult(frame.path, objects, plane, seconds, frame.size, not_objects, up,
-                         None if up is None else up_from)
+    result = SceneResult(frame.path, objects, plane, seconds, frame.size, not_objects, frame.up,
+                         None if frame.up is None else frame.up_from or "given")
     if tracker is not None:
         tracker.follow(result, model, params.min_confidence)
     return result

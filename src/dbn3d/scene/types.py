@@ -143,8 +143,9 @@ class SceneFrame:
     path : str
         The file the frame was read from (named in errors).
     up_from : str or None
-        Where ``up`` came from when the frame was not given it: ``"image"`` (read from an image
-        frame's rows, :func:`dbn3d.filters.image_up`).
+        Where ``up`` came from when the frame was not given it (:func:`dbn3d.filters.camera_up`):
+        ``"image"`` (read from an image frame's rows) or ``"axes"`` (the convention the place of its
+        points shows).
     """
 
     cloud: PointCloud
@@ -212,7 +213,7 @@ class SceneResult:
     size: tuple[int, int] | None = None
     not_objects: list[dict] = field(default_factory=list)  # clusters that are not objects, each with its reason
     up: np.ndarray | None = None  # (3,) the camera's up its objects were turned by (None: not turned)
-    up_from: str | None = None  # "given", "image" (SceneFrame.up_from) or "support plane" (scene.frames.plane_up)
+    up_from: str | None = None  # "given", or where it was read (SceneFrame.up_from: "image", "axes")
 
     def to_json(self) -> dict:
         normal, d = self.plane
