@@ -28,30 +28,23 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from more_categories import CLUTTER
-from transfer import REAL_SETS, SCENES, _view_silhouettes
+from more_categories import CLUTTER, table_objects
+from transfer import REAL_SETS, _view_silhouettes
 
 import dbn3d
-from dbn3d.datasets.scenes import scan_scenes
-from dbn3d.detection import match_detections
 from dbn3d.filters import turn_up
 from dbn3d.openset import UNKNOWN, decide
-from dbn3d.scene import read_frame, recognize_scene
 from dbn3d.store import FeatureStore
 
 
 def table_views(model):
     """(per-view descriptors, whole views, silhouettes, truth) of the table's objects, described in full."""
-    rows = []
-    for record in scan_scenes(SCENES):
-        frame = read_frame(record.rgb)
-        objects = recognize_scene(frame, model).objects
-        match = match_detections([o.image_box for o in objects], [o.n_points for o in objects],
-                                 [b.as_tuple() for b in record.boxes], iou=0.5)
-        for o, j in zip(objects, match, strict=True):
-            d = model.describe(turn_up(frame.cloud.select(o.indices), frame.up))
-            rows.append((d.descriptors, d.global_descriptor, d.silhouette, CLUTTER if j < 0 else record.boxes[j].category))
-    return [r[0] for r in rows], np.stack([r[1] for r in rows]), np.stack([r[2] for r in rows]), np.array([r[3] for r in rows])
+    descs, truth = [], []
+    for cloud, t, up in table_objects(model):
+        descs.append(model.describe(turn_up(cloud, up)))
+        truth.append(t)
+    return ([d.descriptors for d in descs], np.stack([d.global_descriptor for d in descs]),
+            np.stack([d.silhouette for d in descs]), np.array(truth))
 
 
 def real_views(model, work: Path):
