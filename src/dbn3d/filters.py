@@ -184,13 +184,14 @@ def axes_up(cloud: PointCloud) -> np.ndarray | None:
     """The camera's up by the axes convention where a view's points lie shows: a camera sees what
     is in front of it, within half its field of view (Kinect: 29 x 23 degrees) of its optical axis.
     Points within :data:`AXES_CONE` of +z: a camera's optical frame (x right, y down, z forward, as
-    ROS and PCL save clouds), up (0, -1, 0); of +y (the Washington axes, x right, y forward) or +x
-    (a ROS body frame, x forward, y left): z up, (0, 0, 1).
+    ROS and PCL save clouds), up (0, -1, 0); of -z: the OpenGL camera's (x right, y up, z backward:
+    an Open3D cloud flipped for viewing, as its RGB-D tutorials do), up (0, 1, 0); of +y (the
+    Washington axes, x right, y forward) or +x (a ROS body frame, x forward, y left): z up, (0, 0, 1).
 
     Returns
     -------
     ndarray of shape (3,), float64, or None
-        None for points in none of those directions (behind or below the camera), or none finite.
+        None for points in none of those directions, or none finite.
     """
     cloud = as_cloud(cloud, "axes_up")
     xyz = cloud.xyz[cloud.finite_mask()].astype(np.float64)
@@ -203,6 +204,8 @@ def axes_up(cloud: PointCloud) -> np.ndarray | None:
     cone = np.cos(np.deg2rad(AXES_CONE))
     if ray[2] >= cone:
         return np.array([0.0, -1.0, 0.0])
+    if ray[2] <= -cone:
+        return np.array([0.0, 1.0, 0.0])
     if ray[1] >= cone or ray[0] >= cone:
         return np.array([0.0, 0.0, 1.0])
     return None

@@ -57,11 +57,15 @@ def test_where_the_points_lie_shows_the_axes_convention():
     assert axes_up(PointCloud(washington.astype(np.float32))).tolist() == [0.0, 0.0, 1.0]
     body = washington[:, [1, 0, 2]] * [1.0, -1.0, 1.0]  # a ROS body frame: x forward, y left, z up
     assert axes_up(PointCloud(body.astype(np.float32))).tolist() == [0.0, 0.0, 1.0]
-    assert axes_up(PointCloud(-xyz)) is None and axes_up(PointCloud(np.full((5, 3), np.nan, np.float32), dense=False)) is None
+    opengl = xyz * [1.0, -1.0, -1.0]  # flipped for viewing, as Open3D's RGB-D tutorials do: y up, z backward
+    assert axes_up(PointCloud(opengl.astype(np.float32))).tolist() == [0.0, 1.0, 0.0]
+    assert axes_up(PointCloud(-washington.astype(np.float32))) is None  # behind: no convention puts points there
+    assert axes_up(PointCloud(np.full((5, 3), np.nan, np.float32), dense=False)) is None
     # the rows, where the points carry them, come first: exact, roll included
     up, source = camera_up(PointCloud(xyz, pixels=pixels))
     assert source == "image" and _angle(up, [0.0, -1.0, 0.0]) < 0.1
-    assert camera_up(PointCloud(xyz))[1] == "axes" and camera_up(PointCloud(-xyz)) == (None, None)
+    assert camera_up(PointCloud(xyz))[1] == "axes"
+    assert camera_up(PointCloud((-washington).astype(np.float32))) == (None, None)
     rng = np.random.default_rng(0)  # pixels no pinhole camera gives
     assert image_up(PointCloud(xyz, pixels=rng.integers(0, 480, (len(xyz), 2)))) is None
     assert image_up(PointCloud(xyz)) is None

@@ -188,6 +188,7 @@ def add_commands(sub) -> None:
                    help="the camera's up in the files' axes: the clouds are turned so that it is +z before they "
                         "are described (0,-1,0: a camera's optical frame, as ROS and PCL save it; default: read from "
                         "the rows of a cloud whose points carry their pixels, an organised PCD or a Washington view, "
-                        "else from where its points lie: ahead along +z, an optical frame; along +y or +x, z up)")
+                        "else from where its points lie: ahead along +z, an optical frame; along -z, OpenGL's, y up; "
+                        "along +y or +x, z up)")
     _trust_flag(p)
     p.set_defaults(func=cmd_predict)
