@@ -128,7 +128,7 @@ def turn_up(cloud: PointCloud, up) -> PointCloud:
                       dense=cloud.dense, viewpoint=viewpoint)
 
 
-UP_SAMPLE = 2000  # image_up: the points its pinhole fit reads
+UP_SAMPLE = 8000  # image_up and axes_up read an even stride of about this many of a cloud's points
 
 
 def image_up(cloud: PointCloud) -> np.ndarray | None:
@@ -138,7 +138,7 @@ def image_up(cloud: PointCloud) -> np.ndarray | None:
 
     A pinhole camera sees point p at row v where ``(f r2 + c r3) . p = v (r3 . p)`` (r2, r3 its y and z
     axes in the cloud's, f its focal length, c its centre row): linear in the six numbers of
-    ``f r2 + c r3`` and ``r3``, their null space over at most :data:`UP_SAMPLE` of the finite points.
+    ``f r2 + c r3`` and ``r3``, their null space over the finite ones of :data:`UP_SAMPLE` of the points.
 
     Returns
     -------
@@ -157,12 +157,12 @@ def image_up(cloud: PointCloud) -> np.ndarray | None:
     cloud = as_cloud(cloud, "image_up")
     if cloud.pixels is None:
         return None
-    finite = np.flatnonzero(cloud.finite_mask())
-    if len(finite) < 10:
+    sample = np.arange(0, len(cloud), max(1, len(cloud) // UP_SAMPLE))
+    p = cloud.xyz[sample].astype(np.float64)
+    finite = np.isfinite(p).all(axis=1)
+    if np.count_nonzero(finite) < 10:
         return None
-    finite = finite[::max(1, len(finite) // UP_SAMPLE)]
-    p = cloud.xyz[finite].astype(np.float64)
-    v = cloud.pixels[finite, 1].astype(np.float64)
+    p, v = p[finite], cloud.pixels[sample[finite], 1].astype(np.float64)
     if np.ptp(v) < 2:
         return None
     rows = np.c_[p, -v[:, None] * p] / np.linalg.norm(p, axis=1, keepdims=True)
@@ -194,7 +194,8 @@ def axes_up(cloud: PointCloud) -> np.ndarray | None:
         None for points in none of those directions, or none finite.
     """
     cloud = as_cloud(cloud, "axes_up")
-    xyz = cloud.xyz[cloud.finite_mask()].astype(np.float64)
+    xyz = cloud.xyz[::max(1, len(cloud) // UP_SAMPLE)].astype(np.float64)
+    xyz = xyz[np.isfinite(xyz).all(axis=1)]
     norms = np.linalg.norm(xyz, axis=1)
     xyz = xyz[norms > 0] / norms[norms > 0, None]
     if not len(xyz):
