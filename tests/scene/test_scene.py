@@ -40,6 +40,7 @@ from dbn3d.scene import (
     SceneError,
     SceneParams,
     annotate,
+    frame_from_cloud,
     frame_from_rgbd,
     read_frame,
     recognize_scene,
@@ -391,6 +392,21 @@ def _bad_frames(tmp_path):
     with pytest.raises(SceneError, match="x.png: the frame's depth image x_depth.png is missing"):
         read_frame(tmp_path / "d" / "x.png")
     return empty, wall, sizes
+
+
+def test_a_scene_cloud_in_millimetres_or_beyond_the_working_depth_says_so(tmp_path, capsys):
+    from dbn3d import write_cloud
+
+    frame = read_frame(SCENES / "table" / "table_1" / "table_1_26.png")
+    c = frame.cloud.select(np.arange(0, len(frame.cloud), 5))
+    write_cloud(tmp_path / "mm.ply", PointCloud(c.xyz * 1000.0, rgb=c.rgb))
+    assert main(["scene", str(tmp_path / "mm.ply")]) == 2
+    err = capsys.readouterr().err
+    assert "mm.ply: 0 of its points lie within 3 m of the camera" in err and "in millimetres?" in err
+    assert "Traceback" not in err
+    far = frame_from_cloud(PointCloud(c.xyz * 4.0, rgb=c.rgb), name="far.ply")  # a room seen from 3-6 m
+    with pytest.raises(SceneError, match=r"far.ply: \d+ of its points lie within 3 m .* beyond 3 m \(SceneParams.max_depth\)"):
+        segment_scene(far)
 
 
 def test_all_nan_cloud_and_bad_labels_through_the_cli(tmp_path, capsys):

@@ -9,9 +9,21 @@ import numpy as np
 
 from .._arrays import column_max, column_min, take_rows, unique_inverse
 from ..errors import SceneError
-from ..filters import best_plane_hypothesis, euclidean_clusters, refine_plane
+from ..filters import MAX_OBJECT_EXTENT, best_plane_hypothesis, euclidean_clusters, refine_plane
 from ..search import find_root
 from .types import SceneFrame, SceneParams
+
+MIN_PLANE_POINTS = 500  # fewer valid points hold no support plane
+
+
+def _beyond_max_depth(path, xyz, n_near, max_depth):
+    """The frame's error when too few of its points lie within ``max_depth``: it names how far they
+    lie, and a cloud in millimetres when they lie hundreds of metres away."""
+    distance = float(np.median(np.linalg.norm(xyz[:: max(1, len(xyz) // 10000)].astype(np.float64), axis=1)))
+    hint = ("dbn3d works in metres: is the cloud in millimetres? (divide xyz by 1000)" if distance > MAX_OBJECT_EXTENT
+            else f"the scene step ignores points beyond {max_depth:g} m (SceneParams.max_depth)")
+    raise SceneError(path, f"{n_near} of its points lie within {max_depth:g} m of the camera, too few for a support "
+                           f"plane (their median distance: {distance:,.3g} m); {hint}")
 
 
 def find_support_plane(xyz: np.ndarray, *, threshold: float = 0.012, up=None, max_tilt: float = 75.0,
@@ -34,7 +46,7 @@ def find_support_plane(xyz: np.ndarray, *, threshold: float = 0.012, up=None, ma
         When no plane of at least 1 % of the sampled points is found.
     """
     pts = np.asarray(xyz, dtype=np.float64)
-    if len(pts) < 500:
+    if len(pts) < MIN_PLANE_POINTS:
         raise SceneError(path, f"too few valid points ({len(pts)}) to find a support plane")
     rng = np.random.default_rng(seed)
     sample = pts[rng.choice(len(pts), size=min(len(pts), 20000), replace=False)]
@@ -467,6 +479,8 @@ def segment_scene(frame: SceneFrame, params: SceneParams = SceneParams(), *, sec
         grid = _on_grid(cloud.pixels, stride)
     idx_near, pts = _near_points(np.ascontiguousarray(xyz if grid is None else take_rows(xyz, grid), dtype=np.float32),
                                  np.float32(params.max_depth))
+    if len(pts) < MIN_PLANE_POINTS and len(xyz):
+        _beyond_max_depth(frame.path, xyz, len(pts), params.max_depth)
     if grid is not None:
         idx_near = grid[idx_near]
     # on the grid a cluster keeps about 1 / stride^2 of its points (a part cut at an edge too), fewer at
