@@ -167,6 +167,8 @@ def image_up(cloud: PointCloud) -> np.ndarray | None:
         return None
     rows = np.c_[p, -v[:, None] * p] / np.linalg.norm(p, axis=1, keepdims=True)
     _, sv, vt = np.linalg.svd(rows, full_matrices=False)
+    if not sv[-2] >= 1e-9 * sv[0]:  # more than one null direction: points on one image column, or one ray
+        return None
     if not sv[-1] <= 1e-4 * sv[-2]:  # no exact null space: not a pinhole camera's rows
         return None
     a, b = vt[-1, :3], vt[-1, 3:]

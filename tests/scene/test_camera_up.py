@@ -69,6 +69,8 @@ def test_where_the_points_lie_shows_the_axes_convention():
     rng = np.random.default_rng(0)  # pixels no pinhole camera gives
     assert image_up(PointCloud(xyz, pixels=rng.integers(0, 480, (len(xyz), 2)))) is None
     assert image_up(PointCloud(xyz)) is None
+    column = pixels[:, 0] == 320  # one image column: its rows leave the camera's x axis free
+    assert image_up(PointCloud(xyz[column], pixels=pixels[column])) is None
 
 
 def test_a_real_frame_without_its_up_is_labelled_as_with_it():
