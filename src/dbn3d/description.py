@@ -27,7 +27,7 @@ from .cloud import PointCloud
 from .errors import Dbn3dWarning
 from .features import global_descriptor as features_global
 from .features import local_descriptor as features_local
-from .filters import check_object_scale, remove_nan, remove_strays, voxel_grid
+from .filters import remove_nan, remove_strays, voxel_grid
 from .keypoints import sift_keypoints, uniform_keypoints, voxel_keypoints
 from .normals import estimate_normals
 from .search import RadiusSearch
@@ -230,8 +230,7 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     seconds = {}
     t0 = time.perf_counter()
     cloud = remove_nan(cloud)
-    check_object_scale(cloud)
-    cloud, strays = remove_strays(cloud)
+    cloud, strays = remove_strays(cloud, check_scale="cloud")  # check_object_scale, on the same spread
     if strays:
         warnings.warn(f"{strays} stray point{'s' if strays > 1 else ''} far from the object ignored "
                       "(over 1 m and 10x the object's size from its median point)", Dbn3dWarning, stacklevel=2)

@@ -336,18 +336,22 @@ def _robust_spread(xyz):
     return centre, dist, float(np.percentile(dist, 98)) if len(dist) else 0.0
 
 
-def remove_strays(cloud: PointCloud, *, factor: float = 10.0, floor: float = 1.0) -> tuple[PointCloud, int]:
+def remove_strays(cloud: PointCloud, *, factor: float = 10.0, floor: float = 1.0,
+                  check_scale: str | None = None) -> tuple[PointCloud, int]:
     """Drop stray points far from an object: farther from the cloud's median point than
     ``max(floor, factor x r98)`` metres, r98 the distance within which 98 % of the points lie.
 
     A segmented object is compact; a point a kilometre away is a sensor glitch or a
     segmentation slip, and one such point would dominate the whole-view statistics. Returns the
-    cloud and how many points were dropped (0: the same cloud).
+    cloud and how many points were dropped (0: the same cloud). ``check_scale``: a name for
+    :func:`check_object_scale`'s error, which the same spread then decides first.
     """
     cloud = as_cloud(cloud, "remove_strays")
     if len(cloud) < 3:
         return cloud, 0
     _, dist, r98 = _robust_spread(cloud.xyz.astype(np.float64))
+    if check_scale is not None:
+        _check_span(r98, check_scale)
     keep = dist <= max(float(floor), float(factor) * r98)
     dropped = int(len(keep) - keep.sum())
     return (cloud.select(keep), dropped) if dropped else (cloud, 0)
@@ -359,7 +363,10 @@ def check_object_scale(cloud: PointCloud, where: str = "cloud") -> None:
     cloud = as_cloud(cloud, where)
     if len(cloud) < 3:
         return
-    _, _, r98 = _robust_spread(cloud.xyz.astype(np.float64))
+    _check_span(_robust_spread(cloud.xyz.astype(np.float64))[2], where)
+
+
+def _check_span(r98, where):
     if 2 * r98 > MAX_OBJECT_EXTENT:
         raise ValueError(f"{where}: 98% of its points span {2 * r98:,.0f} m; dbn3d works in metres and an object "
                          f"is under {MAX_OBJECT_EXTENT:.0f} m: is the cloud in millimetres? (divide xyz by 1000)")
