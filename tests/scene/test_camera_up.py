@@ -103,5 +103,7 @@ def test_cli_scene_says_the_up_it_read(tmp_path, capsys):
     assert main(["scene", str(tmp_path / "optical.pcd"), "--up", "0,-1,0", "--json"]) == 0
     (given,) = json.loads(capsys.readouterr().out)
     assert given["camera_up"] == {"direction": [0.0, -1.0, 0.0], "from": "given"}
+    assert main(["info", str(tmp_path / "optical.pcd")]) == 0
+    assert "up:       (+0.000, -1.000, +0.000), read from where its points lie" in capsys.readouterr().out
     assert main(["scene", str(tmp_path / "optical.pcd")]) == 0
     assert "the camera's up read from where its points lie, (+0.00, -1.00, +0.00)" in capsys.readouterr().out

@@ -39,6 +39,15 @@ def _file_summary(path: Path) -> list[str]:
             "  bounds:   min (" + ", ".join(f"{v:.4f}" for v in lo) + ")  max ("
             + ", ".join(f"{v:.4f}" for v in hi) + ")  extent (" + ", ".join(f"{v:.4f}" for v in ext) + ") m"
         )
+        import numpy as np
+
+        from ..filters import camera_up
+
+        up, source = camera_up(cloud)
+        read = {"image": "read from its image rows", "axes": "read from where its points lie"}
+        lines.append(f"  up:       ({', '.join(f'{v:+.3f}' for v in np.round(up, 3) + 0.0)}), {read[source]} (predict and scene turn "
+                     "it to +z; --up overrides)" if up is not None else
+                     "  up:       not shown by the cloud (predict and scene take +z; --up X,Y,Z gives it)")
     return lines
 
 
