@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import pytest
@@ -139,6 +140,17 @@ def test_a_cloud_in_a_camera_s_optical_frame_is_named_as_in_the_washington_axes_
     assert main(["predict", str(tmp_path / "optical_pixels.pcd"), "--up", "0,0,1", "--json"]) == 0  # not turned
     (unturned,) = json.loads(capsys.readouterr().out)
     assert unturned["label"] != "bowl" or unturned["confidence"] < washington["confidence"] - 0.01
+    # the Python API describes what it is given, and says when the view's place shows other axes
+    from dbn3d import pretrained
+    from dbn3d.errors import Dbn3dWarning
+    from dbn3d.filters import turn_up
+
+    optical_cloud = read_cloud(tmp_path / "optical.pcd")
+    with pytest.warns(Dbn3dWarning, match=r"ahead along its \+z axis, a camera's optical axes .*turn_up\(cloud, \(0, -1, 0\)\)"):
+        pretrained().predict([optical_cloud])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", Dbn3dWarning)
+        assert pretrained().predict([turn_up(optical_cloud, (0, -1, 0))])[0] == "bowl"
     with pytest.raises(SystemExit) as stop:  # argparse's usage error
         main(["predict", str(BOWL), "--up", "0,0,0"])
     assert stop.value.code == 2 and "expected a direction x,y,z" in capsys.readouterr().err

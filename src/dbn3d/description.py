@@ -27,7 +27,7 @@ from .cloud import PointCloud
 from .errors import Dbn3dWarning
 from .features import global_descriptor as features_global
 from .features import local_descriptor as features_local
-from .filters import remove_nan, remove_strays, voxel_grid
+from .filters import axes_up, remove_nan, remove_strays, voxel_grid
 from .keypoints import sift_keypoints, uniform_keypoints, voxel_keypoints
 from .normals import estimate_normals
 from .search import RadiusSearch
@@ -261,6 +261,8 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
     if whole is not None and whole.needs_color and not cloud.has_color:
         raise ValueError(f"global descriptor {whole.name!r} needs colour; this cloud has none (global_descriptor="
                          "'shape', dbn3d extract --global-descriptor shape)")
+    if whole is not None and whole.reads_up:
+        _warn_unless_upright(cloud, whole.name)
     if not local and (whole is None or not whole.needs_normals):
         return _whole_view_only(cloud, whole, length, seconds, t0)
     # one grid for normals and descriptors: cells of the smaller radius, rings reach the larger (cells of
@@ -303,6 +305,18 @@ def describe(cloud: PointCloud, *, keypoints: str = "sift", descriptor: str = "c
         reason = (f"none of its {len(kps)} keypoints has a descriptor (too few neighbours within the support radius)"
                   if len(kps) else f"no keypoint found among its {n_points} points")
     return Description(np.ascontiguousarray(desc[ok]), n_points, len(kps), int((~ok).sum()), seconds, g, reason)
+
+
+def _warn_unless_upright(cloud, name) -> None:
+    """Warn when where a view's points lie shows other axes than the Washington ones (z up), whose
+    up a whole-view descriptor that reads it (``name``) takes for the camera's."""
+    up = axes_up(cloud)
+    if up is not None and up[2] < 0.5:
+        shown = ", ".join(f"{v:g}" for v in up + 0.0)
+        warnings.warn(f"this view lies ahead along its {'+z' if up[1] < 0 else '-z'} axis, a camera's "
+                      f"{'optical' if up[1] < 0 else 'OpenGL'} axes (up {shown}): the whole-view descriptor {name!r} "
+                      f"reads +z as the camera's up; turn the view first, dbn3d.filters.turn_up(cloud, ({shown})) "
+                      "(dbn3d predict and dbn3d scene turn it themselves)", Dbn3dWarning, stacklevel=3)
 
 
 def _whole_view_only(cloud, whole, length, seconds, t0, normals=None) -> Description:

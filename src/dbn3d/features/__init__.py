@@ -84,7 +84,9 @@ class GlobalDescriptor:
     ``parts``: for a descriptor that is other registered descriptors side by side, their names
     and lengths in order (``colour-shape`` = ``colour`` then ``shape``); a Recognizer may use one
     part alone (its ``global_part``). ``needs_normals``: whether ``function`` reads ``normals``
-    (when not, a view described by its whole-view descriptor alone costs no normal estimation)."""
+    (when not, a view described by its whole-view descriptor alone costs no normal estimation).
+    ``reads_up``: whether it reads how the view stands to +z, the camera's up in the Washington
+    axes (a cloud in other axes must be turned first: :func:`dbn3d.filters.turn_up`)."""
 
     name: str
     function: Callable
@@ -94,6 +96,7 @@ class GlobalDescriptor:
     parts: tuple[tuple[str, int], ...] = ()
     needs_normals: bool = False
     extents: int | None = None  # first column of the view's 2-98 % extents along its principal axes
+    reads_up: bool = False  # whether function reads the cloud's +z as the camera's up (the Washington axes)
 
     def part_columns(self) -> dict[str, slice]:
         """Each part's columns of the descriptor, by name (empty without parts)."""
@@ -121,7 +124,7 @@ GLOBAL_DESCRIPTORS = {
     "shape-upright": GlobalDescriptor("shape-upright", lambda cloud, normals: shape_upright(cloud),
                                       SHAPE_UPRIGHT_LENGTH, False,
                                       "sizes in metres, D2, and how the view stands to the camera's up (z)",
-                                      extents=SHAPE_EXTENTS),
+                                      extents=SHAPE_EXTENTS, reads_up=True),
     "vfh": GlobalDescriptor("vfh", lambda cloud, normals: vfh(cloud, normals), VFH_LENGTH, False,
                             "Viewpoint Feature Histogram, equal to PCL's VFHEstimation", needs_normals=True),
 }
