@@ -32,8 +32,8 @@ from more_categories import CLUTTER, table_objects
 from transfer import REAL_SETS, _view_silhouettes
 
 import dbn3d
-from dbn3d.filters import turn_up
 from dbn3d.openset import UNKNOWN, decide
+from dbn3d.orientation import turn_up
 from dbn3d.store import FeatureStore
 
 

@@ -3,9 +3,9 @@
 The 5 RGB-D Scenes frames of ``tests/data/rgbd-scenes`` through ``dbn3d.recognize_scene`` five
 ways: as read (the Washington axes, up +z), turned to a camera's optical axes (x right, y down,
 z forward: a PCD saved from ROS or PCL) with their up given, turned so without it (the up is
-then read from the image's rows, ``dbn3d.filters.image_up``), the same without their pixels (an
+then read from the image's rows, ``dbn3d.orientation.image_up``), the same without their pixels (an
 unorganised cloud) with and without their up (then read from where the points lie,
-``dbn3d.filters.axes_up``). Per way: the labelled objects found and named right, the clutter
+``dbn3d.orientation.axes_up``). Per way: the labelled objects found and named right, the clutter
 detections called ``unknown``, and where the up was read, each frame's angle to the image's up
 ((0, -1, 0) in the optical axes).
 

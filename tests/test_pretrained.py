@@ -143,7 +143,7 @@ def test_a_cloud_in_a_camera_s_optical_frame_is_named_as_in_the_washington_axes_
     # the Python API describes what it is given, and says when the view's place shows other axes
     from dbn3d import pretrained
     from dbn3d.errors import Dbn3dWarning
-    from dbn3d.filters import turn_up
+    from dbn3d.orientation import turn_up
 
     optical_cloud = read_cloud(tmp_path / "optical.pcd")
     with pytest.warns(Dbn3dWarning, match=r"ahead along its \+z axis, a camera's optical axes .*turn_up\(cloud, \(0, -1, 0\)\)"):

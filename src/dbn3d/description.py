@@ -27,9 +27,10 @@ from .cloud import PointCloud
 from .errors import Dbn3dWarning
 from .features import global_descriptor as features_global
 from .features import local_descriptor as features_local
-from .filters import axes_up, remove_nan, remove_strays, voxel_grid
+from .filters import remove_nan, remove_strays, voxel_grid
 from .keypoints import sift_keypoints, uniform_keypoints, voxel_keypoints
 from .normals import estimate_normals
+from .orientation import axes_up
 from .search import RadiusSearch
 
 __all__ = ["FeatureParams", "Description", "describe", "KEYPOINT_DETECTORS", "DEFAULT_SIFT", "DEFAULT_SUPPORT_RADIUS",
@@ -315,7 +316,7 @@ def _warn_unless_upright(cloud, name) -> None:
         shown = ", ".join(f"{v:g}" for v in up + 0.0)
         warnings.warn(f"this view lies ahead along its {'+z' if up[1] < 0 else '-z'} axis, a camera's "
                       f"{'optical' if up[1] < 0 else 'OpenGL'} axes (up {shown}): the whole-view descriptor {name!r} "
-                      f"reads +z as the camera's up; turn the view first, dbn3d.filters.turn_up(cloud, ({shown})) "
+                      f"reads +z as the camera's up; turn the view first, dbn3d.orientation.turn_up(cloud, ({shown})) "
                       "(dbn3d predict and dbn3d scene turn it themselves)", Dbn3dWarning, stacklevel=3)
 
 

@@ -11,8 +11,8 @@ from scipy.spatial.transform import Rotation
 from conftest import SCENES
 from dbn3d import PointCloud
 from dbn3d.cli import main
-from dbn3d.filters import axes_up, camera_up, image_up
 from dbn3d.io import write_cloud
+from dbn3d.orientation import axes_up, camera_up, image_up
 from dbn3d.scene import frame_from_cloud, read_frame, recognize_scene
 
 FRAME_26 = SCENES / "table" / "table_1" / "table_1_26.png"

@@ -41,7 +41,7 @@ def _file_summary(path: Path) -> list[str]:
         )
         import numpy as np
 
-        from ..filters import camera_up
+        from ..orientation import camera_up
 
         up, source = camera_up(cloud)
         read = {"image": "read from its image rows", "axes": "read from where its points lie"}

@@ -101,8 +101,8 @@ def _predict_file(model, path, up=None) -> dict:
     """One file's ``dbn3d predict`` entry: label, confidence, top 3 and timings, or its error."""
     import time
 
-    from ..filters import camera_up, turn_up
     from ..io import read_cloud
+    from ..orientation import camera_up, turn_up
     from ..prediction import predictions
 
     t0 = time.perf_counter()

@@ -86,7 +86,7 @@ class GlobalDescriptor:
     part alone (its ``global_part``). ``needs_normals``: whether ``function`` reads ``normals``
     (when not, a view described by its whole-view descriptor alone costs no normal estimation).
     ``reads_up``: whether it reads how the view stands to +z, the camera's up in the Washington
-    axes (a cloud in other axes must be turned first: :func:`dbn3d.filters.turn_up`)."""
+    axes (a cloud in other axes must be turned first: :func:`dbn3d.orientation.turn_up`)."""
 
     name: str
     function: Callable

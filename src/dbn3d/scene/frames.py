@@ -9,10 +9,10 @@ import numpy as np
 
 from ..cloud import PointCloud, as_cloud
 from ..errors import CloudFormatError, SceneError
-from ..filters import camera_up
 from ..io import read_cloud
 from ..io.pcd import read_pcd_header
 from ..io.rgbd import KINECT_CENTER, KINECT_FOCAL, depth_to_cloud, read_image
+from ..orientation import camera_up
 from .types import UP_WASHINGTON, SceneFrame
 
 
@@ -182,7 +182,7 @@ def frame_from_cloud(cloud, *, up=None, size=None, name: str = "<cloud>") -> Sce
         The camera's up direction in the cloud's axes: (0, -1, 0) in a camera's optical frame
         (x right, y down, z forward; a ROS ``*_optical_frame``), (0, 0, 1) in the Washington
         axes. When not given, read from an image frame's rows, or from the axes convention the
-        place of its points shows (:func:`dbn3d.filters.camera_up`; the frame's ``up_from`` says
+        place of its points shows (:func:`dbn3d.orientation.camera_up`; the frame's ``up_from`` says
         which); when neither says, unknown: the support plane is then the largest plane, of any tilt.
     size : (int, int), optional
         The image's width and height, when the cloud's invalid points were dropped and its

@@ -7,8 +7,8 @@ import time
 import numpy as np
 
 from .._arrays import column_max, column_mean, column_min
-from ..filters import turn_up
 from ..fusion import cascade_proba
+from ..orientation import turn_up
 from ..prediction import predictions
 from ..render import draw_boxes
 from .segment import distance_from_camera, plane_basis, segment_scene
@@ -40,7 +40,7 @@ def recognize_scene(frame: SceneFrame, model, *, instance_model=None, params: Sc
     """Segment ``frame`` and label every object with ``model`` (a fitted :class:`dbn3d.Recognizer`).
 
     ``instance_model``, when given, adds each object's instance (and its confidence). The objects
-    are described turned to the frame's camera's up (given, or read: :func:`dbn3d.filters.camera_up`;
+    are described turned to the frame's camera's up (given, or read: :func:`dbn3d.orientation.camera_up`;
     the result's ``up_from`` says which), as the Washington views are; their centroids and boxes stay
     in the frame's axes.
 

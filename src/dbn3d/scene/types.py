@@ -143,7 +143,7 @@ class SceneFrame:
     path : str
         The file the frame was read from (named in errors).
     up_from : str or None
-        Where ``up`` came from when the frame was not given it (:func:`dbn3d.filters.camera_up`):
+        Where ``up`` came from when the frame was not given it (:func:`dbn3d.orientation.camera_up`):
         ``"image"`` (read from an image frame's rows) or ``"axes"`` (the convention the place of its
         points shows).
     """
