@@ -13,7 +13,9 @@ import numpy as np
 
 from .cloud import PointCloud, as_cloud
 
-__all__ = ["turn_up", "image_up", "axes_up", "camera_up", "UP_SAMPLE", "AXES_CONE"]
+__all__ = ["turn_up", "image_up", "axes_up", "camera_up", "UP_SAMPLE", "AXES_CONE", "UP_SOURCES"]
+
+UP_SOURCES = {"image": "its image rows", "axes": "where its points lie"}  # camera_up's sources, as the CLI says them
 
 
 def turn_up(cloud: PointCloud, up) -> PointCloud:

@@ -41,12 +41,11 @@ def _file_summary(path: Path) -> list[str]:
         )
         import numpy as np
 
-        from ..orientation import camera_up
+        from ..orientation import UP_SOURCES, camera_up
 
         up, source = camera_up(cloud)
-        read = {"image": "read from its image rows", "axes": "read from where its points lie"}
-        lines.append(f"  up:       ({', '.join(f'{v:+.3f}' for v in np.round(up, 3) + 0.0)}), {read[source]} (predict and scene turn "
-                     "it to +z; --up overrides)" if up is not None else
+        lines.append(f"  up:       ({', '.join(f'{v:+.3f}' for v in np.round(up, 3) + 0.0)}), read from {UP_SOURCES[source]} "
+                     "(predict and scene turn it to +z; --up overrides)" if up is not None else
                      "  up:       not shown by the cloud (predict and scene take +z; --up X,Y,Z gives it)")
     return lines
 

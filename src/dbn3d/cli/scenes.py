@@ -46,6 +46,7 @@ def cmd_scene(args) -> int:
 
     from .._atomic import atomic_write_bytes, atomic_write_text
     from ..io.ros import is_recording
+    from ..orientation import UP_SOURCES
     from ..pipeline import Recognizer
     from ..scene import annotate, read_frame, recognize_scene
 
@@ -190,7 +191,7 @@ def cmd_scene(args) -> int:
             if "error" in r:
                 continue
             up = r.get("camera_up")
-            read = {"image": "its image rows", "axes": "where its points lie"}.get(up["from"]) if up else None
+            read = UP_SOURCES.get(up["from"]) if up else None
             read_up = f"; the camera's up read from {read}, ({', '.join(f'{v:+.2f}' for v in up['direction'])})" if read else ""
             print(f"{Path(r['frame']).name}: {len(r['objects'])} objects, {1000 * r['seconds']['total']:.0f} ms{read_up}")
             for o in r["objects"]:
