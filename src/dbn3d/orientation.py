@@ -13,7 +13,7 @@ import numpy as np
 
 from .cloud import PointCloud, as_cloud
 
-__all__ = ["turn_up", "image_up", "axes_up", "camera_up", "UP_SAMPLE", "AXES_CONE", "UP_SOURCES"]
+__all__ = ["turn_up", "image_up", "axes_up", "camera_up", "UP_SAMPLE", "RAY_SAMPLE", "AXES_CONE", "UP_SOURCES"]
 
 UP_SOURCES = {"image": "its image rows", "axes": "where its points lie"}  # camera_up's sources, as the CLI says them
 
@@ -49,7 +49,8 @@ def turn_up(cloud: PointCloud, up) -> PointCloud:
                       dense=cloud.dense, viewpoint=viewpoint)
 
 
-UP_SAMPLE = 8000  # image_up and axes_up read an even stride of about this many of a cloud's points
+UP_SAMPLE = 8000  # image_up reads an even stride of about this many of a cloud's points
+RAY_SAMPLE = 512  # axes_up's mean ray: an even stride of about this many (a direction within a degree)
 
 
 def image_up(cloud: PointCloud) -> np.ndarray | None:
@@ -117,7 +118,7 @@ def axes_up(cloud: PointCloud) -> np.ndarray | None:
         None for points in none of those directions, or none finite.
     """
     cloud = as_cloud(cloud, "axes_up")
-    xyz = cloud.xyz[::max(1, len(cloud) // UP_SAMPLE)].astype(np.float64)
+    xyz = cloud.xyz[::max(1, len(cloud) // RAY_SAMPLE)].astype(np.float64)
     xyz = xyz[np.isfinite(xyz).all(axis=1)]
     norms = np.linalg.norm(xyz, axis=1)
     xyz = xyz[norms > 0] / norms[norms > 0, None]

@@ -155,6 +155,30 @@ def test_predict_and_scene_without_an_input_say_what_to_give(capsys, command, wa
     assert len(err) == 1 and err[0].startswith(f"dbn3d: error: {wanted}") and "[MODEL]" not in err[0], err
 
 
+@pytest.mark.parametrize("command", ["extract", "train", "evaluate", "predict", "scene", "evaluate-scenes"])
+def test_threads_sets_the_kernels_and_torch_before_the_command_runs(tmp_path, capsys, command):
+    """``--threads N``: numba's kernels and torch on N threads (what a process beside busy ones
+    needs), also for a command that then fails on its input; 0 is refused at the boundary."""
+    import numba
+    import torch
+
+    missing, out = "/nonexistent/input", str(tmp_path / "out")
+    argv = {"extract": [missing, "-o", out], "train": [missing, "-o", out],
+            "evaluate": [missing, "--protocol", "lai-instance", "-o", out], "predict": [missing],
+            "scene": [missing], "evaluate-scenes": ["pretrained", missing, "-o", out]}[command]
+    before = numba.get_num_threads(), torch.get_num_threads()
+    try:
+        assert main([command, *argv, "--threads", "1"]) == 2
+        assert (numba.get_num_threads(), torch.get_num_threads()) == (1, 1)
+    finally:
+        numba.set_num_threads(before[0])
+        torch.set_num_threads(before[1])
+    assert missing in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:
+        main([command, *argv, "--threads", "0"])
+    assert stop.value.code == 2 and "--threads: must be >= 1, got 0" in capsys.readouterr().err
+
+
 def test_a_file_predict_cannot_read_is_named_once(tmp_path, capsys):
     """The reason is one stderr line; the table row says only that this file failed."""
     missing = tmp_path / "nofile.pcd"

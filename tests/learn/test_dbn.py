@@ -241,11 +241,11 @@ def test_passes_scikit_learn_check_estimator(preset):
     them check_classifiers_train: 3 overlapping Gaussian blobs in 2 dimensions (300 points), which
     a pre-trained stack whose RBMs start from 0.01-scale weights could not fit (the hidden units
     near 0.5 for every input), nor the paper's schedule (its rate decays by 0.9 an epoch) with 64
-    points a minibatch: 5 updates an epoch."""
+    points a minibatch: 5 updates an epoch. Its input variants (read-only memory maps, float32) go
+    through the same input validation for every preset: the default's checks run them all."""
     make = {"DBNClassifier()": DBNClassifier, "nolearn()": DBNClassifier.nolearn, "paper()": DBNClassifier.paper}
     model = make[preset](random_state=0, device="cpu", verbose=0)
-    # the paper's 50 + 50 epochs a layer at 16 a minibatch: its blobs fitted once, not once an input variant
-    assert _check_estimator_failures(model, once={"check_classifiers_train"} if preset == "paper()" else ()) == []
+    assert _check_estimator_failures(model, once={"check_classifiers_train"} if preset != "DBNClassifier()" else ()) == []
 
 
 # ------------------------------------------------------------------ regularised preset

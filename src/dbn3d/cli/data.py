@@ -7,7 +7,14 @@ from pathlib import Path
 
 from .._files import require_readable_folder
 from ..errors import Dbn3dError
-from ._common import _count, _is_feature_store, _is_unfinished_store, _non_negative, _positive_float
+from ._common import (
+    _count,
+    _is_feature_store,
+    _is_unfinished_store,
+    _non_negative,
+    _positive_float,
+    add_threads_option,
+)
 
 
 def _file_summary(path: Path) -> list[str]:
@@ -345,4 +352,5 @@ def add_commands(sub) -> None:
     p.add_argument("--strict", action="store_true", help="stop at the first view that cannot be read or described")
     p.add_argument("--limit", type=_count, default=None, help="only the first N views (for trials)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_threads_option(p)
     p.set_defaults(func=cmd_extract)

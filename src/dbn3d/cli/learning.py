@@ -20,6 +20,7 @@ from ._common import (
     _part_names,
     _smoothing,
     _threshold,
+    add_threads_option,
 )
 
 
@@ -273,6 +274,7 @@ def add_commands(sub) -> None:
                    help="training budget: at most ceil(N / training views) descriptors of each view")
     p.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_threads_option(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("evaluate", help="protocols x models on a feature store, with a report",
@@ -314,6 +316,7 @@ def add_commands(sub) -> None:
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="make the runs on a Dask scheduler's workers, e.g. tcp://host:8786 (the stores on a shared "
                         "file system)")
+    add_threads_option(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("bench", help="benchmarks side by side with PCL (pclref), as ratios",

@@ -7,7 +7,15 @@ from pathlib import Path
 
 from .._files import require_readable_folder, walk_folders
 from ..errors import Dbn3dError
-from ._common import _direction, _is_feature_store, _named, _threshold, _trust_flag, _warnings_named
+from ._common import (
+    _direction,
+    _is_feature_store,
+    _named,
+    _threshold,
+    _trust_flag,
+    _warnings_named,
+    add_threads_option,
+)
 
 
 def _model_and_inputs(args, inputs: str):
@@ -191,4 +199,5 @@ def add_commands(sub) -> None:
                         "else from where its points lie: ahead along +z, an optical frame; along -z, OpenGL's, y up; "
                         "along +y or +x, z up)")
     _trust_flag(p)
+    add_threads_option(p)
     p.set_defaults(func=cmd_predict)

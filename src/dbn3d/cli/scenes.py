@@ -21,6 +21,7 @@ from ._common import (
     _threshold,
     _trust_flag,
     _warnings_named,
+    add_threads_option,
 )
 from .recognition import _model_and_inputs
 
@@ -323,6 +324,7 @@ def add_commands(sub) -> None:
                         "objects anew)")
     p.add_argument("--json", action="store_true", help="print each frame's result as JSON")
     _trust_flag(p)
+    add_threads_option(p)
     p.set_defaults(func=cmd_scene)
 
     p = sub.add_parser("evaluate-scenes", help="detection precision, recall and AP on labelled RGB-D Scenes frames",
@@ -336,4 +338,5 @@ def add_commands(sub) -> None:
     _frame_step_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _trust_flag(p)
+    add_threads_option(p)
     p.set_defaults(func=cmd_evaluate_scenes)
