@@ -40,7 +40,7 @@ from dbn3d.store import FeatureStore
 def table_views(model):
     """(per-view descriptors, whole views, silhouettes, truth) of the table's objects, described in full."""
     descs, truth = [], []
-    for cloud, t, up in table_objects(model):
+    for cloud, t, up, _ in table_objects(model):
         descs.append(model.describe(turn_up(cloud, up)))
         truth.append(t)
     return ([d.descriptors for d in descs], np.stack([d.global_descriptor for d in descs]),

@@ -59,15 +59,15 @@ def _describe(model, views, cache: Path):
 
 
 def table_objects(model):
-    """(cloud, truth, up) of each object ``dbn3d scene`` finds on the shared frames (truth: the
-    matched box's category, or :data:`CLUTTER`)."""
-    for record in scan_scenes(SCENES):
+    """(cloud, truth, up, frame number) of each object ``dbn3d scene`` finds on the shared frames
+    (truth: the matched box's category, or :data:`CLUTTER`)."""
+    for number, record in enumerate(scan_scenes(SCENES)):
         frame = read_frame(record.rgb)
         objects = recognize_scene(frame, model).objects
         match = match_detections([o.image_box for o in objects], [o.n_points for o in objects],
                                  [b.as_tuple() for b in record.boxes], iou=0.5)
         for o, j in zip(objects, match, strict=True):
-            yield frame.cloud.select(o.indices), CLUTTER if j < 0 else record.boxes[j].category, frame.up
+            yield frame.cloud.select(o.indices), CLUTTER if j < 0 else record.boxes[j].category, frame.up, number
 
 
 def _table(model, cache: Path):
@@ -75,7 +75,7 @@ def _table(model, cache: Path):
     if cache.exists():
         z = np.load(cache)
         return z["X"], z["y"]
-    rows = [(_whole(model, turn_up(cloud, up)), truth) for cloud, truth, up in table_objects(model)]
+    rows = [(_whole(model, turn_up(cloud, up)), truth) for cloud, truth, up, _ in table_objects(model)]
     X, y = np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
     np.savez(cache, X=X, y=y)
     return X, y

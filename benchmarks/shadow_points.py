@@ -82,7 +82,7 @@ def main(argv=None) -> int:
     for name, (root, kinds) in REAL_SETS.items():
         sets[name] = _describe(model, views(Path(args.shared) / root, kinds=kinds), work / f"{name}-{tag}.npz",
                                args.max_angle)
-    sets["table"] = _describe(model, table_objects(model), work / f"table-{tag}.npz", args.max_angle)
+    sets["table"] = _describe(model, ((c, t, up) for c, t, up, _ in table_objects(model)), work / f"table-{tag}.npz", args.max_angle)
 
     def proba(G):
         return model.proba_from_descriptors([np.empty((0, 1344), np.float32)] * len(G), np.nan_to_num(G))
