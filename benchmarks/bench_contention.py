@@ -3,7 +3,7 @@
     python benchmarks/bench_contention.py [--rounds 3]
 
 A robot's computer runs other processes beside dbn3d. Each row runs the work in a fresh process
-with ``--threads``' setting (``dbn3d.cli``'s: numba's kernels and torch on N threads) alone, beside
+with ``dbn3d.set_threads(N)`` (``--threads N``: numba's kernels and torch on N threads) alone, beside
 one busy single-threaded process, and beside as many busy threads as the machine has cores (a
 numpy matrix product in a loop, its BLAS on that many threads). The work:
 
@@ -40,9 +40,9 @@ def _busy(threads: int, seconds: float):
 
 
 def _child(work: str, threads: int, rounds: int) -> float:
-    from dbn3d.cli._common import use_threads
+    from dbn3d import set_threads
 
-    use_threads(threads)
+    set_threads(threads)
     if work == "dbn":
         import numpy as np
 

@@ -25,7 +25,7 @@ _LAZY = {
     "estimate_normals": ".normals", "RadiusSearch": ".search", "Recognizer": ".pipeline",
     "read_frame": ".scene", "frame_from_rgbd": ".scene", "frame_from_cloud": ".scene", "segment_scene": ".scene", "recognize_scene": ".scene",
     "SceneParams": ".scene",
-    "pretrained": ".pretrained_model",
+    "pretrained": ".pretrained_model", "set_threads": "._parallel",
 }
 
 
@@ -42,5 +42,5 @@ __all__ = [
     "sift_keypoints", "uniform_keypoints", "voxel_keypoints",
     "RBM", "DBNClassifier", "ModelFormatError", "Recognizer",
     "read_frame", "frame_from_rgbd", "frame_from_cloud", "segment_scene", "recognize_scene", "SceneParams", "pretrained",
-    "__version__",
+    "set_threads", "__version__",
 ]

@@ -1,5 +1,6 @@
-"""One place that runs independent tasks in this process, on a local Dask cluster or on a remote
-scheduler: `dbn3d extract` (a task a view) and `dbn3d evaluate` (a task a train/test run) share it."""
+"""How this process computes in parallel: its threads (:func:`set_threads`), and one place that
+runs independent tasks in this process, on a local Dask cluster or on a remote scheduler: `dbn3d
+extract` (a task a view) and `dbn3d evaluate` (a task a train/test run) share it."""
 
 from __future__ import annotations
 
@@ -9,6 +10,28 @@ from collections.abc import Callable, Iterable, Iterator
 from .errors import StoreError
 
 SCHEDULER_TIMEOUT = 5  # seconds to reach a remote Dask scheduler
+
+
+def set_threads(n: int) -> None:
+    """Run this process's numba kernels (normals, keypoints, descriptors, the scene's segmentation)
+    and torch (the DBN) on ``n`` threads; ``dbn3d COMMAND --threads N``.
+
+    Beside other busy processes give fewer threads than the machine has cores: the DBN's matrix
+    products wait at every barrier for a thread that has no core (training on both of two cores
+    beside one busy process: 2.4 times the time on one; docs/benchmarks.md, beside another job).
+
+    Parameters
+    ----------
+    n : int
+        At least 1; numba runs at most the threads it started with (``NUMBA_NUM_THREADS``).
+    """
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"set_threads: n must be an integer >= 1, got {n!r}")
+    import numba
+    import torch
+
+    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+    torch.set_num_threads(n)
 
 
 def run_tasks(fn: Callable, tasks: Iterable[tuple], *, workers: int = 1, scheduler: str | None = None) -> Iterator:

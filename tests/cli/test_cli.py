@@ -179,6 +179,14 @@ def test_threads_sets_the_kernels_and_torch_before_the_command_runs(tmp_path, ca
     assert stop.value.code == 2 and "--threads: must be >= 1, got 0" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("n", [0, -1, 1.5, True, "2"])
+def test_set_threads_refuses_what_is_no_thread_count(n):
+    import dbn3d
+
+    with pytest.raises(ValueError, match="set_threads: n must be an integer >= 1"):
+        dbn3d.set_threads(n)
+
+
 def test_a_file_predict_cannot_read_is_named_once(tmp_path, capsys):
     """The reason is one stderr line; the table row says only that this file failed."""
     missing = tmp_path / "nofile.pcd"

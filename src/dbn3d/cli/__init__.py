@@ -14,7 +14,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import Dbn3dError, Dbn3dWarning
-from ._common import _CREATED_FOLDERS, EXIT_USAGE, _remove_empty_created_folders, use_threads
+from ._common import _CREATED_FOLDERS, EXIT_USAGE, _remove_empty_created_folders
 
 __all__ = ["main", "build_parser"]
 
@@ -44,7 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     _CREATED_FOLDERS.clear()
     if getattr(args, "threads", None) is not None:
-        use_threads(args.threads)
+        from .. import set_threads
+
+        set_threads(args.threads)
     finished = False
     # degenerate inputs (a flat patch, identical points) make numpy warn about 0/0 on the way to a
     # handled NaN; the command line reports results and errors, not numpy's arithmetic

@@ -46,21 +46,13 @@ _non_negative = _at_least(0)  # pre-training epochs, scenes
 
 
 def add_threads_option(p) -> None:
-    """``--threads N`` of a command that computes in this process (applied by ``main``)."""
+    """``--threads N`` of a command that computes in this process (``main`` applies it:
+    :func:`dbn3d.set_threads`)."""
     p.add_argument("--threads", type=_count, default=None, metavar="N",
                    help="threads of this process's kernels and of torch (default: one a core). Beside other busy "
                         "processes give fewer than the cores: a thread that waits for a core stalls the others "
                         "(docs/benchmarks.md, beside another job)")
 
-
-def use_threads(n: int) -> None:
-    """Run this process's numba kernels and torch on ``n`` threads (numba: at most the threads it
-    started with, ``NUMBA_NUM_THREADS``)."""
-    import numba
-    import torch
-
-    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
-    torch.set_num_threads(n)
 
 
 # folders that _output_folder created in this run, the deepest last: main() removes those still empty when the
