@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 from more_categories import CLUTTER, table_objects
+from outlier_exposure import exposed_fit
 from sklearn.base import clone
 from transfer import REAL_SETS, SHARED
 
@@ -64,19 +65,6 @@ def _real(model, cache: Path):
                   y=np.array([v.category for _, v in views]), set=np.array([name for name, _ in views]))
     np.savez(cache, **arrays)
     return arrays["G"], arrays["S"], arrays["y"], arrays["set"]
-
-
-def _fit(model, Xtr, ytr, outliers, lam):
-    """The whole-view expert refitted on the training views and ``outliers`` (uniform target)."""
-    classes = np.asarray(model.classes_)
-    clf = clone(model.global_classifier_)
-    if not lam or not len(outliers):
-        return clf.fit(Xtr, ytr)
-    weight = lam * len(Xtr) / (len(outliers) * len(classes))
-    X = np.r_[Xtr, np.repeat(outliers, len(classes), axis=0)]
-    y = np.r_[ytr, np.tile(classes, len(outliers))]
-    w = np.r_[np.ones(len(Xtr)), np.full(len(outliers) * len(classes), weight)]
-    return clf.fit(X, y, **{f"{clf.steps[-1][0]}__sample_weight": w})
 
 
 def _table(model, cache: Path):
@@ -117,7 +105,7 @@ def main(argv=None) -> int:
     for lam in LAMBDAS:
         right = unknown = 0
         for f in np.unique(frame):
-            clf = _fit(model, Xtr, ytr, G0[(frame != f) & clutter], lam)
+            clf = exposed_fit(clone(model.global_classifier_), Xtr, ytr, G0[(frame != f) & clutter], classes, lam)
             assert list(clf.classes_) == list(classes)
             threshold = float(np.quantile(clf.predict_proba(Xca).max(axis=1), 0.05))
             test = frame == f
@@ -125,7 +113,7 @@ def main(argv=None) -> int:
                                global_descriptors=G[test], view_silhouettes=S[test])
             right += int((labels[~clutter[test]] == truth[test][~clutter[test]]).sum())
             unknown += int((labels[clutter[test]] == "unknown").sum())
-        clf = _fit(model, Xtr, ytr, G0[clutter], lam)
+        clf = exposed_fit(clone(model.global_classifier_), Xtr, ytr, G0[clutter], classes, lam)
         threshold = float(np.quantile(clf.predict_proba(Xca).max(axis=1), 0.05))
         labels, _ = decide(model, clf.predict_proba(np.nan_to_num(Gr)), min_confidence=threshold,
                            global_descriptors=Gr, view_silhouettes=Sr)

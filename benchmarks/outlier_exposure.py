@@ -79,15 +79,17 @@ def _auroc(inliers, outliers) -> float:
     return float(roc_auc_score(np.r_[np.ones(len(inliers)), np.zeros(len(outliers))], np.r_[inliers, outliers]))
 
 
-def _fit(X, y, distractors, classes, lam):
+def exposed_fit(clf, X, y, distractors, classes, lam):
+    """``clf`` (a pipeline ending in a classifier that takes sample weights) fitted on the labelled
+    views and each distractor once per class, weighted ``lam * n_views / (n_distractors *
+    n_classes)``: the cross-entropy to the uniform posterior, ``lam`` times as heavy as the labels."""
     w = np.ones(len(y))
-    if lam > 0:
+    if lam > 0 and len(distractors):
         k, n = len(classes), len(distractors)
         X = np.vstack([X] + [distractors] * k)
         y = np.concatenate([y] + [np.full(n, c) for c in classes])
         w = np.concatenate([w, np.full(n * k, lam * len(w) / (n * k))])
-    clf = make_pipeline(StandardScaler(), LogisticRegression(C=1.0, max_iter=5000))
-    return clf.fit(X, y, logisticregression__sample_weight=w)
+    return clf.fit(X, y, **{f"{clf.steps[-1][0]}__sample_weight": w})
 
 
 def main(argv=None) -> int:
@@ -120,7 +122,8 @@ def main(argv=None) -> int:
           "real AUROC vs other categories | real AUROC vs balls |")
     print("|---|---|---|---|---|")
     for lam in LAMBDAS:
-        clf = _fit(Xtr, ytr, D, known, lam)
+        clf = exposed_fit(make_pipeline(StandardScaler(), LogisticRegression(C=1.0, max_iter=5000)), Xtr, ytr, D,
+                          known, lam)
         P = clf.predict_proba(Xk)
         right = clf.classes_[P.argmax(axis=1)] == yk
         conf = P.max(axis=1)[right]

@@ -17,17 +17,12 @@ from ._arrays import column_max, column_min, unique_inverse
 from ._validation import check_radius
 from .cloud import PointCloud, as_cloud
 from .errors import Dbn3dWarning
-from .orientation import (  # importable from here too: dbn3d.filters.turn_up
-    axes_up,
-    camera_up,
-    image_up,
-    turn_up,
-)
+from .orientation import image_up, turn_up  # importable from here too: dbn3d.filters.turn_up
 from .search import RadiusSearch
 
 __all__ = ["voxel_grid", "remove_nan", "crop_box", "statistical_outlier_removal",
            "radius_outlier_removal", "segment_object", "fit_plane_ransac", "best_plane_hypothesis", "refine_plane", "euclidean_clusters", "remove_strays",
-           "check_object_scale", "remove_shadow_points", "turn_up", "image_up", "axes_up", "camera_up", "MAX_OBJECT_EXTENT"]
+           "check_object_scale", "remove_shadow_points", "turn_up", "image_up", "MAX_OBJECT_EXTENT"]
 
 MAX_OBJECT_EXTENT = 50.0  # metres: no object a recogniser labels is larger; a larger cloud is in other units
 

@@ -54,7 +54,6 @@ def add_threads_option(p) -> None:
                         "(docs/benchmarks.md, beside another job)")
 
 
-
 # folders that _output_folder created in this run, the deepest last: main() removes those still empty when the
 # command fails, so that a failed train / evaluate / scene leaves nothing behind
 _CREATED_FOLDERS: list[Path] = []
